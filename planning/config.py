@@ -1,0 +1,364 @@
+"""Mission file (TOML) → frozen, validated dataclasses. The one place that reads a mission.
+
+The mission file is a contract (README "Mission file"). Rules:
+- unknown sections or keys, wrong types and out-of-range values raise :class:`InputError`
+  naming the file and the key (``camera.focal_length_mm``) and what is allowed;
+- relative paths are resolved against the mission file's folder;
+- ``extends = "other.toml"`` at top level loads that file first and overrides it table by table
+  (used for the NS / B / BS / BCS variants of one site).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from . import labels as L
+from .camera import CameraIntrinsics
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    proxy: Path
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
+    # Optional ground-truth mesh (synthetic scenes): renderer, simulator camera, evaluation.
+    ground_truth: Path | None = None
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    seed_enu_m: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Requirements:
+    gsd_cm: float = 2.0
+    views_per_point: int = 3
+    alpha_min_deg: float = 15.0
+    alpha_max_deg: float = 75.0
+    min_overlap: float = 0.75
+
+
+@dataclass(frozen=True)
+class ViewpointConfig:
+    grid_spacing_m: float = 3.0
+    safety_buffer_m: float = 3.0
+    # label id -> buffer (m); labels not listed use safety_buffer_m.
+    buffers: dict[int, float] = field(default_factory=dict)
+    # Eq. 2 exponent k: larger favours close surface points more strongly.
+    look_at_k: float = 2.0
+    # Extra margin of the planning box around the target, beyond 2·d_max horizontally.
+    box_margin_m: float = 0.0
+    # Clearance above the ground surface (proxy ground points) for every viewpoint.
+    min_ground_clearance_m: float = 3.0
+
+
+@dataclass(frozen=True)
+class AirspaceConfig:
+    prohibited: tuple[int, ...] = ()
+    # label id -> maximum metres flown above it (L_sem).
+    restricted: dict[int, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class OptimizationConfig:
+    lambda_: float = 1.0
+    max_length_m: float = 1000.0
+    time_limit_s: float = 5.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    speed_m_s: float = 3.0
+    min_altitude_m: float = 2.0
+    max_altitude_m: float = 120.0
+    # Usable flight time of one battery (s), after the reserve; sorties are split to fit.
+    usable_flight_time_s: float = 1200.0
+    acceptance_radius_m: float = 1.0
+    hold_s: float = 1.0
+    max_mission_items: int = 500
+
+
+@dataclass(frozen=True)
+class Mission:
+    path: Path
+    scene: SceneConfig
+    target: TargetConfig
+    camera: CameraIntrinsics
+    requirements: Requirements
+    viewpoints: ViewpointConfig
+    airspace: AirspaceConfig
+    optimization: OptimizationConfig
+    vehicle: VehicleConfig
+
+    @property
+    def d_max_m(self) -> float:
+        return self.camera.distance_for_gsd(self.requirements.gsd_cm / 100.0)
+
+    def buffer_for(self, label: int) -> float:
+        """Safety buffer (m) for obstacles of ``label``; subtypes fall back to their base."""
+        b = self.viewpoints.buffers
+        if label in b:
+            return b[label]
+        base = L.BASE.get(label, label)
+        return b.get(base, self.viewpoints.safety_buffer_m)
+
+    def with_overrides(self, **optimization) -> "Mission":
+        return replace(self, optimization=replace(self.optimization, **optimization))
+
+
+# ---------------------------------------------------------------------------------------------
+# Parsing
+
+_SECTIONS = {"scene", "target", "camera", "requirements", "viewpoints", "airspace",
+             "optimization", "vehicle"}
+
+
+class _Reader:
+    """Pops keys from one TOML table, checking types and ranges, naming ``section.key``."""
+
+    def __init__(self, src: str, section: str, table: Any):
+        if not isinstance(table, dict):
+            raise InputError(f"[{section}] must be a table", source=src, key=section)
+        self.src, self.section, self.t = src, section, dict(table)
+
+    def _key(self, k: str) -> str:
+        return f"{self.section}.{k}"
+
+    def has(self, k: str) -> bool:
+        return k in self.t
+
+    def number(self, k: str, default: float | None = None, *, lo: float | None = None,
+               hi: float | None = None, lo_open: bool = False) -> float:
+        if k not in self.t:
+            if default is None:
+                raise InputError("missing (required number)", source=self.src, key=self._key(k))
+            return default
+        v = self.t.pop(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"{v!r} is not a number", source=self.src, key=self._key(k))
+        v = float(v)
+        if not math.isfinite(v):
+            raise InputError(f"{v} is not finite", source=self.src, key=self._key(k))
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            rng = f"> {lo}" if lo_open else f">= {lo}"
+            raise InputError(f"{v} out of range; allowed {rng}" + (f" and <= {hi}" if hi is not None else ""),
+                             source=self.src, key=self._key(k))
+        if hi is not None and v > hi:
+            raise InputError(f"{v} out of range; allowed <= {hi}", source=self.src,
+                             key=self._key(k))
+        return v
+
+    def integer(self, k: str, default: int | None = None, *, lo: int | None = None,
+                hi: int | None = None) -> int:
+        if k in self.t and (isinstance(self.t[k], bool) or not isinstance(self.t[k], int)):
+            raise InputError(f"{self.t[k]!r} is not an integer", source=self.src,
+                             key=self._key(k))
+        return int(self.number(k, None if default is None else float(default), lo=lo, hi=hi))
+
+    def vec3(self, k: str, default: tuple[float, float, float] | None = None
+             ) -> tuple[float, float, float]:
+        if k not in self.t:
+            if default is None:
+                raise InputError("missing (required [x, y, z] in metres)", source=self.src,
+                                 key=self._key(k))
+            return default
+        v = self.t.pop(k)
+        if (not isinstance(v, list) or len(v) != 3
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+                or not all(math.isfinite(float(x)) for x in v)):
+            raise InputError(f"{v!r} is not [x, y, z] of three finite numbers", source=self.src,
+                             key=self._key(k))
+        return (float(v[0]), float(v[1]), float(v[2]))
+
+    def path(self, k: str, base: Path, required: bool = True) -> Path | None:
+        if k not in self.t:
+            if required:
+                raise InputError("missing (required file path)", source=self.src,
+                                 key=self._key(k))
+            return None
+        v = self.t.pop(k)
+        if not isinstance(v, str) or not v:
+            raise InputError(f"{v!r} is not a file path", source=self.src, key=self._key(k))
+        p = Path(v).expanduser()
+        return p if p.is_absolute() else (base / p).resolve()
+
+    def label_list(self, k: str) -> tuple[int, ...]:
+        v = self.t.pop(k, [])
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise InputError(f"{v!r} is not a list of label names", source=self.src,
+                             key=self._key(k))
+        return tuple(self._label(x, k) for x in v)
+
+    def label_table(self, k: str, *, lo: float = 0.0) -> dict[int, float]:
+        v = self.t.pop(k, {})
+        if not isinstance(v, dict):
+            raise InputError(f"{v!r} is not a table label = metres", source=self.src,
+                             key=self._key(k))
+        out: dict[int, float] = {}
+        for name, metres in v.items():
+            sub = _Reader(self.src, f"{self.section}.{k}", {name: metres})
+            out[self._label(name, f"{k}.{name}")] = sub.number(name, lo=lo)
+        return out
+
+    def _label(self, name: str, k: str) -> int:
+        try:
+            return L.parse(name)
+        except KeyError as e:
+            raise InputError(str(e.args[0]), source=self.src, key=self._key(k)) from None
+
+    def done(self) -> None:
+        if self.t:
+            extra = ", ".join(sorted(self.t))
+            raise InputError(f"unknown key(s) {extra}", source=self.src,
+                             key=f"{self.section}.{sorted(self.t)[0]}")
+
+
+def _read_toml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    src = str(path)
+    if path in seen:
+        raise InputError("extends loops back to itself", source=src, key="extends")
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError("mission file not found", source=src) from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"not valid TOML ({e})", source=src) from None
+    except OSError as e:
+        raise InputError(f"cannot read ({e.strerror})", source=src) from None
+    parent = data.pop("extends", None)
+    if parent is None:
+        return _resolve_paths(data, path.parent)
+    if not isinstance(parent, str):
+        raise InputError(f"{parent!r} is not a file path", source=src, key="extends")
+    base = _read_toml((path.parent / parent).resolve(), seen + (path,))
+    for section, table in _resolve_paths(data, path.parent).items():
+        if isinstance(table, dict) and isinstance(base.get(section), dict):
+            merged = dict(base[section])
+            merged.update(table)
+            base[section] = merged
+        else:
+            base[section] = table
+    return base
+
+
+def _resolve_paths(data: dict, folder: Path) -> dict:
+    """Resolve relative [scene] paths against the folder of the file they were written in."""
+    scene = data.get("scene")
+    if isinstance(scene, dict):
+        scene = dict(scene)
+        for k in ("proxy", "ground_truth"):
+            if isinstance(scene.get(k), str) and not Path(scene[k]).expanduser().is_absolute():
+                scene[k] = str((folder / scene[k]).resolve())
+        data = dict(data, scene=scene)
+    return data
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission TOML file."""
+    path = Path(path).resolve()
+    src = str(path)
+    data = _read_toml(path)
+    unknown = set(data) - _SECTIONS
+    if unknown:
+        raise InputError(f"unknown section(s) {', '.join(sorted(unknown))}; allowed: "
+                         f"{', '.join(sorted(_SECTIONS))}", source=src, key=sorted(unknown)[0])
+    base = path.parent
+
+    r = _Reader(src, "scene", data.get("scene", {}))
+    scene = SceneConfig(proxy=r.path("proxy", base),
+                        origin_lat_deg=r.number("origin_lat_deg", lo=-90, hi=90),
+                        origin_lon_deg=r.number("origin_lon_deg", lo=-180, hi=180),
+                        origin_alt_m=r.number("origin_alt_m", lo=-500, hi=9000),
+                        ground_truth=r.path("ground_truth", base, required=False))
+    r.done()
+
+    r = _Reader(src, "target", data.get("target", {}))
+    target = TargetConfig(seed_enu_m=r.vec3("seed_enu_m"))
+    r.done()
+
+    r = _Reader(src, "camera", data.get("camera", {}))
+    camera = CameraIntrinsics(
+        sensor_width_mm=r.number("sensor_width_mm", lo=1.0, hi=100.0),
+        sensor_height_mm=r.number("sensor_height_mm", lo=1.0, hi=100.0),
+        focal_length_mm=r.number("focal_length_mm", lo=1.0, hi=1000.0),
+        image_width_px=r.integer("image_width_px", lo=16, hi=100_000),
+        image_height_px=r.integer("image_height_px", lo=16, hi=100_000))
+    r.done()
+
+    r = _Reader(src, "requirements", data.get("requirements", {}))
+    d = Requirements()
+    req = Requirements(
+        gsd_cm=r.number("gsd_cm", d.gsd_cm, lo=0.0, lo_open=True, hi=100.0),
+        views_per_point=r.integer("views_per_point", d.views_per_point, lo=1, hi=50),
+        alpha_min_deg=r.number("alpha_min_deg", d.alpha_min_deg, lo=0.0, hi=89.0),
+        alpha_max_deg=r.number("alpha_max_deg", d.alpha_max_deg, lo=1.0, hi=90.0),
+        min_overlap=r.number("min_overlap", d.min_overlap, lo=0.0, hi=0.99))
+    if req.alpha_min_deg >= req.alpha_max_deg:
+        raise InputError(f"{req.alpha_max_deg} must be greater than alpha_min_deg "
+                         f"{req.alpha_min_deg}", source=src, key="requirements.alpha_max_deg")
+    r.done()
+
+    r = _Reader(src, "viewpoints", data.get("viewpoints", {}))
+    d = ViewpointConfig()
+    vp = ViewpointConfig(
+        grid_spacing_m=r.number("grid_spacing_m", d.grid_spacing_m, lo=0.5, hi=50.0),
+        safety_buffer_m=r.number("safety_buffer_m", d.safety_buffer_m, lo=0.5, hi=100.0),
+        buffers=r.label_table("buffers", lo=0.5),
+        look_at_k=r.number("look_at_k", d.look_at_k, lo=0.1, hi=20.0),
+        box_margin_m=r.number("box_margin_m", d.box_margin_m, lo=0.0, hi=200.0),
+        min_ground_clearance_m=r.number("min_ground_clearance_m", d.min_ground_clearance_m,
+                                        lo=0.5, hi=100.0))
+    r.done()
+
+    r = _Reader(src, "airspace", data.get("airspace", {}))
+    air = AirspaceConfig(prohibited=r.label_list("prohibited"),
+                         restricted=r.label_table("restricted"))
+    both = set(air.prohibited) & set(air.restricted)
+    if both:
+        raise InputError(f"label {L.name_of(min(both))} is both prohibited and restricted",
+                         source=src, key="airspace.restricted")
+    if L.BUILDING in air.restricted:
+        raise InputError("the building class cannot be restricted: the target stands on it; "
+                         "prohibit other buildings instead", source=src, key="airspace.restricted")
+    r.done()
+
+    r = _Reader(src, "optimization", data.get("optimization", {}))
+    d = OptimizationConfig()
+    opt = OptimizationConfig(
+        lambda_=r.number("lambda", d.lambda_, lo=0.0, hi=1000.0),
+        max_length_m=r.number("max_length_m", d.max_length_m, lo=0.0, lo_open=True, hi=100_000.0),
+        time_limit_s=r.number("time_limit_s", d.time_limit_s, lo=0.1, hi=3600.0),
+        seed=r.integer("seed", d.seed, lo=0, hi=2**31 - 1))
+    r.done()
+
+    r = _Reader(src, "vehicle", data.get("vehicle", {}))
+    d = VehicleConfig()
+    veh = VehicleConfig(
+        home_enu_m=r.vec3("home_enu_m", d.home_enu_m),
+        speed_m_s=r.number("speed_m_s", d.speed_m_s, lo=0.1, lo_open=False, hi=30.0),
+        min_altitude_m=r.number("min_altitude_m", d.min_altitude_m, lo=0.0, hi=500.0),
+        max_altitude_m=r.number("max_altitude_m", d.max_altitude_m, lo=1.0, hi=1000.0),
+        usable_flight_time_s=r.number("usable_flight_time_s", d.usable_flight_time_s, lo=30.0,
+                                      hi=36_000.0),
+        acceptance_radius_m=r.number("acceptance_radius_m", d.acceptance_radius_m, lo=0.1,
+                                     hi=20.0),
+        hold_s=r.number("hold_s", d.hold_s, lo=0.0, hi=60.0),
+        max_mission_items=r.integer("max_mission_items", d.max_mission_items, lo=16,
+                                    hi=100_000))
+    if veh.min_altitude_m >= veh.max_altitude_m:
+        raise InputError(f"{veh.max_altitude_m} must be above min_altitude_m "
+                         f"{veh.min_altitude_m}", source=src, key="vehicle.max_altitude_m")
+    r.done()
+
+    return Mission(path=path, scene=scene, target=target, camera=camera, requirements=req,
+                   viewpoints=vp, airspace=air, optimization=opt, vehicle=veh)

@@ -1,0 +1,107 @@
+"""The proxy model: a labelled point cloud of the site in local ENU (a contract).
+
+PLY, vertex properties ``x y z`` (float, metres, ENU relative to the mission origin),
+``label`` (uint8, ids in :mod:`planning.labels`), optional ``red green blue`` (uint8) and
+``nx ny nz`` (float). Extra vertex properties are kept when read and ignored (e.g. ``views``
+from the SfM proxy). Files are written binary little-endian, to a temp file then renamed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from plyfile import PlyData, PlyElement
+
+from ..errors import InputError
+from ..io_util import atomic_path
+
+
+@dataclass(frozen=True, eq=False)
+class ProxyModel:
+    """points_enu (n, 3) float64 m; labels (n,) uint8; colors (n, 3) uint8 | None;
+    normals (n, 3) float | None."""
+
+    points_enu: np.ndarray
+    labels: np.ndarray
+    colors: np.ndarray | None = None
+    normals: np.ndarray | None = None
+
+    def __post_init__(self):
+        p = np.asarray(self.points_enu, dtype=np.float64).reshape(-1, 3)
+        object.__setattr__(self, "points_enu", p)
+        object.__setattr__(self, "labels", np.asarray(self.labels, dtype=np.uint8).reshape(-1))
+        if len(self.labels) != len(p):
+            raise ValueError("labels and points differ in length")
+        for name in ("colors", "normals"):
+            v = getattr(self, name)
+            if v is not None:
+                v = np.asarray(v, dtype=np.uint8 if name == "colors" else np.float64).reshape(-1, 3)
+                if len(v) != len(p):
+                    raise ValueError(f"{name} and points differ in length")
+                object.__setattr__(self, name, v)
+
+    def __len__(self) -> int:
+        return len(self.points_enu)
+
+    def subset(self, mask: np.ndarray) -> "ProxyModel":
+        return ProxyModel(self.points_enu[mask], self.labels[mask],
+                          None if self.colors is None else self.colors[mask],
+                          None if self.normals is None else self.normals[mask])
+
+    # ------------------------------------------------------------------ I/O
+    @classmethod
+    def from_ply(cls, path: str | Path) -> "ProxyModel":
+        """Read and validate a proxy PLY; a malformed file raises InputError naming it."""
+        src = str(path)
+        try:
+            ply = PlyData.read(str(path))
+        except FileNotFoundError:
+            raise InputError("proxy file not found", source=src) from None
+        except Exception as e:  # plyfile raises several types for a corrupt file
+            raise InputError(f"not a readable PLY file ({e})", source=src) from None
+        if "vertex" not in [el.name for el in ply.elements]:
+            raise InputError("no 'vertex' element", source=src)
+        v = ply["vertex"].data
+        names = v.dtype.names or ()
+        missing = [k for k in ("x", "y", "z", "label") if k not in names]
+        if missing:
+            raise InputError(f"vertex properties missing: {', '.join(missing)} "
+                             "(required: x y z label)", source=src)
+        if len(v) == 0:
+            raise InputError("the proxy has no points", source=src)
+        pts = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
+        if not np.isfinite(pts).all():
+            bad = int(np.argwhere(~np.isfinite(pts).all(axis=1))[0, 0])
+            raise InputError(f"vertex {bad} has a non-finite coordinate (NaN/inf)", source=src)
+        lab = np.asarray(v["label"])
+        if lab.min() < 0 or lab.max() > 255:
+            raise InputError("label values must be 0..255", source=src)
+        colors = (np.stack([v["red"], v["green"], v["blue"]], axis=1).astype(np.uint8)
+                  if all(k in names for k in ("red", "green", "blue")) else None)
+        normals = (np.stack([v["nx"], v["ny"], v["nz"]], axis=1).astype(np.float64)
+                   if all(k in names for k in ("nx", "ny", "nz")) else None)
+        return cls(pts, lab.astype(np.uint8), colors, normals)
+
+    def to_ply(self, path: str | Path, extra: dict[str, np.ndarray] | None = None) -> None:
+        """Write binary PLY atomically. ``extra``: more per-vertex scalar properties."""
+        fields = [("x", "f8"), ("y", "f8"), ("z", "f8"), ("label", "u1")]
+        if self.colors is not None:
+            fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+        if self.normals is not None:
+            fields += [("nx", "f4"), ("ny", "f4"), ("nz", "f4")]
+        extra = extra or {}
+        for k, arr in extra.items():
+            fields.append((k, np.asarray(arr).dtype.str.lstrip("<>|=")))
+        data = np.empty(len(self), dtype=fields)
+        data["x"], data["y"], data["z"] = self.points_enu.T
+        data["label"] = self.labels
+        if self.colors is not None:
+            data["red"], data["green"], data["blue"] = self.colors.T
+        if self.normals is not None:
+            data["nx"], data["ny"], data["nz"] = self.normals.T
+        for k, arr in extra.items():
+            data[k] = arr
+        with atomic_path(path) as tmp:
+            PlyData([PlyElement.describe(data, "vertex")], byte_order="<").write(str(tmp))
