@@ -1,0 +1,332 @@
+"""plan.json → MAVLink mission items (MISSION_ITEM_INT), split into sorties. Pure, no I/O.
+
+A plan is a closed walk from home through viewpoints back to home (plan.schema.json). Each
+sortie flown from it is
+
+    NAV_TAKEOFF · DO_CHANGE_SPEED · [DO_GIMBAL_MANAGER_CONFIGURE]
+    [NAV_WAYPOINT above the first viewpoint at the transit altitude]   (sorties after the first)
+    per capture waypoint:  gimbal pitch/yaw · NAV_WAYPOINT (yaw, hold) · IMAGE_START_CAPTURE
+    per other waypoint:    NAV_WAYPOINT (hold 0 for transit, yaw for views)
+    [NAV_WAYPOINT above the last viewpoint at the transit altitude]    (sorties before the last)
+    NAV_RETURN_TO_LAUNCH
+
+The gimbal item comes *before* its waypoint so the gimbal turns en route; the hold on the
+waypoint lets the vehicle settle before the single-shot capture. The first sortie follows the
+planned path out of home, the last one the planned path back; between sorties the vehicle leaves
+and re-enters the plan vertically at the transit altitude (highest planned waypoint + margin),
+where the planner's path is not available. Sorties are cut where the next one would exceed the
+vehicle's item limit or its usable flight time (battery), estimated by :func:`sortie_time_s`.
+
+Altitudes are either relative to home (``altitude_frame="relative"``, MAV_FRAME_GLOBAL_RELATIVE_ALT)
+or AMSL (``"amsl"``, MAV_FRAME_GLOBAL), chosen explicitly by the caller.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planning.errors import InfeasiblePlan, InputError
+from planning.geodesy import LocalFrame
+
+log = logging.getLogger(__name__)
+
+# MAVLink ids (common.xml).
+FRAME_GLOBAL = 0                      # AMSL, for MISSION_ITEM_INT
+FRAME_MISSION = 2                     # command items without a position
+FRAME_GLOBAL_RELATIVE_ALT = 3         # altitude relative to home
+MISSION_TYPE_MISSION = 0
+MISSION_TYPE_FENCE = 1
+
+NAV_WAYPOINT = 16
+NAV_RETURN_TO_LAUNCH = 20
+NAV_LAND = 21
+NAV_TAKEOFF = 22
+DO_CHANGE_SPEED = 178
+DO_MOUNT_CONTROL = 205
+DO_GIMBAL_MANAGER_PITCHYAW = 1000
+DO_GIMBAL_MANAGER_CONFIGURE = 1001
+IMAGE_START_CAPTURE = 2000
+NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF})
+MOUNT_MODE_MAVLINK_TARGETING = 2
+
+ALTITUDE_FRAMES = {"relative": FRAME_GLOBAL_RELATIVE_ALT, "amsl": FRAME_GLOBAL}
+GIMBAL_MODES = ("manager", "mount")
+
+# Defaults for plans without a "vehicle" block (e.g. imported from elsewhere): the values of
+# planning.config.VehicleConfig, a PX4 flight controller's item limit.
+DEFAULT_VEHICLE = {"home_enu_m": None, "speed_m_s": 3.0, "min_altitude_m": 2.0,
+                   "max_altitude_m": 120.0, "usable_flight_time_s": 1200.0,
+                   "acceptance_radius_m": 1.0, "hold_s": 1.0, "max_mission_items": 500}
+# Vertical speed assumed by the flight-time estimate (PX4 MPC_Z_VEL_MAX_UP is 3 m/s, down 1.5).
+VERTICAL_SPEED_M_S = 1.5
+# Time for one single-shot capture after the hold (trigger + write), s.
+CAPTURE_S = 1.0
+# Transit altitude between sorties: this much above the highest planned waypoint.
+TRANSIT_MARGIN_M = 5.0
+
+
+@dataclass(frozen=True)
+class RawItem:
+    """One MAVLink MISSION_ITEM_INT. ``x``/``y`` are lat/lon · 1e7 (int) for positions,
+    ``z`` the altitude (m, in ``frame``); params as in the MAV_CMD definition."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MISSION_TYPE_MISSION
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What every sortie of one plan shares."""
+
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_m: float           # AMSL
+    frame: int
+    gimbal: str
+    vehicle: dict
+    transit_rel_m: float        # transit altitude above home
+
+
+def _cmd(command: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0,
+         frame=FRAME_MISSION) -> RawItem:
+    return RawItem(0, frame, command, 0, 1, float(p1), float(p2), float(p3), float(p4),
+                   int(x), int(y), float(z))
+
+
+def _e7(deg: float) -> int:
+    return int(round(deg * 1e7))
+
+
+def vehicle_of(plan: dict) -> dict:
+    """The plan's vehicle block with defaults filled in for missing keys."""
+    v = dict(DEFAULT_VEHICLE)
+    v.update(plan.get("vehicle") or {})
+    return v
+
+
+def home_of(plan: dict) -> tuple[float, float, float]:
+    """Home (lat_deg, lon_deg, alt_m AMSL): ``vehicle.home_enu_m`` in the plan's frame, else the
+    first waypoint (plans go from home back to home)."""
+    _check_plan(plan)
+    home_enu = (plan.get("vehicle") or {}).get("home_enu_m")
+    if home_enu is not None:
+        fr = plan["frame"]
+        lf = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"])
+        lat, lon, alt = lf.to_geodetic(np.asarray(home_enu, float))
+        return float(lat[0]), float(lon[0]), float(alt[0])
+    w = plan["waypoints"][0]
+    return float(w["lat_deg"]), float(w["lon_deg"]), float(w["alt_m"])
+
+
+def _check_plan(plan: dict) -> None:
+    if not isinstance(plan, dict) or "waypoints" not in plan or "frame" not in plan:
+        raise InputError("not a plan: needs 'frame' and 'waypoints' (see plan.schema.json)",
+                         source="plan.json")
+    wps = plan["waypoints"]
+    if len(wps) < 2:
+        raise InputError(f"{len(wps)} waypoint(s); a plan needs home and at least one more",
+                         source="plan.json", key="waypoints")
+    for i, w in enumerate(wps):
+        for k in ("lat_deg", "lon_deg", "alt_m", "yaw_deg", "gimbal_pitch_deg"):
+            if not isinstance(w.get(k), (int, float)) or not math.isfinite(w[k]):
+                raise InputError(f"missing or non-finite {k!r}", source="plan.json",
+                                 key=f"waypoints[{i}].{k}")
+
+
+def _setup(plan: dict, altitude_frame: str, gimbal: str) -> _Setup:
+    if altitude_frame not in ALTITUDE_FRAMES:
+        raise InputError(f"altitude frame {altitude_frame!r}; allowed: "
+                         f"{', '.join(ALTITUDE_FRAMES)}", key="altitude_frame")
+    if gimbal not in GIMBAL_MODES:
+        raise InputError(f"gimbal mode {gimbal!r}; allowed: {', '.join(GIMBAL_MODES)}",
+                         key="gimbal")
+    lat, lon, alt = home_of(plan)
+    v = vehicle_of(plan)
+    top_rel = max(w["alt_m"] for w in plan["waypoints"]) - alt
+    ceiling_rel = float(v["max_altitude_m"])
+    fence_max = (plan.get("geofence") or {}).get("max_altitude_m")
+    if fence_max is not None:
+        ceiling_rel = min(ceiling_rel, float(fence_max) - alt)
+    transit = min(top_rel + TRANSIT_MARGIN_M, ceiling_rel)
+    transit = max(transit, top_rel, float(v["min_altitude_m"]))
+    return _Setup(lat, lon, alt, ALTITUDE_FRAMES[altitude_frame], gimbal, v, transit)
+
+
+def _z(s: _Setup, alt_amsl_m: float) -> float:
+    return alt_amsl_m - s.home_alt_m if s.frame == FRAME_GLOBAL_RELATIVE_ALT else alt_amsl_m
+
+
+def _nav(s: _Setup, lat: float, lon: float, alt_amsl: float, hold_s: float,
+         yaw_deg: float) -> RawItem:
+    return _cmd(NAV_WAYPOINT, hold_s, s.vehicle["acceptance_radius_m"], 0.0, yaw_deg,
+                _e7(lat), _e7(lon), _z(s, alt_amsl), frame=s.frame)
+
+
+def _gimbal_item(s: _Setup, pitch_deg: float) -> RawItem:
+    # Yaw 0 relative to the vehicle (flags 0 = follow): the waypoint yaws the vehicle itself.
+    if s.gimbal == "manager":
+        return _cmd(DO_GIMBAL_MANAGER_PITCHYAW, pitch_deg, 0.0, math.nan, math.nan, 0, 0, 0.0)
+    return _cmd(DO_MOUNT_CONTROL, pitch_deg, 0.0, 0.0, 0.0, 0, 0, MOUNT_MODE_MAVLINK_TARGETING)
+
+
+def _waypoint_items(s: _Setup, w: dict) -> list[RawItem]:
+    yaw = round(float(w["yaw_deg"]) % 360.0, 6) % 360.0      # [0, 360), never 360.0
+    if w.get("capture"):
+        return [_gimbal_item(s, w["gimbal_pitch_deg"]),
+                _nav(s, w["lat_deg"], w["lon_deg"], w["alt_m"], s.vehicle["hold_s"], yaw),
+                _cmd(IMAGE_START_CAPTURE, 0, 0, 1, 0)]
+    if w.get("kind") == "transit":
+        return [_nav(s, w["lat_deg"], w["lon_deg"], w["alt_m"], 0.0, math.nan)]
+    return [_nav(s, w["lat_deg"], w["lon_deg"], w["alt_m"], 0.0, yaw)]
+
+
+def _header(s: _Setup, takeoff_rel_m: float) -> list[RawItem]:
+    items = [_cmd(NAV_TAKEOFF, 0, 0, 0, math.nan, _e7(s.home_lat_deg), _e7(s.home_lon_deg),
+                  _z(s, s.home_alt_m + takeoff_rel_m), frame=s.frame),
+             _cmd(DO_CHANGE_SPEED, 1, s.vehicle["speed_m_s"], -1, 0)]
+    if s.gimbal == "manager":
+        # -2: the mission takes primary control of all gimbals (device id 0).
+        items.append(_cmd(DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -1, -1, 0, 0, 0.0))
+    return items
+
+
+def _above(s: _Setup, w: dict) -> RawItem:
+    return _nav(s, w["lat_deg"], w["lon_deg"], s.home_alt_m + s.transit_rel_m, 0.0, math.nan)
+
+
+def _sortie_items(s: _Setup, body: list[dict], first: bool, last: bool) -> list[RawItem]:
+    if first:
+        takeoff = max(float(s.vehicle["min_altitude_m"]), body[0]["alt_m"] - s.home_alt_m)
+        items = _header(s, takeoff)
+    else:
+        items = _header(s, s.transit_rel_m) + [_above(s, body[0])]
+    for w in body:
+        items += _waypoint_items(s, w)
+    if not last:
+        items.append(_above(s, body[-1]))
+    items.append(_cmd(NAV_RETURN_TO_LAUNCH))
+    return [replace(it, seq=i, current=int(i == 0)) for i, it in enumerate(items)]
+
+
+def _home_frame(s: _Setup) -> LocalFrame:
+    return LocalFrame.from_origin(s.home_lat_deg, s.home_lon_deg, s.home_alt_m)
+
+
+def sortie_time_s(plan: dict, items: list[RawItem]) -> float:
+    """Estimated flight time (s) of one sortie: straight legs between its position items at the
+    vehicle speed (vertical legs at VERTICAL_SPEED_M_S, a leg takes the longer of the two),
+    holds, captures, and the return and descent to home."""
+    s = _setup(plan, "amsl" if items and items[0].frame == FRAME_GLOBAL else "relative",
+               "manager")
+    return _time_of(s, _home_frame(s), items)
+
+
+def _time_of(s: _Setup, lf: LocalFrame, items: list[RawItem]) -> float:
+    pts = [np.zeros(3)]
+    t = 0.0
+    for it in items:
+        if it.command in (NAV_WAYPOINT, NAV_TAKEOFF):
+            alt = it.z + s.home_alt_m if it.frame == FRAME_GLOBAL_RELATIVE_ALT else it.z
+            pts.append(lf.to_enu(it.x / 1e7, it.y / 1e7, alt)[0])
+            if it.command == NAV_WAYPOINT:
+                t += it.param1
+        elif it.command == IMAGE_START_CAPTURE:
+            t += CAPTURE_S
+    pts.append(np.zeros(3))
+    p = np.asarray(pts)
+    d = np.diff(p, axis=0)
+    horiz = np.hypot(d[:, 0], d[:, 1]) / float(s.vehicle["speed_m_s"])
+    vert = np.abs(d[:, 2]) / VERTICAL_SPEED_M_S
+    return float(t + np.maximum(horiz, vert).sum())
+
+
+def build_sorties(plan: dict, *, altitude_frame: str = "relative",
+                  gimbal: str = "manager") -> list[list[RawItem]]:
+    """Mission items of each sortie, each within the vehicle's ``max_mission_items`` and
+    ``usable_flight_time_s`` (plan["vehicle"], defaults :data:`DEFAULT_VEHICLE`).
+
+    Greedy in flight order: a sortie takes waypoints while the closed sortie still fits.
+    Raises InfeasiblePlan when a single waypoint cannot be flown within one battery.
+    """
+    s = _setup(plan, altitude_frame, gimbal)
+    lf = _home_frame(s)
+    body_all = plan["waypoints"][1:-1]
+    if not body_all:
+        raise InputError("the plan has no waypoint between its two home waypoints",
+                         source="plan.json", key="waypoints")
+    max_items = int(s.vehicle["max_mission_items"])
+    budget_s = float(s.vehicle["usable_flight_time_s"])
+
+    def fits(body: list[dict], first: bool, last: bool) -> bool:
+        items = _sortie_items(s, body, first, last)
+        return len(items) <= max_items and _time_of(s, lf, items) <= budget_s
+
+    def infeasible(i: int) -> InfeasiblePlan:
+        return InfeasiblePlan(
+            f"waypoint {i + 1} cannot be reached and returned from within one sortie "
+            f"(max_mission_items {max_items}, usable_flight_time_s {budget_s:.0f}); raise "
+            "[vehicle] usable_flight_time_s or move home closer")
+
+    sorties: list[list[dict]] = []
+    cur: list[dict] = []
+    for i, w in enumerate(body_all):
+        # Only the sortie holding the plan's last waypoint returns along the planned path.
+        last = i == len(body_all) - 1
+        if fits(cur + [w], not sorties, last):
+            cur = cur + [w]
+            continue
+        if not cur:
+            raise infeasible(i)
+        sorties.append(cur)     # fitted with a vertical exit when it took its last waypoint
+        cur = [w]
+        if not fits(cur, False, last):
+            raise infeasible(i)
+    sorties.append(cur)
+    out = [_sortie_items(s, b, k == 0, k == len(sorties) - 1) for k, b in enumerate(sorties)]
+    log.info("plan → %d sortie(s) of %s items", len(out), [len(o) for o in out])
+    return out
+
+
+def build_items(plan: dict, *, altitude_frame: str = "relative",
+                gimbal: str = "manager") -> list[RawItem]:
+    """All mission items of the plan as one sortie (no item or battery limit applied)."""
+    s = _setup(plan, altitude_frame, gimbal)
+    body = plan["waypoints"][1:-1]
+    if not body:
+        raise InputError("the plan has no waypoint between its two home waypoints",
+                         source="plan.json", key="waypoints")
+    return _sortie_items(s, body, first=True, last=True)
+
+
+def capture_seqs(items: list[RawItem]) -> list[int]:
+    """Sequence numbers of the capture items of one sortie."""
+    return [it.seq for it in items if it.command == IMAGE_START_CAPTURE]
+
+
+def same_item(a: RawItem, b: RawItem, *, tol_z_m: float = 0.01) -> bool:
+    """Item equality after a round trip through the vehicle (float32 params, NaN == NaN)."""
+    if (a.seq, a.frame, a.command, a.autocontinue, a.x, a.y, a.mission_type) != \
+            (b.seq, b.frame, b.command, b.autocontinue, b.x, b.y, b.mission_type):
+        return False
+    for pa, pb in ((a.param1, b.param1), (a.param2, b.param2), (a.param3, b.param3),
+                   (a.param4, b.param4)):
+        if math.isnan(pa) != math.isnan(pb):
+            return False
+        if not math.isnan(pa) and abs(pa - pb) > 1e-4 * max(1.0, abs(pa)):
+            return False
+    return abs(a.z - b.z) <= tol_z_m

@@ -1,0 +1,99 @@
+"""Small valid plan.json dicts for the link tests, built like the planner's output.
+
+An orbit of capture viewpoints around a 10 m house at the origin, with a transit waypoint out of
+and back to home; every plan is validated against the shared schema before it is returned.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+
+from planning.geodesy import LocalFrame
+from planning.io_util import write_json
+
+SCHEMA = Path("/work/shared/contracts/plan.schema.json")
+if not SCHEMA.exists():                            # the copy next to the repository
+    SCHEMA = Path(__file__).resolve().parents[2] / "shared/contracts/plan.schema.json"
+
+ORIGIN = (47.3977, 8.5456, 488.0)                  # near PX4's default home, Zurich
+VEHICLE = {"home_enu_m": [-25.0, -25.0, 0.0], "speed_m_s": 4.0, "min_altitude_m": 2.0,
+           "max_altitude_m": 60.0, "usable_flight_time_s": 1200.0, "acceptance_radius_m": 1.0,
+           "hold_s": 1.0, "max_mission_items": 500}
+CAMERA = {"sensor_width_mm": 22.2, "sensor_height_mm": 14.8, "focal_length_mm": 20.0,
+          "image_width_px": 240, "image_height_px": 160}
+
+
+def make_plan(n_views: int = 8, radius_m: float = 15.0, height_m: float = 8.0,
+              vehicle: dict | None = None, with_geofence: bool = True,
+              with_vehicle: bool = True) -> dict:
+    """A plan orbiting the origin: home → transit → n_views captures → transit → home."""
+    lf = LocalFrame.from_origin(*ORIGIN)
+    veh = dict(VEHICLE, **(vehicle or {}))
+    home = np.asarray(veh["home_enu_m"], float)
+    enu, yaw, pitch, capture, kind = [home], [0.0], [0.0], [False], ["home"]
+    enu.append(home + [0, 0, height_m]); yaw.append(0.0); pitch.append(0.0)
+    capture.append(False); kind.append("transit")
+    for k in range(n_views):
+        a = 2 * math.pi * k / n_views
+        p = np.array([radius_m * math.sin(a), radius_m * math.cos(a), height_m + (k % 3)])
+        enu.append(p)
+        yaw.append(math.degrees(math.atan2(-p[0], -p[1])))     # look at the house
+        pitch.append(-20.0 - 5 * (k % 3))
+        capture.append(True); kind.append("view")
+    enu.append(home + [0, 0, height_m]); yaw.append(0.0); pitch.append(0.0)
+    capture.append(False); kind.append("transit")
+    enu.append(home); yaw.append(0.0); pitch.append(0.0); capture.append(False); kind.append("home")
+    enu = np.asarray(enu)
+    lat, lon, alt = lf.to_geodetic(enu)
+    wps = [{"enu_m": [float(v) for v in e], "lat_deg": float(la), "lon_deg": float(lo),
+            "alt_m": float(al), "yaw_deg": float(y), "gimbal_pitch_deg": float(p),
+            "capture": bool(c), "kind": k, "viewpoint": (i if k == "view" else None)}
+           for i, (e, la, lo, al, y, p, c, k) in
+           enumerate(zip(enu, lat, lon, alt, yaw, pitch, capture, kind))]
+    length = float(np.linalg.norm(np.diff(enu, axis=0), axis=1).sum())
+    plan = {
+        "frame": {"origin_lat_deg": ORIGIN[0], "origin_lon_deg": ORIGIN[1],
+                  "origin_alt_m": ORIGIN[2]},
+        "waypoints": wps,
+        "planner": "circle",
+        "camera": dict(CAMERA),
+        "metrics": {"path_length_m": length, "images": int(sum(capture)),
+                    "restricted_length_m": {}, "prohibited_viewpoints": 0,
+                    "predicted": {}, "timings_s": {}},
+    }
+    if with_vehicle:
+        plan["vehicle"] = veh
+    if with_geofence:
+        box = [(-40, -40), (40, -40), (40, 40), (-40, 40)]
+        excl = [[(25, 25), (35, 25), (35, 35), (25, 35)]]
+
+        def ll(ring):
+            la, lo, _ = lf.to_geodetic(np.array([[x, y, 0.0] for x, y in ring]))
+            return [[float(a), float(b)] for a, b in zip(la, lo)]
+
+        plan["geofence"] = {"inclusion": ll(box), "exclusions": [ll(r) for r in excl],
+                            "inclusion_enu": [list(p) for p in box],
+                            "exclusions_enu": [[list(p) for p in r] for r in excl],
+                            "max_altitude_m": ORIGIN[2] + veh["max_altitude_m"]}
+    jsonschema.validate(plan, json.loads(SCHEMA.read_text()))
+    return plan
+
+
+def write_plan_dir(tmp: Path, plan: dict) -> Path:
+    """A plan directory holding plan.json (what `gcs plan --out DIR` writes)."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    write_json(tmp / "plan.json", plan)
+    return tmp
+
+
+def free_udp_port() -> int:
+    """A UDP port nobody on this machine listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
