@@ -1,0 +1,145 @@
+"""Synthetic camera: render RGB, label and depth images of a ground-truth scene (paper §4.1).
+
+The paper rendered its House scene in Blender; we ray-cast the labelled ground-truth mesh with
+open3d's ``RaycastingScene`` (one ray per pixel centre, see :func:`planning.camera.ray_directions`
+for the pose convention). Per pixel:
+
+- ``labels``: label of the first face hit, 0 (other) where the ray hits nothing;
+- ``depth``: distance **along the optical axis** (camera z, the ``depth`` that
+  :func:`planning.camera.project` returns), float32 metres, ``inf`` where nothing is hit;
+- ``rgb``: procedural albedo (:mod:`planning.scene.texture`) × (ambient + sun · max(0, n·s) ·
+  unshadowed), gamma-encoded; sky colour where nothing is hit. Shadows come from a second ray
+  cast toward the sun, so they are the same in every image, as a real scene's shadows are over
+  the minutes of a flight.
+
+Renderer(scene) builds the RaycastingScene once and caches it; :func:`render` keeps one
+Renderer per scene object. Pure: the result depends only on scene, camera and pose.
+"""
+
+from __future__ import annotations
+
+import logging
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+from ..camera import CameraIntrinsics, ray_directions, rotation_world_from_camera
+from .synthetic import SyntheticScene
+from .texture import albedo
+
+log = logging.getLogger(__name__)
+
+# Sun from the south-east, 50° above the horizon (ENU unit vector toward the sun).
+SUN_AZIMUTH_DEG = 135.0
+SUN_ELEVATION_DEG = 50.0
+SUN_INTENSITY = 0.75
+AMBIENT = 0.35
+SKY_RGB = (170, 200, 235)
+# Shadow rays start this far off the surface so they do not hit their own face.
+_SHADOW_BIAS_M = 0.02
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    """rgb (h, w, 3) uint8; labels (h, w) uint8; depth (h, w) float32 metres along the optical
+    axis, inf where no surface is hit."""
+
+    rgb: np.ndarray
+    labels: np.ndarray
+    depth: np.ndarray
+
+
+def sun_direction_enu() -> np.ndarray:
+    az, el = np.radians(SUN_AZIMUTH_DEG), np.radians(SUN_ELEVATION_DEG)
+    return np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
+
+
+class Renderer:
+    """Caches the ray-casting structure and per-face data of one scene."""
+
+    def __init__(self, scene: SyntheticScene):
+        self.scene = scene
+        self._rs = scene.raycasting_scene()
+        self._face_normals = scene.face_normals()
+
+    def cast(self, origins_enu: np.ndarray, directions_enu: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """First hits of rays (n, 3) from ``origins_enu`` along unit ``directions_enu``.
+
+        Returns ``t`` (n,) metres along the ray (inf = miss) and ``face`` (n,) int64 index of the
+        hit triangle (-1 = miss).
+        """
+        o = np.asarray(origins_enu, dtype=np.float32).reshape(-1, 3)
+        d = np.asarray(directions_enu, dtype=np.float32).reshape(-1, 3)
+        o, d = np.broadcast_arrays(o, d)
+        hit = self._rs.cast_rays(o3d.core.Tensor(np.ascontiguousarray(np.hstack([o, d]))))
+        t = hit["t_hit"].numpy().astype(np.float64)
+        face = hit["primitive_ids"].numpy().astype(np.int64)
+        miss = ~np.isfinite(t)
+        face[miss] = -1
+        t[miss] = np.inf
+        return t, face
+
+    def render(self, camera: CameraIntrinsics, position_enu, yaw_deg: float, pitch_deg: float,
+               shadows: bool = True) -> RenderResult:
+        """Render one frame at ``position_enu`` (3,) ENU metres, ``yaw_deg``, ``pitch_deg``."""
+        pos = np.asarray(position_enu, dtype=np.float64).reshape(3)
+        h, w = camera.image_height_px, camera.image_width_px
+        dirs = ray_directions(camera, yaw_deg, pitch_deg).reshape(-1, 3)
+        t, face = self.cast(pos[None, :], dirs)
+        hit = face >= 0
+        fwd = rotation_world_from_camera(yaw_deg, pitch_deg)[:, 2]
+        cos_axis = dirs @ fwd                      # ray direction vs optical axis
+        depth = np.full(len(dirs), np.inf, dtype=np.float32)
+        depth[hit] = (t[hit] * cos_axis[hit]).astype(np.float32)
+
+        labels = np.zeros(len(dirs), dtype=np.uint8)
+        rgb = np.empty((len(dirs), 3), dtype=np.uint8)
+        rgb[:] = SKY_RGB
+        if hit.any():
+            f = face[hit]
+            d = dirs[hit]
+            p = pos + d * t[hit, None]
+            labels[hit] = self.scene.face_labels[f]
+            n = self._face_normals[f]
+            # Two-sided: the visible side faces the camera.
+            n = np.where((np.einsum("ij,ij->i", n, d) > 0)[:, None], -n, n)
+            sun = sun_direction_enu()
+            lambert = np.clip(n @ sun, 0.0, None)
+            if shadows:
+                lit = lambert > 0
+                ts, _ = self.cast(p[lit] + n[lit] * _SHADOW_BIAS_M, sun[None, :])
+                shadowed = np.zeros(len(p), bool)
+                shadowed[lit] = np.isfinite(ts)
+                lambert[shadowed] = 0.0
+            # Pixel footprint on the surface: range · pixel angle / cos(incidence).
+            cos_inc = np.clip(np.abs(np.einsum("ij,ij->i", n, d)), 0.2, 1.0)
+            footprint = t[hit] / camera.focal_px / cos_inc
+            a = albedo(p, self.scene.face_labels[f], self.scene.face_colors[f], footprint)
+            lin = a * (AMBIENT + SUN_INTENSITY * lambert)[:, None]
+            rgb[hit] = np.clip(255.0 * np.power(np.clip(lin, 0, 1), 1 / 1.15) + 0.5,
+                               0, 255).astype(np.uint8)
+        return RenderResult(rgb=rgb.reshape(h, w, 3), labels=labels.reshape(h, w),
+                            depth=depth.reshape(h, w))
+
+
+_RENDERERS: "weakref.WeakKeyDictionary[SyntheticScene, Renderer]" = weakref.WeakKeyDictionary()
+
+
+def renderer_for(scene: SyntheticScene) -> Renderer:
+    """The cached :class:`Renderer` of ``scene`` (built on first use)."""
+    r = _RENDERERS.get(scene)
+    if r is None:
+        log.debug("building ray-casting scene for %s (%d faces)", scene.name,
+                  len(scene.triangles))
+        r = Renderer(scene)
+        _RENDERERS[scene] = r
+    return r
+
+
+def render(scene: SyntheticScene, camera: CameraIntrinsics, position_enu, yaw_deg: float,
+           pitch_deg: float) -> RenderResult:
+    """Render ``scene`` from one pose (see module docstring for the images' meaning)."""
+    return renderer_for(scene).render(camera, position_enu, yaw_deg, pitch_deg)
