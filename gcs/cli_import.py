@@ -1,0 +1,185 @@
+"""`gcs import-proxy` and `gcs osm-overlay`: labelled proxy PLYs from lidar, point files, city
+models, road polygons and OpenStreetMap (paper §3.2; docs/semantics.md).
+
+Both commands read everything, build the proxy in memory and write the PLY atomically at the
+end: a bad input stops them with one line naming the file and nothing is written.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+import typer
+
+from planning import labels as L
+from planning.config import load_mission
+from planning.errors import InputError, PlanningError
+from planning.geodesy import LocalFrame
+from planning.scene.imports import Crop, ImportedProxy, import_proxy
+from planning.scene.proxy import ProxyModel
+from planning.semantics import osm, roads
+
+log = logging.getLogger(__name__)
+
+
+def _frame(mission_path: Path) -> LocalFrame:
+    m = load_mission(mission_path)
+    s = m.scene
+    return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+
+
+def _class_map(spec: str | None) -> dict[int, int]:
+    """"1=tree,26=other,7=drop" -> {1: 4, 26: 0, 7: 255}."""
+    out: dict[int, int] = {}
+    for item in (spec or "").split(","):
+        if not item.strip():
+            continue
+        k, sep, v = item.partition("=")
+        if not sep or not k.strip().isdigit() or not 0 <= int(k) <= 255:
+            raise InputError(f"{item!r} is not CLASS=LABEL (ASPRS class 0..255 = label name or "
+                             "'drop')", source="--class-map")
+        if v.strip().lower() == "drop":
+            out[int(k)] = 255
+            continue
+        try:
+            out[int(k)] = L.parse(v)
+        except KeyError as e:
+            raise InputError(str(e.args[0]), source="--class-map") from None
+    return out
+
+
+def _box(spec: str | None) -> tuple[float, float, float, float] | None:
+    if spec is None:
+        return None
+    try:
+        x0, y0, x1, y1 = (float(v) for v in spec.split(","))
+    except ValueError:
+        raise InputError(f"{spec!r} is not XMIN,YMIN,XMAX,YMAX (ENU metres)",
+                         source="--box") from None
+    if not (x0 < x1 and y0 < y1):
+        raise InputError("XMIN must be below XMAX and YMIN below YMAX", source="--box")
+    return (x0, y0, x1, y1)
+
+
+def _extra_properties(path: Path, n: int) -> dict[str, np.ndarray]:
+    """Per-vertex scalar properties of a proxy PLY beyond the contract (e.g. ``views`` of the
+    SfM proxy), so that an overlay keeps them."""
+    from plyfile import PlyData
+
+    v = PlyData.read(str(path))["vertex"].data
+    known = {"x", "y", "z", "label", "red", "green", "blue", "nx", "ny", "nz"}
+    return {k: np.asarray(v[k]) for k in v.dtype.names
+            if k not in known and v.dtype[k].shape == () and len(v) == n}
+
+
+def _summary(proxy: ProxyModel) -> str:
+    ids, counts = np.unique(proxy.labels, return_counts=True)
+    return ", ".join(f"{L.name_of(i)} {c}" for i, c in zip(ids, counts))
+
+
+def apply_road_overlays(imp: ImportedProxy, frame: LocalFrame, *, roads_file: Path | None,
+                        roads_attr: str, roads_epsg: int | None, roads_map: Path | None,
+                        osm_file: Path | None, osm_map: Path | None, radius_m: float,
+                        eligible: np.ndarray | None = None) -> ProxyModel:
+    """Road polygons first, then OSM (OSM wins where both say something)."""
+    proxy = imp.proxy
+    elig = (imp.ground | roads.default_eligible(proxy.labels)) if eligible is None else eligible
+    if roads_file is not None:
+        mapping = roads.load_mapping(roads_map) if roads_map else None
+        src = roads.read_polygons(roads_file, roads_attr)
+        polys = roads.polygons_to_enu(src, frame, mapping, roads_epsg, source=str(roads_file))
+        proxy = ProxyModel(proxy.points_enu,
+                           roads.label_points(proxy.points_enu, proxy.labels, elig, polys),
+                           proxy.colors, proxy.normals)
+    if osm_file is not None:
+        mapping = osm.load_mapping(osm_map) if osm_map else osm.OsmMapping()
+        overlay = osm.to_enu(osm.read_osm(osm_file, mapping), frame, mapping,
+                             radius_m=radius_m + 50.0)
+        proxy = osm.apply_overlay(proxy, overlay, eligible=elig)
+    return proxy
+
+
+def register(app: typer.Typer) -> None:
+    from gcs.cli import console, fail
+
+    @app.command("import-proxy")
+    def import_proxy_cmd(
+        files: List[Path] = typer.Argument(..., help="LAS/LAZ, PLY or XYZ with labels, "
+                                           "CityJSON (.city.json) or CityJSONSeq (.city.jsonl)"),
+        epsg: str = typer.Option(..., "--epsg", help="CRS of FILES, e.g. 28992 (RD New)"),
+        mission: Path = typer.Option(..., "--mission", help="mission TOML (origin = ENU frame)"),
+        out: Path = typer.Option(..., "--out", help="proxy PLY to write"),
+        radius: float = typer.Option(150.0, "--radius", help="keep points within R m of the "
+                                     "origin"),
+        box: Optional[str] = typer.Option(None, "--box", help="XMIN,YMIN,XMAX,YMAX in ENU m "
+                                          "(instead of --radius)"),
+        voxel: float = typer.Option(0.5, "--voxel", help="thin to one point per voxel (m); 0 "
+                                    "keeps all"),
+        spacing: float = typer.Option(0.5, "--spacing", help="CityJSON surface sample spacing "
+                                      "(m)"),
+        class_map: Optional[str] = typer.Option(None, "--class-map", help="override ASPRS "
+                                                "classes, e.g. '1=tree,26=other,7=drop'"),
+        tall_tree: Optional[float] = typer.Option(None, "--tall-unclassified-as-tree",
+                                                  help="unclassified (1) points more than M m "
+                                                  "above ground become tree (AHN3)"),
+        roads_file: Optional[Path] = typer.Option(None, "--roads", help="road polygons: .gpkg, "
+                                                  ".sqlite (SpatiaLite), .geojson"),
+        roads_attr: str = typer.Option("function", "--roads-attr", help="attribute with the "
+                                       "road type"),
+        roads_epsg: Optional[int] = typer.Option(None, "--roads-epsg", help="CRS of --roads "
+                                                 "when the file does not state it"),
+        roads_map: Optional[Path] = typer.Option(None, "--roads-map", help="TOML value = label "
+                                                 "(replaces the default mapping)"),
+        osm_file: Optional[Path] = typer.Option(None, "--osm", help=".osm / .osm.pbf overlay"),
+        osm_map: Optional[Path] = typer.Option(None, "--osm-map", help="TOML [highway] / "
+                                               "[width_m] mapping"),
+    ) -> None:
+        """Import an existing point cloud / city model as a labelled proxy PLY."""
+        try:
+            if radius <= 0 or voxel < 0 or spacing <= 0:
+                raise InputError("--radius and --spacing must be > 0, --voxel >= 0",
+                                 source="options")
+            frame = _frame(mission)
+            crop = Crop(radius_m=radius, box_enu_m=_box(box))
+            imp = import_proxy(list(files), epsg, frame, crop, voxel_m=voxel,
+                               class_map=_class_map(class_map),
+                               tall_unclassified_as_tree_m=tall_tree, spacing_m=spacing)
+            reach = radius if crop.box_enu_m is None else float(np.abs(crop.box_enu_m).max()) * 1.5
+            proxy = apply_road_overlays(imp, frame, roads_file=roads_file, roads_attr=roads_attr,
+                                        roads_epsg=roads_epsg, roads_map=roads_map,
+                                        osm_file=osm_file, osm_map=osm_map, radius_m=reach)
+            proxy.to_ply(out)
+        except PlanningError as e:
+            raise fail(e)
+        console.print(f"wrote {out}: {len(proxy)} points ({_summary(proxy)})", highlight=False)
+
+    @app.command("osm-overlay")
+    def osm_overlay_cmd(
+        proxy_file: Path = typer.Argument(..., help="labelled proxy PLY"),
+        osm_file: Path = typer.Option(..., "--osm", help=".osm / .osm.pbf"),
+        mission: Path = typer.Option(..., "--mission", help="mission TOML (origin = ENU frame)"),
+        out: Path = typer.Option(..., "--out", help="proxy PLY to write (may be PROXY itself)"),
+        osm_map: Optional[Path] = typer.Option(None, "--osm-map", help="TOML [highway] / "
+                                               "[width_m] mapping"),
+        buildings: bool = typer.Option(False, "--buildings/--no-buildings",
+                                       help="also label 'other' points inside OSM building "
+                                       "footprints as building"),
+    ) -> None:
+        """Give street-labelled proxy points OSM road subtypes (ids 16-19)."""
+        try:
+            frame = _frame(mission)
+            proxy = ProxyModel.from_ply(proxy_file)
+            mapping = osm.load_mapping(osm_map) if osm_map else osm.OsmMapping()
+            reach = float(np.hypot(proxy.points_enu[:, 0], proxy.points_enu[:, 1]).max()) + 50.0
+            overlay = osm.to_enu(osm.read_osm(osm_file, mapping), frame, mapping, radius_m=reach)
+            if len(overlay.roads) == 0 and not overlay.buildings:
+                raise InputError(f"no OSM road or building lies within {reach:.0f} m of the "
+                                 "mission origin: the extract covers another area", source=str(osm_file))
+            result = osm.apply_overlay(proxy, overlay, label_buildings=buildings)
+            result.to_ply(out, extra=_extra_properties(proxy_file, len(proxy)))
+        except PlanningError as e:
+            raise fail(e)
+        console.print(f"wrote {out}: {len(result)} points ({_summary(result)})", highlight=False)

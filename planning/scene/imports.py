@@ -1,0 +1,616 @@
+"""Proxy models from existing geodata: lidar (LAS/LAZ), labelled point files, city models.
+
+Paper §3.2 builds the proxy from exploration images; where a lidar survey or a city model of the
+site already exists, the same labelled point cloud can be imported instead (``gcs import-proxy``).
+Every reader returns points in the source CRS; :func:`to_mission_frame` reprojects them with
+pyproj into the mission's local ENU frame and crops them to a disc (or box) around the mission
+origin; :func:`voxel_thin` thins them to a proxy resolution keeping the majority label per voxel.
+
+Heights: only the horizontal part of the source CRS is transformed; z is kept as a height in the
+vertical datum the mission origin altitude is given in (AMSL). For NAP (NL), EGM / national
+levelling datums this differs from AMSL by well under a metre — give ``origin_alt_m`` in the
+data's vertical datum (e.g. ground height in NAP) and ENU z is height above that.
+
+ASPRS (LAS 1.4) class -> proxy label (:data:`ASPRS_TO_LABEL`, overridable per class):
+
+====================  ======================  ==========================================
+ASPRS class            label                   why
+====================  ======================  ==========================================
+0 never classified     other
+1 unclassified         other                   AHN3: mostly trees, also street furniture;
+                                               see ``tall_unclassified_as_tree_m``
+2 ground               other (ground)          bare earth: pavement and lawn alike; a road
+                                               overlay (BGT / OSM) labels the roads on it
+3 low vegetation       low_vegetation
+4 medium vegetation    tree                    shrubs are obstacles, not lawn
+5 high vegetation      tree
+6 building             building
+7 low point (noise)    dropped
+9 water                water
+10 rail                other
+11 road surface        street (ground)
+13-16 wires, towers    other                   obstacles
+17 bridge deck         other
+18 high noise          dropped
+26 (AHN: civil works)  other                   bridges, walls
+any other              other
+====================  ======================  ==========================================
+
+CityJSON / CityJSONSeq: surfaces of the highest LoD of each object are sampled on a regular
+grid (``spacing_m``) with their outward normals. Building / BuildingPart -> building (ground
+surfaces, invisible from the air, are skipped), Road / Railway / TransportSquare -> street,
+PlantCover -> low_vegetation, SolitaryVegetationObject -> tree, WaterBody -> water, everything
+else (TINRelief, LandUse, Bridge, GenericCityObject, ...) -> other.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import shapely
+from pyproj import CRS, Transformer
+from pyproj.exceptions import CRSError
+
+from .. import labels as L
+from ..errors import InputError
+from ..geodesy import LocalFrame
+from .proxy import ProxyModel
+
+log = logging.getLogger(__name__)
+
+DROP = 255  # internal marker: class dropped on import (noise)
+
+ASPRS_TO_LABEL: dict[int, int] = {
+    0: L.OTHER, 1: L.OTHER, 2: L.OTHER, 3: L.LOW_VEGETATION, 4: L.TREE, 5: L.TREE,
+    6: L.BUILDING, 7: DROP, 8: L.OTHER, 9: L.WATER, 10: L.OTHER, 11: L.STREET, 12: L.OTHER,
+    13: L.OTHER, 14: L.OTHER, 15: L.OTHER, 16: L.OTHER, 17: L.OTHER, 18: DROP, 26: L.OTHER,
+}
+ASPRS_GROUND = (2, 11)   # classes that are the ground surface (eligible for road overlays)
+
+CITYJSON_TO_LABEL: dict[str, int] = {
+    "Building": L.BUILDING, "BuildingPart": L.BUILDING, "BuildingInstallation": L.BUILDING,
+    "Road": L.STREET, "Railway": L.OTHER, "TransportSquare": L.STREET,
+    "PlantCover": L.LOW_VEGETATION, "SolitaryVegetationObject": L.TREE,
+    "WaterBody": L.WATER,
+}
+CITYJSON_GROUND_TYPES = ("Road", "TransportSquare", "PlantCover", "LandUse", "TINRelief",
+                         "WaterBody", "Railway")
+
+
+@dataclass(frozen=True, eq=False)
+class SourceCloud:
+    """Points as read, in the source CRS: points (n, 3) float64 (x/easting or lon, y, z m);
+    labels (n,) uint8 proxy ids; ground (n,) bool — part of the ground surface;
+    colors (n, 3) uint8 | None; normals (n, 3) float64 | None (source axes, metres)."""
+
+    points: np.ndarray
+    labels: np.ndarray
+    ground: np.ndarray
+    colors: np.ndarray | None = None
+    normals: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def subset(self, mask: np.ndarray) -> "SourceCloud":
+        pick = lambda a: None if a is None else a[mask]
+        return SourceCloud(self.points[mask], self.labels[mask], self.ground[mask],
+                           pick(self.colors), pick(self.normals))
+
+
+@dataclass(frozen=True, eq=False)
+class ImportedProxy:
+    """A proxy in the mission frame plus which of its points are ground (for road overlays)."""
+
+    proxy: ProxyModel
+    ground: np.ndarray   # (n,) bool
+
+
+@dataclass(frozen=True)
+class Crop:
+    """Keep points within ``radius_m`` of the mission origin (horizontal), or inside the ENU box
+    ``box_enu_m = (x_min, y_min, x_max, y_max)`` when given."""
+
+    radius_m: float = 150.0
+    box_enu_m: tuple[float, float, float, float] | None = None
+
+    def mask(self, points_enu: np.ndarray) -> np.ndarray:
+        if self.box_enu_m is not None:
+            x0, y0, x1, y1 = self.box_enu_m
+            return ((points_enu[:, 0] >= x0) & (points_enu[:, 0] <= x1)
+                    & (points_enu[:, 1] >= y0) & (points_enu[:, 1] <= y1))
+        return np.hypot(points_enu[:, 0], points_enu[:, 1]) <= self.radius_m
+
+    def describe(self) -> str:
+        if self.box_enu_m is not None:
+            return "the box x {:g}..{:g}, y {:g}..{:g} m (ENU)".format(*self.box_enu_m)
+        return f"{self.radius_m:g} m of the mission origin"
+
+
+# ---------------------------------------------------------------------------------------------
+# CRS
+
+
+def source_crs(epsg: int | str, source: str = "--epsg") -> CRS:
+    """The CRS of an EPSG code; InputError naming the code when the registry has no such CRS."""
+    try:
+        code = int(str(epsg).upper().removeprefix("EPSG:"))
+        return CRS.from_epsg(code)
+    except (CRSError, ValueError):
+        raise InputError(f"EPSG:{epsg} is not a coordinate reference system in the EPSG "
+                         "registry; give the data's code, e.g. 28992 (RD New), 2056 (LV95), "
+                         "25832 (UTM 32N), 4326 (WGS84 lon/lat)", source=source) from None
+
+
+def _horizontal(crs: CRS) -> CRS:
+    """Horizontal component of a compound CRS (e.g. 7415 = 28992 + NAP height)."""
+    if crs.is_compound:
+        for sub in crs.sub_crs_list:
+            if not sub.is_vertical:
+                return sub
+    return crs
+
+
+def to_lonlat(x: np.ndarray, y: np.ndarray, crs: CRS) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) source x/y -> (n,) lon, lat degrees (WGS84)."""
+    t = Transformer.from_crs(_horizontal(crs), CRS.from_epsg(4326), always_xy=True)
+    lon, lat = t.transform(np.asarray(x, float), np.asarray(y, float))
+    return np.asarray(lon), np.asarray(lat)
+
+
+def xy_to_enu(x: np.ndarray, y: np.ndarray, z: np.ndarray, crs: CRS,
+              frame: LocalFrame) -> np.ndarray:
+    """Source coordinates (n,) x, y (CRS axes) and z (m, height) -> (n, 3) ENU metres."""
+    x = np.atleast_1d(np.asarray(x, float))
+    if len(x) == 0:
+        return np.zeros((0, 3))
+    lon, lat = to_lonlat(x, y, crs)
+    if not (np.isfinite(lon).all() and np.isfinite(lat).all()):
+        raise InputError(f"coordinates cannot be transformed from {crs.to_string()}: they lie "
+                         "outside the CRS's area of use (wrong --epsg?)", source="--epsg")
+    return frame.to_enu(lat, lon, np.atleast_1d(np.asarray(z, float)))
+
+
+def to_mission_frame(cloud: SourceCloud, epsg: int | str, frame: LocalFrame, crop: Crop,
+                     source: str) -> ImportedProxy:
+    """Reproject a source cloud into ENU and crop it; InputError when nothing is left."""
+    crs = source_crs(epsg)
+    enu = xy_to_enu(cloud.points[:, 0], cloud.points[:, 1], cloud.points[:, 2], crs, frame)
+    keep = crop.mask(enu)
+    if not keep.any():
+        lo, hi = enu[:, :2].min(axis=0), enu[:, :2].max(axis=0)
+        raise InputError(
+            f"no point lies within {crop.describe()}: the data spans x {lo[0]:.0f}..{hi[0]:.0f},"
+            f" y {lo[1]:.0f}..{hi[1]:.0f} m in the mission frame; check --epsg (EPSG:{epsg}) "
+            "and the mission's [scene] origin, or widen the crop", source=source)
+    normals = None
+    if cloud.normals is not None:
+        # Normals are directions: rotate them with the local Jacobian of the transform.
+        tip = xy_to_enu(cloud.points[keep, 0] + cloud.normals[keep, 0],
+                        cloud.points[keep, 1] + cloud.normals[keep, 1],
+                        cloud.points[keep, 2] + cloud.normals[keep, 2], crs, frame)
+        d = tip - enu[keep]
+        normals = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    sub = cloud.subset(keep)
+    log.info("%s: %d of %d points within %s", source, len(sub), len(cloud), crop.describe())
+    return ImportedProxy(ProxyModel(enu[keep], sub.labels, sub.colors, normals), sub.ground)
+
+
+# ---------------------------------------------------------------------------------------------
+# Readers (source CRS)
+
+
+def read_las(path: str | Path, class_map: dict[int, int] | None = None,
+             tall_unclassified_as_tree_m: float | None = None) -> SourceCloud:
+    """LAS/LAZ -> SourceCloud with ASPRS classes mapped by :data:`ASPRS_TO_LABEL`.
+
+    ``class_map`` overrides single classes (``{1: L.TREE}``; value 255 drops the class).
+    ``tall_unclassified_as_tree_m``: unclassified (1) points higher than this above the local
+    ground (2 m cells of ground points) become tree — AHN3's class 1 is mostly tree crowns.
+    """
+    import laspy
+
+    src = str(path)
+    try:
+        las = laspy.read(src)
+    except FileNotFoundError:
+        raise InputError("lidar file not found", source=src) from None
+    except Exception as e:  # laspy raises LaspyException, OSError, ValueError for bad files
+        raise InputError(f"not a readable LAS/LAZ file ({type(e).__name__}: {e}); "
+                         "allowed: LAS 1.0-1.4 or LAZ", source=src) from None
+    n = len(las.points)
+    if n == 0:
+        raise InputError("the LAS file has no points", source=src)
+    pts = np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1)
+    cls = np.asarray(las.classification, dtype=np.uint8)
+    lut = np.full(256, L.OTHER, dtype=np.uint8)
+    for k, v in {**ASPRS_TO_LABEL, **(class_map or {})}.items():
+        lut[int(k)] = v
+    labels = lut[cls]
+    ground = np.isin(cls, ASPRS_GROUND)
+    if tall_unclassified_as_tree_m is not None and ground.any():
+        hag = height_above_ground(pts, ground)
+        tall = (cls == 1) & (hag > tall_unclassified_as_tree_m)
+        labels[tall & (labels == L.OTHER)] = L.TREE
+        log.info("%s: %d unclassified points above %.1f m -> tree", src, int(tall.sum()),
+                 tall_unclassified_as_tree_m)
+    colors = None
+    names = set(las.point_format.dimension_names)
+    if {"red", "green", "blue"} <= names:
+        rgb = np.stack([np.asarray(las.red), np.asarray(las.green), np.asarray(las.blue)], 1)
+        if rgb.max() > 0:
+            colors = (rgb >> 8 if rgb.max() > 255 else rgb).astype(np.uint8)
+    keep = labels != DROP
+    if not keep.any():
+        raise InputError("every point is classified as noise (ASPRS 7/18)", source=src)
+    cloud = SourceCloud(pts, labels, ground, colors)
+    return cloud.subset(keep) if not keep.all() else cloud
+
+
+def height_above_ground(points: np.ndarray, ground: np.ndarray, cell_m: float = 2.0
+                        ) -> np.ndarray:
+    """(n,) height of each point above the lowest ground point of its cell (cells without
+    ground take the nearest cell that has some)."""
+    from scipy.spatial import cKDTree
+
+    g = points[ground]
+    ij = np.floor(g[:, :2] / cell_m).astype(np.int64)
+    keys, inv = np.unique(ij, axis=0, return_inverse=True)
+    zmin = np.full(len(keys), np.inf)
+    np.minimum.at(zmin, inv.reshape(-1), g[:, 2])
+    centres = (keys + 0.5) * cell_m
+    _, nearest = cKDTree(centres).query(points[:, :2])
+    return points[:, 2] - zmin[nearest]
+
+
+_LABEL_FIELDS = ("label", "class", "classification", "scalar_label", "semantic")
+
+
+def read_ply_points(path: str | Path) -> SourceCloud:
+    """Point PLY with x y z and a per-vertex label (``label``/``class``/``classification``)
+    in :mod:`planning.labels` ids; optional red green blue and nx ny nz."""
+    from plyfile import PlyData
+
+    src = str(path)
+    try:
+        ply = PlyData.read(src)
+        v = ply["vertex"].data
+    except FileNotFoundError:
+        raise InputError("point file not found", source=src) from None
+    except Exception as e:
+        raise InputError(f"not a readable point PLY with a vertex element ({e})",
+                         source=src) from None
+    names = v.dtype.names or ()
+    lab = next((k for k in _LABEL_FIELDS if k in names), None)
+    if not {"x", "y", "z"} <= set(names) or lab is None:
+        raise InputError("vertex properties x y z and a label (one of "
+                         f"{', '.join(_LABEL_FIELDS)}) are required; found {', '.join(names)}",
+                         source=src)
+    if len(v) == 0:
+        raise InputError("the PLY file has no points", source=src)
+    pts = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
+    colors = (np.stack([v["red"], v["green"], v["blue"]], 1).astype(np.uint8)
+              if {"red", "green", "blue"} <= set(names) else None)
+    normals = (np.stack([v["nx"], v["ny"], v["nz"]], 1).astype(np.float64)
+               if {"nx", "ny", "nz"} <= set(names) else None)
+    return _labelled_cloud(pts, np.asarray(v[lab]), colors, normals, src)
+
+
+def read_xyz(path: str | Path) -> SourceCloud:
+    """Text points, one per line: ``x y z label [r g b]`` (spaces or commas; ``#`` comments)."""
+    src = str(path)
+    try:
+        text = Path(src).read_text()
+    except FileNotFoundError:
+        raise InputError("point file not found", source=src) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read as text ({e})", source=src) from None
+    rows = [ln.split("#", 1)[0].replace(",", " ").split() for ln in text.splitlines()]
+    rows = [r for r in rows if r]
+    if not rows:
+        raise InputError("the XYZ file has no points", source=src)
+    widths = {len(r) for r in rows}
+    if len(widths) != 1 or widths.pop() not in (4, 7):
+        bad = next(i for i, r in enumerate(rows) if len(r) not in (4, 7) or len(r) != len(rows[0]))
+        raise InputError(f"point {bad + 1}: every line must be 'x y z label' or "
+                         "'x y z label r g b', all lines alike", source=src)
+    try:
+        a = np.array(rows, dtype=np.float64)
+    except ValueError as e:
+        raise InputError(f"non-numeric value ({e})", source=src) from None
+    colors = a[:, 4:7].clip(0, 255).astype(np.uint8) if a.shape[1] == 7 else None
+    return _labelled_cloud(a[:, :3], a[:, 3], colors, None, src)
+
+
+def _labelled_cloud(pts, lab, colors, normals, src) -> SourceCloud:
+    if not np.isfinite(pts).all():
+        raise InputError("a coordinate is not finite (NaN/inf)", source=src)
+    lab = np.asarray(lab, dtype=np.float64)
+    if (lab < 0).any() or (lab > 255).any() or (lab != np.round(lab)).any():
+        raise InputError("labels must be integer ids 0..255 (see docs/semantics.md)", source=src)
+    lab = lab.astype(np.uint8)
+    ground = np.isin(L.base_label(lab), (L.OTHER, L.STREET))
+    return SourceCloud(pts, lab, ground, colors, normals)
+
+
+# ---------------------------------------------------------------------------------------------
+# CityJSON
+
+
+def read_cityjson(path: str | Path, spacing_m: float = 0.5,
+                  types: dict[str, int] | None = None) -> SourceCloud:
+    """CityJSON (.json) or CityJSONSeq (.jsonl) -> surface samples of its city objects.
+
+    ``types`` maps CityObject types to labels (default :data:`CITYJSON_TO_LABEL`, unlisted
+    types -> other); a type mapped to 255 is skipped.
+    """
+    src = str(path)
+    types = CITYJSON_TO_LABEL if types is None else types
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for objects, vertices in _cityjson_chunks(src):
+        for oid, obj in objects.items():
+            otype = obj.get("type", "")
+            label = types.get(otype, L.OTHER)
+            if label == DROP:
+                continue
+            geoms = obj.get("geometry") or []
+            if not geoms:
+                continue
+            best = max(geoms, key=lambda g: float(g.get("lod", 0) or 0))
+            surfaces = list(_surfaces(best, vertices, src, oid))
+            if not surfaces:
+                continue
+            zmin = min(s[0][:, 2].min() for s in surfaces)
+            for rings, semantic in surfaces:
+                if semantic == "GroundSurface":
+                    continue
+                p, nrm = _sample_polygon(rings, spacing_m)
+                if len(p) == 0:
+                    continue
+                # Without semantics, skip the downward bottom face of a solid.
+                if semantic is None and nrm[0, 2] < -0.9 and rings[0][:, 2].max() < zmin + 0.5:
+                    continue
+                g = otype in CITYJSON_GROUND_TYPES
+                out.append((p, nrm, np.full(len(p), label, np.uint8), np.full(len(p), g)))
+    if not out:
+        raise InputError("no city object surfaces found (expected CityObjects with geometry "
+                         "boundaries)", source=src)
+    pts = np.concatenate([o[0] for o in out])
+    return SourceCloud(pts, np.concatenate([o[2] for o in out]), np.concatenate([o[3] for o in out]),
+                       None, np.concatenate([o[1] for o in out]))
+
+
+def _cityjson_chunks(src: str):
+    """Yield (CityObjects, vertices (n, 3) float in the CRS) per CityJSON file / Seq feature."""
+    try:
+        text = Path(src).read_text()
+    except FileNotFoundError:
+        raise InputError("city model file not found", source=src) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read as text ({e})", source=src) from None
+    docs = []
+    try:
+        stripped = text.lstrip()
+        if not stripped:
+            raise ValueError("empty file")
+        try:
+            docs = [json.loads(text)]
+        except json.JSONDecodeError:
+            docs = [json.loads(ln) for ln in text.splitlines() if ln.strip()]
+    except (ValueError, json.JSONDecodeError) as e:
+        raise InputError(f"not valid CityJSON / CityJSONSeq ({e}); allowed: a CityJSON object "
+                         "or one JSON object per line", source=src) from None
+    if not docs or not isinstance(docs[0], dict) or docs[0].get("type") != "CityJSON":
+        raise InputError("not CityJSON: the first object must have \"type\": \"CityJSON\"",
+                         source=src)
+    transform = docs[0].get("transform")
+    for d in docs:
+        if not isinstance(d, dict) or d.get("type") not in ("CityJSON", "CityJSONFeature"):
+            raise InputError("every object must be CityJSON or CityJSONFeature", source=src)
+        objects = d.get("CityObjects") or {}
+        if not objects:
+            continue
+        try:
+            v = np.asarray(d.get("vertices", []), dtype=np.float64).reshape(-1, 3)
+        except ValueError:
+            raise InputError("vertices must be [x, y, z] triples", source=src) from None
+        if transform:
+            v = v * np.asarray(transform["scale"], float) + np.asarray(transform["translate"],
+                                                                        float)
+        yield objects, v
+
+
+def _surfaces(geom: dict, vertices: np.ndarray, src: str, oid: str):
+    """Yield (rings [(k, 3) arrays, outer first], semantic type | None) of one geometry."""
+    gtype = geom.get("type")
+    b = geom.get("boundaries")
+    sem = geom.get("semantics") or {}
+    sem_surfaces, sem_values = sem.get("surfaces") or [], sem.get("values")
+
+    def sem_of(idx):
+        v = sem_values
+        try:
+            for i in idx:
+                v = v[i] if isinstance(v, list) else None
+        except (IndexError, TypeError):
+            return None
+        if v is None or not isinstance(v, int) or v >= len(sem_surfaces):
+            return None
+        return sem_surfaces[v].get("type")
+
+    def ring(r):
+        try:
+            return vertices[np.asarray(r, dtype=np.int64)]
+        except (IndexError, ValueError):
+            raise InputError(f"city object {oid}: a boundary refers to a vertex that does not "
+                             "exist", source=src) from None
+
+    try:
+        if gtype in ("MultiSurface", "CompositeSurface"):
+            for i, poly in enumerate(b):
+                yield [ring(r) for r in poly], sem_of((i,))
+        elif gtype == "Solid":
+            for s, shell in enumerate(b):
+                for i, poly in enumerate(shell):
+                    yield [ring(r) for r in poly], sem_of((s, i))
+        elif gtype in ("MultiSolid", "CompositeSolid"):
+            for m, solid in enumerate(b):
+                for s, shell in enumerate(solid):
+                    for i, poly in enumerate(shell):
+                        yield [ring(r) for r in poly], sem_of((m, s, i))
+    except TypeError:
+        raise InputError(f"city object {oid}: malformed {gtype} boundaries", source=src) from None
+
+
+def _sample_polygon(rings: list[np.ndarray], spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Regular samples (k, 3) on a planar 3D polygon with holes, and its normal (k, 3)."""
+    outer = rings[0]
+    if len(outer) < 3:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    # Newell normal: robust for non-convex rings; CityJSON outer rings are CCW from outside.
+    nx = ny = nz = 0.0
+    a, bb = outer, np.roll(outer, -1, axis=0)
+    nx = np.sum((a[:, 1] - bb[:, 1]) * (a[:, 2] + bb[:, 2]))
+    ny = np.sum((a[:, 2] - bb[:, 2]) * (a[:, 0] + bb[:, 0]))
+    nz = np.sum((a[:, 0] - bb[:, 0]) * (a[:, 1] + bb[:, 1]))
+    n = np.array([nx, ny, nz])
+    norm = np.linalg.norm(n)
+    if norm < 1e-9:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    n /= norm
+    # In-plane axes u, v.
+    helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(helper, n)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    o = outer[0]
+    to2d = lambda r: np.stack([(r - o) @ u, (r - o) @ v], axis=1)
+    try:
+        poly = shapely.Polygon(to2d(outer), [to2d(r) for r in rings[1:] if len(r) >= 3])
+        if not poly.is_valid:
+            poly = shapely.make_valid(poly)
+    except (ValueError, shapely.errors.GEOSException):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    if poly.is_empty or poly.area <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    x0, y0, x1, y1 = poly.bounds
+    gu = np.arange(x0 + spacing_m / 2, x1, spacing_m)
+    gv = np.arange(y0 + spacing_m / 2, y1, spacing_m)
+    if len(gu) and len(gv):
+        uu, vv = np.meshgrid(gu, gv, indexing="ij")
+        uu, vv = uu.ravel(), vv.ravel()
+        inside = shapely.contains_xy(poly, uu, vv)
+        uu, vv = uu[inside], vv[inside]
+    else:
+        uu = vv = np.zeros(0)
+    if len(uu) == 0:  # smaller than one grid cell: keep one point so thin faces still count
+        p = poly.representative_point()
+        uu, vv = np.array([p.x]), np.array([p.y])
+    pts = o + uu[:, None] * u + vv[:, None] * v
+    return pts, np.tile(n, (len(pts), 1))
+
+
+# ---------------------------------------------------------------------------------------------
+# Dispatch and thinning
+
+FORMATS = {".las": "las", ".laz": "las", ".ply": "ply", ".xyz": "xyz", ".txt": "xyz",
+           ".csv": "xyz", ".json": "cityjson", ".jsonl": "cityjson", ".cityjson": "cityjson"}
+
+
+def read_source(path: str | Path, *, class_map: dict[int, int] | None = None,
+                tall_unclassified_as_tree_m: float | None = None,
+                spacing_m: float = 0.5) -> SourceCloud:
+    """Read any supported file by its extension (see :data:`FORMATS`)."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    kind = FORMATS.get(suffix)
+    if kind is None:
+        raise InputError(f"unknown file type {suffix or '(none)'}; allowed: "
+                         f"{', '.join(sorted(FORMATS))} (.city.json / .city.jsonl for CityJSON)",
+                         source=str(p))
+    if not p.is_file():
+        raise InputError("file not found", source=str(p))
+    if kind == "las":
+        return read_las(p, class_map, tall_unclassified_as_tree_m)
+    if kind == "ply":
+        return read_ply_points(p)
+    if kind == "xyz":
+        return read_xyz(p)
+    return read_cityjson(p, spacing_m)
+
+
+def voxel_thin(imp: ImportedProxy, voxel_m: float) -> ImportedProxy:
+    """One point per ``voxel_m`` cube: the point nearest the voxel centre, carrying the voxel's
+    majority label (ties -> smaller id) and ground flag of that point."""
+    if voxel_m <= 0 or len(imp.proxy) == 0:
+        return imp
+    p = imp.proxy.points_enu
+    ijk = np.floor(p / voxel_m).astype(np.int64)
+    _, vox = np.unique(ijk, axis=0, return_inverse=True)
+    vox = vox.reshape(-1)
+    pair, cnt = np.unique(vox.astype(np.int64) * 256 + imp.proxy.labels, return_counts=True)
+    pv, pl = pair // 256, pair % 256
+    best = np.lexsort((pl, -cnt, pv))          # per voxel: most points, then smaller id
+    head = best[np.r_[True, pv[best][1:] != pv[best][:-1]]]
+    majority = np.zeros(int(vox.max()) + 1, np.uint8)
+    majority[pv[head]] = pl[head]
+    d = np.linalg.norm(p - (ijk + 0.5) * voxel_m, axis=1)
+    order = np.lexsort((d, vox))
+    first = order[np.r_[True, vox[order][1:] != vox[order][:-1]]]
+    sub = imp.proxy.subset(first)
+    return ImportedProxy(ProxyModel(sub.points_enu, majority[vox[first]], sub.colors,
+                                    sub.normals), imp.ground[first])
+
+
+def estimate_normals(points_enu: np.ndarray, k: int = 12) -> np.ndarray:
+    """(n, 3) unit normals from the k nearest neighbours (PCA), oriented upwards."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_enu))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(k))
+    n = np.asarray(pc.normals).copy()
+    # Orientation is ambiguous for PCA normals; point them upwards (roofs, ground).
+    flip = n[:, 2] < -1e-3
+    n[flip] *= -1
+    return n
+
+
+def import_proxy(paths: list[str | Path], epsg: int | str, frame: LocalFrame, crop: Crop, *,
+                 voxel_m: float = 0.5, class_map: dict[int, int] | None = None,
+                 tall_unclassified_as_tree_m: float | None = None,
+                 spacing_m: float = 0.5, normals: bool = True) -> ImportedProxy:
+    """Read, reproject, crop and thin one or more files into one proxy (the mission frame)."""
+    source_crs(epsg)  # fail on a bad code before reading large files
+    parts = []
+    for path in paths:
+        cloud = read_source(path, class_map=class_map,
+                            tall_unclassified_as_tree_m=tall_unclassified_as_tree_m,
+                            spacing_m=spacing_m)
+        try:
+            parts.append(to_mission_frame(cloud, epsg, frame, crop, str(path)))
+        except InputError:
+            if len(paths) == 1:
+                raise
+            log.warning("%s: no points within %s, skipped", path, crop.describe())
+    if not parts:
+        raise InputError(f"no file has points within {crop.describe()}; check --epsg "
+                         f"(EPSG:{epsg}) and the mission origin", source=str(paths[0]))
+    has_c = all(p.proxy.colors is not None for p in parts)
+    has_n = all(p.proxy.normals is not None for p in parts)
+    merged = ImportedProxy(
+        ProxyModel(np.concatenate([p.proxy.points_enu for p in parts]),
+                   np.concatenate([p.proxy.labels for p in parts]),
+                   np.concatenate([p.proxy.colors for p in parts]) if has_c else None,
+                   np.concatenate([p.proxy.normals for p in parts]) if has_n else None),
+        np.concatenate([p.ground for p in parts]))
+    out = voxel_thin(merged, voxel_m)
+    if normals and out.proxy.normals is None and len(out.proxy) >= 12:
+        px = out.proxy
+        out = ImportedProxy(ProxyModel(px.points_enu, px.labels, px.colors,
+                                       estimate_normals(px.points_enu)), out.ground)
+    log.info("imported %d points (voxel %.2f m)", len(out.proxy), voxel_m)
+    return out
