@@ -21,6 +21,7 @@ err_console = Console(stderr=True)
 # One line per command module.
 _COMMAND_MODULES = (
     "gcs.cli_plan",
+    "gcs.cli_view",
     "gcs.cli_import",
 )
 

@@ -1,0 +1,101 @@
+"""`gcs preview`, `gcs report`, `gcs export`, `gcs import-plan`: see and exchange a plan.
+
+Thin wrappers: each command reads its inputs, calls one library function and prints where the
+result went (rich). Errors the user can fix print one line and exit 2 (``gcs.cli.fail``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from planning.errors import PlanningError
+
+
+def register(app: typer.Typer) -> None:
+    from .cli import console, fail
+
+    @app.command("preview")
+    def preview(
+        plan_dir: Path = typer.Argument(..., help="plan directory (gcs plan ... --out DIR)"),
+        static: bool = typer.Option(False, "--static",
+                                    help="write DIR/preview.html (self-contained) and exit"),
+        out: Optional[Path] = typer.Option(None, "--out", help="HTML file for --static"),
+        color_by: str = typer.Option("segments", "--color-by",
+                                     help="surface colour: segments | gsd"),
+        seconds: float = typer.Option(0.0, "--seconds",
+                                      help="live view: close after this long (0 = Ctrl-C)"),
+    ) -> None:
+        """3D preview in meshcat: proxy, surface quality, zones, graph, path, frustums."""
+        from .preview import LivePreview, write_static_html
+
+        try:
+            if static:
+                path = write_static_html(plan_dir, out, color_by)
+                console.print(f"wrote [bold]{path}[/] (opens offline in any browser)")
+                return
+            with LivePreview(plan_dir, color_by) as lp:
+                console.print(f"meshcat viewer: [bold]{lp.url}[/]  (Ctrl-C to stop)")
+                t_end = time.monotonic() + seconds if seconds > 0 else float("inf")
+                try:
+                    while time.monotonic() < t_end:
+                        time.sleep(min(0.2, max(t_end - time.monotonic(), 0.0)))
+                except KeyboardInterrupt:
+                    pass
+        except PlanningError as e:
+            raise fail(e)
+
+    @app.command("report")
+    def report(plan_dir: Path = typer.Argument(..., help="plan directory")) -> None:
+        """Write DIR/report.html and DIR/report.png: metrics and quality plots."""
+        from .report import write_report
+
+        try:
+            html, png = write_report(plan_dir)
+        except PlanningError as e:
+            raise fail(e)
+        console.print(f"wrote [bold]{html}[/] and [bold]{png}[/]")
+
+    @app.command("export")
+    def export(
+        plan_dir: Path = typer.Argument(..., help="plan directory"),
+        qgc: Optional[Path] = typer.Option(None, "--qgc", help="QGroundControl .plan file"),
+        kml: Optional[Path] = typer.Option(None, "--kml", help="KML 2.2 file (Google Earth)"),
+        altitude_frame: str = typer.Option("relative", "--frame",
+                                           help="mission altitudes: relative | amsl"),
+        gimbal: str = typer.Option("manager", "--gimbal", help="gimbal items: manager | mount"),
+    ) -> None:
+        """Export a plan for QGroundControl (.plan) and/or Google Earth (.kml)."""
+        from . import export as ex
+
+        if qgc is None and kml is None:
+            raise fail(PlanningError("nothing to do: give --qgc FILE and/or --kml FILE"))
+        try:
+            if qgc is not None:
+                n = ex.write_qgc_plan(plan_dir, qgc, altitude_frame=altitude_frame,
+                                      gimbal=gimbal)
+                console.print(f"wrote [bold]{qgc}[/] ({n} mission items)")
+            if kml is not None:
+                ex.write_kml(plan_dir, kml)
+                console.print(f"wrote [bold]{kml}[/]")
+        except (PlanningError, ValueError) as e:
+            raise fail(e)
+
+    @app.command("import-plan")
+    def import_plan(
+        plan_file: Path = typer.Argument(..., help="QGroundControl .plan file"),
+        out: Path = typer.Option(..., "--out", help="plan directory to write"),
+        mission: Optional[Path] = typer.Option(
+            None, "--mission", help="mission TOML: put the plan in its frame and score it"),
+    ) -> None:
+        """Turn a plan made elsewhere (QGC waypoints, survey, Structure Scan) into DIR/plan.json."""
+        from .import_plan import import_qgc_plan
+
+        try:
+            path = import_qgc_plan(plan_file, out, mission_file=mission)
+        except PlanningError as e:
+            raise fail(e)
+        console.print(f"wrote [bold]{path}[/]; preview with `gcs preview {out}`")

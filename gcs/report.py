@@ -1,0 +1,474 @@
+"""Quality report of a plan directory: DIR/report.html (self-contained) and DIR/report.png.
+
+What the operator reads before flying (plots after the paper, §4.1):
+
+- the metrics table: path length, images, flight time, metres flown above each restricted label
+  (against its limit L_sem), prohibited viewpoints (must be 0), predicted certainty R/R_max, and
+  the baselines when they were computed;
+- certainty vs path length along each flown path, planner and baselines (Fig. 7);
+- proportions of traversed ground labels under the path (Fig. 9);
+- per surface point: distinct observation segments, minimum observation angle and minimum
+  observation distance with the d_max line (Fig. 10), and the achieved GSD;
+- a top-down map of the proxy labels, zones, camera graph, path and viewpoints.
+
+Every panel copes with missing optional keys (no baselines, no graph, no surface data) by
+saying so in the panel. The HTML embeds the plots as inline SVG (the map as PNG): no network.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from planning import labels as L
+from planning.io_util import write_bytes, write_text
+
+from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB, PlanDir, \
+    load_plan_dir
+
+log = logging.getLogger(__name__)
+
+PATH_SAMPLE_M = 0.5          # spacing of the samples that look up the label under the path
+LABEL_SEARCH_M = 3.0         # a proxy point farther than this (xy) from a sample: "no data"
+NO_LABEL = -1
+
+
+# ------------------------------------------------------------------------ computations
+def sample_polyline(points_enu: np.ndarray, step_m: float = PATH_SAMPLE_M
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoints (k, 3) of pieces of at most ``step_m`` along a polyline, and their lengths (k,)."""
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    mids, lens = [], []
+    for a, b in zip(p[:-1], p[1:]):
+        seg = float(np.linalg.norm(b - a))
+        if seg <= 0:
+            continue
+        n = max(1, int(np.ceil(seg / step_m)))
+        t = (np.arange(n) + 0.5) / n
+        mids.append(a + t[:, None] * (b - a))
+        lens.append(np.full(n, seg / n))
+    if not mids:
+        return np.zeros((0, 3)), np.zeros(0)
+    return np.concatenate(mids), np.concatenate(lens)
+
+
+def labels_below(xy: np.ndarray, proxy_points: np.ndarray, proxy_labels: np.ndarray,
+                 search_m: float = LABEL_SEARCH_M) -> np.ndarray:
+    """(k,) label of the top-most proxy point near each (k, 2) position; NO_LABEL if none.
+
+    Of the 8 nearest proxy points (xy) within ``search_m`` the highest wins: seen from above,
+    a car or a roof covers the street or lawn under it.
+    """
+    from scipy.spatial import cKDTree
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(xy) == 0 or len(proxy_points) == 0:
+        return np.full(len(xy), NO_LABEL, dtype=np.int64)
+    k = min(8, len(proxy_points))
+    dist, idx = cKDTree(proxy_points[:, :2]).query(xy, k=k, distance_upper_bound=search_m)
+    dist, idx = dist.reshape(len(xy), k), idx.reshape(len(xy), k)
+    valid = np.isfinite(dist)
+    z = np.where(valid, proxy_points[np.minimum(idx, len(proxy_points) - 1), 2], -np.inf)
+    best = np.argmax(z, axis=1)
+    top = idx[np.arange(len(xy)), best]
+    out = np.full(len(xy), NO_LABEL, dtype=np.int64)
+    ok = valid.any(axis=1)
+    out[ok] = np.asarray(proxy_labels)[top[ok]]
+    return out
+
+
+def traversed_label_lengths(path_enu: np.ndarray, proxy_points: np.ndarray,
+                            proxy_labels: np.ndarray) -> dict[int, float]:
+    """Metres of path (3D length) over each ground label, paper Fig. 9; NO_LABEL = no data."""
+    mids, lens = sample_polyline(path_enu)
+    lab = labels_below(mids[:, :2], np.asarray(proxy_points, float), proxy_labels)
+    return {int(k): float(lens[lab == k].sum()) for k in np.unique(lab)}
+
+
+def metrics_rows(plan: dict) -> list[tuple[str, str]]:
+    """(name, value) rows of the metrics table; absent optional keys are left out."""
+    m = plan.get("metrics", {})
+    pred = m.get("predicted") or {}
+    rows: list[tuple[str, str]] = []
+
+    def add(name: str, value, fmt: str = "{:.1f}", unit: str = "") -> None:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            rows.append((name, fmt.format(value) + (f" {unit}" if unit else "")))
+        elif isinstance(value, str):
+            rows.append((name, value))
+
+    add("planner", plan.get("planner"))
+    add("lambda", plan.get("lambda"), "{:g}")
+    add("path length", m.get("path_length_m"), unit="m")
+    add("images", m.get("images"), "{:d}")
+    ft = m.get("flight_time_s")
+    if isinstance(ft, (int, float)):
+        rows.append(("flight time (estimate)", f"{ft:.0f} s ({ft / 60:.1f} min)"))
+    limits = {z.get("label"): z.get("limit_m")
+              for z in ((plan.get("zones") or {}).get("restricted") or [])}
+    for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
+        lim = limits.get(label)
+        extra = f" (limit {lim:.1f} m)" if isinstance(lim, (int, float)) else ""
+        rows.append((f"flown above {label}", f"{metres:.1f} m{extra}"))
+    add("prohibited viewpoints", m.get("prohibited_viewpoints"), "{:d}")
+    add("predicted certainty R/R_max", pred.get("certainty"), "{:.3f}")
+    if isinstance(pred.get("R"), (int, float)) and isinstance(pred.get("R_max"), (int, float)):
+        rows.append(("reconstructability R", f"{pred['R']:.1f} of {pred['R_max']:.0f}"))
+    for key, name in (("fraction_segments_ge_3", "surface points seen from >= 3 segments"),
+                      ("fraction_angle_le_15", "min. observation angle <= 15 deg"),
+                      ("fraction_angle_le_30", "min. observation angle <= 30 deg"),
+                      ("fraction_distance_le_dmax", "min. distance <= d_max")):
+        v = pred.get(key)
+        if isinstance(v, (int, float)):
+            rows.append((name, f"{100 * v:.1f} %"))
+    add("d_max (required GSD)", pred.get("d_max_m"), unit="m")
+    t = m.get("timings_s") or {}
+    if t:
+        rows.append(("planning time", f"{sum(t.values()):.1f} s (" + ", ".join(
+            f"{k} {v:.1f}" for k, v in t.items()) + ")"))
+    return rows
+
+
+def warnings(plan: dict) -> list[str]:
+    """Safety findings an operator must see first: prohibited viewpoints, L_sem exceeded."""
+    m = plan.get("metrics", {})
+    out = []
+    n = m.get("prohibited_viewpoints")
+    if isinstance(n, int) and n > 0:
+        out.append(f"{n} viewpoint(s) in prohibited airspace")
+    limits = {z.get("label"): z.get("limit_m")
+              for z in ((plan.get("zones") or {}).get("restricted") or [])}
+    for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
+        lim = limits.get(label)
+        if isinstance(lim, (int, float)) and metres > lim + 1e-6:
+            out.append(f"{metres:.1f} m flown above {label}, over its limit of {lim:.1f} m")
+    return out
+
+
+def baseline_rows(plan: dict) -> list[tuple[str, float, int, float]]:
+    """(name, path length m, images, certainty) of the plan itself and each baseline."""
+    m = plan.get("metrics", {})
+    rows = [(f"{plan.get('planner', 'plan')} (this plan)", m.get("path_length_m", np.nan),
+             m.get("images", 0), (m.get("predicted") or {}).get("certainty", np.nan))]
+    for name, b in sorted((m.get("baselines") or {}).items()):
+        if isinstance(b, dict):
+            rows.append((name, b.get("path_length_m", np.nan), b.get("images", 0),
+                         b.get("certainty", np.nan)))
+    return rows
+
+
+# ------------------------------------------------------------------------------- plots
+def _rgb(c: tuple[int, int, int]) -> tuple[float, float, float]:
+    return (c[0] / 255, c[1] / 255, c[2] / 255)
+
+
+def _empty(ax, title: str, why: str) -> None:
+    ax.set_title(title)
+    ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes, color="0.4")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def plot_certainty(ax, pd: PlanDir) -> None:
+    """Certainty vs path length, planner and baselines (paper Fig. 7)."""
+    title = "Certainty vs path length (Fig. 7)"
+    planner = pd.plan.get("planner", "global")
+    curves = {k[len("curve_"):]: v for k, v in pd.data.items()
+              if k.startswith("curve_") and v.ndim == 2 and v.shape[1] == 2 and len(v)}
+    styles = ["-", "--", ":", "-."]
+    drawn = False
+    for i, name in enumerate(sorted(curves, key=lambda n: (n != planner, n))):
+        c = curves[name]
+        own = name == planner
+        ax.plot(c[:, 0], c[:, 1], styles[i % 4] if not own else "-", lw=2.5 if own else 1.5,
+                color="tab:blue" if own else str(0.15 + 0.2 * (i % 4)), label=name)
+        drawn = True
+    for name, length, images, cert in baseline_rows(pd.plan):
+        if np.isfinite(length) and np.isfinite(cert):
+            own = name.endswith("(this plan)")
+            ax.plot([length], [cert], "o" if own else "s", ms=7,
+                    color="tab:blue" if own else "0.3",
+                    label=None if drawn else name)
+            drawn = True
+    if not drawn:
+        _empty(ax, title, "no certainty data")
+        return
+    ax.set_title(title)
+    ax.set_xlabel("path length [m]")
+    ax.set_ylabel("certainty R / R_max")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+
+
+def plot_ground_labels(ax, pd: PlanDir) -> None:
+    """Proportions of traversed ground labels along the path (paper Fig. 9)."""
+    title = "Traversed ground labels (Fig. 9)"
+    pts, lab = pd.array("proxy_points", (3,)), pd.array("proxy_labels")
+    if pts is None or lab is None:
+        _empty(ax, title, "no proxy in plan_data.npz")
+        return
+    lengths = traversed_label_lengths(pd.path_enu, pts, lab)
+    total = sum(lengths.values())
+    if total <= 0:
+        _empty(ax, title, "path has no length")
+        return
+    keys = sorted(lengths, key=lambda k: -lengths[k])
+    names = [L.name_of(k) if k != NO_LABEL else "no data" for k in keys]
+    frac = [100 * lengths[k] / total for k in keys]
+    colors = [_rgb(L.COLORS.get(k, (200, 200, 200))) if k != NO_LABEL else "white" for k in keys]
+    y = np.arange(len(keys))
+    ax.barh(y, frac, color=colors, edgecolor="black", lw=0.5)
+    for yi, f, k in zip(y, frac, keys):
+        ax.text(f + 1, yi, f"{f:.0f} % ({lengths[k]:.0f} m)", va="center", fontsize=8)
+    ax.set_yticks(y, names)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 119)
+    ax.set_xlabel("share of path length [%]")
+    ax.set_title(title)
+
+
+def _hist(ax, values: np.ndarray, bins, title: str, xlabel: str, lines=(), color="tab:blue"
+          ) -> None:
+    v = np.asarray(values, dtype=np.float64)
+    seen = v[np.isfinite(v)]
+    unseen = int((~np.isfinite(v)).sum())
+    if len(v) == 0:
+        _empty(ax, title, "no surface data")
+        return
+    ax.hist(seen, bins=bins, weights=np.full(len(seen), 100.0 / len(v)), color=color,
+            edgecolor="black", lw=0.4)
+    for (x, label), ls in zip(lines, ("--", ":")):
+        frac = 100.0 * np.mean(np.nan_to_num(v, nan=np.inf) <= x)
+        ax.axvline(x, color="tab:red", lw=1.5, ls=ls, label=f"{label}: {frac:.0f} % of points <=")
+    if lines:
+        ax.legend(fontsize=8, loc="center right")
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("surface points [%]")
+    if unseen:
+        ax.text(0.98, 0.97, f"{unseen} unseen ({100 * unseen / len(v):.0f} %)",
+                transform=ax.transAxes, ha="right", va="top", fontsize=8, color="0.3")
+
+
+def plot_segments(ax, pd: PlanDir) -> None:
+    """Distinct observation segments per surface point (paper Fig. 10a)."""
+    title = "Distinct observation segments (Fig. 10a)"
+    seg = pd.array("surface_segments")
+    if seg is None:
+        _empty(ax, title, "no surface data")
+        return
+    seg = seg.astype(np.int64)
+    counts = np.bincount(seg, minlength=4)
+    x = np.arange(len(counts))
+    colors = [_rgb(SEGMENT_RGB[min(i, 3)]) for i in x]
+    ax.bar(x, 100.0 * counts / len(seg), color=colors, edgecolor="black", lw=0.4)
+    ax.set_xticks(x)
+    ax.set_title(title)
+    ax.set_xlabel("segments seen from")
+    ax.set_ylabel("surface points [%]")
+    ax.text(0.02, 0.97, f">= 3 segments: {100 * np.mean(seg >= 3):.0f} %",
+            transform=ax.transAxes, ha="left", va="top", fontsize=9)
+
+
+def plot_angles(ax, pd: PlanDir) -> None:
+    """Minimum observation angle per surface point (paper Fig. 10b)."""
+    a = pd.array("surface_min_angle_deg")
+    if a is None:
+        _empty(ax, "Minimum observation angle (Fig. 10b)", "no surface data")
+        return
+    _hist(ax, a, np.arange(0, 91, 5), "Minimum observation angle (Fig. 10b)",
+          "angle to the surface normal [deg]", lines=((15, "15°"), (30, "30°")))
+
+
+def plot_distances(ax, pd: PlanDir) -> None:
+    """Minimum observation distance per surface point with the d_max line (paper Fig. 10c)."""
+    title = "Minimum observation distance (Fig. 10c)"
+    d = pd.array("surface_min_distance_m")
+    if d is None:
+        _empty(ax, title, "no surface data")
+        return
+    d_max = (pd.plan["metrics"].get("predicted") or {}).get("d_max_m")
+    hi = np.nanmax(d) if np.isfinite(d).any() else 1.0
+    if isinstance(d_max, (int, float)):
+        hi = max(hi, d_max * 1.1)
+    _hist(ax, d, np.linspace(0, hi, 25), title, "distance [m]",
+          lines=(((d_max, "d_max"),) if isinstance(d_max, (int, float)) else ()))
+
+
+def plot_gsd(ax, pd: PlanDir) -> None:
+    """Achieved GSD per surface point (at the closest observation)."""
+    from .preview import _required_gsd_cm
+
+    g = pd.array("surface_gsd_cm")
+    if g is None:
+        _empty(ax, "Achieved GSD", "no surface data")
+        return
+    req = _required_gsd_cm(pd)
+    hi = max(np.nanmax(g) if np.isfinite(g).any() else 1.0, req * 1.2)
+    _hist(ax, g, np.linspace(0, hi, 25), "Achieved GSD", "GSD [cm/px]",
+          lines=((req, "required"),), color="tab:green")
+
+
+def plot_map(ax, pd: PlanDir) -> None:
+    """Top-down map: proxy labels, zones, graph edges (w_sem), path, viewpoints, home."""
+    from matplotlib.patches import Polygon
+
+    pts, lab = pd.array("proxy_points", (3,)), pd.array("proxy_labels")
+    if pts is not None and lab is not None:
+        order = np.argsort(pts[:, 2])           # higher points drawn last, as seen from above
+        size = float(np.clip(30000.0 / len(pts), 0.3, 12.0))    # dense clouds: small dots
+        ax.scatter(pts[order, 0], pts[order, 1], c=L.colors_for(lab[order]) / 255.0, s=size,
+                   marker="s", lw=0, rasterized=True)
+        present = [k for k in np.unique(lab)]
+        for k in present:
+            ax.scatter([], [], color=_rgb(L.COLORS.get(int(k), (160, 160, 160))), marker="s",
+                       label=L.name_of(int(k)))
+    zones = pd.plan.get("zones") or {}
+    for kind, rgb, hatch in (("prohibited", PROHIBITED_RGB, "xx"),
+                             ("restricted", RESTRICTED_RGB, "..")):
+        for i, z in enumerate(zones.get(kind) or []):
+            poly = np.asarray(z.get("polygon_enu") or [], dtype=np.float64).reshape(-1, 2)
+            if len(poly) < 3:
+                continue
+            lim = f" ≤ {z['limit_m']:.0f} m" if kind == "restricted" and "limit_m" in z else ""
+            ax.add_patch(Polygon(poly, closed=True, fill=False, edgecolor=_rgb(rgb), lw=2,
+                                 hatch=hatch, label=(f"{kind} zone" if i == 0 else None)))
+            c = poly.mean(0)
+            ax.text(c[0], c[1], f"{z.get('label', '')}{lim}", color=_rgb(rgb), fontsize=7,
+                    ha="center", va="center", weight="bold")
+    nodes, edges = pd.array("nodes_enu", (3,)), pd.array("edges", (2,))
+    if nodes is not None and edges is not None:
+        from matplotlib.collections import LineCollection
+
+        w = pd.array("edge_w_sem")
+        w = np.zeros(len(edges)) if w is None else w
+        lc = LineCollection(nodes[edges][:, :, :2], cmap="Greys", lw=0.4, alpha=0.5,
+                            array=np.asarray(w, float) + 0.3 * max(float(np.max(w)), 1e-9))
+        ax.add_collection(lc)
+    path = pd.path_enu
+    ax.plot(path[:, 0], path[:, 1], "-", color=_rgb(PATH_RGB), lw=2, label="path")
+    cap = [w for w in pd.plan["waypoints"] if w["capture"]]
+    if cap:
+        xy = np.array([w["enu_m"][:2] for w in cap])
+        yaw = np.radians([w["yaw_deg"] for w in cap])
+        ax.quiver(xy[:, 0], xy[:, 1], np.sin(yaw), np.cos(yaw), color="black", scale=30,
+                  width=0.004, label=f"viewpoints ({len(cap)})")
+    from .preview import _home_enu
+
+    h = _home_enu(pd)
+    ax.plot([h[0]], [h[1]], "*", ms=14, color="tab:cyan", mec="black", label="home")
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_title("Top-down map (ENU)")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), framealpha=0.9)
+
+
+def plot_metrics_table(ax, pd: PlanDir) -> None:
+    rows = metrics_rows(pd.plan)
+    ax.axis("off")
+    ax.set_title("Plan metrics")
+    if rows:
+        t = ax.table(cellText=[[a, b] for a, b in rows], colWidths=[0.55, 0.45], loc="upper center",
+                     cellLoc="left")
+        t.auto_set_font_size(False)
+        t.set_fontsize(8)
+        t.scale(1.0, 1.15)
+
+
+_PANELS = (("metrics", plot_metrics_table), ("map", plot_map), ("certainty", plot_certainty),
+           ("ground_labels", plot_ground_labels), ("segments", plot_segments),
+           ("angles", plot_angles), ("distances", plot_distances), ("gsd", plot_gsd))
+
+
+def summary_png(pd: PlanDir) -> bytes:
+    """The one-page summary figure (report.png) as PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(20, 13), dpi=90, layout="constrained")
+    gs = fig.add_gridspec(3, 4)
+    axes = {"map": fig.add_subplot(gs[0:2, 0:2]), "metrics": fig.add_subplot(gs[2, 0:2]),
+            "certainty": fig.add_subplot(gs[0, 2]), "ground_labels": fig.add_subplot(gs[0, 3]),
+            "segments": fig.add_subplot(gs[1, 2]), "angles": fig.add_subplot(gs[1, 3]),
+            "distances": fig.add_subplot(gs[2, 2]), "gsd": fig.add_subplot(gs[2, 3])}
+    for name, fn in _PANELS:
+        fn(axes[name], pd)
+    title = f"Plan report: {pd.path.resolve().name}"
+    warn = warnings(pd.plan)
+    fig.suptitle(title + ("\nwarning: " + "; ".join(warn) if warn else ""), fontsize=15,
+                 color="black" if not warn else "darkred")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2)) -> bytes:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=100, layout="constrained")
+    fn(fig.add_subplot(), pd)
+    buf = io.BytesIO()
+    # No RDF metadata block in the SVG: the file names nothing outside itself.
+    meta = {"Creator": None, "Date": None, "Format": None, "Type": None} if fmt == "svg" else {}
+    fig.savefig(buf, format=fmt, metadata=meta)
+    return buf.getvalue()
+
+
+def report_html(pd: PlanDir) -> str:
+    """report.html text: metrics and baseline tables, inline SVG plots, the map as PNG."""
+    esc = html.escape
+    rows = "".join(f"<tr><th>{esc(a)}</th><td>{esc(b)}</td></tr>" for a, b in
+                   metrics_rows(pd.plan))
+    base = "".join(
+        f"<tr><th>{esc(n)}</th><td>{l:.1f}</td><td>{int(i)}</td><td>{c:.3f}</td></tr>"
+        for n, l, i, c in baseline_rows(pd.plan))
+    parts = []
+    for name, fn in _PANELS[2:]:
+        svg = _panel(fn, pd, "svg").decode("utf-8")
+        svg = svg[svg.find("<svg"):]           # drop the XML prolog / doctype
+        parts.append(f'<figure id="{name}">{svg}<figcaption>{esc(fn.__doc__ or "")}'
+                     "</figcaption></figure>")
+    png = base64.b64encode(_panel(plot_map, pd, "png", size=(10, 8))).decode("ascii")
+    warn = "".join(f'<p class="warn">warning: {esc(w)}</p>' for w in warnings(pd.plan))
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Plan report {esc(pd.path.name)}</title>
+<style>
+body {{ font-family: sans-serif; margin: 1.5em; color: #222; }}
+table {{ border-collapse: collapse; margin: 0 2em 1em 0; display: inline-table;
+         vertical-align: top; }}
+th, td {{ border: 1px solid #bbb; padding: 3px 8px; text-align: left; }}
+figure {{ display: inline-block; margin: 0.5em; vertical-align: top; }}
+figcaption {{ font-size: 0.85em; color: #555; max-width: 36em; }}
+.warn {{ color: #b00; font-weight: bold; }}
+</style></head><body>
+<h1>Plan report: {esc(str(pd.path.resolve()))}</h1>
+{warn}
+<table id="metrics"><caption>Plan metrics</caption>{rows}</table>
+<table id="baselines"><caption>Plan and baselines</caption>
+<tr><th>path</th><th>length [m]</th><th>images</th><th>certainty</th></tr>{base}</table>
+<figure id="map"><img alt="top-down map" src="data:image/png;base64,{png}">
+<figcaption>{esc(plot_map.__doc__ or "")}</figcaption></figure>
+{"".join(parts)}
+</body></html>
+"""
+
+
+def write_report(plan_dir: Path) -> tuple[Path, Path]:
+    """Write DIR/report.html and DIR/report.png (atomically); returns both paths."""
+    pd = load_plan_dir(plan_dir)
+    html_path, png_path = pd.path / "report.html", pd.path / "report.png"
+    text = report_html(pd)
+    png = summary_png(pd)
+    write_text(html_path, text)
+    write_bytes(png_path, png)
+    log.info("wrote %s and %s", html_path, png_path)
+    return html_path, png_path

@@ -1,0 +1,137 @@
+"""gcs.report: label-under-path lengths (hand-solved), metrics, the HTML/PNG files, robustness to
+missing optional keys, and the CLI commands' exit codes."""
+
+from __future__ import annotations
+
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from gcs import report as R
+from gcs.preview import PATH_RGB
+from planning import labels as L
+from planning.errors import InputError
+
+from view_fixtures import make_plan_dir
+
+
+@pytest.fixture(scope="module")
+def plan_dir(tmp_path_factory) -> Path:
+    return make_plan_dir(tmp_path_factory.mktemp("plan"))
+
+
+@pytest.fixture(scope="module")
+def runner_app():
+    from gcs.cli import app          # the real `gcs` command, with cli_view registered
+
+    return CliRunner(), app
+
+
+def _grid(labels_of_x):
+    g = np.arange(-20.0, 20.01, 0.5)
+    xx, yy = np.meshgrid(g, g)
+    pts = np.c_[xx.ravel(), yy.ravel(), np.zeros(xx.size)]
+    return pts, labels_of_x(pts[:, 0]).astype(np.uint8)
+
+
+def test_traversed_lengths_hand_solved():
+    pts, lab = _grid(lambda x: np.where(x < 0, L.STREET, L.LOW_VEGETATION))
+    # A car 2 m high at 4 < x < 6 stands on the lawn: seen from above, the car wins.
+    car = (pts[:, 0] > 4) & (pts[:, 0] < 6)
+    pts[car, 2], lab[car] = 2.0, L.CAR
+    path = np.array([[-10.0, 0, 5], [10.0, 0, 5], [10.0, 0, 15], [30.0, 0, 15]])
+    got = R.traversed_label_lengths(path, pts, lab)
+    assert got[L.STREET] == pytest.approx(10.0, abs=0.6)
+    # Highest of the nearest points: a tall object grows by about one proxy spacing (0.5 m)
+    # on each side, the conservative side for counting metres over it.
+    assert 2.0 <= got[L.CAR] <= 3.1
+    assert got[L.CAR] + got[L.LOW_VEGETATION] == pytest.approx(10.0 + 10.0 + 13.0, abs=0.6)
+    assert got[R.NO_LABEL] == pytest.approx(7.0, abs=0.6)       # beyond x = 23: no proxy
+    assert sum(got.values()) == pytest.approx(50.0)
+
+
+def test_warnings_flag_prohibited_viewpoints_and_exceeded_limits(plan_dir):
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    assert R.warnings(plan) == []
+    plan["metrics"]["prohibited_viewpoints"] = 2
+    plan["metrics"]["restricted_length_m"]["street"] = 75.0
+    w = R.warnings(plan)
+    assert any("2 viewpoint(s) in prohibited airspace" in x for x in w)
+    assert any("75.0 m flown above street, over its limit of 60.0 m" in x for x in w)
+    rows = dict(R.metrics_rows(plan))
+    assert rows["flown above street"] == "75.0 m (limit 60.0 m)"
+    assert rows["prohibited viewpoints"] == "2"
+
+
+class _Collect(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def test_report_files_are_self_contained_and_show_the_plan(plan_dir):
+    html_path, png_path = R.write_report(plan_dir)
+    text = html_path.read_text()
+    p = _Collect()
+    p.feed(text)
+    ids = {a.get("id") for _, a in p.tags}
+    assert {"metrics", "baselines", "map", "certainty", "ground_labels", "segments", "angles",
+            "distances", "gsd"} <= ids
+    assert all(a["src"].startswith("data:image/png;base64,") for t, a in p.tags if t == "img")
+    assert not [a for t, a in p.tags if t in ("script", "link")]
+    # Nothing is loaded from elsewhere: every src/href is inline data or a fragment.
+    refs = [v for _, a in p.tags for k, v in a.items() if k in ("src", "href", "xlink:href")]
+    assert refs and all(v.startswith(("data:", "#")) for v in refs), refs
+    assert "url(http" not in text and "@import" not in text
+    urls = set(re.findall(r"https?://[^\s\"'<>)]+", text))
+    assert all(u.startswith("http://www.w3.org/") for u in urls), urls    # XML namespaces
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    assert f"{plan['metrics']['path_length_m']:.1f} m" in text
+    for name in plan["metrics"]["baselines"]:
+        assert f"<th>{name}</th>" in text
+    img = np.asarray(Image.open(png_path).convert("RGB")).astype(int)
+    assert img.shape[0] > 800 and img.shape[1] > 1200
+    magenta = (np.abs(img - np.array(PATH_RGB)).max(axis=2) < 30).sum()
+    assert magenta > 300                                       # the path on the map
+
+
+def test_report_copes_without_baselines_or_arrays(tmp_path):
+    d = make_plan_dir(tmp_path / "nob", baselines=False)
+    html_path, _ = R.write_report(d)
+    assert "<th>nbv</th>" not in html_path.read_text()
+    (d / "plan_data.npz").unlink()
+    html_path, png_path = R.write_report(d)
+    assert "no surface data" in html_path.read_text()
+    assert Image.open(png_path).size[0] > 0
+
+
+def test_report_rejects_a_bad_plan_dir_and_writes_nothing(tmp_path, runner_app):
+    d = make_plan_dir(tmp_path / "bad")
+    (d / "plan.json").write_text("[1, 2]")
+    with pytest.raises(InputError, match="top level is not an object"):
+        R.write_report(d)
+    assert not (d / "report.html").exists() and not (d / "report.png").exists()
+    runner, app = runner_app
+    res = runner.invoke(app, ["report", str(d)])
+    assert res.exit_code == 2
+    assert "plan.json: top level is not an object" in res.output
+
+
+def test_cli_report_and_static_preview(plan_dir, runner_app):
+    runner, app = runner_app
+    res = runner.invoke(app, ["report", str(plan_dir)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["preview", str(plan_dir), "--static"])
+    assert res.exit_code == 0, res.output
+    assert (plan_dir / "preview.html").stat().st_size > 500_000
+    res = runner.invoke(app, ["preview", str(plan_dir), "--seconds", "0.5"])
+    assert res.exit_code == 0 and "http://127.0.0.1:" in res.output
