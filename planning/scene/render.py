@@ -82,6 +82,15 @@ class Renderer:
         t[miss] = np.inf
         return t, face
 
+    def closest(self, points_enu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (n,) metres from each point to the ground-truth surface and the index (n,)
+        of the nearest face (for proxy accuracy and label agreement)."""
+        q = np.asarray(points_enu, dtype=np.float32).reshape(-1, 3)
+        ans = self._rs.compute_closest_points(o3d.core.Tensor(np.ascontiguousarray(q)))
+        nearest = ans["points"].numpy().astype(np.float64)
+        dist = np.linalg.norm(nearest - np.asarray(points_enu, np.float64).reshape(-1, 3), axis=1)
+        return dist, ans["primitive_ids"].numpy().astype(np.int64)
+
     def render(self, camera: CameraIntrinsics, position_enu, yaw_deg: float, pitch_deg: float,
                shadows: bool = True) -> RenderResult:
         """Render one frame at ``position_enu`` (3,) ENU metres, ``yaw_deg``, ``pitch_deg``."""

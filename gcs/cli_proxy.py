@@ -1,0 +1,338 @@
+"""`gcs explore-plan`, `gcs render-exploration`, `gcs proxy`: exploration flight → proxy model.
+
+Paper §3.2. ``explore-plan`` writes the nadir survey grid as a plan directory; the vehicle flies
+it (or ``render-exploration`` renders its photos from a synthetic scene's ground truth, so the
+path works without a vehicle); ``proxy`` turns the photos into a labelled proxy PLY that
+``gcs plan`` reads: SfM (:mod:`planning.sfm`), labels voted from per-image segmentations
+(:mod:`planning.semantics.voting`).
+
+:func:`build_proxy` is the I/O edge of the proxy path (reads photos and label images, runs SfM in
+a scratch folder); the commands are thin wrappers. Errors the user can fix print one line and
+exit 2; outputs are written atomically (files) or swapped in whole (image folders).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import typer
+
+from planning import labels as L
+from planning.config import Mission, load_mission
+from planning.errors import InputError, PlanningError
+from planning.geodesy import LocalFrame
+
+log = logging.getLogger(__name__)
+
+# Photos farther than this from the mission origin belong to another site (wrong mission?).
+MAX_SITE_RADIUS_M = 5000.0
+
+
+def _frame(mission: Mission) -> LocalFrame:
+    s = mission.scene
+    return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+
+
+# ---------------------------------------------------------------------------------------------
+# Proxy from images
+
+
+@dataclass(frozen=True, eq=False)
+class ProxyResult:
+    proxy: "object"                  # planning.scene.proxy.ProxyModel
+    views: np.ndarray                # (n,) images seeing each point
+    support: np.ndarray              # (n,) share of the winning label's votes
+    arrays: dict                     # visibility and poses for the sidecar npz
+    figures: dict                    # counts, RMS, timings
+
+
+def segmentation_labeller() -> Callable[[np.ndarray], np.ndarray]:
+    """The segmentation network's ``segment(rgb) -> labels`` (imported lazily: torch is heavy)."""
+    try:
+        from planning.semantics.segmentation import segment
+    except ImportError as e:
+        raise PlanningError(
+            f"no segmentation network available (planning.semantics.segmentation: {e}); "
+            "label with --labels-from-render for rendered synthetic photos") from None
+    return segment
+
+
+def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: bool = False,
+                cell_m: float = 0.5, labeller: Callable[[np.ndarray], np.ndarray] | None = None,
+                work_dir: str | Path | None = None) -> ProxyResult:
+    """Photos in ``image_dir`` → labelled proxy (see module docstring)."""
+    from planning import sfm
+    from planning.scene import images as I
+    from planning.scene.proxy import ProxyModel
+    from planning.semantics.voting import vote_labels
+
+    t0 = time.perf_counter()
+    image_dir = Path(image_dir)
+    frame = _frame(mission)
+    cam = mission.camera
+    paths = I.list_images(image_dir)
+    if len(paths) < 3:
+        raise InputError(f"{len(paths)} photo(s); structure from motion needs at least 3 "
+                         "overlapping photos (an exploration flight gives 10-30)",
+                         source=str(image_dir))
+    poses, rgbs = [], {}
+    for p in paths:
+        rgb = I.load_rgb(p)
+        if rgb.shape[:2] != (cam.image_height_px, cam.image_width_px):
+            raise InputError(f"photo is {rgb.shape[1]} x {rgb.shape[0]} px, the mission camera "
+                             f"is {cam.image_width_px} x {cam.image_height_px} px ([camera] in "
+                             f"{mission.path})", source=str(p))
+        pose = I.read_pose(p, frame)
+        dist = float(np.linalg.norm(pose.position_enu[:2]))
+        if dist > MAX_SITE_RADIUS_M:
+            raise InputError(f"GPS position is {dist / 1000:.1f} km from the mission origin; "
+                             f"allowed within {MAX_SITE_RADIUS_M / 1000:.0f} km (wrong mission "
+                             "file or photos from another site?)", source=str(p))
+        poses.append(pose)
+        rgbs[p.name] = rgb
+    if labels_from_render:
+        label_of = lambda name: I.read_label_image(image_dir, name, rgbs[name].shape[:2])
+        for p in paths:                       # fail before the expensive SfM
+            label_of(p.name)
+    else:
+        seg = labeller or segmentation_labeller()
+        label_of = lambda name: np.asarray(seg(rgbs[name]), dtype=np.uint8)
+    t_read = time.perf_counter()
+
+    names = [p.name for p in paths]
+    gps = np.array([p.position_enu for p in poses])
+    with (contextlib.nullcontext(work_dir) if work_dir is not None
+          else tempfile.TemporaryDirectory(prefix="gcs-sfm-")) as work:
+        model = sfm.run_sfm(image_dir, names, gps, cam, work)
+    t_sfm = time.perf_counter()
+
+    keep = sfm.clean_sparse(model)
+    if keep.sum() < 20:
+        raise InputError(f"structure from motion triangulated only {int(keep.sum())} reliable "
+                         "points; the photos need texture and overlap", source=str(image_dir))
+    hf = sfm.densify_height_field(model.points_enu[keep], model.colors[keep], cell_m=cell_m)
+    points, colors = hf.nodes()
+    indptr, cams = sfm.visibility(points, model.centres_enu, model.R_world_from_camera, cam,
+                                  hf.mesh())
+    t_dense = time.perf_counter()
+
+    label_images = [label_of(n) for n in model.image_names]
+    votes = vote_labels(points, indptr, cams, model.centres_enu, model.R_world_from_camera, cam,
+                        label_images)
+    t_vote = time.perf_counter()
+    views = np.diff(indptr)
+    figures = {
+        "images": len(names), "registered": len(model.image_names),
+        "sparse_points": int(len(model.points_enu)), "sparse_points_kept": int(keep.sum()),
+        "proxy_points": int(len(points)), "registration_rms_m": model.registration_rms_m,
+        "mean_views": float(views.mean()) if len(views) else 0.0,
+        "labels": {L.name_of(k): int(c) for k, c in
+                   zip(*np.unique(votes.labels, return_counts=True))},
+        "labels_from": "render" if labels_from_render else "segmentation",
+        "timings_s": {"read": t_read - t0, "sfm": t_sfm - t_read, "densify": t_dense - t_sfm,
+                      "labels": t_vote - t_dense, "total": t_vote - t0},
+    }
+    arrays = {"image_names": np.array(model.image_names), "centres_enu": model.centres_enu,
+              "R_world_from_camera": model.R_world_from_camera, "vis_indptr": indptr,
+              "vis_cams": cams, "sparse_points_enu": model.points_enu,
+              "sparse_track_indptr": model.track_indptr,
+              "sparse_track_images": model.track_images}
+    return ProxyResult(proxy=ProxyModel(points, votes.labels, colors), views=views,
+                       support=np.nan_to_num(votes.support, nan=0.0), arrays=arrays,
+                       figures=figures)
+
+
+def write_proxy(result: ProxyResult, out: str | Path) -> Path:
+    """``out`` (PLY with extra ``views`` uint16 and ``support`` float32) and
+    ``<out stem>.views.npz`` (which images see which point, poses): both or neither."""
+    from planning.io_util import atomic_path
+
+    out = Path(out)
+    side = out.with_suffix(".views.npz")
+    with atomic_path(side) as tmp_side:
+        with open(tmp_side, "wb") as fh:
+            np.savez_compressed(fh, **result.arrays)
+        result.proxy.to_ply(out, extra={"views": np.minimum(result.views, 65535).astype(np.uint16),
+                                        "support": result.support.astype(np.float32)})
+    return side
+
+
+# ---------------------------------------------------------------------------------------------
+# Rendering an exploration flight
+
+
+def _scene_for(mission: Mission, scene_name: str | None):
+    from planning.scene.synthetic import SyntheticScene, build_scene
+
+    if scene_name:
+        return build_scene(scene_name)
+    if mission.scene.ground_truth is None:
+        raise InputError("no ground truth to render: give --scene NAME or set [scene] "
+                         "ground_truth in the mission", source=str(mission.path),
+                         key="scene.ground_truth")
+    return SyntheticScene.from_ply(mission.scene.ground_truth)
+
+
+@contextlib.contextmanager
+def _folder_swap(out: Path):
+    """Yield a temp folder next to ``out``; on success it replaces ``out`` whole."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            out.rename(old / out.name)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def render_exploration(mission: Mission, plan: dict, out: str | Path, scene_name: str | None,
+                       gps_noise_m: float = 0.0, seed: int = 0) -> int:
+    """Render the capture waypoints of ``plan`` into ``out`` (JPEG + sidecar + labels/)."""
+    from planning.exploration import capture_poses
+    from planning.scene.images import write_image
+    from planning.scene.render import renderer_for
+
+    scene = _scene_for(mission, scene_name)
+    r = renderer_for(scene)
+    frame = _frame(mission)
+    pos, yaw, pitch = capture_poses(plan)
+    if len(pos) == 0:
+        raise InputError("the plan has no capture waypoints", key="waypoints")
+    rng = np.random.default_rng(seed)
+    with _folder_swap(Path(out)) as tmp:
+        for i, (c, y, p) in enumerate(zip(pos, yaw, pitch)):
+            res = r.render(mission.camera, c, y, p)
+            # Consumer GNSS error on the recorded position (the photo is taken at the truth).
+            gps = c + (rng.normal(0.0, gps_noise_m, 3) if gps_noise_m > 0 else 0.0)
+            write_image(tmp, f"img_{i:04d}.jpg", res.rgb, gps, y, p, mission.camera, frame,
+                        labels=res.labels)
+    return len(pos)
+
+
+# ---------------------------------------------------------------------------------------------
+# Commands
+
+
+def register(app: typer.Typer) -> None:
+    from .cli import console, fail
+
+    @app.command("explore-plan")
+    def explore_plan(
+        mission_file: Path = typer.Argument(..., help="mission TOML"),
+        out: Path = typer.Option(..., "--out", help="plan directory to write (DIR/plan.json)"),
+        altitude: Optional[float] = typer.Option(
+            None, "--altitude", help="survey height above ground, m (default 70, or the "
+            "vehicle ceiling when lower)"),
+        front_overlap: float = typer.Option(0.8, "--front-overlap", help="along-track overlap"),
+        side_overlap: float = typer.Option(0.7, "--side-overlap", help="across-track overlap"),
+        half_size: Optional[float] = typer.Option(
+            None, "--half-size", help="survey a square of this half side (m) around the "
+            "target seed (default: the ground-truth scene extent, else 25 m)"),
+    ) -> None:
+        """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
+        from planning.exploration import default_area, exploration_plan
+        from planning.io_util import write_json
+
+        try:
+            t0 = time.perf_counter()
+            mission = load_mission(mission_file)
+            extent = None
+            if half_size is None and mission.scene.ground_truth is not None:
+                s = _scene_for(mission, None)
+                extent = (s.extent_min, s.extent_max)
+            lo, hi = default_area(mission, extent, half_size)
+            plan = exploration_plan(mission, lo, hi, altitude, front_overlap, side_overlap)
+            plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
+            write_json(out / "plan.json", plan)
+        except PlanningError as e:
+            raise fail(e)
+        m, ex = plan["metrics"], plan["exploration"]
+        pr = m["predicted"]
+        console.print(f"wrote [bold]{out / 'plan.json'}[/]: {m['images']} nadir photos at "
+                      f"{ex['altitude_m']:.0f} m (GSD {pr['gsd_cm']:.1f} cm, overlap front "
+                      f"{pr['front_overlap']:.0%} / side {pr['side_overlap']:.0%}), path "
+                      f"{m['path_length_m']:.0f} m, ~{m['flight_time_s'] / 60:.1f} min")
+
+    @app.command("render-exploration")
+    def render_exploration_cmd(
+        mission_file: Path = typer.Argument(..., help="mission TOML"),
+        out: Path = typer.Option(..., "--out", help="image folder to write"),
+        scene: Optional[str] = typer.Option(
+            None, "--scene", help="synthetic scene (house | lshape | random); default: the "
+            "mission's [scene] ground_truth"),
+        plan_file: Optional[Path] = typer.Option(
+            None, "--plan", help="plan.json to render (default: plan the exploration grid)"),
+        altitude: Optional[float] = typer.Option(None, "--altitude", help="as explore-plan"),
+        gps_noise: float = typer.Option(0.0, "--gps-noise", help="GNSS error (m, 1 sigma) "
+                                        "added to the recorded positions"),
+    ) -> None:
+        """Render the exploration flight's photos (JPEG + GPS EXIF + pose JSON + labels/)."""
+        import json
+
+        from planning.exploration import default_area, exploration_plan
+
+        try:
+            t0 = time.perf_counter()
+            mission = load_mission(mission_file)
+            if plan_file is not None:
+                try:
+                    plan = json.loads(Path(plan_file).read_text())
+                    if not isinstance(plan, dict) or not isinstance(plan.get("waypoints"), list):
+                        raise ValueError("no waypoints list")
+                except (OSError, ValueError) as e:
+                    raise InputError(f"not a readable plan.json ({e})", source=str(plan_file))
+            else:
+                s = _scene_for(mission, scene)
+                lo, hi = default_area(mission, (s.extent_min, s.extent_max))
+                plan = exploration_plan(mission, lo, hi, altitude)
+            n = render_exploration(mission, plan, out, scene, gps_noise)
+        except PlanningError as e:
+            raise fail(e)
+        except (KeyError, TypeError) as e:
+            raise fail(InputError(f"waypoint field missing or wrong ({e!r})",
+                                  source=str(plan_file)))
+        console.print(f"wrote {n} photos to [bold]{out}[/] in {time.perf_counter() - t0:.1f} s")
+
+    @app.command("proxy")
+    def proxy_cmd(
+        images: Path = typer.Argument(..., help="folder of exploration photos (JPEG, GPS EXIF)"),
+        mission_file: Path = typer.Option(..., "--mission", help="mission TOML (frame, camera)"),
+        out: Path = typer.Option(..., "--out", help="proxy PLY to write"),
+        labels_from_render: bool = typer.Option(
+            False, "--labels-from-render", help="label with the rendered label images in "
+            "IMAGES/labels/ instead of the segmentation network (synthetic scenes)"),
+        cell: float = typer.Option(0.5, "--cell", help="height-field grid spacing, m"),
+    ) -> None:
+        """Photos → labelled proxy PLY: SfM (pycolmap), 2.5D height field, label voting."""
+        try:
+            if not 0.05 <= cell <= 10.0:
+                raise InputError(f"{cell} out of range; allowed 0.05 .. 10 m", key="--cell")
+            mission = load_mission(mission_file)
+            result = build_proxy(images, mission, labels_from_render, cell)
+            side = write_proxy(result, out)
+        except PlanningError as e:
+            raise fail(e)
+        f = result.figures
+        console.print(
+            f"wrote [bold]{out}[/] ({f['proxy_points']} points, labels from {f['labels_from']}) "
+            f"and {side.name}: {f['registered']}/{f['images']} photos registered, "
+            f"{f['sparse_points']} sparse points, GPS registration RMS "
+            f"{f['registration_rms_m']:.3f} m, {f['mean_views']:.1f} views per point, "
+            f"{f['timings_s']['total']:.1f} s")
+        console.print("labels: " + ", ".join(f"{k} {v}" for k, v in f["labels"].items()))

@@ -1,0 +1,197 @@
+"""Exploration flight: a nadir survey grid at a safe altitude (paper §3.2, §4.1).
+
+The proxy model comes from "a series of nadir or oblique images encompassing the object of
+interest and its surrounding environment ... via commonly used predefined flight planning
+systems resulting in grid-like ... patterns". The paper's House scene used 10 nadir images at
+70 m. We plan the usual photogrammetric block:
+
+- footprint on the ground at altitude ``h`` above the ground plane (z = 0 in ENU):
+  ``W = h · sensor_width / f`` across track (image width east–west, yaw 0),
+  ``H = h · sensor_height / f`` along track (north–south);
+- flight lines run north–south, spaced ``W · (1 − side_overlap)``; photos along a line every
+  ``H · (1 − front_overlap)``; both spacings are shrunk to fit the area evenly, so the overlaps
+  are at least the requested ones;
+- camera centres span the area shrunk by half a footprint and grown by one spacing at each end,
+  so the area's borders are seen from at least two positions along and across track (the
+  minimum for triangulating them);
+- lines are flown in a serpentine, yaw 0 (image top north) and gimbal −90° throughout; the
+  vehicle climbs vertically above home to the survey altitude first and returns the same way.
+
+The result follows the plan.json contract (docs/CONTRACTS.md) so the ground-control code flies it
+like any plan. Pure: the CLI writes it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Mission
+from .errors import InfeasiblePlan, InputError
+from .geodesy import LocalFrame
+
+log = logging.getLogger(__name__)
+
+DEFAULT_ALTITUDE_M = 70.0
+DEFAULT_FRONT_OVERLAP = 0.80
+DEFAULT_SIDE_OVERLAP = 0.70
+# Half side of the surveyed square around the target seed when the mission has no ground truth
+# extent: the paper's House scene is 50 × 50 m.
+DEFAULT_HALF_SIZE_M = 25.0
+
+
+@dataclass(frozen=True)
+class SurveyGrid:
+    """Capture positions in flight order and the grid's figures."""
+
+    positions_enu: np.ndarray      # (n, 3) metres
+    yaw_deg: float
+    pitch_deg: float
+    footprint_m: tuple[float, float]      # (across track W, along track H) on the ground
+    spacing_m: tuple[float, float]        # (between lines, between photos)
+    overlap: tuple[float, float]          # achieved (side, front)
+    gsd_m: float
+
+
+def _axis(lo: float, hi: float, footprint: float, spacing: float) -> np.ndarray:
+    """Centres along one axis (see module docstring)."""
+    a, b = lo + footprint / 2 - spacing, hi - footprint / 2 + spacing
+    centre = 0.5 * (lo + hi)
+    if b - a <= 0:
+        # Area smaller than footprint + 2 spacings: two positions one spacing apart.
+        return np.array([centre - spacing / 2, centre + spacing / 2])
+    n = int(np.ceil((b - a) / spacing - 1e-9)) + 1
+    return np.linspace(a, b, n)
+
+
+def survey_grid(area_min_xy, area_max_xy, camera, altitude_m: float,
+                front_overlap: float = DEFAULT_FRONT_OVERLAP,
+                side_overlap: float = DEFAULT_SIDE_OVERLAP) -> SurveyGrid:
+    """Nadir grid over the rectangle ``area_min_xy``..``area_max_xy`` (ENU metres)."""
+    for name, v in (("front_overlap", front_overlap), ("side_overlap", side_overlap)):
+        if not 0.0 <= v < 0.95:
+            raise InputError(f"{v} out of range; allowed 0 <= overlap < 0.95", key=name)
+    if not altitude_m > 0:
+        raise InputError(f"{altitude_m} out of range; allowed > 0 m", key="altitude_m")
+    lo, hi = np.asarray(area_min_xy, float), np.asarray(area_max_xy, float)
+    if not (hi > lo).all():
+        raise InputError(f"empty survey area {lo.tolist()}..{hi.tolist()}", key="area")
+    w = altitude_m * camera.sensor_width_mm / camera.focal_length_mm
+    h = w * camera.image_height_px / camera.image_width_px   # square pixels (camera.py)
+    xs = _axis(lo[0], hi[0], w, w * (1 - side_overlap))
+    ys = _axis(lo[1], hi[1], h, h * (1 - front_overlap))
+    sx = float(xs[1] - xs[0]) if len(xs) > 1 else w
+    sy = float(ys[1] - ys[0]) if len(ys) > 1 else h
+    pos = []
+    for i, x in enumerate(xs):
+        for y in (ys if i % 2 == 0 else ys[::-1]):
+            pos.append((x, y, altitude_m))
+    return SurveyGrid(positions_enu=np.array(pos), yaw_deg=0.0, pitch_deg=-90.0,
+                      footprint_m=(w, h), spacing_m=(sx, sy),
+                      overlap=(1 - sx / w, 1 - sy / h),
+                      gsd_m=float(camera.gsd_at(altitude_m)))
+
+
+def _path_length(points: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
+                     altitude_m: float | None = None,
+                     front_overlap: float = DEFAULT_FRONT_OVERLAP,
+                     side_overlap: float = DEFAULT_SIDE_OVERLAP) -> dict:
+    """plan.json (dict) of the exploration flight.
+
+    ``altitude_m`` is ENU height above the ground plane; None means the paper's 70 m, or the
+    vehicle's ceiling (home + ``vehicle.max_altitude_m``) when that is lower. An explicit
+    altitude above the ceiling or below the floor is :class:`InfeasiblePlan`.
+    """
+    veh = mission.vehicle
+    home = np.asarray(veh.home_enu_m, float)
+    ceiling = home[2] + veh.max_altitude_m
+    floor = home[2] + veh.min_altitude_m
+    if altitude_m is None:
+        altitude_m = min(DEFAULT_ALTITUDE_M, ceiling)
+        if altitude_m < DEFAULT_ALTITUDE_M:
+            log.warning("exploration altitude lowered from %.0f m to the vehicle ceiling %.1f m "
+                        "(vehicle.max_altitude_m)", DEFAULT_ALTITUDE_M, altitude_m)
+    if altitude_m > ceiling + 1e-9:
+        raise InfeasiblePlan(f"exploration altitude {altitude_m:.1f} m is above the vehicle "
+                             f"ceiling {ceiling:.1f} m (home + vehicle.max_altitude_m); lower "
+                             "--altitude or raise the limit in the mission")
+    if altitude_m < floor - 1e-9:
+        raise InfeasiblePlan(f"exploration altitude {altitude_m:.1f} m is below the vehicle "
+                             f"floor {floor:.1f} m (home + vehicle.min_altitude_m)")
+    grid = survey_grid(area_min_xy, area_max_xy, mission.camera, altitude_m, front_overlap,
+                       side_overlap)
+    above_home = np.array([home[0], home[1], altitude_m])
+    path = np.vstack([home, above_home, grid.positions_enu, above_home, home])
+    kinds = (["home", "transit"] + ["view"] * len(grid.positions_enu) + ["transit", "home"])
+    frame = LocalFrame.from_origin(mission.scene.origin_lat_deg, mission.scene.origin_lon_deg,
+                                   mission.scene.origin_alt_m)
+    lat, lon, alt = frame.to_geodetic(path)
+    waypoints = []
+    for i, (p, kind) in enumerate(zip(path, kinds)):
+        capture = kind == "view"
+        waypoints.append({
+            "enu_m": [round(float(x), 4) for x in p],
+            "lat_deg": float(lat[i]), "lon_deg": float(lon[i]), "alt_m": float(alt[i]),
+            "yaw_deg": grid.yaw_deg, "gimbal_pitch_deg": grid.pitch_deg if capture else 0.0,
+            "capture": capture, "kind": kind, "viewpoint": None})
+    length = _path_length(path)
+    cam = mission.camera
+    return {
+        "frame": {"origin_lat_deg": frame.origin_lat_deg, "origin_lon_deg": frame.origin_lon_deg,
+                  "origin_alt_m": frame.origin_alt_m},
+        "waypoints": waypoints,
+        "metrics": {
+            "path_length_m": length,
+            "images": int(len(grid.positions_enu)),
+            "restricted_length_m": {},
+            "prohibited_viewpoints": 0,
+            "predicted": {"gsd_cm": 100.0 * grid.gsd_m,
+                          "footprint_m": list(grid.footprint_m),
+                          "spacing_m": list(grid.spacing_m),
+                          "side_overlap": grid.overlap[0], "front_overlap": grid.overlap[1]},
+            "timings_s": {},
+            "flight_time_s": length / veh.speed_m_s + veh.hold_s * len(grid.positions_enu),
+        },
+        "mission_file": str(mission.path),
+        "planner": "exploration",
+        "exploration": {"altitude_m": altitude_m, "area_min_xy": [float(v) for v in area_min_xy],
+                        "area_max_xy": [float(v) for v in area_max_xy],
+                        "requested_front_overlap": front_overlap,
+                        "requested_side_overlap": side_overlap},
+        "camera": {"sensor_width_mm": cam.sensor_width_mm, "sensor_height_mm": cam.sensor_height_mm,
+                   "focal_length_mm": cam.focal_length_mm, "image_width_px": cam.image_width_px,
+                   "image_height_px": cam.image_height_px},
+        "vehicle": {"home_enu_m": list(veh.home_enu_m), "speed_m_s": veh.speed_m_s,
+                    "min_altitude_m": veh.min_altitude_m, "max_altitude_m": veh.max_altitude_m,
+                    "usable_flight_time_s": veh.usable_flight_time_s,
+                    "acceptance_radius_m": veh.acceptance_radius_m, "hold_s": veh.hold_s,
+                    "max_mission_items": veh.max_mission_items},
+    }
+
+
+def capture_poses(plan: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions_enu (n, 3), yaw_deg (n,), pitch_deg (n,)) of the capture waypoints of a plan."""
+    wps = [w for w in plan["waypoints"] if w.get("capture")]
+    return (np.array([w["enu_m"] for w in wps], float).reshape(-1, 3),
+            np.array([w["yaw_deg"] for w in wps], float),
+            np.array([w["gimbal_pitch_deg"] for w in wps], float))
+
+
+def default_area(mission: Mission, scene_extent: tuple[np.ndarray, np.ndarray] | None = None,
+                 half_size_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Survey rectangle: ``half_size_m`` around the target seed when given, else the ground-truth
+    scene extent when known, else :data:`DEFAULT_HALF_SIZE_M` around the target seed."""
+    seed = np.asarray(mission.target.seed_enu_m[:2], float)
+    if half_size_m is not None:
+        if not half_size_m > 0:
+            raise InputError(f"{half_size_m} out of range; allowed > 0 m", key="half_size_m")
+        return seed - half_size_m, seed + half_size_m
+    if scene_extent is not None:
+        return np.asarray(scene_extent[0][:2], float), np.asarray(scene_extent[1][:2], float)
+    return seed - DEFAULT_HALF_SIZE_M, seed + DEFAULT_HALF_SIZE_M

@@ -1,0 +1,414 @@
+"""Proxy model from exploration photos: structure from motion (pycolmap) + a 2.5D height field.
+
+Paper §3.2: the coarse proxy comes from SfM/MVS on the exploration images, put into the flight's
+frame with the UAV's GNSS positions. Here:
+
+1. **SfM** (:func:`run_sfm`, COLMAP through pycolmap): SIFT features (first octave 0, at most
+   :attr:`SfmOptions.max_features` per image), matching of the image pairs whose GPS positions
+   lie within one footprint of each other (``match_spatial``; the GPS positions are the pose
+   priors, written in the mission ENU frame), incremental mapping with the known intrinsics held
+   fixed and the GPS positions as priors in bundle adjustment.
+2. **Registration into ENU** (:func:`register_to_enu`): a robust similarity (LO-RANSAC Sim3,
+   ``pycolmap.estimate_sim3d_robust``) from the registered camera centres to the images'
+   GPS positions; its residual (RMS, metres) is reported. With the priors in bundle adjustment
+   the model is already close to ENU; the Sim3 makes the frame explicit and checked.
+3. **Densification** (:func:`densify_height_field`): COLMAP's dense stereo needs CUDA, which a
+   ground-control laptop may lack, so the coarse dense proxy is a **2.5D height field** sampled
+   on a regular grid (``cell_m``, default 0.5 m): each grid node takes the height of the nearest
+   sparse point (within ``radius_m``), averaged with the neighbours that lie within
+   ``band_m`` of that height. Taking the nearest point's height (not the maximum) keeps roof
+   edges where the sparse points put them instead of dilating roofs; nodes with no sparse point
+   within ``radius_m`` stay empty (gaps, as in any photogrammetric proxy).
+   *Limits*: one height per column: façades, the space under eaves, balconies and tree crowns
+   are not represented (a nadir flight hardly sees them anyway; target completion in §3.2 and
+   the planner's column occupancy handle them); edges are resolved to about the sparse point
+   spacing (~0.5-1 m at 60-70 m altitude); textureless surfaces (uniform roofs, water) give
+   gaps; moving objects are not modelled.
+4. **Visibility** (:func:`visibility`): each proxy point keeps the registered images that see it
+   (inside the frame and not occluded by the height-field surface, open3d ray casting), so label
+   voting (:mod:`planning.semantics.voting`) can back-project it into every one of them.
+
+Only :func:`run_sfm` touches files (COLMAP's database in a work folder); everything else is pure.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from .camera import CameraIntrinsics
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SfmOptions:
+    max_features: int = 4000
+    # SIFT first octave 0 (no 2x upsampling): 4x faster extraction, plenty of features at
+    # exploration GSD.
+    first_octave: int = 0
+    # Pairs to match per image (nearest by GPS position) and their largest distance as a
+    # fraction of the image footprint's long side (pairs farther apart hardly overlap).
+    max_neighbors: int = 10
+    max_pair_distance_footprints: float = 0.75
+    # Minimum triangulation angle of the initial pair (degrees). COLMAP's default 16° suits
+    # handheld photos; a nadir block at 70 m with 80 % overlap has 5-15° between neighbours.
+    init_min_tri_angle_deg: float = 4.0
+    # Standard deviation of the GPS position priors in bundle adjustment (metres).
+    gps_sigma_m: float = 0.5
+    # Too few registered images = failure (InputError): fewer than this many ...
+    min_registered: int = 3
+    # ... or fewer than this fraction of the input images.
+    min_registered_fraction: float = 0.5
+    num_threads: int = 2
+    seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class SparseModel:
+    """A registered SfM model in the mission ENU frame.
+
+    ``image_names`` (k,) registered images; ``centres_enu`` (k, 3) and
+    ``R_world_from_camera`` (k, 3, 3) their poses (OpenCV camera axes, columns in ENU);
+    ``points_enu`` (n, 3), ``colors`` (n, 3) uint8, ``errors_px`` (n,) mean reprojection error;
+    ``track_indptr`` (n+1,), ``track_images`` (m,) CSR of the images (indices into
+    ``image_names``) observing each point; ``input_names`` every image given to SfM;
+    ``registration_rms_m`` RMS distance of the registered centres to the GPS positions.
+    """
+
+    image_names: tuple[str, ...]
+    centres_enu: np.ndarray
+    R_world_from_camera: np.ndarray
+    points_enu: np.ndarray
+    colors: np.ndarray
+    errors_px: np.ndarray
+    track_indptr: np.ndarray
+    track_images: np.ndarray
+    input_names: tuple[str, ...]
+    registration_rms_m: float
+
+    def track_lengths(self) -> np.ndarray:
+        return np.diff(self.track_indptr)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1-2. SfM with pycolmap, registration
+
+
+def _colmap_quiet() -> None:
+    # glog writes INFO lines per image to stderr; keep them out of the operator's terminal.
+    os.environ.setdefault("GLOG_minloglevel", "2")
+
+
+def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
+            camera: CameraIntrinsics, work_dir: str | Path,
+            options: SfmOptions = SfmOptions()) -> SparseModel:
+    """SfM on ``names`` (files in ``image_dir``) with GPS positions ``gps_enu`` (k, 3) ENU.
+
+    COLMAP's database and model go to ``work_dir`` (a scratch folder). Raises
+    :class:`InputError` naming the folder when too few images register.
+    """
+    _colmap_quiet()
+    import pycolmap
+
+    image_dir, work = Path(image_dir), Path(work_dir)
+    work.mkdir(parents=True, exist_ok=True)
+    gps_enu = np.asarray(gps_enu, dtype=np.float64).reshape(-1, 3)
+    by_name = dict(zip(names, gps_enu))
+    db_path = work / "database.db"
+    if db_path.exists():
+        db_path.unlink()
+    pycolmap.set_random_seed(options.seed)
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "SIMPLE_PINHOLE"
+    K = camera.K
+    reader.camera_params = f"{K[0, 0]:.6f},{K[0, 2]:.6f},{K[1, 2]:.6f}"
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = options.num_threads
+    extraction.sift.max_num_features = options.max_features
+    extraction.sift.first_octave = options.first_octave
+    pycolmap.extract_features(db_path, image_dir, image_names=list(names),
+                              camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)
+
+    # Pose priors in the mission ENU frame (COLMAP read WGS84 ones from EXIF, if any; ours are
+    # the same positions, metric, so matching distances and the BA prior are in metres).
+    db = pycolmap.Database.open(db_path)
+    try:
+        images = {im.image_id: im.name for im in db.read_all_images()}
+        priors = {p.corr_data_id.id: p for p in db.read_all_pose_priors()}
+        for image_id, name in images.items():
+            prior = priors.get(image_id)
+            new = prior is None
+            if new:
+                prior = pycolmap.PosePrior()
+                prior.corr_data_id = pycolmap.data_t(
+                    pycolmap.sensor_t(pycolmap.SensorType.CAMERA,
+                                      db.read_image(image_id).camera_id), image_id)
+            prior.position = by_name[name]
+            prior.coordinate_system = pycolmap.PosePriorCoordinateSystem.CARTESIAN
+            prior.position_covariance = np.eye(3) * options.gps_sigma_m**2
+            if new:
+                db.write_pose_prior(prior)
+            else:
+                db.update_pose_prior(prior)
+        n_keypoints = db.num_keypoints()
+    finally:
+        db.close()
+    log.info("SIFT: %d images, %.0f keypoints per image", len(images),
+             n_keypoints / max(len(images), 1))
+    if len(images) < len(names):
+        missing = sorted(set(names) - set(images.values()))
+        raise InputError(f"COLMAP could not read {len(missing)} image(s): "
+                         f"{', '.join(missing[:5])}", source=str(image_dir))
+
+    footprint = float(np.median(gps_enu[:, 2])) * camera.sensor_width_mm / camera.focal_length_mm
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = options.num_threads
+    pairing = pycolmap.SpatialPairingOptions()
+    pairing.ignore_z = False
+    pairing.max_num_neighbors = options.max_neighbors
+    pairing.max_distance = max(5.0, options.max_pair_distance_footprints * footprint)
+    pairing.num_threads = options.num_threads
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = options.seed
+    pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=pairing,
+                           verification_options=verification, device=pycolmap.Device.cpu)
+
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = options.num_threads
+    mapping.random_seed = options.seed
+    mapping.multiple_models = False
+    mapping.min_model_size = options.min_registered
+    mapping.ba_refine_focal_length = False
+    mapping.ba_refine_principal_point = False
+    mapping.ba_refine_extra_params = False
+    mapping.use_prior_position = True
+    mapping.mapper.init_min_tri_angle = options.init_min_tri_angle_deg
+    mapping.mapper.abs_pose_refine_focal_length = False
+    mapping.mapper.abs_pose_refine_extra_params = False
+    out = work / "sparse"
+    out.mkdir(exist_ok=True)
+    recs = pycolmap.incremental_mapping(db_path, image_dir, out, options=mapping)
+    rec = max(recs.values(), key=lambda r: r.num_reg_images()) if recs else None
+    n_reg = 0 if rec is None else rec.num_reg_images()
+    need = max(options.min_registered, int(np.ceil(options.min_registered_fraction * len(names))))
+    if n_reg < need:
+        got = set() if rec is None else {im.name for im in rec.images.values() if im.has_pose}
+        lost = sorted(set(names) - got)
+        raise InputError(
+            f"structure from motion registered only {n_reg} of {len(names)} images (need at "
+            f"least {need}); not registered: {', '.join(lost[:6])}{' ...' if len(lost) > 6 else ''}"
+            ". The photos need texture and >= 70 % overlap (use `gcs explore-plan`)",
+            source=str(image_dir))
+    return register_to_enu(_to_sparse(rec, names), by_name)
+
+
+def _to_sparse(rec, input_names: list[str]) -> SparseModel:
+    """pycolmap Reconstruction -> SparseModel (in the reconstruction's own frame)."""
+    reg = sorted((im for im in rec.images.values() if im.has_pose), key=lambda im: im.name)
+    index = {im.image_id: i for i, im in enumerate(reg)}
+    centres = np.array([im.projection_center() for im in reg]).reshape(-1, 3)
+    R = np.array([im.cam_from_world().rotation.matrix().T for im in reg]).reshape(-1, 3, 3)
+    pts, cols, errs, indptr, tracks = [], [], [], [0], []
+    for p in rec.points3D.values():
+        ids = sorted({index[e.image_id] for e in p.track.elements if e.image_id in index})
+        if not ids:
+            continue
+        pts.append(p.xyz)
+        cols.append(p.color)
+        errs.append(p.error)
+        tracks.extend(ids)
+        indptr.append(len(tracks))
+    return SparseModel(image_names=tuple(im.name for im in reg), centres_enu=centres,
+                       R_world_from_camera=R, points_enu=np.array(pts, float).reshape(-1, 3),
+                       colors=np.array(cols, np.uint8).reshape(-1, 3),
+                       errors_px=np.array(errs, float), track_indptr=np.array(indptr, np.int64),
+                       track_images=np.array(tracks, np.int64),
+                       input_names=tuple(input_names), registration_rms_m=float("nan"))
+
+
+def register_to_enu(model: SparseModel, gps_enu_by_name: dict[str, np.ndarray],
+                    inlier_m: float = 2.0) -> SparseModel:
+    """Move the model into ENU with the similarity mapping its camera centres onto the images'
+    GPS positions: pycolmap's LO-RANSAC Sim3 (``estimate_sim3d_robust``), inlier threshold
+    ``inlier_m``, so one bad GPS fix cannot tilt the model. RMS over the inliers is recorded."""
+    import pycolmap
+
+    gps = np.array([gps_enu_by_name[n] for n in model.image_names], float).reshape(-1, 3)
+    ransac = pycolmap.RANSACOptions()
+    ransac.max_error = inlier_m
+    ransac.random_seed = 0
+    est = pycolmap.estimate_sim3d_robust(model.centres_enu, gps, ransac)
+    if est is None or int(est["num_inliers"]) < 3:
+        raise InputError(f"cannot register the SfM model to the GPS positions: fewer than 3 of "
+                         f"{len(gps)} registered cameras agree with their GPS fix within "
+                         f"{inlier_m} m; check the photos' GPS positions")
+    sim = est["tgt_from_src"]
+    M = np.asarray(sim.matrix())
+    s = float(sim.scale)
+    R, t = M[:, :3] / s, M[:, 3]
+    keep = np.asarray(est["inlier_mask"], bool)
+    centres = s * model.centres_enu @ R.T + t
+    rms = float(np.sqrt(np.mean(np.sum((centres - gps)**2, axis=1)[keep])))
+    log.info("registration to GPS: scale %.4f, RMS %.3f m over %d of %d images", s, rms,
+             keep.sum(), len(keep))
+    return SparseModel(image_names=model.image_names, centres_enu=centres,
+                       R_world_from_camera=R @ model.R_world_from_camera,
+                       points_enu=s * model.points_enu @ R.T + t, colors=model.colors,
+                       errors_px=model.errors_px, track_indptr=model.track_indptr,
+                       track_images=model.track_images, input_names=model.input_names,
+                       registration_rms_m=rms)
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Densification: 2.5D height field
+
+
+def clean_sparse(model: SparseModel, min_track: int = 3, max_error_px: float = 2.0,
+                 nb_neighbors: int = 12, std_ratio: float = 2.5) -> np.ndarray:
+    """(n,) bool: sparse points kept for densification (track length, reprojection error, and
+    open3d's statistical outlier removal)."""
+    ok = (model.track_lengths() >= min_track) & (model.errors_px <= max_error_px)
+    idx = np.flatnonzero(ok)
+    if len(idx) > nb_neighbors:
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model.points_enu[idx]))
+        _, inl = pc.remove_statistical_outlier(nb_neighbors=nb_neighbors, std_ratio=std_ratio)
+        keep = np.zeros(len(model.points_enu), bool)
+        keep[idx[np.asarray(inl, np.int64)]] = True
+        return keep
+    return ok
+
+
+@dataclass(frozen=True, eq=False)
+class HeightField:
+    """Regular grid ``z_m`` (nx, ny), NaN = no data; node (i, j) at ``origin_xy + (i, j)·cell_m``;
+    ``colors`` (nx, ny, 3) uint8."""
+
+    origin_xy: np.ndarray
+    cell_m: float
+    z_m: np.ndarray
+    colors: np.ndarray
+
+    def nodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(points_enu (k, 3), colors (k, 3)) of the nodes with data, in grid order."""
+        nx, ny = self.z_m.shape
+        gx, gy = np.meshgrid(self.origin_xy[0] + self.cell_m * np.arange(nx),
+                             self.origin_xy[1] + self.cell_m * np.arange(ny), indexing="ij")
+        ok = np.isfinite(self.z_m)
+        return (np.stack([gx[ok], gy[ok], self.z_m[ok]], axis=1), self.colors[ok])
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Triangle mesh (vertices (v, 3), triangles (t, 3)) over grid squares with data at all
+        four nodes: the occluding surface for visibility."""
+        nx, ny = self.z_m.shape
+        gx, gy = np.meshgrid(self.origin_xy[0] + self.cell_m * np.arange(nx),
+                             self.origin_xy[1] + self.cell_m * np.arange(ny), indexing="ij")
+        z = np.nan_to_num(self.z_m, nan=0.0)
+        v = np.stack([gx.ravel(), gy.ravel(), z.ravel()], axis=1)
+        ok = np.isfinite(self.z_m)
+        idx = np.arange(nx * ny).reshape(nx, ny)
+        quad = ok[:-1, :-1] & ok[1:, :-1] & ok[1:, 1:] & ok[:-1, 1:]
+        a, b = idx[:-1, :-1][quad], idx[1:, :-1][quad]
+        c, d = idx[1:, 1:][quad], idx[:-1, 1:][quad]
+        return v, np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
+
+
+def densify_height_field(points_enu: np.ndarray, colors: np.ndarray, cell_m: float = 0.5,
+                         radius_m: float = 1.0, band_m: float = 0.4, k: int = 12,
+                         area_min_xy=None, area_max_xy=None) -> HeightField:
+    """2.5D height field from sparse points (n, 3) ENU (see module docstring, step 3)."""
+    pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    cols = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+    if len(pts) == 0:
+        raise ValueError("no sparse points to densify")
+    lo = pts[:, :2].min(axis=0) if area_min_xy is None else np.asarray(area_min_xy, float)
+    hi = pts[:, :2].max(axis=0) if area_max_xy is None else np.asarray(area_max_xy, float)
+    lo = np.floor(lo / cell_m) * cell_m
+    nx, ny = (np.floor((hi - lo) / cell_m).astype(int) + 1)
+    gx, gy = np.meshgrid(lo[0] + cell_m * np.arange(nx), lo[1] + cell_m * np.arange(ny),
+                         indexing="ij")
+    nodes = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    tree = cKDTree(pts[:, :2])
+    kk = min(k, len(pts))
+    dist, idx = tree.query(nodes, k=kk, distance_upper_bound=radius_m)
+    dist, idx = dist.reshape(len(nodes), kk), idx.reshape(len(nodes), kk)
+    valid = np.isfinite(dist)
+    safe = np.where(valid, idx, 0)
+    z = np.where(valid, pts[safe, 2], np.nan)
+    z_ref = z[:, 0]                                  # nearest point's height (NaN = none)
+    with np.errstate(invalid="ignore"):
+        band = valid & (np.abs(z - z_ref[:, None]) <= band_m)
+    w = np.where(band, 1.0 / (dist + 0.5 * cell_m), 0.0)
+    wsum = w.sum(axis=1)
+    has = wsum > 0
+    zs = np.full(len(nodes), np.nan)
+    zs[has] = (w[has] * np.nan_to_num(z[has])).sum(axis=1) / wsum[has]
+    col = np.zeros((len(nodes), 3), np.uint8)
+    col[has] = cols[safe[has, 0]]
+    return HeightField(origin_xy=lo, cell_m=float(cell_m), z_m=zs.reshape(nx, ny),
+                       colors=col.reshape(nx, ny, 3))
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. Visibility
+
+
+def project_points(points_enu: np.ndarray, centre_enu: np.ndarray,
+                   R_world_from_camera: np.ndarray, camera: CameraIntrinsics
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel ``uv`` (n, 2) and depth along the optical axis (n,) of points in one camera with a
+    general rotation (SfM poses carry small roll, unlike :func:`planning.camera.project`)."""
+    cam = (np.asarray(points_enu, float) - centre_enu) @ np.asarray(R_world_from_camera)
+    z = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = camera.focal_px * cam[:, 0] / z + camera.image_width_px / 2.0
+        v = camera.focal_px * cam[:, 1] / z + camera.image_height_px / 2.0
+    return np.stack([u, v], axis=1), z
+
+
+def visibility(points_enu: np.ndarray, centres_enu: np.ndarray, R_world_from_camera: np.ndarray,
+               camera: CameraIntrinsics, occluder: tuple[np.ndarray, np.ndarray] | None = None,
+               margin_px: float = 1.0, bias_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Which cameras see which points: CSR (indptr (n+1,), cams (m,)).
+
+    A point is seen when it projects inside the frame (``margin_px`` inside) in front of the
+    camera and the segment from the point (moved ``bias_m`` toward the camera, off its own
+    surface) to the camera centre does not hit ``occluder`` (vertices, triangles).
+    """
+    pts = np.asarray(points_enu, float).reshape(-1, 3)
+    rs = None
+    if occluder is not None and len(occluder[1]):
+        rs = o3d.t.geometry.RaycastingScene()
+        rs.add_triangles(o3d.core.Tensor(occluder[0].astype(np.float32)),
+                         o3d.core.Tensor(occluder[1].astype(np.uint32)))
+    rows, cams = [], []
+    for j, (c, R) in enumerate(zip(centres_enu, R_world_from_camera)):
+        uv, z = project_points(pts, c, R, camera)
+        inside = ((z > 0) & (uv[:, 0] >= margin_px)
+                  & (uv[:, 0] <= camera.image_width_px - margin_px)
+                  & (uv[:, 1] >= margin_px) & (uv[:, 1] <= camera.image_height_px - margin_px))
+        idx = np.flatnonzero(inside)
+        if rs is not None and len(idx):
+            d = c - pts[idx]
+            dist = np.linalg.norm(d, axis=1)
+            d /= dist[:, None]
+            rays = np.hstack([pts[idx] + d * bias_m, d]).astype(np.float32)
+            t = rs.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+            idx = idx[~(t < dist - bias_m)]
+        rows.append(idx)
+        cams.append(np.full(len(idx), j, np.int64))
+    if not rows:
+        return np.zeros(len(pts) + 1, np.int64), np.zeros(0, np.int64)
+    r, cidx = np.concatenate(rows), np.concatenate(cams)
+    order = np.lexsort((cidx, r))
+    counts = np.bincount(r, minlength=len(pts))
+    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), cidx[order]
