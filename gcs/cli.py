@@ -23,6 +23,7 @@ _COMMAND_MODULES = (
     "gcs.cli_plan",
     "gcs.cli_view",
     "gcs.cli_import",
+    "gcs.cli_proxy",
 )
 
 
