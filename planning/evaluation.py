@@ -1,0 +1,544 @@
+"""Reconstruction evaluation: render a plan's images, run SfM, score the points against the GT.
+
+Paper §4.1.3 / Table 3: images rendered at the planned viewpoints are processed by
+photogrammetry software and the resulting point cloud is compared with the ground-truth model.
+Here the photogrammetry is COLMAP through pycolmap, on the CPU:
+
+1. :func:`render_captures` renders every capture viewpoint with the scene renderer
+   (:mod:`planning.scene.render`, textured and lit; no GT depth or labels go further);
+2. :func:`reconstruct` — SIFT features, matching of temporal neighbours only (sequential
+   matching: consecutive images must really match, as in the paper), optionally plus spatial
+   matching of images whose known positions are close (GPS prior), incremental mapping with the
+   known, fixed intrinsics; every model is then registered to ENU by a similarity transform
+   estimated from its image centres and the planned camera positions
+   (``pycolmap.align_reconstruction_to_locations``);
+3. :func:`score_points` — the protocol of the paper and of Tanks and Temples:
+   precision(d) = share of reconstructed target points within d of the GT surface,
+   completeness(d) = share of visible GT surface samples within d of a reconstructed target
+   point, F = 2PC / (P + C), for d = 5 and 10 cm; density = share of reconstructed target points
+   whose nearest neighbour is closer than GSD and 1.5·GSD.
+
+Points are the **sparse** SfM points: COLMAP's dense step (patch-match stereo) needs CUDA and
+pycolmap's CPU build has none, so every plan is compared on the same sparse footing. Sparse
+completeness and density are therefore far below the paper's dense figures; the ordering of
+plans is what the comparison is for. ``points_kind`` in every result says so.
+
+Which reconstructed points are "target points": those whose closest surface in the whole GT
+scene belongs to the target instance (points on the ground, trees, cars and neighbours are not
+scored, as the paper scores the building only). Which GT samples count for completeness:
+area-uniform samples of the target's faces that are visible from free space, see
+:func:`visible_target_surface` (objects are unions of closed primitives, so shared faces lie
+inside solids and must not be asked for).
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from .camera import CameraIntrinsics
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+
+# ------------------------------------------------------------------------------- tolerances
+# Distance thresholds of Table 3 (d1, d2), metres.
+THRESHOLDS_M = (0.05, 0.10)
+# GT sample spacing: one sample per (3 cm)², finer than the smallest threshold so completeness
+# at 5 cm is not limited by the sampling itself.
+GT_SPACING_M = 0.03
+# Directions tried per GT sample when deciding whether free space sees it (Fibonacci sphere,
+# only those in the sample's front hemisphere are cast).
+GT_VISIBILITY_DIRECTIONS = 96
+# A ray grazing its own face is not a view; directions closer than this to the face plane
+# (cos of 85°) are skipped.
+GT_MIN_COS = 0.087
+# Ray origins start this far off the surface so a ray does not hit its own face (float32 rays).
+RAY_OFFSET_M = 2e-3
+# Similarity registration to ENU: RANSAC inlier threshold on camera centres (metres). The
+# positions are exact in simulation; 0.5 m leaves room for a poorly conditioned SfM model.
+ALIGN_MAX_ERROR_M = 0.5
+POINTS_KIND = "sparse"
+
+
+# ------------------------------------------------------------------------------- plan input
+@dataclass(frozen=True, eq=False)
+class Captures:
+    """Capture viewpoints of a plan, in flight order.
+
+    ``names`` image file names (sorted order = flight order, which sequential matching relies
+    on); ``positions_enu`` (n, 3) metres; ``yaw_deg`` (n,) clockwise from north;
+    ``pitch_deg`` (n,) 0 horizontal, -90 nadir.
+    """
+
+    names: tuple[str, ...]
+    positions_enu: np.ndarray
+    yaw_deg: np.ndarray
+    pitch_deg: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def from_arrays(cls, positions_enu, yaw_deg, pitch_deg) -> "Captures":
+        p = np.asarray(positions_enu, dtype=np.float64).reshape(-1, 3)
+        yaw = np.asarray(yaw_deg, dtype=np.float64).reshape(-1)
+        pitch = np.asarray(pitch_deg, dtype=np.float64).reshape(-1)
+        if not (len(p) == len(yaw) == len(pitch)):
+            raise ValueError("positions, yaw and pitch differ in length")
+        names = tuple(f"img_{i:04d}.png" for i in range(len(p)))
+        return cls(names, p, yaw, pitch)
+
+
+def captures_from_plan(plan: dict, source: str = "plan.json") -> Captures:
+    """The ``capture: true`` waypoints of a plan.json (docs/CONTRACTS.md), in order."""
+    wps = plan.get("waypoints") if isinstance(plan, dict) else None
+    if not isinstance(wps, list):
+        raise InputError("no 'waypoints' list", source=source, key="waypoints")
+    pos, yaw, pitch = [], [], []
+    for i, wp in enumerate(wps):
+        if not isinstance(wp, dict) or not wp.get("capture"):
+            continue
+        try:
+            pos.append([float(v) for v in wp["enu_m"]][:3])
+            yaw.append(float(wp["yaw_deg"]))
+            pitch.append(float(wp["gimbal_pitch_deg"]))
+        except (KeyError, TypeError, ValueError):
+            raise InputError("capture waypoint needs enu_m [x, y, z], yaw_deg and "
+                             "gimbal_pitch_deg", source=source, key=f"waypoints[{i}]") from None
+    if not pos:
+        raise InputError("the plan has no capture waypoints; nothing to reconstruct",
+                         source=source, key="waypoints")
+    return Captures.from_arrays(pos, yaw, pitch)
+
+
+def camera_from_plan(plan: dict, source: str = "plan.json") -> CameraIntrinsics | None:
+    """The plan's ``camera`` block as :class:`CameraIntrinsics`, or None when absent."""
+    c = plan.get("camera")
+    if c is None:
+        return None
+    keys = ("sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px",
+            "image_height_px")
+    try:
+        vals = [float(c[k]) for k in keys]
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"camera needs {', '.join(keys)}", source=source, key="camera") from None
+    if min(vals) <= 0:
+        raise InputError("camera values must be positive", source=source, key="camera")
+    return CameraIntrinsics(vals[0], vals[1], vals[2], int(vals[3]), int(vals[4]))
+
+
+# ------------------------------------------------------------------------------- ground truth
+@dataclass(frozen=True, eq=False)
+class GroundTruthSurface:
+    """Samples of the target's surface that free space can see.
+
+    ``points_enu`` (k, 3) metres, ``normals`` (k, 3) unit, ``spacing_m`` sample spacing;
+    ``candidates`` the number of samples before the visibility test.
+    """
+
+    points_enu: np.ndarray
+    normals: np.ndarray
+    spacing_m: float
+    candidates: int
+
+
+def fibonacci_directions(n: int) -> np.ndarray:
+    """(n, 3) near-uniform unit directions on the sphere."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def _terrain_height(scene, xy: np.ndarray) -> np.ndarray:
+    """(k,) terrain height under each (x, y) (instance-0 faces), -inf where there is none."""
+    terrain = scene.face_instance == 0
+    if not terrain.any():
+        return np.full(len(xy), -np.inf)
+    rc = o3d.t.geometry.RaycastingScene()
+    rc.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)),
+                     o3d.core.Tensor(scene.triangles[terrain].astype(np.uint32)))
+    top = float(scene.vertices[:, 2].max()) + 10.0
+    rays = np.zeros((len(xy), 6), np.float32)
+    rays[:, :2], rays[:, 2], rays[:, 5] = xy, top, -1.0
+    t = rc.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    return np.where(np.isfinite(t), top - t, -np.inf)
+
+
+def visible_target_surface(scene, spacing_m: float = GT_SPACING_M,
+                           n_directions: int = GT_VISIBILITY_DIRECTIONS,
+                           seed: int = 0) -> GroundTruthSurface:
+    """Sample the target's faces and keep the samples visible from free space.
+
+    A sample is kept when its origin (pushed ``RAY_OFFSET_M`` off the face) lies above the
+    terrain and at least one of ``n_directions`` rays in its front hemisphere leaves the scene
+    without hitting anything. This is plan-independent (no viewpoint set is assumed) and removes
+    faces shared by touching primitives (rays from inside a solid always hit it), faces on the
+    ground (bottoms) and closed pockets; what remains is the surface some camera could see.
+    Rays that leave the scene are taken as "seen from free space" even where a drone could not
+    fly (e.g. a few centimetres above the lawn): completeness asks for the whole visible target,
+    as the paper's GT model does.
+    """
+    mask = np.asarray(scene.face_instance) == int(scene.target_instance)
+    if not mask.any():
+        raise InputError(f"scene {scene.name!r} has no faces of target instance "
+                         f"{scene.target_instance}", key="target_instance")
+    pts, nrm, _ = scene.sample_surface(spacing_m, mask=mask, seed=seed)
+    origins = pts + RAY_OFFSET_M * nrm
+    visible = np.zeros(len(pts), bool)
+    above = origins[:, 2] > _terrain_height(scene, origins[:, :2])
+    rc = scene.raycasting_scene()
+    for d in fibonacci_directions(n_directions):
+        sel = np.flatnonzero(above & ~visible & (nrm @ d > GT_MIN_COS))
+        if len(sel) == 0:
+            continue
+        rays = np.empty((len(sel), 6), np.float32)
+        rays[:, :3], rays[:, 3:] = origins[sel], d
+        t = rc.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        visible[sel[~np.isfinite(t)]] = True
+    log.info("GT surface of %s: %d of %d samples visible from free space", scene.name,
+             int(visible.sum()), len(pts))
+    return GroundTruthSurface(pts[visible], nrm[visible], float(spacing_m), len(pts))
+
+
+# ------------------------------------------------------------------------------- scoring
+def closest_surface(points_enu: np.ndarray, scene) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (k,) metres from each point to the GT mesh and the index (k,) of the face hit."""
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros(0), np.zeros(0, np.int64)
+    rc = scene.raycasting_scene()
+    res = rc.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
+    closest = res["points"].numpy().astype(np.float64)
+    face = res["primitive_ids"].numpy().astype(np.int64)
+    return np.linalg.norm(p - closest, axis=1), face
+
+
+def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+
+
+def nearest_neighbour_distance(points_enu: np.ndarray) -> np.ndarray:
+    """(k,) distance from each point to its nearest other point, metres (inf if alone)."""
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    if len(p) < 2:
+        return np.full(len(p), np.inf)
+    return np.asarray(_cloud(p).compute_nearest_neighbor_distance())
+
+
+def cloud_to_cloud_distance(src_enu: np.ndarray, dst_enu: np.ndarray) -> np.ndarray:
+    """(k,) distance from every ``src`` point to its nearest ``dst`` point (inf if dst empty)."""
+    src = np.asarray(src_enu, dtype=np.float64).reshape(-1, 3)
+    dst = np.asarray(dst_enu, dtype=np.float64).reshape(-1, 3)
+    if len(dst) == 0:
+        return np.full(len(src), np.inf)
+    return np.asarray(_cloud(src).compute_point_cloud_distance(_cloud(dst)))
+
+
+def _cm(d_m: float) -> str:
+    return f"{round(d_m * 100):d}cm"
+
+
+@dataclass(frozen=True)
+class PointScores:
+    """Scores of one point cloud against the target GT; fractions in [0, 1].
+
+    Dicts are keyed by threshold ("5cm", "10cm"); density by "gsd" and "1.5gsd".
+    """
+
+    points_kind: str
+    num_points: int
+    num_target_points: int
+    gt_samples: int
+    precision: dict[str, float]
+    completeness: dict[str, float]
+    f_score: dict[str, float]
+    density: dict[str, float]
+    gsd_m: float
+    mean_nn_distance_m: float | None
+    std_nn_distance_m: float | None
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def score_points(points_enu: np.ndarray, scene, gt: GroundTruthSurface, gsd_m: float,
+                 thresholds_m: tuple[float, ...] = THRESHOLDS_M,
+                 points_kind: str = POINTS_KIND) -> PointScores:
+    """Precision, completeness, F-score and density of ``points_enu`` (k, 3) for the target.
+
+    See the module docstring for the protocol. With no target points every score is 0.
+    """
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    dist, face = closest_surface(p, scene)
+    on_target = np.asarray(scene.face_instance)[face] == int(scene.target_instance) \
+        if len(p) else np.zeros(0, bool)
+    tp, tdist = p[on_target], dist[on_target]
+    gt_dist = cloud_to_cloud_distance(gt.points_enu, tp)
+    prec, comp, fs = {}, {}, {}
+    for d in thresholds_m:
+        P = float(np.mean(tdist <= d)) if len(tp) else 0.0
+        C = float(np.mean(gt_dist <= d)) if len(gt_dist) else 0.0
+        key = _cm(d)
+        prec[key], comp[key] = P, C
+        fs[key] = 2 * P * C / (P + C) if P + C > 0 else 0.0
+    nn = nearest_neighbour_distance(tp)
+    finite = nn[np.isfinite(nn)]
+    density = {"gsd": float(np.mean(nn < gsd_m)) if len(tp) else 0.0,
+               "1.5gsd": float(np.mean(nn < 1.5 * gsd_m)) if len(tp) else 0.0}
+    return PointScores(points_kind=points_kind, num_points=len(p), num_target_points=len(tp),
+                       gt_samples=len(gt.points_enu), precision=prec, completeness=comp,
+                       f_score=fs, density=density, gsd_m=float(gsd_m),
+                       mean_nn_distance_m=float(finite.mean()) if len(finite) else None,
+                       std_nn_distance_m=float(finite.std()) if len(finite) else None)
+
+
+# ------------------------------------------------------------------------------- SfM
+@dataclass(frozen=True)
+class SfmOptions:
+    """Knobs of the COLMAP run. Defaults are sized for 150 images of 750×500 px on 2 cores."""
+
+    spatial: bool = False                 # add GPS-prior spatial matching
+    sequential_overlap: int = 5           # temporal neighbours matched per image
+    spatial_max_neighbors: int = 10
+    spatial_max_distance_m: float = 20.0
+    max_num_features: int = 4096
+    # Below COLMAP's 0.0067: rendered façades are low-contrast; 0.004 gives ~2-3x the features
+    # (and sparse points) at ~1.5x the extraction and matching time.
+    sift_peak_threshold: float = 0.004
+    min_model_size: int = 3               # smaller fragments are not reported as models
+    num_threads: int = -1
+    seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class SfmModel:
+    """One reconstructed model, registered to ENU.
+
+    ``image_names`` registered images; ``points_enu`` (p, 3) metres; ``point_errors_px`` (p,)
+    mean reprojection error per point; ``centres_enu`` (r, 3) registered camera centres;
+    ``alignment_rmse_m`` RMS distance of those centres to the planned positions;
+    ``scale`` of the similarity (model units → metres).
+    """
+
+    image_names: tuple[str, ...]
+    points_enu: np.ndarray
+    point_errors_px: np.ndarray
+    centres_enu: np.ndarray
+    alignment_rmse_m: float
+    scale: float
+    num_observations: int
+
+
+@dataclass(frozen=True, eq=False)
+class SfmResult:
+    models: tuple[SfmModel, ...]
+    num_images: int
+    unaligned_models: int
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def registered_names(self) -> set[str]:
+        return {n for m in self.models for n in m.image_names}
+
+    @property
+    def points_enu(self) -> np.ndarray:
+        if not self.models:
+            return np.zeros((0, 3))
+        return np.concatenate([m.points_enu for m in self.models])
+
+    @property
+    def mean_reprojection_error_px(self) -> float | None:
+        """Observation-weighted over all models (as COLMAP weighs it within one)."""
+        w = np.array([m.num_observations for m in self.models], float)
+        e = [float(np.mean(m.point_errors_px)) if len(m.point_errors_px) else 0.0
+             for m in self.models]
+        return float(np.average(e, weights=w)) if w.sum() > 0 else None
+
+    def summary(self) -> dict:
+        largest = max((len(m.image_names) for m in self.models), default=0)
+        rmse = [m.alignment_rmse_m for m in self.models]
+        return {"images": self.num_images, "registered": len(self.registered_names),
+                "registered_fraction": len(self.registered_names) / max(self.num_images, 1),
+                "registered_fraction_largest": largest / max(self.num_images, 1),
+                "models": len(self.models), "unaligned_models": self.unaligned_models,
+                "mean_reprojection_error_px": self.mean_reprojection_error_px,
+                "alignment_rmse_m": max(rmse) if rmse else None,
+                "points": int(sum(len(m.points_enu) for m in self.models))}
+
+
+def _pycolmap():
+    import pycolmap  # heavy import; only the SfM step needs it
+    return pycolmap
+
+
+def _write_pose_priors(database_path: Path, captures: Captures) -> None:
+    """Store the planned positions as Cartesian pose priors (what spatial matching reads)."""
+    pycolmap = _pycolmap()
+    pos = dict(zip(captures.names, captures.positions_enu))
+    db = pycolmap.Database.open(str(database_path))
+    try:
+        for img in db.read_all_images():
+            if img.name in pos:
+                db.write_pose_prior(pycolmap.PosePrior(
+                    corr_data_id=img.data_id, position=np.asarray(pos[img.name], float),
+                    position_covariance=np.eye(3) * 0.25,
+                    coordinate_system=pycolmap.PosePriorCoordinateSystem.CARTESIAN))
+    finally:
+        db.close()
+
+
+def _register_model(rec, captures: Captures) -> SfmModel | None:
+    """Similarity-register one pycolmap Reconstruction to ENU; None when it cannot be."""
+    pycolmap = _pycolmap()
+    index = {n: i for i, n in enumerate(captures.names)}
+    names = sorted(rec.images[i].name for i in rec.reg_image_ids())
+    names = [n for n in names if n in index]
+    if len(names) < 3:
+        return None
+    ransac = pycolmap.RANSACOptions(max_error=ALIGN_MAX_ERROR_M)
+    sim = pycolmap.align_reconstruction_to_locations(
+        rec, names, captures.positions_enu[[index[n] for n in names]], 3, ransac)
+    if sim is None:
+        return None
+    rec.transform(sim)
+    by_name = {rec.images[i].name: rec.images[i] for i in rec.reg_image_ids()}
+    centres = np.array([by_name[n].projection_center() for n in names])
+    planned = captures.positions_enu[[index[n] for n in names]]
+    rmse = float(np.sqrt(np.mean(np.sum((centres - planned) ** 2, axis=1))))
+    pts = rec.points3D
+    xyz = np.array([p.xyz for p in pts.values()]).reshape(-1, 3)
+    err = np.array([p.error for p in pts.values()], float)
+    return SfmModel(tuple(names), xyz, err, centres, rmse, float(sim.scale),
+                    int(rec.compute_num_observations()))
+
+
+def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, work_dir: Path,
+                options: SfmOptions = SfmOptions()) -> SfmResult:
+    """COLMAP SfM of ``captures.names`` in ``image_dir``; models registered to ENU.
+
+    Writes ``work_dir/database.db`` and ``work_dir/sparse/<k>/`` (the ENU-registered models,
+    COLMAP binary format). Intrinsics are the known camera's (PINHOLE), held fixed.
+    """
+    pycolmap = _pycolmap()
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    db_path = work_dir / "database.db"
+    if db_path.exists():
+        db_path.unlink()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    K = camera.K
+    reader = pycolmap.ImageReaderOptions(
+        camera_model="PINHOLE", camera_params=f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}")
+    extraction = pycolmap.FeatureExtractionOptions(num_threads=options.num_threads)
+    extraction.sift.max_num_features = options.max_num_features
+    extraction.sift.peak_threshold = options.sift_peak_threshold
+    pycolmap.extract_features(db_path, image_dir, image_names=list(captures.names),
+                              camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)
+    timings["features"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    matching = pycolmap.FeatureMatchingOptions(num_threads=options.num_threads)
+    seq = pycolmap.SequentialPairingOptions(overlap=options.sequential_overlap,
+                                            quadratic_overlap=False)
+    pycolmap.match_sequential(db_path, matching_options=matching, pairing_options=seq,
+                              device=pycolmap.Device.cpu)
+    if options.spatial:
+        _write_pose_priors(db_path, captures)
+        spatial = pycolmap.SpatialPairingOptions(
+            ignore_z=False, max_num_neighbors=options.spatial_max_neighbors,
+            max_distance=options.spatial_max_distance_m)
+        pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=spatial,
+                               device=pycolmap.Device.cpu)
+    timings["matching"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    mapping = pycolmap.IncrementalPipelineOptions(
+        min_model_size=options.min_model_size, num_threads=options.num_threads,
+        random_seed=options.seed, ba_refine_focal_length=False,
+        ba_refine_principal_point=False, ba_refine_extra_params=False)
+    mapping.mapper.abs_pose_refine_focal_length = False
+    mapping.mapper.abs_pose_refine_extra_params = False
+    raw_dir = work_dir / "sparse_raw"
+    shutil.rmtree(raw_dir, ignore_errors=True)
+    raw_dir.mkdir()
+    recs = pycolmap.incremental_mapping(db_path, image_dir, raw_dir, mapping)
+    timings["mapping"] = time.perf_counter() - t0
+
+    models, unaligned = [], 0
+    out_dir = work_dir / "sparse"
+    shutil.rmtree(out_dir, ignore_errors=True)
+    for k, rec in sorted(recs.items()):
+        m = _register_model(rec, captures)
+        if m is None:
+            unaligned += 1
+            continue
+        d = out_dir / str(len(models))
+        d.mkdir(parents=True)
+        rec.write(str(d))
+        models.append(m)
+    shutil.rmtree(raw_dir, ignore_errors=True)
+    models.sort(key=lambda m: -len(m.image_names))
+    res = SfmResult(tuple(models), len(captures), unaligned, timings)
+    log.info("SfM: %d/%d images registered in %d model(s), %d points", len(res.registered_names),
+             len(captures), len(models), len(res.points_enu))
+    return res
+
+
+# ------------------------------------------------------------------------------- end to end
+def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_dir: Path) -> None:
+    """Render every capture to ``image_dir/<name>`` (PNG, lossless): the only images SfM sees."""
+    from PIL import Image
+
+    from .scene.render import render
+
+    image_dir = Path(image_dir)
+    image_dir.mkdir(parents=True, exist_ok=True)
+    for name, p, yaw, pitch in zip(captures.names, captures.positions_enu, captures.yaw_deg,
+                                   captures.pitch_deg):
+        Image.fromarray(render(scene, camera, p, float(yaw), float(pitch)).rgb).save(
+            image_dir / name)
+
+
+def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_dir: Path,
+                      gsd_m: float, options: SfmOptions = SfmOptions(),
+                      gt: GroundTruthSurface | None = None) -> dict:
+    """Render → reconstruct → score one set of captures. Returns the evaluation record.
+
+    ``work_dir`` receives ``images/``, ``database.db``, ``sparse/<k>/`` (ENU-registered COLMAP
+    models) and ``points_enu.ply`` (all registered points).
+    """
+    work_dir = Path(work_dir)
+    t0 = time.perf_counter()
+    render_captures(scene, camera, captures, work_dir / "images")
+    t_render = time.perf_counter() - t0
+    sfm = reconstruct(work_dir / "images", captures, camera, work_dir, options)
+    t0 = time.perf_counter()
+    if gt is None:
+        gt = visible_target_surface(scene)
+    points = sfm.points_enu
+    scores = score_points(points, scene, gt, gsd_m)
+    t_score = time.perf_counter() - t0
+    o3d.io.write_point_cloud(str(work_dir / "points_enu.ply"), _cloud(points))
+    timings = {"render": t_render, **sfm.timings_s, "score": t_score}
+    return {"scene": {"name": scene.name, "seed": int(scene.seed),
+                      "target_instance": int(scene.target_instance)},
+            "points_kind": POINTS_KIND,
+            "matching": "sequential+spatial" if options.spatial else "sequential",
+            "sequential_overlap": options.sequential_overlap,
+            **sfm.summary(), "scores": scores.to_dict(),
+            "gt": {"spacing_m": gt.spacing_m, "samples": int(gt.candidates),
+                   "visible_samples": int(len(gt.points_enu))},
+            "timings_s": {k: round(float(v), 2) for k, v in timings.items()}}
