@@ -24,6 +24,7 @@ _COMMAND_MODULES = (
     "gcs.cli_view",
     "gcs.cli_import",
     "gcs.cli_proxy",
+    "gcs.cli_eval",
 )
 
 

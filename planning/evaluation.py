@@ -542,3 +542,100 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
             "gt": {"spacing_m": gt.spacing_m, "samples": int(gt.candidates),
                    "visible_samples": int(len(gt.points_enu))},
             "timings_s": {k: round(float(v), 2) for k, v in timings.items()}}
+
+
+@dataclass(frozen=True, eq=False)
+class PlanInput:
+    """Everything :func:`evaluate_plan_dir` needs from a plan directory, read and checked."""
+
+    plan_dir: Path
+    captures: Captures
+    camera: CameraIntrinsics
+    scene: object            # SyntheticScene
+    gsd_m: float
+    scene_source: str
+
+
+def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_seed: int = 0,
+                    gsd_cm: float | None = None) -> PlanInput:
+    """Read ``plan_dir/plan.json`` and find camera, GSD and ground-truth scene.
+
+    Camera: the plan's ``camera`` block, else the mission's. GSD: ``gsd_cm``, else the
+    mission's ``requirements.gsd_cm``, else 2 cm (the paper's). Ground truth: the embedded
+    scene ``scene_name`` when given, else the mission's ``[scene] ground_truth`` PLY. Raises
+    :class:`InputError` (one line, naming the file) when any of it is missing.
+    """
+    import json
+
+    from .config import load_mission
+    from .scene.synthetic import SyntheticScene, build_scene
+
+    plan_dir = Path(plan_dir)
+    plan_path = plan_dir / "plan.json"
+    if not plan_dir.is_dir():
+        raise InputError("plan directory not found (run `gcs plan MISSION --out DIR`)",
+                         source=str(plan_dir))
+    try:
+        plan = json.loads(plan_path.read_text())
+    except FileNotFoundError:
+        raise InputError("no plan.json in the plan directory", source=str(plan_dir)) from None
+    except (OSError, ValueError) as e:
+        raise InputError(f"not readable JSON ({e})", source=str(plan_path)) from None
+    captures = captures_from_plan(plan, source=str(plan_path))
+    mission = None
+    mission_file = plan.get("mission_file")
+    if mission_file:
+        mpath = Path(mission_file)
+        if not mpath.is_absolute():
+            mpath = plan_dir / mpath
+        mission = load_mission(mpath) if mpath.exists() else None
+        if mission is None:
+            log.warning("mission file %s not found; using plan.json and defaults", mpath)
+    camera = camera_from_plan(plan, source=str(plan_path)) or (mission.camera if mission
+                                                                 else None)
+    if camera is None:
+        raise InputError("no camera: plan.json has no 'camera' block and no readable "
+                         "mission_file", source=str(plan_path), key="camera")
+    if gsd_cm is None:
+        gsd_cm = mission.requirements.gsd_cm if mission else 2.0
+    if scene_name:
+        scene, source = build_scene(scene_name, scene_seed), f"embedded:{scene_name}:{scene_seed}"
+    elif mission is not None and mission.scene.ground_truth is not None:
+        scene, source = SyntheticScene.from_ply(mission.scene.ground_truth), \
+            str(mission.scene.ground_truth)
+    else:
+        raise InputError("no ground truth: pass --scene NAME or set [scene] ground_truth in "
+                         "the mission file", source=str(plan_path), key="scene")
+    if int(scene.target_instance) < 0:
+        raise InputError("ground-truth mesh names no target_instance", source=source)
+    return PlanInput(plan_dir, captures, camera, scene, float(gsd_cm) / 100.0, source)
+
+
+def evaluate_plan_dir(inp: PlanInput, options: SfmOptions = SfmOptions(),
+                      gt: GroundTruthSurface | None = None) -> dict:
+    """Evaluate a plan directory; the work products end up in ``plan_dir/evaluation/``.
+
+    They are built in a temporary folder beside it and moved into place only on success, so
+    an interrupted run leaves the previous ``evaluation/`` (or none), never a half-written one.
+    """
+    import tempfile
+
+    final = inp.plan_dir / "evaluation"
+    tmp = Path(tempfile.mkdtemp(prefix=".evaluation.", dir=inp.plan_dir))
+    try:
+        record = evaluate_captures(inp.scene, inp.camera, inp.captures, tmp, inp.gsd_m,
+                                   options, gt)
+        old = None
+        if final.exists():
+            old = final.with_name(tmp.name + ".old")
+            final.rename(old)
+        tmp.rename(final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    record["plan_dir"] = str(inp.plan_dir.resolve())
+    record["ground_truth"] = inp.scene_source
+    record["work_dir"] = "evaluation"
+    return record
