@@ -330,3 +330,38 @@ def same_item(a: RawItem, b: RawItem, *, tol_z_m: float = 0.01) -> bool:
         if not math.isnan(pa) and abs(pa - pb) > 1e-4 * max(1.0, abs(pa)):
             return False
     return abs(a.z - b.z) <= tol_z_m
+
+
+def resume_items(plan: dict, sortie: list[RawItem], next_seq: int, *,
+                 altitude_frame: str = "relative",
+                 gimbal: str = "manager") -> tuple[list[RawItem], list[int | None]]:
+    """The rest of an interrupted sortie, flown from home after a battery swap.
+
+    Starts again at the viewpoint of the first item not yet completed (its gimbal item, its
+    waypoint, then on), entered vertically from the transit altitude, as later sorties are.
+    Returns the items and, per item, the sequence number it had in ``sortie`` (None for the
+    new take-off and entry items), so the flight log keeps counting in the original sortie.
+    """
+    s = _setup(plan, altitude_frame, gimbal)
+    if not 0 <= next_seq < len(sortie):
+        raise InputError(f"resume item {next_seq} outside the sortie (0..{len(sortie) - 1})",
+                         key="resume")
+    # Back to the waypoint that item belongs to, and to the gimbal item before it.
+    k = next_seq
+    while k > 0 and sortie[k].command != NAV_WAYPOINT and sortie[k].command not in (
+            NAV_RETURN_TO_LAUNCH, NAV_LAND):
+        k -= 1
+    if sortie[k].command == NAV_TAKEOFF or k <= 2:
+        return list(sortie), list(range(len(sortie)))
+    if k > 0 and sortie[k - 1].command in (DO_GIMBAL_MANAGER_PITCHYAW, DO_MOUNT_CONTROL):
+        k -= 1
+    rest = sortie[k:]
+    first_nav = next((it for it in rest if it.command == NAV_WAYPOINT), None)
+    header = _header(s, s.transit_rel_m)
+    if first_nav is not None:
+        header.append(_cmd(NAV_WAYPOINT, 0.0, s.vehicle["acceptance_radius_m"], 0.0, math.nan,
+                           first_nav.x, first_nav.y, _z(s, s.home_alt_m + s.transit_rel_m),
+                           frame=s.frame))
+    items = header + list(rest)
+    origin = [None] * len(header) + [it.seq for it in rest]
+    return [replace(it, seq=i, current=int(i == 0)) for i, it in enumerate(items)], origin

@@ -1,0 +1,117 @@
+"""The flight log: one JSON object per line, written and flushed as it happens.
+
+Every record has ``t`` (UNIX time, s) and ``kind``; the rest depends on the kind:
+
+=================  ==========================================================================
+kind               fields
+=================  ==========================================================================
+session            plan, url, sorties, images, resume (start of one `gcs fly` run)
+vehicle            what the vehicle reports (autopilot, components, …) and the ready gates
+sortie_start       sortie, items, captures, estimated_s, start_seq
+upload             sortie, mission_items, fence_items, upload_s, verify_s
+telemetry          lat_deg, lon_deg, alt_m (AMSL), rel_alt_m, ground_speed_m_s, battery_pct,
+                   mode, armed, in_air, current (mission item)
+item               sortie, seq, command (a mission item reached/completed); inferred=true when
+                   it was completed while the link was down
+capture            sortie, seq, n (captures so far in this sortie)
+status_text        severity, text (from the vehicle)
+link_lost          last_heard_t
+link_restored      gap_s
+action             name (hold, resume, rtl, land, …), reason
+sortie_end         sortie, reached, captures, flight_s
+download           file, bytes, status (new | resumed | refetched | skipped)
+summary            the dict `gcs fly` returns
+error              message
+=================  ==========================================================================
+
+A process killed mid-flight loses nothing already written: each record is flushed to the OS
+when written (and ``fsync``-ed for every record except telemetry). :func:`read_log` ignores a
+torn last line.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+LOG_NAME = "flight_log.jsonl"
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+class FlightLog:
+    """Append-only JSON-lines writer; use as a context manager."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def write(self, kind: str, **fields) -> dict:
+        rec = {"t": round(time.time(), 3), "kind": kind, **_clean(fields)}
+        self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+        self._f.flush()
+        if kind != "telemetry":
+            os.fsync(self._f.fileno())
+        return rec
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+
+    def __enter__(self) -> "FlightLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_log(path: str | Path) -> list[dict]:
+    """All complete records of a log (a torn last line, from a kill mid-write, is skipped)."""
+    out = []
+    p = Path(path)
+    if not p.exists():
+        return out
+    for line in p.read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            log.warning("%s: skipping a torn line", p)
+    return out
+
+
+def resume_point(records: list[dict]) -> tuple[int, int] | None:
+    """(sortie, next item seq) of the last run's unfinished sortie, or None when the last run
+    finished (or there is none). The next seq is one past the last item reached."""
+    runs = [i for i, r in enumerate(records) if r["kind"] == "session"]
+    if not runs:
+        return None
+    last = records[runs[-1]:]
+    # An interrupted run may itself have been a resume: look through all runs of this plan.
+    started = [r for r in records if r["kind"] == "sortie_start"]
+    ended = {r["sortie"] for r in records if r["kind"] == "sortie_end"}
+    if any(r["kind"] == "summary" and r.get("complete") for r in last):
+        return None
+    open_ = [r for r in started if r["sortie"] not in ended]
+    if not open_:
+        done = sorted(ended)
+        return (done[-1] + 1, 0) if done else None
+    k = open_[-1]["sortie"]
+    reached = [r["seq"] for r in records if r["kind"] == "item" and r.get("sortie") == k]
+    return k, (max(reached) + 1 if reached else 0)

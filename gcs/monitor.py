@@ -1,0 +1,222 @@
+"""Watch a flying sortie: telemetry streams → flight state, flight log and a live terminal view.
+
+:func:`watch_sortie` runs the vehicle's streams (position, velocity, battery, flight mode,
+armed, in-air, status text, mission progress) as tasks of one ``asyncio.TaskGroup`` and
+returns when the sortie is over (every item done and the vehicle disarmed on the ground) or
+raises ``TimeoutError``. Each stream's async generator is closed in ``finally``; cancellation is
+re-raised.
+
+Link loss: when no position arrives for :data:`LINK_LOST_S`, a ``link_lost`` record is written
+and the view says so; the vehicle flies on under its own failsafe. MAVSDK keeps listening on
+the connection and rediscovers the vehicle when it is heard again; the first position after
+the gap writes ``link_restored`` with the gap length, and items the vehicle completed meanwhile
+are logged as ``inferred``.
+
+:func:`render_view` turns a :class:`FlightState` into a rich renderable (pure).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+from rich.console import Group
+from rich.progress_bar import ProgressBar
+from rich.table import Table
+from rich.text import Text
+
+from . import mission_items as M
+from .flightlog import FlightLog
+
+log = logging.getLogger(__name__)
+
+LINK_LOST_S = 2.0
+TELEMETRY_LOG_HZ = 10.0
+
+
+@dataclass
+class FlightState:
+    """What the operator sees; written only by the monitor's tasks."""
+
+    sortie: int = 0
+    sorties: int = 1
+    items: list = field(default_factory=list)           # RawItem of the sortie on the vehicle
+    origin: list = field(default_factory=list)          # per item: seq in the planned sortie
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_m: float = math.nan
+    rel_alt_m: float = math.nan
+    ground_speed_m_s: float = math.nan
+    battery_pct: float = math.nan
+    mode: str = "?"
+    armed: bool = False
+    in_air: bool = False
+    current: int = 0
+    total: int = 0
+    reached: int = 0
+    captures: int = 0
+    captures_total: int = 0
+    link_up: bool = True
+    last_heard: float = field(default_factory=time.time)
+    gaps: int = 0
+    last_status: str = ""
+    positions: int = 0
+    started: float = field(default_factory=time.time)
+
+    airborne_seen: bool = False
+
+    @property
+    def done(self) -> bool:
+        """Every item done (PX4 may leave ``current`` on its last item, the RTL) and the
+        vehicle disarmed after having flown."""
+        return (self.total > 0 and self.current >= self.total - 1 and not self.armed
+                and self.airborne_seen)
+
+
+def render_view(s: FlightState) -> Group:
+    """A rich renderable of the flight state (pure)."""
+    t = Table.grid(padding=(0, 2))
+    t.add_column(justify="right", style="bold")
+    t.add_column()
+    cur = s.items[s.current] if 0 <= s.current < len(s.items) else None
+    cur_txt = f"{s.current}/{s.total}" + (f"  (command {cur.command})" if cur else "")
+    link = Text("up", style="green") if s.link_up else Text(
+        f"LOST {time.time() - s.last_heard:.0f} s", style="bold red")
+    rows = [("sortie", f"{s.sortie + 1}/{s.sorties}"), ("item", cur_txt),
+            ("position", f"{s.lat_deg:.7f}, {s.lon_deg:.7f}"),
+            ("altitude", f"{s.rel_alt_m:.1f} m rel, {s.alt_m:.1f} m AMSL"),
+            ("speed", f"{s.ground_speed_m_s:.1f} m/s"), ("battery", f"{s.battery_pct:.0f} %"),
+            ("mode", f"{s.mode}{'  armed' if s.armed else ''}{'  in air' if s.in_air else ''}"),
+            ("link", link), ("vehicle says", s.last_status or "-"),
+            ("keys", "p pause (hold)  r resume  h RTL  l land")]
+    for k, v in rows:
+        t.add_row(k, v)
+    bars = Table.grid(padding=(0, 2))
+    bars.add_column(justify="right", style="bold")
+    bars.add_column(width=40)
+    bars.add_column()
+    bars.add_row("items", ProgressBar(total=max(1, s.total), completed=s.reached),
+                 f"{s.reached}/{s.total}")
+    bars.add_row("images", ProgressBar(total=max(1, s.captures_total), completed=s.captures),
+                 f"{s.captures}/{s.captures_total}")
+    return Group(bars, t)
+
+
+async def _stream(gen, on_value) -> None:
+    """Feed every value of an async generator to ``on_value``; always close the generator."""
+    try:
+        async for v in gen:
+            on_value(v)
+    finally:
+        with contextlib.suppress(Exception):
+            await gen.aclose()
+
+
+def _position_handler(state: FlightState, flog: FlightLog):
+    last_log = [0.0]
+
+    def on_position(p) -> None:
+        now = time.time()
+        if not state.link_up:
+            gap = now - state.last_heard
+            state.link_up = True
+            flog.write("link_restored", gap_s=round(gap, 2), sortie=state.sortie)
+            log.warning("link restored after %.1f s", gap)
+        state.last_heard = now
+        state.positions += 1
+        state.lat_deg, state.lon_deg = p.latitude_deg, p.longitude_deg
+        state.alt_m, state.rel_alt_m = p.absolute_altitude_m, p.relative_altitude_m
+        if now - last_log[0] >= 1.0 / TELEMETRY_LOG_HZ:
+            last_log[0] = now
+            flog.write("telemetry", lat_deg=state.lat_deg, lon_deg=state.lon_deg,
+                       alt_m=round(state.alt_m, 2), rel_alt_m=round(state.rel_alt_m, 2),
+                       ground_speed_m_s=round(state.ground_speed_m_s, 2),
+                       battery_pct=round(state.battery_pct, 1), mode=state.mode,
+                       armed=state.armed, in_air=state.in_air, current=state.current)
+    return on_position
+
+
+def _progress_handler(state: FlightState, flog: FlightLog):
+    def on_progress(p) -> None:
+        state.total = p.total
+        new = p.current
+        gap = not state.link_up or time.time() - state.last_heard > LINK_LOST_S / 2
+        # Items between the last current and the new one were completed (reached) in order.
+        for seq in range(state.reached, min(new, len(state.items))):
+            it = state.items[seq]
+            orig = state.origin[seq] if seq < len(state.origin) else seq
+            rec = {"sortie": state.sortie, "seq": orig, "mission_seq": seq,
+                   "command": it.command}
+            if gap or seq < new - 1:
+                rec["inferred"] = gap
+            flog.write("item", **rec)
+            if it.command == M.IMAGE_START_CAPTURE:
+                state.captures += 1
+                flog.write("capture", sortie=state.sortie, seq=orig, n=state.captures)
+        state.reached = max(state.reached, min(new, len(state.items)))
+        state.current = new
+    return on_progress
+
+
+async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: float,
+                       on_tick=None) -> FlightState:
+    """Monitor until the sortie is over; ``on_tick(state)`` runs ~10×/s (live view)."""
+    t = link.telemetry
+
+    def set_(name, fn=lambda v: v):
+        return lambda v: setattr(state, name, fn(v))
+
+    def on_status(st) -> None:
+        state.last_status = st.text
+        flog.write("status_text", severity=st.type.name, text=st.text, sortie=state.sortie)
+
+    def on_in_air(v: bool) -> None:
+        state.in_air = v
+        state.airborne_seen = state.airborne_seen or v
+
+    def on_velocity(v) -> None:
+        state.ground_speed_m_s = math.hypot(v.north_m_s, v.east_m_s)
+
+    async def watchdog() -> None:
+        while not state.done:
+            await asyncio.sleep(0.1)
+            if state.link_up and time.time() - state.last_heard > LINK_LOST_S:
+                state.link_up = False
+                state.gaps += 1
+                flog.write("link_lost", last_heard_t=round(state.last_heard, 3),
+                           sortie=state.sortie, current=state.current)
+                log.warning("link lost (nothing heard for %.1f s); the vehicle flies on",
+                            LINK_LOST_S)
+            if on_tick is not None:
+                on_tick(state)
+
+    async def finished() -> None:
+        while not state.done:
+            await asyncio.sleep(0.1)
+
+    async with asyncio.timeout(timeout_s):
+        async with asyncio.TaskGroup() as tg:
+            streams = [
+                tg.create_task(_stream(t.subscribe_position(), _position_handler(state, flog))),
+                tg.create_task(_stream(t.subscribe_velocity_ned(), on_velocity)),
+                tg.create_task(_stream(t.subscribe_battery(),
+                                       set_("battery_pct", lambda b: b.remaining_percent))),
+                tg.create_task(_stream(t.subscribe_flight_mode(),
+                                       set_("mode", lambda m: m.name))),
+                tg.create_task(_stream(t.subscribe_armed(), set_("armed"))),
+                tg.create_task(_stream(t.subscribe_in_air(), on_in_air)),
+                tg.create_task(_stream(t.subscribe_status_text(), on_status)),
+                tg.create_task(_stream(link.mission_raw.subscribe_mission_progress(),
+                                       _progress_handler(state, flog))),
+                tg.create_task(watchdog()),
+            ]
+            try:
+                await finished()
+            finally:
+                for task in streams:
+                    task.cancel()
+    return state

@@ -1,0 +1,399 @@
+"""A flight session: plan directory + vehicle URL → sorties uploaded, flown, logged, photos fetched.
+
+:func:`fly` is what ``gcs fly`` / ``gcs explore`` run: load and re-check the plan (items inside
+the geofence, captures complete, every sortie within the item limit and the battery), connect
+and pass the readiness gates, then per sortie: upload + verify, battery check, arm, start,
+watch (:mod:`gcs.monitor`) until the vehicle has landed and disarmed. A failure while the
+vehicle flies ends in RTL, logged (``action``), and the error is raised. ``resume=True`` reads
+the flight log and continues the interrupted sortie at its first item not reached (after a
+battery swap), entering it from the transit altitude.
+
+Photos are fetched over MAVLink FTP (:func:`download_photos`): files already here with the
+vehicle's CRC are skipped, a file whose CRC differs (corrupt, torn) is fetched again, and each
+download lands in ``.partial/`` first and is renamed only once its CRC matches, so an
+interrupted download resumes with the files still missing.
+
+:func:`demo_flight` starts the simulator as a subprocess on a free UDP port and flies a plan
+through all of the above; ``gcs demo`` calls it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from planning.errors import InfeasiblePlan, InputError
+
+from . import mission_items as M
+from .errors import LinkError
+from .flightlog import LOG_NAME, FlightLog, read_log, resume_point
+from .geofence import Fence, fence_items
+from .link import open_link
+from .monitor import FlightState, _progress_handler, render_view, watch_sortie
+from .upload import upload
+
+log = logging.getLogger(__name__)
+
+PHOTO_DIR = "photos"
+# Margin on the battery: a sortie starts only with this much more charge than it is estimated
+# to use (the usable flight time already excludes the reserve).
+BATTERY_MARGIN = 1.1
+RTL_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    altitude_frame: str = "relative"
+    gimbal: str = "manager"
+    resume: bool = False
+    download: bool = False
+    live: bool = False              # rich live view + keys (a terminal)
+    prompt_between: bool = False    # ask for a battery swap between sorties
+    speed_factor: float = 1.0       # of the vehicle's clock (simulator), for time-outs only
+    ready_timeout_s: float = 30.0
+    discover_timeout_s: float = 20.0
+
+
+def load_plan(plan_dir: Path) -> dict:
+    """plan_dir/plan.json, parsed and checked (InputError naming the file otherwise)."""
+    path = Path(plan_dir) / "plan.json"
+    if not path.exists():
+        raise InputError("no plan.json here; run `gcs plan MISSION --out DIR` first",
+                         source=str(path))
+    try:
+        plan = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc})", source=str(path)) from None
+    with contextlib.suppress(ImportError):
+        import jsonschema
+        schema = Path(__file__).resolve().parents[2] / "shared/contracts/plan.schema.json"
+        if schema.exists():
+            try:
+                jsonschema.validate(plan, json.loads(schema.read_text()))
+            except jsonschema.ValidationError as exc:
+                where = ".".join(str(p) for p in exc.absolute_path) or None
+                raise InputError(exc.message, source=str(path), key=where) from None
+    M.home_of(plan)     # basic checks with clear messages
+    return plan
+
+
+def check_plan(plan: dict, sorties: list[list[M.RawItem]], fence: list[M.RawItem]) -> None:
+    """Re-check the invariants that make a plan safe to fly (raise InfeasiblePlan)."""
+    f = Fence.from_items(fence)
+    lat, lon, _ = M.home_of(plan)
+    if not f.allows(lat, lon):
+        raise InfeasiblePlan("home is outside the geofence's inclusion polygon; move home")
+    v = M.vehicle_of(plan)
+    for k, items in enumerate(sorties):
+        bad = f.violations(items)
+        if bad:
+            raise InfeasiblePlan(f"sortie {k + 1}: {bad[0]}")
+        if len(items) > int(v["max_mission_items"]):
+            raise InfeasiblePlan(f"sortie {k + 1} has {len(items)} items, more than "
+                                 f"max_mission_items {v['max_mission_items']}")
+        t = M.sortie_time_s(plan, items)
+        if t > float(v["usable_flight_time_s"]):
+            raise InfeasiblePlan(f"sortie {k + 1} needs ~{t:.0f} s, more than the usable "
+                                 f"flight time {v['usable_flight_time_s']:.0f} s")
+    planned = sum(bool(w.get("capture")) for w in plan["waypoints"])
+    flown = sum(len(M.capture_seqs(s)) for s in sorties)
+    if planned != flown:
+        raise InfeasiblePlan(f"{planned} captures planned but {flown} in the mission items")
+
+
+class _Keys:
+    """Single-key commands from a terminal: p hold, r resume, h RTL, l land."""
+
+    ACTIONS = {"p": "hold", "r": "resume", "h": "rtl", "l": "land"}
+
+    def __init__(self, link, flog: FlightLog):
+        self.link, self.flog = link, flog
+        self.fd = None
+        self.old = None
+        self.tasks: set[asyncio.Task] = set()
+
+    def __enter__(self) -> "_Keys":
+        if not sys.stdin.isatty():
+            return self
+        import termios
+        import tty
+        self.fd = sys.stdin.fileno()
+        self.old = termios.tcgetattr(self.fd)
+        tty.setcbreak(self.fd)
+        asyncio.get_running_loop().add_reader(self.fd, self._on_key)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is None:
+            return
+        import termios
+        asyncio.get_running_loop().remove_reader(self.fd)
+        termios.tcsetattr(self.fd, termios.TCSADRAIN, self.old)
+
+    def _on_key(self) -> None:
+        name = self.ACTIONS.get(os.read(self.fd, 1).decode(errors="ignore").lower())
+        if name:
+            t = asyncio.ensure_future(self.do(name, "operator"))
+            self.tasks.add(t)
+            t.add_done_callback(self.tasks.discard)
+
+    async def do(self, name: str, reason: str) -> None:
+        calls = {"hold": self.link.action.hold, "resume": self.link.mission_raw.start_mission,
+                 "rtl": self.link.action.return_to_launch, "land": self.link.action.land}
+        try:
+            await calls[name]()
+            self.flog.write("action", name=name, reason=reason)
+        except Exception as exc:
+            self.flog.write("action", name=name, reason=reason, failed=str(exc))
+
+
+async def _safe_action(link, flog: FlightLog, reason: str) -> None:
+    """RTL after a failure in flight; logged whether or not the vehicle accepts it."""
+    try:
+        async with asyncio.timeout(RTL_TIMEOUT_S):
+            await link.action.return_to_launch()
+        flog.write("action", name="rtl", reason=reason)
+        log.error("sent RTL: %s", reason)
+    except BaseException as exc:       # noqa: BLE001 - best effort while failing
+        flog.write("action", name="rtl", reason=reason, failed=repr(exc))
+        log.error("RTL after failure not acknowledged (%r); the vehicle's failsafe decides", exc)
+
+
+async def _wait_battery(link, needed_pct: float, timeout_s: float) -> float:
+    async with asyncio.timeout(timeout_s):
+        async for b in link.telemetry.subscribe_battery():
+            if b.remaining_percent >= needed_pct:
+                return b.remaining_percent
+
+
+async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOptions,
+                      console=None) -> FlightState:
+    fence = fence_items(plan)
+    rep = await upload(link, items, fence)
+    flog.write("upload", sortie=k, mission_items=rep.mission_items, fence_items=rep.fence_items,
+               upload_s=round(rep.upload_s, 3), verify_s=round(rep.verify_s, 3))
+    est = M.sortie_time_s(plan, items)
+    usable = float(M.vehicle_of(plan)["usable_flight_time_s"])
+    needed = min(100.0, 100.0 * est / usable * BATTERY_MARGIN)
+    try:
+        pct = await _wait_battery(link, needed, 5.0 if not opts.prompt_between else 60.0)
+    except TimeoutError:
+        b = await link.telemetry.battery()
+        raise LinkError(f"battery at {b.remaining_percent:.0f} %, sortie {k + 1} needs about "
+                        f"{needed:.0f} %: swap the battery, then `gcs fly DIR URL --resume`"
+                        ) from None
+    flog.write("sortie_start", sortie=k, items=len(items),
+               captures=len(M.capture_seqs(items)), estimated_s=round(est, 1),
+               start_seq=origin[0] if origin and origin[0] is not None else 0,
+               battery_pct=round(pct, 1))
+    state = FlightState(sortie=k, sorties=n_sorties, items=items, origin=origin,
+                        total=len(items), captures_total=len(M.capture_seqs(items)),
+                        armed=True)
+    t0 = time.time()
+    keys = _Keys(link, flog)
+    live = None
+    try:
+        await link.action.arm()
+        await link.mission_raw.start_mission()
+        flog.write("action", name="start", reason="sortie", sortie=k)
+        timeout = 3.0 * est / max(opts.speed_factor, 1e-3) + 120.0
+        on_tick = None
+        if opts.live and console is not None:
+            from rich.live import Live
+            live = Live(render_view(state), console=console, refresh_per_second=4)
+            live.start()
+            on_tick = lambda s: live.update(render_view(s))     # noqa: E731
+        with keys if opts.live else contextlib.nullcontext():
+            try:
+                await watch_sortie(link, state, flog, timeout_s=timeout, on_tick=on_tick)
+            except TimeoutError:
+                raise LinkError(f"sortie {k + 1} not finished after {timeout:.0f} s (link "
+                                f"{'up' if state.link_up else 'lost'}, item {state.current}/"
+                                f"{state.total}); the vehicle's failsafe is in charge") from None
+    except BaseException as exc:
+        if state.in_air or state.armed:
+            await _safe_action(link, flog, f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        if live is not None:
+            live.stop()
+    # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
+    _progress_handler(state, flog)(type("P", (), {"current": len(items), "total": len(items)}))
+    flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
+               flight_s=round(time.time() - t0, 2), gaps=state.gaps)
+    return state
+
+
+async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None) -> dict:
+    """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary."""
+    plan_dir = Path(plan_dir)
+    plan = load_plan(plan_dir)
+    sorties = M.build_sorties(plan, altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
+    check_plan(plan, sorties, fence_items(plan))
+    log_path = plan_dir / LOG_NAME
+    start = (0, 0)
+    if opts.resume:
+        rp = resume_point(read_log(log_path))
+        if rp is None:
+            raise InputError("nothing to resume: the last flight of this plan finished (or "
+                             "none was logged)", source=str(log_path))
+        start = rp
+        if start[0] >= len(sorties):
+            raise InputError("nothing to resume: every sortie was flown", source=str(log_path))
+    n_images = sum(len(M.capture_seqs(s)) for s in sorties)
+    summary = {"plan_dir": str(plan_dir), "url": url, "sorties": len(sorties),
+               "items_total": sum(len(s) for s in sorties), "items_reached": 0,
+               "captures_planned": n_images, "captures_taken": 0, "photos_downloaded": 0,
+               "flight_time_s": 0.0, "link_gaps": 0, "log": str(log_path), "complete": False}
+    with FlightLog(log_path) as flog:
+        flog.write("session", plan=str(plan_dir / "plan.json"), url=url, sorties=len(sorties),
+                   images=n_images, resume=list(start) if opts.resume else None,
+                   altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
+        try:
+            async with open_link(url, discover_timeout_s=opts.discover_timeout_s) as link:
+                ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
+                flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
+                for k in range(start[0], len(sorties)):
+                    items, origin = sorties[k], list(range(len(sorties[k])))
+                    if opts.resume and k == start[0] and start[1] > 0:
+                        items, origin = M.resume_items(plan, sorties[k], start[1],
+                                                       altitude_frame=opts.altitude_frame,
+                                                       gimbal=opts.gimbal)
+                    if k > start[0] and opts.prompt_between:
+                        await asyncio.to_thread(input, f"Sortie {k} done. Swap the battery, "
+                                                "then press Enter to fly the next one.")
+                    st = await _fly_sortie(link, plan, flog, k, len(sorties), items, origin,
+                                           opts, console)
+                    summary["items_reached"] += st.reached
+                    summary["captures_taken"] += st.captures
+                    summary["flight_time_s"] += time.time() - st.started
+                    summary["link_gaps"] += st.gaps
+                if opts.download:
+                    got = await download_photos(link, plan_dir / PHOTO_DIR, flog)
+                    summary["photos_downloaded"] = got["present"]
+                    summary["download"] = got
+            summary["complete"] = True
+            summary["flight_time_s"] = round(summary["flight_time_s"], 2)
+        except BaseException as exc:
+            flog.write("error", message=f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            flog.write("summary", **summary)
+    return summary
+
+
+async def download_photos(link, dest: Path, flog: FlightLog | None = None,
+                          remote_dir: str = "/") -> dict:
+    """Fetch every .jpg in the vehicle's ``remote_dir`` over MAVLink FTP into ``dest``."""
+    from mavsdk.asyncio.plugins.ftp import FilesystemEntry, FtpError
+    dest = Path(dest)
+    part = dest / ".partial"
+    part.mkdir(parents=True, exist_ok=True)
+    listing = await link.ftp.list_directory(remote_dir)
+    files = sorted((e.name, e.size_bytes) for e in listing.entries
+                   if e.entry_type == FilesystemEntry.EntryType.FILE
+                   and e.name.lower().endswith((".jpg", ".jpeg")))
+    counts = {"listed": len(files), "new": 0, "skipped": 0, "refetched": 0, "present": 0}
+    for name, size in files:
+        local = dest / name
+        remote = remote_dir.rstrip("/") + "/" + name
+        status = "new"
+        if local.exists():
+            if local.stat().st_size == size and await link.ftp.are_files_identical(
+                    str(local), remote):
+                counts["skipped"] += 1
+                counts["present"] += 1
+                continue
+            status = "refetched"
+        for attempt in range(3):
+            tmp = part / name
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            try:
+                async for _ in link.ftp.download(remote, str(part), True):
+                    pass
+                if await link.ftp.are_files_identical(str(tmp), remote):
+                    os.replace(tmp, local)
+                    break
+                log.warning("%s: CRC differs after download, fetching again", name)
+            except FtpError as exc:
+                log.warning("%s: download failed (%s), attempt %d", name, exc, attempt + 1)
+        else:
+            raise LinkError(f"could not download {remote} intact after 3 attempts")
+        counts[status] += 1
+        counts["present"] += 1
+        if flog is not None:
+            flog.write("download", file=name, bytes=size, status=status)
+    shutil.rmtree(part, ignore_errors=True)
+    return counts
+
+
+# ------------------------------------------------------------------------- simulator demo
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_simulator(port: int, log_path: Path, *args: str) -> subprocess.Popen:
+    """``python -m gcs.sim`` sending to 127.0.0.1:port; its output goes to ``log_path``."""
+    cmd = [sys.executable, "-m", "gcs.sim", "--connect", f"udpout://127.0.0.1:{port}", *args]
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    out = open(log_path, "ab")
+    try:
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                cwd=Path(__file__).resolve().parents[1])
+    finally:
+        out.close()
+
+
+def stop_simulator(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def demo_flight(plan_dir: Path, speed_factor: float = 10.0, timeout_s: float = 600, *,
+                photo_scale: float = 1.0) -> dict:
+    """Fly plan_dir/plan.json on the simulator (subprocess, free UDP port) at ``speed_factor``,
+    download the photos to plan_dir/photos; returns the :func:`fly` summary plus wall time."""
+    plan_dir = Path(plan_dir)
+    load_plan(plan_dir)
+    port = free_udp_port()
+    vehicle_dir = plan_dir / "sim_vehicle"
+    shutil.rmtree(vehicle_dir, ignore_errors=True)
+    proc = start_simulator(port, plan_dir / "sim.log", "--plan", str(plan_dir.resolve()),
+                           "--speed-factor", str(speed_factor), "--photos",
+                           str(vehicle_dir.resolve()), "--photo-scale", str(photo_scale))
+    t0 = time.time()
+    try:
+        opts = FlyOptions(download=True, speed_factor=speed_factor)
+
+        async def run() -> dict:
+            async with asyncio.timeout(timeout_s):
+                return await fly(plan_dir, f"udpin://127.0.0.1:{port}", opts)
+        try:
+            summary = asyncio.run(run())
+        except TimeoutError:
+            raise LinkError(f"demo flight not done within {timeout_s:.0f} s") from None
+    finally:
+        stop_simulator(proc)
+    summary["wall_s"] = round(time.time() - t0, 2)
+    summary["speed_factor"] = speed_factor
+    summary["simulated_flight_time_s"] = round(summary["flight_time_s"] * speed_factor, 1)
+    return summary

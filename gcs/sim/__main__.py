@@ -1,0 +1,85 @@
+"""``python -m gcs.sim``: the simulated vehicle as its own process (argparse, no typer)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import logging
+import signal
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from planning.camera import CameraIntrinsics
+
+from .server import SimConfig, run_simulator
+
+
+def config_from_plan(plan_dir: Path, cfg: SimConfig) -> SimConfig:
+    """Home, scene frame, camera and ground-truth scene of a plan directory."""
+    from ..mission_items import home_of
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    fr = plan["frame"]
+    lat, lon, alt = home_of(plan)
+    cfg = replace(cfg, home=(lat, lon, alt),
+                  scene_origin=(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"]))
+    if plan.get("camera"):
+        cfg = replace(cfg, camera=CameraIntrinsics(**{k: plan["camera"][k] for k in (
+            "sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px",
+            "image_height_px")}))
+    if cfg.scene is None and plan.get("mission_file"):
+        with contextlib.suppress(Exception):
+            from planning.config import load_mission
+            gt = load_mission(plan["mission_file"]).scene.ground_truth
+            if gt is not None and Path(gt).exists():
+                cfg = replace(cfg, scene=str(gt))
+    return cfg
+
+
+def parse_args(argv=None) -> tuple[SimConfig, int]:
+    p = argparse.ArgumentParser(prog="gcs sim", description=__doc__)
+    p.add_argument("--connect", default="udpout://127.0.0.1:14540")
+    p.add_argument("--plan", type=Path, help="plan directory: home, scene frame, camera, scene")
+    p.add_argument("--home", help="lat,lon,alt_amsl (default PX4's)")
+    p.add_argument("--scene", help="house | lshape | ground-truth PLY (photos)")
+    p.add_argument("--speed-factor", type=float, default=1.0)
+    p.add_argument("--max-items", type=int, default=500)
+    p.add_argument("--photos", type=Path, default=Path("sim_photos"))
+    p.add_argument("--photo-scale", type=float, default=1.0)
+    p.add_argument("--telemetry-hz", type=float, default=20.0)
+    p.add_argument("--silent-after", type=float, help="fault: drop the link N s after start")
+    p.add_argument("--silent-for", type=float, default=10.0)
+    p.add_argument("--reject-uploads", action="store_true", help="fault: deny every upload")
+    p.add_argument("-v", "--verbose", action="store_true")
+    a = p.parse_args(argv)
+    cfg = SimConfig(connect_url=a.connect, speed_factor=a.speed_factor,
+                    max_mission_items=a.max_items, photo_dir=a.photos, scene=a.scene,
+                    photo_scale=a.photo_scale, telemetry_hz=a.telemetry_hz,
+                    silent_after_s=a.silent_after, silent_for_s=a.silent_for,
+                    reject_uploads=a.reject_uploads)
+    if a.plan:
+        cfg = config_from_plan(a.plan, cfg)
+    if a.home:
+        lat, lon, alt = (float(v) for v in a.home.split(","))
+        cfg = replace(cfg, home=(lat, lon, alt))
+    return cfg, (logging.DEBUG if a.verbose else logging.INFO)
+
+
+def main(argv=None) -> int:
+    cfg, level = parse_args(argv)
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("mavsdk").setLevel(logging.WARNING)
+    loop = asyncio.new_event_loop()
+    task = loop.create_task(run_simulator(cfg))
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        loop.run_until_complete(task)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
