@@ -25,6 +25,7 @@ _COMMAND_MODULES = (
     "gcs.cli_import",
     "gcs.cli_proxy",
     "gcs.cli_eval",
+    "gcs.cli_link",
 )
 
 

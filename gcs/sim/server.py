@@ -92,7 +92,9 @@ class _Vehicle:
         self.hold_pos = (0.0, 0.0, 0.0)
         self.gimbal_pitch_deg = 0.0
         self.gimbal_yaw_rel_deg = 0.0
-        self.photo_index = 0
+        # Continue numbering after photos already on the "SD card" (an earlier sortie/run).
+        self.photo_index = 1 + max((int(p.stem[4:]) for p in Path(cfg.photo_dir).glob(
+            "IMG_*.jpg") if p.stem[4:].isdigit()), default=-1)
         self.sim_time_s = 0.0
         self.rtl_phase = ""
         self.takeoff_alt_m = TAKEOFF_DEFAULT_M
@@ -558,13 +560,12 @@ class Simulator:
         v = self.v
         lat, lon, alt = v.geodetic()
         e = v.scene_frame.to_enu(lat, lon, alt)[0]
-        pose = cam.PhotoPose(index=v.photo_index, lat_deg=lat, lon_deg=lon, alt_m=alt,
-                             enu_m=(float(e[0]), float(e[1]), float(e[2])),
+        pose = cam.PhotoPose(index=v.photo_index, enu_m=(float(e[0]), float(e[1]), float(e[2])),
                              yaw_deg=(v.s.yaw_deg + v.gimbal_yaw_rel_deg) % 360.0,
-                             pitch_deg=v.gimbal_pitch_deg, time_utc_s=time.time())
+                             pitch_deg=v.gimbal_pitch_deg)
         v.photo_index += 1
         path = await asyncio.to_thread(cam.take_photo, self.scene, self.camera, pose,
-                                       Path(self.cfg.photo_dir))
+                                       v.scene_frame, Path(self.cfg.photo_dir))
         log.info("photo %s at %.6f %.6f %.1f m, yaw %.0f pitch %.0f", path.name, lat, lon, alt,
                  pose.yaw_deg, pose.pitch_deg)
         return path

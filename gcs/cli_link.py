@@ -1,0 +1,156 @@
+"""`gcs connect`, `gcs upload`, `gcs fly`, `gcs explore`, `gcs sim`: the link commands.
+
+Thin wrappers over :mod:`gcs.link`, :mod:`gcs.upload`, :mod:`gcs.session` and :mod:`gcs.sim`.
+A user-fixable problem (bad plan, no vehicle, rejected upload) prints one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.progress import Progress
+from rich.table import Table
+
+from planning.errors import PlanningError
+
+from . import mission_items as M
+from .errors import LinkError
+
+log = logging.getLogger(__name__)
+
+URL_DEFAULT = "udpin://0.0.0.0:14540"
+FRAME_HELP = "altitude frame of the mission items: relative (to home) or amsl"
+GIMBAL_HELP = "gimbal items: manager (MAVLink gimbal v2) or mount (DO_MOUNT_CONTROL, older)"
+
+
+def _run(coro):
+    from .cli import fail
+    try:
+        return asyncio.run(coro)
+    except (PlanningError, LinkError, ValueError) as exc:
+        raise fail(exc) from None
+
+
+def _summary_table(summary: dict) -> Table:
+    t = Table(show_header=False, box=None)
+    for k in ("sorties", "items_reached", "items_total", "captures_taken", "captures_planned",
+              "photos_downloaded", "flight_time_s", "link_gaps", "log"):
+        if k in summary:
+            t.add_row(k, str(summary[k]))
+    return t
+
+
+def register(app: typer.Typer) -> None:
+    from .cli import console
+
+    @app.command()
+    def connect(url: str = typer.Argument(URL_DEFAULT, help="MAVLink connection URL"),
+                timeout: float = typer.Option(20.0, help="seconds to wait for the vehicle")):
+        """Connect, pass the readiness gates (GPS fix, home, armable), show the vehicle."""
+        from .link import open_link
+
+        async def go():
+            async with open_link(url, discover_timeout_s=timeout) as link:
+                ready = await link.wait_ready(timeout_s=timeout)
+                info = await link.vehicle_info()
+                b = await link.telemetry.battery()
+                return {**info, **ready, "battery_pct": round(b.remaining_percent, 1)}
+        info = _run(go())
+        t = Table(show_header=False, box=None)
+        for k, v in info.items():
+            t.add_row(k, str(v))
+        console.print(t)
+
+    @app.command()
+    def upload(plan_dir: Path = typer.Argument(..., help="plan directory (plan.json)"),
+               url: str = typer.Argument(URL_DEFAULT),
+               sortie: int = typer.Option(1, help="which sortie (1-based)"),
+               frame: str = typer.Option("relative", help=FRAME_HELP),
+               gimbal: str = typer.Option("manager", help=GIMBAL_HELP)):
+        """Upload one sortie with its geofence, read it back and compare item by item."""
+        from . import upload as U
+        from .geofence import fence_items
+        from .link import open_link
+        from .session import check_plan, load_plan
+
+        async def go():
+            plan = load_plan(plan_dir)
+            sorties = M.build_sorties(plan, altitude_frame=frame, gimbal=gimbal)
+            fence = fence_items(plan)
+            check_plan(plan, sorties, fence)
+            if not 1 <= sortie <= len(sorties):
+                raise LinkError(f"--sortie {sortie}: the plan has {len(sorties)} sortie(s)")
+            items = sorties[sortie - 1]
+            async with open_link(url) as link:
+                with Progress(console=console, transient=True) as prog:
+                    task = prog.add_task(f"uploading {len(items)} items", total=1.0)
+                    rep = await U.upload(link, items, fence,
+                                         progress=lambda f: prog.update(task, completed=f))
+            return rep, len(sorties), items
+        rep, n, items = _run(go())
+        console.print(f"sortie {sortie}/{n}: {rep.mission_items} mission items and "
+                      f"{rep.fence_items} fence items uploaded in {rep.upload_s:.2f} s, "
+                      f"read back identical ({rep.verify_s:.2f} s); "
+                      f"{len(M.capture_seqs(items))} captures")
+
+    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt):
+        from .session import FlyOptions, fly as fly_session
+        opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, download=download,
+                          live=live and console.is_terminal, prompt_between=prompt)
+        summary = _run(fly_session(plan_dir, url, opts, console=console))
+        console.print(_summary_table(summary))
+        return summary
+
+    @app.command()
+    def fly(plan_dir: Path = typer.Argument(..., help="plan directory (plan.json)"),
+            url: str = typer.Argument(URL_DEFAULT),
+            frame: str = typer.Option("relative", help=FRAME_HELP),
+            gimbal: str = typer.Option("manager", help=GIMBAL_HELP),
+            resume: bool = typer.Option(False, help="continue the interrupted sortie "
+                                        "(flight log) after a battery swap"),
+            download: bool = typer.Option(False, help="download the photos afterwards"),
+            live: bool = typer.Option(True, help="live view and keys p/r/h/l"),
+            prompt: bool = typer.Option(True, help="ask for a battery swap between sorties")):
+        """Fly every sortie of a plan: upload+verify, checks, arm, start, monitor, log."""
+        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt)
+
+    @app.command()
+    def explore(plan_dir: Path = typer.Argument(..., help="exploration plan directory"),
+                url: str = typer.Argument(URL_DEFAULT),
+                frame: str = typer.Option("relative", help=FRAME_HELP),
+                resume: bool = typer.Option(False, help="continue an interrupted flight"),
+                live: bool = typer.Option(True),
+                prompt: bool = typer.Option(True)):
+        """Fly the exploration plan, then download its photos to PLAN_DIR/photos (FTP)."""
+        s = _fly(plan_dir, url, frame, "manager", resume, True, live, prompt)
+        console.print(f"photos in [bold]{Path(plan_dir) / 'photos'}[/]: "
+                      f"{s['photos_downloaded']} (`gcs proxy {Path(plan_dir) / 'photos'} ...`)")
+
+    @app.command()
+    def sim(plan: Optional[Path] = typer.Option(None, help="plan directory: home, scene frame, "
+                                                "camera and ground-truth scene from it"),
+            scene: Optional[str] = typer.Option(None, help="house | lshape | GT mesh .ply"),
+            speed_factor: float = typer.Option(1.0, help="simulated seconds per second"),
+            connect: str = typer.Option("udpout://127.0.0.1:14540",
+                                        help="where to send (PX4 SITL's API port by default)"),
+            home: Optional[str] = typer.Option(None, help="lat,lon,alt_amsl"),
+            photos: Path = typer.Option(Path("sim_photos"), help="the vehicle's photo storage"),
+            photo_scale: float = typer.Option(1.0, help="render photos at this size factor"),
+            max_items: int = typer.Option(500, help="mission item limit of the vehicle")):
+        """Run the simulated vehicle (MAVSDK server components) until Ctrl-C."""
+        from .sim.__main__ import main as sim_main
+        argv = ["--connect", connect, "--speed-factor", str(speed_factor), "--photos",
+                str(photos), "--photo-scale", str(photo_scale), "--max-items", str(max_items)]
+        if plan is not None:
+            argv += ["--plan", str(plan)]
+        if scene is not None:
+            argv += ["--scene", scene]
+        if home is not None:
+            argv += ["--home", home]
+        console.print(f"simulated vehicle sending to {connect} (fly it with "
+                      f"`gcs fly DIR {URL_DEFAULT}`); Ctrl-C stops it")
+        raise typer.Exit(sim_main(argv))
