@@ -38,7 +38,7 @@ origin_lon_deg = {lon}
 origin_alt_m = {alt}
 
 [target]
-seed_enu_m = [0.0, 0.0, 6.0]
+seed_enu_m = [0.0, 0.0, 12.0]
 
 [camera]
 sensor_width_mm = 22.2

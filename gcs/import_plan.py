@@ -1,0 +1,547 @@
+"""`gcs import-plan`: a QGroundControl .plan made elsewhere as a plan directory of ours.
+
+So that a plan from another tool (QGC waypoints, a Survey, a Structure Scan) can be previewed,
+scored with our quality model and compared with ours, the .plan is *flown on paper*:
+
+1. :func:`parse_qgc_plan` reads and validates the JSON (fileType "Plan", version 1, mission v2)
+   into MAVLink-like items. Survey / corridor items carry their generated items
+   (``TransectStyleComplexItem.Items``); a Structure Scan (v3) stores only its parameters, so its
+   items are regenerated as QGC does (entrance, ROI 90° to the right of travel, per layer one
+   loop around the structure polygon grown by the camera distance with distance triggering,
+   exit). The loop runs clockwise, so "right of travel" faces the structure.
+2. :func:`fly_items` walks the items with the vehicle state (position, speed, gimbal pitch,
+   region of interest, camera trigger by distance or interval) and returns the flown path and
+   each photo's pose. Defaults where a plan says nothing: gimbal pitch -90 (nadir, the survey
+   convention), yaw along the direction of travel.
+3. :func:`import_qgc_plan` writes DIR/plan.json (contract: plan.schema.json) and
+   DIR/plan_data.npz. Given a mission file, the plan is put in the mission's ENU frame, metres
+   over each restricted label and viewpoints over prohibited labels are counted on the proxy,
+   and the photos are scored with ``planning.pipeline.assess_views`` (our quality model).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planning import labels as L
+from planning.camera import yaw_pitch_from_forward
+from planning.errors import InputError
+from planning.geodesy import LocalFrame
+from planning.io_util import atomic_path, write_json
+
+log = logging.getLogger(__name__)
+
+# MAVLink ids (common.xml) the importer understands.
+NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME = 16, 17, 18, 19
+NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 20, 21, 22
+DO_CHANGE_SPEED = 178
+DO_SET_ROI_LOCATION, DO_SET_ROI_WPNEXT_OFFSET, DO_SET_ROI_NONE, DO_SET_ROI = 195, 196, 197, 201
+DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST = 203, 205, 206
+DO_SET_CAM_TRIGG_INTERVAL = 214
+DO_GIMBAL_MANAGER_PITCHYAW = 1000
+IMAGE_START_CAPTURE, IMAGE_STOP_CAPTURE = 2000, 2001
+NAV_POSITION = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME,
+                NAV_TAKEOFF, NAV_LAND}
+FRAMES_AMSL = {0, 5}                 # MAV_FRAME_GLOBAL(_INT)
+FRAMES_RELATIVE = {3, 6}             # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+FRAMES_TERRAIN = {10, 11}            # MAV_FRAME_GLOBAL_TERRAIN_ALT(_INT): read as relative
+FRAME_MISSION = 2
+
+DEFAULT_PITCH_DEG = -90.0
+DEFAULT_SPEED_M_S = 5.0
+CAPTURE_S = 1.0                      # flight-time estimate: time per photo
+HOME_CLOSE_M = 0.5
+# Waypoints closer than this to the previous one add nothing (1e-7 deg rounding is ~1 cm).
+SAME_POINT_M = 0.05
+
+
+@dataclass(frozen=True)
+class Item:
+    """One mission item: MAVLink command, frame, the 7 params (NaN = unset)."""
+
+    command: int
+    frame: int
+    params: tuple[float, float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class QgcPlan:
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_m: float                 # AMSL
+    items: tuple[Item, ...]
+    cruise_speed_m_s: float
+    inclusions: tuple[tuple[tuple[float, float], ...], ...] = ()   # [(lat, lon), ...]
+    exclusions: tuple[tuple[tuple[float, float], ...], ...] = ()
+    camera: dict | None = None        # from a Structure Scan's / Survey's CameraCalc
+
+
+@dataclass
+class Flight:
+    """What :func:`fly_items` returns: waypoints in flight order, ENU metres."""
+
+    enu: list[np.ndarray] = field(default_factory=list)
+    capture: list[bool] = field(default_factory=list)
+    yaw_deg: list[float] = field(default_factory=list)
+    pitch_deg: list[float] = field(default_factory=list)
+    ignored: dict[int, int] = field(default_factory=dict)     # command -> count
+
+
+# --------------------------------------------------------------------------------- parsing
+def _num(v, src: str, key: str) -> float:
+    if v is None:
+        return math.nan
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"{v!r} is not a number", source=src, key=key)
+    return float(v)
+
+
+def _simple(d: dict, src: str, key: str) -> Item:
+    for k in ("command", "frame", "params"):
+        if k not in d:
+            raise InputError("missing (a SimpleItem needs command, frame, params)", source=src,
+                             key=f"{key}.{k}")
+    p = d["params"]
+    if not isinstance(p, list) or len(p) != 7:
+        raise InputError("must be a list of 7 params", source=src, key=f"{key}.params")
+    params = tuple(_num(v, src, f"{key}.params[{i}]") for i, v in enumerate(p))
+    if not isinstance(d["command"], int) or not isinstance(d["frame"], int):
+        raise InputError("command and frame must be integers", source=src, key=key)
+    return Item(int(d["command"]), int(d["frame"]), params)   # type: ignore[arg-type]
+
+
+def _camera_calc(c: dict) -> dict | None:
+    keys = ("SensorWidth", "SensorHeight", "FocalLength", "ImageWidth", "ImageHeight")
+    if not all(isinstance(c.get(k), (int, float)) and c.get(k) for k in keys):
+        return None
+    return {"sensor_width_mm": float(c["SensorWidth"]), "sensor_height_mm": float(c["SensorHeight"]),
+            "focal_length_mm": float(c["FocalLength"]), "image_width_px": int(c["ImageWidth"]),
+            "image_height_px": int(c["ImageHeight"])}
+
+
+def _polygon_lat_lon(v, src: str, key: str) -> tuple[tuple[float, float], ...]:
+    if not isinstance(v, list) or len(v) < 3 or not all(
+            isinstance(p, list) and len(p) >= 2 and all(isinstance(x, (int, float)) for x in p[:2])
+            for p in v):
+        raise InputError("must be a list of at least 3 [lat, lon] vertices", source=src, key=key)
+    return tuple((float(p[0]), float(p[1])) for p in v)
+
+
+def structure_scan_items(d: dict, home: tuple[float, float, float], src: str, key: str
+                         ) -> list[Item]:
+    """The MAVLink items QGC generates for a Structure Scan (complex item v3)."""
+    from shapely.geometry import Polygon
+
+    if d.get("version") != 3:
+        raise InputError(f"StructureScan version {d.get('version')!r}; supported: 3", source=src,
+                         key=f"{key}.version")
+    need = ("polygon", "ScanBottomAlt", "StructureHeight", "Layers", "CameraCalc",
+            "EntranceAltitude", "GimbalPitch", "StartFromTop")
+    for k in need:
+        if k not in d:
+            raise InputError("missing (required by QGC's Structure Scan)", source=src,
+                             key=f"{key}.{k}")
+    calc = d["CameraCalc"]
+    dist = _num(calc.get("DistanceToSurface"), src, f"{key}.CameraCalc.DistanceToSurface")
+    frontal = _num(calc.get("AdjustedFootprintFrontal"), src,
+                   f"{key}.CameraCalc.AdjustedFootprintFrontal")
+    side = _num(calc.get("AdjustedFootprintSide"), src, f"{key}.CameraCalc.AdjustedFootprintSide")
+    if not (dist > 0 and frontal > 0 and side > 0):
+        raise InputError("DistanceToSurface and AdjustedFootprint* must be > 0", source=src,
+                         key=f"{key}.CameraCalc")
+    lf = LocalFrame.from_origin(*home)
+    ring = np.asarray(_polygon_lat_lon(d["polygon"], src, f"{key}.polygon"))
+    xy = lf.to_enu(ring[:, 0], ring[:, 1], np.full(len(ring), home[2]))[:, :2]
+    flight = Polygon(xy).buffer(dist, join_style="mitre")
+    if flight.is_empty or flight.geom_type != "Polygon":
+        raise InputError("the structure polygon cannot be grown by DistanceToSurface",
+                         source=src, key=f"{key}.polygon")
+    loop = np.asarray(flight.exterior.coords)[:-1]
+    if Polygon(loop).exterior.is_ccw:                          # clockwise: structure on the right
+        loop = loop[::-1]
+    # Start at the grown vertex nearest the first structure vertex (QGC's entry vertex 0).
+    start = int(np.argmin(np.linalg.norm(loop - xy[0], axis=1)))
+    loop = np.roll(loop, -start, axis=0)
+    lat, lon, _ = lf.to_geodetic(np.c_[loop, np.zeros(len(loop))])
+
+    def wp(i: int, rel_alt: float) -> Item:
+        return Item(NAV_WAYPOINT, 3, (0.0, 0.0, 0.0, math.nan, float(lat[i]), float(lon[i]),
+                                      float(rel_alt)))
+
+    entrance = float(d["EntranceAltitude"])
+    from_top = bool(d["StartFromTop"])
+    layers = max(1, int(d["Layers"]))
+    alt = float(d["StructureHeight"]) if from_top else float(d["ScanBottomAlt"])
+    alt += -frontal / 2 if from_top else frontal / 2
+    out = [wp(0, entrance),
+           Item(DO_SET_ROI_WPNEXT_OFFSET, FRAME_MISSION,
+                (0.0, 0.0, 0.0, 0.0, float(d["GimbalPitch"]), 0.0, 90.0))]
+    for _ in range(layers):
+        for k in range(len(loop) + 1):
+            out.append(wp(k % len(loop), alt))
+            if k == 0:
+                out.append(Item(DO_SET_CAM_TRIGG_DIST, FRAME_MISSION,
+                                (side, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)))
+        out.append(Item(DO_SET_CAM_TRIGG_DIST, FRAME_MISSION, (0.0,) * 7))
+        alt += -frontal if from_top else frontal
+    out += [Item(DO_SET_ROI_NONE, FRAME_MISSION, (0.0,) * 7), wp(0, entrance)]
+    return out
+
+
+def parse_qgc_plan(text: str, src: str = "plan") -> QgcPlan:
+    """Validate a QGC .plan (JSON) and expand its items; InputError names the key at fault."""
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON ({e})", source=src) from None
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+        raise InputError('not a QGroundControl plan (fileType must be "Plan")', source=src,
+                         key="fileType")
+    if doc.get("version") != 1:
+        raise InputError(f"version {doc.get('version')!r}; supported: 1", source=src,
+                         key="version")
+    m = doc.get("mission")
+    if not isinstance(m, dict):
+        raise InputError("missing", source=src, key="mission")
+    if m.get("version") != 2:
+        raise InputError(f"{m.get('version')!r}; supported: 2", source=src,
+                         key="mission.version")
+    home = m.get("plannedHomePosition")
+    if not (isinstance(home, list) and len(home) == 3
+            and all(isinstance(v, (int, float)) for v in home)):
+        raise InputError("must be [lat, lon, alt AMSL]", source=src,
+                         key="mission.plannedHomePosition")
+    home_t = (float(home[0]), float(home[1]), float(home[2]))
+    if not isinstance(m.get("items"), list):
+        raise InputError("missing or not a list", source=src, key="mission.items")
+    items: list[Item] = []
+    camera = None
+    for i, d in enumerate(m["items"]):
+        key = f"mission.items[{i}]"
+        if not isinstance(d, dict):
+            raise InputError("not an object", source=src, key=key)
+        if d.get("type") == "SimpleItem":
+            items.append(_simple(d, src, key))
+        elif d.get("type") == "ComplexItem":
+            kind = d.get("complexItemType")
+            if kind == "StructureScan":
+                items += structure_scan_items(d, home_t, src, key)
+            elif kind in ("survey", "CorridorScan"):
+                ts = d.get("TransectStyleComplexItem") or {}
+                sub = ts.get("Items")
+                if not isinstance(sub, list):
+                    raise InputError("no generated Items", source=src,
+                                     key=f"{key}.TransectStyleComplexItem.Items")
+                items += [_simple(s, src, f"{key}.TransectStyleComplexItem.Items[{j}]")
+                          for j, s in enumerate(sub)]
+            else:
+                raise InputError(f"complexItemType {kind!r} not supported; supported: "
+                                 "StructureScan, survey, CorridorScan", source=src,
+                                 key=f"{key}.complexItemType")
+            calc = d.get("CameraCalc") or (d.get("TransectStyleComplexItem") or {}).get(
+                "CameraCalc") or {}
+            camera = camera or _camera_calc(calc)
+        else:
+            raise InputError(f"type {d.get('type')!r}; supported: SimpleItem, ComplexItem",
+                             source=src, key=f"{key}.type")
+    inc, exc = [], []
+    for j, p in enumerate(((doc.get("geoFence") or {}).get("polygons")) or []):
+        ring = _polygon_lat_lon(p.get("polygon"), src, f"geoFence.polygons[{j}].polygon")
+        (inc if p.get("inclusion", True) else exc).append(ring)
+    speed = m.get("hoverSpeed") or m.get("cruiseSpeed") or DEFAULT_SPEED_M_S
+    return QgcPlan(*home_t, tuple(items), float(speed), tuple(inc), tuple(exc), camera)
+
+
+# ------------------------------------------------------------------------------ flying
+def fly_items(qp: QgcPlan, frame: LocalFrame) -> Flight:
+    """Walk the items from home and record each waypoint and photo (poses in ENU)."""
+    home = frame.to_enu(qp.home_lat_deg, qp.home_lon_deg, qp.home_alt_m)[0]
+    f = Flight()
+    pos = home.copy()
+    speed = qp.cruise_speed_m_s
+    pitch, gimbal_yaw = DEFAULT_PITCH_DEG, 0.0
+    heading = 0.0
+    roi: np.ndarray | None = None
+    roi_offset: tuple[float, float] | None = None        # (pitch, yaw offset) of WPNEXT_OFFSET
+    trigger_m = 0.0
+    since_m = 0.0
+    pending_next: list[int] = []        # photos at a waypoint under ROI_WPNEXT_OFFSET
+    f.enu.append(home.copy())
+    f.capture.append(False)
+    f.yaw_deg.append(0.0)
+    f.pitch_deg.append(0.0)
+
+    def pose(at: np.ndarray) -> tuple[float, float]:
+        if roi is not None and np.linalg.norm(roi - at) > 1e-6:
+            y, p = yaw_pitch_from_forward(roi - at)
+            return float(y), float(p)
+        if roi_offset is not None:
+            return (heading + roi_offset[1]) % 360.0, roi_offset[0]
+        return (heading + gimbal_yaw) % 360.0, pitch
+
+    def photo(at: np.ndarray) -> None:
+        y, p = pose(at)
+        p = float(np.clip(p, -90.0, 30.0))
+        at_wp = np.linalg.norm(pos - at) < 1e-6
+        if len(f.enu) > 1 and not f.capture[-1] and np.linalg.norm(f.enu[-1] - at) < 1e-6:
+            # A photo at the waypoint just reached: that waypoint is the viewpoint.
+            f.capture[-1], f.yaw_deg[-1], f.pitch_deg[-1] = True, y, p
+        else:
+            f.enu.append(at.copy())
+            f.capture.append(True)
+            f.yaw_deg.append(y)
+            f.pitch_deg.append(p)
+        if at_wp and roi_offset is not None:
+            pending_next.append(len(f.enu) - 1)     # yaw relative to the leg still to come
+
+    def move(to: np.ndarray, yaw_deg: float) -> None:
+        nonlocal pos, heading, since_m
+        d = to - pos
+        horiz = float(np.hypot(d[0], d[1]))
+        if horiz > 1e-6:
+            heading = math.degrees(math.atan2(d[0], d[1])) % 360.0
+            if roi_offset is not None:
+                for k in pending_next:
+                    f.yaw_deg[k] = (heading + roi_offset[1]) % 360.0
+            pending_next.clear()
+        length = float(np.linalg.norm(d))
+        if trigger_m > 0 and length > 0:
+            s = trigger_m - since_m
+            while s <= length + 1e-9:
+                photo(pos + d * (s / length))
+                s += trigger_m
+            since_m = length - (s - trigger_m)
+        pos = to.copy()
+        if math.isfinite(yaw_deg):
+            heading = yaw_deg % 360.0
+        if length < SAME_POINT_M and len(f.enu) > 1:
+            return                                  # already there: no new waypoint
+        f.enu.append(pos.copy())
+        f.capture.append(False)
+        y, p = pose(pos)
+        f.yaw_deg.append(y)
+        f.pitch_deg.append(float(np.clip(p, -90.0, 30.0)))
+
+    def target(it: Item) -> np.ndarray:
+        lat, lon, z = it.params[4], it.params[5], it.params[6]
+        cur_lat, cur_lon, cur_alt = (float(v[0]) for v in frame.to_geodetic(pos))
+        if it.frame == FRAME_MISSION or not (math.isfinite(lat) and math.isfinite(lon)) \
+                or (lat == 0 and lon == 0):
+            lat, lon = cur_lat, cur_lon
+        if not math.isfinite(z):
+            alt = cur_alt
+        elif it.frame in FRAMES_AMSL:
+            alt = z
+        else:
+            if it.frame in FRAMES_TERRAIN:
+                log.warning("terrain-relative altitude read as relative to home")
+            alt = qp.home_alt_m + z
+        return frame.to_enu(lat, lon, alt)[0]
+
+    for it in qp.items:
+        c, p = it.command, it.params
+        if c in NAV_POSITION:
+            to = target(it)
+            if c == NAV_TAKEOFF:
+                to[:2] = pos[:2]
+            if c == NAV_LAND:
+                to[2] = home[2]
+            move(to, p[3] if c == NAV_WAYPOINT else math.nan)
+        elif c == NAV_RETURN_TO_LAUNCH:
+            move(np.array([home[0], home[1], pos[2]]), math.nan)
+            move(home.copy(), math.nan)
+        elif c == DO_CHANGE_SPEED:
+            speed = p[1] if p[1] > 0 else speed
+        elif c == DO_MOUNT_CONTROL:
+            pitch = p[0] if math.isfinite(p[0]) else pitch
+        elif c == DO_GIMBAL_MANAGER_PITCHYAW:
+            pitch = p[0] if math.isfinite(p[0]) else pitch
+            gimbal_yaw = p[1] if math.isfinite(p[1]) else gimbal_yaw
+        elif c == DO_SET_ROI_LOCATION or (c == DO_SET_ROI and p[0] == 3):
+            roi = target(it)
+            roi_offset = None
+        elif c == DO_SET_ROI_WPNEXT_OFFSET:
+            roi, roi_offset = None, (p[4] if math.isfinite(p[4]) else pitch,
+                                     p[6] if math.isfinite(p[6]) else 0.0)
+        elif c == DO_SET_ROI_NONE or (c == DO_SET_ROI and p[0] == 0):
+            roi = roi_offset = None
+        elif c == DO_SET_CAM_TRIGG_DIST:
+            trigger_m, since_m = (p[0], 0.0) if p[0] > 0 else (0.0, 0.0)
+            if p[0] > 0 and p[2] == 1:
+                photo(pos)
+        elif c == DO_SET_CAM_TRIGG_INTERVAL:
+            trigger_m, since_m = ((p[0] / 1000.0 * speed, 0.0) if p[0] > 0 else (0.0, 0.0))
+        elif c == IMAGE_START_CAPTURE:
+            if p[2] == 1 or (p[2] > 1 and not p[1] > 0):
+                photo(pos)
+            elif p[1] > 0:
+                trigger_m, since_m = p[1] * speed, 0.0
+        elif c == IMAGE_STOP_CAPTURE:
+            trigger_m = 0.0
+        elif c == DO_DIGICAM_CONTROL:
+            if p[4] == 1:
+                photo(pos)
+        else:
+            f.ignored[c] = f.ignored.get(c, 0) + 1
+    if np.linalg.norm(pos - home) > HOME_CLOSE_M:
+        move(np.array([home[0], home[1], pos[2]]), math.nan)
+        move(home.copy(), math.nan)
+    if f.ignored:
+        log.info("commands without effect on the path or photos: %s", f.ignored)
+    return f
+
+
+# ------------------------------------------------------------------------------ scoring
+def _label_checks(mission, path_enu: np.ndarray, capture_enu: np.ndarray
+                  ) -> tuple[dict[str, float], int, np.ndarray, np.ndarray]:
+    """Metres over each restricted label, captures over prohibited labels (the target itself
+    excluded), and the proxy arrays for plan_data.npz."""
+    from planning.scene.proxy import ProxyModel
+
+    from .report import labels_below, traversed_label_lengths
+
+    proxy = ProxyModel.from_ply(mission.scene.proxy)
+    pts, lab = proxy.points_enu, proxy.labels.copy()
+    lengths = traversed_label_lengths(path_enu, pts, lab)
+    restricted = {}
+    for r in mission.airspace.restricted:
+        restricted[L.name_of(r)] = float(sum(v for k, v in lengths.items()
+                                             if k == r or (k >= 0 and L.BASE.get(k) == r)))
+    try:
+        from planning.semantics.target import extract_target
+
+        target = extract_target(proxy, mission.target.seed_enu_m, source=str(mission.scene.proxy))
+        lab_check = lab.copy()
+        lab_check[target.point_index] = 255                   # the target is not an obstacle
+    except (ImportError, InputError) as e:
+        log.warning("target not extracted (%s): prohibited viewpoints counted on all labels", e)
+        lab_check = lab
+    below = labels_below(capture_enu[:, :2], pts, lab_check) if len(capture_enu) else []
+    prohibited = set(mission.airspace.prohibited)
+    n_bad = int(sum(1 for b in below if b >= 0 and (b in prohibited or L.BASE.get(b) in
+                                                      prohibited)))
+    return restricted, n_bad, pts, lab
+
+
+def _assess(mission, pos: np.ndarray, yaw: np.ndarray, pitch: np.ndarray
+            ) -> tuple[dict, dict[str, np.ndarray]]:
+    try:
+        from planning.pipeline import assess_views
+    except ImportError as e:
+        log.warning("planning.pipeline.assess_views not available (%s): plan not scored", e)
+        return {}, {}
+    predicted, per_point = assess_views(mission, pos, yaw, pitch)
+    arrays = {(k if k.startswith("surface_") else f"surface_{k}"): np.asarray(v)
+              for k, v in per_point.items()}
+    return dict(predicted), arrays
+
+
+# ------------------------------------------------------------------------------- writing
+def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
+                    mission_file: str | Path | None = None) -> Path:
+    """Write DIR/plan.json and DIR/plan_data.npz for a QGC .plan; returns plan.json's path."""
+    t0 = time.perf_counter()
+    plan_file = Path(plan_file)
+    src = str(plan_file)
+    try:
+        text = plan_file.read_text()
+    except FileNotFoundError:
+        raise InputError("file not found", source=src) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read ({e})", source=src) from None
+    qp = parse_qgc_plan(text, src)
+
+    mission = None
+    if mission_file is not None:
+        from planning.config import load_mission
+
+        mission = load_mission(mission_file)
+        s = mission.scene
+        frame = LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+    else:
+        frame = LocalFrame.from_origin(qp.home_lat_deg, qp.home_lon_deg, qp.home_alt_m)
+    flight = fly_items(qp, frame)
+    enu = np.asarray(flight.enu, dtype=np.float64)
+    cap = np.asarray(flight.capture, dtype=bool)
+    yaw = np.asarray(flight.yaw_deg) % 360.0
+    pitch = np.asarray(flight.pitch_deg)
+    lat, lon, alt = frame.to_geodetic(enu)
+    n = len(enu)
+    kinds = ["home" if i in (0, n - 1) else ("view" if cap[i] else "transit") for i in range(n)]
+    waypoints = [{"enu_m": [float(v) for v in enu[i]], "lat_deg": float(lat[i]),
+                  "lon_deg": float(lon[i]), "alt_m": float(alt[i]), "yaw_deg": float(yaw[i]),
+                  "gimbal_pitch_deg": float(pitch[i]), "capture": bool(cap[i]),
+                  "viewpoint": None, "kind": kinds[i]} for i in range(n)]
+    length = float(np.linalg.norm(np.diff(enu, axis=0), axis=1).sum())
+    speed = qp.cruise_speed_m_s
+
+    arrays: dict[str, np.ndarray] = {"path_enu": enu}
+    restricted: dict[str, float] = {}
+    n_prohibited = 0
+    predicted: dict = {}
+    camera = qp.camera
+    if mission is not None:
+        restricted, n_prohibited, pts, lab = _label_checks(mission, enu, enu[cap])
+        arrays.update(proxy_points=pts, proxy_labels=lab)
+        predicted, per_point = _assess(mission, enu[cap], yaw[cap], pitch[cap])
+        arrays.update(per_point)
+        c = mission.camera
+        camera = {"sensor_width_mm": c.sensor_width_mm, "sensor_height_mm": c.sensor_height_mm,
+                  "focal_length_mm": c.focal_length_mm, "image_width_px": c.image_width_px,
+                  "image_height_px": c.image_height_px}
+
+    from .mission_items import DEFAULT_VEHICLE
+
+    vehicle = dict(DEFAULT_VEHICLE)
+    if mission is not None:
+        v = mission.vehicle
+        vehicle.update(speed_m_s=v.speed_m_s, min_altitude_m=v.min_altitude_m,
+                       max_altitude_m=v.max_altitude_m,
+                       usable_flight_time_s=v.usable_flight_time_s,
+                       acceptance_radius_m=v.acceptance_radius_m, hold_s=v.hold_s,
+                       max_mission_items=v.max_mission_items)
+    vehicle.update(home_enu_m=[float(v) for v in enu[0]], speed_m_s=float(speed))
+
+    plan: dict = {
+        "frame": {"origin_lat_deg": frame.origin_lat_deg, "origin_lon_deg": frame.origin_lon_deg,
+                  "origin_alt_m": frame.origin_alt_m},
+        "planner": "import", "source_file": str(plan_file.resolve()),
+        "vehicle": vehicle,
+        "waypoints": waypoints,
+        "metrics": {"path_length_m": length, "images": int(cap.sum()),
+                    "restricted_length_m": restricted, "prohibited_viewpoints": n_prohibited,
+                    "predicted": predicted,
+                    "timings_s": {"import": time.perf_counter() - t0},
+                    "flight_time_s": length / speed + CAPTURE_S * int(cap.sum())},
+    }
+    if mission is not None:
+        plan["mission_file"] = str(mission.path)
+    if camera is not None:
+        plan["camera"] = camera
+    if qp.inclusions or qp.exclusions:
+        to_enu = lambda ring: [[float(x), float(y)] for x, y, _ in frame.to_enu(
+            [p[0] for p in ring], [p[1] for p in ring], np.full(len(ring), frame.origin_alt_m))]
+        gf: dict = {"exclusions": [[list(p) for p in r] for r in qp.exclusions],
+                    "exclusions_enu": [to_enu(r) for r in qp.exclusions]}
+        if qp.inclusions:
+            gf.update(inclusion=[list(p) for p in qp.inclusions[0]],
+                      inclusion_enu=to_enu(qp.inclusions[0]))
+        plan["geofence"] = gf
+    if flight.ignored:
+        plan["ignored_commands"] = {str(k): v for k, v in sorted(flight.ignored.items())}
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out_dir / "plan_data.npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+    write_json(out_dir / "plan.json", plan)
+    log.info("imported %s: %d waypoints, %d photos, %.0f m", src, n, int(cap.sum()), length)
+    return out_dir / "plan.json"

@@ -1,0 +1,214 @@
+"""gcs.import_plan: our own export read back gives the same viewpoints; a QGC Structure Scan and
+a Survey are flown on paper as QGC would fly them; airspace checks on the proxy; bad files are
+named with their key; the result is a contract plan dir that report, preview and fly accept."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from gcs import export as E
+from gcs import import_plan as I
+from gcs.mission_items import IMAGE_START_CAPTURE, build_items
+from gcs.report import write_report
+from planning.camera import forward_from_yaw_pitch
+from planning.errors import InputError
+from planning.geodesy import LocalFrame
+
+from view_fixtures import ORIGIN, make_plan_dir
+
+SCHEMA = Path(__file__).resolve().parents[2] / "shared" / "contracts" / "plan.schema.json"
+HOME = (48.1490, 11.5680, 520.0)
+
+
+@pytest.fixture(scope="module")
+def plan_dir(tmp_path_factory) -> Path:
+    return make_plan_dir(tmp_path_factory.mktemp("plan"))
+
+
+def _schema_check(plan: dict) -> None:
+    if SCHEMA.exists():
+        jsonschema.validate(plan, json.loads(SCHEMA.read_text()))
+
+
+def _qgc(items: list[dict], polygons: list[dict] | None = None) -> str:
+    return json.dumps({
+        "fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+        "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 5,
+                    "hoverSpeed": 4, "plannedHomePosition": list(HOME), "items": items},
+        "geoFence": {"version": 2, "circles": [], "polygons": polygons or []},
+        "rallyPoints": {"version": 2, "points": []}})
+
+
+def _simple(command, params, frame=3):
+    return {"type": "SimpleItem", "autoContinue": True, "command": command, "frame": frame,
+            "doJumpId": 1, "params": params}
+
+
+def _ll(frame: LocalFrame, x: float, y: float) -> tuple[float, float]:
+    lat, lon, _ = frame.to_geodetic(np.array([[x, y, 0.0]]))
+    return float(lat[0]), float(lon[0])
+
+
+def test_own_export_reads_back_with_the_same_viewpoints(plan_dir, tmp_path):
+    E.write_qgc_plan(plan_dir, tmp_path / "ours.plan")
+    out = I.import_qgc_plan(tmp_path / "ours.plan", tmp_path / "imp",
+                            mission_file=plan_dir / "mission.toml")
+    a = json.loads((plan_dir / "plan.json").read_text())
+    b = json.loads(out.read_text())
+    _schema_check(b)
+    assert b["frame"]["origin_lat_deg"] == ORIGIN[0]            # the mission's frame
+    va = [w for w in a["waypoints"] if w["capture"]]
+    vb = [w for w in b["waypoints"] if w["capture"]]
+    assert len(vb) == len(va) == b["metrics"]["images"]
+    np.testing.assert_allclose([w["enu_m"] for w in vb], [w["enu_m"] for w in va], atol=0.02)
+    np.testing.assert_allclose([w["yaw_deg"] for w in vb], [w["yaw_deg"] for w in va], atol=1e-4)
+    np.testing.assert_allclose([w["gimbal_pitch_deg"] for w in vb],
+                               [w["gimbal_pitch_deg"] for w in va], atol=1e-4)
+    assert len(b["waypoints"]) == len(a["waypoints"])
+    assert b["metrics"]["path_length_m"] == pytest.approx(a["metrics"]["path_length_m"], abs=0.1)
+    # Flyable: gcs fly's item builder takes the imported plan, one capture per viewpoint.
+    items = build_items(b)
+    assert sum(it.command == IMAGE_START_CAPTURE for it in items) == len(va)
+    # And seen: the report runs on it (no quality arrays without the pipeline's scoring).
+    html, png = write_report(out.parent)
+    assert html.exists() and png.exists()
+
+
+def _structure_scan(frame: LocalFrame) -> tuple[dict, np.ndarray]:
+    square = np.array([[-8.0, -4.0], [8.0, -4.0], [8.0, 4.0], [-8.0, 4.0]])
+    item = {"type": "ComplexItem", "complexItemType": "StructureScan", "version": 3,
+            "EntranceAltitude": 25.0, "ScanBottomAlt": 0.0, "StructureHeight": 12.0,
+            "Layers": 3, "GimbalPitch": -10.0, "StartFromTop": True,
+            "CameraCalc": {"DistanceToSurface": 10.0, "AdjustedFootprintFrontal": 4.0,
+                           "AdjustedFootprintSide": 3.0, "SensorWidth": 22.2,
+                           "SensorHeight": 14.6, "FocalLength": 30.0, "ImageWidth": 750,
+                           "ImageHeight": 500, "version": 2},
+            "polygon": [list(_ll(frame, x, y)) for x, y in square]}
+    return item, square
+
+
+def test_structure_scan_flies_layers_around_the_structure_facing_it(tmp_path):
+    frame = LocalFrame.from_origin(*HOME)
+    scan, square = _structure_scan(frame)
+    text = _qgc([_simple(22, [0, 0, 0, None, 0, 0, 25]), scan, _simple(20, [0] * 7, frame=2)])
+    (tmp_path / "scan.plan").write_text(text)
+    out = I.import_qgc_plan(tmp_path / "scan.plan", tmp_path / "imp")
+    plan = json.loads(out.read_text())
+    _schema_check(plan)
+    views = [w for w in plan["waypoints"] if w["capture"]]
+    # QGC's own count: int(loop length / trigger distance) per layer (+1: the immediate shot).
+    loop = Polygon(square).buffer(10.0, join_style="mitre").exterior.length
+    per_layer = int(loop / 3.0)
+    assert 3 * per_layer <= len(views) <= 3 * (per_layer + 1)
+    enu = np.array([w["enu_m"] for w in views])
+    # Layers from the top: 12 - 2, 12 - 6, 12 - 10 m above home.
+    np.testing.assert_allclose(sorted(set(np.round(enu[:, 2], 3))), [2.0, 6.0, 10.0])
+    wall = Polygon(square)
+    dist = np.array([wall.exterior.distance(Point(p[:2])) for p in enu])
+    # Every photo lies on QGC's flight loop (the polygon grown 10 m, mitred corners); along
+    # the sides that is 10 m from the wall, farther out at the corners.
+    grown = Polygon(square).buffer(10.0, join_style="mitre").exterior
+    assert max(grown.distance(Point(p[:2])) for p in enu) < 0.02
+    assert dist.min() >= 10.0 - 0.01 and np.mean(np.abs(dist - 10.0) < 0.01) > 0.3
+    fwd = forward_from_yaw_pitch([w["yaw_deg"] for w in views],
+                                 [w["gimbal_pitch_deg"] for w in views])
+    to_wall = []
+    for p in enu:
+        q = wall.exterior.interpolate(wall.exterior.project(Point(p[:2])))
+        d = np.array([q.x - p[0], q.y - p[1]])
+        to_wall.append(d / np.linalg.norm(d))
+    facing = np.einsum("ij,ij->i", fwd[:, :2] / np.linalg.norm(fwd[:, :2], axis=1, keepdims=True),
+                       np.array(to_wall))
+    # The camera looks 90 deg right of travel on a clockwise loop: at the structure. Its ray
+    # hits the structure wherever the loop runs alongside a wall; beyond the wall ends (the
+    # corners of the grown loop) it still looks within 45 deg of the nearest wall point.
+    from shapely.geometry import LineString
+
+    hits = [LineString([p[:2], p[:2] + 30.0 * f[:2] / np.linalg.norm(f[:2])]).intersects(wall)
+            for p, f in zip(enu, fwd)]
+    assert np.mean(hits) > 0.3 and facing.min() > 0.7        # sides: 48 of 128 m of loop
+    assert all(facing[np.array(hits)] > 0.99)
+    np.testing.assert_allclose([w["gimbal_pitch_deg"] for w in views], -10.0)
+    assert plan["camera"]["focal_length_mm"] == 30.0
+    assert plan["waypoints"][-1]["kind"] == "home"
+
+
+def test_survey_transects_are_photographed_at_the_trigger_distance(tmp_path):
+    frame = LocalFrame.from_origin(*HOME)
+    a, b, c, d = (_ll(frame, x, y) for x, y in ((0, 0), (40, 0), (40, 10), (0, 10)))
+    sub = [_simple(16, [0, 0, 0, None, *a, 30]), _simple(206, [5, 0, 1, 0, 0, 0, 0], frame=2),
+           _simple(16, [0, 0, 0, None, *b, 30]), _simple(16, [0, 0, 0, None, *c, 30]),
+           _simple(16, [0, 0, 0, None, *d, 30]), _simple(206, [0, 0, 0, 0, 0, 0, 0], frame=2)]
+    survey = {"type": "ComplexItem", "complexItemType": "survey", "version": 5,
+              "TransectStyleComplexItem": {"Items": sub}}
+    (tmp_path / "s.plan").write_text(_qgc([_simple(22, [0, 0, 0, None, 0, 0, 30]), survey]))
+    plan = json.loads(I.import_qgc_plan(tmp_path / "s.plan", tmp_path / "imp").read_text())
+    views = [w for w in plan["waypoints"] if w["capture"]]
+    assert len(views) == 1 + 90 // 5                      # one at the start, then every 5 m
+    enu = np.array([w["enu_m"] for w in views])
+    steps = np.linalg.norm(np.diff(enu, axis=0), axis=1)
+    assert np.all(steps <= 5.0 + 1e-6) and np.median(steps) == pytest.approx(5.0, abs=1e-3)
+    assert all(w["gimbal_pitch_deg"] == -90.0 for w in views)   # survey default: nadir
+    assert views[1]["yaw_deg"] == pytest.approx(90.0, abs=1e-3)   # flying east
+    assert plan["metrics"]["images"] == len(views)
+
+
+def test_airspace_counts_on_the_proxy(plan_dir, tmp_path):
+    frame = LocalFrame.from_origin(*ORIGIN)
+    over_other = _ll(frame, 19.0, 17.0)                    # the prohibited other building
+    over_house = _ll(frame, 0.0, 0.0)                      # the target itself: allowed
+    items = [_simple(22, [0, 0, 0, None, 0, 0, 20]),
+             _simple(16, [0, 0, 0, None, *over_other, 20]), _simple(2000, [0, 0, 1, 0, 0, 0, 0], 2),
+             _simple(16, [0, 0, 0, None, *over_house, 20]), _simple(2000, [0, 0, 1, 0, 0, 0, 0], 2),
+             _simple(20, [0] * 7, frame=2)]
+    home = _ll(frame, -20.0, -20.0)
+    doc = json.loads(_qgc(items))
+    doc["mission"]["plannedHomePosition"] = [*home, ORIGIN[2]]
+    (tmp_path / "a.plan").write_text(json.dumps(doc))
+    plan = json.loads(I.import_qgc_plan(tmp_path / "a.plan", tmp_path / "imp",
+                                        mission_file=plan_dir / "mission.toml").read_text())
+    assert plan["metrics"]["prohibited_viewpoints"] == 1
+    # The street band -16 < y < -10 is crossed twice: out from home (-20,-20) to (19,17),
+    # 6 m north over a 39 x 37 m diagonal, and back from (0,0) to home, 6 m over a 20 x 20 one.
+    street = plan["metrics"]["restricted_length_m"]["street"]
+    assert street == pytest.approx(6 * math.hypot(39, 37) / 37 + 6 * math.sqrt(2), abs=1.5)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: "{not json", "not valid JSON"),
+    (lambda d: {**d, "fileType": "Mission"}, "fileType: not a QGroundControl plan"),
+    (lambda d: {**d, "version": 2}, "version: version 2; supported: 1"),
+    (lambda d: {**d, "mission": {**d["mission"], "plannedHomePosition": [1, 2]}},
+     "mission.plannedHomePosition: must be [lat, lon, alt AMSL]"),
+    (lambda d: {**d, "mission": {**d["mission"], "items": [_simple(16, [0] * 6)]}},
+     "mission.items[0].params: must be a list of 7 params"),
+    (lambda d: {**d, "mission": {**d["mission"], "items": [
+        {"type": "ComplexItem", "complexItemType": "vtolLanding"}]}},
+     "mission.items[0].complexItemType: complexItemType 'vtolLanding' not supported"),
+    (lambda d: {**d, "mission": {**d["mission"], "items": [
+        {"type": "ComplexItem", "complexItemType": "StructureScan", "version": 3}]}},
+     "mission.items[0].polygon: missing"),
+])
+def test_bad_plan_files_name_the_key_and_write_nothing(tmp_path, mutate, message):
+    from typer.testing import CliRunner
+
+    from gcs.cli import app
+
+    base = json.loads(_qgc([_simple(22, [0, 0, 0, None, 0, 0, 10])]))
+    bad = mutate(base)
+    f = tmp_path / "bad.plan"
+    f.write_text(bad if isinstance(bad, str) else json.dumps(bad))
+    with pytest.raises(InputError, match=f"bad.plan: {message}".replace("[", r"\[")
+                       .replace("]", r"\]").replace("(", r"\(").replace(")", r"\)")):
+        I.import_qgc_plan(f, tmp_path / "out")
+    assert not (tmp_path / "out" / "plan.json").exists()
+    res = CliRunner().invoke(app, ["import-plan", str(f), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2 and "error:" in res.output
+    assert not (tmp_path / "out" / "plan.json").exists()
