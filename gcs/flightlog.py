@@ -97,21 +97,28 @@ def read_log(path: str | Path) -> list[dict]:
 
 
 def resume_point(records: list[dict]) -> tuple[int, int] | None:
-    """(sortie, next item seq) of the last run's unfinished sortie, or None when the last run
-    finished (or there is none). The next seq is one past the last item reached."""
-    runs = [i for i, r in enumerate(records) if r["kind"] == "session"]
-    if not runs:
+    """(sortie, next item seq) to continue a plan's flight from its log, or None when the last
+    run finished every sortie (or nothing was logged).
+
+    The latest ``sortie_start`` decides: ended without interruption → the next sortie from its
+    start; interrupted or never ended (GCS stopped) → that sortie, one past its last reached item
+    (seqs of the planned sortie, also across earlier resumes).
+    """
+    if any(r["kind"] == "summary" and r.get("complete") for r in records[-1:]):
         return None
-    last = records[runs[-1]:]
-    # An interrupted run may itself have been a resume: look through all runs of this plan.
-    started = [r for r in records if r["kind"] == "sortie_start"]
-    ended = {r["sortie"] for r in records if r["kind"] == "sortie_end"}
-    if any(r["kind"] == "summary" and r.get("complete") for r in last):
+    # Only the runs since the plan was last flown from the start.
+    fresh = [i for i, r in enumerate(records) if r["kind"] == "session" and not r.get("resume")]
+    records = records[fresh[-1]:] if fresh else records
+    starts = [i for i, r in enumerate(records) if r["kind"] == "sortie_start"]
+    if not starts:
         return None
-    open_ = [r for r in started if r["sortie"] not in ended]
-    if not open_:
-        done = sorted(ended)
-        return (done[-1] + 1, 0) if done else None
-    k = open_[-1]["sortie"]
-    reached = [r["seq"] for r in records if r["kind"] == "item" and r.get("sortie") == k]
+    i = starts[-1]
+    k = records[i]["sortie"]
+    ends = [r for r in records[i:] if r["kind"] == "sortie_end" and r["sortie"] == k]
+    if ends and not ends[-1].get("interrupted"):
+        return k + 1, 0
+    # Items reached in this sortie since it was first started (resumes log planned seqs).
+    first = next(j for j in starts if records[j]["sortie"] == k)
+    reached = [r["seq"] for r in records[first:] if r["kind"] == "item"
+               and r.get("sortie") == k and r.get("seq") is not None]
     return k, (max(reached) + 1 if reached else 0)

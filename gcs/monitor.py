@@ -68,13 +68,22 @@ class FlightState:
     started: float = field(default_factory=time.time)
 
     airborne_seen: bool = False
+    restored_at: float = 0.0
+
+    @property
+    def landed(self) -> bool:
+        """Disarmed on the ground after having flown."""
+        return self.airborne_seen and not self.armed and not self.in_air
+
+    @property
+    def complete(self) -> bool:
+        """Every item done (PX4 may leave ``current`` on its last item, the RTL)."""
+        return self.total > 0 and self.current >= self.total - 1
 
     @property
     def done(self) -> bool:
-        """Every item done (PX4 may leave ``current`` on its last item, the RTL) and the
-        vehicle disarmed after having flown."""
-        return (self.total > 0 and self.current >= self.total - 1 and not self.armed
-                and self.airborne_seen)
+        """The sortie is over: landed, with every item done or interrupted (battery RTL)."""
+        return self.landed
 
 
 def render_view(s: FlightState) -> Group:
@@ -124,6 +133,7 @@ def _position_handler(state: FlightState, flog: FlightLog):
         if not state.link_up:
             gap = now - state.last_heard
             state.link_up = True
+            state.restored_at = now
             flog.write("link_restored", gap_s=round(gap, 2), sortie=state.sortie)
             log.warning("link restored after %.1f s", gap)
         state.last_heard = now
@@ -144,15 +154,16 @@ def _progress_handler(state: FlightState, flog: FlightLog):
     def on_progress(p) -> None:
         state.total = p.total
         new = p.current
-        gap = not state.link_up or time.time() - state.last_heard > LINK_LOST_S / 2
+        # Completed while we could not hear the vehicle: reported in a jump after the gap.
+        gap = not state.link_up or time.time() - state.restored_at < 1.0
         # Items between the last current and the new one were completed (reached) in order.
         for seq in range(state.reached, min(new, len(state.items))):
             it = state.items[seq]
             orig = state.origin[seq] if seq < len(state.origin) else seq
             rec = {"sortie": state.sortie, "seq": orig, "mission_seq": seq,
                    "command": it.command}
-            if gap or seq < new - 1:
-                rec["inferred"] = gap
+            if gap:
+                rec["inferred"] = True
             flog.write("item", **rec)
             if it.command == M.IMAGE_START_CAPTURE:
                 state.captures += 1

@@ -228,10 +228,18 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     finally:
         if live is not None:
             live.stop()
+    if not state.complete:
+        flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
+                   flight_s=round(time.time() - t0, 2), gaps=state.gaps, interrupted=True)
+        nxt = state.origin[state.reached] if state.reached < len(state.origin) else None
+        raise LinkError(f"sortie {k + 1} ended early: the vehicle landed at item "
+                        f"{state.current}/{state.total} (last status: "
+                        f"{state.last_status or '-'}); swap the battery and run "
+                        f"`gcs fly DIR URL --resume` to continue at item {nxt}")
     # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
     _progress_handler(state, flog)(type("P", (), {"current": len(items), "total": len(items)}))
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
-               flight_s=round(time.time() - t0, 2), gaps=state.gaps)
+               flight_s=round(time.time() - t0, 2), gaps=state.gaps, interrupted=False)
     return state
 
 

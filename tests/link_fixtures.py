@@ -97,3 +97,35 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+class Simulator:
+    """``python -m gcs.sim`` in its own process on a free UDP port; a context manager.
+
+    ``url`` is what the GCS side connects to. Extra arguments go to the simulator's CLI.
+    """
+
+    def __init__(self, workdir: Path, *args: str, plan_dir: Path | None = None,
+                 speed_factor: float = 20.0):
+        from gcs.session import free_udp_port
+        self.port = free_udp_port()
+        self.url = f"udpin://127.0.0.1:{self.port}"
+        self.photos = Path(workdir) / "vehicle_sd"
+        self.log = Path(workdir) / "sim.log"
+        self.args = ["--speed-factor", str(speed_factor), "--photos", str(self.photos), *args]
+        if plan_dir is not None:
+            self.args += ["--plan", str(plan_dir)]
+
+    def __enter__(self) -> "Simulator":
+        from gcs.session import start_simulator
+        self.proc = start_simulator(self.port, self.log, *self.args)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        from gcs.session import stop_simulator
+        stop_simulator(self.proc)
+
+
+def run(coro):
+    import asyncio
+    return asyncio.run(coro)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from planning.camera import CameraIntrinsics
 
+from . import vehicle as V
 from .server import SimConfig, run_simulator
 
 
@@ -49,6 +50,8 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     p.add_argument("--photos", type=Path, default=Path("sim_photos"))
     p.add_argument("--photo-scale", type=float, default=1.0)
     p.add_argument("--telemetry-hz", type=float, default=20.0)
+    p.add_argument("--battery-endurance", type=float, default=1500.0,
+                   help="simulated seconds in the air on one battery")
     p.add_argument("--silent-after", type=float, help="fault: drop the link N s after start")
     p.add_argument("--silent-for", type=float, default=10.0)
     p.add_argument("--reject-uploads", action="store_true", help="fault: deny every upload")
@@ -58,7 +61,8 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
                     max_mission_items=a.max_items, photo_dir=a.photos, scene=a.scene,
                     photo_scale=a.photo_scale, telemetry_hz=a.telemetry_hz,
                     silent_after_s=a.silent_after, silent_for_s=a.silent_for,
-                    reject_uploads=a.reject_uploads)
+                    reject_uploads=a.reject_uploads,
+                    limits=V.Limits(battery_endurance_s=a.battery_endurance))
     if a.plan:
         cfg = config_from_plan(a.plan, cfg)
     if a.home:

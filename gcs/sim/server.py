@@ -51,6 +51,8 @@ MAV_MISSION_DENIED = 14
 GIMBAL_MANAGER_FLAGS_YAW_LOCK = 16
 TAKEOFF_DEFAULT_M = 2.5
 SYS_STATUS_PREARM_CHECK = 0x10000000
+BATTERY_LOW = 0.20
+BATTERY_CRITICAL = 0.05
 
 
 @dataclass(frozen=True)
@@ -449,9 +451,15 @@ class Simulator:
         elif mode == "LAND":
             if await self._land_step(dt, (v.s.x_m, v.s.y_m)):
                 await self._disarm()
-        if v.s.battery <= 0.05 and v.s.in_air and mode not in ("RTL", "LAND"):
+        # Battery failsafe as PX4's COM_LOW_BAT_ACT "return at low, land at critical".
+        if v.s.in_air and v.s.battery <= BATTERY_CRITICAL and mode != "LAND":
             await self.status("Battery critical: landing", "CRITICAL")
             await self._set_mode("LAND")
+        elif v.s.in_air and v.s.battery <= BATTERY_LOW and mode not in ("RTL", "LAND") and not (
+                mode == "MISSION" and v.index < len(v.mission)
+                and v.mission[v.index].command == M.NAV_RETURN_TO_LAUNCH):
+            await self.status(f"Battery low ({v.s.battery:.0%}): returning", "WARNING")
+            await self._set_mode("RTL")
 
     async def _land_step(self, dt: float, xy) -> bool:
         v = self.v

@@ -78,11 +78,12 @@ def step(s: State, target: tuple[float, float, float], lim: Limits, dt: float = 
     vx, vy = s.vx_m_s + k * ddx, s.vy_m_s + k * ddy
     vz = _toward(s.vz_m_s, vzd, a * dt)
     x, y, z = s.x_m + vx * dt, s.y_m + vy * dt, s.z_m + vz * dt
-    # No overshoot through the target in one step (the discrete brake is not exact).
-    if dh > 1e-9 and (vx * dx + vy * dy) * dt > dh * dh:
-        x, y = target[0], target[1]
-    if abs(vz * dt) > abs(dz) and vz * dz > 0:
-        z = target[2]
+    # No overshoot through the target (the discrete brake is not exact): a step that ends
+    # beyond it ends on it, at rest along that axis.
+    if dh > 1e-9 and (target[0] - x) * dx + (target[1] - y) * dy < 0:
+        x, y, vx, vy = target[0], target[1], 0.0, 0.0
+    if (target[2] - z) * dz < 0:
+        z, vz = target[2], 0.0
     yaw = s.yaw_deg
     if yaw_deg is not None:
         err = wrap_deg(yaw_deg - s.yaw_deg)
