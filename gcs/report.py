@@ -90,17 +90,6 @@ def traversed_label_lengths(path_enu: np.ndarray, proxy_points: np.ndarray,
     return {int(k): float(lens[lab == k].sum()) for k in np.unique(lab)}
 
 
-def restricted_limits(plan: dict) -> dict[str, float]:
-    """Label name -> L_sem (m): from the zones, else from an imported plan's "airspace"."""
-    limits = {z.get("label"): z.get("limit_m")
-              for z in ((plan.get("zones") or {}).get("restricted") or [])
-              if isinstance(z.get("limit_m"), (int, float))}
-    for name, lim in ((plan.get("airspace") or {}).get("restricted") or {}).items():
-        if isinstance(lim, (int, float)):
-            limits.setdefault(name, float(lim))
-    return limits
-
-
 def metrics_rows(plan: dict) -> list[tuple[str, str]]:
     """(name, value) rows of the metrics table; absent optional keys are left out."""
     m = plan.get("metrics", {})
@@ -120,7 +109,8 @@ def metrics_rows(plan: dict) -> list[tuple[str, str]]:
     ft = m.get("flight_time_s")
     if isinstance(ft, (int, float)):
         rows.append(("flight time (estimate)", f"{ft:.0f} s ({ft / 60:.1f} min)"))
-    limits = restricted_limits(plan)
+    limits = {z.get("label"): z.get("limit_m")
+              for z in ((plan.get("zones") or {}).get("restricted") or [])}
     for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
         lim = limits.get(label)
         extra = f" (limit {lim:.1f} m)" if isinstance(lim, (int, float)) else ""
@@ -151,7 +141,8 @@ def warnings(plan: dict) -> list[str]:
     n = m.get("prohibited_viewpoints")
     if isinstance(n, int) and n > 0:
         out.append(f"{n} viewpoint(s) in prohibited airspace")
-    limits = restricted_limits(plan)
+    limits = {z.get("label"): z.get("limit_m")
+              for z in ((plan.get("zones") or {}).get("restricted") or [])}
     for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
         lim = limits.get(label)
         if isinstance(lim, (int, float)) and metres > lim + 1e-6:
