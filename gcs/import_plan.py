@@ -523,6 +523,10 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
     }
     if mission is not None:
         plan["mission_file"] = str(mission.path)
+        # The mission's airspace rules, so the report can hold the plan against them.
+        plan["airspace"] = {
+            "prohibited": [L.name_of(k) for k in mission.airspace.prohibited],
+            "restricted": {L.name_of(k): v for k, v in mission.airspace.restricted.items()}}
     if camera is not None:
         plan["camera"] = camera
     if qp.inclusions or qp.exclusions:

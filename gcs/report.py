@@ -90,6 +90,17 @@ def traversed_label_lengths(path_enu: np.ndarray, proxy_points: np.ndarray,
     return {int(k): float(lens[lab == k].sum()) for k in np.unique(lab)}
 
 
+def restricted_limits(plan: dict) -> dict[str, float]:
+    """Label name -> L_sem (m): from the zones, else from an imported plan's "airspace"."""
+    limits = {z.get("label"): z.get("limit_m")
+              for z in ((plan.get("zones") or {}).get("restricted") or [])
+              if isinstance(z.get("limit_m"), (int, float))}
+    for name, lim in ((plan.get("airspace") or {}).get("restricted") or {}).items():
+        if isinstance(lim, (int, float)):
+            limits.setdefault(name, float(lim))
+    return limits
+
+
 def metrics_rows(plan: dict) -> list[tuple[str, str]]:
     """(name, value) rows of the metrics table; absent optional keys are left out."""
     m = plan.get("metrics", {})
@@ -109,8 +120,7 @@ def metrics_rows(plan: dict) -> list[tuple[str, str]]:
     ft = m.get("flight_time_s")
     if isinstance(ft, (int, float)):
         rows.append(("flight time (estimate)", f"{ft:.0f} s ({ft / 60:.1f} min)"))
-    limits = {z.get("label"): z.get("limit_m")
-              for z in ((plan.get("zones") or {}).get("restricted") or [])}
+    limits = restricted_limits(plan)
     for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
         lim = limits.get(label)
         extra = f" (limit {lim:.1f} m)" if isinstance(lim, (int, float)) else ""
@@ -141,8 +151,7 @@ def warnings(plan: dict) -> list[str]:
     n = m.get("prohibited_viewpoints")
     if isinstance(n, int) and n > 0:
         out.append(f"{n} viewpoint(s) in prohibited airspace")
-    limits = {z.get("label"): z.get("limit_m")
-              for z in ((plan.get("zones") or {}).get("restricted") or [])}
+    limits = restricted_limits(plan)
     for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
         lim = limits.get(label)
         if isinstance(lim, (int, float)) and metres > lim + 1e-6:
@@ -411,10 +420,17 @@ def summary_png(pd: PlanDir) -> bytes:
     return buf.getvalue()
 
 
+# Fixed margins for the single-panel figures of the HTML (left, right): a layout engine would
+# measure every text box and costs more than the drawing itself.
+_MARGINS = {plot_ground_labels: (0.24, 0.97), plot_map: (0.09, 0.78)}
+
+
 def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2)) -> bytes:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=size, dpi=100, layout="constrained")
+    fig = Figure(figsize=size, dpi=100)
+    left, right = _MARGINS.get(fn, (0.12, 0.97))
+    fig.subplots_adjust(left=left, right=right, bottom=0.12, top=0.92)
     fn(fig.add_subplot(), pd)
     buf = io.BytesIO()
     # No RDF metadata block in the SVG: the file names nothing outside itself.

@@ -175,6 +175,10 @@ def test_airspace_counts_on_the_proxy(plan_dir, tmp_path):
     plan = json.loads(I.import_qgc_plan(tmp_path / "a.plan", tmp_path / "imp",
                                         mission_file=plan_dir / "mission.toml").read_text())
     assert plan["metrics"]["prohibited_viewpoints"] == 1
+    assert plan["airspace"] == {"prohibited": ["building"], "restricted": {"street": 60.0}}
+    from gcs.report import warnings
+
+    assert warnings(plan) == ["1 viewpoint(s) in prohibited airspace"]
     # The street band -16 < y < -10 is crossed twice: out from home (-20,-20) to (19,17),
     # 6 m north over a 39 x 37 m diagonal, and back from (0,0) to home, 6 m over a 20 x 20 one.
     street = plan["metrics"]["restricted_length_m"]["street"]
