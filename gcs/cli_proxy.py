@@ -98,13 +98,12 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
                              "file or photos from another site?)", source=str(p))
         poses.append(pose)
         rgbs[p.name] = rgb
+    # Label images first: a missing network or label file fails before the expensive SfM.
     if labels_from_render:
-        label_of = lambda name: I.read_label_image(image_dir, name, rgbs[name].shape[:2])
-        for p in paths:                       # fail before the expensive SfM
-            label_of(p.name)
+        label_images = {n: I.read_label_image(image_dir, n, rgbs[n].shape[:2]) for n in rgbs}
     else:
         seg = labeller or segmentation_labeller()
-        label_of = lambda name: np.asarray(seg(rgbs[name]), dtype=np.uint8)
+        label_images = {n: np.asarray(seg(rgb), dtype=np.uint8) for n, rgb in rgbs.items()}
     t_read = time.perf_counter()
 
     names = [p.name for p in paths]
@@ -124,9 +123,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
                                   hf.mesh())
     t_dense = time.perf_counter()
 
-    label_images = [label_of(n) for n in model.image_names]
     votes = vote_labels(points, indptr, cams, model.centres_enu, model.R_world_from_camera, cam,
-                        label_images)
+                        [label_images[n] for n in model.image_names])
     t_vote = time.perf_counter()
     views = np.diff(indptr)
     figures = {
@@ -137,7 +135,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         "labels": {L.name_of(k): int(c) for k, c in
                    zip(*np.unique(votes.labels, return_counts=True))},
         "labels_from": "render" if labels_from_render else "segmentation",
-        "timings_s": {"read": t_read - t0, "sfm": t_sfm - t_read, "densify": t_dense - t_sfm,
+        "timings_s": {"read_and_label": t_read - t0, "sfm": t_sfm - t_read, "densify": t_dense - t_sfm,
                       "labels": t_vote - t_dense, "total": t_vote - t0},
     }
     arrays = {"image_names": np.array(model.image_names), "centres_enu": model.centres_enu,

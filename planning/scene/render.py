@@ -34,8 +34,8 @@ log = logging.getLogger(__name__)
 # Sun from the south-east, 50° above the horizon (ENU unit vector toward the sun).
 SUN_AZIMUTH_DEG = 135.0
 SUN_ELEVATION_DEG = 50.0
-SUN_INTENSITY = 0.75
-AMBIENT = 0.35
+SUN_INTENSITY = 0.70
+AMBIENT = 0.45
 SKY_RGB = (170, 200, 235)
 # Shadow rays start this far off the surface so they do not hit their own face.
 _SHADOW_BIAS_M = 0.02

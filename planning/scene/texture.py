@@ -27,7 +27,7 @@ OCTAVES_M = (0.08, 0.25, 0.7, 2.0, 4.0)
 # Amplitude of each octave per label (relative luminance modulation, summed then clipped).
 _AMPLITUDE = {
     L.BUILDING: (0.10, 0.16, 0.14, 0.10, 0.06),
-    L.STREET: (0.10, 0.12, 0.10, 0.10, 0.08),
+    L.STREET: (0.12, 0.26, 0.24, 0.16, 0.08),
     L.LOW_VEGETATION: (0.12, 0.16, 0.18, 0.16, 0.12),
     L.TREE: (0.22, 0.26, 0.18, 0.10, 0.05),
     L.CAR: (0.04, 0.05, 0.05, 0.04, 0.02),
