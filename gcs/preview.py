@@ -62,6 +62,8 @@ FRUSTUM_DEPTH_M = 2.5
 PROXY_POINT_SIZE_M = 0.35
 SURFACE_POINT_SIZE_M = 0.3
 COLOR_BY = ("segments", "gsd")
+# More proxy points than this are thinned for display (24 bytes each in the page, base64 on top).
+PROXY_MAX_POINTS = 400_000
 
 
 # --------------------------------------------------------------------------------- plan dir
@@ -312,6 +314,10 @@ def scene_items(pd: PlanDir, color_by: str = "segments") -> list[SceneItem]:
 
     pts, lab = pd.array("proxy_points", (3,)), pd.array("proxy_labels")
     if pts is not None and lab is not None:
+        if len(pts) > PROXY_MAX_POINTS:             # keep the page light: every k-th point
+            k = int(np.ceil(len(pts) / PROXY_MAX_POINTS))
+            log.info("preview shows every %d-th of %d proxy points", k, len(pts))
+            pts, lab = pts[::k], lab[::k]
         col = L.colors_for(lab).astype(np.float32) / 255.0
         items.append(SceneItem("proxy", g.PointCloud(f32(pts).T, col.T, size=PROXY_POINT_SIZE_M)))
 

@@ -216,3 +216,23 @@ def test_bad_plan_files_name_the_key_and_write_nothing(tmp_path, mutate, message
     res = CliRunner().invoke(app, ["import-plan", str(f), "--out", str(tmp_path / "out")])
     assert res.exit_code == 2 and "error:" in res.output
     assert not (tmp_path / "out" / "plan.json").exists()
+
+
+@pytest.mark.sim
+def test_gcs_fly_flies_an_imported_plan(tmp_path):
+    """Our .plan, imported back, is flown by the link on the simulated vehicle: every item
+    reached, one photo per viewpoint."""
+    from link_fixtures import Simulator, make_plan, run, write_plan_dir
+
+    from gcs.session import FlyOptions, fly
+
+    src = write_plan_dir(tmp_path / "ours", make_plan(n_views=4))
+    E.write_qgc_plan(src, tmp_path / "ours.plan")
+    d = I.import_qgc_plan(tmp_path / "ours.plan", tmp_path / "imported").parent
+    plan = json.loads((d / "plan.json").read_text())
+    assert plan["metrics"]["images"] == 4
+    with Simulator(tmp_path, "--scene", "house", plan_dir=d, speed_factor=20) as sim:
+        summary = run(fly(d, sim.url, FlyOptions(download=False, speed_factor=20)))
+    assert summary["complete"]
+    assert summary["items_reached"] == summary["items_total"] == len(build_items(plan))
+    assert summary["captures_taken"] == 4
