@@ -8,6 +8,7 @@ differs becomes :class:`VerifyMismatch` naming the first differing item.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import time
 from dataclasses import dataclass
@@ -49,12 +50,25 @@ def compare(sent: list[RawItem], got: list[RawItem], what: str) -> None:
                                  f"read back {b}); upload again")
 
 
-async def _call(coro, call: str):
+# Right after discovery MAVSDK may not know yet that the vehicle speaks MISSION_ITEM_INT (it
+# learns it from AUTOPILOT_VERSION); that answer is worth waiting a moment for.
+_RETRY_RESULTS = {"INT_MESSAGES_NOT_SUPPORTED", "BUSY"}
+RETRIES = 5
+RETRY_WAIT_S = 0.5
+
+
+async def _call(make, call: str):
+    """Await ``make()``; MissionRawError → UploadRejected, transient results retried."""
     from mavsdk.asyncio.plugins.mission_raw import MissionRawError
-    try:
-        return await coro
-    except MissionRawError as exc:
-        raise UploadRejected(exc.result.name, call) from None
+    for attempt in range(RETRIES):
+        try:
+            return await make()
+        except MissionRawError as exc:
+            if exc.result.name in _RETRY_RESULTS and attempt < RETRIES - 1:
+                log.info("%s: %s, retrying", call, exc.result.name)
+                await asyncio.sleep(RETRY_WAIT_S)
+                continue
+            raise UploadRejected(exc.result.name, call) from None
 
 
 async def upload(link, mission: list[RawItem], fence: list[RawItem] | None = None, *,
@@ -64,22 +78,24 @@ async def upload(link, mission: list[RawItem], fence: list[RawItem] | None = Non
     from mavsdk.asyncio.plugins.mission_raw import MissionPlan
     t0 = time.perf_counter()
     if fence:
-        await _call(link.mission_raw.upload_geofence(to_mavsdk(fence)), "upload_geofence")
+        await _call(lambda: link.mission_raw.upload_geofence(to_mavsdk(fence)),
+                    "upload_geofence")
     if progress is None:
-        await _call(link.mission_raw.upload_mission(to_mavsdk(mission)), "upload_mission")
+        await _call(lambda: link.mission_raw.upload_mission(to_mavsdk(mission)),
+                    "upload_mission")
     else:
         async def stream():
             async for _, data in link.mission_raw.upload_mission_with_progress(
                     MissionPlan(to_mavsdk(mission))):
                 if data is not None and data.progress == data.progress:
                     progress(float(data.progress))
-        await _call(stream(), "upload_mission")
+        await _call(stream, "upload_mission")
     t1 = time.perf_counter()
     if verify:
-        got = from_mavsdk(await _call(link.mission_raw.download_mission(), "download_mission"))
+        got = from_mavsdk(await _call(link.mission_raw.download_mission, "download_mission"))
         compare(mission, got, "mission")
         if fence:
-            got_f = from_mavsdk(await _call(link.mission_raw.download_geofence(),
+            got_f = from_mavsdk(await _call(link.mission_raw.download_geofence,
                                             "download_geofence"))
             compare(fence, got_f, "geofence")
     t2 = time.perf_counter()

@@ -1,0 +1,34 @@
+"""Connecting: the errors an operator sees when something is wrong, and the readiness gates."""
+
+import pytest
+
+from gcs.errors import LinkError
+from gcs.link import check_url, open_link
+from gcs.session import free_udp_port
+from link_fixtures import Simulator, run
+
+
+@pytest.mark.parametrize("url", ["14540", "http://localhost:14540", "udp:/0.0.0.0"])
+def test_bad_url_names_the_accepted_forms(url):
+    with pytest.raises(LinkError, match="udpin://0.0.0.0:14540"):
+        check_url(url)
+
+
+def test_no_vehicle_on_the_port_is_a_clear_error():
+    async def go():
+        async with open_link(f"udpin://127.0.0.1:{free_udp_port()}", discover_timeout_s=1.5):
+            pass
+    with pytest.raises(LinkError, match="no vehicle heard on udpin://127.0.0.1:.* within 2 s"):
+        run(go())
+
+
+@pytest.mark.sim
+def test_gates_pass_and_vehicle_info(tmp_path):
+    with Simulator(tmp_path) as sim:
+        async def go():
+            async with open_link(sim.url) as link:
+                ready = await link.wait_ready(timeout_s=10)
+                return ready, await link.vehicle_info()
+        ready, info = run(go())
+    assert ready["fix_type"] == "FIX_3D" and ready["home_ok"] and ready["armable"]
+    assert info["system_id"] == 1 and 1 in info["components"] and info["has_camera"]
