@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 PATH_SAMPLE_M = 0.5          # spacing of the samples that look up the label under the path
 LABEL_SEARCH_M = 3.0         # a proxy point farther than this (xy) from a sample: "no data"
 NO_LABEL = -1
+MAP_MAX_POINTS = 150_000     # proxy points drawn on the map at most (every k-th beyond)
 
 
 # ------------------------------------------------------------------------ computations
@@ -330,6 +331,9 @@ def plot_map(ax, pd: PlanDir) -> None:
 
     pts, lab = pd.array("proxy_points", (3,)), pd.array("proxy_labels")
     if pts is not None and lab is not None:
+        if len(pts) > MAP_MAX_POINTS:           # drawing time grows with the points
+            k = int(np.ceil(len(pts) / MAP_MAX_POINTS))
+            pts, lab = pts[::k], lab[::k]
         order = np.argsort(pts[:, 2])           # higher points drawn last, as seen from above
         size = float(np.clip(30000.0 / len(pts), 0.3, 12.0))    # dense clouds: small dots
         ax.scatter(pts[order, 0], pts[order, 1], c=L.colors_for(lab[order]) / 255.0, s=size,
