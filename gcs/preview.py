@@ -244,7 +244,11 @@ def prism_mesh(polygon_xy: np.ndarray, z0_m: float, z1_m: float
     n = len(poly)
     if n < 3:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    tris = shapely.constrained_delaunay_triangles(shapely.Polygon(poly))
+    try:
+        tris = shapely.constrained_delaunay_triangles(shapely.make_valid(shapely.Polygon(poly)))
+    except shapely.errors.GEOSException as e:      # a self-intersecting ring: walls only
+        log.warning("zone polygon not triangulated (%s); drawing its walls only", e)
+        tris = shapely.GeometryCollection()
     index = {tuple(np.round(p, 9)): i for i, p in enumerate(poly)}
     cap = []
     for t in shapely.get_parts(tris):
@@ -329,13 +333,15 @@ def scene_items(pd: PlanDir, color_by: str = "segments") -> list[SceneItem]:
 
     path = pd.path_enu
     top_m = _zone_top_m(pd, path)
+    ground_m = float(np.percentile(pts[:, 2], 2)) if pts is not None else 0.0
     zones = pd.plan.get("zones") or {}
     for kind, rgb, opacity in (("prohibited", PROHIBITED_RGB, 0.35),
                                ("restricted", RESTRICTED_RGB, 0.2)):
         for k, z in enumerate(zones.get(kind) or []):
             poly = np.asarray(z.get("polygon_enu") or [], dtype=np.float64).reshape(-1, 2)
             # Prohibited: a wall up to the ceiling; restricted (allowed for limit_m): a slab.
-            v, f = prism_mesh(poly, 0.0, top_m if kind == "prohibited" else RESTRICTED_SLAB_M)
+            v, f = prism_mesh(poly, ground_m, top_m if kind == "prohibited"
+                              else ground_m + RESTRICTED_SLAB_M)
             if len(f) == 0:
                 continue
             name = f"zones/{kind}/{k}_{z.get('label', 'zone')}"
