@@ -316,6 +316,12 @@ class SfmOptions:
     # (and sparse points) at ~1.5x the extraction and matching time.
     sift_peak_threshold: float = 0.004
     min_model_size: int = 3               # smaller fragments are not reported as models
+    # With only temporal neighbours matched, a new image often shares few 3-view tracks with the
+    # model (orbits turning round a corner): keeping two-view tracks and accepting 15 2D-3D
+    # inliers (COLMAP: 30) keeps such sequences in one piece; intrinsics are fixed, so a
+    # 15-inlier P3P pose is still well determined, and the ENU registration RMSE checks it.
+    keep_two_view_tracks: bool = True
+    abs_pose_min_inliers: int = 15
     num_threads: int = -1
     seed: int = 0
 
@@ -471,6 +477,8 @@ def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, w
         ba_refine_principal_point=False, ba_refine_extra_params=False)
     mapping.mapper.abs_pose_refine_focal_length = False
     mapping.mapper.abs_pose_refine_extra_params = False
+    mapping.mapper.abs_pose_min_num_inliers = options.abs_pose_min_inliers
+    mapping.triangulation.ignore_two_view_tracks = not options.keep_two_view_tracks
     raw_dir = work_dir / "sparse_raw"
     shutil.rmtree(raw_dir, ignore_errors=True)
     raw_dir.mkdir()
