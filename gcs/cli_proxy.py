@@ -212,6 +212,8 @@ def render_exploration(mission: Mission, plan: dict, out: str | Path, scene_name
     pos, yaw, pitch = capture_poses(plan)
     if len(pos) == 0:
         raise InputError("the plan has no capture waypoints", key="waypoints")
+    if not 0.0 <= gps_noise_m <= 100.0:
+        raise InputError(f"{gps_noise_m} out of range; allowed 0 .. 100 m", key="--gps-noise")
     rng = np.random.default_rng(seed)
     with _folder_swap(Path(out)) as tmp:
         for i, (c, y, p) in enumerate(zip(pos, yaw, pitch)):
@@ -277,6 +279,7 @@ def register(app: typer.Typer) -> None:
         plan_file: Optional[Path] = typer.Option(
             None, "--plan", help="plan.json to render (default: plan the exploration grid)"),
         altitude: Optional[float] = typer.Option(None, "--altitude", help="as explore-plan"),
+        half_size: Optional[float] = typer.Option(None, "--half-size", help="as explore-plan"),
         gps_noise: float = typer.Option(0.0, "--gps-noise", help="GNSS error (m, 1 sigma) "
                                         "added to the recorded positions"),
     ) -> None:
@@ -297,7 +300,7 @@ def register(app: typer.Typer) -> None:
                     raise InputError(f"not a readable plan.json ({e})", source=str(plan_file))
             else:
                 s = _scene_for(mission, scene)
-                lo, hi = default_area(mission, (s.extent_min, s.extent_max))
+                lo, hi = default_area(mission, (s.extent_min, s.extent_max), half_size)
                 plan = exploration_plan(mission, lo, hi, altitude)
             n = render_exploration(mission, plan, out, scene, gps_noise)
         except PlanningError as e:

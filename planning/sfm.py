@@ -54,6 +54,9 @@ class SfmOptions:
     # SIFT first octave 0 (no 2x upsampling): 4x faster extraction, plenty of features at
     # exploration GSD.
     first_octave: int = 0
+    # SIFT contrast threshold (COLMAP default 0.02 / 3 octave levels = 0.0067). Lower keeps
+    # features in shadows and on dim roofs, where exploration photos are darkest.
+    peak_threshold: float = 0.004
     # Pairs to match per image (nearest by GPS position) and their largest distance as a
     # fraction of the image footprint's long side (pairs farther apart hardly overlap).
     max_neighbors: int = 10
@@ -135,6 +138,7 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
     extraction.num_threads = options.num_threads
     extraction.sift.max_num_features = options.max_features
     extraction.sift.first_octave = options.first_octave
+    extraction.sift.peak_threshold = options.peak_threshold
     pycolmap.extract_features(db_path, image_dir, image_names=list(names),
                               camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
                               extraction_options=extraction, device=pycolmap.Device.cpu)

@@ -26,7 +26,7 @@ OCTAVES_M = (0.08, 0.25, 0.7, 2.0, 4.0)
 
 # Amplitude of each octave per label (relative luminance modulation, summed then clipped).
 _AMPLITUDE = {
-    L.BUILDING: (0.10, 0.16, 0.14, 0.10, 0.06),
+    L.BUILDING: (0.12, 0.22, 0.20, 0.12, 0.06),
     L.STREET: (0.12, 0.26, 0.24, 0.16, 0.08),
     L.LOW_VEGETATION: (0.12, 0.16, 0.18, 0.16, 0.12),
     L.TREE: (0.22, 0.26, 0.18, 0.10, 0.05),
@@ -37,7 +37,7 @@ _DEFAULT_AMPLITUDE = (0.10, 0.14, 0.14, 0.12, 0.08)
 
 # Regular structure on buildings (roof tiles / wall courses): stripes of this period, metres.
 _COURSE_PERIOD_M = 0.5
-_COURSE_DEPTH = 0.12
+_COURSE_DEPTH = 0.04
 
 
 # Lattice values come from one fixed random table indexed by a linear hash of the lattice point

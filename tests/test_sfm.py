@@ -1,0 +1,201 @@
+"""Proxy from photos: rendered House exploration → pycolmap SfM → ENU height field → labels.
+
+One module-scoped run (8 photos of a 30 x 30 m block at 60 m) feeds the accuracy, coverage and
+label tests; bad inputs go through the real `gcs proxy` command.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+
+import numpy as np
+import piexif
+import pytest
+from PIL import Image
+
+from planning import labels as L
+from planning.config import load_mission
+from planning.errors import PlanningError
+from planning.exploration import default_area, exploration_plan
+from planning.geodesy import LocalFrame
+from planning.scene.images import write_image
+from planning.scene.proxy import ProxyModel
+from planning.scene.render import renderer_for
+from planning.scene.synthetic import build_scene
+from planning.semantics.voting import agreement
+
+MISSION = """
+[scene]
+proxy = "proxy.ply"
+origin_lat_deg = 48.148940
+origin_lon_deg = 11.567930
+origin_alt_m = 519.0
+
+[target]
+seed_enu_m = [0.0, 0.0, 11.9]
+
+[camera]
+sensor_width_mm = 22.2
+sensor_height_mm = 14.6
+focal_length_mm = 30.0
+image_width_px = 750
+image_height_px = 500
+
+[vehicle]
+home_enu_m = [-13.0, -7.0, 0.0]
+max_altitude_m = 60.0
+"""
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from gcs.cli_proxy import build_proxy, render_exploration, write_proxy
+
+    d = tmp_path_factory.mktemp("sfm")
+    (d / "m.toml").write_text(MISSION)
+    m = load_mission(d / "m.toml")
+    plan = exploration_plan(m, *default_area(m, half_size_m=15.0))
+    n = render_exploration(m, plan, d / "imgs", "house")
+    res = build_proxy(d / "imgs", m, labels_from_render=True)
+    write_proxy(res, d / "proxy.ply")
+    return {"dir": d, "mission": m, "n": n, "res": res, "scene": build_scene("house")}
+
+
+def test_all_photos_register_at_their_gps_positions(run):
+    f = run["res"].figures
+    assert run["n"] == 8 and f["registered"] == 8
+    assert f["registration_rms_m"] < 0.1
+
+
+def test_proxy_lies_on_the_ground_truth_surface(run):
+    p = run["res"].proxy
+    dist, _ = renderer_for(run["scene"]).closest(p.points_enu)
+    assert len(p.points_enu) > 2000
+    assert np.median(dist) < 0.15
+    assert np.percentile(dist, 90) < 0.30
+
+
+def test_proxy_covers_the_target_roof(run):
+    scene = run["scene"]
+    roof = (scene.face_instance == scene.target_instance) & (scene.face_normals()[:, 2] > 0.3)
+    pts, _, _ = scene.sample_surface(0.5, mask=roof, seed=1)
+    top = pts[pts[:, 2] > 7.05]                          # the gable roof, not the garage
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(run["res"].proxy.points_enu).query(top)
+    assert (d < 0.6).mean() > 0.85
+
+
+def test_voted_labels_agree_with_ground_truth(run):
+    p = run["res"].proxy
+    _, face = renderer_for(run["scene"]).closest(p.points_enu)
+    truth = run["scene"].face_labels[face]
+    assert agreement(p.labels, truth) > 0.9
+    bld = truth == L.BUILDING
+    assert (p.labels[bld] == L.BUILDING).mean() > 0.9
+    assert run["res"].views.mean() > 3
+
+
+def test_written_proxy_and_visibility_sidecar(run):
+    d = run["dir"]
+    p = ProxyModel.from_ply(d / "proxy.ply")
+    assert len(p) == len(run["res"].proxy.points_enu)
+    side = np.load(d / "proxy.views.npz")
+    ip = side["vis_indptr"]
+    assert len(ip) == len(p) + 1 and ip[-1] == len(side["vis_cams"])
+    assert side["vis_cams"].max() < len(side["image_names"])
+    from plyfile import PlyData
+
+    views = PlyData.read(str(d / "proxy.ply"))["vertex"]["views"]
+    assert (views == np.diff(ip)).all()
+
+
+# --------------------------------------------------------------------------- bad input (§8)
+
+
+def _gcs(args):
+    from typer.testing import CliRunner
+
+    from gcs.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def _copy_photos(run, tmp_path, labels=True):
+    dst = tmp_path / "imgs"
+    shutil.copytree(run["dir"] / "imgs", dst)
+    if not labels:
+        shutil.rmtree(dst / "labels")
+    return dst
+
+
+def _fails(r, out, *needles):
+    assert r.exit_code == 2, r.output
+    line = " ".join(r.output.split())
+    for s in needles:
+        assert s in line, line
+    assert not out.exists() and not out.with_suffix(".views.npz").exists()
+
+
+def test_corrupt_photo(run, tmp_path):
+    imgs = _copy_photos(run, tmp_path)
+    (imgs / "img_0003.jpg").write_bytes(b"\xff\xd8\xff garbage")
+    out = tmp_path / "p.ply"
+    _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
+                 "--labels-from-render"]), out, "img_0003.jpg", "not a readable image")
+
+
+def test_empty_folder_and_photo_without_gps(run, tmp_path):
+    out = tmp_path / "p.ply"
+    (tmp_path / "empty").mkdir()
+    _fails(_gcs(["proxy", tmp_path / "empty", "--mission", run["dir"] / "m.toml", "--out", out]),
+           out, "no JPEG images")
+    imgs = _copy_photos(run, tmp_path)
+    piexif.remove(str(imgs / "img_0005.jpg"))
+    (imgs / "img_0005.json").unlink()
+    _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
+                 "--labels-from-render"]), out, "img_0005.jpg", "no GPS position")
+
+
+def test_missing_rendered_labels_fail_before_sfm(run, tmp_path):
+    imgs = _copy_photos(run, tmp_path, labels=False)
+    out = tmp_path / "p.ply"
+    _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
+                 "--labels-from-render"]), out, "labels/img_0000.png", "render-exploration")
+
+
+def test_photos_that_do_not_register(run, tmp_path):
+    """Untextured photos of nothing (flat grey, as from a lens cap) at valid GPS positions."""
+    m = run["mission"]
+    frame = LocalFrame.from_origin(48.148940, 11.567930, 519.0)
+    imgs = tmp_path / "grey"
+    for i in range(4):
+        rgb = np.full((500, 750, 3), 128, np.uint8)
+        rgb[200:300, 300 + 10 * i:400 + 10 * i] = 140             # one soft blob, no texture
+        write_image(imgs, f"g{i}.jpg", rgb, (5.0 * i, 0.0, 60.0), 0.0, -90.0, m.camera, frame,
+                    labels=np.zeros((500, 750), np.uint8))
+    out = tmp_path / "p.ply"
+    _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
+                 "--labels-from-render"]), out, "registered only 0 of 4 images")
+
+
+def test_photos_of_another_site(run, tmp_path):
+    imgs = _copy_photos(run, tmp_path)
+    far = LocalFrame.from_origin(52.0, 4.36, 0.0)               # Delft, not Munich
+    m = run["mission"]
+    rgb = np.asarray(Image.open(imgs / "img_0000.jpg"))
+    (imgs / "img_0000.json").unlink()
+    write_image(imgs, "img_0000.jpg", rgb, (0.0, 0.0, 60.0), 0.0, -90.0, m.camera, far)
+    (imgs / "img_0000.json").unlink()
+    out = tmp_path / "p.ply"
+    _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
+                 "--labels-from-render"]), out, "img_0000.jpg", "km from the mission origin")
+
+
+def test_without_a_network_proxy_says_so(monkeypatch):
+    from gcs.cli_proxy import segmentation_labeller
+
+    monkeypatch.setitem(sys.modules, "planning.semantics.segmentation", None)
+    with pytest.raises(PlanningError, match="no segmentation network.*--labels-from-render"):
+        segmentation_labeller()
