@@ -50,6 +50,8 @@ PHOTO_DIR = "photos"
 # to use (the usable flight time already excludes the reserve).
 BATTERY_MARGIN = 1.1
 RTL_TIMEOUT_S = 5.0
+# The vehicle's home may differ from the plan's by GNSS error and where it was put down.
+HOME_TOLERANCE_M = 15.0
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,23 @@ def check_plan(plan: dict, sorties: list[list[M.RawItem]], fence: list[M.RawItem
     flown = sum(len(M.capture_seqs(s)) for s in sorties)
     if planned != flown:
         raise InfeasiblePlan(f"{planned} captures planned but {flown} in the mission items")
+
+
+async def check_home(link, plan: dict) -> float:
+    """The vehicle's home must be the plan's: items are relative to it and the fence around
+    it. Returns the horizontal distance (m); raises LinkError beyond HOME_TOLERANCE_M."""
+    from planning.geodesy import LocalFrame
+    h = await link.telemetry.home()
+    lat, lon, alt = M.home_of(plan)
+    e = LocalFrame.from_origin(lat, lon, alt).to_enu(h.latitude_deg, h.longitude_deg,
+                                                     h.absolute_altitude_m)[0]
+    dist = float((e[0] ** 2 + e[1] ** 2) ** 0.5)
+    if dist > HOME_TOLERANCE_M:
+        raise LinkError(f"the vehicle's home ({h.latitude_deg:.6f}, {h.longitude_deg:.6f}) is "
+                        f"{dist:.0f} m from the plan's home ({lat:.6f}, {lon:.6f}); put the "
+                        "vehicle on the take-off spot (PX4 SITL: PX4_HOME_LAT/LON/ALT, see "
+                        "docs/link.md)")
+    return dist
 
 
 class _Keys:
@@ -272,6 +291,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
             async with open_link(url, discover_timeout_s=opts.discover_timeout_s) as link:
                 ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
                 flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
+                await check_home(link, plan)
                 for k in range(start[0], len(sorties)):
                     items, origin = sorties[k], list(range(len(sorties[k])))
                     if opts.resume and k == start[0] and start[1] > 0:

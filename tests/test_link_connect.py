@@ -32,3 +32,13 @@ def test_gates_pass_and_vehicle_info(tmp_path):
         ready, info = run(go())
     assert ready["fix_type"] == "FIX_3D" and ready["home_ok"] and ready["armable"]
     assert info["system_id"] == 1 and 1 in info["components"] and info["has_camera"]
+
+
+@pytest.mark.sim
+def test_vehicle_elsewhere_than_the_plan_home_is_refused(tmp_path):
+    from gcs.session import fly
+    from link_fixtures import make_plan, write_plan_dir
+    d = write_plan_dir(tmp_path / "plan", make_plan(n_views=3))
+    with Simulator(tmp_path, "--home", "47.3990,8.5456,488") as sim:      # ~170 m north
+        with pytest.raises(LinkError, match=r"home .* is 1\d\d m from the plan's home"):
+            run(fly(d, sim.url))
