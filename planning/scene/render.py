@@ -37,6 +37,10 @@ SUN_ELEVATION_DEG = 50.0
 SUN_INTENSITY = 0.70
 AMBIENT = 0.45
 SKY_RGB = (170, 200, 235)
+# Display encoding: linear radiance -> 8 bit with gamma 1 / 1.15, as a lookup table.
+_GAMMA_STEPS = 4096
+_GAMMA_LUT = np.clip(255.0 * np.linspace(0.0, 1.0, _GAMMA_STEPS) ** (1 / 1.15) + 0.5,
+                     0, 255).astype(np.uint8)
 # Shadow rays start this far off the surface so they do not hit their own face.
 _SHADOW_BIAS_M = 0.02
 
@@ -114,7 +118,8 @@ class Renderer:
             labels[hit] = self.scene.face_labels[f]
             n = self._face_normals[f]
             # Two-sided: the visible side faces the camera.
-            n = np.where((np.einsum("ij,ij->i", n, d) > 0)[:, None], -n, n)
+            nd = np.einsum("ij,ij->i", n, d)
+            n = np.where((nd > 0)[:, None], -n, n)
             sun = sun_direction_enu()
             lambert = np.clip(n @ sun, 0.0, None)
             if shadows:
@@ -124,12 +129,12 @@ class Renderer:
                 shadowed[lit] = np.isfinite(ts)
                 lambert[shadowed] = 0.0
             # Pixel footprint on the surface: range · pixel angle / cos(incidence).
-            cos_inc = np.clip(np.abs(np.einsum("ij,ij->i", n, d)), 0.2, 1.0)
+            cos_inc = np.clip(np.abs(nd), 0.2, 1.0)
             footprint = t[hit] / camera.focal_px / cos_inc
             a = albedo(p, self.scene.face_labels[f], self.scene.face_colors[f], footprint)
-            lin = a * (AMBIENT + SUN_INTENSITY * lambert)[:, None]
-            rgb[hit] = np.clip(255.0 * np.power(np.clip(lin, 0, 1), 1 / 1.15) + 0.5,
-                               0, 255).astype(np.uint8)
+            lin = a * (AMBIENT + SUN_INTENSITY * lambert).astype(np.float32)[:, None]
+            code = (np.clip(lin, 0.0, 1.0) * np.float32(_GAMMA_STEPS - 1) + 0.5).astype(np.int32)
+            rgb[hit] = _GAMMA_LUT[code]
         return RenderResult(rgb=rgb.reshape(h, w, 3), labels=labels.reshape(h, w),
                             depth=depth.reshape(h, w))
 

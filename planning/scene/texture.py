@@ -34,22 +34,29 @@ _AMPLITUDE = {
     L.WATER: (0.02, 0.04, 0.06, 0.06, 0.04),
 }
 _DEFAULT_AMPLITUDE = (0.10, 0.14, 0.14, 0.12, 0.08)
+_AMPLITUDE_LUT = np.tile(np.asarray(_DEFAULT_AMPLITUDE, np.float32), (256, 1))
+for _label, _amp in _AMPLITUDE.items():
+    _AMPLITUDE_LUT[_label] = _amp
 
 # Regular structure on buildings (roof tiles / wall courses): stripes of this period, metres.
 _COURSE_PERIOD_M = 0.5
 _COURSE_DEPTH = 0.04
+# Relative colour shift per unit of the slow hue noise (warm <-> cool).
+_HUE_SHIFT = np.array([0.07, 0.01, -0.07], np.float32)
 
 
 # Lattice values come from one fixed random table indexed by a linear hash of the lattice point
 # (2^20 entries: the hash's period vectors are hundreds of cells long, far beyond any scene
 # seen at one octave, so no visible repetition). Much cheaper than mixing bits per corner.
+# int32 arithmetic wraps, which is what a hash wants.
 _TABLE_BITS = 20
-_TABLE = np.random.default_rng(20190311).random((1 << _TABLE_BITS, 3), dtype=np.float32)
-_PRIMES = (np.int64(73856093), np.int64(19349663), np.int64(83492791))
+_TABLE = np.random.default_rng(20190311).random(1 << _TABLE_BITS, dtype=np.float32)
+_PRIMES = (np.int32(73856093), np.int32(19349663), np.int32(83492791))
+_SALT = np.int32(-1640531535)          # 2654435761 as int32
 
 
-def value_noise(points: np.ndarray, salt: int = 0, channels: int = 1) -> np.ndarray:
-    """(n, 3) points in lattice units -> (n,) (or (n, channels)) smooth noise in [-1, 1].
+def value_noise(points: np.ndarray, salt: int = 0) -> np.ndarray:
+    """(n, 3) points in lattice units -> (n,) float32 smooth noise in [-1, 1].
 
     Trilinear interpolation with smoothstep weights of per-lattice-point random values;
     ``salt`` selects an independent noise field.
@@ -58,32 +65,31 @@ def value_noise(points: np.ndarray, salt: int = 0, channels: int = 1) -> np.ndar
     cell = np.floor(p)
     f = (p - cell).astype(np.float32)
     f = f * f * (np.float32(3.0) - np.float32(2.0) * f)
-    c = cell.astype(np.int64)
-    mask = np.int64((1 << _TABLE_BITS) - 1)
+    c = cell.astype(np.int32)
+    mask = np.int32((1 << _TABLE_BITS) - 1)
     with np.errstate(over="ignore"):
-        hx = (c[:, 0] * _PRIMES[0] + np.int64(salt) * np.int64(2654435761),
-              (c[:, 0] + 1) * _PRIMES[0] + np.int64(salt) * np.int64(2654435761))
-        hy = (c[:, 1] * _PRIMES[1], (c[:, 1] + 1) * _PRIMES[1])
-        hz = (c[:, 2] * _PRIMES[2], (c[:, 2] + 1) * _PRIMES[2])
+        hx0 = c[:, 0] * _PRIMES[0] + np.int32(salt) * _SALT
+        hy0 = c[:, 1] * _PRIMES[1]
+        hz0 = c[:, 2] * _PRIMES[2]
+        hx, hy, hz = (hx0, hx0 + _PRIMES[0]), (hy0, hy0 + _PRIMES[1]), (hz0, hz0 + _PRIMES[2])
     one = np.float32(1.0)
     wx = (one - f[:, 0], f[:, 0])
     wy = (one - f[:, 1], f[:, 1])
     wz = (one - f[:, 2], f[:, 2])
-    table = _TABLE[:, :channels]
-    out = np.zeros((len(p), channels), dtype=np.float32)
-    for dx in (0, 1):
-        for dy in (0, 1):
-            hxy = hx[dx] + hy[dy]
-            wxy = wx[dx] * wy[dy]
-            for dz in (0, 1):
-                out += (wxy * wz[dz])[:, None] * table[(hxy + hz[dz]) & mask]
-    out = (2.0 * out - 1.0).astype(np.float64)
-    return out[:, 0] if channels == 1 else out
+    out = np.zeros(len(p), dtype=np.float32)
+    with np.errstate(over="ignore"):
+        for dx in (0, 1):
+            for dy in (0, 1):
+                hxy = hx[dx] + hy[dy]
+                wxy = wx[dx] * wy[dy]
+                for dz in (0, 1):
+                    out += wxy * wz[dz] * _TABLE[(hxy + hz[dz]) & mask]
+    return np.float32(2.0) * out - one
 
 
 def albedo(points_enu: np.ndarray, labels: np.ndarray, base_rgb: np.ndarray,
            footprint_m: np.ndarray | float | None = None) -> np.ndarray:
-    """Surface albedo (n, 3) float in [0, 1] at ``points_enu`` (n, 3) ENU metres.
+    """Surface albedo (n, 3) float32 in [0, 1] at ``points_enu`` (n, 3) ENU metres.
 
     ``labels`` (n,) uint8 and ``base_rgb`` (n, 3) uint8 come from the hit faces; ``footprint_m``
     (n,) is the size of one pixel on the surface (metres), used to fade out octaves finer than
@@ -91,35 +97,36 @@ def albedo(points_enu: np.ndarray, labels: np.ndarray, base_rgb: np.ndarray,
     """
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
     lab = np.asarray(labels, dtype=np.uint8).reshape(-1)
-    base = np.asarray(base_rgb, dtype=np.float64).reshape(-1, 3) / 255.0
+    base = np.asarray(base_rgb, dtype=np.float32).reshape(-1, 3) * np.float32(1 / 255.0)
     n = len(pts)
     if n == 0:
-        return np.zeros((0, 3))
+        return np.zeros((0, 3), np.float32)
     lab_base = L.base_label(lab)
-    amp = np.tile(np.asarray(_DEFAULT_AMPLITUDE), (n, 1))
-    for label, a in _AMPLITUDE.items():
-        amp[lab_base == label] = a
-    fp = None if footprint_m is None else np.broadcast_to(
-        np.asarray(footprint_m, dtype=np.float64), (n,))
-    lum = np.zeros(n)
+    amp = _AMPLITUDE_LUT[lab_base]                                     # (n, octaves)
+    inv_fp = None if footprint_m is None else (np.float32(1.0) / np.maximum(
+        np.broadcast_to(np.asarray(footprint_m, dtype=np.float32), (n,)), np.float32(1e-9)))
+    lum = np.zeros(n, np.float32)
     for k, spacing in enumerate(OCTAVES_M):
         a = amp[:, k]
-        if fp is not None:
+        if inv_fp is not None:
             # Full weight when the lattice spans >= 4 pixels, none below 2 pixels.
-            a = a * np.clip(spacing / np.maximum(fp, 1e-9) / 2.0 - 1.0, 0.0, 1.0)
+            a = a * np.clip(np.float32(spacing / 2.0) * inv_fp - np.float32(1.0), 0.0, 1.0)
         live = a > 0
-        if not live.any():
+        n_live = int(np.count_nonzero(live))
+        if n_live == 0:
             continue
-        lum[live] += a[live] * value_noise(pts[live] / spacing, salt=k + 1)
+        if n_live == n:
+            lum += a * value_noise(pts / spacing, salt=k + 1)
+        else:
+            lum[live] += a[live] * value_noise(pts[live] / spacing, salt=k + 1)
     # Building courses: horizontal stripes on walls and roofs (z-periodic), fading like noise.
     bld = lab_base == L.BUILDING
     if bld.any():
-        stripe = np.cos(2.0 * np.pi * pts[bld, 2] / _COURSE_PERIOD_M)
-        w = 1.0 if fp is None else np.clip(_COURSE_PERIOD_M / np.maximum(fp[bld], 1e-9) / 2.0
-                                           - 1.0, 0.0, 1.0)
-        lum[bld] += _COURSE_DEPTH * w * stripe
-    # A slow hue drift (independent noise per channel) so patches differ in colour, not only
-    # brightness.
-    hue = 0.06 * value_noise(pts / 3.0, salt=100, channels=3)
-    rgb = base * (1.0 + lum)[:, None] + hue * base
+        stripe = np.cos(np.float32(2.0 * np.pi / _COURSE_PERIOD_M) * pts[bld, 2].astype(np.float32))
+        w = 1.0 if inv_fp is None else np.clip(np.float32(_COURSE_PERIOD_M / 2.0) * inv_fp[bld]
+                                               - np.float32(1.0), 0.0, 1.0)
+        lum[bld] += np.float32(_COURSE_DEPTH) * w * stripe
+    # A slow hue drift (warmer / cooler patches) so patches differ in colour, not only brightness.
+    hue = value_noise(pts / 3.0, salt=100)[:, None] * _HUE_SHIFT
+    rgb = base * ((np.float32(1.0) + lum)[:, None] + hue)
     return np.clip(rgb, 0.0, 1.0)
