@@ -34,6 +34,10 @@ class SceneConfig:
 @dataclass(frozen=True)
 class TargetConfig:
     seed_enu_m: tuple[float, float, float]
+    # Spacing of the target's surface points S (m): resolution of the quality model.
+    surface_spacing_m: float = 0.6
+    # The seed must lie within this distance (m) of a building point of the proxy.
+    seed_radius_m: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -283,7 +287,12 @@ def load_mission(path: str | Path) -> Mission:
     r.done()
 
     r = _Reader(src, "target", data.get("target", {}))
-    target = TargetConfig(seed_enu_m=r.vec3("seed_enu_m"))
+    d = TargetConfig((0.0, 0.0, 0.0))
+    target = TargetConfig(seed_enu_m=r.vec3("seed_enu_m"),
+                          surface_spacing_m=r.number("surface_spacing_m", d.surface_spacing_m,
+                                                     lo=0.1, hi=10.0),
+                          seed_radius_m=r.number("seed_radius_m", d.seed_radius_m, lo=0.1,
+                                                 hi=50.0))
     r.done()
 
     r = _Reader(src, "camera", data.get("camera", {}))

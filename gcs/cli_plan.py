@@ -1,0 +1,133 @@
+"""Commands `gcs plan`, `gcs scene` and `gcs demo`."""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from planning.errors import PlanningError
+
+log = logging.getLogger(__name__)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _print_summary(console, plan: dict, out_dir: Path) -> None:
+    m = plan["metrics"]
+    p = m["predicted"]
+    t = Table(title=f"{plan['planner']} plan → {out_dir / 'plan.json'}", show_header=False)
+    t.add_row("path length", f"{m['path_length_m']:.0f} m")
+    t.add_row("images", str(m["images"]))
+    t.add_row("flight time (est.)", f"{m['flight_time_s'] / 60:.1f} min")
+    t.add_row("certainty R(T)/J", f"{p['certainty']:.3f}  (Eq. 7 without segments: "
+              f"{p['certainty_eq7']:.3f})")
+    t.add_row("surface points seen", f"{p['fraction_seen']:.0%} of {p['surface_points']}")
+    t.add_row("≥ 3 directions", f"{p['fraction_segments_ge_3']:.0%}")
+    t.add_row("angle ≤ 15° / ≤ 30°", f"{p['fraction_angle_le_15']:.0%} / "
+              f"{p['fraction_angle_le_30']:.0%}")
+    t.add_row(f"distance ≤ d_max ({p['d_max_m']:.1f} m)", f"{p['fraction_distance_le_dmax']:.0%}")
+    for label, metres in m["restricted_length_m"].items():
+        t.add_row(f"above {label} (restricted)", f"{metres:.1f} m")
+    t.add_row("viewpoints above prohibited", str(m["prohibited_viewpoints"]))
+    g = m["graph"]
+    t.add_row("camera graph", f"{g['nodes']} nodes, {g['edges']} edges, "
+              f"{g['rewarding_nodes']} with reward")
+    for name, b in m.get("baselines", {}).items():
+        safe = "" if b.get("safe", True) else "  [unsafe]"
+        t.add_row(f"baseline {name}", f"{b['path_length_m']:.0f} m, {b['images']:.0f} images, "
+                  f"certainty {b['certainty']:.3f}{safe}")
+    t.add_row("timings", ", ".join(f"{k} {v:.1f}s" for k, v in m["timings_s"].items()))
+    console.print(t)
+
+
+def run_plan(mission_path: Path, out: Path, planner: str = "global",
+             lambda_: Optional[float] = None, baselines: bool = True, report: bool = True,
+             console=None) -> dict:
+    """Plan a mission and write DIR/plan.json (+ data, + report). Raises PlanningError."""
+    from planning.config import load_mission
+    from planning.pipeline import make_plan, write_plan_dir
+
+    mission = load_mission(mission_path)
+    if console is not None:
+        with console.status("planning") as status:
+            result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,
+                               progress=lambda s: status.update(f"planning: {s}"))
+    else:
+        result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines)
+    write_plan_dir(out, result)
+    if report:
+        try:
+            write_report = importlib.import_module("gcs.report").write_report
+        except (ImportError, AttributeError):
+            log.info("report module not available; skipping the report")
+        else:
+            write_report(out)
+    return result.plan
+
+
+def register(app: typer.Typer) -> None:
+    from .cli import console, fail
+
+    @app.command()
+    def plan(mission: Path = typer.Argument(..., help="mission TOML file"),
+             out: Path = typer.Option(..., "--out", help="plan directory to write"),
+             planner: str = typer.Option("global", help="global | nbv | random | circle"),
+             lambda_: Optional[float] = typer.Option(None, "--lambda",
+                                                     help="path-length weight λ (Eq. 8)"),
+             baselines: bool = typer.Option(True, help="also score the baselines"),
+             report: bool = typer.Option(True, help="write report.html / report.png")) -> None:
+        """Plan the acquisition flight: writes DIR/plan.json and prints a summary."""
+        if lambda_ is not None and not (0.0 <= lambda_ <= 1000.0):
+            raise fail(f"--lambda: {lambda_} out of range; allowed 0..1000")
+        try:
+            p = run_plan(mission, out, planner, lambda_, baselines, report, console)
+        except PlanningError as e:
+            raise fail(e)
+        _print_summary(console, p, out)
+
+    @app.command()
+    def scene(name: str = typer.Argument("house", help="house | lshape | random"),
+              out: Path = typer.Option(ROOT / "missions" / "scenes", "--out"),
+              seed: int = typer.Option(0, help="layout seed (0 = the canonical scene)")) -> None:
+        """Write a synthetic scene's ground-truth mesh and its exploration proxy (PLY)."""
+        from planning.scene.raycast_proxy import proxy_from_nadir_rays
+        from planning.scene.synthetic import build_scene
+
+        try:
+            s = build_scene(name, seed)
+        except PlanningError as e:
+            raise fail(e)
+        stem = name if seed == 0 else f"{name}_{seed}"
+        s.to_ply(out / f"{stem}_gt.ply")
+        proxy = proxy_from_nadir_rays(s, seed=seed)
+        proxy.to_ply(out / f"{stem}_proxy.ply")
+        console.print(f"{stem}: {len(s.triangles)} faces → {out / (stem + '_gt.ply')}, "
+                      f"{len(proxy)} proxy points → {out / (stem + '_proxy.ply')}")
+
+    @app.command()
+    def demo(out: Path = typer.Option(Path("out/demo"), "--out"),
+             fly: bool = typer.Option(True, help="fly the plan on the built-in simulator"),
+             speed_factor: float = typer.Option(10.0, help="simulator speed-up")) -> None:
+        """Plan missions/house.toml, then fly it on the simulated vehicle."""
+        mission = ROOT / "missions" / "house.toml"
+        try:
+            p = run_plan(mission, out, console=console)
+        except PlanningError as e:
+            raise fail(e)
+        _print_summary(console, p, out)
+        if not fly:
+            return
+        try:
+            demo_flight = importlib.import_module("gcs.session").demo_flight
+        except (ImportError, AttributeError):
+            console.print("[yellow]simulated flight not available yet (gcs.session)[/]")
+            return
+        summary = demo_flight(out, speed_factor=speed_factor)
+        t = Table(title="simulated flight", show_header=False)
+        for k, v in summary.items():
+            t.add_row(str(k), str(v))
+        console.print(t)

@@ -1,0 +1,159 @@
+"""Camera graph G = (P, E) with weights (w_eucl, w_sem) (paper §3.1, §3.3 last paragraph).
+
+Edges join grid neighbours (26-neighbourhood) whose straight segment keeps every buffer (the
+segment is sampled against the clearance surface) and does not cross prohibited airspace, and
+whose images overlap by at least ``min_overlap``: consecutive images along any path in G can
+then be matched. Overlap is meant in the photogrammetric sense ("75 % forward overlap": three
+quarters of one image's content is in the next one) and must hold both ways: the shared surface
+points divided by the larger of the two visible sets. (The looser reading, divided by the
+smaller set, gave 19 edges per node on the House against the paper's 10; this one gives 14.)
+
+w_eucl is the segment length; w_sem[l] the metres of the segment flown above restricted label
+l (length × share of the segment's ground samples labelled l: the paper's "mean distribution of
+assigned labels of ground points between both nodes"). Hard restrictions already removed nodes
+(:func:`planning.viewpoints.sampling.sample_viewpoints`) and remove edges here.
+
+Home is attached as one extra vertex: the vehicle climbs vertically above home to a node's
+altitude and flies a straight level leg to it (both checked like any edge); these arcs carry no
+image-overlap requirement, since no photo is taken at home.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+
+from .viewpoints.sampling import Airspace, Viewpoints
+from .viewpoints.visibility import Views
+
+log = logging.getLogger(__name__)
+
+# Half of the 26-neighbourhood (the other half are the same edges reversed).
+_OFFSETS = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
+                     if (dx, dy, dz) > (0, 0, 0)])
+
+
+@dataclass(frozen=True, eq=False)
+class CameraGraph:
+    """Undirected graph over V = I viewpoints + 1 home vertex (index ``home``).
+
+    edges (E, 2) int, i < j; w_eucl (E,); w_sem (E, R) metres above each restricted label;
+    overlap (E,) (nan for home arcs); positions (V, 3) with home last."""
+
+    edges: np.ndarray
+    w_eucl: np.ndarray
+    w_sem: np.ndarray
+    overlap: np.ndarray
+    positions: np.ndarray
+    home: int
+    n_view_edges: int
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.positions)
+
+    def adjacency(self, weight: np.ndarray) -> csr_matrix:
+        e = self.edges
+        w = np.asarray(weight, float)
+        # csgraph treats explicit zeros as missing edges; keep a tiny positive weight.
+        w = np.maximum(w, 1e-9)
+        return csr_matrix((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
+                                                   np.concatenate([e[:, 1], e[:, 0]]))),
+                          shape=(self.n_vertices, self.n_vertices))
+
+    def edge_lookup(self) -> dict[tuple[int, int], int]:
+        return {(int(a), int(b)): k for k, (a, b) in enumerate(self.edges)}
+
+
+def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|S_a ∩ S_b| / max(|S_a|, |S_b|) for each pair; 0 where both see nothing."""
+    counts = np.asarray(U.sum(axis=1)).ravel()
+    inter = np.asarray(U[a].multiply(U[b]).sum(axis=1)).ravel()
+    denom = np.maximum(counts[a], counts[b])
+    return np.where(denom > 0, inter / np.maximum(denom, 1), 0.0)
+
+
+def leg_ok(airspace: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Segments that keep every buffer and never pass over prohibited ground."""
+    a, b = np.atleast_2d(a), np.atleast_2d(b)
+    ok = airspace.field.segments_clear(airspace.clearance, a, b)
+    if airspace.prohibited_cells.any():
+        pts, seg = airspace.field.sample_segments(a, b)
+        bad = np.zeros(len(a), bool)
+        np.logical_or.at(bad, seg, airspace.is_prohibited(pts[:, :2]))
+        ok &= ~bad
+    return ok
+
+
+def home_legs(airspace: Airspace, home: np.ndarray, targets: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Climb above home to each target's altitude, then fly level to it.
+
+    Returns ok (n,) and length (n,) of the two-segment leg."""
+    home = np.asarray(home, float)
+    above = np.column_stack([np.full(len(targets), home[0]), np.full(len(targets), home[1]),
+                             targets[:, 2]])
+    climb_start = np.tile(home + [0, 0, 0.0], (len(targets), 1))
+    # The vertical climb itself starts on the ground, inside the ground clearance; only the
+    # part above the clearance over home is checked against obstacles (and the column above
+    # home must be free: a home under a tree is refused up front by the planner).
+    clear_home = airspace.field.clearance_at(airspace.clearance, home[None, :2])[0]
+    start = np.maximum(clear_home + 0.01, home[2])
+    climb_ok = targets[:, 2] > start
+    ok = climb_ok & leg_ok(airspace, above, targets)
+    length = np.abs(targets[:, 2] - climb_start[:, 2]) + np.linalg.norm(targets - above, axis=1)
+    return ok, length
+
+
+def build_graph(viewpoints: Viewpoints, views: Views, airspace: Airspace, min_overlap: float,
+                home_enu: np.ndarray, max_home_arcs: int = 40) -> CameraGraph:
+    pos = viewpoints.positions_enu
+    gi = viewpoints.grid_index
+    n = len(pos)
+    if n == 0:
+        return _graph(np.zeros((0, 2), int), pos, home_enu, airspace, np.zeros(0))
+    shape = gi.max(axis=0) + 2
+    lut = np.full(shape, -1, np.int64)
+    lut[gi[:, 0], gi[:, 1], gi[:, 2]] = np.arange(n)
+    pairs = []
+    for off in _OFFSETS:
+        nb = gi + off
+        valid = np.all((nb >= 0) & (nb < shape), axis=1)
+        j = np.full(n, -1)
+        j[valid] = lut[nb[valid, 0], nb[valid, 1], nb[valid, 2]]
+        i = np.flatnonzero(j >= 0)
+        pairs.append(np.stack([i, j[i]], axis=1))
+    cand = np.concatenate(pairs)
+    cand = np.sort(cand, axis=1)
+    U = views.matrix()
+    ov = image_overlap(U, cand[:, 0], cand[:, 1])
+    keep = ov >= min_overlap
+    cand, ov = cand[keep], ov[keep]
+    ok = leg_ok(airspace, pos[cand[:, 0]], pos[cand[:, 1]])
+    cand, ov = cand[ok], ov[ok]
+    log.info("graph: %d view edges (overlap >= %.2f, safe legs)", len(cand), min_overlap)
+    return _graph(cand, pos, home_enu, airspace, ov, max_home_arcs)
+
+
+def _graph(view_edges, pos, home_enu, airspace, overlap, max_home_arcs=40) -> CameraGraph:
+    n = len(pos)
+    home = np.asarray(home_enu, float)
+    # Home arcs to the nearest nodes (by leg length) whose climb-and-fly leg is safe.
+    ok, length = home_legs(airspace, home, pos) if n else (np.zeros(0, bool), np.zeros(0))
+    cand = np.flatnonzero(ok)
+    cand = cand[np.argsort(length[cand], kind="stable")][:max_home_arcs]
+    home_edges = np.column_stack([cand, np.full(len(cand), n)])
+    edges = np.concatenate([view_edges.reshape(-1, 2), home_edges]).astype(np.int64)
+    positions = np.vstack([pos, home[None]])
+    a, b = positions[edges[:, 0]], positions[edges[:, 1]]
+    w_eucl = np.linalg.norm(a - b, axis=1)
+    w_eucl[len(view_edges):] = length[cand]
+    # Semantic cost of home arcs: their level leg (the climb is over home itself).
+    b_leg = b.copy()
+    b_leg[len(view_edges):, 2] = a[len(view_edges):, 2]
+    w_sem = airspace.field.label_lengths(a, b_leg, airspace.restricted_labels)
+    ov = np.concatenate([overlap, np.full(len(cand), np.nan)])
+    return CameraGraph(edges, w_eucl, w_sem, ov, positions, n, len(view_edges))

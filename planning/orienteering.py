@@ -1,0 +1,296 @@
+"""Orienteering over the camera graph (paper §3.5, Eq. 8), solved with OR-Tools routing.
+
+    max_T  Σ_{i∈T} I_i^add − λ Σ_{e∈T} w_e^eucl
+    s.t.   Σ w^eucl ≤ L_eucl,   Σ w^sem_l ≤ L_sem_l for each restricted label l.
+
+The routing model is built over the reward-carrying viewpoints only (plus home as the depot):
+every other viewpoint is reached through shortest paths in the camera graph, so the metric
+closure between reward nodes is exact for path length and keeps the matrices small (the full
+2,600² closure took ~1 GB in a probe). Each reward node is optional, with a disjunction penalty
+equal to its reward, and arcs cost λ · length: minimising cost + penalties of skipped nodes is
+maximising Eq. 8. Path length and each restricted label's metres are routing dimensions with
+capacities L_eucl and L_sem_l. Shortest paths between nodes avoid restricted airspace where a
+short detour does (``SEMANTIC_DETOUR_WEIGHT``); the dimensions count what those paths really
+fly. Integer arc values are rounded up, so the constraints hold for the true lengths.
+
+The solver is a parameter: ``method="ortools"`` (PARALLEL_CHEAPEST_INSERTION + guided local
+search within ``time_limit_s``) or ``method="exact"`` (enumeration, for small test instances).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix, diags
+from scipy.sparse.csgraph import dijkstra
+
+from .errors import InfeasiblePlan
+from .graph import CameraGraph
+from .tolerances import MIN_REWARD, SEMANTIC_DETOUR_WEIGHT, SOLVER_SCALE
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Closure:
+    """Shortest paths between ``nodes`` (graph vertex ids, home first, at index 0).
+
+    eucl (k, k) metres; sem (R, k, k) metres above each restricted label; pred (k, V)
+    predecessor rows from scipy's dijkstra (for path expansion)."""
+
+    nodes: np.ndarray
+    eucl: np.ndarray
+    sem: np.ndarray
+    pred: np.ndarray
+
+    def path(self, a: int, b: int) -> list[int]:
+        """Graph vertices from nodes[a] to nodes[b], both included."""
+        if b == 0 and a != 0:          # towards home: the home row holds that tree
+            return self.path(0, a)[::-1]
+        target = int(self.nodes[b])
+        src = int(self.nodes[a])
+        out = [target]
+        while out[-1] != src:
+            p = int(self.pred[a, out[-1]])
+            if p < 0:
+                raise InfeasiblePlan(f"no path in the camera graph from vertex {src} to {target}")
+            out.append(p)
+        return out[::-1]
+
+
+def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
+    nodes = np.asarray(nodes, np.int64)
+    if nodes[0] != graph.home:
+        raise ValueError("nodes[0] must be the home vertex")
+    R = graph.w_sem.shape[1]
+    route_w = graph.w_eucl + SEMANTIC_DETOUR_WEIGHT * graph.w_sem.sum(axis=1)
+    # Paths between viewpoints must not pass through home (that would mean landing and
+    # taking off again); only the legs that start or end the tour use the home arcs.
+    adj = graph.adjacency(route_w)
+    is_home = nodes == graph.home
+    dist = np.empty((len(nodes), graph.n_vertices))
+    pred = np.empty((len(nodes), graph.n_vertices), np.int32)
+    if is_home.any():
+        dist[is_home], pred[is_home] = dijkstra(adj, directed=False, indices=nodes[is_home],
+                                                return_predecessors=True)
+    if (~is_home).any():
+        keep = np.ones(graph.n_vertices)
+        keep[graph.home] = 0.0
+        no_home = diags(keep) @ adj @ diags(keep)
+        no_home.eliminate_zeros()
+        dist[~is_home], pred[~is_home] = dijkstra(no_home.tocsr(), directed=False,
+                                                  indices=nodes[~is_home],
+                                                  return_predecessors=True)
+    V = graph.n_vertices
+    # Edge id lookup (1-based so that 0 means "no edge").
+    e = graph.edges
+    eid = csr_matrix((np.concatenate([np.arange(1, len(e) + 1)] * 2),
+                      (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
+                     shape=(V, V))
+    k = len(nodes)
+    acc_e = np.zeros((k, V))
+    acc_s = np.zeros((R, k, V))
+    # Accumulate true lengths along the shortest-path trees in order of distance.
+    reach = np.isfinite(dist)
+    rows, cols = np.nonzero(reach & (pred >= 0))
+    order = np.argsort(dist[rows, cols], kind="stable")
+    rows, cols = rows[order], cols[order]
+    par = pred[rows, cols]
+    edge = np.asarray(eid[par, cols]).ravel() - 1
+    w_e = graph.w_eucl[edge]
+    w_s = graph.w_sem[edge].T if R else np.zeros((0, len(edge)))
+    # Process in distance order: a parent is always finished before its child.
+    for r, c, p, we, ws in zip(rows, cols, par, w_e, w_s.T if R else itertools.repeat(None)):
+        acc_e[r, c] = acc_e[r, p] + we
+        if R:
+            acc_s[:, r, c] = acc_s[:, r, p] + ws
+    eucl = np.where(reach[:, nodes], acc_e[:, nodes], np.inf)
+    sem = acc_s[:, :, nodes] if R else np.zeros((0, k, k))
+    # Legs back home: the reverse of the home row's paths (home is node 0).
+    eucl[1:, 0] = eucl[0, 1:]
+    if R:
+        sem[:, 1:, 0] = sem[:, 0, 1:]
+    return Closure(nodes, eucl, sem, pred)
+
+
+@dataclass(frozen=True)
+class Tour:
+    """order: indices into the closure's nodes, starting and ending at 0 (home)."""
+
+    order: tuple[int, ...]
+    reward: float
+    length_m: float
+    restricted_m: tuple[float, ...]
+
+
+def _tour_stats(order, reward, closure: Closure) -> Tour:
+    legs = list(zip(order[:-1], order[1:]))
+    length = float(sum(closure.eucl[a, b] for a, b in legs))
+    sem = tuple(float(sum(closure.sem[r, a, b] for a, b in legs))
+                for r in range(closure.sem.shape[0]))
+    return Tour(tuple(int(x) for x in order), float(sum(reward[list(set(order))])), length, sem)
+
+
+def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
+          restricted_limits_m: tuple[float, ...], time_limit_s: float = 5.0, seed: int = 0,
+          method: str = "ortools") -> Tour:
+    """Best closed tour from node 0; ``reward`` (k,) per closure node (reward[0] = home = 0)."""
+    if method == "exact":
+        return _solve_exact(closure, reward, lambda_, max_length_m, restricted_limits_m)
+    if method != "ortools":
+        raise ValueError(f"unknown method {method!r}; allowed: ortools, exact")
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    k = len(closure.nodes)
+    S = SOLVER_SCALE
+    big = 10**12
+    eucl = np.where(np.isfinite(closure.eucl), closure.eucl, big / S)
+    cost = np.ceil(S * lambda_ * eucl).astype(np.int64)
+    length = np.ceil(S * eucl).astype(np.int64)
+    np.fill_diagonal(cost, 0)
+    np.fill_diagonal(length, 0)
+    manager = pywrapcp.RoutingIndexManager(k, 1, 0)
+    routing = pywrapcp.RoutingModel(manager)
+
+    def matrix_callback(mat):
+        mat_list = mat.tolist()
+
+        def cb(i, j):
+            return mat_list[manager.IndexToNode(i)][manager.IndexToNode(j)]
+        return routing.RegisterTransitCallback(cb)
+
+    routing.SetArcCostEvaluatorOfAllVehicles(matrix_callback(cost))
+    routing.AddDimension(matrix_callback(length), 0, int(math.floor(S * max_length_m)), True,
+                         "length")
+    for r, limit in enumerate(restricted_limits_m):
+        sem = np.ceil(S * closure.sem[r]).astype(np.int64)
+        np.fill_diagonal(sem, 0)
+        routing.AddDimension(matrix_callback(sem), 0, int(math.floor(S * limit)), True,
+                             f"restricted_{r}")
+    for node in range(1, k):
+        routing.AddDisjunction([manager.NodeToIndex(node)], int(round(S * reward[node])))
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = (
+        routing_enums_pb2.FirstSolutionStrategy.PARALLEL_CHEAPEST_INSERTION)
+    params.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+    params.time_limit.FromMilliseconds(max(100, int(1000 * time_limit_s)))
+    params.log_search = False
+    # OR-Tools' insertion inserts every feasible node regardless of its reward and relies on
+    # guided local search to drop the poor ones, which it does not always manage in seconds
+    # (House, 5 s: λ = 0.5 kept all 150 nodes). Our profit-aware insertion is the safety net;
+    # GLS started from it found no improving move in probes, so GLS gets the whole time
+    # from its own start and the better tour wins.
+    params.time_limit.FromMilliseconds(max(100, int(1000 * time_limit_s)))
+    routing.CloseModelWithParameters(params)
+    start = insertion_tour(closure, reward, lambda_, max_length_m, restricted_limits_m)
+
+    def route_of(sol) -> tuple[int, ...] | None:
+        # Read the route at once: the model reuses its assignment object on the next solve.
+        if sol is None:
+            return None
+        idx, order = routing.Start(0), []
+        while not routing.IsEnd(idx):
+            order.append(manager.IndexToNode(idx))
+            idx = sol.Value(routing.NextVar(idx))
+        return (*order, 0)
+
+    routes = [route_of(routing.SolveWithParameters(params)), start]
+    tours = [_tour_stats(r, reward, closure) for r in routes if r is not None]
+    tours.append(_tour_stats((0, 0), reward, closure))
+    feasible = [t for t in tours if t.length_m <= max_length_m + 1e-6 and all(
+        s <= l + 1e-6 for s, l in zip(t.restricted_m, restricted_limits_m))]
+    if not feasible:
+        return _tour_stats((0, 0), reward, closure)
+    return max(feasible, key=lambda t: objective(t, lambda_))
+
+
+def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
+                   limits: tuple[float, ...]) -> tuple[int, ...]:
+    """Profit-aware cheapest insertion: repeatedly insert the node whose reward minus the
+    λ-weighted detour is largest and positive, keeping every budget. (k, tour) vectorised."""
+    d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
+    sem = closure.sem
+    tour = [0, 0]
+    left = np.ones(len(reward), bool)
+    left[0] = False
+    length = 0.0
+    used = np.zeros(len(limits))
+    lim = np.asarray(limits, float)
+    seeded = False
+    while left.any():
+        cand = np.flatnonzero(left)
+        a, b = np.array(tour[:-1]), np.array(tour[1:])
+        detour = d[a][:, cand] + d[cand][:, b].T - d[a, b][:, None]        # (legs, cand)
+        ok = length + detour <= max_length_m
+        if len(lim):
+            dsem = sem[:, a][:, :, cand] + np.transpose(sem[:, cand][:, :, b], (0, 2, 1)) \
+                - sem[:, a, b][:, :, None]
+            ok &= np.all(used[:, None, None] + dsem <= lim[:, None, None] + 1e-9, axis=0)
+        net = np.where(ok, reward[cand][None, :] - lambda_ * detour, -np.inf)
+        leg, c = np.unravel_index(np.argmax(net), net.shape)
+        # The first stop may cost more than it earns (the flight out and back); its
+        # neighbours then come cheaply. Seed with the best one anyway; the caller compares
+        # the finished tour with staying at home.
+        if not np.isfinite(net[leg, c]) or (net[leg, c] <= 0 and seeded):
+            break
+        seeded = True
+        node = int(cand[c])
+        tour.insert(leg + 1, node)
+        length += float(detour[leg, c])
+        if len(lim):
+            used += dsem[:, leg, c]
+        left[node] = False
+    return tuple(tour)
+
+
+def objective(tour: Tour, lambda_: float) -> float:
+    return tour.reward - lambda_ * tour.length_m
+
+
+def _solve_exact(closure, reward, lambda_, max_length_m, limits) -> Tour:
+    """Enumerate every subset and order (k ≤ 9): the reference optimum for tests."""
+    k = len(closure.nodes)
+    if k > 9:
+        raise ValueError("exact enumeration is for k <= 9 nodes")
+    best = _tour_stats((0, 0), reward, closure)
+    best_val = objective(best, lambda_)
+    for size in range(1, k):
+        for subset in itertools.combinations(range(1, k), size):
+            for perm in itertools.permutations(subset):
+                t = _tour_stats((0, *perm, 0), reward, closure)
+                if t.length_m > max_length_m + 1e-9:
+                    continue
+                if any(s > l + 1e-9 for s, l in zip(t.restricted_m, limits)):
+                    continue
+                v = objective(t, lambda_)
+                if v > best_val + 1e-9:
+                    best, best_val = t, v
+    return best
+
+
+def reward_nodes(graph: CameraGraph, node_reward: np.ndarray) -> np.ndarray:
+    """Home first, then viewpoints worth visiting that are connected to home."""
+    from scipy.sparse.csgraph import connected_components
+    _, comp = connected_components(graph.adjacency(graph.w_eucl), directed=False)
+    home_comp = comp[graph.home]
+    cand = np.flatnonzero((node_reward > MIN_REWARD) & (comp[:len(node_reward)] == home_comp))
+    lost = np.flatnonzero((node_reward > MIN_REWARD) & (comp[:len(node_reward)] != home_comp))
+    if len(lost):
+        log.warning("%d rewarding viewpoints are not connected to home (reward %.1f lost)",
+                    len(lost), node_reward[lost].sum())
+    return np.concatenate([[graph.home], cand])
+
+
+def expand(closure: Closure, order: tuple[int, ...]) -> list[int]:
+    """Graph vertex sequence of a tour (home ... home), shortest paths between stops."""
+    out: list[int] = [int(closure.nodes[order[0]])]
+    for a, b in zip(order[:-1], order[1:]):
+        if a == b:
+            continue
+        out.extend(closure.path(a, b)[1:])
+    return out

@@ -1,0 +1,477 @@
+"""From a mission file to plan.json: the stages in order, one line per arrow.
+
+    proxy → target (extract, complete) → airspace (2.5D occupancy, buffers, restrictions)
+      → viewpoints (grid) → views (visibility U, look-at, frustum, heuristics)
+      → camera graph → additive rewards (greedy) → tour (orienteering | baseline)
+      → trajectory → safety check → quality → plan.json + plan_data.npz
+
+Each stage is a pure function of the previous ones; :class:`Site` keeps their results so the
+baselines and the benchmark reuse one preparation.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPoint
+
+from . import labels as L
+from .baselines import nbv_walk, orbit_poses, random_walk
+from .config import Mission
+from .errors import InfeasiblePlan, InputError
+from .geodesy import LocalFrame
+from .graph import CameraGraph, build_graph
+from .io_util import atomic_path, write_json
+from .orienteering import expand, metric_closure, reward_nodes, solve
+from .quality import assess, certainty_curve
+from .rewards import GreedyResult, greedy_rewards
+from .scene.proxy import ProxyModel
+from .semantics.target import Target, extract_target
+from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
+    waypoints_from_vertices
+from .viewpoints.sampling import Airspace, Viewpoints, build_airspace, sample_viewpoints
+from .viewpoints.visibility import Views, compute_views, make_occluder, views_for_poses
+
+log = logging.getLogger(__name__)
+
+PLANNERS = ("global", "nbv", "random", "circle")
+Progress = Callable[[str], None]
+
+
+@dataclass
+class Site:
+    mission: Mission
+    frame: LocalFrame
+    proxy: ProxyModel
+    target: Target
+    airspace: Airspace
+    viewpoints: Viewpoints
+    occluder: object
+    views: Views
+    graph: CameraGraph
+    greedy: GreedyResult
+    timings: dict = field(default_factory=dict)
+
+
+class _Timer:
+    def __init__(self, timings: dict, progress: Progress | None):
+        self.timings, self.progress = timings, progress
+
+    def __call__(self, stage: str):
+        timer = self
+
+        class _Ctx:
+            def __enter__(self):
+                if timer.progress:
+                    timer.progress(stage)
+                self.t = time.perf_counter()
+
+            def __exit__(self, *exc):
+                timer.timings[stage] = timer.timings.get(stage, 0.0) + time.perf_counter() - self.t
+        return _Ctx()
+
+
+def prepare(mission: Mission, progress: Progress | None = None,
+            proxy: ProxyModel | None = None) -> Site:
+    timings: dict = {}
+    stage = _Timer(timings, progress)
+    with stage("load"):
+        frame = LocalFrame.from_origin(mission.scene.origin_lat_deg, mission.scene.origin_lon_deg,
+                                       mission.scene.origin_alt_m)
+        proxy = proxy if proxy is not None else ProxyModel.from_ply(mission.scene.proxy)
+    with stage("target"):
+        target = extract_target(proxy, mission.target.seed_enu_m,
+                                surface_spacing_m=mission.target.surface_spacing_m,
+                                seed_radius_m=mission.target.seed_radius_m,
+                                source=str(mission.scene.proxy))
+    with stage("airspace"):
+        airspace = build_airspace(mission, proxy, target)
+        _check_home(mission, airspace)
+    with stage("viewpoints"):
+        vps = sample_viewpoints(mission, airspace)
+        if len(vps.positions_enu) == 0:
+            raise InfeasiblePlan("no viewpoint is left in free, allowed airspace: relax the "
+                                 "buffers, the prohibited labels or the altitude limits")
+    with stage("visibility"):
+        occluder = make_occluder(*airspace.field.skyline_mesh())
+        req = mission.requirements
+        views = compute_views(vps.positions_enu, target.points, target.normals, occluder,
+                              mission.camera, mission.d_max_m, req.alpha_min_deg,
+                              req.alpha_max_deg, mission.viewpoints.look_at_k)
+    with stage("graph"):
+        graph = build_graph(vps, views, airspace, req.min_overlap,
+                            np.asarray(mission.vehicle.home_enu_m, float))
+        if graph.n_view_edges == 0:
+            raise InfeasiblePlan(f"no two neighbouring viewpoints overlap by "
+                                 f"{req.min_overlap:.0%}: lower requirements.min_overlap or the "
+                                 "grid spacing")
+    with stage("rewards"):
+        greedy = greedy_rewards(views, req.views_per_point)
+    return Site(mission, frame, proxy, target, airspace, vps, occluder, views, graph, greedy,
+                timings)
+
+
+def _check_home(mission: Mission, airspace: Airspace) -> None:
+    home = np.asarray(mission.vehicle.home_enu_m, float)
+    i, j, inside = airspace.field.cell_index(home[None, :2])
+    if not inside[0]:
+        raise InputError(f"{home.round(1).tolist()} is outside the mapped planning area "
+                         f"(x {airspace.field.x0:.0f}..{airspace.field.hi_xy[0]:.0f}, "
+                         f"y {airspace.field.y0:.0f}..{airspace.field.hi_xy[1]:.0f} m)",
+                         key="vehicle.home_enu_m")
+    top = airspace.field.top_z[i[0], j[0]]
+    if top > home[2] + 1.5:
+        raise InputError(f"{home.round(1).tolist()} lies under or inside an obstacle "
+                         f"({L.name_of(airspace.field.top_label[i[0], j[0]])} up to {top:.1f} m); "
+                         "choose open ground", key="vehicle.home_enu_m")
+
+
+# ---------------------------------------------------------------------------------------------
+# Planners: each returns a Trajectory.
+
+def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
+    m = site.mission
+    lam = m.optimization.lambda_ if lambda_ is None else lambda_
+    nodes = reward_nodes(site.graph, site.greedy.reward)
+    if len(nodes) < 2:
+        raise InfeasiblePlan("no rewarding viewpoint is connected to home: check the home "
+                             "position and the restrictions around it")
+    closure = metric_closure(site.graph, nodes)
+    reward = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]])
+    _explain_unreachable(site, closure, reward)
+    tour = solve(closure, reward, lam, m.optimization.max_length_m,
+                 site.airspace.restricted_limits_m, m.optimization.time_limit_s,
+                 m.optimization.seed)
+    if len(tour.order) <= 2:
+        raise InfeasiblePlan(_why_empty(site, closure))
+    return _walk_to_trajectory(site, expand(closure, tour.order))
+
+
+def _explain_unreachable(site: Site, closure, reward) -> None:
+    """Fail early with the binding constraint when no reward node can be visited at all."""
+    m = site.mission
+    out_back = closure.eucl[0, 1:] + closure.eucl[1:, 0]
+    if not np.any(out_back <= m.optimization.max_length_m):
+        raise InfeasiblePlan(f"optimization.max_length_m {m.optimization.max_length_m:g} m is "
+                             f"below the {out_back.min():.0f} m needed to reach the nearest "
+                             "rewarding viewpoint and return")
+    for r, (l, lim) in enumerate(zip(site.airspace.restricted_labels,
+                                     site.airspace.restricted_limits_m)):
+        need = closure.sem[r, 0, 1:] + closure.sem[r, 1:, 0]
+        if not np.any(need <= lim + 1e-9):
+            raise InfeasiblePlan(f"{L.name_of(l)} limit {lim:g} m is below the {need.min():.0f} m "
+                                 "needed to reach any rewarding viewpoint and return")
+
+
+def _why_empty(site: Site, closure) -> str:
+    return ("the optimiser found no tour whose reward outweighs its length: lower "
+            "optimization.lambda or relax the limits")
+
+
+def _walk_to_trajectory(site: Site, walk: list[int]) -> Trajectory:
+    v = site.views
+    return waypoints_from_vertices(walk, site.graph.home, site.viewpoints.positions_enu,
+                                   v.yaw_deg, v.pitch_deg,
+                                   np.asarray(site.mission.vehicle.home_enu_m, float))
+
+
+def plan_nbv(site: Site) -> Trajectory:
+    walk = nbv_walk(site.graph, site.views, site.mission.requirements.views_per_point,
+                    site.mission.optimization.max_length_m)
+    return _walk_to_trajectory(site, walk)
+
+
+def plan_random(site: Site, seed: int | None = None) -> Trajectory:
+    walk = random_walk(site.graph, site.mission.optimization.max_length_m,
+                       site.mission.optimization.seed if seed is None else seed)
+    return _walk_to_trajectory(site, walk)
+
+
+def plan_circle(site: Site, radius_m: float = 30.0, altitude_m: float = 30.0,
+                n_images: int = 100) -> Trajectory:
+    lo, hi = site.target.bbox
+    centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2])
+    pos, yaw, pitch = orbit_poses(centre, radius_m, altitude_m, n_images)
+    # Close the orbit: back over the first photo position before descending home.
+    pos = np.vstack([pos, pos[:1]])
+    yaw, pitch = np.append(yaw, yaw[0]), np.append(pitch, pitch[0])
+    cap = np.append(np.ones(n_images, bool), False)
+    return from_poses(np.asarray(site.mission.vehicle.home_enu_m, float), pos, yaw, pitch, cap)
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation
+
+def trajectory_views(site: Site, traj: Trajectory) -> tuple[Views, np.ndarray]:
+    """Views scoring the captures of ``traj`` and the capture indices into them, in order."""
+    cap = np.flatnonzero(traj.capture)
+    vps = traj.viewpoint[cap]
+    if len(cap) and (vps >= 0).all():
+        return site.views, vps
+    m, req = site.mission, site.mission.requirements
+    views = views_for_poses(traj.positions[cap], traj.yaw_deg[cap], traj.pitch_deg[cap],
+                            site.target.points, site.target.normals, site.occluder, m.camera,
+                            m.d_max_m, req.alpha_min_deg, req.alpha_max_deg)
+    return views, np.arange(len(cap))
+
+
+def evaluate(site: Site, traj: Trajectory) -> tuple[dict, dict, np.ndarray]:
+    m = site.mission
+    views, sel = trajectory_views(site, traj)
+    predicted, per_point = assess(views, sel, m.requirements.views_per_point, m.d_max_m,
+                                  m.camera)
+    curve = certainty_curve(views, sel, traj.capture_leg_lengths(),
+                            m.requirements.views_per_point)
+    return predicted, per_point, curve
+
+
+def flight_time_s(mission: Mission, traj: Trajectory) -> float:
+    v = mission.vehicle
+    return float(traj.length_m / v.speed_m_s + traj.n_images * v.hold_s)
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole job
+
+@dataclass
+class PlanResult:
+    plan: dict
+    arrays: dict
+    trajectory: Trajectory
+    site: Site
+
+
+def make_plan(mission: Mission, planner: str = "global", lambda_: float | None = None,
+              baselines: bool = True, random_seeds: int = 5, progress: Progress | None = None,
+              site: Site | None = None) -> PlanResult:
+    if planner not in PLANNERS:
+        raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
+                         key="--planner")
+    site = site or prepare(mission, progress)
+    stage = _Timer(site.timings, progress)
+    with stage("optimization"):
+        traj = {"global": lambda: plan_global(site, lambda_), "nbv": lambda: plan_nbv(site),
+                "random": lambda: plan_random(site), "circle": lambda: plan_circle(site)}[planner]()
+    with stage("safety"):
+        restricted = check_safety(mission, site.airspace, traj)
+    with stage("quality"):
+        predicted, per_point, curve = evaluate(site, traj)
+    curves = {f"curve_{planner}": curve}
+    baseline_metrics = {}
+    if baselines:
+        with stage("baselines"):
+            baseline_metrics, more = run_baselines(site, exclude=planner, random_seeds=random_seeds)
+            curves.update(more)
+    timings = dict(site.timings)
+    plan = _plan_json(site, traj, planner, lambda_, restricted, predicted, baseline_metrics,
+                      timings)
+    arrays = _plan_arrays(site, traj, per_point, curves)
+    return PlanResult(plan, arrays, traj, site)
+
+
+def run_baselines(site: Site, exclude: str = "", random_seeds: int = 5
+                  ) -> tuple[dict, dict]:
+    """Metrics and curves of the baselines (not checked for emission, but safety reported)."""
+    out, curves = {}, {}
+    runs: list[tuple[str, Callable[[], Trajectory]]] = []
+    if exclude != "nbv":
+        runs.append(("nbv", lambda: plan_nbv(site)))
+    if exclude != "circle":
+        runs.append(("circle_30m", lambda: plan_circle(site, 30.0, 30.0)))
+        runs.append(("circle_20m_r37", lambda: plan_circle(site, 37.0, 20.0)))
+    for name, fn in runs:
+        traj = fn()
+        pred, _, curve = evaluate(site, traj)
+        out[name] = _baseline_entry(site, traj, pred)
+        curves[f"curve_{name}"] = curve
+    if exclude != "random" and random_seeds > 0:
+        entries = []
+        for s in range(random_seeds):
+            traj = plan_random(site, seed=s)
+            pred, _, curve = evaluate(site, traj)
+            entries.append(_baseline_entry(site, traj, pred))
+            if s == 0:
+                curves["curve_random"] = curve
+        out["random"] = {k: float(np.mean([e[k] for e in entries]))
+                         for k in ("path_length_m", "images", "certainty")}
+        out["random"]["seeds"] = random_seeds
+        out["random"]["safe"] = all(e["safe"] for e in entries)
+    return out, curves
+
+
+def _baseline_entry(site: Site, traj: Trajectory, pred: dict) -> dict:
+    try:
+        check_safety(site.mission, site.airspace, traj)
+        safe, why = True, ""
+    except InfeasiblePlan as e:
+        safe, why = False, str(e)
+    entry = {"path_length_m": traj.length_m, "images": traj.n_images,
+             "certainty": pred["certainty"], "safe": safe}
+    if why:
+        entry["unsafe_reason"] = why
+    return entry
+
+
+def _mask_polygons(airspace: Airspace, mask: np.ndarray) -> list:
+    f = airspace.field
+    ii, jj = np.nonzero(mask)
+    if len(ii) == 0:
+        return []
+    cells = shapely.box(f.x0 + ii * f.cell_m, f.y0 + jj * f.cell_m, f.x0 + (ii + 1) * f.cell_m,
+                        f.y0 + (jj + 1) * f.cell_m)
+    u = shapely.union_all(cells).simplify(f.cell_m * 0.5)
+    polys = list(u.geoms) if hasattr(u, "geoms") else [u]
+    return [p for p in polys if p.area >= 1.0]
+
+
+def _zones(site: Site) -> dict:
+    a = site.airspace
+    f = a.field
+    zones = {"prohibited": [], "restricted": []}
+    for l in site.mission.airspace.prohibited:
+        mask = (f.top_label == l) | (L.base_label(f.top_label.ravel()).reshape(f.shape) == l)
+        mask &= a.prohibited_cells
+        for p in _mask_polygons(a, mask):
+            zones["prohibited"].append({"label": L.name_of(l),
+                                        "polygon_enu": [list(c) for c in p.exterior.coords]})
+    for l, lim in zip(a.restricted_labels, a.restricted_limits_m):
+        mask = (f.top_label == l) | (L.base_label(f.top_label.ravel()).reshape(f.shape) == l)
+        for p in _mask_polygons(a, mask):
+            zones["restricted"].append({"label": L.name_of(l), "limit_m": lim,
+                                        "polygon_enu": [list(c) for c in p.exterior.coords]})
+    return zones
+
+
+def _geofence(site: Site, traj: Trajectory, zones: dict) -> dict:
+    a, frame = site.airspace, site.frame
+    home = np.asarray(site.mission.vehicle.home_enu_m, float)
+    pts = np.vstack([traj.positions[:, :2], home[None, :2],
+                     [[a.box_lo[0], a.box_lo[1]], [a.box_hi[0], a.box_hi[1]],
+                      [a.box_lo[0], a.box_hi[1]], [a.box_hi[0], a.box_lo[1]]]])
+    incl = MultiPoint(pts).convex_hull.buffer(5.0, join_style="mitre").simplify(0.5)
+    incl_enu = [list(c) for c in incl.exterior.coords]
+    # Exclusions: prohibited zones the path never enters (it keeps a margin off them).
+    path = shapely.LineString(traj.positions[:, :2])
+    excl_enu = []
+    for z in zones["prohibited"]:
+        poly = shapely.Polygon(z["polygon_enu"])
+        if poly.intersects(incl) and not poly.intersects(path):
+            excl_enu.append([list(c) for c in poly.exterior.coords])
+
+    def to_ll(coords):
+        xy = np.asarray(coords, float)
+        lat, lon, _ = frame.to_geodetic(np.column_stack([xy, np.zeros(len(xy))]))
+        return [[float(a_), float(b_)] for a_, b_ in zip(lat, lon)]
+
+    return {"inclusion": to_ll(incl_enu), "exclusions": [to_ll(e) for e in excl_enu],
+            "inclusion_enu": incl_enu, "exclusions_enu": excl_enu,
+            "max_altitude_m": site.mission.scene.origin_alt_m + site.mission.vehicle.max_altitude_m}
+
+
+def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: dict,
+               predicted: dict, baselines: dict, timings: dict) -> dict:
+    m, frame = site.mission, site.frame
+    lat, lon, _ = frame.to_geodetic(traj.positions)
+    wps = []
+    for k in range(len(traj.positions)):
+        e = traj.positions[k]
+        wps.append({"enu_m": [round(float(x), 3) for x in e], "lat_deg": float(lat[k]),
+                    "lon_deg": float(lon[k]), "alt_m": round(m.scene.origin_alt_m + float(e[2]), 3),
+                    "yaw_deg": round(float(traj.yaw_deg[k]) % 360.0, 2),
+                    "gimbal_pitch_deg": round(float(traj.pitch_deg[k]), 2),
+                    "capture": bool(traj.capture[k]),
+                    "viewpoint": int(traj.viewpoint[k]) if traj.viewpoint[k] >= 0 else None,
+                    "kind": traj.kind[k]})
+    all_labels = tuple(sorted(int(x) for x in np.unique(site.airspace.field.top_label)))
+    traversed = restricted_lengths(site.airspace, traj, all_labels)
+    zones = _zones(site)
+    g, a = site.graph, site.airspace
+    vlab = site.viewpoints.ground_label
+    restricted_nodes = int((np.isin(vlab, a.restricted_labels)
+                            | np.isin(L.base_label(vlab), a.restricted_labels)).sum())
+    view_sem = g.w_sem[:g.n_view_edges]
+    v = m.vehicle
+    c = m.camera
+    return {
+        "frame": {"origin_lat_deg": frame.origin_lat_deg, "origin_lon_deg": frame.origin_lon_deg,
+                  "origin_alt_m": frame.origin_alt_m},
+        "waypoints": wps,
+        "metrics": {
+            "path_length_m": round(traj.length_m, 2),
+            "images": traj.n_images,
+            "restricted_length_m": {k: round(val, 2) for k, val in restricted.items()},
+            "traversed_length_m": {L.name_of(l): round(float(t), 2)
+                                   for l, t in zip(all_labels, traversed) if t > 0},
+            "prohibited_viewpoints": int(a.is_prohibited(traj.positions[traj.capture, :2]).sum()),
+            "predicted": predicted,
+            "flight_time_s": round(flight_time_s(m, traj), 1),
+            "graph": {"nodes": int(len(site.viewpoints.positions_enu)),
+                      "edges": int(g.n_view_edges),
+                      "restricted_nodes": restricted_nodes,
+                      "restricted_edges": int((view_sem.sum(axis=1) > 0).sum()) if view_sem.size else 0,
+                      "rewarding_nodes": int((site.greedy.reward > 0).sum())},
+            "baselines": baselines,
+            "timings_s": {k: round(t, 3) for k, t in timings.items()},
+        },
+        "mission_file": str(m.path),
+        "planner": planner,
+        "lambda": m.optimization.lambda_ if lambda_ is None else lambda_,
+        "camera": {"sensor_width_mm": c.sensor_width_mm, "sensor_height_mm": c.sensor_height_mm,
+                   "focal_length_mm": c.focal_length_mm, "image_width_px": c.image_width_px,
+                   "image_height_px": c.image_height_px},
+        "vehicle": {"home_enu_m": list(v.home_enu_m), "speed_m_s": v.speed_m_s,
+                    "min_altitude_m": v.min_altitude_m, "max_altitude_m": v.max_altitude_m,
+                    "usable_flight_time_s": v.usable_flight_time_s,
+                    "acceptance_radius_m": v.acceptance_radius_m, "hold_s": v.hold_s,
+                    "max_mission_items": v.max_mission_items},
+        "geofence": _geofence(site, traj, zones),
+        "zones": zones,
+    }
+
+
+def _plan_arrays(site: Site, traj: Trajectory, per_point: dict, curves: dict) -> dict:
+    g = site.graph
+    arrays = {
+        "proxy_points": site.proxy.points_enu.astype(np.float32),
+        "proxy_labels": site.proxy.labels,
+        "surface_points": site.target.points, "surface_normals": site.target.normals,
+        "nodes_enu": site.viewpoints.positions_enu,
+        "nodes_yaw_deg": site.views.yaw_deg, "nodes_pitch_deg": site.views.pitch_deg,
+        "node_reward": site.greedy.reward,
+        "edges": g.edges[:g.n_view_edges], "edge_w_eucl": g.w_eucl[:g.n_view_edges],
+        "edge_w_sem": (g.w_sem[:g.n_view_edges].sum(axis=1) if g.w_sem.size
+                       else np.zeros(g.n_view_edges)),
+        "path_enu": traj.positions,
+    }
+    arrays.update(per_point)
+    arrays.update(curves)
+    return arrays
+
+
+def write_plan_dir(out_dir: str | Path, result: PlanResult) -> Path:
+    """Write plan.json and plan_data.npz, each atomically (nothing half-written)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "plan_data.npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **result.arrays)
+    write_json(out / "plan.json", result.plan)
+    return out / "plan.json"
+
+
+def assess_views(mission: Mission, positions_enu: np.ndarray, yaw_deg: np.ndarray,
+                 pitch_deg: np.ndarray, site: Site | None = None) -> tuple[dict, dict]:
+    """Score any set of camera poses with our quality model (e.g. an imported plan)."""
+    site = site or prepare(mission)
+    req = mission.requirements
+    views = views_for_poses(positions_enu, yaw_deg, pitch_deg, site.target.points,
+                            site.target.normals, site.occluder, mission.camera, mission.d_max_m,
+                            req.alpha_min_deg, req.alpha_max_deg)
+    return assess(views, np.arange(len(np.atleast_2d(positions_enu))), req.views_per_point,
+                  mission.d_max_m, mission.camera)

@@ -1,0 +1,142 @@
+"""Additive rewards from the submodular objective by greedy selection (paper §3.5, Eq. 7, Alg. 1).
+
+f(T) = Σ_j min(1, Σ_{i∈T} I_ij / v) caps each surface point's reward at 1 and needs at least v
+good views to get there. Algorithm 1 orders all viewpoints greedily by marginal gain and
+records each one's gain at the moment it is taken: these gains I_i^add are additive rewards
+whose sum over any greedy prefix equals f of that prefix, which turns the problem into a
+standard orienteering problem (Roberts et al.).
+
+Parallax (observation segments): Algorithm 1 subtracts |H ∩ Seg_i|, the number of (point,
+segment) pairs of view i that are already observed. Counted as 1 each, that penalty dwarfs the
+rewards (at most 1/v per pair) and turns almost every later view negative; weighing each
+repeated pair by its reward I_ij / v while R keeps accumulating still left only 23 of 1,708
+House viewpoints with positive reward. We use the bounded form of the same rule: an
+observation of point j from a segment already in H earns nothing — a (point, segment) pair
+pays once — and R_j accumulates from new directions only. So v views of a point must come from
+distinct segments to reach the cap, repeated directions earn zero (never negative), and 153
+House viewpoints keep a positive reward for the orienteering to choose from. The reported
+certainty is Eq. 7 itself over the flown views (:mod:`planning.quality`).
+
+Marginal gains only shrink as the selected set grows (the min(1, ·) term is concave and H only
+grows), so lazy ("accelerated") greedy evaluation is exact: a stale upper bound that still tops
+the heap after re-evaluation is the true maximum.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+
+from .heuristics import N_SEGMENTS
+from .viewpoints.visibility import Views
+
+
+@dataclass(frozen=True, eq=False)
+class GreedyResult:
+    """order: (I,) viewpoints in greedy order; reward: (I,) I_i^add per viewpoint (by index);
+    coverage: (J,) min(1, R_j) after all viewpoints; evaluations: gain evaluations made."""
+
+    order: np.ndarray
+    reward: np.ndarray
+    coverage: np.ndarray
+    evaluations: int
+
+
+class Coverage:
+    """Incremental state of the objective: R_j and the seen (point, segment) set H.
+
+    ``gain(i)`` is view i's marginal reward against the current state, ``add(i)`` takes it.
+    Shared by the greedy (Algorithm 1) and the NBV baseline."""
+
+    def __init__(self, views: Views, views_per_point: int):
+        n = views.n_views
+        a = views.reward / float(views_per_point)
+        useful = (a > 0) & (views.seg < N_SEGMENTS)
+        order = np.argsort(views.vp[useful], kind="stable")
+        self.vp = views.vp[useful][order]
+        self.sp = views.sp[useful][order]
+        self.a = a[useful][order]
+        self.key = self.sp.astype(np.int64) * N_SEGMENTS + views.seg[useful][order]
+        self.ptr = np.searchsorted(self.vp, np.arange(n + 1))
+        self.R = np.zeros(views.n_points)
+        self.best = np.zeros(views.n_points * N_SEGMENTS)
+        self.n_views = n
+
+    def upper_bounds(self) -> np.ndarray:
+        """Gain of every view against the empty state (valid upper bounds forever after)."""
+        return np.bincount(self.vp, weights=np.minimum(self.a, 1.0), minlength=self.n_views)
+
+    def gain(self, i: int) -> float:
+        s = slice(self.ptr[i], self.ptr[i + 1])
+        imp = np.maximum(self.a[s] - self.best[self.key[s]], 0.0)
+        r = self.R[self.sp[s]]
+        return float(np.sum(np.minimum(1.0, r + imp) - np.minimum(1.0, r)))
+
+    def add(self, i: int) -> None:
+        s = slice(self.ptr[i], self.ptr[i + 1])
+        k = self.key[s]
+        imp = np.maximum(self.a[s] - self.best[k], 0.0)
+        self.R[self.sp[s]] += imp
+        self.best[k] = np.maximum(self.best[k], self.a[s])
+
+
+def greedy_rewards(views: Views, views_per_point: int, candidates: np.ndarray | None = None
+                   ) -> GreedyResult:
+    """Lazy greedy over ``candidates`` (default: all viewpoints)."""
+    n = views.n_views
+    cov = Coverage(views, views_per_point)
+    cand = np.arange(n) if candidates is None else np.asarray(candidates)
+    bound = cov.upper_bounds()
+    heap = [(-float(bound[i]), int(i)) for i in cand]
+    heapq.heapify(heap)
+    reward = np.zeros(n)
+    order: list[int] = []
+    evaluations = 0
+    while heap:
+        neg_b, i = heapq.heappop(heap)
+        if -neg_b <= 0.0:
+            # No remaining view gains anything (gains only shrink): they all get reward 0.
+            order.append(i)
+            order.extend(j for _, j in sorted(heap))
+            break
+        g = cov.gain(i)
+        evaluations += 1
+        if not heap or g >= -heap[0][0] - 1e-12:
+            reward[i] = g
+            order.append(i)
+            cov.add(i)
+        else:
+            heapq.heappush(heap, (-g, i))
+    return GreedyResult(np.asarray(order, np.int64), reward, np.minimum(cov.R, 1.0), evaluations)
+
+
+def naive_greedy_rewards(views: Views, views_per_point: int) -> GreedyResult:
+    """Reference implementation: re-evaluate every candidate at every step (tests only)."""
+    n = views.n_views
+    a_all = views.reward / float(views_per_point)
+    R = np.zeros(views.n_points)
+    seen = np.zeros((views.n_points, N_SEGMENTS), bool)
+    left = set(range(n))
+    reward = np.zeros(n)
+    order = []
+    rows = [np.flatnonzero((views.vp == i) & (a_all > 0) & (views.seg < N_SEGMENTS))
+            for i in range(n)]
+    while left:
+        best, best_g = None, 0.0
+        for i in sorted(left):
+            r = rows[i]
+            r = r[~seen[views.sp[r], views.seg[r]]]
+            g = float(np.sum(np.minimum(1, R[views.sp[r]] + a_all[r])
+                             - np.minimum(1, R[views.sp[r]])))
+            if best is None or g > best_g + 1e-12:
+                best, best_g = i, g
+        r = rows[best]
+        r = r[~seen[views.sp[r], views.seg[r]]]
+        R[views.sp[r]] += a_all[r]
+        seen[views.sp[r], views.seg[r]] = True
+        reward[best] = best_g
+        order.append(best)
+        left.remove(best)
+    return GreedyResult(np.asarray(order), reward, np.minimum(R, 1.0), 0)

@@ -1,0 +1,246 @@
+"""2.5D occupancy of the site from the proxy: height rasters, clearance surfaces, a ray mesh.
+
+A nadir exploration flight sees surfaces from above. What lies below an observed point — the
+façade under the eaves, a trunk under its crown, the space under a balcony — is unknown, so the
+planner treats every raster column as solid from the ground up to its highest observed point
+(:data:`planning.tolerances.COLUMN_OCCUPANCY`). Safety buffers are then exact distances to that
+solid: the lowest safe altitude over a cell is the grey-scale dilation of the height raster
+with the half-ball ``sqrt(b² - d²)`` of the buffer ``b`` (computed per label, since trees get
+larger buffers than walls). A viewpoint ``c`` is safe iff ``c.z > clearance(c.xy)``.
+
+The same columns, as a closed "skyline" mesh, are the occluders for visibility (open3d
+RaycastingScene): the whole scene occludes, not only the target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .. import labels as L
+from ..tolerances import LEG_STEP_M, RASTER_CELL_M
+from .proxy import ProxyModel
+
+GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
+                           L.PARKING, L.FOOTWAY})
+
+
+@dataclass(frozen=True, eq=False)
+class HeightField:
+    """Rasters over a box aligned with ENU; cell (i, j) covers x0 + i·cell .. x0 + (i+1)·cell."""
+
+    x0: float
+    y0: float
+    cell_m: float
+    top_z: np.ndarray        # (nx, ny) highest observed z per cell, holes filled from neighbours
+    top_label: np.ndarray    # (nx, ny) uint8 label of that highest point
+    observed: np.ndarray     # (nx, ny) bool, cell held at least one proxy point
+    label_z: dict            # label -> (nx, ny) highest z of that label, -inf where none
+    ground_z: float          # robust ground level of the box (m)
+
+    @classmethod
+    def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
+                   ) -> "HeightField":
+        lo_xy, hi_xy = np.asarray(lo_xy, float), np.asarray(hi_xy, float)
+        nx = max(1, int(np.ceil((hi_xy[0] - lo_xy[0]) / cell_m)))
+        ny = max(1, int(np.ceil((hi_xy[1] - lo_xy[1]) / cell_m)))
+        p, lab = proxy.points_enu, proxy.labels
+        ij = np.floor((p[:, :2] - lo_xy) / cell_m).astype(np.int64)
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+        p, lab, ij = p[inside], lab[inside], ij[inside]
+        flat = ij[:, 0] * ny + ij[:, 1]
+        top = np.full(nx * ny, -np.inf)
+        np.maximum.at(top, flat, p[:, 2])
+        # Label of the highest point per cell: sort by z, last write wins.
+        order = np.argsort(p[:, 2], kind="stable")
+        top_lab = np.zeros(nx * ny, np.uint8)
+        top_lab[flat[order]] = lab[order]
+        observed = np.isfinite(top)
+        label_z = {}
+        for l in np.unique(lab):
+            m = lab == l
+            z = np.full(nx * ny, -np.inf)
+            np.maximum.at(z, flat[m], p[m, 2])
+            label_z[int(l)] = z.reshape(nx, ny)
+        top, top_lab, observed = top.reshape(nx, ny), top_lab.reshape(nx, ny), observed.reshape(nx, ny)
+        if not observed.any():
+            ground = 0.0
+        else:
+            gmask = np.isin(top_lab, list(GROUND_LABELS)) & observed
+            ground = float(np.median(top[gmask])) if gmask.any() else float(np.min(top[observed]))
+        if (~observed).any() and observed.any():
+            # Holes (shadows, occlusions) take the nearest observed column: unknown is not free.
+            _, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
+            top = top[ii, jj]
+            top_lab = top_lab[ii, jj]
+            for l, z in label_z.items():
+                fill = (~observed) & (top_lab == l)
+                z[fill] = top[fill]
+        elif not observed.any():
+            top = np.full((nx, ny), ground)
+        return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
+                   ground)
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.top_z.shape
+
+    @property
+    def hi_xy(self) -> np.ndarray:
+        return np.array([self.x0 + self.shape[0] * self.cell_m, self.y0 + self.shape[1] * self.cell_m])
+
+    def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(n, 2) -> i, j (clipped) and ``inside`` mask."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        i = np.floor((xy[:, 0] - self.x0) / self.cell_m).astype(np.int64)
+        j = np.floor((xy[:, 1] - self.y0) / self.cell_m).astype(np.int64)
+        inside = (i >= 0) & (i < self.shape[0]) & (j >= 0) & (j < self.shape[1])
+        return np.clip(i, 0, self.shape[0] - 1), np.clip(j, 0, self.shape[1] - 1), inside
+
+    def cell_centres(self) -> np.ndarray:
+        """(nx, ny, 2) xy of cell centres."""
+        xs = self.x0 + (np.arange(self.shape[0]) + 0.5) * self.cell_m
+        ys = self.y0 + (np.arange(self.shape[1]) + 0.5) * self.cell_m
+        return np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
+
+    # ------------------------------------------------------------------ clearance
+    def clearance(self, buffer_of, ground_clearance_m: float,
+                  exclude: np.ndarray | None = None) -> np.ndarray:
+        """Lowest safe altitude per cell (nx, ny): max over labels of dilated heights + buffer.
+
+        ``buffer_of(label) -> m`` gives each label's buffer; ground labels use
+        ``ground_clearance_m`` (unless the mission lists them explicitly, which ``buffer_of``
+        reports as a non-None override via ``buffer_of.explicit``).
+        """
+        out = np.full(self.shape, -np.inf)
+        by_buffer: dict[float, np.ndarray] = {}
+        explicit = getattr(buffer_of, "explicit", set())
+        for l, z in self.label_z.items():
+            b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
+                 else float(buffer_of(l)))
+            cur = by_buffer.get(b)
+            by_buffer[b] = z if cur is None else np.maximum(cur, z)
+        for b, z in by_buffer.items():
+            out = np.maximum(out, dilate_half_ball(z, b, self.cell_m))
+        return out
+
+    def clearance_at(self, clearance: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Clearance altitude under each xy; +inf outside the raster (unknown airspace)."""
+        i, j, inside = self.cell_index(xy)
+        return np.where(inside, clearance[i, j], np.inf)
+
+    # ------------------------------------------------------------------ legs
+    def sample_segments(self, a: np.ndarray, b: np.ndarray, step_m: float = LEG_STEP_M
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Points every ``step_m`` along segments a[k] -> b[k] (both ends included).
+
+        Returns points (m, 3) and segment index (m,)."""
+        a, b = np.atleast_2d(a).astype(float), np.atleast_2d(b).astype(float)
+        length = np.linalg.norm(b - a, axis=1)
+        n = np.maximum(2, np.ceil(length / step_m).astype(np.int64) + 1)
+        seg = np.repeat(np.arange(len(a)), n)
+        start = np.repeat(np.cumsum(n) - n, n)
+        t = (np.arange(n.sum()) - start) / np.repeat(n - 1, n)
+        pts = a[seg] + (b - a)[seg] * t[:, None]
+        return pts, seg
+
+    def segments_clear(self, clearance: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(k,) bool: every sample of segment k is above the clearance surface."""
+        pts, seg = self.sample_segments(a, b)
+        ok = pts[:, 2] > self.clearance_at(clearance, pts[:, :2])
+        bad = np.zeros(len(np.atleast_2d(a)), bool)
+        np.logical_or.at(bad, seg, ~ok)
+        return ~bad
+
+    def label_lengths(self, a: np.ndarray, b: np.ndarray, labels_of_interest) -> np.ndarray:
+        """(k, len(labels)) metres of each segment flown above each label (top label of cells).
+
+        Horizontal metres: a vertical climb over a street does not widen what lies under the
+        vehicle, a level leg across it does."""
+        a, b = np.atleast_2d(a).astype(float), np.atleast_2d(b).astype(float)
+        out = np.zeros((len(a), len(labels_of_interest)))
+        if len(a) == 0 or len(labels_of_interest) == 0:
+            return out
+        pts, seg = self.sample_segments(a, b)
+        i, j, inside = self.cell_index(pts[:, :2])
+        lab = self.top_label[i, j]
+        n = np.bincount(seg, minlength=len(a))
+        length = np.linalg.norm((b - a)[:, :2], axis=1)
+        for c, l in enumerate(labels_of_interest):
+            hits = np.bincount(seg, weights=((lab == l) & inside).astype(float), minlength=len(a))
+            out[:, c] = length * hits / np.maximum(n, 1)
+        return out
+
+    # ------------------------------------------------------------------ mesh
+    def skyline_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-column mesh of the height raster: top quads plus vertical walls.
+
+        Returns vertices (n, 3) float32 and triangles (m, 3) uint32 for open3d ray casting."""
+        nx, ny = self.shape
+        c, z = self.cell_m, self.top_z
+        floor = min(self.ground_z, float(np.min(z))) - 1.0
+        xs = self.x0 + np.arange(nx + 1) * c
+        ys = self.y0 + np.arange(ny + 1) * c
+        verts, tris = [], []
+        count = 0
+
+        def quads(p0, p1, p2, p3):
+            nonlocal count
+            k = len(p0)
+            v = np.stack([p0, p1, p2, p3], axis=1).reshape(-1, 3)
+            base = count + 4 * np.arange(k)[:, None]
+            t = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]])
+            verts.append(v)
+            tris.append(t)
+            count += 4 * k
+
+        ii, jj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+        ii, jj, zz = ii.ravel(), jj.ravel(), z.ravel()
+        quads(np.stack([xs[ii], ys[jj], zz], 1), np.stack([xs[ii + 1], ys[jj], zz], 1),
+              np.stack([xs[ii + 1], ys[jj + 1], zz], 1), np.stack([xs[ii], ys[jj + 1], zz], 1))
+        # Walls between x-neighbours (shared edge at x = xs[i+1]), including the outer border.
+        zpad = np.pad(z, 1, constant_values=floor)
+        for axis in (0, 1):
+            a = zpad[:-1, 1:-1] if axis == 0 else zpad[1:-1, :-1]
+            b = zpad[1:, 1:-1] if axis == 0 else zpad[1:-1, 1:]
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            m = hi > lo + 1e-6
+            ei, ej = np.nonzero(m)
+            lo, hi = lo[m], hi[m]
+            if axis == 0:   # edge at x = xs[ei], spanning y = ys[ej] .. ys[ej+1]
+                x, y0, y1 = xs[ei], ys[ej], ys[ej + 1]
+                quads(np.stack([x, y0, lo], 1), np.stack([x, y1, lo], 1),
+                      np.stack([x, y1, hi], 1), np.stack([x, y0, hi], 1))
+            else:
+                y, x0, x1 = ys[ej], xs[ei], xs[ei + 1]
+                quads(np.stack([x0, y, lo], 1), np.stack([x1, y, lo], 1),
+                      np.stack([x1, y, hi], 1), np.stack([x0, y, hi], 1))
+        return (np.concatenate(verts).astype(np.float32),
+                np.concatenate(tris).astype(np.uint32))
+
+
+def dilate_half_ball(z: np.ndarray, radius_m: float, cell_m: float) -> np.ndarray:
+    """max over the disc |d| <= r of z(x + d) + sqrt(r² - |d|²): lowest altitude r away.
+
+    Cells are treated as columns with the height at their centre; the disc includes the cell's
+    own half-diagonal so a point anywhere in a neighbouring cell is covered (conservative).
+    """
+    slack = cell_m * np.sqrt(0.5)
+    r = radius_m + slack
+    k = int(np.ceil(r / cell_m))
+    d = np.arange(-k, k + 1) * cell_m
+    dx, dy = np.meshgrid(d, d, indexing="ij")
+    dist = np.maximum(np.hypot(dx, dy) - slack, 0.0)
+    inside = dist <= radius_m
+    structure = np.where(inside, np.sqrt(np.clip(radius_m**2 - dist**2, 0, None)), -np.inf)
+    finite = np.isfinite(z)
+    if not finite.any():
+        return np.full(z.shape, -np.inf)
+    zz = np.where(finite, z, -1e9)
+    out = ndimage.grey_dilation(zz, footprint=inside, structure=np.where(inside, structure, 0.0),
+                                mode="constant", cval=-1e9)
+    out[out < -1e8] = -np.inf
+    return out

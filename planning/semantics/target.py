@@ -1,0 +1,223 @@
+"""Target extraction and completion (paper §3.2, last paragraph).
+
+1. Region growing from the operator's seed over building-labelled proxy points: connected
+   components of the radius graph, the radius set from the median point spacing. Adjacency is
+   horizontal (2.5D): a nadir proxy leaves a vertical gap between a roof and a lower attached
+   roof (the garage under the house's eaves), which 3D growing would not bridge; separate
+   buildings stand apart on the ground, so they stay separate.
+2. Completion: a nadir proxy misses most façades. We rasterise the target's footprint, take its
+   outline (shapely), and sample the outline vertically from the ground up to the local eave
+   height, so hidden façades get surface points with outward horizontal normals. Observed
+   façade points close to the outline are replaced by these samples (they carry the same
+   surface, with worse normals).
+3. Roof and other observed points get PCA normals (open3d), oriented up / away from the
+   footprint interior. All surface points are thinned to ``surface_spacing_m``.
+
+Limit (as in the paper): the completion assumes vertical walls under the roof outline; the
+façade under an overhang is placed at the eave line, i.e. a little outside the true wall.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import shapely
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from shapely.geometry import MultiPolygon, Polygon, box
+
+from .. import labels as L
+from ..errors import InputError
+from ..scene.heightfield import GROUND_LABELS
+from ..scene.proxy import ProxyModel
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """The object to reconstruct.
+
+    point_index: (k,) indices of the target's proxy points; points / normals: (J, 3) surface
+    points S with outward unit normals; completed: (J,) bool, True for samples added by
+    completion; footprint: shapely (Multi)Polygon in ENU xy; ground_z: ground level (m);
+    top_z: highest point (m)."""
+
+    point_index: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    completed: np.ndarray
+    footprint: Polygon | MultiPolygon
+    ground_z: float
+    top_z: float
+
+    @property
+    def bbox(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.array([*self.footprint.bounds[:2], self.ground_z])
+        hi = np.array([*self.footprint.bounds[2:], self.top_z])
+        return lo, hi
+
+
+def point_spacing(points: np.ndarray) -> float:
+    """Median nearest-neighbour distance (m)."""
+    if len(points) < 2:
+        return 1.0
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def grow_region(points: np.ndarray, seed_index: int, radius_m: float) -> np.ndarray:
+    """Indices of the connected component of ``seed_index`` in the radius graph of ``points``."""
+    pairs = cKDTree(points).query_pairs(radius_m, output_type="ndarray")
+    n = len(points)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    return np.flatnonzero(comp == comp[seed_index])
+
+
+def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.6,
+                   seed_radius_m: float = 2.0, source: str = "proxy") -> Target:
+    seed = np.asarray(seed_enu, float)
+    base = L.base_label(proxy.labels)
+    tree = cKDTree(proxy.points_enu)
+    d, nearest = tree.query(seed)
+    if not np.isfinite(d) or d > seed_radius_m:
+        raise InputError(f"seed {seed.round(2).tolist()} is {d:.1f} m from the nearest proxy "
+                         f"point (allowed: within {seed_radius_m} m); click on the building",
+                         key="target.seed_enu_m")
+    bidx = np.flatnonzero(base == L.BUILDING)
+    if len(bidx) == 0:
+        raise InputError("the proxy has no building-labelled points", source=source)
+    db, nb = cKDTree(proxy.points_enu[bidx]).query(seed)
+    if base[nearest] != L.BUILDING:
+        raise InputError(f"seed {seed.round(2).tolist()} is not on a building: the nearest "
+                         f"point is {L.name_of(proxy.labels[nearest])} at {d:.1f} m, the nearest "
+                         f"building point {db:.1f} m away (allowed: {seed_radius_m} m)",
+                         key="target.seed_enu_m")
+    bpts = proxy.points_enu[bidx]
+    spacing = point_spacing(bpts)
+    radius = float(np.clip(2.5 * spacing, 0.3, 3.0))
+    comp = bidx[grow_region(bpts[:, :2], int(nb), radius)]
+    pts = proxy.points_enu[comp]
+    if len(comp) < 10:
+        raise InputError(f"the building under the seed has only {len(comp)} proxy points; "
+                         "too few to plan for", key="target.seed_enu_m")
+    log.info("target: %d points (spacing %.2f m, growing radius %.2f m)", len(comp), spacing,
+             radius)
+
+    # Ground level: median of ground-labelled points in a ring around the target.
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ring = tree.query_ball_point(0.5 * (lo + hi), r=float(np.linalg.norm(hi[:2] - lo[:2])) / 2 + 8)
+    ring = np.asarray(ring, dtype=np.int64)
+    ground_pts = proxy.points_enu[ring][np.isin(base[ring], list(GROUND_LABELS))]
+    ground_z = float(np.median(ground_pts[:, 2])) if len(ground_pts) >= 5 else float(lo[2])
+
+    footprint = _footprint(pts[:, :2], cell=max(0.25, 1.5 * spacing))
+    wall_pts, wall_n = _sample_outline(footprint, pts, ground_z, surface_spacing_m)
+
+    # Observed points near the outline are façade samples of the same surface: drop them.
+    outline = footprint.boundary
+    dist_outline = shapely.distance(shapely.points(pts[:, :2]), outline)
+    is_wall = (dist_outline < max(0.6, surface_spacing_m)) & (pts[:, 2] < _eave_height(
+        outline, pts, pts[:, :2]) - 0.3)
+    keep = pts[~is_wall]
+    keep_n = _pca_normals(keep, footprint)
+
+    pts_all = np.concatenate([keep, wall_pts])
+    n_all = np.concatenate([keep_n, wall_n])
+    completed = np.concatenate([np.zeros(len(keep), bool), np.ones(len(wall_pts), bool)])
+    sel = _thin(pts_all, surface_spacing_m)
+    return Target(point_index=comp, points=pts_all[sel], normals=n_all[sel],
+                  completed=completed[sel], footprint=footprint, ground_z=ground_z,
+                  top_z=float(hi[2]))
+
+
+def _footprint(xy: np.ndarray, cell: float) -> Polygon | MultiPolygon:
+    """Union of occupied raster cells, closed and hole-filled, as a simplified polygon."""
+    lo = xy.min(axis=0) - 2 * cell
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    shape = ij.max(axis=0) + 3
+    occ = np.zeros(shape, bool)
+    occ[ij[:, 0], ij[:, 1]] = True
+    occ = ndimage.binary_closing(occ, structure=np.ones((3, 3)), iterations=2)
+    occ = ndimage.binary_fill_holes(occ)
+    lab, n = ndimage.label(occ)
+    if n > 1:  # keep the parts that carry most of the points
+        sizes = ndimage.sum(occ, lab, range(1, n + 1))
+        occ = np.isin(lab, 1 + np.flatnonzero(sizes >= 0.05 * sizes.max()))
+    ii, jj = np.nonzero(occ)
+    cells = [box(lo[0] + i * cell, lo[1] + j * cell, lo[0] + (i + 1) * cell,
+                 lo[1] + (j + 1) * cell) for i, j in zip(ii, jj)]
+    poly = shapely.union_all(cells).simplify(cell * 0.75)
+    if isinstance(poly, Polygon):
+        poly = Polygon(poly.exterior)          # no holes: courtyards are rare and unseen
+    return shapely.make_valid(poly)
+
+
+def _eave_height(outline, pts: np.ndarray, query_xy: np.ndarray) -> np.ndarray:
+    """Highest target point within 1.5 m (horizontally) of each query location."""
+    tree = cKDTree(pts[:, :2])
+    out = np.empty(len(query_xy))
+    for k, nb in enumerate(tree.query_ball_point(query_xy, r=1.5)):
+        out[k] = pts[nb, 2].max() if nb else -np.inf
+    return out
+
+
+def _sample_outline(footprint, pts: np.ndarray, ground_z: float, spacing: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Vertical façade samples along every exterior ring, with outward normals."""
+    polys = footprint.geoms if hasattr(footprint, "geoms") else [footprint]
+    out_p, out_n = [], []
+    for poly in polys:
+        ring = shapely.geometry.polygon.orient(poly, sign=1.0).exterior   # counter-clockwise
+        length = ring.length
+        s = np.arange(0.5 * spacing, length, spacing)
+        xy = np.array([ring.interpolate(t).coords[0] for t in s])
+        ahead = np.array([ring.interpolate((t + 0.05) % length).coords[0] for t in s])
+        behind = np.array([ring.interpolate((t - 0.05) % length).coords[0] for t in s])
+        tangent = ahead - behind
+        tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
+        normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)  # right of CCW = outward
+        top = _eave_height(ring, pts, xy)
+        for p, n, zt in zip(xy, normal, top):
+            if not np.isfinite(zt):
+                continue
+            zs = np.arange(ground_z + 0.5 * spacing, zt - 0.25 * spacing, spacing)
+            out_p.append(np.column_stack([np.full(len(zs), p[0]), np.full(len(zs), p[1]), zs]))
+            out_n.append(np.tile([n[0], n[1], 0.0], (len(zs), 1)))
+    if not out_p:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(out_p), np.concatenate(out_n)
+
+
+def _pca_normals(pts: np.ndarray, footprint) -> np.ndarray:
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=1.5, max_nn=30))
+    n = np.asarray(pc.normals).copy()
+    # Mostly horizontal surfaces face up; steep ones face out of the footprint.
+    flat = np.abs(n[:, 2]) >= 0.3
+    n[flat & (n[:, 2] < 0)] *= -1
+    steep = np.flatnonzero(~flat)
+    if len(steep):
+        probe = pts[steep, :2] + 0.7 * n[steep, :2] / np.maximum(
+            np.linalg.norm(n[steep, :2], axis=1, keepdims=True), 1e-9)
+        inward = shapely.contains_xy(footprint, probe[:, 0], probe[:, 1])
+        n[steep[inward]] *= -1
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+
+
+def _thin(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices keeping one point per ``spacing`` voxel (first occurrence, deterministic)."""
+    key = np.floor(pts / spacing).astype(np.int64)
+    key -= key.min(axis=0)
+    span = key.max(axis=0) + 1
+    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]
+    _, first = np.unique(flat, return_index=True)
+    return np.sort(first)

@@ -1,0 +1,40 @@
+"""Numerical tolerances and fixed modelling choices, each with its reason. One place to look.
+
+Everything here is a choice the paper leaves open; mission files override the user-facing ones.
+"""
+
+# Height-field raster of the proxy (occupancy, clearance and ray-casting mesh). 0.5 m is finer
+# than the exploration proxy's point spacing (~0.3 m voxels at 7 cm GSD) can resolve reliably,
+# and coarse enough to keep a 100 m site at 40 k cells.
+RASTER_CELL_M = 0.5
+
+# A proxy point observed from above hides what lies below it: the occupancy model treats the
+# whole column under every observed surface point as solid (2.5D). This keeps viewpoints out of
+# tree crowns (only the top of a crown is seen), from under roof eaves and balconies, and off
+# thin trunks hidden by their crown. Cost: no viewpoints under overhangs, which is also safer.
+COLUMN_OCCUPANCY = True
+
+# Horizontal margin (m) around prohibited ground cells: GNSS error plus wind drift of a small
+# multicopter. A viewpoint or leg within this margin of a prohibited cell counts as above it.
+PROHIBITED_MARGIN_M = 1.0
+
+# Segment sampling step (m) for leg checks against rasters (< raster cell so no cell is skipped).
+LEG_STEP_M = 0.25
+
+# A surface point counts as visible from a viewpoint when the ray toward it first hits the proxy
+# surface no nearer than this (m) before the point: the point lies on that surface, which the
+# height-field mesh represents only to within about a raster-cell diagonal.
+VISIBILITY_TOLERANCE_M = 0.8
+
+# Shortest paths between reward nodes prefer detours around restricted (soft) airspace: each
+# metre above restricted labels costs this many metres of detour when routing between nodes.
+SEMANTIC_DETOUR_WEIGHT = 2.0
+
+# Integer scaling of rewards and distances for OR-Tools (it works in int64).
+SOLVER_SCALE = 1000
+
+# Rewards below this are not worth a detour and are left out of the orienteering node set.
+MIN_REWARD = 1e-3
+
+# Extra check in tests: costly invariant re-checks (set by tests/conftest.py).
+strict = False

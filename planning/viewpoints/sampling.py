@@ -1,0 +1,144 @@
+"""Viewpoint hypotheses: a regular 3D grid in the free airspace around the target (paper §3.3).
+
+The planning box is the target's bounding box grown horizontally by d_max (views farther than
+2·d_max earn nothing, and beyond d_max the reward falls quickly) and vertically from the lowest
+allowed altitude to d_max above the roof, capped by the vehicle's altitude limits. Grid nodes
+are kept only where they are farther than their label's buffer from the 2.5D occupancy of the
+whole proxy (see :mod:`planning.scene.heightfield`), above the ground clearance and inside
+the mapped area. Each node records the label of the ground (top surface) beneath it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .. import labels as L
+from ..config import Mission
+from ..errors import InfeasiblePlan, InputError
+from ..scene.heightfield import HeightField
+from ..scene.proxy import ProxyModel
+from ..semantics.target import Target
+from ..tolerances import PROHIBITED_MARGIN_M
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Airspace:
+    """Everything the planner knows about where the vehicle may be.
+
+    field: height rasters over the planning box (+ margin); clearance: (nx, ny) lowest safe
+    altitude per cell; box_lo / box_hi: (3,) planning box; prohibited_cells: (nx, ny) bool
+    (prohibited labels, dilated by the GNSS margin, target excluded); restricted_labels: the
+    soft-restricted label ids in a fixed order with their limits (m)."""
+
+    field: HeightField
+    clearance: np.ndarray
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    prohibited_cells: np.ndarray
+    restricted_labels: tuple[int, ...]
+    restricted_limits_m: tuple[float, ...]
+
+    def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
+        i, j, inside = self.field.cell_index(xy)
+        return self.prohibited_cells[i, j] & inside
+
+    def is_clear(self, points: np.ndarray) -> np.ndarray:
+        points = np.atleast_2d(points)
+        return points[:, 2] > self.field.clearance_at(self.clearance, points[:, :2])
+
+
+class _Buffers:
+    """Callable label -> buffer (m) with the set of labels the mission names explicitly."""
+
+    def __init__(self, mission: Mission):
+        self.mission = mission
+        self.explicit = set(mission.viewpoints.buffers)
+
+    def __call__(self, label: int) -> float:
+        return self.mission.buffer_for(label)
+
+
+def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airspace:
+    d_max = mission.d_max_m
+    t_lo, t_hi = target.bbox
+    margin_xy = d_max + mission.viewpoints.box_margin_m
+    box_lo = np.array([t_lo[0] - margin_xy, t_lo[1] - margin_xy,
+                       max(mission.vehicle.min_altitude_m, target.ground_z)])
+    box_hi = np.array([t_hi[0] + margin_xy, t_hi[1] + margin_xy,
+                       min(mission.vehicle.max_altitude_m, target.top_z + d_max)])
+    # The box may not reach beyond the mapped area: unknown airspace is not free airspace.
+    p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
+    box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2])
+    box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2])
+    need = 2.0 * mission.viewpoints.safety_buffer_m
+    if (t_lo[0] - p_lo[0] < need or t_lo[1] - p_lo[1] < need or p_hi[0] - t_hi[0] < need
+            or p_hi[1] - t_hi[1] < need):
+        raise InputError(
+            f"the target (x {t_lo[0]:.1f}..{t_hi[0]:.1f}, y {t_lo[1]:.1f}..{t_hi[1]:.1f} m) "
+            f"touches the border of the proxy (x {p_lo[0]:.1f}..{p_hi[0]:.1f}, "
+            f"y {p_lo[1]:.1f}..{p_hi[1]:.1f} m); map at least {need:.0f} m around it",
+            key="scene.proxy")
+    if box_hi[2] <= box_lo[2]:
+        raise InfeasiblePlan(f"vehicle.max_altitude_m {mission.vehicle.max_altitude_m} leaves "
+                             f"no airspace above min altitude {box_lo[2]:.1f} m")
+    max_buffer = max([mission.viewpoints.safety_buffer_m, mission.viewpoints.min_ground_clearance_m,
+                      *mission.viewpoints.buffers.values()])
+    pad = max_buffer + 1.0
+    field = HeightField.from_proxy(proxy, box_lo[:2] - pad, box_hi[:2] + pad)
+    clearance = field.clearance(_Buffers(mission), mission.viewpoints.min_ground_clearance_m)
+
+    # Prohibited cells: top label prohibited, the target's own roof excluded.
+    prohibited = np.zeros(field.shape, bool)
+    air = mission.airspace
+    if air.prohibited:
+        base_top = L.base_label(field.top_label.ravel()).reshape(field.shape)
+        pro = np.isin(field.top_label, air.prohibited) | np.isin(base_top, air.prohibited)
+        if L.BUILDING in air.prohibited:
+            tgt = np.zeros(field.shape, bool)
+            i, j, inside = field.cell_index(proxy.points_enu[target.point_index, :2])
+            tgt[i[inside], j[inside]] = True
+            pro &= ~ndimage.binary_dilation(tgt, iterations=1)
+        r = int(np.ceil(PROHIBITED_MARGIN_M / field.cell_m))
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        prohibited = ndimage.binary_dilation(pro, structure=(xx**2 + yy**2) <= r * r)
+    restricted = tuple(sorted(air.restricted))
+    return Airspace(field, clearance, box_lo, box_hi, prohibited, restricted,
+                    tuple(air.restricted[l] for l in restricted))
+
+
+@dataclass(frozen=True, eq=False)
+class Viewpoints:
+    """positions_enu (I, 3); ground_label (I,) label beneath; grid_index (I, 3) int."""
+
+    positions_enu: np.ndarray
+    ground_label: np.ndarray
+    grid_index: np.ndarray
+    spacing_m: float
+
+
+def sample_viewpoints(mission: Mission, airspace: Airspace) -> Viewpoints:
+    """Grid nodes in free, allowed airspace (hard restrictions remove nodes, paper §4.1.2)."""
+    s = mission.viewpoints.grid_spacing_m
+    lo, hi = airspace.box_lo, airspace.box_hi
+    # Grid anchored on multiples of the spacing so it does not jitter with the target's bbox.
+    axes = [np.arange(np.ceil(lo[k] / s) * s, hi[k] + 1e-9, s) for k in range(3)]
+    if any(len(a) == 0 for a in axes):
+        raise InfeasiblePlan("the planning box is smaller than one grid spacing")
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    pts = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    idx = np.stack(np.meshgrid(*[np.arange(len(a)) for a in axes], indexing="ij"),
+                   axis=-1).reshape(-1, 3)
+    free = airspace.is_clear(pts)
+    allowed = ~airspace.is_prohibited(pts[:, :2])
+    keep = free & allowed
+    log.info("viewpoints: %d grid nodes, %d free, %d allowed", len(pts), free.sum(), keep.sum())
+    pts, idx = pts[keep], idx[keep]
+    f = airspace.field
+    i, j, _ = f.cell_index(pts[:, :2])
+    return Viewpoints(pts, f.top_label[i, j], idx, s)
