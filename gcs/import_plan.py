@@ -16,7 +16,10 @@ scored with our quality model and compared with ours, the .plan is *flown on pap
 3. :func:`import_qgc_plan` writes DIR/plan.json (contract: plan.schema.json) and
    DIR/plan_data.npz. Given a mission file, the plan is put in the mission's ENU frame, metres
    over each restricted label and viewpoints over prohibited labels are counted on the proxy,
-   and the photos are scored with ``planning.pipeline.assess_views`` (our quality model).
+   and the photos are scored with our planner's own quality model and airspace
+   (:func:`score_flight`, on ``planning.pipeline``), so the numbers compare with our plans'.
+   Without a mission file only the flight itself is recorded (no proxy, no scores) and
+   ``prohibited_viewpoints`` is 0 because nothing is known to be prohibited.
 """
 
 from __future__ import annotations
@@ -399,48 +402,52 @@ def fly_items(qp: QgcPlan, frame: LocalFrame) -> Flight:
 
 
 # ------------------------------------------------------------------------------ scoring
-def _label_checks(mission, path_enu: np.ndarray, capture_enu: np.ndarray
-                  ) -> tuple[dict[str, float], int, np.ndarray, np.ndarray]:
-    """Metres over each restricted label, captures over prohibited labels (the target itself
-    excluded), and the proxy arrays for plan_data.npz."""
-    from planning.scene.proxy import ProxyModel
+@dataclass(frozen=True)
+class Score:
+    """Our planner's own measures of a foreign flight (planning.pipeline)."""
 
-    from .report import labels_below, traversed_label_lengths
-
-    proxy = ProxyModel.from_ply(mission.scene.proxy)
-    pts, lab = proxy.points_enu, proxy.labels.copy()
-    lengths = traversed_label_lengths(path_enu, pts, lab)
-    restricted = {}
-    for r in mission.airspace.restricted:
-        restricted[L.name_of(r)] = float(sum(v for k, v in lengths.items()
-                                             if k == r or (k >= 0 and L.BASE.get(k) == r)))
-    try:
-        from planning.semantics.target import extract_target
-
-        target = extract_target(proxy, mission.target.seed_enu_m, source=str(mission.scene.proxy))
-        lab_check = lab.copy()
-        lab_check[target.point_index] = 255                   # the target is not an obstacle
-    except (ImportError, InputError) as e:
-        log.warning("target not extracted (%s): prohibited viewpoints counted on all labels", e)
-        lab_check = lab
-    below = labels_below(capture_enu[:, :2], pts, lab_check) if len(capture_enu) else []
-    prohibited = set(mission.airspace.prohibited)
-    n_bad = int(sum(1 for b in below if b >= 0 and (b in prohibited or L.BASE.get(b) in
-                                                      prohibited)))
-    return restricted, n_bad, pts, lab
+    predicted: dict
+    restricted_m: dict[str, float]
+    traversed_m: dict[str, float]       # metres above every label (Fig. 9), as for our plans
+    prohibited_viewpoints: int
+    arrays: dict[str, np.ndarray]
+    zones: dict | None
 
 
-def _assess(mission, pos: np.ndarray, yaw: np.ndarray, pitch: np.ndarray
-            ) -> tuple[dict, dict[str, np.ndarray]]:
-    try:
-        from planning.pipeline import assess_views
-    except ImportError as e:
-        log.warning("planning.pipeline.assess_views not available (%s): plan not scored", e)
-        return {}, {}
-    predicted, per_point = assess_views(mission, pos, yaw, pitch)
-    arrays = {(k if k.startswith("surface_") else f"surface_{k}"): np.asarray(v)
-              for k, v in per_point.items()}
-    return dict(predicted), arrays
+def score_flight(mission, enu: np.ndarray, yaw_deg: np.ndarray, pitch_deg: np.ndarray,
+                 capture: np.ndarray) -> Score:
+    """Score a flight exactly as ``gcs plan`` scores its own: the mission's site (proxy,
+    target, airspace) from ``planning.pipeline.prepare``, quality and the certainty curve from
+    ``planning.pipeline.evaluate``, metres over restricted labels (horizontal, as for our
+    plans) and capture positions in prohibited cells from the site's airspace."""
+    from planning import pipeline as P
+    from planning.trajectory import Trajectory, restricted_lengths
+
+    site = P.prepare(mission)
+    n = len(enu)
+    kinds = tuple("home" if i in (0, n - 1) else ("view" if capture[i] else "transit")
+                  for i in range(n))
+    traj = Trajectory(np.asarray(enu, float), np.asarray(yaw_deg, float),
+                      np.asarray(pitch_deg, float), np.asarray(capture, bool),
+                      np.full(n, -1, dtype=np.int64), kinds)
+    predicted, per_point, curve = P.evaluate(site, traj)
+    a = site.airspace
+    lengths = restricted_lengths(a, traj, a.restricted_labels) if a.restricted_labels else []
+    restricted = {L.name_of(k): float(v) for k, v in zip(a.restricted_labels, lengths)}
+    every = tuple(int(k) for k in np.unique(a.field.top_label))
+    traversed = {L.name_of(k): float(v) for k, v in
+                 zip(every, restricted_lengths(a, traj, every)) if v > 0}
+    prohibited = int(a.is_prohibited(traj.positions[traj.capture, :2]).sum()) \
+        if traj.n_images else 0
+    arrays = {"proxy_points": site.proxy.points_enu.astype(np.float32),
+              "proxy_labels": site.proxy.labels, "surface_points": site.target.points,
+              "surface_normals": site.target.normals, "curve_import": np.asarray(curve),
+              **{k: np.asarray(v) for k, v in per_point.items()}}
+    # The planner's zone polygons, so preview and report draw the same airspace. pipeline
+    # has no public name for them yet (_zones); without it the plan simply has no zones.
+    zones_fn = getattr(P, "zones", None) or getattr(P, "_zones", None)
+    zones = zones_fn(site) if zones_fn else None
+    return Score(dict(predicted), restricted, traversed, prohibited, arrays, zones)
 
 
 # ------------------------------------------------------------------------------- writing
@@ -483,15 +490,11 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
     speed = qp.cruise_speed_m_s
 
     arrays: dict[str, np.ndarray] = {"path_enu": enu}
-    restricted: dict[str, float] = {}
-    n_prohibited = 0
-    predicted: dict = {}
+    score = None
     camera = qp.camera
     if mission is not None:
-        restricted, n_prohibited, pts, lab = _label_checks(mission, enu, enu[cap])
-        arrays.update(proxy_points=pts, proxy_labels=lab)
-        predicted, per_point = _assess(mission, enu[cap], yaw[cap], pitch[cap])
-        arrays.update(per_point)
+        score = score_flight(mission, enu, yaw, pitch, cap)
+        arrays.update(score.arrays)
         c = mission.camera
         camera = {"sensor_width_mm": c.sensor_width_mm, "sensor_height_mm": c.sensor_height_mm,
                   "focal_length_mm": c.focal_length_mm, "image_width_px": c.image_width_px,
@@ -516,17 +519,22 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
         "vehicle": vehicle,
         "waypoints": waypoints,
         "metrics": {"path_length_m": length, "images": int(cap.sum()),
-                    "restricted_length_m": restricted, "prohibited_viewpoints": n_prohibited,
-                    "predicted": predicted,
+                    "restricted_length_m": score.restricted_m if score else {},
+                    "prohibited_viewpoints": score.prohibited_viewpoints if score else 0,
+                    "predicted": score.predicted if score else {},
                     "timings_s": {"import": time.perf_counter() - t0},
                     "flight_time_s": length / speed + CAPTURE_S * int(cap.sum())},
     }
+    if score is not None:
+        plan["metrics"]["traversed_length_m"] = score.traversed_m
     if mission is not None:
         plan["mission_file"] = str(mission.path)
         # The mission's airspace rules, so the report can hold the plan against them.
         plan["airspace"] = {
             "prohibited": [L.name_of(k) for k in mission.airspace.prohibited],
             "restricted": {L.name_of(k): v for k, v in mission.airspace.restricted.items()}}
+        if score is not None and score.zones is not None:
+            plan["zones"] = score.zones
     if camera is not None:
         plan["camera"] = camera
     if qp.inclusions or qp.exclusions:

@@ -219,11 +219,10 @@ def plot_certainty(ax, pd: PlanDir) -> None:
 def plot_ground_labels(ax, pd: PlanDir) -> None:
     """Proportions of traversed ground labels along the path (paper Fig. 9)."""
     title = "Traversed ground labels (Fig. 9)"
-    pts, lab = pd.array("proxy_points", (3,)), pd.array("proxy_labels")
-    if pts is None or lab is None:
+    lengths = _traversed(pd)
+    if lengths is None:
         _empty(ax, title, "no proxy in plan_data.npz")
         return
-    lengths = traversed_label_lengths(pd.path_enu, pts, lab)
     total = sum(lengths.values())
     if total <= 0:
         _empty(ax, title, "path has no length")
@@ -264,6 +263,25 @@ def _hist(ax, values: np.ndarray, bins, title: str, xlabel: str, lines=(), color
     if unseen:
         ax.text(0.98, 0.97, f"{unseen} unseen ({100 * unseen / len(v):.0f} %)",
                 transform=ax.transAxes, ha="right", va="top", fontsize=8, color="0.3")
+
+
+def _traversed(pd: PlanDir) -> dict[int, float] | None:
+    """Metres above each label: the planner's own figures (metrics.traversed_length_m,
+    horizontal, from its height field) where present, else looked up on the proxy here."""
+    given = pd.plan["metrics"].get("traversed_length_m")
+    if isinstance(given, dict) and given:
+        out: dict[int, float] = {}
+        for name, metres in given.items():
+            try:
+                out[L.parse(str(name))] = float(metres)
+            except (KeyError, TypeError, ValueError):
+                continue
+        if out:
+            return out
+    pts, lab = pd.array("proxy_points", (3,)), pd.array("proxy_labels")
+    if pts is None or lab is None:
+        return None
+    return traversed_label_lengths(pd.path_enu, pts, lab)
 
 
 def plot_segments(ax, pd: PlanDir) -> None:

@@ -160,7 +160,7 @@ def test_survey_transects_are_photographed_at_the_trigger_distance(tmp_path):
     assert plan["metrics"]["images"] == len(views)
 
 
-def test_airspace_counts_on_the_proxy(plan_dir, tmp_path):
+def test_airspace_is_held_against_the_mission(plan_dir, tmp_path):
     frame = LocalFrame.from_origin(*ORIGIN)
     over_other = _ll(frame, 19.0, 17.0)                    # the prohibited other building
     over_house = _ll(frame, 0.0, 0.0)                      # the target itself: allowed

@@ -59,7 +59,9 @@ speed_m_s = 3.0
 
 def _proxy(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Ground grid (lawn / street / car / tree / other building) plus the house roof."""
-    g = np.arange(-25.0, 25.01, 1.0)
+    # 0.5 m: a proxy sparser than the planner's 0.5 m airspace cells leaves holes in its
+    # exclusion of the target roof from prohibited cells (planning/viewpoints/sampling.py).
+    g = np.arange(-25.0, 25.01, 0.5)
     xx, yy = np.meshgrid(g, g)
     pts = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)
     lab = np.full(len(pts), L.LOW_VEGETATION, np.uint8)
