@@ -116,7 +116,8 @@ def make_plan(method: str, out: Path, reuse: bool) -> Path:
         write_json(plan_dir / "plan.json", circle_plan(mission, scene, *how))
         return plan_dir
     gcs = Path(sys.executable).with_name("gcs")
-    cmd = [str(gcs), "plan", str(mission_path), "--out", str(plan_dir), "--planner", how]
+    cmd = [str(gcs), "plan", str(mission_path), "--out", str(plan_dir), "--planner", how,
+           "--no-baselines", "--no-report"]
     log.info("%s: %s", method, " ".join(cmd))
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
