@@ -58,6 +58,7 @@ SEGMENT_RGB = ((68, 1, 84), (59, 82, 139), (33, 145, 140), (253, 231, 37))
 
 PATH_TUBE_RADIUS_M = 0.2
 RESTRICTED_SLAB_M = 1.0
+ZONE_ABOVE_PATH_M = 3.0      # prohibited walls end this far above the path (or at the ceiling)
 FRUSTUM_DEPTH_M = 2.5
 PROXY_POINT_SIZE_M = 0.35
 SURFACE_POINT_SIZE_M = 0.3
@@ -335,7 +336,7 @@ def scene_items(pd: PlanDir, color_by: str = "segments") -> list[SceneItem]:
     top_m = _zone_top_m(pd, path)
     ground_m = float(np.percentile(pts[:, 2], 2)) if pts is not None else 0.0
     zones = pd.plan.get("zones") or {}
-    for kind, rgb, opacity in (("prohibited", PROHIBITED_RGB, 0.35),
+    for kind, rgb, opacity in (("prohibited", PROHIBITED_RGB, 0.2),
                                ("restricted", RESTRICTED_RGB, 0.2)):
         for k, z in enumerate(zones.get(kind) or []):
             poly = np.asarray(z.get("polygon_enu") or [], dtype=np.float64).reshape(-1, 2)
@@ -399,14 +400,15 @@ def _home_enu(pd: PlanDir) -> np.ndarray:
 
 
 def _zone_top_m(pd: PlanDir, path_enu: np.ndarray) -> float:
-    """Height (ENU z) the zone prisms reach: the fence ceiling, else 5 m above the path."""
+    """Height (ENU z) the prohibited walls reach: the fence ceiling, at most a little above
+    the path (higher walls would only hide the path)."""
     gf = pd.plan.get("geofence") or {}
     ceiling = gf.get("max_altitude_m")
     if _is_number(ceiling):
         top = float(ceiling) - float(pd.plan["frame"]["origin_alt_m"])
         if top > 0:
-            return min(top, float(path_enu[:, 2].max()) + 10.0)
-    return float(path_enu[:, 2].max()) + 5.0
+            return min(top, float(path_enu[:, 2].max()) + ZONE_ABOVE_PATH_M)
+    return float(path_enu[:, 2].max()) + ZONE_ABOVE_PATH_M
 
 
 def _translation(p: np.ndarray) -> np.ndarray:

@@ -140,8 +140,9 @@ def metrics_rows(plan: dict) -> list[tuple[str, str]]:
     add("d_max (required GSD)", pred.get("d_max_m"), unit="m")
     t = m.get("timings_s") or {}
     if t:
+        top = sorted(t.items(), key=lambda kv: -kv[1])[:3]
         rows.append(("planning time", f"{sum(t.values()):.1f} s (" + ", ".join(
-            f"{k} {v:.1f}" for k, v in t.items()) + ")"))
+            f"{k} {v:.1f}" for k, v in top) + (", ..." if len(t) > 3 else "") + ")"))
     return rows
 
 
@@ -378,10 +379,13 @@ def plot_map(ax, pd: PlanDir) -> None:
         from matplotlib.collections import LineCollection
 
         w = pd.array("edge_w_sem")
-        w = np.zeros(len(edges)) if w is None else w
-        lc = LineCollection(nodes[edges][:, :, :2], cmap="Greys", lw=0.4, alpha=0.5,
-                            array=np.asarray(w, float) + 0.3 * max(float(np.max(w)), 1e-9))
-        ax.add_collection(lc)
+        w = np.zeros(len(edges)) if w is None else np.asarray(w, float)
+        t = w / w.max() if w.size and w.max() > 0 else np.zeros(len(edges))
+        # Light grey where flying costs nothing semantically, towards red with w_sem (Fig. 8).
+        rgba = np.c_[0.75 + 0.2 * t, 0.75 * (1 - t), 0.75 * (1 - t), 0.25 + 0.35 * t]
+        order = np.argsort(t)                   # costly edges on top
+        ax.add_collection(LineCollection(nodes[edges[order]][:, :, :2], colors=rgba[order],
+                                         lw=0.4, zorder=1))
     path = pd.path_enu
     ax.plot(path[:, 0], path[:, 1], "-", color=_rgb(PATH_RGB), lw=2, label="path")
     cap = [w for w in pd.plan["waypoints"] if w["capture"]]
