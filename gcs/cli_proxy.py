@@ -67,8 +67,9 @@ def segmentation_labeller() -> Callable[[np.ndarray], np.ndarray]:
 
 def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: bool = False,
                 cell_m: float = 0.5, labeller: Callable[[np.ndarray], np.ndarray] | None = None,
-                work_dir: str | Path | None = None) -> ProxyResult:
-    """Photos in ``image_dir`` → labelled proxy (see module docstring)."""
+                work_dir: str | Path | None = None, sfm_options=None) -> ProxyResult:
+    """Photos in ``image_dir`` → labelled proxy (see module docstring). ``sfm_options``:
+    :class:`planning.sfm.SfmOptions` (default: its defaults)."""
     from planning import sfm
     from planning.scene import images as I
     from planning.scene.proxy import ProxyModel
@@ -108,9 +109,15 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
 
     names = [p.name for p in paths]
     gps = np.array([p.position_enu for p in poses])
+    from planning.camera import forward_from_yaw_pitch
+
+    axes = np.array([forward_from_yaw_pitch(p.yaw_deg, p.pitch_deg)
+                     if p.yaw_deg is not None and p.pitch_deg is not None else np.full(3, np.nan)
+                     for p in poses])
     with (contextlib.nullcontext(work_dir) if work_dir is not None
           else tempfile.TemporaryDirectory(prefix="gcs-sfm-")) as work:
-        model = sfm.run_sfm(image_dir, names, gps, cam, work)
+        model = sfm.run_sfm(image_dir, names, gps, cam, work, sfm_options or sfm.SfmOptions(),
+                            axes_enu=axes)
     t_sfm = time.perf_counter()
 
     keep = sfm.clean_sparse(model)

@@ -11,7 +11,9 @@ frame with the UAV's GNSS positions. Here:
 2. **Registration into ENU** (:func:`register_to_enu`): a robust similarity (LO-RANSAC Sim3,
    ``pycolmap.estimate_sim3d_robust``) from the registered camera centres to the images'
    GPS positions; its residual (RMS, metres) is reported. With the priors in bundle adjustment
-   the model is already close to ENU; the Sim3 makes the frame explicit and checked.
+   the model is already close to ENU; the Sim3 makes the frame explicit and checked. Where the
+   photos record their gimbal orientation (sidecar yaw / pitch), the model is also levelled
+   with it, which GPS height noise over a narrow block cannot do.
 3. **Densification** (:func:`densify_height_field`): COLMAP's dense stereo needs CUDA, which a
    ground-control laptop may lack, so the coarse dense proxy is a **2.5D height field** sampled
    on a regular grid (``cell_m``, default 0.5 m): each grid node takes the height of the nearest
@@ -112,8 +114,11 @@ def _colmap_quiet() -> None:
 
 def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
             camera: CameraIntrinsics, work_dir: str | Path,
-            options: SfmOptions = SfmOptions()) -> SparseModel:
-    """SfM on ``names`` (files in ``image_dir``) with GPS positions ``gps_enu`` (k, 3) ENU.
+            options: SfmOptions = SfmOptions(),
+            axes_enu: np.ndarray | None = None) -> SparseModel:
+    """SfM on ``names`` (files in ``image_dir``) with GPS positions ``gps_enu`` (k, 3) ENU and,
+    optionally, the recorded optical axes ``axes_enu`` (k, 3) (gimbal yaw / pitch; NaN rows =
+    unknown) that level the model (:func:`register_to_enu`).
 
     COLMAP's database and model go to ``work_dir`` (a scratch folder). Raises
     :class:`InputError` naming the folder when too few images register.
@@ -213,7 +218,8 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
             f"least {need}); not registered: {', '.join(lost[:6])}{' ...' if len(lost) > 6 else ''}"
             ". The photos need texture and >= 70 % overlap (use `gcs explore-plan`)",
             source=str(image_dir))
-    return register_to_enu(_to_sparse(rec, names), by_name)
+    axes = None if axes_enu is None else dict(zip(names, np.asarray(axes_enu, float)))
+    return register_to_enu(_to_sparse(rec, names), by_name, axes)
 
 
 def _to_sparse(rec, input_names: list[str]) -> SparseModel:
@@ -241,10 +247,17 @@ def _to_sparse(rec, input_names: list[str]) -> SparseModel:
 
 
 def register_to_enu(model: SparseModel, gps_enu_by_name: dict[str, np.ndarray],
+                    axes_enu_by_name: dict[str, np.ndarray] | None = None,
                     inlier_m: float = 2.0) -> SparseModel:
     """Move the model into ENU with the similarity mapping its camera centres onto the images'
     GPS positions: pycolmap's LO-RANSAC Sim3 (``estimate_sim3d_robust``), inlier threshold
-    ``inlier_m``, so one bad GPS fix cannot tilt the model. RMS over the inliers is recorded."""
+    ``inlier_m``, so one bad GPS fix cannot tilt the model. RMS over the inliers is recorded.
+
+    GPS noise tilts a narrow block (two flight lines 10 m apart, 1 m of height noise: a few
+    degrees). When the photos' optical axes are known (a stabilised gimbal records pitch and
+    yaw to a fraction of a degree), the model is then levelled: rotated about the centroid of
+    its cameras so that their mean optical axis matches the recorded mean axis.
+    """
     import pycolmap
 
     gps = np.array([gps_enu_by_name[n] for n in model.image_names], float).reshape(-1, 3)
@@ -261,6 +274,17 @@ def register_to_enu(model: SparseModel, gps_enu_by_name: dict[str, np.ndarray],
     s = float(sim.scale)
     R, t = M[:, :3] / s, M[:, 3]
     keep = np.asarray(est["inlier_mask"], bool)
+    if axes_enu_by_name is not None:
+        rec = np.array([axes_enu_by_name.get(n, np.full(3, np.nan)) for n in model.image_names])
+        known = np.isfinite(rec).all(axis=1)
+        if known.sum() >= 3:
+            axes = (R @ model.R_world_from_camera[known])[:, :, 2]
+            Q = _rotation_between(axes.mean(axis=0), rec[known].mean(axis=0))
+            c = (s * model.centres_enu[keep] @ R.T + t).mean(axis=0)
+            # x -> Q (x - c) + c after the similarity.
+            R, t = Q @ R, Q @ (t - c) + c
+            log.info("levelled the model by %.2f deg with the recorded camera axes",
+                     np.degrees(np.arccos(np.clip((np.trace(Q) - 1) / 2, -1, 1))))
     centres = s * model.centres_enu @ R.T + t
     rms = float(np.sqrt(np.mean(np.sum((centres - gps)**2, axis=1)[keep])))
     log.info("registration to GPS: scale %.4f, RMS %.3f m over %d of %d images", s, rms,
@@ -271,6 +295,16 @@ def register_to_enu(model: SparseModel, gps_enu_by_name: dict[str, np.ndarray],
                        errors_px=model.errors_px, track_indptr=model.track_indptr,
                        track_images=model.track_images, input_names=model.input_names,
                        registration_rms_m=rms)
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation (3, 3) taking direction ``a`` to direction ``b`` (Rodrigues)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(a @ b)
+    if np.linalg.norm(v) < 1e-12:
+        return np.eye(3)      # parallel (anti-parallel cannot come from a small tilt)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
 
 
 # ---------------------------------------------------------------------------------------------

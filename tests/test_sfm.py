@@ -199,3 +199,34 @@ def test_without_a_network_proxy_says_so(monkeypatch):
     monkeypatch.setitem(sys.modules, "planning.semantics.segmentation", None)
     with pytest.raises(PlanningError, match="no segmentation network.*--labels-from-render"):
         segmentation_labeller()
+
+
+def test_registration_levels_a_block_tilted_by_gps_height_noise():
+    """Two flight lines 10 m apart whose GPS heights err by +0.5 / -0.5 m: the Sim3 alone tilts
+    the ground by ~5.7°; the recorded nadir gimbal axes level it again."""
+    from scipy.spatial.transform import Rotation
+
+    from planning.camera import rotation_world_from_camera
+    from planning.sfm import SparseModel, register_to_enu
+
+    xs, ys = np.meshgrid([-5.0, 5.0], [-8.0, -3.0, 3.0, 8.0], indexing="ij")
+    centres = np.stack([xs.ravel(), ys.ravel(), np.full(8, 60.0)], 1)
+    R_true = np.repeat(rotation_world_from_camera(0.0, -90.0)[None], 8, axis=0)
+    ground = np.random.default_rng(0).uniform(-15, 15, (200, 3)) * [1, 1, 0]
+    # The SfM model lives in its own frame: an arbitrary similarity of the truth.
+    g = Rotation.from_euler("xyz", [20, -35, 110], degrees=True).as_matrix()
+    to_model = lambda x: 0.37 * x @ g.T + [3.0, -1.0, 7.0]
+    names = tuple(f"i{k}.jpg" for k in range(8))
+    model = SparseModel(image_names=names, centres_enu=to_model(centres),
+                        R_world_from_camera=g @ R_true, points_enu=to_model(ground),
+                        colors=np.zeros((200, 3), np.uint8), errors_px=np.zeros(200),
+                        track_indptr=np.arange(201), track_images=np.zeros(200, np.int64),
+                        input_names=names, registration_rms_m=float("nan"))
+    gps = centres + np.where(centres[:, [0]] < 0, 0.5, -0.5) * [0, 0, 1]
+    by_name = dict(zip(names, gps))
+    tilted = register_to_enu(model, by_name)
+    assert np.ptp(tilted.points_enu[:, 2]) > 2.0
+    axes = dict(zip(names, R_true[:, :, 2]))
+    level = register_to_enu(model, by_name, axes)
+    assert np.ptp(level.points_enu[:, 2]) < 0.05
+    assert np.allclose(level.R_world_from_camera[:, :, 2], [0, 0, -1], atol=1e-3)

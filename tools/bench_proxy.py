@@ -7,7 +7,7 @@ agreement with the ground truth, and timings. The issue's target: 10-30 photos â
 most 2 minutes on 2 cores.
 
     .venv/bin/python tools/bench_proxy.py                       # missions/house.toml, 60 m
-    .venv/bin/python tools/bench_proxy.py --altitude 70 --segmentation
+    .venv/bin/python tools/bench_proxy.py --altitude 70 --ceiling 120 --segmentation
     .venv/bin/python tools/bench_proxy.py --gps-noise 1.5       # consumer GNSS error
 """
 
@@ -20,6 +20,7 @@ import platform
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,6 +34,7 @@ from planning import labels as L  # noqa: E402
 from planning.config import load_mission  # noqa: E402
 from planning.exploration import default_area, exploration_plan  # noqa: E402
 from planning.scene.render import renderer_for  # noqa: E402
+from planning.sfm import SfmOptions  # noqa: E402
 from planning.semantics.voting import agreement  # noqa: E402
 
 
@@ -60,12 +62,19 @@ def main() -> None:
     ap.add_argument("--altitude", type=float, default=None)
     ap.add_argument("--half-size", type=float, default=None)
     ap.add_argument("--gps-noise", type=float, default=0.0)
+    ap.add_argument("--gps-sigma", type=float, default=None,
+                    help="GPS prior standard deviation in bundle adjustment (m)")
+    ap.add_argument("--ceiling", type=float, default=None,
+                    help="override vehicle.max_altitude_m (house.toml caps at 60 m; the paper "
+                         "flew at 70 m)")
     ap.add_argument("--segmentation", action="store_true",
                     help="also label with the segmentation network (if it is available)")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = ap.parse_args()
 
     mission = load_mission(args.mission)
+    if args.ceiling is not None:
+        mission = replace(mission, vehicle=replace(mission.vehicle, max_altitude_m=args.ceiling))
     scene = _scene_for(mission, args.scene)
     area = default_area(mission, (scene.extent_min, scene.extent_max), args.half_size)
     plan = exploration_plan(mission, *area, args.altitude)
@@ -78,7 +87,8 @@ def main() -> None:
         n = render_exploration(mission, plan, Path(tmp) / "imgs", args.scene, args.gps_noise)
         out["render_s"] = time.perf_counter() - t0
         out["render_s_per_photo"] = out["render_s"] / n
-        res = build_proxy(Path(tmp) / "imgs", mission, labels_from_render=True)
+        opts = SfmOptions() if args.gps_sigma is None else SfmOptions(gps_sigma_m=args.gps_sigma)
+        res = build_proxy(Path(tmp) / "imgs", mission, labels_from_render=True, sfm_options=opts)
         out["labels_from_render"] = {**res.figures, **figures_against_truth(res, scene)}
         if args.segmentation:
             try:
