@@ -36,7 +36,7 @@ from pathlib import Path
 from planning.errors import InfeasiblePlan, InputError
 
 from . import mission_items as M
-from .errors import LinkError
+from .errors import LinkError, UploadRejected
 from .flightlog import LOG_NAME, FlightLog, read_log, resume_point
 from .geofence import Fence, fence_items
 from .link import open_link
@@ -64,6 +64,7 @@ class FlyOptions:
     prompt_between: bool = False    # ask for a battery swap between sorties
     speed_factor: float = 1.0       # of the vehicle's clock (simulator), for time-outs only
     ready_timeout_s: float = 30.0
+    sortie_timeout_s: float | None = None   # default: 3 × estimate / speed factor + 120 s
     discover_timeout_s: float = 20.0
 
 
@@ -168,22 +169,43 @@ class _Keys:
             t.add_done_callback(self.tasks.discard)
 
     async def do(self, name: str, reason: str) -> None:
-        calls = {"hold": self.link.action.hold, "resume": self.link.mission_raw.start_mission,
-                 "rtl": self.link.action.return_to_launch, "land": self.link.action.land}
-        try:
-            await calls[name]()
-            self.flog.write("action", name=name, reason=reason)
-        except Exception as exc:
-            self.flog.write("action", name=name, reason=reason, failed=str(exc))
+        await vehicle_action(self.link, self.flog, name, reason)
+
+
+# Action → (call, the flight mode that shows it took effect).
+_ACTIONS = {"hold": (lambda l: l.action.hold(), "HOLD"),
+            "resume": (lambda l: l.mission_raw.start_mission(), "MISSION"),
+            "rtl": (lambda l: l.action.return_to_launch(), "RETURN_TO_LAUNCH"),
+            "land": (lambda l: l.action.land(), "LAND")}
+
+
+async def vehicle_action(link, flog: FlightLog, name: str, reason: str) -> bool:
+    """Send hold / resume / rtl / land; logged. A refused command whose flight mode shows up
+    anyway within 1.5 s counts as done (MAVSDK's ActionServer, which our simulator is built on,
+    refuses HOLD in its own ack while the vehicle switches)."""
+    call, mode = _ACTIONS[name]
+    try:
+        await call(link)
+        flog.write("action", name=name, reason=reason)
+        return True
+    except Exception as exc:        # MAVSDK raises one error class per plugin
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(1.5):
+                async for m in link.telemetry.subscribe_flight_mode():
+                    if m.name == mode:
+                        flog.write("action", name=name, reason=reason, acknowledged=False)
+                        return True
+        flog.write("action", name=name, reason=reason, failed=str(exc))
+        log.error("%s refused by the vehicle: %s", name, exc)
+        return False
 
 
 async def _safe_action(link, flog: FlightLog, reason: str) -> None:
     """RTL after a failure in flight; logged whether or not the vehicle accepts it."""
     try:
         async with asyncio.timeout(RTL_TIMEOUT_S):
-            await link.action.return_to_launch()
-        flog.write("action", name="rtl", reason=reason)
-        log.error("sent RTL: %s", reason)
+            ok = await vehicle_action(link, flog, "rtl", reason)
+        log.error("%s RTL: %s", "sent" if ok else "could not send", reason)
     except BaseException as exc:       # noqa: BLE001 - best effort while failing
         flog.write("action", name="rtl", reason=reason, failed=repr(exc))
         log.error("RTL after failure not acknowledged (%r); the vehicle's failsafe decides", exc)
@@ -194,6 +216,33 @@ async def _wait_battery(link, needed_pct: float, timeout_s: float) -> float:
         async for b in link.telemetry.subscribe_battery():
             if b.remaining_percent >= needed_pct:
                 return b.remaining_percent
+
+
+async def command(link, fn, call: str) -> None:
+    """A vehicle command; its refusal becomes UploadRejected with the vehicle's result and the
+    status text it sent with it (why), where one came within a second."""
+    texts = link.telemetry.subscribe_status_text()
+    heard: list[str] = []
+
+    async def listen():
+        async for st in texts:
+            heard.append(st.text)
+
+    task = asyncio.ensure_future(listen())
+    try:
+        await fn()
+    except Exception as exc:
+        result = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(1.0):
+                while not heard:
+                    await asyncio.sleep(0.05)
+        raise UploadRejected(result, call, heard[-1] if heard else "") from None
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        with contextlib.suppress(Exception):
+            await texts.aclose()
 
 
 async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOptions,
@@ -223,10 +272,10 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     keys = _Keys(link, flog)
     live = None
     try:
-        await link.action.arm()
-        await link.mission_raw.start_mission()
+        await command(link, link.action.arm, "arm")
+        await command(link, link.mission_raw.start_mission, "start_mission")
         flog.write("action", name="start", reason="sortie", sortie=k)
-        timeout = 3.0 * est / max(opts.speed_factor, 1e-3) + 120.0
+        timeout = opts.sortie_timeout_s or 3.0 * est / max(opts.speed_factor, 1e-3) + 120.0
         on_tick = None
         if opts.live and console is not None:
             from rich.live import Live

@@ -124,3 +124,28 @@ def test_killing_the_gcs_mid_flight_loses_no_written_line(tmp_path):
     assert all(json.loads(x) for x in lines)           # no torn line either
     kinds = [json.loads(x)["kind"] for x in lines]
     assert "summary" not in kinds and kinds.count("telemetry") >= 5
+
+
+def test_vehicle_refuses_a_mission_leaving_its_fence(tmp_path):
+    import dataclasses
+    from gcs.geofence import fence_items
+    from gcs.link import open_link
+    from gcs.session import command
+    from gcs.upload import upload
+    plan = make_plan(n_views=4)
+    items = M.build_items(plan)
+    k = M.capture_seqs(items)[2] - 1
+    items[k] = dataclasses.replace(items[k], x=items[k].x + 20000)        # ~220 m north
+    d = write_plan_dir(tmp_path / "plan", plan)
+    with Simulator(tmp_path, plan_dir=d) as sim:
+        async def go():
+            async with open_link(sim.url) as link:
+                await link.wait_ready()
+                await upload(link, items, fence_items(plan))
+                await command(link, link.action.arm, "arm")
+                await command(link, link.mission_raw.start_mission, "start_mission")
+        with pytest.raises(UploadRejected) as e:
+            run(go())
+    assert e.value.call == "start_mission"
+    assert e.value.result == "DENIED"
+    assert f"Mission refused: item {k} outside fence" in str(e.value)

@@ -30,6 +30,7 @@ import contextlib
 import json
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -51,6 +52,12 @@ MAV_MISSION_DENIED = 14
 GIMBAL_MANAGER_FLAGS_YAW_LOCK = 16
 TAKEOFF_DEFAULT_M = 2.5
 SYS_STATUS_PREARM_CHECK = 0x10000000
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_SET_MODE = 176
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_DENIED = 2
+# PX4 custom (main, sub) modes as MAVSDK sends them in DO_SET_MODE param2/param3.
+PX4_MODES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND"}
 BATTERY_LOW = 0.20
 BATTERY_CRITICAL = 0.05
 
@@ -170,9 +177,9 @@ class Simulator:
                     tg.create_task(self._mission_counts())
                     tg.create_task(self._current_changed())
                     tg.create_task(self._arm())
-                    tg.create_task(self._modes())
+                    tg.create_task(self._commands(MAV_CMD_DO_SET_MODE))
+                    tg.create_task(self._commands(MAV_CMD_NAV_LAND))
                     tg.create_task(self._takeoff())
-                    tg.create_task(self._land())
                     tg.create_task(self._param_changes())
                     if self.cam is not None:
                         tg.create_task(self._take_photo_requests())
@@ -230,9 +237,11 @@ class Simulator:
         lat, lon, _ = self.cfg.home
         if self.v.mission and not self.v.fence.allows(lat, lon):
             problems.insert(0, "home is outside the geofence")
-        self.v.fence_problems = problems
+        # STATUSTEXT holds 50 characters: the short form goes to the GCS, the long one to the log.
+        self.v.fence_problems = [_short_problem(p) for p in problems]
         if problems:
-            await self.status(f"Mission rejected: {problems[0]}", "CRITICAL")
+            log.warning("mission refused: %s", problems[0])
+            await self.status(self.v.fence_problems[0], "CRITICAL")
         await self._allow_modes(not problems)
 
     async def _mission_counts(self) -> None:
@@ -245,8 +254,8 @@ class Simulator:
                 reason = MAV_MISSION_NO_SPACE
             if reason is None:
                 continue
-            await self.status(f"Mission upload of {f['count']} items rejected "
-                              f"(limit {self.cfg.max_mission_items})", "WARNING")
+            await self.status(f"Upload of {f['count']} items refused "
+                              f"(max {self.cfg.max_mission_items})", "WARNING")
             await self._send("MISSION_ACK", msg, {
                 "target_system": msg.system_id, "target_component": msg.component_id,
                 "type": reason, "mission_type": f.get("mission_type", 0), "opaque_id": 0})
@@ -288,27 +297,39 @@ class Simulator:
         await self.act.set_flight_mode_internal(FlightMode.READY)
         await self.status("Disarmed")
 
-    async def _modes(self) -> None:
-        from mavsdk.asyncio.plugins.action_server import FlightMode
-        names = {FlightMode.HOLD: "HOLD", FlightMode.MISSION: "MISSION",
-                 FlightMode.RETURN_TO_LAUNCH: "RTL", FlightMode.LAND: "LAND",
-                 FlightMode.TAKEOFF: "TAKEOFF"}
-        async for result, mode in self.act.subscribe_flight_mode_change():
-            name = names.get(mode)
-            log.info("mode change requested: %s (%s)", mode.name, result.name)
-            if name is None:
-                await self.status(f"Flight mode {mode.name} not simulated", "WARNING")
-                continue
-            if name == "MISSION":
-                if self.v.fence_problems or not self.v.mission:
-                    await self.status("Mission start refused: " + (
-                        self.v.fence_problems[0] if self.v.fence_problems else "no mission"),
-                        "CRITICAL")
-                    continue
-                if self.v.index >= len(self.v.mission):
-                    self.v.index = 0
-                self.mission_started_wall = self.mission_started_wall or time.monotonic()
-            await self._set_mode(name)
+    async def _commands(self, command: int) -> None:
+        """DO_SET_MODE and NAV_LAND answered here (MavlinkDirectServer): MAVSDK's ActionServer
+        only accepts mission, manual, stabilized and offboard modes and never acks NAV_LAND."""
+        async for msg in self.direct.subscribe_command(command):
+            f = json.loads(msg.fields_json)
+            if command == MAV_CMD_DO_SET_MODE:
+                name = PX4_MODES.get((int(f.get("param2", 0)), int(f.get("param3", 0))))
+                ok, why = await self._request_mode(name)
+            else:
+                ok, why = await self._request_mode("LAND")
+            if not ok:
+                await self.status(why, "CRITICAL")
+            await self._send("COMMAND_ACK", msg, {
+                "command": command, "result": MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED,
+                "progress": 0, "result_param2": 0, "target_system": msg.system_id,
+                "target_component": msg.component_id})
+
+    async def _request_mode(self, name: str | None) -> tuple[bool, str]:
+        if name is None:
+            return False, "Flight mode not simulated"
+        if name == self.v.mode:
+            return True, ""
+        if name == "MISSION":
+            if self.v.fence_problems or not self.v.mission:
+                return False, (self.v.fence_problems[0] if self.v.fence_problems
+                               else "Mission refused: no mission")
+            if self.v.index >= len(self.v.mission):
+                self.v.index = 0
+            self.mission_started_wall = self.mission_started_wall or time.monotonic()
+        elif name == "TAKEOFF" and not self.v.armed:
+            return False, "Takeoff refused: not armed"
+        await self._set_mode(name)
+        return True, ""
 
     async def _set_mode(self, name: str) -> None:
         from mavsdk.asyncio.plugins.action_server import FlightMode
@@ -327,10 +348,6 @@ class Simulator:
             if self.v.armed:
                 self.v.takeoff_alt_m = TAKEOFF_DEFAULT_M
                 await self._set_mode("TAKEOFF")
-
-    async def _land(self) -> None:
-        async for result, _ in self.act.subscribe_land():
-            await self._set_mode("LAND")
 
     async def _param_changes(self) -> None:
         async for p in self.par.subscribe_changed_param_float():
@@ -559,7 +576,7 @@ class Simulator:
                 v.gimbal_pitch_deg = max(-90.0, min(30.0, it.param1))
                 v.gimbal_yaw_rel_deg = it.param3
             elif c != M.DO_GIMBAL_MANAGER_CONFIGURE:
-                await self.status(f"item {it.seq}: command {c} not simulated, skipped",
+                await self.status(f"item {it.seq}: command {c} skipped",
                                   "WARNING")
             await self._complete_item()
 
@@ -577,6 +594,12 @@ class Simulator:
         log.info("photo %s at %.6f %.6f %.1f m, yaw %.0f pitch %.0f", path.name, lat, lon, alt,
                  pose.yaw_deg, pose.pitch_deg)
         return path
+
+
+def _short_problem(problem: str) -> str:
+    m = re.match(r"item (\d+) ", problem)
+    return f"Mission refused: item {m.group(1)} outside fence" if m else \
+        "Mission refused: home outside fence"
 
 
 async def run_simulator(cfg: SimConfig) -> None:
