@@ -66,8 +66,12 @@ class SfmOptions:
     # Minimum triangulation angle of the initial pair (degrees). COLMAP's default 16° suits
     # handheld photos; a nadir block at 70 m with 80 % overlap has 5-15° between neighbours.
     init_min_tri_angle_deg: float = 4.0
-    # Standard deviation of the GPS position priors in bundle adjustment (metres).
+    # GPS positions as priors in bundle adjustment, with this standard deviation (metres).
+    gps_in_ba: bool = True
     gps_sigma_m: float = 0.5
+    # A registered camera farther than this from its GPS fix (after the similarity) is an
+    # outlier (a bad fix); well above consumer GNSS noise so that noise is averaged, not cut.
+    gps_inlier_m: float = 5.0
     # Too few registered images = failure (InputError): fewer than this many ...
     min_registered: int = 3
     # ... or fewer than this fraction of the input images.
@@ -200,7 +204,7 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
     mapping.ba_refine_focal_length = False
     mapping.ba_refine_principal_point = False
     mapping.ba_refine_extra_params = False
-    mapping.use_prior_position = True
+    mapping.use_prior_position = options.gps_in_ba
     mapping.mapper.init_min_tri_angle = options.init_min_tri_angle_deg
     mapping.mapper.abs_pose_refine_focal_length = False
     mapping.mapper.abs_pose_refine_extra_params = False
@@ -219,7 +223,7 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
             ". The photos need texture and >= 70 % overlap (use `gcs explore-plan`)",
             source=str(image_dir))
     axes = None if axes_enu is None else dict(zip(names, np.asarray(axes_enu, float)))
-    return register_to_enu(_to_sparse(rec, names), by_name, axes)
+    return register_to_enu(_to_sparse(rec, names), by_name, axes, options.gps_inlier_m)
 
 
 def _to_sparse(rec, input_names: list[str]) -> SparseModel:
@@ -248,7 +252,7 @@ def _to_sparse(rec, input_names: list[str]) -> SparseModel:
 
 def register_to_enu(model: SparseModel, gps_enu_by_name: dict[str, np.ndarray],
                     axes_enu_by_name: dict[str, np.ndarray] | None = None,
-                    inlier_m: float = 2.0) -> SparseModel:
+                    inlier_m: float = 5.0) -> SparseModel:
     """Move the model into ENU with the similarity mapping its camera centres onto the images'
     GPS positions: pycolmap's LO-RANSAC Sim3 (``estimate_sim3d_robust``), inlier threshold
     ``inlier_m``, so one bad GPS fix cannot tilt the model. RMS over the inliers is recorded.

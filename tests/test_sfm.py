@@ -201,19 +201,18 @@ def test_without_a_network_proxy_says_so(monkeypatch):
         segmentation_labeller()
 
 
-def test_registration_levels_a_block_tilted_by_gps_height_noise():
-    """Two flight lines 10 m apart whose GPS heights err by +0.5 / -0.5 m: the Sim3 alone tilts
-    the ground by ~5.7°; the recorded nadir gimbal axes level it again."""
+def _block_model():
+    """A synthetic SfM result: 8 nadir cameras in two lines over flat ground, expressed in an
+    arbitrary similarity frame (as SfM returns it). Returns (model, true centres, R_true)."""
     from scipy.spatial.transform import Rotation
 
     from planning.camera import rotation_world_from_camera
-    from planning.sfm import SparseModel, register_to_enu
+    from planning.sfm import SparseModel
 
     xs, ys = np.meshgrid([-5.0, 5.0], [-8.0, -3.0, 3.0, 8.0], indexing="ij")
     centres = np.stack([xs.ravel(), ys.ravel(), np.full(8, 60.0)], 1)
     R_true = np.repeat(rotation_world_from_camera(0.0, -90.0)[None], 8, axis=0)
     ground = np.random.default_rng(0).uniform(-15, 15, (200, 3)) * [1, 1, 0]
-    # The SfM model lives in its own frame: an arbitrary similarity of the truth.
     g = Rotation.from_euler("xyz", [20, -35, 110], degrees=True).as_matrix()
     to_model = lambda x: 0.37 * x @ g.T + [3.0, -1.0, 7.0]
     names = tuple(f"i{k}.jpg" for k in range(8))
@@ -222,6 +221,16 @@ def test_registration_levels_a_block_tilted_by_gps_height_noise():
                         colors=np.zeros((200, 3), np.uint8), errors_px=np.zeros(200),
                         track_indptr=np.arange(201), track_images=np.zeros(200, np.int64),
                         input_names=names, registration_rms_m=float("nan"))
+    return model, centres, R_true
+
+
+def test_registration_levels_a_block_tilted_by_gps_height_noise():
+    """Two flight lines 10 m apart whose GPS heights err by +0.5 / -0.5 m: the Sim3 alone tilts
+    the ground by ~5.7°; the recorded nadir gimbal axes level it again."""
+    from planning.sfm import register_to_enu
+
+    model, centres, R_true = _block_model()
+    names = model.image_names
     gps = centres + np.where(centres[:, [0]] < 0, 0.5, -0.5) * [0, 0, 1]
     by_name = dict(zip(names, gps))
     tilted = register_to_enu(model, by_name)
@@ -230,3 +239,15 @@ def test_registration_levels_a_block_tilted_by_gps_height_noise():
     level = register_to_enu(model, by_name, axes)
     assert np.ptp(level.points_enu[:, 2]) < 0.05
     assert np.allclose(level.R_world_from_camera[:, :, 2], [0, 0, -1], atol=1e-3)
+
+
+def test_registration_ignores_one_wild_gps_fix():
+    from planning.sfm import register_to_enu
+
+    model, centres, _ = _block_model()
+    gps = centres.copy()
+    gps[3] += [40.0, -25.0, 10.0]                              # a multipath fix
+    reg = register_to_enu(model, dict(zip(model.image_names, gps)))
+    assert np.allclose(reg.centres_enu, centres, atol=1e-6)
+    assert np.abs(reg.points_enu[:, 2]).max() < 1e-6
+    assert reg.registration_rms_m < 1e-6

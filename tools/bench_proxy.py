@@ -64,6 +64,8 @@ def main() -> None:
     ap.add_argument("--gps-noise", type=float, default=0.0)
     ap.add_argument("--gps-sigma", type=float, default=None,
                     help="GPS prior standard deviation in bundle adjustment (m)")
+    ap.add_argument("--no-gps-in-ba", action="store_true",
+                    help="GPS only for the final similarity, not as bundle-adjustment priors")
     ap.add_argument("--ceiling", type=float, default=None,
                     help="override vehicle.max_altitude_m (house.toml caps at 60 m; the paper "
                          "flew at 70 m)")
@@ -87,7 +89,8 @@ def main() -> None:
         n = render_exploration(mission, plan, Path(tmp) / "imgs", args.scene, args.gps_noise)
         out["render_s"] = time.perf_counter() - t0
         out["render_s_per_photo"] = out["render_s"] / n
-        opts = SfmOptions() if args.gps_sigma is None else SfmOptions(gps_sigma_m=args.gps_sigma)
+        opts = SfmOptions(gps_in_ba=not args.no_gps_in_ba,
+                          **({} if args.gps_sigma is None else {"gps_sigma_m": args.gps_sigma}))
         res = build_proxy(Path(tmp) / "imgs", mission, labels_from_render=True, sfm_options=opts)
         out["labels_from_render"] = {**res.figures, **figures_against_truth(res, scene)}
         if args.segmentation:
