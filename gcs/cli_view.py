@@ -15,6 +15,10 @@ import typer
 from planning.errors import PlanningError
 
 
+def _os_error(e: OSError) -> str:
+    return f"{e.filename}: {e.strerror}" if e.filename else str(e)
+
+
 def register(app: typer.Typer) -> None:
     from .cli import console, fail
 
@@ -47,6 +51,8 @@ def register(app: typer.Typer) -> None:
                     pass
         except PlanningError as e:
             raise fail(e)
+        except OSError as e:                     # e.g. an output folder that is not writable
+            raise fail(_os_error(e))
 
     @app.command("report")
     def report(plan_dir: Path = typer.Argument(..., help="plan directory")) -> None:
@@ -57,6 +63,8 @@ def register(app: typer.Typer) -> None:
             html, png = write_report(plan_dir)
         except PlanningError as e:
             raise fail(e)
+        except OSError as e:                     # e.g. an output folder that is not writable
+            raise fail(_os_error(e))
         console.print(f"wrote [bold]{html}[/] and [bold]{png}[/]")
 
     @app.command("export")
@@ -83,6 +91,8 @@ def register(app: typer.Typer) -> None:
                 console.print(f"wrote [bold]{kml}[/]")
         except (PlanningError, ValueError) as e:
             raise fail(e)
+        except OSError as e:
+            raise fail(_os_error(e))
 
     @app.command("import-plan")
     def import_plan(
@@ -98,4 +108,6 @@ def register(app: typer.Typer) -> None:
             path = import_qgc_plan(plan_file, out, mission_file=mission)
         except PlanningError as e:
             raise fail(e)
+        except OSError as e:                     # e.g. an output folder that is not writable
+            raise fail(_os_error(e))
         console.print(f"wrote [bold]{path}[/]; preview with `gcs preview {out}`")

@@ -78,8 +78,11 @@ class _Collect(HTMLParser):
         self.tags.append((tag, dict(attrs)))
 
 
-def test_report_files_are_self_contained_and_show_the_plan(plan_dir):
-    html_path, png_path = R.write_report(plan_dir)
+def test_report_files_are_self_contained_and_show_the_plan(plan_dir, runner_app):
+    runner, app = runner_app
+    res = runner.invoke(app, ["report", str(plan_dir)])
+    assert res.exit_code == 0, res.output
+    html_path, png_path = plan_dir / "report.html", plan_dir / "report.png"
     text = html_path.read_text()
     p = _Collect()
     p.feed(text)
@@ -106,11 +109,11 @@ def test_report_files_are_self_contained_and_show_the_plan(plan_dir):
 
 def test_report_copes_without_baselines_or_arrays(tmp_path):
     d = make_plan_dir(tmp_path / "nob", baselines=False)
-    html_path, _ = R.write_report(d)
-    assert "<th>nbv</th>" not in html_path.read_text()
     (d / "plan_data.npz").unlink()
     html_path, png_path = R.write_report(d)
-    assert "no surface data" in html_path.read_text()
+    text = html_path.read_text()
+    assert "<th>nbv</th>" not in text and "no surface data" in text
+    assert "no proxy in plan_data.npz" in text and "<th>global (this plan)</th>" in text
     assert Image.open(png_path).size[0] > 0
 
 
@@ -126,10 +129,8 @@ def test_report_rejects_a_bad_plan_dir_and_writes_nothing(tmp_path, runner_app):
     assert "plan.json: top level is not an object" in res.output
 
 
-def test_cli_report_and_static_preview(plan_dir, runner_app):
+def test_cli_static_and_live_preview(plan_dir, runner_app):
     runner, app = runner_app
-    res = runner.invoke(app, ["report", str(plan_dir)])
-    assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["preview", str(plan_dir), "--static"])
     assert res.exit_code == 0, res.output
     assert (plan_dir / "preview.html").stat().st_size > 500_000
