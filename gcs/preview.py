@@ -58,7 +58,8 @@ SEGMENT_RGB = ((68, 1, 84), (59, 82, 139), (33, 145, 140), (253, 231, 37))
 
 PATH_TUBE_RADIUS_M = 0.2
 RESTRICTED_SLAB_M = 1.0
-ZONE_ABOVE_PATH_M = 3.0      # prohibited walls end this far above the path (or at the ceiling)
+ZONE_ABOVE_PATH_M = 3.0
+WAYPOINT_MATCH_M = 1.5       # a reached mission item is the plan waypoint this close to it      # prohibited walls end this far above the path (or at the ceiling)
 FRUSTUM_DEPTH_M = 2.5
 PROXY_POINT_SIZE_M = 0.35
 SURFACE_POINT_SIZE_M = 0.3
@@ -517,6 +518,14 @@ class LivePreview:
         self._viewer = _Viewer()
         self._photos: list[np.ndarray] = []
         self._reached: set[int] = set()
+        # follow(): where the flight state was at the last tick.
+        self._frame = None
+        self._home_alt_m: float | None = None
+        self._sortie = None
+        self._items_done = 0
+        self._captures_done = 0
+        self._last_enu: np.ndarray | None = None
+        self._last_yaw = 0.0
         try:
             self._viewer.draw(self.plan, color_by)
             self._draw_vehicle_model()
@@ -575,6 +584,59 @@ class LivePreview:
         pts = np.asarray(self._photos, dtype=np.float32).T
         col = np.tile(np.array(PHOTO_RGB, np.float32)[:, None] / 255.0, (1, pts.shape[1]))
         self._viewer.vis["live/photos"].set_object(g.PointCloud(pts, col, size=0.8))
+
+    def follow(self, state) -> None:
+        """Update from a ``gcs.monitor.FlightState`` (read duck-typed); fits ``on_tick``.
+
+        The vehicle marker goes to ``lat_deg/lon_deg/alt_m`` heading along its motion (or
+        ``yaw_deg`` where the state has one); each newly reached position item of
+        ``state.items`` marks the plan waypoint at its position; each new capture counted in
+        ``state.captures`` adds a photo where the vehicle is (it holds at the viewpoint).
+        """
+        from planning.geodesy import LocalFrame
+
+        if self._frame is None:
+            fr = self.plan.plan["frame"]
+            self._frame = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"],
+                                                 fr["origin_alt_m"])
+        sortie = getattr(state, "sortie", 0)
+        if sortie != self._sortie:                 # a new sortie uploads new items
+            self._sortie, self._items_done, self._captures_done = sortie, 0, 0
+        lat, lon, alt = (float(getattr(state, k, np.nan)) for k in ("lat_deg", "lon_deg", "alt_m"))
+        if np.isfinite([lat, lon, alt]).all():
+            enu = self._frame.to_enu(lat, lon, alt)[0]
+            yaw = float(getattr(state, "yaw_deg", np.nan))
+            if not np.isfinite(yaw) and self._last_enu is not None:
+                d = enu - self._last_enu
+                yaw = (float(np.degrees(np.arctan2(d[0], d[1]))) % 360.0
+                       if np.hypot(d[0], d[1]) > 0.2 else self._last_yaw)
+            self._last_yaw = yaw if np.isfinite(yaw) else self._last_yaw
+            self._last_enu = enu
+            self.update_vehicle(enu, self._last_yaw)
+            for _ in range(max(0, int(getattr(state, "captures", 0)) - self._captures_done)):
+                self.add_photo(enu)
+            self._captures_done = max(self._captures_done, int(getattr(state, "captures", 0)))
+        items = list(getattr(state, "items", []) or [])
+        reached = min(int(getattr(state, "reached", 0)), len(items))
+        for it in items[self._items_done:reached]:
+            i = self._waypoint_at(it)
+            if i is not None:
+                self.mark_reached(i)
+        self._items_done = max(self._items_done, reached)
+
+    def _waypoint_at(self, item) -> int | None:
+        """Index of the plan waypoint at a position item's location (within 1.5 m), or None."""
+        from .mission_items import FRAME_GLOBAL_RELATIVE_ALT, NAV_COMMANDS, home_of
+
+        if item.command not in NAV_COMMANDS or (item.x == 0 and item.y == 0):
+            return None
+        if self._home_alt_m is None:
+            self._home_alt_m = home_of(self.plan.plan)[2]
+        alt = item.z + self._home_alt_m if item.frame == FRAME_GLOBAL_RELATIVE_ALT else item.z
+        p = self._frame.to_enu(item.x / 1e7, item.y / 1e7, alt)[0]
+        d = np.linalg.norm(self.plan.waypoints_enu - p, axis=1)
+        k = int(np.argmin(d))
+        return k if d[k] <= WAYPOINT_MATCH_M else None
 
     @property
     def photos_enu(self) -> np.ndarray:

@@ -224,3 +224,31 @@ def test_browser_draws_path_and_labels(plan_dir, tmp_path):
     assert count(L.COLORS[L.LOW_VEGETATION]) > 500       # lawn points of the proxy
     assert count(P.HOME_RGB) > 50                        # home marker
     assert count(L.COLORS[L.BUILDING], tol=40) > 200     # roof points / prohibited building
+
+
+def test_live_preview_follows_the_monitors_flight_state(plan_dir):
+    """The link's FlightState drives the view: vehicle pose, reached waypoints, photos."""
+    from gcs.mission_items import build_items
+    from gcs.monitor import FlightState
+
+    pd = P.load_plan_dir(plan_dir)
+    items = build_items(pd.plan)
+    wps = pd.plan["waypoints"]
+    first_view = next(i for i, w in enumerate(wps) if w["capture"])
+    # Items up to and including the first viewpoint's capture.
+    n = next(k for k, it in enumerate(items) if it.command == 2000) + 1
+    with P.LivePreview(plan_dir) as lp:
+        s = FlightState(sortie=1, items=items, total=len(items))
+        w = wps[first_view]
+        s.lat_deg, s.lon_deg, s.alt_m = w["lat_deg"], w["lon_deg"], w["alt_m"] - 3.0
+        lp.follow(s)
+        s.alt_m, s.reached, s.captures = w["alt_m"], n, 1
+        lp.follow(s)
+        lp.follow(s)                                   # same state again: nothing new
+        assert first_view in lp.reached
+        assert lp.reached <= set(range(first_view + 1))
+        np.testing.assert_allclose(lp.photos_enu, [w["enu_m"]], atol=0.01)
+        cmds = _commands(lp.static_html())
+    tf = [c for c in cmds if c["type"] == "set_transform" and c["path"] == "/meshcat/live/vehicle"]
+    M = np.asarray(tf[-1]["matrix"], dtype=float).reshape(4, 4).T
+    np.testing.assert_allclose(M[:3, 3], w["enu_m"], atol=0.01)
