@@ -470,9 +470,17 @@ def report_html(pd: PlanDir) -> str:
     esc = html.escape
     rows = "".join(f"<tr><th>{esc(a)}</th><td>{esc(b)}</td></tr>" for a, b in
                    metrics_rows(pd.plan))
+    baselines = (pd.plan["metrics"].get("baselines") or {})
+
+    def safety(name: str) -> str:
+        b = baselines.get(name)
+        if not isinstance(b, dict) or "safe" not in b:
+            return ""
+        return "yes" if b["safe"] else f'<span class="warn">no</span> {esc(b.get("unsafe_reason", ""))}'
+
     base = "".join(
-        f"<tr><th>{esc(n)}</th><td>{l:.1f}</td><td>{int(i)}</td><td>{c:.3f}</td></tr>"
-        for n, l, i, c in baseline_rows(pd.plan))
+        f"<tr><th>{esc(n)}</th><td>{l:.1f}</td><td>{i:.0f}</td><td>{c:.3f}</td>"
+        f"<td>{safety(n)}</td></tr>" for n, l, i, c in baseline_rows(pd.plan))
     parts = []
     for name, fn in _PANELS[2:]:
         svg = _panel(fn, pd, "svg").decode("utf-8")
@@ -496,7 +504,8 @@ figcaption {{ font-size: 0.85em; color: #555; max-width: 36em; }}
 {warn}
 <table id="metrics"><caption>Plan metrics</caption>{rows}</table>
 <table id="baselines"><caption>Plan and baselines</caption>
-<tr><th>path</th><th>length [m]</th><th>images</th><th>certainty</th></tr>{base}</table>
+<tr><th>path</th><th>length [m]</th><th>images</th><th>certainty</th><th>safe</th></tr>{base}
+</table>
 <figure id="map"><img alt="top-down map" src="data:image/png;base64,{png}">
 <figcaption>{esc(plot_map.__doc__ or "")}</figcaption></figure>
 {"".join(parts)}
