@@ -24,11 +24,11 @@ def score_table(record: dict, title: str) -> Table:
     pct = lambda v: f"{100 * v:.1f} %"
     rows = [
         ("images", f"{record['images']}"),
-        ("registered", f"{record['registered']} ({pct(record['registered_fraction'])}), "
-                       f"largest model {pct(record['registered_fraction_largest'])}"),
+        ("registered", (f"{record['registered']} ({pct(record['registered_fraction'])}), "
+                        f"largest model {pct(record['registered_fraction_largest'])}")),
         ("models", f"{record['models']}"),
-        ("points", f"{s['num_points']} {record['points_kind']}, {s['num_target_points']} on "
-                   "target"),
+        ("points", (f"{s['num_points']} {record['points_kind']}, "
+                    f"{s['num_target_points']} on target")),
         ("mean reprojection error",
          "-" if record["mean_reprojection_error_px"] is None
          else f"{record['mean_reprojection_error_px']:.2f} px"),

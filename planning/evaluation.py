@@ -86,7 +86,7 @@ class Captures:
         return len(self.names)
 
     @classmethod
-    def from_arrays(cls, positions_enu, yaw_deg, pitch_deg) -> "Captures":
+    def from_arrays(cls, positions_enu, yaw_deg, pitch_deg) -> Captures:
         p = np.asarray(positions_enu, dtype=np.float64).reshape(-1, 3)
         yaw = np.asarray(yaw_deg, dtype=np.float64).reshape(-1)
         pitch = np.asarray(pitch_deg, dtype=np.float64).reshape(-1)
@@ -548,7 +548,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
             "sequential_overlap": options.sequential_overlap,
             **sfm.summary(), "scores": scores.to_dict(),
             "gt": {"spacing_m": gt.spacing_m, "samples": int(gt.candidates),
-                   "visible_samples": int(len(gt.points_enu))},
+                   "visible_samples": len(gt.points_enu)},
             "timings_s": {k: round(float(v), 2) for k, v in timings.items()}}
 
 

@@ -36,13 +36,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planning import evaluation as E  # noqa: E402
-from planning.camera import yaw_pitch_from_forward  # noqa: E402
-from planning.config import load_mission  # noqa: E402
-from planning.errors import PlanningError  # noqa: E402
-from planning.geodesy import LocalFrame  # noqa: E402
-from planning.io_util import write_json, write_text  # noqa: E402
-from planning.scene.synthetic import SyntheticScene  # noqa: E402
+from planning import evaluation as E
+from planning.camera import yaw_pitch_from_forward
+from planning.config import load_mission
+from planning.errors import PlanningError
+from planning.geodesy import LocalFrame
+from planning.io_util import write_json, write_text
+from planning.scene.synthetic import SyntheticScene
 
 log = logging.getLogger("bench_reconstruction")
 
@@ -105,7 +105,7 @@ def circle_plan(mission, scene: SyntheticScene, altitude_m: float, radius_m: flo
 
 
 def make_plan(method: str, out: Path, reuse: bool) -> Path:
-    label, mission_file, how = METHODS[method]
+    _, mission_file, how = METHODS[method]
     plan_dir = out / method
     if reuse and (plan_dir / "plan.json").exists():
         return plan_dir
@@ -119,7 +119,7 @@ def make_plan(method: str, out: Path, reuse: bool) -> Path:
     cmd = [str(gcs), "plan", str(mission_path), "--out", str(plan_dir), "--planner", how,
            "--no-baselines", "--no-report"]
     log.info("%s: %s", method, " ".join(cmd))
-    res = subprocess.run(cmd, capture_output=True, text=True)
+    res = subprocess.run(cmd, check=False, capture_output=True, text=True)
     if res.returncode != 0:
         tail = (res.stderr or res.stdout).strip().splitlines()[-1:] or ["(no output)"]
         raise PlanningError(f"{method}: `{' '.join(cmd)}` failed: {tail[0]}")
