@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -27,7 +26,7 @@ def register(app: typer.Typer) -> None:
         plan_dir: Path = typer.Argument(..., help="plan directory (gcs plan ... --out DIR)"),
         static: bool = typer.Option(False, "--static",
                                     help="write DIR/preview.html (self-contained) and exit"),
-        out: Optional[Path] = typer.Option(None, "--out", help="HTML file for --static"),
+        out: Path | None = typer.Option(None, "--out", help="HTML file for --static"),
         color_by: str = typer.Option("segments", "--color-by",
                                      help="surface colour: segments | gsd"),
         seconds: float = typer.Option(0.0, "--seconds",
@@ -70,8 +69,8 @@ def register(app: typer.Typer) -> None:
     @app.command("export")
     def export(
         plan_dir: Path = typer.Argument(..., help="plan directory"),
-        qgc: Optional[Path] = typer.Option(None, "--qgc", help="QGroundControl .plan file"),
-        kml: Optional[Path] = typer.Option(None, "--kml", help="KML 2.2 file (Google Earth)"),
+        qgc: Path | None = typer.Option(None, "--qgc", help="QGroundControl .plan file"),
+        kml: Path | None = typer.Option(None, "--kml", help="KML 2.2 file (Google Earth)"),
         altitude_frame: str = typer.Option("relative", "--frame",
                                            help="mission altitudes: relative | amsl"),
         gimbal: str = typer.Option("manager", "--gimbal", help="gimbal items: manager | mount"),
@@ -98,7 +97,7 @@ def register(app: typer.Typer) -> None:
     def import_plan(
         plan_file: Path = typer.Argument(..., help="QGroundControl .plan file"),
         out: Path = typer.Option(..., "--out", help="plan directory to write"),
-        mission: Optional[Path] = typer.Option(
+        mission: Path | None = typer.Option(
             None, "--mission", help="mission TOML: put the plan in its frame and score it"),
     ) -> None:
         """Turn a plan made elsewhere (QGC waypoints, survey, Structure Scan) into DIR/plan.json."""

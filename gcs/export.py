@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.errors import InputError
+from planning.errors import InputError, PlanningError
 from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
 
@@ -91,7 +91,7 @@ def qgc_plan(plan: dict, *, altitude_frame: str = "relative", gimbal: str = "man
     items = build_items(plan, altitude_frame=altitude_frame, gimbal=gimbal)
     try:
         n_sorties = len(build_sorties(plan, altitude_frame=altitude_frame, gimbal=gimbal))
-    except Exception as e:                       # infeasible split: the warning still matters
+    except PlanningError as e:                   # infeasible split: the warning still matters
         log.warning("the plan cannot be split into sorties (%s)", e)
         n_sorties = 0
     if n_sorties != 1:

@@ -551,9 +551,8 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_dir / "plan_data.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+    with atomic_path(out_dir / "plan_data.npz") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
     write_json(out_dir / "plan.json", plan)
     log.info("imported %s: %d waypoints, %d photos, %.0f m", src, n, int(cap.sum()), length)
     return out_dir / "plan.json"

@@ -140,9 +140,10 @@ def load_plan_dir(plan_dir: str | Path) -> PlanDir:
         if a in data and b in data and len(data[a]) != len(data[b]):
             raise InputError(f"{len(data[a])} rows but {b} has {len(data[b])}",
                              source=str(npz), key=a)
-    if "edges" in data and "nodes_enu" in data and data["edges"].size:
-        if data["edges"].max() >= len(data["nodes_enu"]) or data["edges"].min() < 0:
-            raise InputError("edge index outside nodes_enu", source=str(npz), key="edges")
+    e = data.get("edges")
+    if e is not None and "nodes_enu" in data and e.size and (
+            e.max() >= len(data["nodes_enu"]) or e.min() < 0):
+        raise InputError("edge index outside nodes_enu", source=str(npz), key="edges")
     return PlanDir(plan_dir, plan, data)
 
 
@@ -653,7 +654,7 @@ class LivePreview:
     def close(self) -> None:
         self._viewer.close()
 
-    def __enter__(self) -> "LivePreview":
+    def __enter__(self) -> LivePreview:
         return self
 
     def __exit__(self, *exc) -> None:

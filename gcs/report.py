@@ -28,8 +28,7 @@ import numpy as np
 from planning import labels as L
 from planning.io_util import write_bytes, write_text
 
-from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB, PlanDir, \
-    load_plan_dir
+from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB, PlanDir, load_plan_dir
 
 log = logging.getLogger(__name__)
 

@@ -12,13 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from lxml import etree
+from view_fixtures import make_plan_dir
 
 from gcs import export as E
 from gcs.geofence import FENCE_EXCLUSION, FENCE_INCLUSION, fence_items
 from gcs.mission_items import RawItem, build_items, same_item
 from planning.errors import InputError
-
-from view_fixtures import make_plan_dir
 
 KML = "{http://www.opengis.net/kml/2.2}"
 
@@ -84,7 +83,7 @@ def test_mavsdk_imports_the_same_items_and_fence(plan_dir, tmp_path, mission_raw
 
 def test_qgc_plan_document_shape(plan_dir):
     plan = json.loads((plan_dir / "plan.json").read_text())
-    doc, items, _ = E.qgc_plan(plan)
+    doc, _, _ = E.qgc_plan(plan)
     assert (doc["fileType"], doc["version"]) == ("Plan", 1)
     m = doc["mission"]
     assert (m["version"], m["firmwareType"]) == (2, 12)

@@ -12,6 +12,7 @@ import jsonschema
 import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
+from view_fixtures import ORIGIN, make_plan_dir
 
 from gcs import export as E
 from gcs import import_plan as I
@@ -20,8 +21,6 @@ from gcs.report import write_report
 from planning.camera import forward_from_yaw_pitch
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-
-from view_fixtures import ORIGIN, make_plan_dir
 
 SCHEMA = Path(__file__).resolve().parents[2] / "shared" / "contracts" / "plan.schema.json"
 HOME = (48.1490, 11.5680, 520.0)

@@ -14,13 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import umsgpack
+from view_fixtures import make_plan_dir
 
 from gcs import preview as P
 from planning import labels as L
 from planning.camera import forward_from_yaw_pitch
 from planning.errors import InputError
-
-from view_fixtures import make_plan_dir
 
 CHROMIUM = "/usr/bin/chromium"
 

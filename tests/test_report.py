@@ -12,13 +12,12 @@ import numpy as np
 import pytest
 from PIL import Image
 from typer.testing import CliRunner
+from view_fixtures import make_plan_dir
 
 from gcs import report as R
 from gcs.preview import PATH_RGB
 from planning import labels as L
 from planning.errors import InputError
-
-from view_fixtures import make_plan_dir
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +27,7 @@ def plan_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def runner_app():
-    from gcs.cli import app          # the real `gcs` command, with cli_view registered
+    from gcs.cli import app  # the real `gcs` command, with cli_view registered
 
     return CliRunner(), app
 
