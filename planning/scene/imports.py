@@ -215,6 +215,7 @@ def read_las(path: str | Path, class_map: dict[int, int] | None = None,
     import laspy
 
     src = str(path)
+    _check_las_header(src)
     try:
         las = laspy.read(src)
     except FileNotFoundError:
@@ -249,6 +250,41 @@ def read_las(path: str | Path, class_map: dict[int, int] | None = None,
         raise InputError("every point is classified as noise (ASPRS 7/18)", source=src)
     cloud = SourceCloud(pts, labels, ground, colors)
     return cloud.subset(keep) if not keep.all() else cloud
+
+
+def _check_las_header(src: str) -> None:
+    """Validate the public header block (LAS 1.0-1.4 spec) before laspy sees the file: a
+    corrupt header can make laspy loop over billions of bogus VLRs or points."""
+    import struct
+
+    try:
+        with open(src, "rb") as fh:
+            head = fh.read(375)
+            size = fh.seek(0, 2)
+    except FileNotFoundError:
+        raise InputError("lidar file not found", source=src) from None
+    except OSError as e:
+        raise InputError(f"cannot read ({e.strerror})", source=src) from None
+    bad = lambda why: InputError(f"not a readable LAS/LAZ file ({why}); allowed: LAS 1.0-1.4 "
+                                 "or LAZ", source=src)
+    if len(head) < 227 or head[:4] != b"LASF":
+        raise bad("no LASF signature" if head[:4] != b"LASF" else "truncated header")
+    major, minor = head[24], head[25]
+    header_size, offset, n_vlr = struct.unpack_from("<HII", head, 94)
+    fmt, rec_len, n_legacy = struct.unpack_from("<BHI", head, 104)
+    n = n_legacy
+    if minor >= 4 and len(head) >= 255:
+        n = max(n, struct.unpack_from("<Q", head, 247)[0])
+    compressed = bool(fmt & 0xC0)
+    if major != 1 or minor > 4:
+        raise bad(f"version {major}.{minor}")
+    if not (227 <= header_size <= offset <= size) or n_vlr * 54 > offset - header_size:
+        raise bad("header and VLR sizes do not fit the file")
+    if (fmt & 0x3F) > 10 or rec_len == 0:
+        raise bad(f"point format {fmt & 0x3F} / record length {rec_len}")
+    budget = (size - offset) * (60 if compressed else 1)   # LAZ compresses well below 1:60
+    if n * rec_len > budget:
+        raise bad(f"the header promises {n} points, more than the file holds")
 
 
 def height_above_ground(points: np.ndarray, ground: np.ndarray, cell_m: float = 2.0
@@ -351,37 +387,83 @@ def read_cityjson(path: str | Path, spacing_m: float = 0.5,
     src = str(path)
     types = CITYJSON_TO_LABEL if types is None else types
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    tris: list[tuple[np.ndarray, int, bool]] = []      # triangles, sampled together below
     for objects, vertices in _cityjson_chunks(src):
         for oid, obj in objects.items():
             otype = obj.get("type", "")
             label = types.get(otype, L.OTHER)
-            if label == DROP:
-                continue
             geoms = obj.get("geometry") or []
-            if not geoms:
+            # A parent whose parts carry geometry (3DBAG: Building with an LoD0 footprint,
+            # BuildingParts with the LoD 1.2-2.2 solids) is represented by its parts.
+            kids = [objects.get(c) for c in obj.get("children") or []]
+            if label == DROP or not geoms or any(k and k.get("geometry") for k in kids):
                 continue
             best = max(geoms, key=lambda g: float(g.get("lod", 0) or 0))
             surfaces = list(_surfaces(best, vertices, src, oid))
             if not surfaces:
                 continue
-            zmin = min(s[0][:, 2].min() for s in surfaces)
+            zmin = min(rings[0][:, 2].min() for rings, _ in surfaces)
+            g = otype in CITYJSON_GROUND_TYPES
             for rings, semantic in surfaces:
-                if semantic == "GroundSurface":
+                if semantic == "GroundSurface" or len(rings[0]) < 3:
                     continue
-                p, nrm = _sample_polygon(rings, spacing_m)
-                if len(p) == 0:
+                n = _newell(rings[0])
+                area2 = float(np.sqrt(n @ n))
+                if area2 <= 1e-12:
                     continue
+                n = n / area2
                 # Without semantics, skip the downward bottom face of a solid.
-                if semantic is None and nrm[0, 2] < -0.9 and rings[0][:, 2].max() < zmin + 0.5:
+                if semantic is None and n[2] < -0.9 and rings[0][:, 2].max() < zmin + 0.5:
                     continue
-                g = otype in CITYJSON_GROUND_TYPES
-                out.append((p, nrm, np.full(len(p), label, np.uint8), np.full(len(p), g)))
-    if not out:
+                if len(rings) == 1 and len(rings[0]) == 3:
+                    tris.append((rings[0], label, g))
+                    continue
+                if 0.5 * area2 < spacing_m ** 2:   # smaller than one sample cell: one point
+                    p, nrm = rings[0].mean(axis=0)[None, :], n[None, :]
+                else:
+                    p, nrm = _sample_polygon(rings, spacing_m, n)
+                if len(p):
+                    out.append((p, nrm, np.full(len(p), label, np.uint8), np.full(len(p), g)))
+    if tris:
+        p, nrm, idx = _sample_triangles(np.stack([t[0] for t in tris]), spacing_m)
+        out.append((p, nrm, np.array([t[1] for t in tris], np.uint8)[idx],
+                    np.array([t[2] for t in tris], bool)[idx]))
+    if not out or sum(len(o[0]) for o in out) == 0:
         raise InputError("no city object surfaces found (expected CityObjects with geometry "
                          "boundaries)", source=src)
     pts = np.concatenate([o[0] for o in out])
-    return SourceCloud(pts, np.concatenate([o[2] for o in out]), np.concatenate([o[3] for o in out]),
-                       None, np.concatenate([o[1] for o in out]))
+    return SourceCloud(pts, np.concatenate([o[2] for o in out]),
+                       np.concatenate([o[3] for o in out]), None,
+                       np.concatenate([o[1] for o in out]))
+
+
+def _newell(ring: np.ndarray) -> np.ndarray:
+    """Normal vector of a planar ring (Newell's method), length = twice the ring's area;
+    points to the side from which the ring runs counter-clockwise."""
+    a = ring - ring[0]                       # relative: no cancellation at RD magnitudes
+    b = np.concatenate((a[1:], a[:1]))
+    return (np.cross(a, b)).sum(axis=0) if len(a) > 8 else np.array([
+        float((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]).sum()),
+        float((a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]).sum()),
+        float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum())])
+
+
+def _sample_triangles(tri: np.ndarray, spacing_m: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stratified samples on (m, 3, 3) triangles, about one per spacing² (at least one each):
+    points (k, 3), unit normals (k, 3), triangle index (k,). Deterministic (fixed seed)."""
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    normal = cr / np.maximum(2 * area[:, None], 1e-12)
+    count = np.maximum(1, np.round(area / spacing_m ** 2)).astype(np.int64)
+    idx = np.repeat(np.arange(len(tri)), count)
+    rng = np.random.default_rng(0)
+    r1, r2 = rng.random(len(idx)), rng.random(len(idx))
+    s = np.sqrt(r1)
+    a, b, c = tri[idx, 0], tri[idx, 1], tri[idx, 2]
+    pts = (1 - s)[:, None] * a + (s * (1 - r2))[:, None] * b + (s * r2)[:, None] * c
+    keep = area[idx] > 0
+    return pts[keep], normal[idx][keep], idx[keep]
 
 
 def _cityjson_chunks(src: str):
@@ -466,27 +548,17 @@ def _surfaces(geom: dict, vertices: np.ndarray, src: str, oid: str):
         raise InputError(f"city object {oid}: malformed {gtype} boundaries", source=src) from None
 
 
-def _sample_polygon(rings: list[np.ndarray], spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Regular samples (k, 3) on a planar 3D polygon with holes, and its normal (k, 3)."""
+def _sample_polygon(rings: list[np.ndarray], spacing_m: float, n: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Regular samples (k, 3) on a planar 3D polygon with holes and unit normal ``n`` (Newell:
+    robust for non-convex rings; CityJSON outer rings run CCW seen from outside)."""
     outer = rings[0]
-    if len(outer) < 3:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    # Newell normal: robust for non-convex rings; CityJSON outer rings are CCW from outside.
-    nx = ny = nz = 0.0
-    a, bb = outer, np.roll(outer, -1, axis=0)
-    nx = np.sum((a[:, 1] - bb[:, 1]) * (a[:, 2] + bb[:, 2]))
-    ny = np.sum((a[:, 2] - bb[:, 2]) * (a[:, 0] + bb[:, 0]))
-    nz = np.sum((a[:, 0] - bb[:, 0]) * (a[:, 1] + bb[:, 1]))
-    n = np.array([nx, ny, nz])
-    norm = np.linalg.norm(n)
-    if norm < 1e-9:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    n /= norm
     # In-plane axes u, v.
-    helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    u = np.cross(helper, n)
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
+    # u = helper x n with helper = z (or x for near-horizontal faces); v = n x u.
+    u = np.array([-n[1], n[0], 0.0]) if abs(n[2]) < 0.9 else np.array([0.0, -n[2], n[1]])
+    u /= np.sqrt(u @ u)
+    v = np.array([n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2],
+                  n[0] * u[1] - n[1] * u[0]])
     o = outer[0]
     to2d = lambda r: np.stack([(r - o) @ u, (r - o) @ v], axis=1)
     try:
