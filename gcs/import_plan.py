@@ -56,6 +56,9 @@ FRAMES_AMSL = {0, 5}                 # MAV_FRAME_GLOBAL(_INT)
 FRAMES_RELATIVE = {3, 6}             # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
 FRAMES_TERRAIN = {10, 11}            # MAV_FRAME_GLOBAL_TERRAIN_ALT(_INT): read as relative
 FRAME_MISSION = 2
+# Understood, and without effect on where the vehicle flies or where photos are taken: gimbal
+# manager configure, camera mode / zoom / focus.
+NO_EFFECT = frozenset({1001, 530, 531, 532})
 
 DEFAULT_PITCH_DEG = -90.0
 DEFAULT_SPEED_M_S = 5.0
@@ -391,7 +394,7 @@ def fly_items(qp: QgcPlan, frame: LocalFrame) -> Flight:
         elif c == DO_DIGICAM_CONTROL:
             if p[4] == 1:
                 photo(pos)
-        else:
+        elif c not in NO_EFFECT:
             f.ignored[c] = f.ignored.get(c, 0) + 1
     if np.linalg.norm(pos - home) > HOME_CLOSE_M:
         move(np.array([home[0], home[1], pos[2]]), math.nan)

@@ -71,6 +71,7 @@ def test_own_export_reads_back_with_the_same_viewpoints(plan_dir, tmp_path):
     np.testing.assert_allclose([w["gimbal_pitch_deg"] for w in vb],
                                [w["gimbal_pitch_deg"] for w in va], atol=1e-4)
     assert len(b["waypoints"]) == len(a["waypoints"])
+    assert "ignored_commands" not in b                # every item of ours is understood
     assert b["metrics"]["path_length_m"] == pytest.approx(a["metrics"]["path_length_m"], abs=0.1)
     # Flyable: gcs fly's item builder takes the imported plan, one capture per viewpoint.
     items = build_items(b)
