@@ -529,6 +529,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     models) and ``points_enu.ply`` (all registered points).
     """
     work_dir = Path(work_dir)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
     t0 = time.perf_counter()
     render_captures(scene, camera, captures, work_dir / "images")
     t_render = time.perf_counter() - t0
@@ -541,6 +542,9 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     t_score = time.perf_counter() - t0
     o3d.io.write_point_cloud(str(work_dir / "points_enu.ply"), _cloud(points))
     timings = {"render": t_render, **sfm.timings_s, "score": t_score}
+    # CPU seconds of all threads of this process next to the wall time: on a shared machine
+    # the wall time says more about the neighbours than about the evaluation.
+    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
     return {"scene": {"name": scene.name, "seed": int(scene.seed),
                       "target_instance": int(scene.target_instance)},
             "points_kind": POINTS_KIND,
@@ -549,7 +553,8 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
             **sfm.summary(), "scores": scores.to_dict(),
             "gt": {"spacing_m": gt.spacing_m, "samples": int(gt.candidates),
                    "visible_samples": len(gt.points_enu)},
-            "timings_s": {k: round(float(v), 2) for k, v in timings.items()}}
+            "timings_s": {k: round(float(v), 2) for k, v in timings.items()},
+            "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
 
 
 @dataclass(frozen=True, eq=False)

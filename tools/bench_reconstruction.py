@@ -137,7 +137,8 @@ def row(method: str, rec: dict) -> dict:
             "f_5": 100 * s["f_score"]["5cm"], "f_10": 100 * s["f_score"]["10cm"],
             "target_points": s["num_target_points"],
             "reproj_px": rec["mean_reprojection_error_px"],
-            "minutes": sum(rec["timings_s"].values()) / 60.0}
+            "minutes": rec.get("wall_s", sum(rec["timings_s"].values())) / 60.0,
+            "cpu_minutes": rec["cpu_s"] / 60.0 if "cpu_s" in rec else None}
 
 
 COLUMNS = [("Method", "method", "{}"), ("Images", "images", "{}"),
@@ -148,7 +149,7 @@ COLUMNS = [("Method", "method", "{}"), ("Images", "images", "{}"),
            ("Compl. 10 cm", "completeness_10", "{:.1f}"),
            ("F 5 cm", "f_5", "{:.1f}"), ("F 10 cm", "f_10", "{:.1f}"),
            ("Target pts", "target_points", "{}"), ("Reproj. px", "reproj_px", "{:.2f}"),
-           ("min", "minutes", "{:.1f}")]
+           ("Wall min", "minutes", "{:.1f}"), ("CPU min", "cpu_minutes", "{:.1f}")]
 
 
 def markdown(rows: list[dict]) -> str:
@@ -181,7 +182,7 @@ def main(argv=None) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = Console(width=180)  # the table is wide; never wrap it at 80 columns
     options = E.SfmOptions(spatial=args.spatial)
     gt_cache: dict[str, E.GroundTruthSurface] = {}
     rows, failed = [], []
@@ -210,7 +211,8 @@ def main(argv=None) -> int:
                       f"{(time.perf_counter() - t0) / 60:.1f} min)")
     t = Table(title="Reconstruction of the House (sparse SfM points, %)")
     for name, _, _ in COLUMNS:
-        t.add_column(name, justify="left" if name == "Method" else "right")
+        t.add_column(name, justify="left" if name == "Method" else "right",
+                     no_wrap=name == "Method")
     for r in rows:
         t.add_row(*("-" if r.get(k) is None else f.format(r[k]) for _, k, f in COLUMNS))
     console.print(t)
