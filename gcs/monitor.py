@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 
 LINK_LOST_S = 2.0
 TELEMETRY_LOG_HZ = 10.0
+LANDED_CONFIRM_S = 1.0
 
 
 @dataclass
@@ -125,7 +126,7 @@ async def _stream(gen, on_value) -> None:
             await gen.aclose()
 
 
-def _position_handler(state: FlightState, flog: FlightLog):
+def position_handler(state: FlightState, flog: FlightLog):
     last_log = [0.0]
 
     def on_position(p) -> None:
@@ -150,7 +151,7 @@ def _position_handler(state: FlightState, flog: FlightLog):
     return on_position
 
 
-def _progress_handler(state: FlightState, flog: FlightLog):
+def progress_handler(state: FlightState, flog: FlightLog):
     def on_progress(p) -> None:
         state.total = p.total
         new = p.current
@@ -206,13 +207,21 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
                 on_tick(state)
 
     async def finished() -> None:
-        while not state.done:
+        # Landed for LANDED_CONFIRM_S with the link up: around a reconnection MAVSDK can report
+        # disarmed / not in air for a moment before the vehicle's real state arrives.
+        since = None
+        while True:
             await asyncio.sleep(0.1)
+            now = time.time()
+            ok = state.done and state.link_up and now - state.restored_at > LANDED_CONFIRM_S
+            since = (since or now) if ok else None
+            if since is not None and now - since >= LANDED_CONFIRM_S:
+                return
 
     async with asyncio.timeout(timeout_s):
         async with asyncio.TaskGroup() as tg:
             streams = [
-                tg.create_task(_stream(t.subscribe_position(), _position_handler(state, flog))),
+                tg.create_task(_stream(t.subscribe_position(), position_handler(state, flog))),
                 tg.create_task(_stream(t.subscribe_velocity_ned(), on_velocity)),
                 tg.create_task(_stream(t.subscribe_battery(),
                                        set_("battery_pct", lambda b: b.remaining_percent))),
@@ -222,7 +231,7 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
                 tg.create_task(_stream(t.subscribe_in_air(), on_in_air)),
                 tg.create_task(_stream(t.subscribe_status_text(), on_status)),
                 tg.create_task(_stream(link.mission_raw.subscribe_mission_progress(),
-                                       _progress_handler(state, flog))),
+                                       progress_handler(state, flog))),
                 tg.create_task(watchdog()),
             ]
             try:

@@ -40,7 +40,7 @@ from .errors import LinkError, UploadRejected
 from .flightlog import LOG_NAME, FlightLog, read_log, resume_point
 from .geofence import Fence, fence_items
 from .link import open_link
-from .monitor import FlightState, _progress_handler, render_view, watch_sortie
+from .monitor import FlightState, progress_handler, render_view, watch_sortie
 from .upload import upload
 
 log = logging.getLogger(__name__)
@@ -60,6 +60,7 @@ class FlyOptions:
     gimbal: str = "manager"
     resume: bool = False
     download: bool = False
+    download_labels: bool = True    # the simulator's rendered label images, where it has them
     live: bool = False              # rich live view + keys (a terminal)
     prompt_between: bool = False    # ask for a battery swap between sorties
     speed_factor: float = 1.0       # of the vehicle's clock (simulator), for time-outs only
@@ -173,10 +174,10 @@ class _Keys:
 
 
 # Action → (call, the flight mode that shows it took effect).
-_ACTIONS = {"hold": (lambda l: l.action.hold(), "HOLD"),
-            "resume": (lambda l: l.mission_raw.start_mission(), "MISSION"),
-            "rtl": (lambda l: l.action.return_to_launch(), "RETURN_TO_LAUNCH"),
-            "land": (lambda l: l.action.land(), "LAND")}
+_ACTIONS = {"hold": (lambda link: link.action.hold(), "HOLD"),
+            "resume": (lambda link: link.mission_raw.start_mission(), "MISSION"),
+            "rtl": (lambda link: link.action.return_to_launch(), "RETURN_TO_LAUNCH"),
+            "land": (lambda link: link.action.land(), "LAND")}
 
 
 async def vehicle_action(link, flog: FlightLog, name: str, reason: str) -> bool:
@@ -305,7 +306,7 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
                         f"{state.last_status or '-'}); swap the battery and run "
                         f"`gcs fly DIR URL --resume` to continue at item {nxt}")
     # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
-    _progress_handler(state, flog)(type("P", (), {"current": len(items), "total": len(items)}))
+    progress_handler(state, flog)(type("P", (), {"current": len(items), "total": len(items)}))
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
                flight_s=round(time.time() - t0, 2), gaps=state.gaps, interrupted=False)
     return state
@@ -357,7 +358,8 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                     summary["flight_time_s"] += time.time() - st.started
                     summary["link_gaps"] += st.gaps
                 if opts.download:
-                    got = await download_photos(link, plan_dir / PHOTO_DIR, flog)
+                    got = await download_photos(link, plan_dir / PHOTO_DIR, flog,
+                                                labels=opts.download_labels)
                     summary["photos_downloaded"] = got["present"]
                     summary["download"] = got
             summary["complete"] = True
@@ -412,7 +414,7 @@ async def _fetch(link, remote: str, local: Path, size: int) -> str | None:
 
 
 async def download_photos(link, dest: Path, flog: FlightLog | None = None,
-                          remote_dir: str = "/") -> dict:
+                          remote_dir: str = "/", labels: bool = True) -> dict:
     """Fetch the vehicle's photos (+ sidecars, + ``labels/`` where the simulator has them) over
     MAVLink FTP into ``dest``. Returns counts: listed, new, refetched, skipped, present (JPEGs
     now in ``dest``)."""
@@ -421,7 +423,7 @@ async def download_photos(link, dest: Path, flog: FlightLog | None = None,
     files, dirs = await _listing(link, remote_dir)
     jobs = [(remote_dir.rstrip("/") + "/" + n, dest / n, sz) for n, sz in sorted(files)
             if n.lower().endswith(PHOTO_SUFFIXES)]
-    if LABEL_DIR in dirs:
+    if labels and LABEL_DIR in dirs:
         lfiles, _ = await _listing(link, remote_dir.rstrip("/") + "/" + LABEL_DIR)
         (dest / LABEL_DIR).mkdir(exist_ok=True)
         jobs += [(f"{remote_dir.rstrip('/')}/{LABEL_DIR}/{n}", dest / LABEL_DIR / n, sz)
@@ -471,7 +473,7 @@ def stop_simulator(proc: subprocess.Popen) -> None:
 
 
 def demo_flight(plan_dir: Path, speed_factor: float = 10.0, timeout_s: float = 600, *,
-                photo_scale: float = 1.0) -> dict:
+                photo_scale: float = 1.0, labels: bool = True) -> dict:
     """Fly plan_dir/plan.json on the simulator (subprocess, free UDP port) at ``speed_factor``,
     download the photos to plan_dir/photos; returns the :func:`fly` summary plus wall time."""
     plan_dir = Path(plan_dir)
@@ -484,7 +486,7 @@ def demo_flight(plan_dir: Path, speed_factor: float = 10.0, timeout_s: float = 6
                            str(vehicle_dir.resolve()), "--photo-scale", str(photo_scale))
     t0 = time.time()
     try:
-        opts = FlyOptions(download=True, speed_factor=speed_factor)
+        opts = FlyOptions(download=True, speed_factor=speed_factor, download_labels=labels)
 
         async def run() -> dict:
             async with asyncio.timeout(timeout_s):

@@ -36,19 +36,15 @@ def make_plan(n_views: int = 8, radius_m: float = 15.0, height_m: float = 8.0,
     lf = LocalFrame.from_origin(*ORIGIN)
     veh = dict(VEHICLE, **(vehicle or {}))
     home = np.asarray(veh["home_enu_m"], float)
-    enu, yaw, pitch, capture, kind = [home], [0.0], [0.0], [False], ["home"]
-    enu.append(home + [0, 0, height_m]); yaw.append(0.0); pitch.append(0.0)
-    capture.append(False); kind.append("transit")
+    # (enu, yaw, gimbal pitch, capture, kind) in flight order
+    rows = [(home, 0.0, 0.0, False, "home"), (home + [0, 0, height_m], 0.0, 0.0, False, "transit")]
     for k in range(n_views):
         a = 2 * math.pi * k / n_views
         p = np.array([radius_m * math.sin(a), radius_m * math.cos(a), height_m + (k % 3)])
-        enu.append(p)
-        yaw.append(math.degrees(math.atan2(-p[0], -p[1])))     # look at the house
-        pitch.append(-20.0 - 5 * (k % 3))
-        capture.append(True); kind.append("view")
-    enu.append(home + [0, 0, height_m]); yaw.append(0.0); pitch.append(0.0)
-    capture.append(False); kind.append("transit")
-    enu.append(home); yaw.append(0.0); pitch.append(0.0); capture.append(False); kind.append("home")
+        look_at_house = math.degrees(math.atan2(-p[0], -p[1]))
+        rows.append((p, look_at_house, -20.0 - 5 * (k % 3), True, "view"))
+    rows += [(home + [0, 0, height_m], 0.0, 0.0, False, "transit"), (home, 0.0, 0.0, False, "home")]
+    enu, yaw, pitch, capture, kind = (list(c) for c in zip(*rows))
     enu = np.asarray(enu)
     lat, lon, alt = lf.to_geodetic(enu)
     wps = [{"enu_m": [float(v) for v in e], "lat_deg": float(la), "lon_deg": float(lo),

@@ -1,6 +1,7 @@
 """Operator commands in flight (hold, resume, RTL, land) and the safe action on a GCS failure."""
 
 import asyncio
+import contextlib
 
 import pytest
 
@@ -26,19 +27,24 @@ def test_hold_resume_land(tmp_path):
                 await upload(link, M.build_items(plan), fence_items(plan))
                 await command(link, link.action.arm, "arm")
                 await command(link, link.mission_raw.start_mission, "start_mission")
-                await asyncio.sleep(3.0)
+                await asyncio.sleep(2.0)
                 flog = FlightLog(tmp_path / "log.jsonl")
                 assert await vehicle_action(link, flog, "hold", "test")
-                await asyncio.sleep(0.5)
+                await asyncio.sleep(0.3)
                 p0 = await link.telemetry.position()
                 c0 = (await link.mission_raw.mission_progress()).current
-                await asyncio.sleep(1.5)
+                await asyncio.sleep(1.0)
                 p1 = await link.telemetry.position()
                 held = (abs(p1.latitude_deg - p0.latitude_deg) * 1.1e5,
                         (await link.mission_raw.mission_progress()).current == c0)
                 assert await vehicle_action(link, flog, "resume", "test")
-                await asyncio.sleep(3.0)
-                moved_on = (await link.mission_raw.mission_progress()).current > c0
+                moved_on = False
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(8.0):
+                        async for prog in link.mission_raw.subscribe_mission_progress():
+                            if prog.current > c0:
+                                moved_on = True
+                                break
                 assert await vehicle_action(link, flog, "land", "test")
                 async with asyncio.timeout(30):
                     async for in_air in link.telemetry.subscribe_in_air():

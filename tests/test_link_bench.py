@@ -11,7 +11,7 @@ import pytest
 from gcs import mission_items as M
 from gcs.flightlog import FlightLog
 from gcs.link import open_link
-from gcs.monitor import FlightState, _position_handler
+from gcs.monitor import FlightState, position_handler
 from gcs.session import stop_simulator
 from gcs.upload import upload
 from link_fixtures import Simulator, make_plan, run
@@ -39,7 +39,7 @@ def test_telemetry_rate_at_least_10_hz_and_no_backlog(tmp_path):
                 state = FlightState()
                 arrivals: list[float] = []
                 with FlightLog(tmp_path / "log.jsonl") as flog:
-                    handler = _position_handler(state, flog)
+                    handler = position_handler(state, flog)
                     gen = link.telemetry.subscribe_position()
 
                     async def consume():

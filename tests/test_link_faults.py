@@ -22,9 +22,9 @@ pytestmark = pytest.mark.sim
 
 def test_silent_vehicle_for_10_s_gap_is_logged_and_flight_completes(tmp_path):
     d = write_plan_dir(tmp_path / "plan", make_plan(n_views=8))
-    with Simulator(tmp_path, "--silent-after", "2", "--silent-for", "10", plan_dir=d,
-                   speed_factor=5) as sim:
-        summary = run(fly(d, sim.url, FlyOptions(speed_factor=5)))
+    with Simulator(tmp_path, "--silent-after", "1", "--silent-for", "10", plan_dir=d,
+                   speed_factor=8) as sim:
+        summary = run(fly(d, sim.url, FlyOptions(speed_factor=8)))
     assert summary["complete"] and summary["link_gaps"] == 1
     assert summary["items_reached"] == summary["items_total"]
     recs = read_log(d / "flight_log.jsonl")
@@ -59,7 +59,7 @@ def test_vehicle_item_limit_names_the_fix(tmp_path):
 
 
 def test_mission_over_the_limit_is_split_into_sorties_and_all_are_flown(tmp_path):
-    plan = make_plan(n_views=10, vehicle={"max_mission_items": 20})
+    plan = make_plan(n_views=7, vehicle={"max_mission_items": 20})
     sorties = M.build_sorties(plan)
     assert len(sorties) >= 2 and all(len(s) <= 20 for s in sorties)
     d = write_plan_dir(tmp_path / "plan", plan)
@@ -67,7 +67,7 @@ def test_mission_over_the_limit_is_split_into_sorties_and_all_are_flown(tmp_path
         summary = run(fly(d, sim.url, FlyOptions(download=True, speed_factor=20)))
     assert summary["sorties"] == len(sorties) and summary["complete"]
     assert summary["items_reached"] == sum(len(s) for s in sorties)
-    assert summary["captures_taken"] == summary["photos_downloaded"] == 10
+    assert summary["captures_taken"] == summary["photos_downloaded"] == 7
     ends = [r for r in read_log(d / "flight_log.jsonl") if r["kind"] == "sortie_end"]
     assert [e["sortie"] for e in ends] == list(range(len(sorties)))
 

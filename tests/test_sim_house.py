@@ -18,7 +18,8 @@ HOUSE = Path(__file__).resolve().parents[1] / "missions" / "house.toml"
 def test_house_plan_demo_flight(tmp_path):
     from planning.pipeline import make_plan, write_plan_dir
     write_plan_dir(tmp_path, make_plan(load_mission(HOUSE), baselines=False))
-    summary = demo_flight(tmp_path, speed_factor=20, timeout_s=400, photo_scale=0.25)
+    summary = demo_flight(tmp_path, speed_factor=20, timeout_s=400, photo_scale=0.25,
+                          labels=False)
     import json
     plan = json.loads((tmp_path / "plan.json").read_text())
     sorties = M.build_sorties(plan)

@@ -173,6 +173,7 @@ class Simulator:
                     tg.create_task(self._physics())
                     tg.create_task(self._telemetry())
                     tg.create_task(self._slow_telemetry())
+                    tg.create_task(self._mission_current())
                     tg.create_task(self._incoming())
                     tg.create_task(self._mission_counts())
                     tg.create_task(self._current_changed())
@@ -212,7 +213,11 @@ class Simulator:
 
     # ------------------------------------------------------------------ requests
     async def _incoming(self) -> None:
+        from mavsdk.asyncio.plugins.mission_raw_server import MissionRawServerResult
         async for result, plan in self.mis.subscribe_incoming_mission():
+            if result != MissionRawServerResult.SUCCESS:
+                log.warning("incoming transfer failed: %s", result.name)
+                continue
             items = [M.RawItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1,
                                i.param2, i.param3, i.param4, i.x, i.y, i.z, i.mission_type)
                      for i in plan.mission_items]
@@ -280,7 +285,7 @@ class Simulator:
                 self.v.hold_until = None
 
     async def _arm(self) -> None:
-        async for result, req in self.act.subscribe_arm_disarm():
+        async for _result, req in self.act.subscribe_arm_disarm():
             if req.arm and not self.v.armed:
                 self.v.armed = True
                 await self.act.set_armed_state(True)
@@ -344,7 +349,7 @@ class Simulator:
         log.info("mode %s", name)
 
     async def _takeoff(self) -> None:
-        async for result, _ in self.act.subscribe_takeoff():
+        async for _result, _ in self.act.subscribe_takeoff():
             if self.v.armed:
                 self.v.takeoff_alt_m = TAKEOFF_DEFAULT_M
                 await self._set_mode("TAKEOFF")
@@ -356,7 +361,7 @@ class Simulator:
 
     async def _take_photo_requests(self) -> None:
         from mavsdk.asyncio.plugins.camera_server import CameraFeedback
-        async for index in self.cam.subscribe_take_photo():
+        async for _index in self.cam.subscribe_take_photo():
             path = await self._photo()
             await self.cam.respond_take_photo(CameraFeedback.OK, self._capture_info(path))
 
@@ -418,6 +423,25 @@ class Simulator:
                 await self._sys_status(s.battery)
                 await self.tel.publish_extended_sys_state(VtolState.UNDEFINED, landed)
             await asyncio.sleep(0.5)
+
+    async def _mission_current(self) -> None:
+        """MISSION_CURRENT once a second, as PX4 sends it: a GCS that lost the link (or joined
+        late) learns where the mission is. After the last item it stays on the last one."""
+        from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
+        while True:
+            await asyncio.sleep(1.0)
+            n = len(self.v.mission)
+            if not n:
+                continue
+            fields = {"seq": min(self.v.index, n - 1), "total": n,
+                      "mission_state": 5 if self.v.index >= n else (
+                          3 if self.v.mode == "MISSION" else 4),
+                      "mission_mode": 1 if self.v.mode == "MISSION" else 0,
+                      "mission_id": 0, "fence_id": 0, "rally_points_id": 0}
+            with contextlib.suppress(Exception):
+                await self.direct.send_message(MavlinkMessage(
+                    message_name="MISSION_CURRENT", system_id=1, component_id=1,
+                    target_system_id=0, target_component_id=0, fields_json=json.dumps(fields)))
 
     async def _sys_status(self, battery: float) -> None:
         """SYS_STATUS with every sensor and the pre-arm check healthy (MAVSDK's ``is_armable``
