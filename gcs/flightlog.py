@@ -21,6 +21,7 @@ action             name (hold, resume, rtl, land, …), reason
 sortie_end         sortie, reached, captures, flight_s
 download           file, bytes, status (new | resumed | refetched | skipped)
 summary            the dict `gcs fly` returns
+warning            message (a pre-flight concern that does not stop the flight)
 error              message
 =================  ==========================================================================
 

@@ -133,6 +133,28 @@ async def check_home(link, plan: dict) -> float:
     return dist
 
 
+async def check_rtl_altitude(link, plan: dict, flog: FlightLog) -> float | None:
+    """Warn (log + logger) when the vehicle's RTL_RETURN_ALT (PX4 and our simulator) is below
+    the plan's highest waypoint: an RTL from beside the building would then return too low."""
+    rtl = None
+    for _ in range(3):      # right after discovery the parameter list may not be there yet
+        try:
+            async with asyncio.timeout(3.0):
+                rtl = float(await link.param.get_param_float("RTL_RETURN_ALT"))
+            break
+        except Exception:   # no such parameter (other autopilots) or no answer
+            await asyncio.sleep(0.5)
+    if rtl is None:
+        return None
+    top = max(w["alt_m"] for w in plan["waypoints"]) - M.home_of(plan)[2]
+    if rtl < top:
+        msg = (f"RTL_RETURN_ALT {rtl:.0f} m is below the plan's highest waypoint ({top:.0f} m "
+               "above home): raise it on the vehicle before relying on RTL")
+        log.warning(msg)
+        flog.write("warning", message=msg)
+    return rtl
+
+
 class _Keys:
     """Single-key commands from a terminal: p hold, r resume, h RTL, l land."""
 
@@ -342,6 +364,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                 ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
                 flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
                 await check_home(link, plan)
+                await check_rtl_altitude(link, plan, flog)
                 for k in range(start[0], len(sorties)):
                     items, origin = sorties[k], list(range(len(sorties[k])))
                     if opts.resume and k == start[0] and start[1] > 0:

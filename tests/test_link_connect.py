@@ -42,3 +42,19 @@ def test_vehicle_elsewhere_than_the_plan_home_is_refused(tmp_path):
     with Simulator(tmp_path, "--home", "47.3990,8.5456,488") as sim:      # ~170 m north
         with pytest.raises(LinkError, match=r"home .* is 1\d\d m from the plan's home"):
             run(fly(d, sim.url))
+
+
+@pytest.mark.sim
+def test_low_rtl_altitude_is_a_logged_warning(tmp_path):
+    from gcs.flightlog import FlightLog, read_log
+    from gcs.session import check_rtl_altitude
+    from link_fixtures import make_plan
+    plan = make_plan(n_views=3, height_m=40.0)          # above the simulator's 30 m RTL
+    with Simulator(tmp_path) as sim:
+        async def go():
+            async with open_link(sim.url) as link:
+                with FlightLog(tmp_path / "log.jsonl") as flog:
+                    return await check_rtl_altitude(link, plan, flog)
+        assert run(go()) == 30.0
+    warn = [r for r in read_log(tmp_path / "log.jsonl") if r["kind"] == "warning"]
+    assert len(warn) == 1 and "RTL_RETURN_ALT 30 m is below" in warn[0]["message"]
