@@ -54,12 +54,16 @@ def register(app: typer.Typer) -> None:
             raise fail(_os_error(e))
 
     @app.command("report")
-    def report(plan_dir: Path = typer.Argument(..., help="plan directory")) -> None:
+    def report(
+        plan_dir: Path = typer.Argument(..., help="plan directory"),
+        compare: list[Path] = typer.Option(
+            [], "--compare", help="another plan directory to compare with (repeatable)"),
+    ) -> None:
         """Write DIR/report.html and DIR/report.png: metrics and quality plots."""
         from .report import write_report
 
         try:
-            html, png = write_report(plan_dir)
+            html, png = write_report(plan_dir, tuple(compare))
         except PlanningError as e:
             raise fail(e)
         except OSError as e:                     # e.g. an output folder that is not writable

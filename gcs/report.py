@@ -184,7 +184,24 @@ def _empty(ax, title: str, why: str) -> None:
     ax.set_yticks([])
 
 
-def plot_certainty(ax, pd: PlanDir) -> None:
+# Colours of the plans compared with the report's own (that one is blue, its path magenta).
+COMPARE_COLORS = ("tab:purple", "tab:brown", "tab:olive", "tab:pink", "tab:gray", "tab:orange")
+
+
+def plan_name(pd: PlanDir) -> str:
+    return f"{pd.path.resolve().name} ({pd.plan.get('planner', '?')})"
+
+
+def _own_curve(pd: PlanDir) -> np.ndarray | None:
+    """The (k, 2) certainty curve of the plan itself: curve_<planner>, else the only one."""
+    c = pd.data.get(f"curve_{pd.plan.get('planner', '')}")
+    if c is None:
+        curves = [v for k, v in pd.data.items() if k.startswith("curve_")]
+        c = curves[0] if len(curves) == 1 else None
+    return c if c is not None and c.ndim == 2 and c.shape[1] == 2 and len(c) else None
+
+
+def plot_certainty(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Certainty vs path length, planner and baselines (paper Fig. 7)."""
     title = "Certainty vs path length (Fig. 7)"
     planner = pd.plan.get("planner", "global")
@@ -205,6 +222,18 @@ def plot_certainty(ax, pd: PlanDir) -> None:
                     color="tab:blue" if own else "0.3",
                     label=None if drawn else name)
             drawn = True
+    for j, o in enumerate(others):
+        color = COMPARE_COLORS[j % len(COMPARE_COLORS)]
+        c = _own_curve(o)
+        if c is not None:
+            ax.plot(c[:, 0], c[:, 1], "-", lw=2.5, color=color, label=plan_name(o))
+        m = o.plan["metrics"]
+        cert = (m.get("predicted") or {}).get("certainty")
+        if isinstance(cert, (int, float)) and isinstance(m.get("path_length_m"), (int, float)):
+            ax.plot([m["path_length_m"]], [cert], "o", ms=7, color=color,
+                    label=None if c is not None else plan_name(o))
+            drawn = True
+        drawn = drawn or c is not None
     if not drawn:
         _empty(ax, title, "no certainty data")
         return
@@ -216,7 +245,20 @@ def plot_certainty(ax, pd: PlanDir) -> None:
     ax.legend(fontsize=8, loc="lower right")
 
 
-def plot_ground_labels(ax, pd: PlanDir) -> None:
+def _grouped_barh(ax, keys: list, names: list[str], series: list[tuple[str, str, np.ndarray]]
+                  ) -> None:
+    """Horizontal bars per key, one bar per series (label, colour, values) side by side."""
+    y = np.arange(len(keys))
+    h = 0.8 / len(series)
+    for s_i, (label, color, vals) in enumerate(series):
+        ax.barh(y - 0.4 + h * (s_i + 0.5), vals, height=h, color=color, edgecolor="black",
+                lw=0.4, label=label)
+    ax.set_yticks(y, names)
+    ax.invert_yaxis()
+    ax.legend(fontsize=7, loc="lower right")
+
+
+def plot_ground_labels(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Proportions of traversed ground labels along the path (paper Fig. 9)."""
     title = "Traversed ground labels (Fig. 9)"
     lengths = _traversed(pd)
@@ -227,23 +269,37 @@ def plot_ground_labels(ax, pd: PlanDir) -> None:
     if total <= 0:
         _empty(ax, title, "path has no length")
         return
+    more = [(o, _traversed(o)) for o in others]
+    more = [(o, t) for o, t in more if t and sum(t.values()) > 0]
     keys = sorted(lengths, key=lambda k: -lengths[k])
+    keys += sorted({k for _, t in more for k in t} - set(keys))
     names = [L.name_of(k) if k != NO_LABEL else "no data" for k in keys]
-    frac = [100 * lengths[k] / total for k in keys]
-    colors = [_rgb(L.COLORS.get(k, (200, 200, 200))) if k != NO_LABEL else "white" for k in keys]
-    y = np.arange(len(keys))
-    ax.barh(y, frac, color=colors, edgecolor="black", lw=0.5)
-    for yi, f, k in zip(y, frac, keys):
-        ax.text(f + 1, yi, f"{f:.0f} % ({lengths[k]:.0f} m)", va="center", fontsize=8)
-    ax.set_yticks(y, names)
-    ax.invert_yaxis()
+    frac = [100 * lengths.get(k, 0.0) / total for k in keys]
+    if more:
+        series = [(plan_name(pd), "tab:blue", np.array(frac))]
+        for j, (o, t) in enumerate(more):
+            tot = sum(t.values())
+            series.append((plan_name(o), COMPARE_COLORS[j % len(COMPARE_COLORS)],
+                           np.array([100 * t.get(k, 0.0) / tot for k in keys])))
+        _grouped_barh(ax, keys, names, series)
+    else:
+        colors = [_rgb(L.COLORS.get(k, (200, 200, 200))) if k != NO_LABEL else "white"
+                  for k in keys]
+        y = np.arange(len(keys))
+        ax.barh(y, frac, color=colors, edgecolor="black", lw=0.5)
+        for yi, f, k in zip(y, frac, keys):
+            ax.text(f + 1, yi, f"{f:.0f} % ({lengths[k]:.0f} m)", va="center", fontsize=8)
+        ax.set_yticks(y, names)
+        ax.invert_yaxis()
     ax.set_xlim(0, 119)
     ax.set_xlabel("share of path length [%]")
     ax.set_title(title)
 
 
-def _hist(ax, values: np.ndarray, bins, title: str, xlabel: str, lines=(), color="tab:blue"
-          ) -> None:
+def _hist(ax, values: np.ndarray, bins, title: str, xlabel: str, lines=(), color="tab:blue",
+          others: tuple[tuple[str, str, np.ndarray], ...] = ()) -> None:
+    """Histogram in % of all surface points (unseen ones count in the total), with reference
+    lines; ``others``: (name, colour, values) of compared plans, drawn as outlines."""
     v = np.asarray(values, dtype=np.float64)
     seen = v[np.isfinite(v)]
     unseen = int((~np.isfinite(v)).sum())
@@ -255,14 +311,34 @@ def _hist(ax, values: np.ndarray, bins, title: str, xlabel: str, lines=(), color
     for (x, label), ls in zip(lines, ("--", ":")):
         frac = 100.0 * np.mean(np.nan_to_num(v, nan=np.inf) <= x)
         ax.axvline(x, color="tab:red", lw=1.5, ls=ls, label=f"{label}: {frac:.0f} % of points <=")
-    if lines:
-        ax.legend(fontsize=8, loc="center right")
+    for name, c, ov in others:
+        ov = np.asarray(ov, dtype=np.float64)
+        if len(ov) == 0:
+            continue
+        os_ = ov[np.isfinite(ov)]
+        label = name
+        if lines:
+            x, lname = lines[0]
+            label += f": {100.0 * np.mean(np.nan_to_num(ov, nan=np.inf) <= x):.0f} % <= {lname}"
+        ax.hist(os_, bins=bins, weights=np.full(len(os_), 100.0 / len(ov)), histtype="step",
+                lw=2, color=c, label=label)
+    if lines or others:
+        ax.legend(fontsize=7, loc="center right")
     ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("surface points [%]")
     if unseen:
         ax.text(0.98, 0.97, f"{unseen} unseen ({100 * unseen / len(v):.0f} %)",
                 transform=ax.transAxes, ha="right", va="top", fontsize=8, color="0.3")
+
+
+def _others_array(others: tuple[PlanDir, ...], key: str) -> tuple[tuple[str, str, np.ndarray], ...]:
+    out = []
+    for j, o in enumerate(others):
+        a = o.array(key)
+        if a is not None:
+            out.append((plan_name(o), COMPARE_COLORS[j % len(COMPARE_COLORS)], a))
+    return tuple(out)
 
 
 def _traversed(pd: PlanDir) -> dict[int, float] | None:
@@ -284,7 +360,7 @@ def _traversed(pd: PlanDir) -> dict[int, float] | None:
     return traversed_label_lengths(pd.path_enu, pts, lab)
 
 
-def plot_segments(ax, pd: PlanDir) -> None:
+def plot_segments(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Distinct observation segments per surface point (paper Fig. 10a)."""
     title = "Distinct observation segments (Fig. 10a)"
     seg = pd.array("surface_segments")
@@ -292,44 +368,59 @@ def plot_segments(ax, pd: PlanDir) -> None:
         _empty(ax, title, "no surface data")
         return
     seg = seg.astype(np.int64)
-    counts = np.bincount(seg, minlength=4)
-    x = np.arange(len(counts))
-    colors = [_rgb(SEGMENT_RGB[min(i, 3)]) for i in x]
-    ax.bar(x, 100.0 * counts / len(seg), color=colors, edgecolor="black", lw=0.4)
+    more = [(n, c, a.astype(np.int64)) for n, c, a in _others_array(others, "surface_segments")]
+    n_bins = max([4, int(seg.max()) + 1] + [int(a.max()) + 1 for _, _, a in more if a.size])
+    counts = np.bincount(seg, minlength=n_bins)
+    x = np.arange(n_bins)
+    if more:
+        w = 0.8 / (1 + len(more))
+        ax.bar(x - 0.4 + w / 2, 100.0 * counts / len(seg), width=w, color="tab:blue",
+               edgecolor="black", lw=0.4, label=f"{plan_name(pd)}: {100 * np.mean(seg >= 3):.0f} % >= 3")
+        for j, (name, c, a) in enumerate(more):
+            cnt = np.bincount(a, minlength=n_bins)
+            ax.bar(x - 0.4 + w * (j + 1.5), 100.0 * cnt / max(len(a), 1), width=w, color=c,
+                   edgecolor="black", lw=0.4, label=f"{name}: {100 * np.mean(a >= 3):.0f} % >= 3")
+        ax.legend(fontsize=7, loc="upper right")
+    else:
+        colors = [_rgb(SEGMENT_RGB[min(i, 3)]) for i in x]
+        ax.bar(x, 100.0 * counts / len(seg), color=colors, edgecolor="black", lw=0.4)
+        ax.text(0.02, 0.97, f">= 3 segments: {100 * np.mean(seg >= 3):.0f} %",
+                transform=ax.transAxes, ha="left", va="top", fontsize=9)
     ax.set_xticks(x)
     ax.set_title(title)
     ax.set_xlabel("segments seen from")
     ax.set_ylabel("surface points [%]")
-    ax.text(0.02, 0.97, f">= 3 segments: {100 * np.mean(seg >= 3):.0f} %",
-            transform=ax.transAxes, ha="left", va="top", fontsize=9)
 
 
-def plot_angles(ax, pd: PlanDir) -> None:
+def plot_angles(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Minimum observation angle per surface point (paper Fig. 10b)."""
     a = pd.array("surface_min_angle_deg")
     if a is None:
         _empty(ax, "Minimum observation angle (Fig. 10b)", "no surface data")
         return
     _hist(ax, a, np.arange(0, 91, 5), "Minimum observation angle (Fig. 10b)",
-          "angle to the surface normal [deg]", lines=((15, "15°"), (30, "30°")))
+          "angle to the surface normal [deg]", lines=((15, "15°"), (30, "30°")),
+          others=_others_array(others, "surface_min_angle_deg"))
 
 
-def plot_distances(ax, pd: PlanDir) -> None:
+def plot_distances(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Minimum observation distance per surface point with the d_max line (paper Fig. 10c)."""
     title = "Minimum observation distance (Fig. 10c)"
     d = pd.array("surface_min_distance_m")
     if d is None:
         _empty(ax, title, "no surface data")
         return
+    more = _others_array(others, "surface_min_distance_m")
     d_max = (pd.plan["metrics"].get("predicted") or {}).get("d_max_m")
-    hi = np.nanmax(d) if np.isfinite(d).any() else 1.0
+    hi = max([np.nanmax(a) for _, _, a in ((None, None, d),) + more if np.isfinite(a).any()]
+             or [1.0])
     if isinstance(d_max, (int, float)):
         hi = max(hi, d_max * 1.1)
     _hist(ax, d, np.linspace(0, hi, 25), title, "distance [m]",
-          lines=(((d_max, "d_max"),) if isinstance(d_max, (int, float)) else ()))
+          lines=(((d_max, "d_max"),) if isinstance(d_max, (int, float)) else ()), others=more)
 
 
-def plot_gsd(ax, pd: PlanDir) -> None:
+def plot_gsd(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Achieved GSD per surface point (at the closest observation)."""
     from .preview import _required_gsd_cm
 
@@ -337,13 +428,27 @@ def plot_gsd(ax, pd: PlanDir) -> None:
     if g is None:
         _empty(ax, "Achieved GSD", "no surface data")
         return
+    more = _others_array(others, "surface_gsd_cm")
     req = _required_gsd_cm(pd)
-    hi = max(np.nanmax(g) if np.isfinite(g).any() else 1.0, req * 1.2)
+    hi = max([np.nanmax(a) for _, _, a in ((None, None, g),) + more if np.isfinite(a).any()]
+             + [req * 1.2])
     _hist(ax, g, np.linspace(0, hi, 25), "Achieved GSD", "GSD [cm/px]",
-          lines=((req, "required"),), color="tab:green")
+          lines=((req, "required"),), color="tab:green", others=more)
 
 
-def plot_map(ax, pd: PlanDir) -> None:
+def _in_frame_of(pd: PlanDir, other: PlanDir) -> np.ndarray:
+    """The path of ``other`` in the ENU frame of ``pd`` (plans may have different origins)."""
+    from planning.geodesy import LocalFrame
+
+    f0, f1 = pd.plan["frame"], other.plan["frame"]
+    keys = ("origin_lat_deg", "origin_lon_deg", "origin_alt_m")
+    if all(f0[k] == f1[k] for k in keys):
+        return other.path_enu
+    lat, lon, alt = LocalFrame.from_origin(*(f1[k] for k in keys)).to_geodetic(other.path_enu)
+    return LocalFrame.from_origin(*(f0[k] for k in keys)).to_enu(lat, lon, alt)
+
+
+def plot_map(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Top-down map: proxy labels, zones, graph edges (w_sem), path, viewpoints, home."""
     from matplotlib.patches import Polygon
 
@@ -387,6 +492,10 @@ def plot_map(ax, pd: PlanDir) -> None:
                                          lw=0.4, zorder=1))
     path = pd.path_enu
     ax.plot(path[:, 0], path[:, 1], "-", color=_rgb(PATH_RGB), lw=2, label="path")
+    for j, o in enumerate(others):
+        op = _in_frame_of(pd, o)
+        ax.plot(op[:, 0], op[:, 1], "--", lw=1.8, color=COMPARE_COLORS[j % len(COMPARE_COLORS)],
+                label=f"path of {plan_name(o)}")
     cap = [w for w in pd.plan["waypoints"] if w["capture"]]
     if cap:
         xy = np.array([w["enu_m"][:2] for w in cap])
@@ -404,7 +513,7 @@ def plot_map(ax, pd: PlanDir) -> None:
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), framealpha=0.9)
 
 
-def plot_metrics_table(ax, pd: PlanDir) -> None:
+def plot_metrics_table(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     rows = metrics_rows(pd.plan)
     ax.axis("off")
     ax.set_title("Plan metrics")
@@ -421,7 +530,7 @@ _PANELS = (("metrics", plot_metrics_table), ("map", plot_map), ("certainty", plo
            ("angles", plot_angles), ("distances", plot_distances), ("gsd", plot_gsd))
 
 
-def summary_png(pd: PlanDir) -> bytes:
+def summary_png(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> bytes:
     """The one-page summary figure (report.png) as PNG bytes."""
     import matplotlib
 
@@ -435,11 +544,16 @@ def summary_png(pd: PlanDir) -> bytes:
             "segments": fig.add_subplot(gs[1, 2]), "angles": fig.add_subplot(gs[1, 3]),
             "distances": fig.add_subplot(gs[2, 2]), "gsd": fig.add_subplot(gs[2, 3])}
     for name, fn in _PANELS:
-        fn(axes[name], pd)
+        fn(axes[name], pd, others)
     title = f"Plan report: {pd.path.resolve().name}"
+    if others:
+        title += " compared with " + ", ".join(plan_name(o) for o in others)
     warn = warnings(pd.plan)
-    fig.suptitle(title + ("\nwarning: " + "; ".join(warn) if warn else ""), fontsize=15,
-                 color="black" if not warn else "darkred")
+    lines = ["warning: " + "; ".join(warn)] if warn else []
+    lines += [f"warning ({plan_name(o)}): " + "; ".join(w) for o in others
+              if (w := warnings(o.plan))]
+    fig.suptitle("\n".join([title, *lines]), fontsize=15 if not others else 13,
+                 color="black" if not lines else "darkred")
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
@@ -450,13 +564,14 @@ def summary_png(pd: PlanDir) -> bytes:
 _MARGINS = {plot_ground_labels: (0.24, 0.97), plot_map: (0.09, 0.78)}
 
 
-def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2)) -> bytes:
+def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2), others: tuple[PlanDir, ...] = ()
+           ) -> bytes:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=size, dpi=100)
     left, right = _MARGINS.get(fn, (0.12, 0.97))
     fig.subplots_adjust(left=left, right=right, bottom=0.12, top=0.92)
-    fn(fig.add_subplot(), pd)
+    fn(fig.add_subplot(), pd, others)
     buf = io.BytesIO()
     # No RDF metadata block in the SVG: the file names nothing outside itself.
     meta = {"Creator": None, "Date": None, "Format": None, "Type": None} if fmt == "svg" else {}
@@ -464,7 +579,28 @@ def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2)) -> bytes:
     return buf.getvalue()
 
 
-def report_html(pd: PlanDir) -> str:
+def comparison_rows(plans: list[PlanDir]) -> list[list[str]]:
+    """Header and one row per plan of the side-by-side table (the report's plan first)."""
+    head = ["plan", "length [m]", "images", "flight time [s]", "certainty", ">= 3 segments",
+            "angle <= 15°", "distance <= d_max", "prohibited viewpoints", "flown above"]
+    rows = [head]
+    for p in plans:
+        m = p.plan["metrics"]
+        pr = m.get("predicted") or {}
+        f = lambda v, fmt: fmt.format(v) if isinstance(v, (int, float)) else "–"  # noqa: E731
+        pct = lambda v: f(None if v is None else 100 * v, "{:.0f} %")             # noqa: E731
+        above = ", ".join(f"{k} {v:.0f} m" for k, v in
+                          sorted((m.get("restricted_length_m") or {}).items())) or "–"
+        rows.append([plan_name(p), f(m.get("path_length_m"), "{:.0f}"),
+                     f(m.get("images"), "{:.0f}"), f(m.get("flight_time_s"), "{:.0f}"),
+                     f(pr.get("certainty"), "{:.3f}"), pct(pr.get("fraction_segments_ge_3")),
+                     pct(pr.get("fraction_angle_le_15")),
+                     pct(pr.get("fraction_distance_le_dmax")),
+                     f(m.get("prohibited_viewpoints"), "{:d}"), above])
+    return rows
+
+
+def report_html(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> str:
     """report.html text: metrics and baseline tables, inline SVG plots, the map as PNG."""
     esc = html.escape
     rows = "".join(f"<tr><th>{esc(a)}</th><td>{esc(b)}</td></tr>" for a, b in
@@ -480,13 +616,24 @@ def report_html(pd: PlanDir) -> str:
     base = "".join(
         f"<tr><th>{esc(n)}</th><td>{l:.1f}</td><td>{i:.0f}</td><td>{c:.3f}</td>"
         f"<td>{safety(n)}</td></tr>" for n, l, i, c in baseline_rows(pd.plan))
+    compare = ""
+    if others:
+        head, *body = comparison_rows([pd, *others])
+        compare = ('<table id="comparison"><caption>Compared plans</caption><tr>'
+                   + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>"
+                   + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>"
+                             for r in body) + "</table>")
+        for o in others:
+            compare += "".join(f'<p class="warn">warning ({esc(plan_name(o))}): {esc(w)}</p>'
+                               for w in warnings(o.plan))
     parts = []
     for name, fn in _PANELS[2:]:
-        svg = _panel(fn, pd, "svg").decode("utf-8")
+        svg = _panel(fn, pd, "svg", others=others).decode("utf-8")
         svg = svg[svg.find("<svg"):]           # drop the XML prolog / doctype
         parts.append(f'<figure id="{name}">{svg}<figcaption>{esc(fn.__doc__ or "")}'
                      "</figcaption></figure>")
-    png = base64.b64encode(_panel(plot_map, pd, "png", size=(10, 8))).decode("ascii")
+    png = base64.b64encode(_panel(plot_map, pd, "png", size=(10, 8), others=others)
+                           ).decode("ascii")
     warn = "".join(f'<p class="warn">warning: {esc(w)}</p>' for w in warnings(pd.plan))
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Plan report {esc(pd.path.name)}</title>
@@ -505,6 +652,7 @@ figcaption {{ font-size: 0.85em; color: #555; max-width: 36em; }}
 <table id="baselines"><caption>Plan and baselines</caption>
 <tr><th>path</th><th>length [m]</th><th>images</th><th>certainty</th><th>safe</th></tr>{base}
 </table>
+{compare}
 <figure id="map"><img alt="top-down map" src="data:image/png;base64,{png}">
 <figcaption>{esc(plot_map.__doc__ or "")}</figcaption></figure>
 {"".join(parts)}
@@ -512,12 +660,17 @@ figcaption {{ font-size: 0.85em; color: #555; max-width: 36em; }}
 """
 
 
-def write_report(plan_dir: Path) -> tuple[Path, Path]:
-    """Write DIR/report.html and DIR/report.png (atomically); returns both paths."""
+def write_report(plan_dir: Path, compare: tuple[Path, ...] = ()) -> tuple[Path, Path]:
+    """Write DIR/report.html and DIR/report.png (atomically); returns both paths.
+
+    ``compare``: other plan directories (e.g. an imported Structure Scan, a semantic variant)
+    drawn into the same plots and a side-by-side table (paper Figs. 7, 9, 10 compare paths).
+    """
     pd = load_plan_dir(plan_dir)
+    others = tuple(load_plan_dir(c) for c in compare)
     html_path, png_path = pd.path / "report.html", pd.path / "report.png"
-    text = report_html(pd)
-    png = summary_png(pd)
+    text = report_html(pd, others)
+    png = summary_png(pd, others)
     write_text(html_path, text)
     write_bytes(png_path, png)
     log.info("wrote %s and %s", html_path, png_path)
