@@ -26,9 +26,11 @@ import numpy as np
 import typer
 
 from planning import labels as L
+from planning.camera import forward_from_yaw_pitch
 from planning.config import Mission, load_mission
 from planning.errors import InputError, PlanningError
 from planning.geodesy import LocalFrame
+from planning.scene.proxy import ProxyModel
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +49,7 @@ def _frame(mission: Mission) -> LocalFrame:
 
 @dataclass(frozen=True, eq=False)
 class ProxyResult:
-    proxy: "object"                  # planning.scene.proxy.ProxyModel
+    proxy: ProxyModel
     views: np.ndarray                # (n,) images seeing each point
     support: np.ndarray              # (n,) share of the winning label's votes
     arrays: dict                     # visibility and poses for the sidecar npz
@@ -72,7 +74,6 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     :class:`planning.sfm.SfmOptions` (default: its defaults)."""
     from planning import sfm
     from planning.scene import images as I
-    from planning.scene.proxy import ProxyModel
     from planning.semantics.voting import vote_labels
 
     t0 = time.perf_counter()
@@ -109,8 +110,6 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
 
     names = [p.name for p in paths]
     gps = np.array([p.position_enu for p in poses])
-    from planning.camera import forward_from_yaw_pitch
-
     axes = np.array([forward_from_yaw_pitch(p.yaw_deg, p.pitch_deg)
                      if p.yaw_deg is not None and p.pitch_deg is not None else np.full(3, np.nan)
                      for p in poses])
@@ -212,6 +211,7 @@ def render_exploration(mission: Mission, plan: dict, out: str | Path, scene_name
     from planning.exploration import capture_poses
     from planning.scene.images import write_image
     from planning.scene.render import renderer_for
+    from planning.semantics.voting import NO_LABEL
 
     scene = _scene_for(mission, scene_name)
     r = renderer_for(scene)
@@ -225,10 +225,12 @@ def render_exploration(mission: Mission, plan: dict, out: str | Path, scene_name
     with _folder_swap(Path(out)) as tmp:
         for i, (c, y, p) in enumerate(zip(pos, yaw, pitch)):
             res = r.render(mission.camera, c, y, p)
+            # Pixels that hit nothing carry no label (not "other"): they cast no vote.
+            labels = np.where(np.isfinite(res.depth), res.labels, NO_LABEL).astype(np.uint8)
             # Consumer GNSS error on the recorded position (the photo is taken at the truth).
             gps = c + (rng.normal(0.0, gps_noise_m, 3) if gps_noise_m > 0 else 0.0)
             write_image(tmp, f"img_{i:04d}.jpg", res.rgb, gps, y, p, mission.camera, frame,
-                        labels=res.labels)
+                        labels=labels)
     return len(pos)
 
 

@@ -36,7 +36,6 @@ Only :func:`run_sfm` touches files (COLMAP's database in a work folder); everyth
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -111,9 +110,10 @@ class SparseModel:
 # 1-2. SfM with pycolmap, registration
 
 
-def _colmap_quiet() -> None:
-    # glog writes INFO lines per image to stderr; keep them out of the operator's terminal.
-    os.environ.setdefault("GLOG_minloglevel", "2")
+def _colmap_quiet(pycolmap) -> None:
+    # COLMAP (glog) writes INFO lines per image to stderr; keep them out of the operator's
+    # terminal unless debug logging is on (gcs -v).
+    pycolmap.logging.minloglevel = 0 if log.isEnabledFor(logging.DEBUG) else 2
 
 
 def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
@@ -127,8 +127,9 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
     COLMAP's database and model go to ``work_dir`` (a scratch folder). Raises
     :class:`InputError` naming the folder when too few images register.
     """
-    _colmap_quiet()
     import pycolmap
+
+    _colmap_quiet(pycolmap)
 
     image_dir, work = Path(image_dir), Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)

@@ -251,3 +251,22 @@ def test_registration_ignores_one_wild_gps_fix():
     assert np.allclose(reg.centres_enu, centres, atol=1e-6)
     assert np.abs(reg.points_enu[:, 2]).max() < 1e-6
     assert reg.registration_rms_m < 1e-6
+
+
+def test_photo_of_the_wrong_size_and_too_few_photos(run, tmp_path):
+    imgs = _copy_photos(run, tmp_path)
+    m = run["mission"]
+    frame = LocalFrame.from_origin(48.148940, 11.567930, 519.0)
+    (imgs / "img_0002.json").unlink()
+    write_image(imgs, "img_0002.jpg", np.zeros((480, 640, 3), np.uint8), (0, 0, 60.0), 0.0,
+                -90.0, m.camera, frame)
+    out = tmp_path / "p.ply"
+    _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
+                 "--labels-from-render"]), out, "img_0002.jpg", "640 x 480 px",
+           "750 x 500 px")
+    few = tmp_path / "few"
+    few.mkdir()
+    for name in ("img_0000", "img_0001"):
+        shutil.copy(run["dir"] / "imgs" / f"{name}.jpg", few)
+    _fails(_gcs(["proxy", few, "--mission", run["dir"] / "m.toml", "--out", out]), out,
+           "2 photo(s)", "at least 3")

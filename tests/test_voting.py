@@ -101,3 +101,16 @@ def test_votes_from_rendered_labels_agree_with_ground_truth():
     ip0, cm0 = visibility(pts, centres, R, cam)
     v0 = vote_labels(pts, ip0, cm0, centres, R, cam, label_images)
     assert agreement(v0.labels, truth) < agreement(v.labels[seen], truth[seen])
+
+
+def test_no_label_pixels_cast_no_vote():
+    from planning.semantics.voting import NO_LABEL
+
+    c, R = cams([0.0, 1.0, 2.0])
+    pts = np.array([[1.0, 0.0, 0.0]])
+    ip, cm = visibility(pts, c, R, CAM)
+    full = lambda v: np.full((30, 40), v, np.uint8)
+    v = vote_labels(pts, ip, cm, c, R, CAM, [full(NO_LABEL), full(NO_LABEL), full(L.CAR)])
+    assert v.labels[0] == L.CAR and v.votes[0] == 1
+    v = vote_labels(pts, ip, cm, c, R, CAM, [full(NO_LABEL)] * 3)
+    assert v.labels[0] == L.OTHER and v.votes[0] == 0

@@ -9,7 +9,9 @@ Inputs are arrays only: points, which cameras see each point (CSR from
 :func:`planning.sfm.visibility`), camera poses (centre, rotation world-from-camera in the
 OpenCV axes of :mod:`planning.camera`), intrinsics and one label image per camera (from the
 segmentation network, or rendered for synthetic scenes). Ties go to the lowest label id; points
-no image sees get :data:`planning.labels.OTHER` with zero votes.
+no image sees get :data:`planning.labels.OTHER` with zero votes. Pixels labelled
+:data:`NO_LABEL` (255: rendered pixels where no surface was hit, or a labeller's "unsure")
+cast no vote.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import numpy as np
 from .. import labels as L
 from ..camera import CameraIntrinsics
 from ..sfm import project_points
+
+NO_LABEL = 255
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,7 +51,8 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
     if len(label_images) != len(centres_enu):
         raise ValueError(f"{len(label_images)} label images for {len(centres_enu)} cameras")
     point_of = np.repeat(np.arange(n), np.diff(indptr))
-    n_labels = 1 + max((int(im.max()) for im in label_images if im.size), default=0)
+    n_labels = 1 + max((int(im[im != NO_LABEL].max(initial=0)) for im in label_images
+                        if im.size), default=0)
     counts = np.zeros((n, n_labels), dtype=np.int32)
     h, w = camera.image_height_px, camera.image_width_px
     for j, lab_img in enumerate(label_images):
@@ -60,7 +65,9 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
         u = np.floor(uv[:, 0]).astype(np.int64)
         v = np.floor(uv[:, 1]).astype(np.int64)
         ok = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        np.add.at(counts, (sel[ok], lab_img[v[ok], u[ok]].astype(np.int64)), 1)
+        lab = lab_img[v[ok], u[ok]]
+        cast = lab != NO_LABEL
+        np.add.at(counts, (sel[ok][cast], lab[cast].astype(np.int64)), 1)
     votes = counts.sum(axis=1)
     winner = np.argmax(counts, axis=1)          # first maximum = lowest id on ties
     labels = np.where(votes > 0, winner, L.OTHER).astype(np.uint8)
