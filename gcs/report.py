@@ -579,6 +579,14 @@ def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2), others: tuple[PlanDir, ..
     return buf.getvalue()
 
 
+def _fmt(v, fmt: str) -> str:
+    return fmt.format(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else "–"
+
+
+def _pct(v) -> str:
+    return _fmt(100 * v, "{:.0f} %") if isinstance(v, (int, float)) else "–"
+
+
 def comparison_rows(plans: list[PlanDir]) -> list[list[str]]:
     """Header and one row per plan of the side-by-side table (the report's plan first)."""
     head = ["plan", "length [m]", "images", "flight time [s]", "certainty", ">= 3 segments",
@@ -587,16 +595,14 @@ def comparison_rows(plans: list[PlanDir]) -> list[list[str]]:
     for p in plans:
         m = p.plan["metrics"]
         pr = m.get("predicted") or {}
-        f = lambda v, fmt: fmt.format(v) if isinstance(v, (int, float)) else "–"  # noqa: E731
-        pct = lambda v: f(None if v is None else 100 * v, "{:.0f} %")             # noqa: E731
         above = ", ".join(f"{k} {v:.0f} m" for k, v in
                           sorted((m.get("restricted_length_m") or {}).items())) or "–"
-        rows.append([plan_name(p), f(m.get("path_length_m"), "{:.0f}"),
-                     f(m.get("images"), "{:.0f}"), f(m.get("flight_time_s"), "{:.0f}"),
-                     f(pr.get("certainty"), "{:.3f}"), pct(pr.get("fraction_segments_ge_3")),
-                     pct(pr.get("fraction_angle_le_15")),
-                     pct(pr.get("fraction_distance_le_dmax")),
-                     f(m.get("prohibited_viewpoints"), "{:d}"), above])
+        rows.append([plan_name(p), _fmt(m.get("path_length_m"), "{:.0f}"),
+                     _fmt(m.get("images"), "{:.0f}"), _fmt(m.get("flight_time_s"), "{:.0f}"),
+                     _fmt(pr.get("certainty"), "{:.3f}"), _pct(pr.get("fraction_segments_ge_3")),
+                     _pct(pr.get("fraction_angle_le_15")),
+                     _pct(pr.get("fraction_distance_le_dmax")),
+                     _fmt(m.get("prohibited_viewpoints"), "{:d}"), above])
     return rows
 
 
