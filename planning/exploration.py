@@ -15,7 +15,9 @@ systems resulting in grid-like ... patterns". The paper's House scene used 10 na
   so the area's borders are seen from at least two positions along and across track (the
   minimum for triangulating them);
 - lines are flown in a serpentine, yaw 0 (image top north) and gimbal −90° throughout; the
-  vehicle climbs vertically above home to the survey altitude first and returns the same way.
+  vehicle climbs vertically above home to the survey altitude first and returns the same way;
+- the geofence is the rectangle around everything flown (home included) plus
+  :data:`FENCE_MARGIN_M`, with the vehicle's ceiling.
 
 The result follows the plan.json contract (docs/CONTRACTS.md) so the ground-control code flies it
 like any plan. Pure: the CLI writes it.
@@ -40,6 +42,8 @@ DEFAULT_SIDE_OVERLAP = 0.70
 # Half side of the surveyed square around the target seed when the mission has no ground truth
 # extent: the paper's House scene is 50 × 50 m.
 DEFAULT_HALF_SIZE_M = 25.0
+# Horizontal margin of the geofence around everything the exploration flight flies over.
+FENCE_MARGIN_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -142,6 +146,12 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
             "capture": capture, "kind": kind, "viewpoint": None})
     length = _path_length(path)
     cam = mission.camera
+    # Geofence: the flown rectangle (home included) plus a margin; ceiling = the vehicle's.
+    lo_xy = path[:, :2].min(axis=0) - FENCE_MARGIN_M
+    hi_xy = path[:, :2].max(axis=0) + FENCE_MARGIN_M
+    ring = np.array([[lo_xy[0], lo_xy[1]], [hi_xy[0], lo_xy[1]], [hi_xy[0], hi_xy[1]],
+                     [lo_xy[0], hi_xy[1]]])
+    flat, flon, _ = frame.to_geodetic(np.column_stack([ring, np.zeros(4)]))
     return {
         "frame": {"origin_lat_deg": frame.origin_lat_deg, "origin_lon_deg": frame.origin_lon_deg,
                   "origin_alt_m": frame.origin_alt_m},
@@ -158,6 +168,11 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
             "timings_s": {},
             "flight_time_s": length / veh.speed_m_s + veh.hold_s * len(grid.positions_enu),
         },
+        "geofence": {"inclusion": [[float(a), float(o)] for a, o in zip(flat, flon)],
+                     "exclusions": [],
+                     "inclusion_enu": [[float(x), float(y)] for x, y in ring],
+                     "exclusions_enu": [],
+                     "max_altitude_m": float(mission.scene.origin_alt_m + ceiling)},
         "mission_file": str(mission.path),
         "planner": "exploration",
         "exploration": {"altitude_m": altitude_m, "area_min_xy": [float(v) for v in area_min_xy],

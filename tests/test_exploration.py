@@ -96,6 +96,14 @@ def test_plan_follows_the_contract(tmp_path):
     assert wps[1]["alt_m"] == pytest.approx(519.0 + 70.0, abs=0.01)
     pos, yaw, pitch = capture_poses(plan)
     assert pos.shape == (len(caps), 3) and (pitch == -90).all()
+    # Every waypoint lies inside the geofence, 10 m from its edge; ceiling home + 120 m.
+    from shapely.geometry import Point, Polygon
+
+    fence = Polygon(plan["geofence"]["inclusion_enu"])
+    assert all(fence.contains(Point(w["enu_m"][:2])) for w in wps)
+    assert min(fence.exterior.distance(Point(w["enu_m"][:2])) for w in wps) == pytest.approx(10)
+    assert plan["geofence"]["max_altitude_m"] == pytest.approx(519.0 + 120.0)
+    assert max(w["alt_m"] for w in wps) <= plan["geofence"]["max_altitude_m"]
 
 
 def test_altitude_against_vehicle_limits(tmp_path):
