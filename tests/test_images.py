@@ -97,3 +97,48 @@ def test_bad_sidecar_is_named(tmp_path):
     p.with_suffix(".json").write_text("{not json")
     with pytest.raises(InputError, match=r"a\.json: unreadable pose sidecar"):
         I.read_pose(p, FRAME)
+
+
+def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
+    from gcs import cli_proxy
+    from planning.config import load_mission
+    from planning.exploration import exploration_plan
+
+    m = tmp_path / "m.toml"
+    m.write_text("""
+[scene]
+proxy = "p.ply"
+origin_lat_deg = 48.14894
+origin_lon_deg = 11.56793
+origin_alt_m = 519.0
+[target]
+seed_enu_m = [0.0, 0.0, 11.9]
+[camera]
+sensor_width_mm = 22.2
+sensor_height_mm = 14.6
+focal_length_mm = 30.0
+image_width_px = 150
+image_height_px = 100
+""")
+    mission = load_mission(m)
+    plan = exploration_plan(mission, (-10, -10), (10, 10), 40.0)
+    out = tmp_path / "photos"
+    n = cli_proxy.render_exploration(mission, plan, out, "house")
+    assert n == plan["metrics"]["images"]
+    assert len(list(out.glob("*.jpg"))) == n == len(list((out / "labels").glob("*.png")))
+    before = sorted(p.name for p in out.rglob("*"))
+    # A failure half-way leaves the previous folder as it was and no temporary folder behind.
+    calls = {"n": 0}
+    real = I.write_image
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError("disk full")
+        return real(*a, **k)
+
+    monkeypatch.setattr(I, "write_image", flaky)
+    with pytest.raises(OSError):
+        cli_proxy.render_exploration(mission, plan, out, "house")
+    assert sorted(p.name for p in out.rglob("*")) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "photos"]
