@@ -18,9 +18,9 @@ import logging
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 import typer
@@ -135,14 +135,15 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     views = np.diff(indptr)
     figures = {
         "images": len(names), "registered": len(model.image_names),
-        "sparse_points": int(len(model.points_enu)), "sparse_points_kept": int(keep.sum()),
-        "proxy_points": int(len(points)), "registration_rms_m": model.registration_rms_m,
+        "sparse_points": len(model.points_enu), "sparse_points_kept": int(keep.sum()),
+        "proxy_points": len(points), "registration_rms_m": model.registration_rms_m,
         "mean_views": float(views.mean()) if len(views) else 0.0,
         "labels": {L.name_of(k): int(c) for k, c in
                    zip(*np.unique(votes.labels, return_counts=True))},
         "labels_from": "render" if labels_from_render else "segmentation",
-        "timings_s": {"read_and_label": t_read - t0, "sfm": t_sfm - t_read, "densify": t_dense - t_sfm,
-                      "labels": t_vote - t_dense, "total": t_vote - t0},
+        "timings_s": {"read_and_label": t_read - t0, "sfm": t_sfm - t_read,
+                      "densify": t_dense - t_sfm, "labels": t_vote - t_dense,
+                      "total": t_vote - t0},
     }
     arrays = {"image_names": np.array(model.image_names), "centres_enu": model.centres_enu,
               "R_world_from_camera": model.R_world_from_camera, "vis_indptr": indptr,
@@ -245,12 +246,12 @@ def register(app: typer.Typer) -> None:
     def explore_plan(
         mission_file: Path = typer.Argument(..., help="mission TOML"),
         out: Path = typer.Option(..., "--out", help="plan directory to write (DIR/plan.json)"),
-        altitude: Optional[float] = typer.Option(
+        altitude: float | None = typer.Option(
             None, "--altitude", help="survey height above ground, m (default 70, or the "
             "vehicle ceiling when lower)"),
         front_overlap: float = typer.Option(0.8, "--front-overlap", help="along-track overlap"),
         side_overlap: float = typer.Option(0.7, "--side-overlap", help="across-track overlap"),
-        half_size: Optional[float] = typer.Option(
+        half_size: float | None = typer.Option(
             None, "--half-size", help="survey a square of this half side (m) around the "
             "target seed (default: the ground-truth scene extent, else 25 m)"),
     ) -> None:
@@ -282,13 +283,13 @@ def register(app: typer.Typer) -> None:
     def render_exploration_cmd(
         mission_file: Path = typer.Argument(..., help="mission TOML"),
         out: Path = typer.Option(..., "--out", help="image folder to write"),
-        scene: Optional[str] = typer.Option(
+        scene: str | None = typer.Option(
             None, "--scene", help="synthetic scene (house | lshape | random); default: the "
             "mission's [scene] ground_truth"),
-        plan_file: Optional[Path] = typer.Option(
+        plan_file: Path | None = typer.Option(
             None, "--plan", help="plan.json to render (default: plan the exploration grid)"),
-        altitude: Optional[float] = typer.Option(None, "--altitude", help="as explore-plan"),
-        half_size: Optional[float] = typer.Option(None, "--half-size", help="as explore-plan"),
+        altitude: float | None = typer.Option(None, "--altitude", help="as explore-plan"),
+        half_size: float | None = typer.Option(None, "--half-size", help="as explore-plan"),
         gps_noise: float = typer.Option(0.0, "--gps-noise", help="GNSS error (m, 1 sigma) "
                                         "added to the recorded positions"),
     ) -> None:

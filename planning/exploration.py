@@ -158,7 +158,7 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
         "waypoints": waypoints,
         "metrics": {
             "path_length_m": length,
-            "images": int(len(grid.positions_enu)),
+            "images": len(grid.positions_enu),
             "restricted_length_m": {},
             "prohibited_viewpoints": 0,
             "predicted": {"gsd_cm": 100.0 * grid.gsd_m,

@@ -94,7 +94,7 @@ def test_plan_follows_the_contract(tmp_path):
         np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     # lat/lon/alt agree with enu_m (alt AMSL = origin + up).
     assert wps[1]["alt_m"] == pytest.approx(519.0 + 70.0, abs=0.01)
-    pos, yaw, pitch = capture_poses(plan)
+    pos, _, pitch = capture_poses(plan)
     assert pos.shape == (len(caps), 3) and (pitch == -90).all()
     # Every waypoint lies inside the geofence, 10 m from its edge; ceiling home + 120 m.
     from shapely.geometry import Point, Polygon

@@ -59,7 +59,7 @@ def test_occluded_points_get_no_vote():
     roof_v = np.array([[-1, -1, 5], [1, -1, 5], [1, 1, 5], [-1, 1, 5]], float)
     roof_t = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
     pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 5.0], [3.0, 0.0, 0.0]])
-    ip, cm = visibility(pts, c, R, CAM, occluder=(roof_v, roof_t))
+    ip, _ = visibility(pts, c, R, CAM, occluder=(roof_v, roof_t))
     assert np.diff(ip).tolist() == [0, 2, 2]
 
 

@@ -26,16 +26,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from gcs.cli_proxy import (_scene_for, build_proxy, render_exploration,  # noqa: E402
-                           segmentation_labeller)
-from planning import labels as L  # noqa: E402
-from planning.config import load_mission  # noqa: E402
-from planning.exploration import default_area, exploration_plan  # noqa: E402
-from planning.scene.render import renderer_for  # noqa: E402
-from planning.sfm import SfmOptions  # noqa: E402
-from planning.semantics.voting import agreement  # noqa: E402
+from gcs.cli_proxy import _scene_for, build_proxy, render_exploration, segmentation_labeller
+from planning import labels as L
+from planning.config import load_mission
+from planning.exploration import default_area, exploration_plan
+from planning.scene.render import renderer_for
+from planning.semantics.voting import agreement
+from planning.sfm import SfmOptions
 
 
 def figures_against_truth(result, scene) -> dict:

@@ -68,7 +68,7 @@ def _dms(deg: float) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
     d = int(a)
     m = int((a - d) * 60)
     s = (a - d - m / 60.0) * 3600.0
-    return ((d, 1), (m, 1), (int(round(s * 10000)), 10000))
+    return ((d, 1), (m, 1), (round(s * 10000), 10000))
 
 
 def _from_dms(dms, ref: bytes | str) -> float:
@@ -96,7 +96,7 @@ def gps_exif_bytes(lat_deg: float, lon_deg: float, alt_m: float,
     if camera is not None:
         exif = {piexif.ExifIFD.FocalLength: _rational(camera.focal_length_mm, 1000),
                 piexif.ExifIFD.FocalLengthIn35mmFilm:
-                    int(round(camera.focal_length_mm * 36.0 / camera.sensor_width_mm)),
+                    round(camera.focal_length_mm * 36.0 / camera.sensor_width_mm),
                 piexif.ExifIFD.PixelXDimension: camera.image_width_px,
                 piexif.ExifIFD.PixelYDimension: camera.image_height_px}
     return piexif.dump({"0th": zeroth, "Exif": exif, "GPS": gps, "1st": {}, "thumbnail": None})

@@ -139,7 +139,7 @@ class Renderer:
                             depth=depth.reshape(h, w))
 
 
-_RENDERERS: "weakref.WeakKeyDictionary[SyntheticScene, Renderer]" = weakref.WeakKeyDictionary()
+_RENDERERS: weakref.WeakKeyDictionary[SyntheticScene, Renderer] = weakref.WeakKeyDictionary()
 
 
 def renderer_for(scene: SyntheticScene) -> Renderer:
