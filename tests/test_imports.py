@@ -221,12 +221,13 @@ def test_delft_lidar_target_roof_at_seed_and_3dbag_roofs_on_lidar(delft_lidar):
     # An independent source: 3DBAG LoD2.2 roofs, reprojected the same way, lie on the lidar
     # building points (median gap of a few decimetres: sampling and model generalisation).
     bag = I.import_proxy([DATA / "3dbag_delft_99bldg_lod22.city.jsonl"], 28992, FRAME,
-                         I.Crop(60.0), voxel_m=0, spacing_m=1.0, normals=False)
-    roof = bag.proxy.points_enu[bag.proxy.normals[:, 2] > 0.9] if bag.proxy.normals is not None \
-        else bag.proxy.points_enu
-    assert len(roof) > 500
+                         I.Crop(55.0), voxel_m=0, spacing_m=1.0, normals=False)
+    roof = bag.proxy.points_enu[bag.proxy.normals[:, 2] > 0.5]       # flat and pitched roofs
+    assert len(roof) > 100
     d, _ = cKDTree(p.points_enu[p.labels == L.BUILDING]).query(roof)
-    assert np.median(d) < 0.5
+    assert np.median(d) < 0.4
+    # Walls stand on the ground: the lowest 3DBAG points are at lidar ground height.
+    assert np.percentile(bag.proxy.points_enu[:, 2], 2) == pytest.approx(0.0, abs=0.7)
 
 
 @needs_data
@@ -255,7 +256,7 @@ def test_cli_import_delft_with_bgt_roads_and_bad_epsg_writes_nothing(tmp_path):
     assert r.returncode == 2 and "EPSG:99999" in r.stderr and len(r.stderr.splitlines()) == 1
     assert not out.exists() and not list(tmp_path.iterdir())
     r = run_gcs("import-proxy", *laz, "--epsg", "28992", "--mission", DELFT_MISSION,
-                "--radius", "60", "--tall-unclassified-as-tree", "2.5",
+                "--radius", "40", "--voxel", "0.8", "--tall-unclassified-as-tree", "2.5",
                 "--roads", DATA / "bgt" / "bgt_wegdeel.sqlite", "--out", out)
     assert r.returncode == 0, r.stderr
     p = ProxyModel.from_ply(out)

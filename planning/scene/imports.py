@@ -45,6 +45,7 @@ else (TINRelief, LandUse, Bridge, GenericCityObject, ...) -> other.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from dataclasses import dataclass
@@ -155,9 +156,14 @@ def _horizontal(crs: CRS) -> CRS:
     return crs
 
 
+@functools.lru_cache(maxsize=16)
+def _to_wgs84(crs: CRS) -> Transformer:
+    return Transformer.from_crs(_horizontal(crs), CRS.from_epsg(4326), always_xy=True)
+
+
 def to_lonlat(x: np.ndarray, y: np.ndarray, crs: CRS) -> tuple[np.ndarray, np.ndarray]:
     """(n,) source x/y -> (n,) lon, lat degrees (WGS84)."""
-    t = Transformer.from_crs(_horizontal(crs), CRS.from_epsg(4326), always_xy=True)
+    t = _to_wgs84(crs)
     lon, lat = t.transform(np.asarray(x, float), np.asarray(y, float))
     return np.asarray(lon), np.asarray(lat)
 
@@ -173,6 +179,21 @@ def xy_to_enu(x: np.ndarray, y: np.ndarray, z: np.ndarray, crs: CRS,
         raise InputError(f"coordinates cannot be transformed from {crs.to_string()}: they lie "
                          "outside the CRS's area of use (wrong --epsg?)", source="--epsg")
     return frame.to_enu(lat, lon, np.atleast_1d(np.asarray(z, float)))
+
+
+def geometries_to_enu(geoms, crs: CRS | None, frame: LocalFrame) -> list:
+    """Shapely geometries with x/y in ``crs`` (lon/lat degrees when None) -> the same
+    geometries in ENU metres (x east, y north), all coordinates in one transform call."""
+    arr = np.asarray(list(geoms), dtype=object)
+    if len(arr) == 0:
+        return []
+    xy = shapely.get_coordinates(arr)
+    if crs is None:
+        lon, lat = xy[:, 0], xy[:, 1]
+    else:
+        lon, lat = to_lonlat(xy[:, 0], xy[:, 1], crs)
+    enu = frame.to_enu(lat, lon, np.zeros(len(xy)))[:, :2]
+    return list(shapely.set_coordinates(shapely.from_wkb(shapely.to_wkb(arr)), enu))
 
 
 def to_mission_frame(cloud: SourceCloud, epsg: int | str, frame: LocalFrame, crop: Crop,

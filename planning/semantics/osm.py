@@ -36,6 +36,7 @@ import shapely
 from .. import labels as L
 from ..errors import InputError
 from ..geodesy import LocalFrame
+from ..scene.imports import geometries_to_enu
 from ..scene.proxy import ProxyModel
 from .roads import LabelledPolygons, default_eligible, label_points
 
@@ -169,27 +170,23 @@ def to_enu(features: OsmFeatures, frame: LocalFrame, mapping: OsmMapping | None 
     farther than ``radius_m`` from the origin are dropped."""
     mapping = mapping or OsmMapping()
 
-    def tx(coords):
-        c = np.asarray(coords, dtype=np.float64)
-        return frame.to_enu(c[:, 1], c[:, 0], np.zeros(len(c)))[:, :2]
-
+    origin = shapely.Point(0, 0)
     near = (lambda g: True) if radius_m is None else \
-        (lambda g: shapely.distance(g, shapely.Point(0, 0)) <= radius_m)
+        (lambda g: shapely.distance(g, origin) <= radius_m)
+    lines = geometries_to_enu([h[0] for h in features.highways], None, frame)
+    parks = geometries_to_enu(features.parking, None, frame)
     polys, labels, values = [], [], []
-    for line, hw, width, label in features.highways:
-        g = shapely.transform(line, tx)
+    for g, (_, hw, width, label) in zip(lines, features.highways):
         if near(g):
             polys.append(g.buffer(width / 2.0, cap_style="flat"))
             labels.append(label)
             values.append(hw)
-    for poly in features.parking:
-        g = shapely.transform(poly, tx)
+    for g in parks:
         if near(g):
             polys.append(g)
             labels.append(mapping.parking_label)
             values.append("parking")
-    buildings = tuple(g for g in (shapely.transform(b, tx) for b in features.buildings)
-                      if near(g))
+    buildings = tuple(g for g in geometries_to_enu(features.buildings, None, frame) if near(g))
     return OsmOverlay(LabelledPolygons(tuple(polys), np.asarray(labels, np.uint8), tuple(values)),
                       buildings)
 

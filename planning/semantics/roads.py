@@ -27,7 +27,7 @@ from shapely import wkb
 from .. import labels as L
 from ..errors import InputError
 from ..geodesy import LocalFrame
-from ..scene.imports import source_crs, xy_to_enu
+from ..scene.imports import geometries_to_enu, source_crs
 
 log = logging.getLogger(__name__)
 
@@ -268,14 +268,10 @@ def polygons_to_enu(src: SourcePolygons, frame: LocalFrame, mapping: dict[str, i
         if lab is None:
             unmapped[value] = unmapped.get(value, 0) + 1
             continue
-
-        def tx(coords):
-            c = np.asarray(coords, dtype=np.float64)
-            return xy_to_enu(c[:, 0], c[:, 1], np.zeros(len(c)), crs, frame)[:, :2]
-
-        polys.append(shapely.transform(g, tx))
+        polys.append(g)
         labels.append(lab)
         values.append(value)
+    polys = geometries_to_enu(polys, crs, frame)
     if unmapped:
         log.warning("%s: %d polygons with unmapped values skipped: %s", source,
                     sum(unmapped.values()), ", ".join(f"{k!r}x{v}" for k, v in unmapped.items()))
