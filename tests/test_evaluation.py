@@ -255,3 +255,27 @@ def test_all_facades_plan_is_more_complete_than_two_facade_plan(box_runs):
     # The quarter arc never sees the north and west façades; the orbit does.
     assert box_runs["two"]["nw"].completeness["10cm"] < 0.02
     assert box_runs["all"]["nw"].completeness["10cm"] > 0.1
+
+
+def test_pose_priors_for_spatial_matching_are_the_planned_positions(tmp_path):
+    pycolmap = pytest.importorskip("pycolmap")
+    from PIL import Image
+
+    caps = E.Captures.from_arrays([(1, 2, 3), (4, 5, 6), (-7, 8, 9)], [0, 90, 180], [0, -45, -90])
+    for name in caps.names:
+        Image.new("RGB", (64, 48), (120, 120, 120)).save(tmp_path / name)
+    db_path = tmp_path / "database.db"
+    pycolmap.Database.open(str(db_path)).close()          # import_images wants it to exist
+    pycolmap.import_images(db_path, tmp_path, camera_mode=pycolmap.CameraMode.SINGLE,
+                           image_names=list(caps.names))
+    E._write_pose_priors(db_path, caps)
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        by_data = {img.data_id.id: img.name for img in db.read_all_images()}
+        priors = {by_data[p.corr_data_id.id]: np.asarray(p.position)
+                  for p in db.read_all_pose_priors()}
+    finally:
+        db.close()
+    assert sorted(priors) == list(caps.names)
+    for name, pos in zip(caps.names, caps.positions_enu):
+        assert np.allclose(priors[name], pos)
