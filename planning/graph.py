@@ -4,9 +4,11 @@ Edges join grid neighbours (26-neighbourhood) whose straight segment keeps every
 segment is sampled against the clearance surface) and does not cross prohibited airspace, and
 whose images overlap by at least ``min_overlap``: consecutive images along any path in G can
 then be matched. Overlap is meant in the photogrammetric sense ("75 % forward overlap": three
-quarters of one image's content is in the next one) and must hold both ways: the shared surface
-points divided by the larger of the two visible sets. (The looser reading, divided by the
-smaller set, gave 19 edges per node on the House against the paper's 10; this one gives 14.)
+quarters of one image's content is in the next one), measured on the target's surface points:
+the shared points divided by the smaller of the two visible sets. The stricter reading (divided
+by the larger set) matches the paper's edge density better on the House (14 edges per node
+against the paper's 10, ours 19) but split the L-shaped test scene's graph into 105 components
+and cut off 46 % of its reward; a graph that cannot reach the façades is worse than a dense one.
 
 w_eucl is the segment length; w_sem[l] the metres of the segment flown above restricted label
 l (length × share of the segment's ground samples labelled l: the paper's "mean distribution of
@@ -69,10 +71,10 @@ class CameraGraph:
 
 
 def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|S_a ∩ S_b| / max(|S_a|, |S_b|) for each pair; 0 where both see nothing."""
+    """|S_a ∩ S_b| / min(|S_a|, |S_b|) for each pair; 0 where either sees nothing."""
     counts = np.asarray(U.sum(axis=1)).ravel()
     inter = np.asarray(U[a].multiply(U[b]).sum(axis=1)).ravel()
-    denom = np.maximum(counts[a], counts[b])
+    denom = np.minimum(counts[a], counts[b])
     return np.where(denom > 0, inter / np.maximum(denom, 1), 0.0)
 
 

@@ -200,7 +200,9 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
         return (*order, 0)
 
     routes = [route_of(routing.SolveWithParameters(params)), start]
-    tours = [_tour_stats(r, reward, closure) for r in routes if r is not None]
+    routes = [improve_tour(r, closure, reward, lambda_, max_length_m, restricted_limits_m)
+              for r in routes if r is not None]
+    tours = [_tour_stats(r, reward, closure) for r in routes]
     tours.append(_tour_stats((0, 0), reward, closure))
     feasible = [t for t in tours if t.length_m <= max_length_m + 1e-6 and all(
         s <= l + 1e-6 for s, l in zip(t.restricted_m, restricted_limits_m))]
@@ -248,6 +250,93 @@ def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_len
     return tuple(tour)
 
 
+def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
+                 max_length_m: float, limits: tuple[float, ...], max_passes: int = 2000
+                 ) -> tuple[int, ...]:
+    """Best-improvement local search: drop a stop, insert a node, or reverse a segment
+    (2-opt), while the objective improves and every budget holds. Moves are scored by their
+    deltas, vectorised over all positions. It complements guided local search, which on small
+    instances sometimes stops short of dropping or adding the right node."""
+    d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
+    sem = closure.sem
+    lim = np.asarray(limits, float)
+    R = len(lim)
+    tour = list(order)
+
+    def used(t):
+        a, b = np.array(t[:-1]), np.array(t[1:])
+        return float(d[a, b].sum()), (sem[:, a, b].sum(axis=1) if R else np.zeros(0))
+
+    length, sem_used = used(tour)
+    for _ in range(max_passes):
+        t = np.array(tour)
+        best = (1e-9, None)
+        visited = np.zeros(len(reward), bool)
+        visited[t] = True
+        # Drop stop k (1..n-2).
+        if len(t) > 2:
+            a, b, c = t[:-2], t[1:-1], t[2:]
+            dl = d[a, c] - d[a, b] - d[b, c]
+            ds = (sem[:, a, c] - sem[:, a, b] - sem[:, b, c]) if R else np.zeros((0, len(b)))
+            gain = -reward[b] - lambda_ * dl
+            ok = (length + dl <= max_length_m + 1e-9)
+            if R:
+                ok &= np.all(sem_used[:, None] + ds <= lim[:, None] + 1e-9, axis=0)
+            gain = np.where(ok, gain, -np.inf)
+            k = int(np.argmax(gain))
+            if gain[k] > best[0]:
+                best = (gain[k], ("drop", k + 1))
+        # Insert an unvisited node after position k.
+        cand = np.flatnonzero(~visited)
+        if len(cand):
+            a, b = t[:-1], t[1:]
+            dl = d[a][:, cand] + d[cand][:, b].T - d[a, b][:, None]
+            gain = reward[cand][None, :] - lambda_ * dl
+            ok = length + dl <= max_length_m + 1e-9
+            if R:
+                ds = sem[:, a][:, :, cand] + np.transpose(sem[:, cand][:, :, b], (0, 2, 1)) \
+                    - sem[:, a, b][:, :, None]
+                ok &= np.all(sem_used[:, None, None] + ds <= lim[:, None, None] + 1e-9, axis=0)
+            gain = np.where(ok, gain, -np.inf)
+            k, c = np.unravel_index(int(np.argmax(gain)), gain.shape)
+            if gain[k, c] > best[0]:
+                best = (gain[k, c], ("insert", k + 1, int(cand[c])))
+        # 2-opt: reverse t[i..j], 1 <= i < j <= n-2 (distances are symmetric).
+        n = len(t)
+        if n > 4:
+            i = np.arange(1, n - 2)[:, None]
+            j = np.arange(2, n - 1)[None, :]
+            valid = j > i
+            ii, jj = np.broadcast_arrays(i, j)
+            dl = (d[t[ii - 1], t[jj]] + d[t[ii], t[jj + 1]] - d[t[ii - 1], t[ii]]
+                  - d[t[jj], t[jj + 1]])
+            gain = np.where(valid & (length + dl <= max_length_m + 1e-9), -lambda_ * dl, -np.inf)
+            if R:
+                ds = (sem[:, t[ii - 1], t[jj]] + sem[:, t[ii], t[jj + 1]]
+                      - sem[:, t[ii - 1], t[ii]] - sem[:, t[jj], t[jj + 1]])
+                gain = np.where(np.all(sem_used[:, None, None] + ds <= lim[:, None, None] + 1e-9,
+                                       axis=0), gain, -np.inf)
+            if lambda_ == 0:   # pure length improvement still shortens the flight
+                gain = np.where(valid & (dl < -1e-9), -dl, -np.inf)
+            k = np.unravel_index(int(np.argmax(gain)), gain.shape)
+            if gain[k] > best[0]:
+                best = (gain[k], ("2opt", int(ii[k]), int(jj[k])))
+        if best[1] is None:
+            break
+        move = best[1]
+        if move[0] == "drop":
+            new = tour[:move[1]] + tour[move[1] + 1:]
+        elif move[0] == "insert":
+            new = tour[:move[1]] + [move[2]] + tour[move[1]:]
+        else:
+            new = tour[:move[1]] + tour[move[1]:move[2] + 1][::-1] + tour[move[2] + 1:]
+        new_len, new_sem = used(new)
+        if new_len > max_length_m + 1e-6 or (R and np.any(new_sem > lim + 1e-6)):
+            break          # an asymmetric semantic path made the delta optimistic: stop here
+        tour, length, sem_used = new, new_len, new_sem
+    return tuple(tour)
+
+
 def objective(tour: Tour, lambda_: float) -> float:
     return tour.reward - lambda_ * tour.length_m
 
@@ -281,7 +370,7 @@ def reward_nodes(graph: CameraGraph, node_reward: np.ndarray) -> np.ndarray:
     cand = np.flatnonzero((node_reward > MIN_REWARD) & (comp[:len(node_reward)] == home_comp))
     lost = np.flatnonzero((node_reward > MIN_REWARD) & (comp[:len(node_reward)] != home_comp))
     if len(lost):
-        log.warning("%d rewarding viewpoints are not connected to home (reward %.1f lost)",
+        log.info("%d rewarding viewpoints are not connected to home (reward %.1f lost)",
                     len(lost), node_reward[lost].sum())
     return np.concatenate([[graph.home], cand])
 

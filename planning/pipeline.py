@@ -330,25 +330,26 @@ def _mask_polygons(airspace: Airspace, mask: np.ndarray) -> list:
     return [p for p in polys if p.area >= 1.0]
 
 
-def _zones(site: Site) -> dict:
+def zones(site: Site) -> dict:
+    """Prohibited and restricted zones as ENU polygons (for geofence, preview, report)."""
     a = site.airspace
     f = a.field
-    zones = {"prohibited": [], "restricted": []}
+    out = {"prohibited": [], "restricted": []}
     for l in site.mission.airspace.prohibited:
         mask = (f.top_label == l) | (L.base_label(f.top_label.ravel()).reshape(f.shape) == l)
         mask &= a.prohibited_cells
         for p in _mask_polygons(a, mask):
-            zones["prohibited"].append({"label": L.name_of(l),
+            out["prohibited"].append({"label": L.name_of(l),
                                         "polygon_enu": [list(c) for c in p.exterior.coords]})
     for l, lim in zip(a.restricted_labels, a.restricted_limits_m):
         mask = (f.top_label == l) | (L.base_label(f.top_label.ravel()).reshape(f.shape) == l)
         for p in _mask_polygons(a, mask):
-            zones["restricted"].append({"label": L.name_of(l), "limit_m": lim,
-                                        "polygon_enu": [list(c) for c in p.exterior.coords]})
-    return zones
+            out["restricted"].append({"label": L.name_of(l), "limit_m": lim,
+                                      "polygon_enu": [list(c) for c in p.exterior.coords]})
+    return out
 
 
-def _geofence(site: Site, traj: Trajectory, zones: dict) -> dict:
+def _geofence(site: Site, traj: Trajectory, zone_polys: dict) -> dict:
     a, frame = site.airspace, site.frame
     home = np.asarray(site.mission.vehicle.home_enu_m, float)
     pts = np.vstack([traj.positions[:, :2], home[None, :2],
@@ -359,7 +360,7 @@ def _geofence(site: Site, traj: Trajectory, zones: dict) -> dict:
     # Exclusions: prohibited zones the path never enters (it keeps a margin off them).
     path = shapely.LineString(traj.positions[:, :2])
     excl_enu = []
-    for z in zones["prohibited"]:
+    for z in zone_polys["prohibited"]:
         poly = shapely.Polygon(z["polygon_enu"])
         if poly.intersects(incl) and not poly.intersects(path):
             excl_enu.append([list(c) for c in poly.exterior.coords])
@@ -390,7 +391,7 @@ def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: 
                     "kind": traj.kind[k]})
     all_labels = tuple(sorted(int(x) for x in np.unique(site.airspace.field.top_label)))
     traversed = restricted_lengths(site.airspace, traj, all_labels)
-    zones = _zones(site)
+    zone_polys = zones(site)
     g, a = site.graph, site.airspace
     vlab = site.viewpoints.ground_label
     restricted_nodes = int((np.isin(vlab, a.restricted_labels)
@@ -430,8 +431,8 @@ def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: 
                     "usable_flight_time_s": v.usable_flight_time_s,
                     "acceptance_radius_m": v.acceptance_radius_m, "hold_s": v.hold_s,
                     "max_mission_items": v.max_mission_items},
-        "geofence": _geofence(site, traj, zones),
-        "zones": zones,
+        "geofence": _geofence(site, traj, zone_polys),
+        "zones": zone_polys,
     }
 
 

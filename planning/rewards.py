@@ -8,17 +8,16 @@ standard orienteering problem (Roberts et al.).
 
 Parallax (observation segments): Algorithm 1 subtracts |H ∩ Seg_i|, the number of (point,
 segment) pairs of view i that are already observed. Counted as 1 each, that penalty dwarfs the
-rewards (at most 1/v per pair) and turns almost every later view negative; weighing each
-repeated pair by its reward I_ij / v while R keeps accumulating still left only 23 of 1,708
-House viewpoints with positive reward. We use the bounded form of the same rule: an
-observation of point j from a segment already in H earns nothing — a (point, segment) pair
-pays once — and R_j accumulates from new directions only. So v views of a point must come from
-distinct segments to reach the cap, repeated directions earn zero (never negative), and 153
-House viewpoints keep a positive reward for the orienteering to choose from. The reported
-certainty is Eq. 7 itself over the flown views (:mod:`planning.quality`).
+rewards (at most 1/v per pair) and turns almost every later view negative (on the House only
+23 of 1,708 viewpoints kept a positive reward). We keep the idea — repeated observation
+directions must not add up — in a bounded form: per surface point and segment only the best
+view counts, f(T) = Σ_j min(1, Σ_s max_{i∈T, seg(i,j)=s} I_ij / v). A view from a direction
+already covered earns only its improvement over the best view from there, so v views must come
+from distinct segments to reach the cap, and no reward is negative (456 House viewpoints keep
+one). f is a truncated facility-location function: monotone and submodular.
 
-Marginal gains only shrink as the selected set grows (the min(1, ·) term is concave and H only
-grows), so lazy ("accelerated") greedy evaluation is exact: a stale upper bound that still tops
+Marginal gains only shrink as the selected set grows (f is submodular), so lazy
+("accelerated") greedy evaluation is exact: a stale upper bound that still tops
 the heap after re-evaluation is the true maximum.
 """
 
@@ -117,25 +116,28 @@ def naive_greedy_rewards(views: Views, views_per_point: int) -> GreedyResult:
     n = views.n_views
     a_all = views.reward / float(views_per_point)
     R = np.zeros(views.n_points)
-    seen = np.zeros((views.n_points, N_SEGMENTS), bool)
+    best_a = np.zeros((views.n_points, N_SEGMENTS))
     left = set(range(n))
     reward = np.zeros(n)
     order = []
     rows = [np.flatnonzero((views.vp == i) & (a_all > 0) & (views.seg < N_SEGMENTS))
             for i in range(n)]
+
+    def improvement(r):
+        return np.maximum(a_all[r] - best_a[views.sp[r], views.seg[r]], 0.0)
+
     while left:
         best, best_g = None, 0.0
         for i in sorted(left):
             r = rows[i]
-            r = r[~seen[views.sp[r], views.seg[r]]]
-            g = float(np.sum(np.minimum(1, R[views.sp[r]] + a_all[r])
+            g = float(np.sum(np.minimum(1, R[views.sp[r]] + improvement(r))
                              - np.minimum(1, R[views.sp[r]])))
             if best is None or g > best_g + 1e-12:
                 best, best_g = i, g
         r = rows[best]
-        r = r[~seen[views.sp[r], views.seg[r]]]
-        R[views.sp[r]] += a_all[r]
-        seen[views.sp[r], views.seg[r]] = True
+        R[views.sp[r]] += improvement(r)
+        best_a[views.sp[r], views.seg[r]] = np.maximum(best_a[views.sp[r], views.seg[r]],
+                                                       a_all[r])
         reward[best] = best_g
         order.append(best)
         left.remove(best)

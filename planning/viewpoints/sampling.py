@@ -14,6 +14,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy import ndimage
 
 from .. import labels as L
@@ -76,7 +77,8 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
     box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2])
     box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2])
-    need = 2.0 * mission.viewpoints.safety_buffer_m
+    # Room for at least one ring of viewpoints outside the buffer.
+    need = mission.viewpoints.safety_buffer_m + mission.viewpoints.grid_spacing_m
     if (t_lo[0] - p_lo[0] < need or t_lo[1] - p_lo[1] < need or p_hi[0] - t_hi[0] < need
             or p_hi[1] - t_hi[1] < need):
         raise InputError(
@@ -100,9 +102,14 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
         base_top = L.base_label(field.top_label.ravel()).reshape(field.shape)
         pro = np.isin(field.top_label, air.prohibited) | np.isin(base_top, air.prohibited)
         if L.BUILDING in air.prohibited:
+            # "Prohibit buildings" means the others: the target's footprint (and its own
+            # points, for sparse proxies whose cells the footprint may miss) stays allowed.
             tgt = np.zeros(field.shape, bool)
             i, j, inside = field.cell_index(proxy.points_enu[target.point_index, :2])
             tgt[i[inside], j[inside]] = True
+            centres = field.cell_centres()
+            tgt |= shapely.contains_xy(target.footprint.buffer(field.cell_m),
+                                       centres[..., 0], centres[..., 1])
             pro &= ~ndimage.binary_dilation(tgt, iterations=1)
         r = int(np.ceil(PROHIBITED_MARGIN_M / field.cell_m))
         yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
