@@ -252,15 +252,18 @@ async def command(link, fn, call: str) -> None:
             heard.append(st.text)
 
     task = asyncio.ensure_future(listen())
+    await asyncio.sleep(0.05)           # let the subscription start before the command goes
     try:
         await fn()
     except Exception as exc:
         result = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
+        def reasons() -> list[str]:
+            return [t for t in heard if any(w in t.lower() for w in ("refus", "reject", "deni"))]
         with contextlib.suppress(TimeoutError):
             async with asyncio.timeout(1.0):
-                while not heard:
+                while not reasons():
                     await asyncio.sleep(0.05)
-        raise UploadRejected(result, call, heard[-1] if heard else "") from None
+        raise UploadRejected(result, call, (reasons() or heard or [""])[-1]) from None
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
@@ -400,8 +403,17 @@ LABEL_DIR = "labels"                            # simulator only: rendered label
 
 
 async def _listing(link, remote_dir: str) -> tuple[list[tuple[str, int]], list[str]]:
-    from mavsdk.asyncio.plugins.ftp import FilesystemEntry
-    listing = await link.ftp.list_directory(remote_dir)
+    from mavsdk.asyncio.plugins.ftp import FilesystemEntry, FtpError
+    for attempt in range(5):    # right after discovery the vehicle's FTP may not answer yet
+        try:
+            listing = await link.ftp.list_directory(remote_dir)
+            break
+        except FtpError as exc:
+            if attempt == 4:
+                raise LinkError(f"cannot list {remote_dir} on the vehicle over MAVLink FTP "
+                                f"({exc.result.name}); does it serve its photos over FTP?"
+                                ) from None
+            await asyncio.sleep(0.5)
     files = [(e.name, e.size_bytes) for e in listing.entries
              if e.entry_type == FilesystemEntry.EntryType.FILE]
     dirs = [e.name for e in listing.entries

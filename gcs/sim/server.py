@@ -1,14 +1,15 @@
 """The simulated vehicle: MAVSDK server components around the kinematics of :mod:`.vehicle`.
 
-An autopilot component (MissionRawServer, TelemetryServer, ActionServer, ParamServer,
-FtpServer, MavlinkDirectServer) and a camera component (CameraServer), on one MAVLink
+An autopilot component (TelemetryServer, ActionServer, ParamServer, FtpServer,
+MavlinkDirectServer, which also carries the mission protocol of :mod:`.mission_protocol` in
+place of MissionRawServer, see there why) and a camera component (CameraServer), on one MAVLink
 connection. By default it sends to 127.0.0.1:14540, where PX4 SITL sends its API link, so
 ``gcs fly DIR udpin://0.0.0.0:14540`` flies either.
 
 What it does, in simulated time (``speed_factor`` × wall time):
 - executes the uploaded mission item by item (take-off, waypoints with yaw, hold and acceptance
   radius, speed changes, gimbal pitch/yaw, single-shot captures, RTL, land) and reports each
-  completed item (``set_current_item_complete``, which the GCS sees as progress);
+  completed item (MISSION_ITEM_REACHED, MISSION_CURRENT: the GCS's mission progress);
 - takes a photo at each capture item by rendering the scene from its pose (:mod:`.camera`) and
   serves the photo folder over MAVLink FTP;
 - HOLD, RTL and LAND on request; arm/disarm; the battery drains in the air and is swapped
@@ -42,6 +43,7 @@ from .. import mission_items as M
 from ..geofence import Fence
 from . import camera as cam
 from . import vehicle as V
+from .mission_protocol import MissionProtocol
 
 log = logging.getLogger(__name__)
 
@@ -128,7 +130,6 @@ class Simulator:
         self.camera = cam.scaled(cfg.camera, cfg.photo_scale)
         self.mission_started_wall: float | None = None
         self._photo_task: asyncio.Task | None = None
-        self._own_currents: set[int] = set()
         Path(cfg.photo_dir).mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------------ set-up
@@ -151,10 +152,14 @@ class Simulator:
             sc = await m.server_component()
             self.tel = TelemetryServerAsync(sc)
             self.act = ActionServerAsync(sc)
-            self.mis = MissionRawServerAsync(sc)
+            # Created and destroyed once: it makes the vehicle announce MISSION_INT support;
+            # the mission protocol itself is ours (mission_protocol.py, why there).
+            MissionRawServerAsync(sc).destroy()
             self.par = ParamServerAsync(sc)
             self.ftp = FtpServerAsync(sc)
             self.direct = MavlinkDirectServerAsync(sc)
+            self.proto = MissionProtocol(self.direct, self._accept, self._on_upload,
+                                         self._on_set_current)
             cam_sc = await m.server_component_by_type(ComponentType.CAMERA)
             self.cam = CameraServerAsync(cam_sc) if cam_sc is not None else None
             await self.ftp.set_root_dir(str(Path(self.cfg.photo_dir).resolve()))
@@ -174,9 +179,7 @@ class Simulator:
                     tg.create_task(self._telemetry())
                     tg.create_task(self._slow_telemetry())
                     tg.create_task(self._mission_current())
-                    tg.create_task(self._incoming())
-                    tg.create_task(self._mission_counts())
-                    tg.create_task(self._current_changed())
+                    tg.create_task(self.proto.run())
                     tg.create_task(self._arm())
                     tg.create_task(self._commands(MAV_CMD_DO_SET_MODE))
                     tg.create_task(self._commands(MAV_CMD_NAV_LAND))
@@ -212,30 +215,19 @@ class Simulator:
             await self.tel.publish_status_text(StatusText(StatusTextType[severity], text))
 
     # ------------------------------------------------------------------ requests
-    async def _incoming(self) -> None:
-        from mavsdk.asyncio.plugins.mission_raw_server import MissionRawServerResult
-        async for result, plan in self.mis.subscribe_incoming_mission():
-            if result != MissionRawServerResult.SUCCESS:
-                log.warning("incoming transfer failed: %s", result.name)
-                continue
-            items = [M.RawItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1,
-                               i.param2, i.param3, i.param4, i.x, i.y, i.z, i.mission_type)
-                     for i in plan.mission_items]
-            if not items:
-                continue
-            if items[0].mission_type == M.MISSION_TYPE_FENCE:
-                self.v.fence = Fence.from_items(items)
-                log.info("fence: %d inclusion, %d exclusion polygon(s)",
-                         len(self.v.fence.inclusions), len(self.v.fence.exclusions))
-            elif items[0].mission_type == M.MISSION_TYPE_MISSION:
-                self.v.mission = items
-                self._own_currents.clear()
-                self.v.index = 0
-                self.v.item_started = False
-                log.info("mission: %d items", len(items))
-            else:
-                continue
-            await self._check_fence()
+    async def _on_upload(self, items: list[M.RawItem], mission_type: int) -> None:
+        if mission_type == M.MISSION_TYPE_FENCE:
+            self.v.fence = Fence.from_items(items)
+            log.info("fence: %d inclusion, %d exclusion polygon(s)",
+                     len(self.v.fence.inclusions), len(self.v.fence.exclusions))
+        elif mission_type == M.MISSION_TYPE_MISSION:
+            self.v.mission = items
+            self.v.index = 0
+            self.v.item_started = False
+            log.info("mission: %d items", len(items))
+        else:
+            return
+        await self._check_fence()
 
     async def _check_fence(self) -> None:
         problems = self.v.fence.violations(self.v.mission) if self.v.mission else []
@@ -249,21 +241,17 @@ class Simulator:
             await self.status(self.v.fence_problems[0], "CRITICAL")
         await self._allow_modes(not problems)
 
-    async def _mission_counts(self) -> None:
-        async for msg in self.direct.subscribe_message("MISSION_COUNT"):
-            f = json.loads(msg.fields_json)
-            reason = None
-            if self.cfg.reject_uploads:
-                reason = MAV_MISSION_DENIED
-            elif f.get("mission_type", 0) == 0 and f["count"] > self.cfg.max_mission_items:
-                reason = MAV_MISSION_NO_SPACE
-            if reason is None:
-                continue
-            await self.status(f"Upload of {f['count']} items refused "
-                              f"(max {self.cfg.max_mission_items})", "WARNING")
-            await self._send("MISSION_ACK", msg, {
-                "target_system": msg.system_id, "target_component": msg.component_id,
-                "type": reason, "mission_type": f.get("mission_type", 0), "opaque_id": 0})
+    async def _accept(self, count: int, mission_type: int) -> int | None:
+        """None accepts an upload; a MAV_MISSION_RESULT refuses it (in reply to the count)."""
+        if self.cfg.reject_uploads:
+            reason = MAV_MISSION_DENIED
+        elif mission_type == M.MISSION_TYPE_MISSION and count > self.cfg.max_mission_items:
+            reason = MAV_MISSION_NO_SPACE
+        else:
+            return None
+        await self.status(f"Upload of {count} items refused (max {self.cfg.max_mission_items})",
+                          "WARNING")
+        return reason
 
     async def _send(self, name: str, to, fields: dict) -> None:
         from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
@@ -271,18 +259,12 @@ class Simulator:
             message_name=name, system_id=1, component_id=1, target_system_id=to.system_id,
             target_component_id=to.component_id, fields_json=json.dumps(fields)))
 
-    async def _current_changed(self) -> None:
-        # Our own completions come back here too, late; only a jump the GCS asked for
-        # (MISSION_SET_CURRENT) moves the executor.
-        async for item in self.mis.subscribe_current_item_changed():
-            if item.seq in self._own_currents:
-                continue
-            if item.seq != self.v.index:
-                log.info("current item set to %d by the GCS", item.seq)
-                self._own_currents.clear()
-                self.v.index = item.seq
-                self.v.item_started = False
-                self.v.hold_until = None
+    async def _on_set_current(self, seq: int) -> None:
+        log.info("current item set to %d by the GCS", seq)
+        self.v.index = seq
+        self.v.item_started = False
+        self.v.hold_until = None
+        await self.proto.report(seq, None, self.v.mode == "MISSION")
 
     async def _arm(self) -> None:
         async for _result, req in self.act.subscribe_arm_disarm():
@@ -427,21 +409,9 @@ class Simulator:
     async def _mission_current(self) -> None:
         """MISSION_CURRENT once a second, as PX4 sends it: a GCS that lost the link (or joined
         late) learns where the mission is. After the last item it stays on the last one."""
-        from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
         while True:
             await asyncio.sleep(1.0)
-            n = len(self.v.mission)
-            if not n:
-                continue
-            fields = {"seq": min(self.v.index, n - 1), "total": n,
-                      "mission_state": 5 if self.v.index >= n else (
-                          3 if self.v.mode == "MISSION" else 4),
-                      "mission_mode": 1 if self.v.mode == "MISSION" else 0,
-                      "mission_id": 0, "fence_id": 0, "rally_points_id": 0}
-            with contextlib.suppress(Exception):
-                await self.direct.send_message(MavlinkMessage(
-                    message_name="MISSION_CURRENT", system_id=1, component_id=1,
-                    target_system_id=0, target_component_id=0, fields_json=json.dumps(fields)))
+            await self.proto.report(self.v.index, None, self.v.mode == "MISSION")
 
     async def _sys_status(self, battery: float) -> None:
         """SYS_STATUS with every sensor and the pre-arm check healthy (MAVSDK's ``is_armable``
@@ -538,9 +508,7 @@ class Simulator:
         v.index += 1
         v.item_started = False
         v.hold_until = None
-        self._own_currents.add(v.index)
-        with contextlib.suppress(Exception):
-            await self.mis.set_current_item_complete()
+        await self.proto.report(v.index, v.index - 1, v.mode == "MISSION")
 
     async def _mission_step(self, dt: float) -> None:
         v = self.v

@@ -1,0 +1,35 @@
+"""The link commands as the operator runs them: `gcs connect / upload / fly`, errors exit 2."""
+
+import pytest
+from typer.testing import CliRunner
+
+from gcs.cli import app
+from link_fixtures import Simulator, make_plan, write_plan_dir
+
+runner = CliRunner()
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path):
+    r = runner.invoke(app, ["fly", str(tmp_path), "udpin://0.0.0.0:14540"])
+    assert r.exit_code == 2 and "no plan.json here" in r.output
+    r = runner.invoke(app, ["connect", "udp:/x"])
+    assert r.exit_code == 2 and "unsupported connection URL" in r.output
+    d = write_plan_dir(tmp_path / "p", make_plan(n_views=2))
+    r = runner.invoke(app, ["upload", str(d), "udpin://0.0.0.0:14540", "--frame", "agl"])
+    assert r.exit_code == 2 and "allowed: relative, amsl" in r.output
+    assert not (d / "flight_log.jsonl").exists()
+
+
+@pytest.mark.sim
+def test_connect_upload_fly_against_the_simulator(tmp_path):
+    d = write_plan_dir(tmp_path / "plan", make_plan(n_views=4))
+    with Simulator(tmp_path, plan_dir=d) as sim:
+        r = runner.invoke(app, ["connect", sim.url])
+        assert r.exit_code == 0 and "armable" in r.output and "FIX_3D" in r.output
+        r = runner.invoke(app, ["upload", str(d), sim.url])
+        assert r.exit_code == 0 and "read back identical" in " ".join(r.output.split())
+        r = runner.invoke(app, ["fly", str(d), sim.url, "--no-live", "--no-prompt",
+                                "--download"])
+        assert r.exit_code == 0, r.output
+    assert "photos_downloaded  4" in " ".join(r.output.split("\n"))
+    assert len(list((d / "photos").glob("IMG_*.jpg"))) == 4
