@@ -155,6 +155,26 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
                        figures=figures)
 
 
+def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
+    """How the proxy compares with a synthetic scene's ground truth: distance of its points to
+    the surface, median height of the ground points, label agreement (overall and per true
+    class: the share of points of that class labelled correctly)."""
+    from planning.scene.render import renderer_for
+    from planning.semantics.voting import agreement
+
+    pts = proxy.points_enu
+    dist, face = renderer_for(scene).closest(pts)
+    truth = scene.face_labels[face]
+    ground = np.isin(truth, (L.LOW_VEGETATION, L.STREET))
+    return {"distance_to_gt_m": {"median": float(np.median(dist)),
+                                 "p90": float(np.percentile(dist, 90)),
+                                 "p95": float(np.percentile(dist, 95))},
+            "ground_bias_m": float(np.median(pts[ground, 2])) if ground.any() else float("nan"),
+            "label_agreement": agreement(proxy.labels, truth),
+            "recall_per_class": {L.name_of(k): round(float(np.mean(proxy.labels[truth == k] == k)),
+                                                     3) for k in np.unique(truth)}}
+
+
 def write_proxy(result: ProxyResult, out: str | Path) -> Path:
     """``out`` (PLY with extra ``views`` uint16 and ``support`` float32) and
     ``<out stem>.views.npz`` (which images see which point, poses): both or neither."""
@@ -347,3 +367,15 @@ def register(app: typer.Typer) -> None:
             f"{f['registration_rms_m']:.3f} m, {f['mean_views']:.1f} views per point, "
             f"{f['timings_s']['total']:.1f} s")
         console.print("labels: " + ", ".join(f"{k} {v}" for k, v in f["labels"].items()))
+        if mission.scene.ground_truth is not None and mission.scene.ground_truth.exists():
+            try:
+                g = ground_truth_figures(result.proxy, _scene_for(mission, None))
+            except PlanningError as e:      # the proxy is written; the comparison is a bonus
+                console.print(f"(no ground-truth comparison: {e})")
+                return
+            d = g["distance_to_gt_m"]
+            console.print(
+                f"vs ground truth ({mission.scene.ground_truth.name}): distance median "
+                f"{d['median']:.3f} m, p90 {d['p90']:.3f} m; label agreement "
+                f"{g['label_agreement']:.3f} (" + ", ".join(
+                    f"{k} {v:.2f}" for k, v in g["recall_per_class"].items()) + ")")

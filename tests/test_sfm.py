@@ -270,3 +270,20 @@ def test_photo_of_the_wrong_size_and_too_few_photos(run, tmp_path):
         shutil.copy(run["dir"] / "imgs" / f"{name}.jpg", few)
     _fails(_gcs(["proxy", few, "--mission", run["dir"] / "m.toml", "--out", out]), out,
            "2 photo(s)", "at least 3")
+
+
+def test_gcs_proxy_command_writes_the_proxy_and_compares_with_ground_truth(run, tmp_path):
+    run["scene"].to_ply(tmp_path / "gt.ply")
+    mission = tmp_path / "m.toml"
+    mission.write_text(MISSION.replace('proxy = "proxy.ply"',
+                                       'proxy = "proxy.ply"\nground_truth = "gt.ply"'))
+    out = tmp_path / "out" / "proxy.ply"
+    r = _gcs(["proxy", run["dir"] / "imgs", "--mission", mission, "--out", out,
+              "--labels-from-render"])
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "8/8 photos registered" in text and "label agreement 0.9" in text
+    p = ProxyModel.from_ply(out)
+    assert len(p) > 2000 and out.with_suffix(".views.npz").exists()
+    # No temporary files left next to the outputs.
+    assert sorted(x.name for x in out.parent.iterdir()) == ["proxy.ply", "proxy.views.npz"]

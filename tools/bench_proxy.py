@@ -26,32 +26,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import numpy as np
 
-from gcs.cli_proxy import _scene_for, build_proxy, render_exploration, segmentation_labeller
-from planning import labels as L
+from gcs.cli_proxy import (
+    _scene_for,
+    build_proxy,
+    ground_truth_figures,
+    render_exploration,
+    segmentation_labeller,
+)
 from planning.config import load_mission
 from planning.exploration import default_area, exploration_plan
-from planning.scene.render import renderer_for
-from planning.semantics.voting import agreement
 from planning.sfm import SfmOptions
-
-
-def figures_against_truth(result, scene) -> dict:
-    pts = result.proxy.points_enu
-    dist, face = renderer_for(scene).closest(pts)
-    truth = scene.face_labels[face]
-    per_class = {}
-    for lab in np.unique(truth):
-        sel = truth == lab
-        per_class[L.name_of(lab)] = round(float(np.mean(result.proxy.labels[sel] == lab)), 3)
-    return {"distance_to_gt_m": {"median": float(np.median(dist)),
-                                 "p90": float(np.percentile(dist, 90)),
-                                 "p95": float(np.percentile(dist, 95)),
-                                 "ground_bias_m": float(np.median(pts[(truth == L.LOW_VEGETATION)
-                                                                      | (truth == L.STREET), 2]))},
-            "label_agreement": agreement(result.proxy.labels, truth),
-            "recall_per_class": per_class}
 
 
 def main() -> None:
@@ -91,13 +76,13 @@ def main() -> None:
         opts = SfmOptions(gps_in_ba=not args.no_gps_in_ba,
                           **({} if args.gps_sigma is None else {"gps_sigma_m": args.gps_sigma}))
         res = build_proxy(Path(tmp) / "imgs", mission, labels_from_render=True, sfm_options=opts)
-        out["labels_from_render"] = {**res.figures, **figures_against_truth(res, scene)}
+        out["labels_from_render"] = {**res.figures, **ground_truth_figures(res.proxy, scene)}
         if args.segmentation:
             try:
                 seg = segmentation_labeller()
                 res2 = build_proxy(Path(tmp) / "imgs", mission, labeller=seg)
                 out["labels_from_segmentation"] = {**res2.figures,
-                                                   **figures_against_truth(res2, scene)}
+                                                   **ground_truth_figures(res2.proxy, scene)}
             except Exception as e:   # report, do not hide: the render figures still stand
                 out["labels_from_segmentation"] = {"error": str(e)}
     text = json.dumps(out, indent=1, default=float)
