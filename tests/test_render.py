@@ -121,3 +121,13 @@ def test_texture_is_fixed_to_the_surface_and_has_contrast(house):
     lc = c.rgb[uvc[:, 1], uvc[:, 0]].astype(float).mean(axis=1)
     assert np.corrcoef(la, lc)[0, 1] > 0.95
     assert la.std() > 4.0                                    # not a flat colour
+
+
+def test_renderer_cache_keeps_only_recent_scenes():
+    from planning.scene import render as R
+
+    scenes = [build_scene("random", seed=s) for s in range(6)]
+    first = [R.renderer_for(s) for s in scenes]
+    assert len(R._RENDERERS) <= 4
+    assert R.renderer_for(scenes[-1]) is first[-1]           # recent: cached
+    assert R.renderer_for(scenes[0]) is not first[0]         # evicted: rebuilt

@@ -12,14 +12,14 @@ for the pose convention). Per pixel:
   cast toward the sun, so they are the same in every image, as a real scene's shadows are over
   the minutes of a flight.
 
-Renderer(scene) builds the RaycastingScene once and caches it; :func:`render` keeps one
-Renderer per scene object. Pure: the result depends only on scene, camera and pose.
+Renderer(scene) builds the RaycastingScene once and caches it; :func:`render` keeps the
+Renderers of the last few scene objects. Pure: the result depends only on scene, camera and pose.
 """
 
 from __future__ import annotations
 
 import logging
-import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,17 +139,23 @@ class Renderer:
                             depth=depth.reshape(h, w))
 
 
-_RENDERERS: weakref.WeakKeyDictionary[SyntheticScene, Renderer] = weakref.WeakKeyDictionary()
+# The last few scenes' renderers. (A WeakKeyDictionary would never drop an entry: each
+# Renderer holds its scene. Training loops render hundreds of random scenes, one after another.)
+_CACHE_SIZE = 4
+_RENDERERS: OrderedDict[int, Renderer] = OrderedDict()
 
 
 def renderer_for(scene: SyntheticScene) -> Renderer:
-    """The cached :class:`Renderer` of ``scene`` (built on first use)."""
-    r = _RENDERERS.get(scene)
-    if r is None:
-        log.debug("building ray-casting scene for %s (%d faces)", scene.name,
-                  len(scene.triangles))
-        r = Renderer(scene)
-        _RENDERERS[scene] = r
+    """The cached :class:`Renderer` of ``scene`` (built on first use, last 4 scenes kept)."""
+    r = _RENDERERS.get(id(scene))
+    if r is not None and r.scene is scene:
+        _RENDERERS.move_to_end(id(scene))
+        return r
+    log.debug("building ray-casting scene for %s (%d faces)", scene.name, len(scene.triangles))
+    r = Renderer(scene)
+    _RENDERERS[id(scene)] = r
+    while len(_RENDERERS) > _CACHE_SIZE:
+        _RENDERERS.popitem(last=False)
     return r
 
 
