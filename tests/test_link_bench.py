@@ -25,6 +25,7 @@ def test_500_item_upload_and_verify_within_2_s(tmp_path):
     with Simulator(tmp_path, "--max-items", "1000") as sim:
         async def go():
             async with open_link(sim.url) as link:
+                await link.wait_ready()         # time the transfer, not the discovery
                 return await upload(link, items)
         rep = run(go())
     print(f"\n500 items: upload {rep.upload_s:.3f} s, download+compare {rep.verify_s:.3f} s")

@@ -74,10 +74,11 @@ class MissionProtocol:
     ``on_set_current(seq)`` a jump the GCS asked for.
     """
 
-    def __init__(self, direct, accept: Callable[[int, int], Awaitable[int | None]],
+    def __init__(self, direct, sender, accept: Callable[[int, int], Awaitable[int | None]],
                  on_upload: Callable[[list, int], Awaitable[None]],
                  on_set_current: Callable[[int], Awaitable[None]]):
-        self.direct = direct
+        self.direct = direct            # MavlinkDirectServerAsync: subscriptions
+        self.sender = sender            # MavlinkDirectServer (sync): sends
         self.accept = accept
         self.on_upload = on_upload
         self.on_set_current = on_set_current
@@ -89,8 +90,10 @@ class MissionProtocol:
         from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
         if to is not None:
             fields = {"target_system": to[0], "target_component": to[1], **fields}
+        # Sent from the event loop without the executor hop of the async wrapper: a send only
+        # queues the message, and one hop per item doubled the time of a 500-item upload.
         with contextlib.suppress(Exception):      # link down: the GCS will retry
-            await self.direct.send_message(MavlinkMessage(
+            self.sender.send_message(MavlinkMessage(
                 message_name=name, system_id=1, component_id=1,
                 target_system_id=to[0] if to else 0, target_component_id=to[1] if to else 0,
                 fields_json=json.dumps(fields)))

@@ -158,8 +158,9 @@ class Simulator:
             self.par = ParamServerAsync(sc)
             self.ftp = FtpServerAsync(sc)
             self.direct = MavlinkDirectServerAsync(sc)
-            self.proto = MissionProtocol(self.direct, self._accept, self._on_upload,
-                                         self._on_set_current)
+            from mavsdk.plugins.mavlink_direct_server import MavlinkDirectServer
+            self.proto = MissionProtocol(self.direct, MavlinkDirectServer(sc), self._accept,
+                                         self._on_upload, self._on_set_current)
             cam_sc = await m.server_component_by_type(ComponentType.CAMERA)
             self.cam = CameraServerAsync(cam_sc) if cam_sc is not None else None
             await self.ftp.set_root_dir(str(Path(self.cfg.photo_dir).resolve()))
