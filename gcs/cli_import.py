@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import List, Optional
 
 import numpy as np
 import typer
@@ -107,34 +106,34 @@ def register(app: typer.Typer) -> None:
 
     @app.command("import-proxy")
     def import_proxy_cmd(
-        files: List[Path] = typer.Argument(..., help="LAS/LAZ, PLY or XYZ with labels, "
+        files: list[Path] = typer.Argument(..., help="LAS/LAZ, PLY or XYZ with labels, "
                                            "CityJSON (.city.json) or CityJSONSeq (.city.jsonl)"),
         epsg: str = typer.Option(..., "--epsg", help="CRS of FILES, e.g. 28992 (RD New)"),
         mission: Path = typer.Option(..., "--mission", help="mission TOML (origin = ENU frame)"),
         out: Path = typer.Option(..., "--out", help="proxy PLY to write"),
         radius: float = typer.Option(150.0, "--radius", help="keep points within R m of the "
                                      "origin"),
-        box: Optional[str] = typer.Option(None, "--box", help="XMIN,YMIN,XMAX,YMAX in ENU m "
+        box: str | None = typer.Option(None, "--box", help="XMIN,YMIN,XMAX,YMAX in ENU m "
                                           "(instead of --radius)"),
         voxel: float = typer.Option(0.5, "--voxel", help="thin to one point per voxel (m); 0 "
                                     "keeps all"),
         spacing: float = typer.Option(0.5, "--spacing", help="CityJSON surface sample spacing "
                                       "(m)"),
-        class_map: Optional[str] = typer.Option(None, "--class-map", help="override ASPRS "
+        class_map: str | None = typer.Option(None, "--class-map", help="override ASPRS "
                                                 "classes, e.g. '1=tree,26=other,7=drop'"),
-        tall_tree: Optional[float] = typer.Option(None, "--tall-unclassified-as-tree",
+        tall_tree: float | None = typer.Option(None, "--tall-unclassified-as-tree",
                                                   help="unclassified (1) points more than M m "
                                                   "above ground become tree (AHN3)"),
-        roads_file: Optional[Path] = typer.Option(None, "--roads", help="road polygons: .gpkg, "
+        roads_file: Path | None = typer.Option(None, "--roads", help="road polygons: .gpkg, "
                                                   ".sqlite (SpatiaLite), .geojson"),
         roads_attr: str = typer.Option("function", "--roads-attr", help="attribute with the "
                                        "road type"),
-        roads_epsg: Optional[int] = typer.Option(None, "--roads-epsg", help="CRS of --roads "
+        roads_epsg: int | None = typer.Option(None, "--roads-epsg", help="CRS of --roads "
                                                  "when the file does not state it"),
-        roads_map: Optional[Path] = typer.Option(None, "--roads-map", help="TOML value = label "
+        roads_map: Path | None = typer.Option(None, "--roads-map", help="TOML value = label "
                                                  "(replaces the default mapping)"),
-        osm_file: Optional[Path] = typer.Option(None, "--osm", help=".osm / .osm.pbf overlay"),
-        osm_map: Optional[Path] = typer.Option(None, "--osm-map", help="TOML [highway] / "
+        osm_file: Path | None = typer.Option(None, "--osm", help=".osm / .osm.pbf overlay"),
+        osm_map: Path | None = typer.Option(None, "--osm-map", help="TOML [highway] / "
                                                "[width_m] mapping"),
     ) -> None:
         """Import an existing point cloud / city model as a labelled proxy PLY."""
@@ -162,7 +161,7 @@ def register(app: typer.Typer) -> None:
         osm_file: Path = typer.Option(..., "--osm", help=".osm / .osm.pbf"),
         mission: Path = typer.Option(..., "--mission", help="mission TOML (origin = ENU frame)"),
         out: Path = typer.Option(..., "--out", help="proxy PLY to write (may be PROXY itself)"),
-        osm_map: Optional[Path] = typer.Option(None, "--osm-map", help="TOML [highway] / "
+        osm_map: Path | None = typer.Option(None, "--osm-map", help="TOML [highway] / "
                                                "[width_m] mapping"),
         buildings: bool = typer.Option(False, "--buildings/--no-buildings",
                                        help="also label 'other' points inside OSM building "
@@ -177,7 +176,8 @@ def register(app: typer.Typer) -> None:
             overlay = osm.to_enu(osm.read_osm(osm_file, mapping), frame, mapping, radius_m=reach)
             if len(overlay.roads) == 0 and not overlay.buildings:
                 raise InputError(f"no OSM road or building lies within {reach:.0f} m of the "
-                                 "mission origin: the extract covers another area", source=str(osm_file))
+                                 "mission origin: the extract covers another area",
+                                 source=str(osm_file))
             result = osm.apply_overlay(proxy, overlay, label_buildings=buildings)
             result.to_ply(out, extra=_extra_properties(proxy_file, len(proxy)))
         except PlanningError as e:

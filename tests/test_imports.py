@@ -242,8 +242,9 @@ def test_cjio_cityjson_v2_delft_has_buildings_roads_and_vegetation():
 
 
 def run_gcs(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", "from gcs.cli import app; app()", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run([sys.executable, "-c", "from gcs.cli import app; app()",
+                           *map(str, args)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=900, check=False)
 
 
 @needs_data
@@ -266,3 +267,33 @@ def test_cli_import_delft_with_bgt_roads_and_bad_epsg_writes_nothing(tmp_path):
     # Road subtypes only on the ground: nothing high is a road.
     roads = np.isin(p.labels, (L.STREET_SIDE, L.FOOTWAY, L.PARKING))
     assert np.percentile(p.points_enu[roads, 2], 99) < 2.0
+
+
+@needs_data
+@pytest.mark.data
+@pytest.mark.slow
+def test_delft_mission_plans_end_to_end_from_imported_lidar_and_bgt(tmp_path):
+    """missions/delft.toml as documented: import AHN3 + BGT roads, then `gcs plan`."""
+    proxy = tmp_path / "proxy.ply"
+    mission = tmp_path / "delft.toml"
+    mission.write_text(f'extends = "{DELFT_MISSION}"\n[scene]\nproxy = "proxy.ply"\n'
+                       "[optimization]\ntime_limit_s = 5.0\nmax_length_m = 500.0\n")
+    r = run_gcs("import-proxy", DATA / "ahn3_cropped_1.laz", DATA / "ahn3_cropped_2.laz",
+                "--epsg", "28992", "--mission", mission, "--radius", "80", "--voxel", "0.5",
+                "--tall-unclassified-as-tree", "2.5",
+                "--roads", DATA / "bgt" / "bgt_wegdeel.sqlite", "--out", proxy)
+    assert r.returncode == 0, r.stderr
+    r = run_gcs("plan", mission, "--out", tmp_path / "plan", "--no-report", "--no-baselines")
+    assert r.returncode == 0, r.stderr
+    plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    m = plan["metrics"]
+    views = [w for w in plan["waypoints"] if w.get("capture")]
+    assert len(views) >= 30 and m["path_length_m"] <= 500.0 + 1e-6
+    assert m["prohibited_viewpoints"] == 0                  # never over a neighbour's roof
+    assert m["predicted"]["certainty"] > 0.15
+    # Road subtypes from BGT reached the planner as restricted zones with their limits.
+    limits = {z["label"]: z["limit_m"] for z in plan["zones"]["restricted"]}
+    assert limits.get("street_side") == 15.0 and limits.get("parking") == 15.0
+    # Every capture stays within the vehicle ceiling and well clear of the ground.
+    z = np.array([w["enu_m"][2] for w in views])
+    assert z.min() >= 2.0 and z.max() <= 60.0

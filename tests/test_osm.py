@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import shapely
 
 from planning import labels as L
 from planning.errors import InputError
@@ -180,7 +179,7 @@ image_height_px = 500
     cmd = [sys.executable, "-c", "from gcs.cli import app; app()", "osm-overlay",
            str(tmp_path / "proxy.ply"), "--osm", str(PBF), "--mission", str(mission),
            "--out", str(out)]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT, check=False)
     assert r.returncode == 0, r.stderr
     p = ProxyModel.from_ply(out)
     assert p.labels[0] == L.STREET_MAJOR                        # on the secondary road
@@ -192,6 +191,6 @@ image_height_px = 500
                                                    "origin_lat_deg = 47.0"))
     out2 = tmp_path / "out2.ply"
     r = subprocess.run(cmd[:-1] + [str(out2)], capture_output=True, text=True, timeout=120,
-                       cwd=ROOT)
+                       check=False, cwd=ROOT)
     assert r.returncode == 2 and "covers another area" in r.stderr
     assert not out2.exists()

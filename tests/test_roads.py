@@ -120,7 +120,8 @@ def _spatialite(path: Path, polys_rd, values) -> Path:
 def test_geopackage_and_spatialite_blobs_read_and_project(tmp_path, writer, attr):
     rd = Transformer.from_crs(4326, 28992, always_xy=True)
     x0, y0 = rd.transform(ORIGIN[1], ORIGIN[0])
-    polys = [shapely.box(x0 - 5, y0 - 3, x0 + 5, y0 + 3), shapely.box(x0 + 20, y0, x0 + 24, y0 + 40)]
+    polys = [shapely.box(x0 - 5, y0 - 3, x0 + 5, y0 + 3),
+             shapely.box(x0 + 20, y0, x0 + 24, y0 + 40)]
     f = writer(tmp_path / "roads.gpkg", polys, ["parkeervlak", "fietspad"])
     src = R.read_polygons(f, attr)
     assert src.epsg == 28992 and src.values == ("parkeervlak", "fietspad")

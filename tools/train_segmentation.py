@@ -10,7 +10,8 @@ from nadir and oblique poses at random altitudes, headings and focal lengths (GS
 The House scene is never rendered for training: it is the held-out test, as is "lshape".
 60 % of the layouts get an extra clump of tree crowns (woods, hedgerows). Augmentation: flips,
 per-class colour gains, colour jitter (brightness, contrast, saturation, hue), sensor noise,
-blur and down-sampling, so the network does not fit the renderer's exact palette.
+blur and down-sampling, speckled leaf texture on tree pixels, so the network does not fit
+the renderer's exact palette and smooth crowns.
 
 Evaluation (written to ``--report``, JSON, and printed):
 - House / L-shape held-out renders: pixel accuracy and mean IoU over the six classes (pixels
@@ -37,10 +38,17 @@ from torch import nn
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planning import labels as L  # noqa: E402
-from planning.camera import CameraIntrinsics  # noqa: E402
-from planning.semantics.segmentation import (CLASS_LABELS, N_CLASSES, UNet, WEIGHTS_PATH,  # noqa: E402
-                                             load_model, predict_logits, save_weights, to_tensor)
+from planning import labels as L
+from planning.camera import CameraIntrinsics
+from planning.semantics.segmentation import (
+    CLASS_LABELS,
+    N_CLASSES,
+    WEIGHTS_PATH,
+    UNet,
+    load_model,
+    predict_logits,
+    save_weights,
+)
 
 log = logging.getLogger("train_segmentation")
 IGNORE = 255
@@ -81,6 +89,7 @@ def with_woodland(scene, rng: np.random.Generator):
     """The scene plus a clump of 5-30 overlapping tree crowns (random layouts have only a few
     free-standing trees; real sites have woods and hedgerows). Public SyntheticScene fields only."""
     import open3d as o3d
+
     from planning.scene.synthetic import SyntheticScene
 
     centre = rng.uniform(-22, 22, 2)
@@ -143,7 +152,8 @@ def eval_poses(scene_name: str):
     for k, (pitch, dist) in enumerate([(-45.0, 45.0)] * 8 + [(-30.0, 40.0)] * 4):
         yaw = (k * 45.0 + 10.0) % 360
         f = np.array([np.sin(np.radians(yaw)) * np.cos(np.radians(pitch)),
-                      np.cos(np.radians(yaw)) * np.cos(np.radians(pitch)), np.sin(np.radians(pitch))])
+                      np.cos(np.radians(yaw)) * np.cos(np.radians(pitch)),
+                      np.sin(np.radians(pitch))])
         poses.append((cam_o, tuple(-f * dist + (0, 0, 2.0)), yaw, pitch))
     return poses
 
@@ -214,6 +224,10 @@ def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator) -
     cls = target.clamp(max=N_CLASSES)                              # ignore -> its own slot
     per_px = gains[torch.arange(b)[:, None, None], cls]            # (b, h, w, 3)
     x = rgb * per_px.permute(0, 3, 1, 2)
+    # Leaf texture: real crowns are speckled with shadow at every scale, rendered ones smooth.
+    tree = (target == L.TREE).unsqueeze(1).float()
+    speck = nn.functional.avg_pool2d(torch.randn(b, 1, *target.shape[1:]), 3, 1, 1) * 2.0
+    x = x * (1.0 + tree * speck * g(0.0, 0.45)) * (1.0 - tree * g(0.0, 0.4))
     x = x * g(0.65, 1.35)                                          # brightness
     mean = x.mean(dim=(1, 2, 3), keepdim=True)
     x = (x - mean) * g(0.6, 1.4) + mean                            # contrast
@@ -264,6 +278,10 @@ def main(argv=None) -> int:
     ap.add_argument("--report", type=Path, default=ROOT / "build" / "segmentation_eval.json")
     ap.add_argument("--zurich", type=Path, default=ROOT.parent / "shared" / "data" / "zurich_ortho")
     ap.add_argument("--eval-only", action="store_true", help="evaluate --out, do not train")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="start from these weights (continue an earlier run)")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="rendered training set (.npz): reused when present, else written")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     torch.manual_seed(a.seed)
@@ -275,12 +293,19 @@ def main(argv=None) -> int:
         model = load_model(str(a.out))
         train_info = {}
     else:
-        jobs = [("random", s, a.views) for s in range(a.scenes)]
-        with mp.get_context("spawn").Pool(a.workers) as pool:
-            data = [im for part in pool.imap_unordered(render_scene, jobs, chunksize=4)
-                    for im in part]
-        rgbs = np.stack([d[0] for d in data])
-        tgts = np.stack([d[1] for d in data])
+        if a.cache is not None and a.cache.is_file():
+            with np.load(a.cache) as z:
+                rgbs, tgts = z["rgb"], z["target"]
+        else:
+            jobs = [("random", s, a.views) for s in range(a.scenes)]
+            with mp.get_context("spawn").Pool(a.workers) as pool:
+                data = [im for part in pool.imap(render_scene, jobs, chunksize=4)
+                        for im in part]
+            rgbs = np.stack([d[0] for d in data])
+            tgts = np.stack([d[1] for d in data])
+            if a.cache is not None:
+                a.cache.parent.mkdir(parents=True, exist_ok=True)
+                np.savez_compressed(a.cache, rgb=rgbs, target=tgts)
         t_render = time.time() - t_start
         freq = np.bincount(tgts[tgts != IGNORE].ravel(), minlength=N_CLASSES)[:N_CLASSES]
         freq = freq / freq.sum()
@@ -290,6 +315,9 @@ def main(argv=None) -> int:
         cw = torch.tensor(1.0 / np.sqrt(np.maximum(freq, 1e-4)), dtype=torch.float32)
         cw = cw / cw.mean()
         model = UNet()
+        if a.init is not None:
+            model.load_state_dict(load_model(str(a.init)).state_dict())
+            model.train()
         opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=1e-4)
         lossf = nn.CrossEntropyLoss(weight=cw, ignore_index=IGNORE)
         budget = a.minutes * 60.0
@@ -317,8 +345,9 @@ def main(argv=None) -> int:
                 log.info("iter %d  %.0f s  loss %.3f  lr %.2e", it, time.time() - t0, run,
                          opt.param_groups[0]["lr"])
         model.eval()
-        train_info = {"iterations": it, "train_seconds": round(time.time() - t0, 1),
-                      "render_seconds": round(t_render, 1), "train_images": int(len(rgbs)),
+        train_info = {"init": None if a.init is None else a.init.name, "iterations": it,
+                      "train_seconds": round(time.time() - t0, 1),
+                      "render_seconds": round(t_render, 1), "train_images": len(rgbs),
                       "layouts": a.scenes, "batch": a.batch, "crop_px": a.crop}
         save_weights(model, a.out, meta={k: v for k, v in train_info.items()})
         log.info("saved %s (%.2f MB)", a.out, a.out.stat().st_size / 1e6)

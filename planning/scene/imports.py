@@ -97,7 +97,7 @@ class SourceCloud:
     def __len__(self) -> int:
         return len(self.points)
 
-    def subset(self, mask: np.ndarray) -> "SourceCloud":
+    def subset(self, mask: np.ndarray) -> SourceCloud:
         pick = lambda a: None if a is None else a[mask]
         return SourceCloud(self.points[mask], self.labels[mask], self.ground[mask],
                            pick(self.colors), pick(self.normals))
