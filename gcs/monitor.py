@@ -194,7 +194,7 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
         state.ground_speed_m_s = math.hypot(v.north_m_s, v.east_m_s)
 
     async def watchdog() -> None:
-        while not state.done:
+        while True:                     # cancelled with the streams once the sortie is over
             await asyncio.sleep(0.1)
             if state.link_up and time.time() - state.last_heard > LINK_LOST_S:
                 state.link_up = False

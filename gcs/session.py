@@ -32,6 +32,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 from planning.errors import InfeasiblePlan, InputError
 
@@ -292,13 +293,13 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
                start_seq=origin[0] if origin and origin[0] is not None else 0,
                battery_pct=round(pct, 1))
     state = FlightState(sortie=k, sorties=n_sorties, items=items, origin=origin,
-                        total=len(items), captures_total=len(M.capture_seqs(items)),
-                        armed=True)
+                        total=len(items), captures_total=len(M.capture_seqs(items)))
     t0 = time.time()
     keys = _Keys(link, flog)
     live = None
     try:
         await command(link, link.action.arm, "arm")
+        state.armed = True
         await command(link, link.mission_raw.start_mission, "start_mission")
         flog.write("action", name="start", reason="sortie", sortie=k)
         timeout = opts.sortie_timeout_s or 3.0 * est / max(opts.speed_factor, 1e-3) + 120.0
@@ -331,7 +332,7 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
                         f"{state.last_status or '-'}); swap the battery and run "
                         f"`gcs fly DIR URL --resume` to continue at item {nxt}")
     # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
-    progress_handler(state, flog)(type("P", (), {"current": len(items), "total": len(items)}))
+    progress_handler(state, flog)(SimpleNamespace(current=len(items), total=len(items)))
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
                flight_s=round(time.time() - t0, 2), gaps=state.gaps, interrupted=False)
     return state
@@ -357,7 +358,9 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
     summary = {"plan_dir": str(plan_dir), "url": url, "sorties": len(sorties),
                "items_total": sum(len(s) for s in sorties), "items_reached": 0,
                "captures_planned": n_images, "captures_taken": 0, "photos_downloaded": 0,
-               "flight_time_s": 0.0, "link_gaps": 0, "log": str(log_path), "complete": False}
+               "flight_time_s": 0.0, "link_gaps": 0, "log": str(log_path), "complete": False,
+               "estimated_flight_time_s": round(sum(M.sortie_time_s(plan, s) for s in sorties),
+                                                1)}
     with FlightLog(log_path) as flog:
         flog.write("session", plan=str(plan_dir / "plan.json"), url=url, sorties=len(sorties),
                    images=n_images, resume=list(start) if opts.resume else None,
@@ -437,7 +440,8 @@ async def _fetch(link, remote: str, local: Path, size: int) -> str | None:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         try:
-            async for _ in link.ftp.download(remote, str(part), True):
+            # Burst mode measured 6x slower than plain reads against the MAVSDK FTP server.
+            async for _ in link.ftp.download(remote, str(part), False):
                 pass
             if await link.ftp.are_files_identical(str(tmp), remote):
                 os.replace(tmp, local)
@@ -534,5 +538,4 @@ def demo_flight(plan_dir: Path, speed_factor: float = 10.0, timeout_s: float = 6
         stop_simulator(proc)
     summary["wall_s"] = round(time.time() - t0, 2)
     summary["speed_factor"] = speed_factor
-    summary["simulated_flight_time_s"] = round(summary["flight_time_s"] * speed_factor, 1)
     return summary

@@ -444,6 +444,8 @@ class Simulator:
 
     async def _advance(self, dt: float) -> None:
         v = self.v
+        if self._photo_task is not None and not self._photo_task.done():
+            return      # the simulated clock waits for the renderer (a camera takes ~0 s)
         v.sim_time_s += dt
         if not v.armed:
             return
