@@ -120,13 +120,13 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
     footprint = _footprint(pts[:, :2], cell=max(0.25, 1.5 * spacing))
     wall_pts, wall_n = _sample_outline(footprint, pts, ground_z, surface_spacing_m)
 
-    # Observed points near the outline are façade samples of the same surface: drop them.
-    outline = footprint.boundary
-    dist_outline = shapely.distance(shapely.points(pts[:, :2]), outline)
-    is_wall = (dist_outline < max(0.6, surface_spacing_m)) & (pts[:, 2] < _eave_height(
-        outline, pts, pts[:, :2]) - 0.3)
-    keep = pts[~is_wall]
-    keep_n = _pca_normals(keep, footprint)
+    # Observed façade points (steep normals near the outline) are samples of the surface the
+    # completion covers; under eaves they even lie inside the occupancy model's solid, where
+    # no camera could see them. Drop them in favour of the completed façade.
+    normals = _pca_normals(pts, footprint)
+    dist_outline = shapely.distance(shapely.points(pts[:, :2]), footprint.boundary)
+    is_wall = (dist_outline < 1.5) & (np.abs(normals[:, 2]) < 0.5)
+    keep, keep_n = pts[~is_wall], normals[~is_wall]
 
     pts_all = np.concatenate([keep, wall_pts])
     n_all = np.concatenate([keep_n, wall_n])
