@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import sys
 from pathlib import Path
 from typing import Optional
 
@@ -99,8 +100,10 @@ def register(app: typer.Typer) -> None:
 
     def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt):
         from .session import FlyOptions, fly as fly_session
+        # No terminal, nobody to press Enter: sorties then follow each other (battery checked).
         opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, download=download,
-                          live=live and console.is_terminal, prompt_between=prompt)
+                          live=live and console.is_terminal,
+                          prompt_between=prompt and sys.stdin.isatty())
         summary = _run(fly_session(plan_dir, url, opts, console=console))
         console.print(_summary_table(summary))
         return summary
