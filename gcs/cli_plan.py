@@ -126,7 +126,11 @@ def register(app: typer.Typer) -> None:
         except (ImportError, AttributeError):
             console.print("[yellow]simulated flight not available yet (gcs.session)[/]")
             return
-        summary = demo_flight(out, speed_factor=speed_factor)
+        from .errors import LinkError
+        try:
+            summary = demo_flight(out, speed_factor=speed_factor)
+        except LinkError as e:
+            raise fail(e)
         t = Table(title="simulated flight", show_header=False)
         for k, v in summary.items():
             t.add_row(str(k), str(v))

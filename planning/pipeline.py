@@ -33,6 +33,7 @@ from .quality import assess, certainty_curve
 from .rewards import GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
 from .semantics.target import Target, extract_target
+from .tolerances import REWARD_PATCH_M2
 from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
 from .viewpoints.sampling import Airspace, Viewpoints, build_airspace, sample_viewpoints
@@ -143,7 +144,8 @@ def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
         raise InfeasiblePlan("no rewarding viewpoint is connected to home: check the home "
                              "position and the restrictions around it")
     closure = metric_closure(site.graph, nodes)
-    reward = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]])
+    patch = m.target.surface_spacing_m ** 2 / REWARD_PATCH_M2
+    reward = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]]) * patch
     _explain_unreachable(site, closure, reward)
     tour = solve(closure, reward, lam, m.optimization.max_length_m,
                  site.airspace.restricted_limits_m, m.optimization.time_limit_s,

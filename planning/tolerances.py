@@ -30,6 +30,11 @@ VISIBILITY_TOLERANCE_M = 0.8
 # metre above restricted labels costs this many metres of detour when routing between nodes.
 SEMANTIC_DETOUR_WEIGHT = 2.0
 
+# Unit of reward in the orienteering: one fully reconstructable surface patch of this area (m²)
+# — a point of S at the default 0.6 m spacing. Rewards are rescaled by spacing² / this, so λ
+# keeps its meaning (metres of flight worth one patch) when a mission changes the spacing.
+REWARD_PATCH_M2 = 0.36
+
 # Integer scaling of rewards and distances for OR-Tools (it works in int64).
 SOLVER_SCALE = 1000
 
