@@ -58,6 +58,13 @@ def test_global_plan_is_safe_against_the_true_scene(site_factory, scene_name, se
     # Ground clearance over terrain.
     ground = gt.face_instance == 0
     assert _true_distance(gt, pts, ground).min() >= mission.viewpoints.min_ground_clearance_m - 0.3
+    # Never closer than a buffer to the edge of the mapped area (unknown is not free).
+    from planning.scene.proxy import ProxyModel
+    proxy = ProxyModel.from_ply(mission.scene.proxy)
+    lo, hi = proxy.points_enu.min(axis=0)[:2], proxy.points_enu.max(axis=0)[:2]
+    view_xy = traj.positions[np.array(traj.kind) == "view", :2]
+    b = mission.viewpoints.safety_buffer_m
+    assert (view_xy >= lo + b - 1e-6).all() and (view_xy <= hi - b + 1e-6).all()
     # Altitude limits, closed at home, restricted metres within limits, nothing prohibited.
     v = mission.vehicle
     air = traj.positions[1:-1]

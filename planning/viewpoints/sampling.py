@@ -73,10 +73,12 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
                        max(mission.vehicle.min_altitude_m, target.ground_z)])
     box_hi = np.array([t_hi[0] + margin_xy, t_hi[1] + margin_xy,
                        min(mission.vehicle.max_altitude_m, target.top_z + d_max)])
-    # The box may not reach beyond the mapped area: unknown airspace is not free airspace.
+    # The box stays a safety buffer inside the mapped area: unknown airspace is not free
+    # airspace, and whatever stands just outside the map is at least a buffer away.
     p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
-    box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2])
-    box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2])
+    edge = mission.viewpoints.safety_buffer_m
+    box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2] + edge)
+    box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2] - edge)
     # Room for at least one ring of viewpoints outside the buffer.
     need = mission.viewpoints.safety_buffer_m + mission.viewpoints.grid_spacing_m
     if (t_lo[0] - p_lo[0] < need or t_lo[1] - p_lo[1] < need or p_hi[0] - t_hi[0] < need
