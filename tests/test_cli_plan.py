@@ -22,7 +22,8 @@ def run(*args, cwd=ROOT, timeout=300):
 
 def _mission(tmp_path, extra):
     p = tmp_path / "m.toml"
-    p.write_text(f'extends = "{ROOT / "missions/house.toml"}"\n' + extra)
+    fast = "" if "[optimization]" in extra else "[optimization]\ntime_limit_s = 0.5\n"
+    p.write_text(f'extends = "{ROOT / "missions/house.toml"}"\n' + fast + extra)
     return p
 
 
