@@ -122,6 +122,8 @@ def test_unknown_epsg_and_site_outside_frame(tmp_path):
     # The same numbers read as UTM 31N lie hundreds of km from Delft.
     with pytest.raises(InputError, match="no point lies within 150 m.*--epsg"):
         I.import_proxy([f], 32631, FRAME, I.Crop())
+    with pytest.raises(InputError, match="EPSG:5709 .* is a vertical CRS only"):
+        I.import_proxy([f], 5709, FRAME, I.Crop())            # NAP height alone
     with pytest.raises(InputError, match="unknown file type .foo"):
         I.read_source(tmp_path / "x.foo")
 

@@ -138,13 +138,17 @@ class Crop:
 
 def source_crs(epsg: int | str, source: str = "--epsg") -> CRS:
     """The CRS of an EPSG code; InputError naming the code when the registry has no such CRS."""
+    examples = "e.g. 28992 (RD New), 2056 (LV95), 25832 (UTM 32N), 4326 (WGS84 lon/lat)"
     try:
         code = int(str(epsg).upper().removeprefix("EPSG:"))
-        return CRS.from_epsg(code)
+        crs = CRS.from_epsg(code)
     except (CRSError, ValueError):
         raise InputError(f"EPSG:{epsg} is not a coordinate reference system in the EPSG "
-                         "registry; give the data's code, e.g. 28992 (RD New), 2056 (LV95), "
-                         "25832 (UTM 32N), 4326 (WGS84 lon/lat)", source=source) from None
+                         f"registry; give the data's code, {examples}", source=source) from None
+    if crs.is_vertical:
+        raise InputError(f"EPSG:{code} ({crs.name}) is a vertical CRS only; give the horizontal "
+                         f"(or compound) CRS of the data, {examples}", source=source)
+    return crs
 
 
 def _horizontal(crs: CRS) -> CRS:
