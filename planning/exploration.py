@@ -26,7 +26,7 @@ like any plan. Pure: the CLI writes it.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -179,14 +179,8 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
                         "area_max_xy": [float(v) for v in area_max_xy],
                         "requested_front_overlap": front_overlap,
                         "requested_side_overlap": side_overlap},
-        "camera": {"sensor_width_mm": cam.sensor_width_mm, "sensor_height_mm": cam.sensor_height_mm,
-                   "focal_length_mm": cam.focal_length_mm, "image_width_px": cam.image_width_px,
-                   "image_height_px": cam.image_height_px},
-        "vehicle": {"home_enu_m": list(veh.home_enu_m), "speed_m_s": veh.speed_m_s,
-                    "min_altitude_m": veh.min_altitude_m, "max_altitude_m": veh.max_altitude_m,
-                    "usable_flight_time_s": veh.usable_flight_time_s,
-                    "acceptance_radius_m": veh.acceptance_radius_m, "hold_s": veh.hold_s,
-                    "max_mission_items": veh.max_mission_items},
+        "camera": asdict(cam),
+        "vehicle": asdict(veh),
     }
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -399,8 +399,6 @@ def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: 
     restricted_nodes = int((np.isin(vlab, a.restricted_labels)
                             | np.isin(L.base_label(vlab), a.restricted_labels)).sum())
     view_sem = g.w_sem[:g.n_view_edges]
-    v = m.vehicle
-    c = m.camera
     return {
         "frame": {"origin_lat_deg": frame.origin_lat_deg, "origin_lon_deg": frame.origin_lon_deg,
                   "origin_alt_m": frame.origin_alt_m},
@@ -425,14 +423,8 @@ def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: 
         "mission_file": str(m.path),
         "planner": planner,
         "lambda": m.optimization.lambda_ if lambda_ is None else lambda_,
-        "camera": {"sensor_width_mm": c.sensor_width_mm, "sensor_height_mm": c.sensor_height_mm,
-                   "focal_length_mm": c.focal_length_mm, "image_width_px": c.image_width_px,
-                   "image_height_px": c.image_height_px},
-        "vehicle": {"home_enu_m": list(v.home_enu_m), "speed_m_s": v.speed_m_s,
-                    "min_altitude_m": v.min_altitude_m, "max_altitude_m": v.max_altitude_m,
-                    "usable_flight_time_s": v.usable_flight_time_s,
-                    "acceptance_radius_m": v.acceptance_radius_m, "hold_s": v.hold_s,
-                    "max_mission_items": v.max_mission_items},
+        "camera": asdict(m.camera),
+        "vehicle": asdict(m.vehicle),
         "geofence": _geofence(site, traj, zone_polys),
         "zones": zone_polys,
     }
