@@ -145,7 +145,7 @@ def source_crs(epsg: int | str, source: str = "--epsg") -> CRS:
     except (CRSError, ValueError):
         raise InputError(f"EPSG:{epsg} is not a coordinate reference system in the EPSG "
                          f"registry; give the data's code, {examples}", source=source) from None
-    if crs.is_vertical:
+    if crs.is_vertical and not crs.is_compound:
         raise InputError(f"EPSG:{code} ({crs.name}) is a vertical CRS only; give the horizontal "
                          f"(or compound) CRS of the data, {examples}", source=source)
     return crs
