@@ -22,6 +22,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .errors import InfeasiblePlan
 from .graph import CameraGraph
-from .tolerances import MIN_REWARD, SEMANTIC_DETOUR_WEIGHT, SOLVER_SCALE
+from .tolerances import MAX_REWARD_NODES, MIN_REWARD, SEMANTIC_DETOUR_WEIGHT, SOLVER_SCALE
 
 log = logging.getLogger(__name__)
 
@@ -86,28 +87,32 @@ def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
                                                   indices=nodes[~is_home],
                                                   return_predecessors=True)
     V = graph.n_vertices
-    # Edge id lookup (1-based so that 0 means "no edge").
-    e = graph.edges
-    eid = csr_matrix((np.concatenate([np.arange(1, len(e) + 1)] * 2),
-                      (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
-                     shape=(V, V))
     k = len(nodes)
-    acc_e = np.zeros((k, V))
-    acc_s = np.zeros((R, k, V))
-    # Accumulate true lengths along the shortest-path trees in order of distance.
+    # Length of each vertex's tree edge (parent -> vertex), found by a sorted edge-key lookup.
+    e = graph.edges
+    key = np.minimum(e[:, 0], e[:, 1]) * V + np.maximum(e[:, 0], e[:, 1])
+    order_e = np.argsort(key)
+    key_sorted = key[order_e]
     reach = np.isfinite(dist)
-    rows, cols = np.nonzero(reach & (pred >= 0))
-    order = np.argsort(dist[rows, cols], kind="stable")
-    rows, cols = rows[order], cols[order]
-    par = pred[rows, cols]
-    edge = np.asarray(eid[par, cols]).ravel() - 1
-    w_e = graph.w_eucl[edge]
-    w_s = graph.w_sem[edge].T if R else np.zeros((0, len(edge)))
-    # Process in distance order: a parent is always finished before its child.
-    for r, c, p, we, ws in zip(rows, cols, par, w_e, w_s.T if R else itertools.repeat(None)):
-        acc_e[r, c] = acc_e[r, p] + we
+    par = pred.astype(np.int64)
+    has_par = par >= 0
+    cols = np.broadcast_to(np.arange(V), par.shape)
+    q = np.where(has_par, np.minimum(par, cols) * V + np.maximum(par, cols), 0)
+    idx = order_e[np.clip(np.searchsorted(key_sorted, q), 0, len(key) - 1)]
+    step_e = np.where(has_par, graph.w_eucl[idx], 0.0)
+    step_s = (np.where(has_par[None], np.moveaxis(graph.w_sem[idx], -1, 0), 0.0) if R
+              else np.zeros((0, k, V)))
+    # Pointer doubling: acc[v] = step[v] + acc[parent(v)], log2(depth) rounds.
+    acc_e, acc_s = step_e.copy(), step_s.copy()
+    up = np.where(has_par, par, cols)
+    rows = np.arange(k)[:, None]
+    for _ in range(64):
+        if np.all(up[rows, up] == up):
+            break
+        acc_e = acc_e + np.where(up != cols, acc_e[rows, up], 0.0)
         if R:
-            acc_s[:, r, c] = acc_s[:, r, p] + ws
+            acc_s = acc_s + np.where((up != cols)[None], acc_s[:, rows, up], 0.0)
+        up = up[rows, up]
     eucl = np.where(reach[:, nodes], acc_e[:, nodes], np.inf)
     sem = acc_s[:, :, nodes] if R else np.zeros((0, k, k))
     # Legs back home: the reverse of the home row's paths (home is node 0).
@@ -200,7 +205,8 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
         return (*order, 0)
 
     routes = [route_of(routing.SolveWithParameters(params)), start]
-    routes = [improve_tour(r, closure, reward, lambda_, max_length_m, restricted_limits_m)
+    routes = [improve_tour(r, closure, reward, lambda_, max_length_m, restricted_limits_m,
+                           time_limit_s=0.2 * time_limit_s)
               for r in routes if r is not None]
     tours = [_tour_stats(r, reward, closure) for r in routes]
     tours.append(_tour_stats((0, 0), reward, closure))
@@ -251,8 +257,8 @@ def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_len
 
 
 def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
-                 max_length_m: float, limits: tuple[float, ...], max_passes: int = 2000
-                 ) -> tuple[int, ...]:
+                 max_length_m: float, limits: tuple[float, ...], max_passes: int = 2000,
+                 time_limit_s: float = 2.0) -> tuple[int, ...]:
     """Best-improvement local search: drop a stop, insert a node, or reverse a segment
     (2-opt), while the objective improves and every budget holds. Moves are scored by their
     deltas, vectorised over all positions. It complements guided local search, which on small
@@ -268,7 +274,10 @@ def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
         return float(d[a, b].sum()), (sem[:, a, b].sum(axis=1) if R else np.zeros(0))
 
     length, sem_used = used(tour)
+    deadline = time.perf_counter() + time_limit_s
     for _ in range(max_passes):
+        if time.perf_counter() > deadline:
+            break
         t = np.array(tour)
         best = (1e-9, None)
         visited = np.zeros(len(reward), bool)
@@ -317,7 +326,7 @@ def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
                 gain = np.where(np.all(sem_used[:, None, None] + ds <= lim[:, None, None] + 1e-9,
                                        axis=0), gain, -np.inf)
             if lambda_ == 0:   # pure length improvement still shortens the flight
-                gain = np.where(valid & (dl < -1e-9), -dl, -np.inf)
+                gain = np.where(np.isfinite(gain) & (dl < -1e-9), -dl, -np.inf)
             k = np.unravel_index(int(np.argmax(gain)), gain.shape)
             if gain[k] > best[0]:
                 best = (gain[k], ("2opt", int(ii[k]), int(jj[k])))
@@ -368,6 +377,10 @@ def reward_nodes(graph: CameraGraph, node_reward: np.ndarray) -> np.ndarray:
     _, comp = connected_components(graph.adjacency(graph.w_eucl), directed=False)
     home_comp = comp[graph.home]
     cand = np.flatnonzero((node_reward > MIN_REWARD) & (comp[:len(node_reward)] == home_comp))
+    if len(cand) > MAX_REWARD_NODES:
+        # The long tail of tiny rewards is never worth a stop of its own (such nodes are still
+        # photographed when a tour flies through them); it would only slow the solver.
+        cand = np.sort(cand[np.argsort(-node_reward[cand], kind="stable")[:MAX_REWARD_NODES]])
     lost = np.flatnonzero((node_reward > MIN_REWARD) & (comp[:len(node_reward)] != home_comp))
     if len(lost):
         log.info("%d rewarding viewpoints are not connected to home (reward %.1f lost)",

@@ -118,19 +118,46 @@ def prepare(mission: Mission, progress: Progress | None = None,
                 timings)
 
 
+def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
+    """The open-ground take-off spot nearest to ``near_xy``: mapped, on a ground label, no
+    obstacle buffer over its column. None if there is none."""
+    f = airspace.field
+    from .scene.heightfield import GROUND_LABELS
+    ok = (f.mapped & ~np.isfinite(airspace.obstacle_clearance)
+          & np.isin(f.top_label, list(GROUND_LABELS)) & (f.top_z <= f.ground_z + 0.5))
+    if not ok.any():
+        return None
+    c = f.cell_centres()[ok]
+    k = int(np.argmin(np.linalg.norm(c - np.asarray(near_xy, float)[:2], axis=1)))
+    z = float(f.top_z[ok][k])
+    return np.array([round(float(c[k, 0]), 1), round(float(c[k, 1]), 1), round(z, 1)])
+
+
 def _check_home(mission: Mission, airspace: Airspace) -> None:
     home = np.asarray(mission.vehicle.home_enu_m, float)
+    alt = suggest_home(airspace, home[:2])
+    hint = f", e.g. {alt.tolist()}" if alt is not None else ""
     i, j, inside = airspace.field.cell_index(home[None, :2])
     if not inside[0]:
         raise InputError(f"{home.round(1).tolist()} is outside the mapped planning area "
                          f"(x {airspace.field.x0:.0f}..{airspace.field.hi_xy[0]:.0f}, "
                          f"y {airspace.field.y0:.0f}..{airspace.field.hi_xy[1]:.0f} m)",
                          key="vehicle.home_enu_m")
+    if not airspace.field.mapped[i[0], j[0]]:
+        raise InputError(f"{home.round(1).tolist()} lies outside the mapped area of the proxy"
+                         f"{hint}", key="vehicle.home_enu_m")
     top = airspace.field.top_z[i[0], j[0]]
     if top > home[2] + 1.5:
         raise InputError(f"{home.round(1).tolist()} lies under or inside an obstacle "
                          f"({L.name_of(airspace.field.top_label[i[0], j[0]])} up to {top:.1f} m); "
-                         "choose open ground", key="vehicle.home_enu_m")
+                         f"choose open ground{hint}", key="vehicle.home_enu_m")
+    column = airspace.obstacle_clearance[i[0], j[0]]
+    if column > home[2]:
+        raise InputError(f"{home.round(1).tolist()}: the take-off column passes within an "
+                         f"obstacle's safety buffer up to {column:.1f} m (trees keep "
+                         f"{mission.buffer_for(L.TREE):g} m, other obstacles "
+                         f"{mission.viewpoints.safety_buffer_m:g} m); choose open ground{hint}",
+                         key="vehicle.home_enu_m")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -40,6 +40,9 @@ SOLVER_SCALE = 1000
 
 # Rewards below this are not worth a detour and are left out of the orienteering node set.
 MIN_REWARD = 1e-3
+# At most this many reward nodes enter the orienteering (the largest rewards): the matrices and
+# the insertion heuristic grow quadratically, and the tail is photographed in passing anyway.
+MAX_REWARD_NODES = 700
 
 # Extra check in tests: costly invariant re-checks (set by tests/conftest.py).
 strict = False

@@ -127,11 +127,19 @@ def check_safety(mission: Mission, airspace: Airspace, traj: Trajectory) -> dict
         raise InfeasiblePlan(f"leg {k} -> {k + 1} ({np.round(a[k], 1).tolist()} -> "
                              f"{np.round(b[k], 1).tolist()}) passes closer to an obstacle than "
                              "its buffer or over prohibited airspace")
-    # The column above home must be free up to the first altitude.
-    clear_home = airspace.field.clearance_at(airspace.clearance, home[None, :2])[0]
-    if np.isfinite(clear_home) and clear_home >= pos[1, 2]:
-        raise InfeasiblePlan(f"the take-off column above home is blocked below "
-                             f"{clear_home:.1f} m; move vehicle.home_enu_m to open ground")
+    # The take-off and landing column over home keeps every obstacle's buffer all the way
+    # down (only the ground itself may be closer), and lies inside the mapped area.
+    i, j, inside = airspace.field.cell_index(home[None, :2])
+    if not (inside[0] and airspace.field.mapped[i[0], j[0]]):
+        raise InfeasiblePlan("home lies outside the mapped area")
+    column = airspace.obstacle_clearance[i[0], j[0]]
+    if column > home[2]:
+        raise InfeasiblePlan(f"the take-off column over home passes within an obstacle's "
+                             f"buffer below {column:.1f} m; move vehicle.home_enu_m to open "
+                             "ground")
+    if traj.length_m > mission.optimization.max_length_m + 1e-6:
+        raise InfeasiblePlan(f"path length {traj.length_m:.0f} m exceeds "
+                             f"optimization.max_length_m {mission.optimization.max_length_m:g} m")
     pro = airspace.is_prohibited(pos[traj.capture, :2])
     if pro.any():
         raise InfeasiblePlan("a viewpoint lies above prohibited airspace")

@@ -35,10 +35,22 @@ def write_mission(folder: Path, scene: str = "house", seed: int = 0, *, base: st
         s.to_ply(gt)
         proxy_from_nadir_rays(s, seed=seed).to_ply(proxy)
     path = folder / f"{scene}_{seed}.toml"
-    path.write_text(f'extends = "{ROOT / "missions" / (base + ".toml")}"\n\n'
-                    f'[scene]\nproxy = "{proxy}"\nground_truth = "{gt}"\n'
-                    f'origin_lat_deg = 48.14894\norigin_lon_deg = 11.56793\norigin_alt_m = 519.0\n'
-                    + extra)
+    head = (f'extends = "{ROOT / "missions" / (base + ".toml")}"\n\n'
+            f'[scene]\nproxy = "{proxy}"\nground_truth = "{gt}"\n'
+            f'origin_lat_deg = 48.14894\norigin_lon_deg = 11.56793\norigin_alt_m = 519.0\n')
+    path.write_text(head + extra)
+    if seed != 0:
+        # Jittered layouts move trees and cars: take off from the nearest open ground.
+        from planning.config import load_mission
+        from planning.pipeline import suggest_home
+        from planning.scene.proxy import ProxyModel
+        from planning.semantics.target import extract_target
+        from planning.viewpoints.sampling import build_airspace
+        m = load_mission(path)
+        p = ProxyModel.from_ply(proxy)
+        air = build_airspace(m, p, extract_target(p, m.target.seed_enu_m))
+        home = suggest_home(air, m.vehicle.home_enu_m)
+        path.write_text(head + f"\n[vehicle]\nhome_enu_m = {home.tolist()}\n" + extra)
     return path
 
 

@@ -39,6 +39,7 @@ class HeightField:
     observed: np.ndarray     # (nx, ny) bool, cell held at least one proxy point
     label_z: dict            # label -> (nx, ny) highest z of that label, -inf where none
     ground_z: float          # robust ground level of the box (m)
+    mapped: np.ndarray       # (nx, ny) bool, inside the proxy's extent (outside is unknown)
 
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
@@ -80,8 +81,13 @@ class HeightField:
                 z[fill] = top[fill]
         elif not observed.any():
             top = np.full((nx, ny), ground)
+        xs = lo_xy[0] + (np.arange(nx) + 0.5) * cell_m
+        ys = lo_xy[1] + (np.arange(ny) + 0.5) * cell_m
+        p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
+        mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
+                  & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
-                   ground)
+                   ground, mapped)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -107,24 +113,29 @@ class HeightField:
         return np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
 
     # ------------------------------------------------------------------ clearance
-    def clearance(self, buffer_of, ground_clearance_m: float,
-                  exclude: np.ndarray | None = None) -> np.ndarray:
+    def clearance(self, buffer_of, ground_clearance_m: float, ground: bool = True
+                  ) -> np.ndarray:
         """Lowest safe altitude per cell (nx, ny): max over labels of dilated heights + buffer.
 
         ``buffer_of(label) -> m`` gives each label's buffer; ground labels use
         ``ground_clearance_m`` (unless the mission lists them explicitly, which ``buffer_of``
-        reports as a non-None override via ``buffer_of.explicit``).
+        reports as a non-None override via ``buffer_of.explicit``). ``ground=False`` leaves
+        the ground labels out: obstacles only (the take-off column over home is checked so).
+        Cells outside the proxy's extent get +inf: unknown is not free.
         """
         out = np.full(self.shape, -np.inf)
         by_buffer: dict[float, np.ndarray] = {}
         explicit = getattr(buffer_of, "explicit", set())
         for l, z in self.label_z.items():
+            if not ground and l in GROUND_LABELS:
+                continue
             b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
                  else float(buffer_of(l)))
             cur = by_buffer.get(b)
             by_buffer[b] = z if cur is None else np.maximum(cur, z)
         for b, z in by_buffer.items():
             out = np.maximum(out, dilate_half_ball(z, b, self.cell_m))
+        out[~self.mapped] = np.inf          # beyond the map nothing is known to be free
         return out
 
     def clearance_at(self, clearance: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -167,10 +178,12 @@ class HeightField:
         pts, seg = self.sample_segments(a, b)
         i, j, inside = self.cell_index(pts[:, :2])
         lab = self.top_label[i, j]
+        base = L.base_label(lab)
         n = np.bincount(seg, minlength=len(a))
         length = np.linalg.norm((b - a)[:, :2], axis=1)
         for c, l in enumerate(labels_of_interest):
-            hits = np.bincount(seg, weights=((lab == l) & inside).astype(float), minlength=len(a))
+            over = (lab == l) | (base == l)        # a street limit covers its subtypes too
+            hits = np.bincount(seg, weights=(over & inside).astype(float), minlength=len(a))
             out[:, c] = length * hits / np.maximum(n, 1)
         return out
 
@@ -225,15 +238,16 @@ class HeightField:
 def dilate_half_ball(z: np.ndarray, radius_m: float, cell_m: float) -> np.ndarray:
     """max over the disc |d| <= r of z(x + d) + sqrt(r² - |d|²): lowest altitude r away.
 
-    Cells are treated as columns with the height at their centre; the disc includes the cell's
-    own half-diagonal so a point anywhere in a neighbouring cell is covered (conservative).
+    Cells are columns as high as their highest point; the offset between two cells is the
+    smallest distance between their squares, so the buffer holds for points anywhere in them.
     """
-    slack = cell_m * np.sqrt(0.5)
-    r = radius_m + slack
-    k = int(np.ceil(r / cell_m))
+    # Distances between cells, not centres: the smallest distance between any point of the
+    # obstacle's cell and any point of the query cell. Both may lie anywhere in their cells,
+    # so this is the only bound that guarantees the buffer.
+    k = int(np.ceil(radius_m / cell_m)) + 1
     d = np.arange(-k, k + 1) * cell_m
     dx, dy = np.meshgrid(d, d, indexing="ij")
-    dist = np.maximum(np.hypot(dx, dy) - slack, 0.0)
+    dist = np.hypot(np.maximum(np.abs(dx) - cell_m, 0.0), np.maximum(np.abs(dy) - cell_m, 0.0))
     inside = dist <= radius_m
     structure = np.where(inside, np.sqrt(np.clip(radius_m**2 - dist**2, 0, None)), -np.inf)
     finite = np.isfinite(z)

@@ -44,6 +44,7 @@ class Airspace:
     prohibited_cells: np.ndarray
     restricted_labels: tuple[int, ...]
     restricted_limits_m: tuple[float, ...]
+    obstacle_clearance: np.ndarray   # like clearance, without ground labels (take-off column)
 
     def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
         i, j, inside = self.field.cell_index(xy)
@@ -96,6 +97,8 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     pad = max_buffer + 1.0
     field = HeightField.from_proxy(proxy, box_lo[:2] - pad, box_hi[:2] + pad)
     clearance = field.clearance(_Buffers(mission), mission.viewpoints.min_ground_clearance_m)
+    obstacles = field.clearance(_Buffers(mission), mission.viewpoints.min_ground_clearance_m,
+                                ground=False)
 
     # Prohibited cells: top label prohibited, the target's own roof excluded.
     prohibited = np.zeros(field.shape, bool)
@@ -113,12 +116,15 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
             tgt |= shapely.contains_xy(target.footprint.buffer(field.cell_m),
                                        centres[..., 0], centres[..., 1])
             pro &= ~ndimage.binary_dilation(tgt, iterations=1)
-        r = int(np.ceil(PROHIBITED_MARGIN_M / field.cell_m))
-        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-        prohibited = ndimage.binary_dilation(pro, structure=(xx**2 + yy**2) <= r * r)
+        # Margin measured between cells (any point of one to any point of the other).
+        c = field.cell_m
+        r = int(np.ceil(PROHIBITED_MARGIN_M / c)) + 1
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1] * c
+        gap = np.hypot(np.maximum(np.abs(xx) - c, 0), np.maximum(np.abs(yy) - c, 0))
+        prohibited = ndimage.binary_dilation(pro, structure=gap <= PROHIBITED_MARGIN_M)
     restricted = tuple(sorted(air.restricted))
     return Airspace(field, clearance, box_lo, box_hi, prohibited, restricted,
-                    tuple(air.restricted[l] for l in restricted))
+                    tuple(air.restricted[l] for l in restricted), obstacles)
 
 
 @dataclass(frozen=True, eq=False)
