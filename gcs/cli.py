@@ -43,3 +43,7 @@ def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="debug log
 
 for _name in _COMMAND_MODULES:
     importlib.import_module(_name).register(app)
+
+
+if __name__ == "__main__":
+    app()

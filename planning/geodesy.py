@@ -9,6 +9,7 @@ altitude is AMSL); over a site of a few hundred metres the difference between th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pyproj import Transformer
@@ -27,7 +28,7 @@ class LocalFrame:
                 raise ValueError(f"{name} {v} outside [{lo}, {hi}]")
         return cls(float(lat_deg), float(lon_deg), float(alt_m))
 
-    @property
+    @cached_property
     def _pipeline(self) -> Transformer:
         """lon/lat/h (deg, deg, m) -> topocentric ENU about the origin; inverse for the way back."""
         return Transformer.from_pipeline(
