@@ -190,7 +190,8 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
     # (House, 5 s: λ = 0.5 kept all 150 nodes). Our profit-aware insertion is the safety net;
     # GLS started from it found no improving move in probes, so GLS gets the whole time
     # from its own start and the better tour wins.
-    params.time_limit.FromMilliseconds(max(100, int(1000 * time_limit_s)))
+    # Half the time for guided local search, half for ruin-and-recreate on the best tour.
+    params.time_limit.FromMilliseconds(max(100, int(500 * time_limit_s)))
     routing.CloseModelWithParameters(params)
     start = insertion_tour(closure, reward, lambda_, max_length_m, restricted_limits_m)
 
@@ -206,8 +207,13 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
 
     routes = [route_of(routing.SolveWithParameters(params)), start]
     routes = [improve_tour(r, closure, reward, lambda_, max_length_m, restricted_limits_m,
-                           time_limit_s=0.2 * time_limit_s)
+                           time_limit_s=0.1 * time_limit_s)
               for r in routes if r is not None]
+    routes.append(ruin_and_recreate(max(routes, key=lambda r: _value(r, closure, reward,
+                                                                    lambda_)),
+                                    closure, reward, lambda_, max_length_m,
+                                    restricted_limits_m, time_limit_s=0.4 * time_limit_s,
+                                    seed=seed))
     tours = [_tour_stats(r, reward, closure) for r in routes]
     tours.append(_tour_stats((0, 0), reward, closure))
     feasible = [t for t in tours if t.length_m <= max_length_m + 1e-6 and all(
@@ -218,18 +224,22 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
 
 
 def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
-                   limits: tuple[float, ...]) -> tuple[int, ...]:
+                   limits: tuple[float, ...], start: tuple[int, ...] = (0, 0),
+                   banned: set | None = None) -> tuple[int, ...]:
     """Profit-aware cheapest insertion: repeatedly insert the node whose reward minus the
     λ-weighted detour is largest and positive, keeping every budget. (k, tour) vectorised."""
     d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
     sem = closure.sem
-    tour = [0, 0]
+    tour = list(start)
     left = np.ones(len(reward), bool)
-    left[0] = False
-    length = 0.0
-    used = np.zeros(len(limits))
+    left[list(set(tour))] = False
+    if banned:
+        left[list(banned)] = False
+    a0, b0 = np.array(tour[:-1]), np.array(tour[1:])
+    length = float(d[a0, b0].sum())
     lim = np.asarray(limits, float)
-    seeded = False
+    used = sem[:, a0, b0].sum(axis=1) if len(lim) else np.zeros(0)
+    seeded = len(tour) > 2
     while left.any():
         cand = np.flatnonzero(left)
         a, b = np.array(tour[:-1]), np.array(tour[1:])
@@ -344,6 +354,37 @@ def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
             break          # an asymmetric semantic path made the delta optimistic: stop here
         tour, length, sem_used = new, new_len, new_sem
     return tuple(tour)
+
+
+def _value(order, closure: Closure, reward: np.ndarray, lambda_: float) -> float:
+    a, b = np.array(order[:-1]), np.array(order[1:])
+    return float(reward[list(set(order))].sum() - lambda_ * closure.eucl[a, b].sum())
+
+
+def ruin_and_recreate(order, closure: Closure, reward: np.ndarray, lambda_: float,
+                      max_length_m: float, limits: tuple[float, ...], time_limit_s: float,
+                      seed: int = 0) -> tuple[int, ...]:
+    """Iterated local search: remove a random run of stops (10–30 %), re-insert greedily by
+    profit, polish with :func:`improve_tour`, keep the result if it is better. Escapes the
+    local optima where guided local search stalls on reward-sparse instances."""
+    rng = np.random.default_rng(seed)
+    best = tuple(order)
+    best_v = _value(best, closure, reward, lambda_)
+    deadline = time.perf_counter() + time_limit_s
+    while time.perf_counter() < deadline and len(best) > 3:
+        stops = list(best[1:-1])
+        k = max(1, int(len(stops) * rng.uniform(0.1, 0.3)))
+        at = int(rng.integers(0, len(stops) - k + 1))
+        removed = set(stops[at:at + k])
+        partial = (0, *stops[:at], *stops[at + k:], 0)
+        cand = insertion_tour(closure, reward, lambda_, max_length_m, limits, start=partial,
+                              banned=removed if rng.random() < 0.5 else None)
+        cand = improve_tour(cand, closure, reward, lambda_, max_length_m, limits,
+                            max_passes=200, time_limit_s=max(0.2, 0.1 * time_limit_s))
+        v = _value(cand, closure, reward, lambda_)
+        if v > best_v + 1e-9:
+            best, best_v = cand, v
+    return best
 
 
 def objective(tour: Tour, lambda_: float) -> float:
