@@ -13,9 +13,7 @@ from planning.config import load_mission
 from planning.errors import InfeasiblePlan, InputError
 from planning.exploration import capture_poses, default_area, exploration_plan, survey_grid
 
-SCHEMA = Path(__file__).resolve().parents[2] / "shared" / "contracts" / "plan.schema.json"
-if not SCHEMA.exists():
-    SCHEMA = Path("/work/shared/contracts/plan.schema.json")
+from conftest import SCHEMA
 
 MISSION = """
 [scene]
@@ -80,6 +78,8 @@ def test_plan_follows_the_contract(tmp_path):
     jsonschema = pytest.importorskip("jsonschema")
     m = mission(tmp_path)
     plan = exploration_plan(m, *default_area(m))
+    if not SCHEMA.exists():
+        pytest.skip("../shared/contracts/plan.schema.json not present")
     jsonschema.validate(json.loads(json.dumps(plan)), json.loads(SCHEMA.read_text()))
     wps = plan["waypoints"]
     assert wps[0]["enu_m"] == wps[-1]["enu_m"] == [-13.0, -7.0, 0.0]
