@@ -81,7 +81,7 @@ def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def leg_ok(airspace: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Segments that keep every buffer and never pass over prohibited ground."""
     a, b = np.atleast_2d(a), np.atleast_2d(b)
-    ok = airspace.field.segments_clear(airspace.leg_clearance, a, b)
+    ok = airspace.field.segments_clear(airspace.clearance, a, b)
     if airspace.prohibited_cells.any():
         pts, seg = airspace.field.sample_segments(a, b)
         bad = np.zeros(len(a), bool)

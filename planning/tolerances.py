@@ -18,8 +18,12 @@ COLUMN_OCCUPANCY = True
 # multicopter. A viewpoint or leg within this margin of a prohibited cell counts as above it.
 PROHIBITED_MARGIN_M = 1.0
 
-# Segment sampling step (m) for leg checks against rasters (< raster cell so no cell is skipped).
-LEG_STEP_M = 0.25
+# Segment sampling step (m) for leg checks against rasters. Every point of a leg lies within
+# half a step of a checked sample, and each sample keeps its full buffer from anything in any
+# cell (buffers are measured between cells), so a leg keeps its buffer less at most 5 cm.
+# (Checking samples against the 3 x 3 maximum instead removed the last 5 cm but cost the House
+# 3 % of its edges and 10 % of its objective.)
+LEG_STEP_M = 0.1
 
 # A surface point counts as visible from a viewpoint when the ray toward it first hits the proxy
 # surface no nearer than this (m) before the point: the point lies on that surface, which the

@@ -45,7 +45,6 @@ class Airspace:
     restricted_labels: tuple[int, ...]
     restricted_limits_m: tuple[float, ...]
     obstacle_clearance: np.ndarray   # like clearance, without ground labels (take-off column)
-    leg_clearance: np.ndarray        # clearance, max over each cell's 3 x 3 neighbourhood
 
     def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
         i, j, inside = self.field.cell_index(xy)
@@ -124,12 +123,8 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
         gap = np.hypot(np.maximum(np.abs(xx) - c, 0), np.maximum(np.abs(yy) - c, 0))
         prohibited = ndimage.binary_dilation(pro, structure=gap <= PROHIBITED_MARGIN_M)
     restricted = tuple(sorted(air.restricted))
-    # Legs are sampled every LEG_STEP_M (< one cell): a leg may clip the corner of a cell
-    # between two samples, but that cell is always a neighbour of a sampled one, so checking
-    # samples against the 3 x 3 maximum covers every cell a leg touches.
-    leg_clearance = ndimage.maximum_filter(clearance, size=3, mode="nearest")
     return Airspace(field, clearance, box_lo, box_hi, prohibited, restricted,
-                    tuple(air.restricted[l] for l in restricted), obstacles, leg_clearance)
+                    tuple(air.restricted[l] for l in restricted), obstacles)
 
 
 @dataclass(frozen=True, eq=False)
