@@ -98,13 +98,23 @@ def register(app: typer.Typer) -> None:
                       f"read back identical ({rep.verify_s:.2f} s); "
                       f"{len(M.capture_seqs(items))} captures")
 
-    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt):
+    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False):
         from .session import FlyOptions, fly as fly_session
+        viewer = None
+        if preview:
+            from .preview import LivePreview
+            viewer = LivePreview(plan_dir)
+            console.print(f"3D view: {viewer.url}")
         # No terminal, nobody to press Enter: sorties then follow each other (battery checked).
         opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, download=download,
                           live=live and console.is_terminal,
-                          prompt_between=prompt and sys.stdin.isatty())
-        summary = _run(fly_session(plan_dir, url, opts, console=console))
+                          prompt_between=prompt and sys.stdin.isatty(),
+                          observer=viewer.follow if viewer is not None else None)
+        try:
+            summary = _run(fly_session(plan_dir, url, opts, console=console))
+        finally:
+            if viewer is not None:
+                viewer.close()
         console.print(_summary_table(summary))
         return summary
 
@@ -117,9 +127,11 @@ def register(app: typer.Typer) -> None:
                                         "(flight log) after a battery swap"),
             download: bool = typer.Option(False, help="download the photos afterwards"),
             live: bool = typer.Option(True, help="live view and keys p/r/h/l"),
-            prompt: bool = typer.Option(True, help="ask for a battery swap between sorties")):
+            prompt: bool = typer.Option(True, help="ask for a battery swap between sorties"),
+            preview: bool = typer.Option(False, help="live meshcat 3D view of the vehicle, "
+                                         "reached items and photos")):
         """Fly every sortie of a plan: upload+verify, checks, arm, start, monitor, log."""
-        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt)
+        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview)
 
     @app.command()
     def explore(plan_dir: Path = typer.Argument(..., help="exploration plan directory"),

@@ -68,6 +68,7 @@ class FlyOptions:
     ready_timeout_s: float = 30.0
     sortie_timeout_s: float | None = None   # default: 3 × estimate / speed factor + 120 s
     discover_timeout_s: float = 20.0
+    observer: object = None         # callable(FlightState) per monitor tick, e.g. LivePreview.follow
 
 
 def load_plan(plan_dir: Path) -> dict:
@@ -309,6 +310,16 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
             live = Live(render_view(state), console=console, refresh_per_second=4)
             live.start()
             on_tick = lambda s: live.update(render_view(s))     # noqa: E731
+        if opts.observer is not None:
+            first = on_tick
+
+            def on_tick(s, _first=first):
+                if _first is not None:
+                    _first(s)
+                try:
+                    opts.observer(s)
+                except Exception:                                   # a viewer never stops a flight
+                    log.exception("flight observer failed")
         with keys if opts.live else contextlib.nullcontext():
             try:
                 await watch_sortie(link, state, flog, timeout_s=timeout, on_tick=on_tick)

@@ -33,3 +33,23 @@ def test_connect_upload_fly_against_the_simulator(tmp_path):
         assert r.exit_code == 0, r.output
     assert "photos_downloaded  4" in " ".join(r.output.split("\n"))
     assert len(list((d / "photos").glob("IMG_*.jpg"))) == 4
+
+
+@pytest.mark.sim
+def test_fly_with_the_live_3d_view_follows_the_vehicle(tmp_path, monkeypatch):
+    """`gcs fly --preview` feeds every monitor tick to the meshcat view: the vehicle marker
+    moves, reached items and photos are drawn."""
+    import gcs.preview as P
+    seen = []
+    real_follow = P.LivePreview.follow
+
+    def spy(self, state):
+        seen.append((state.current, state.captures))
+        return real_follow(self, state)
+    monkeypatch.setattr(P.LivePreview, "follow", spy)
+    d = write_plan_dir(tmp_path / "plan", make_plan(n_views=3))
+    with Simulator(tmp_path, plan_dir=d) as sim:
+        r = runner.invoke(app, ["fly", str(d), sim.url, "--no-live", "--no-prompt", "--preview"])
+    assert r.exit_code == 0, r.output
+    assert "3D view: http" in r.output
+    assert len(seen) > 5 and seen[-1][1] == 3            # ticks seen, all three photos counted
