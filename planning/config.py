@@ -11,7 +11,6 @@ The mission file is a contract (README "Mission file"). Rules:
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 from . import labels as L
 from .camera import CameraIntrinsics
 from .errors import InputError
+from .io_util import read_toml
 
 
 @dataclass(frozen=True)
@@ -230,15 +230,7 @@ def _read_toml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     src = str(path)
     if path in seen:
         raise InputError("extends loops back to itself", source=src, key="extends")
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError("mission file not found", source=src) from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"not valid TOML ({e})", source=src) from None
-    except OSError as e:
-        raise InputError(f"cannot read ({e.strerror})", source=src) from None
+    data = read_toml(path, "mission file")
     parent = data.pop("extends", None)
     if parent is None:
         return _resolve_paths(data, path.parent)

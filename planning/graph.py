@@ -66,9 +66,6 @@ class CameraGraph:
                                                    np.concatenate([e[:, 1], e[:, 0]]))),
                           shape=(self.n_vertices, self.n_vertices))
 
-    def edge_lookup(self) -> dict[tuple[int, int], int]:
-        return {(int(a), int(b)): k for k, (a, b) in enumerate(self.edges)}
-
 
 def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """|S_a ∩ S_b| / min(|S_a|, |S_b|) for each pair; 0 where either sees nothing."""
@@ -98,7 +95,6 @@ def home_legs(airspace: Airspace, home: np.ndarray, targets: np.ndarray
     home = np.asarray(home, float)
     above = np.column_stack([np.full(len(targets), home[0]), np.full(len(targets), home[1]),
                              targets[:, 2]])
-    climb_start = np.tile(home + [0, 0, 0.0], (len(targets), 1))
     # The vertical climb itself starts on the ground, inside the ground clearance; only the
     # part above the clearance over home is checked against obstacles (and the column above
     # home must be free: a home under a tree is refused up front by the planner).
@@ -106,7 +102,7 @@ def home_legs(airspace: Airspace, home: np.ndarray, targets: np.ndarray
     start = np.maximum(clear_home + 0.01, home[2])
     climb_ok = targets[:, 2] > start
     ok = climb_ok & leg_ok(airspace, above, targets)
-    length = np.abs(targets[:, 2] - climb_start[:, 2]) + np.linalg.norm(targets - above, axis=1)
+    length = np.abs(targets[:, 2] - home[2]) + np.linalg.norm(targets - above, axis=1)
     return ok, length
 
 

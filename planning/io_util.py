@@ -30,6 +30,23 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
+def read_toml(path: str | Path, what: str = "file") -> dict:
+    """Parse a TOML file; InputError naming the file (missing, unreadable, invalid)."""
+    import tomllib
+
+    from .errors import InputError
+    src = str(path)
+    try:
+        with open(src, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{what} not found", source=src) from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"not valid TOML ({e})", source=src) from None
+    except OSError as e:
+        raise InputError(f"cannot read ({e.strerror})", source=src) from None
+
+
 def write_json(path: str | Path, obj) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=1, allow_nan=False) + "\n")

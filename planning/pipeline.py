@@ -178,7 +178,8 @@ def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
                  site.airspace.restricted_limits_m, m.optimization.time_limit_s,
                  m.optimization.seed)
     if len(tour.order) <= 2:
-        raise InfeasiblePlan(_why_empty(site, closure))
+        raise InfeasiblePlan("the optimiser found no tour whose reward outweighs its length: "
+                             "lower optimization.lambda or relax the limits")
     return _walk_to_trajectory(site, expand(closure, tour.order))
 
 
@@ -197,10 +198,6 @@ def _explain_unreachable(site: Site, closure, reward) -> None:
             raise InfeasiblePlan(f"{L.name_of(l)} limit {lim:g} m is below the {need.min():.0f} m "
                                  "needed to reach any rewarding viewpoint and return")
 
-
-def _why_empty(site: Site, closure) -> str:
-    return ("the optimiser found no tour whose reward outweighs its length: lower "
-            "optimization.lambda or relax the limits")
 
 
 def _walk_to_trajectory(site: Site, walk: list[int]) -> Trajectory:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import logging
 import re
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -35,6 +34,7 @@ import shapely
 
 from .. import labels as L
 from ..errors import InputError
+from ..io_util import read_toml
 from ..geodesy import LocalFrame
 from ..scene.imports import geometries_to_enu
 from ..scene.proxy import ProxyModel
@@ -215,13 +215,7 @@ def load_mapping(path: str | Path) -> OsmMapping:
     """TOML: ``[highway]`` value = "label name" (merged over the default; "none" removes a
     class), ``[width_m]`` value = metres, optional ``lane_width_m``, ``default_width_m``."""
     src = str(path)
-    try:
-        with open(src, "rb") as fh:
-            t = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError("OSM mapping file not found", source=src) from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"not valid TOML ({e})", source=src) from None
+    t = read_toml(src, "OSM mapping file")
     unknown = set(t) - {"highway", "width_m", "lane_width_m", "default_width_m"}
     if unknown:
         raise InputError(f"unknown key(s) {', '.join(sorted(unknown))}; allowed: highway, "

@@ -16,7 +16,6 @@ import json
 import logging
 import sqlite3
 import struct
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from shapely import wkb
 
 from .. import labels as L
 from ..errors import InputError
+from ..io_util import read_toml
 from ..geodesy import LocalFrame
 from ..scene.imports import geometries_to_enu, source_crs
 
@@ -230,13 +230,7 @@ def _read_sqlite(src: str, attr: str, layer: str | None) -> SourcePolygons:
 def load_mapping(path: str | Path) -> dict[str, int]:
     """TOML file ``"attribute value" = "label name"`` lines -> mapping (replaces the default)."""
     src = str(path)
-    try:
-        with open(src, "rb") as fh:
-            table = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError("mapping file not found", source=src) from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"not valid TOML ({e})", source=src) from None
+    table = read_toml(src, "mapping file")
     table = table.get("roads", table)
     out = {}
     for k, v in table.items():
