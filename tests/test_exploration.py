@@ -14,33 +14,16 @@ from planning.errors import InfeasiblePlan, InputError
 from planning.exploration import capture_poses, default_area, exploration_plan, survey_grid
 
 from conftest import SCHEMA
+from mission_text import mission_toml
 
-MISSION = """
-[scene]
-proxy = "proxy.ply"
-origin_lat_deg = 48.148940
-origin_lon_deg = 11.567930
-origin_alt_m = 519.0
 
-[target]
-seed_enu_m = [0.0, 0.0, 11.9]
-
-[camera]
-sensor_width_mm = 22.2
-sensor_height_mm = 14.6
-focal_length_mm = 30.0
-image_width_px = 750
-image_height_px = 500
-
-[vehicle]
-home_enu_m = [-13.0, -7.0, 0.0]
-max_altitude_m = {ceiling}
-"""
+def _mission_text(ceiling: float = 120.0) -> str:
+    return mission_toml(vehicle={"home_enu_m": [-13.0, -7.0, 0.0], "max_altitude_m": ceiling})
 
 
 def mission(tmp_path, ceiling=120.0):
     p = tmp_path / f"m{ceiling:.0f}.toml"
-    p.write_text(MISSION.format(ceiling=ceiling))
+    p.write_text(_mission_text(ceiling))
     return load_mission(p)
 
 
@@ -124,13 +107,13 @@ def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
     from gcs.cli import app
 
     m = tmp_path / "m.toml"
-    m.write_text(MISSION.format(ceiling=120.0))
+    m.write_text(_mission_text())
     r = CliRunner().invoke(app, ["explore-plan", str(m), "--out", str(tmp_path / "plan")])
     assert r.exit_code == 0, r.output
     plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
     assert plan["planner"] == "exploration" and plan["metrics"]["images"] == 18
     bad = tmp_path / "bad.toml"
-    bad.write_text(MISSION.format(ceiling=120.0).replace("focal_length_mm = 30.0", ""))
+    bad.write_text(_mission_text().replace("focal_length_mm = 30.0", ""))
     r = CliRunner().invoke(app, ["explore-plan", str(bad), "--out", str(tmp_path / "p2")])
     assert r.exit_code == 2 and "camera.focal_length_mm" in r.output
     assert not (tmp_path / "p2").exists()

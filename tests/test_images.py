@@ -14,6 +14,8 @@ from planning.errors import InputError
 from planning.geodesy import LocalFrame
 from planning.scene import images as I
 
+from mission_text import mission_toml
+
 CAM = CameraIntrinsics(22.2, 14.6, 30.0, 120, 80)
 FRAME = LocalFrame.from_origin(48.148940, 11.567930, 519.0)
 
@@ -105,21 +107,8 @@ def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
     from planning.exploration import exploration_plan
 
     m = tmp_path / "m.toml"
-    m.write_text("""
-[scene]
-proxy = "p.ply"
-origin_lat_deg = 48.14894
-origin_lon_deg = 11.56793
-origin_alt_m = 519.0
-[target]
-seed_enu_m = [0.0, 0.0, 11.9]
-[camera]
-sensor_width_mm = 22.2
-sensor_height_mm = 14.6
-focal_length_mm = 30.0
-image_width_px = 150
-image_height_px = 100
-""")
+    m.write_text(mission_toml(proxy="p.ply", camera={"image_width_px": 150,
+                                                     "image_height_px": 100}))
     mission = load_mission(m)
     plan = exploration_plan(mission, (-10, -10), (10, 10), 40.0)
     out = tmp_path / "photos"

@@ -16,6 +16,8 @@ from planning.geodesy import LocalFrame
 from planning.scene.proxy import ProxyModel
 from planning.semantics import osm as O
 
+from mission_text import mission_toml
+
 ROOT = Path(__file__).resolve().parents[1]
 PBF = ROOT.parent / "shared" / "data" / "osm" / "test.osm.pbf"
 FRAME = LocalFrame.from_origin(47.3769, 8.5417, 408.0)
@@ -155,20 +157,7 @@ def test_cli_osm_overlay_writes_subtypes_and_fails_cleanly(tmp_path):
     line = next(line for line, hw, _, _ in feats.highways if hw == "secondary")
     mid = line.interpolate(0.5, normalized=True)
     mission = tmp_path / "m.toml"
-    mission.write_text(f"""[scene]
-proxy = "proxy.ply"
-origin_lat_deg = {mid.y}
-origin_lon_deg = {mid.x}
-origin_alt_m = 10.0
-[target]
-seed_enu_m = [0.0, 0.0, 5.0]
-[camera]
-sensor_width_mm = 22.2
-sensor_height_mm = 14.6
-focal_length_mm = 30.0
-image_width_px = 750
-image_height_px = 500
-""")
+    mission.write_text(mission_toml(origin=(mid.y, mid.x, 10.0), seed_enu_m=(0.0, 0.0, 5.0)))
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(-60, 60, (500, 2)), np.zeros(500)])
     lab = np.where(rng.random(500) < 0.5, L.STREET, L.LOW_VEGETATION).astype(np.uint8)
@@ -187,8 +176,7 @@ image_height_px = 500
     from plyfile import PlyData
     assert (PlyData.read(str(out))["vertex"]["views"] == np.arange(500)).all()   # kept
     # A site far from the extract: one line, exit 2, nothing written.
-    mission.write_text(mission.read_text().replace(f"origin_lat_deg = {mid.y}",
-                                                   "origin_lat_deg = 47.0"))
+    mission.write_text(mission_toml(origin=(47.0, mid.x, 10.0), seed_enu_m=(0.0, 0.0, 5.0)))
     out2 = tmp_path / "out2.ply"
     r = subprocess.run(cmd[:-1] + [str(out2)], capture_output=True, text=True, timeout=120,
                        check=False, cwd=ROOT)

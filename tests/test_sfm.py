@@ -25,27 +25,10 @@ from planning.scene.render import renderer_for
 from planning.scene.synthetic import build_scene
 from planning.semantics.voting import agreement
 
-MISSION = """
-[scene]
-proxy = "proxy.ply"
-origin_lat_deg = 48.148940
-origin_lon_deg = 11.567930
-origin_alt_m = 519.0
+from mission_text import mission_toml
 
-[target]
-seed_enu_m = [0.0, 0.0, 11.9]
-
-[camera]
-sensor_width_mm = 22.2
-sensor_height_mm = 14.6
-focal_length_mm = 30.0
-image_width_px = 750
-image_height_px = 500
-
-[vehicle]
-home_enu_m = [-13.0, -7.0, 0.0]
-max_altitude_m = 60.0
-"""
+VEHICLE = {"home_enu_m": [-13.0, -7.0, 0.0], "max_altitude_m": 60.0}
+MISSION = mission_toml(vehicle=VEHICLE)
 
 
 @pytest.fixture(scope="module")
@@ -275,8 +258,7 @@ def test_photo_of_the_wrong_size_and_too_few_photos(run, tmp_path):
 def test_gcs_proxy_command_writes_the_proxy_and_compares_with_ground_truth(run, tmp_path):
     run["scene"].to_ply(tmp_path / "gt.ply")
     mission = tmp_path / "m.toml"
-    mission.write_text(MISSION.replace('proxy = "proxy.ply"',
-                                       'proxy = "proxy.ply"\nground_truth = "gt.ply"'))
+    mission.write_text(mission_toml(scene={"ground_truth": "gt.ply"}, vehicle=VEHICLE))
     out = tmp_path / "out" / "proxy.ply"
     r = _gcs(["proxy", run["dir"] / "imgs", "--mission", mission, "--out", out,
               "--labels-from-render"])

@@ -20,6 +20,8 @@ from planning.camera import CameraIntrinsics, yaw_pitch_from_forward
 from planning.geodesy import LocalFrame
 from planning.scene.proxy import ProxyModel
 
+from mission_text import mission_toml
+
 ORIGIN = (48.1490, 11.5680, 520.0)
 CAMERA = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)
 HOUSE_MIN = np.array([-8.0, -4.0, 0.0])
@@ -29,32 +31,6 @@ STREET_Y = (-16.0, -10.0)
 OTHER_BUILDING = [[14.0, 12.0], [24.0, 12.0], [24.0, 22.0], [14.0, 22.0]]
 STREET_POLY = [[-25.0, STREET_Y[0]], [25.0, STREET_Y[0]], [25.0, STREET_Y[1]], [-25.0, STREET_Y[1]]]
 D_MAX_M = CAMERA.distance_for_gsd(0.02)
-
-MISSION_TOML = """\
-[scene]
-proxy = "proxy.ply"
-origin_lat_deg = {lat}
-origin_lon_deg = {lon}
-origin_alt_m = {alt}
-
-[target]
-seed_enu_m = [0.0, 0.0, 12.0]
-
-[camera]
-sensor_width_mm = 22.2
-sensor_height_mm = 14.6
-focal_length_mm = 30.0
-image_width_px = 750
-image_height_px = 500
-
-[airspace]
-prohibited = ["building"]
-restricted = {{ street = 60.0 }}
-
-[vehicle]
-home_enu_m = [{hx}, {hy}, {hz}]
-speed_m_s = 3.0
-"""
 
 
 def _proxy(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -141,8 +117,10 @@ def make_plan_dir(out: Path, *, baselines: bool = True, n_views: int = 12,
 
     proxy_pts, proxy_lab = _proxy(rng)
     ProxyModel(proxy_pts, proxy_lab).to_ply(out / "proxy.ply")
-    (out / "mission.toml").write_text(MISSION_TOML.format(
-        lat=ORIGIN[0], lon=ORIGIN[1], alt=ORIGIN[2], hx=HOME[0], hy=HOME[1], hz=HOME[2]))
+    (out / "mission.toml").write_text(mission_toml(
+        origin=ORIGIN, seed_enu_m=(0.0, 0.0, 12.0),
+        airspace={"prohibited": ["building"], "restricted": {"street": 60.0}},
+        vehicle={"home_enu_m": HOME, "speed_m_s": 3.0}))
 
     # Camera graph: a ring of nodes at two heights, edges along and between the rings.
     ang = np.linspace(0.0, 2 * np.pi, n_views, endpoint=False) + np.pi * 1.25
