@@ -74,7 +74,7 @@ class AirspaceConfig:
 class OptimizationConfig:
     lambda_: float = 1.0
     max_length_m: float = 1000.0
-    time_limit_s: float = 5.0
+    time_limit_s: float = 10.0
     seed: int = 0
 
 

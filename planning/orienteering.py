@@ -13,8 +13,9 @@ capacities L_eucl and L_sem_l. Shortest paths between nodes avoid restricted air
 short detour does (``SEMANTIC_DETOUR_WEIGHT``); the dimensions count what those paths really
 fly. Integer arc values are rounded up, so the constraints hold for the true lengths.
 
-The solver is a parameter: ``method="ortools"`` (PARALLEL_CHEAPEST_INSERTION + guided local
-search within ``time_limit_s``) or ``method="exact"`` (enumeration, for small test instances).
+The solver is a parameter: ``method="ortools"`` (profit-aware insertion, OR-Tools guided local
+search from it, our vectorised local search and ruin-and-recreate; deterministic work limits,
+capped by ``time_limit_s``) or ``method="exact"`` (enumeration, for small test instances).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy.sparse import csr_matrix, diags
@@ -140,87 +142,113 @@ def _tour_stats(order, reward, closure: Closure) -> Tour:
     return Tour(tuple(int(x) for x in order), float(sum(reward[list(set(order))])), length, sem)
 
 
+# Work limits of one solve at effort 1 (the search is deterministic within them; the time
+# limit only caps it on a slow machine). On the House (≈ 400 reward nodes, 2-core laptop-class
+# CPU) they take 2–5 s in all.
+GLS_SOLUTIONS = 25           # OR-Tools guided local search from our insertion tour
+RUIN_ITERATIONS = 80         # ruin-and-recreate rounds after it
+IMPROVE_PASSES = 2000        # improve_tour passes per call
+
+
 def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
           restricted_limits_m: tuple[float, ...], time_limit_s: float = 5.0, seed: int = 0,
-          method: str = "ortools") -> Tour:
-    """Best closed tour from node 0; ``reward`` (k,) per closure node (reward[0] = home = 0)."""
+          method: str = "ortools", effort: float = 1.0,
+          score: Callable[[tuple[int, ...]], float] | None = None) -> Tour:
+    """Best closed tour from node 0; ``reward`` (k,) per closure node (reward[0] = home = 0).
+
+    ``method="ortools"``: profit-aware insertion, OR-Tools guided local search from it, our
+    local search, then ruin-and-recreate, each bounded by a work limit (× ``effort``) so the
+    same input gives the same tour on every run; ``time_limit_s`` caps the whole solve (a
+    solve cut by it is logged, as it may then differ between runs and machines)."""
     if method == "exact":
         return _solve_exact(closure, reward, lambda_, max_length_m, restricted_limits_m)
     if method != "ortools":
         raise ValueError(f"unknown method {method!r}; allowed: ortools, exact")
-    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
-
-    k = len(closure.nodes)
-    S = SOLVER_SCALE
-    big = 10**12
-    eucl = np.where(np.isfinite(closure.eucl), closure.eucl, big / S)
-    cost = np.ceil(S * lambda_ * eucl).astype(np.int64)
-    length = np.ceil(S * eucl).astype(np.int64)
-    np.fill_diagonal(cost, 0)
-    np.fill_diagonal(length, 0)
-    manager = pywrapcp.RoutingIndexManager(k, 1, 0)
-    routing = pywrapcp.RoutingModel(manager)
-
-    def matrix_callback(mat):
-        mat_list = mat.tolist()
-
-        def cb(i, j):
-            return mat_list[manager.IndexToNode(i)][manager.IndexToNode(j)]
-        return routing.RegisterTransitCallback(cb)
-
-    routing.SetArcCostEvaluatorOfAllVehicles(matrix_callback(cost))
-    routing.AddDimension(matrix_callback(length), 0, int(math.floor(S * max_length_m)), True,
-                         "length")
-    for r, limit in enumerate(restricted_limits_m):
-        sem = np.ceil(S * closure.sem[r]).astype(np.int64)
-        np.fill_diagonal(sem, 0)
-        routing.AddDimension(matrix_callback(sem), 0, int(math.floor(S * limit)), True,
-                             f"restricted_{r}")
-    for node in range(1, k):
-        routing.AddDisjunction([manager.NodeToIndex(node)], int(round(S * reward[node])))
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = (
-        routing_enums_pb2.FirstSolutionStrategy.PARALLEL_CHEAPEST_INSERTION)
-    params.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
-    params.time_limit.FromMilliseconds(max(100, int(1000 * time_limit_s)))
-    params.log_search = False
-    # OR-Tools' insertion inserts every feasible node regardless of its reward and relies on
-    # guided local search to drop the poor ones, which it does not always manage in seconds
-    # (House, 5 s: λ = 0.5 kept all 150 nodes). Our profit-aware insertion is the safety net;
-    # GLS started from it found no improving move in probes, so GLS gets the whole time
-    # from its own start and the better tour wins.
-    # Half the time for guided local search, half for ruin-and-recreate on the best tour.
-    params.time_limit.FromMilliseconds(max(100, int(500 * time_limit_s)))
-    routing.CloseModelWithParameters(params)
-    start = insertion_tour(closure, reward, lambda_, max_length_m, restricted_limits_m)
-
-    def route_of(sol) -> tuple[int, ...] | None:
-        # Read the route at once: the model reuses its assignment object on the next solve.
-        if sol is None:
-            return None
-        idx, order = routing.Start(0), []
-        while not routing.IsEnd(idx):
-            order.append(manager.IndexToNode(idx))
-            idx = sol.Value(routing.NextVar(idx))
-        return (*order, 0)
-
-    routes = [route_of(routing.SolveWithParameters(params)), start]
-    routes = [improve_tour(r, closure, reward, lambda_, max_length_m, restricted_limits_m,
-                           time_limit_s=0.1 * time_limit_s)
-              for r in routes if r is not None]
-    routes.append(ruin_and_recreate(max(routes, key=lambda r: _value(r, closure, reward,
-                                                                    lambda_)),
-                                    closure, reward, lambda_, max_length_m,
-                                    restricted_limits_m, time_limit_s=0.4 * time_limit_s,
-                                    seed=seed))
+    deadline = time.perf_counter() + time_limit_s
+    limits = restricted_limits_m
+    start = insertion_tour(closure, reward, lambda_, max_length_m, limits)
+    routes = [start]
+    if len(start) > 3:
+        gls = _ortools_gls(closure, reward, lambda_, max_length_m, limits, start,
+                           solutions=max(1, int(GLS_SOLUTIONS * effort)),
+                           time_limit_s=0.4 * time_limit_s)
+        if gls is not None:
+            routes.append(gls)
+    routes = [improve_tour(r, closure, reward, lambda_, max_length_m, limits,
+                           max_passes=int(IMPROVE_PASSES * effort),
+                           time_limit_s=max(0.05, deadline - time.perf_counter()))
+              for r in routes]
+    best = max(routes, key=score or (lambda r: _value(r, closure, reward, lambda_)))
+    routes.append(ruin_and_recreate(best, closure, reward, lambda_, max_length_m, limits,
+                                    iterations=max(1, int(RUIN_ITERATIONS * effort)),
+                                    time_limit_s=max(0.0, deadline - time.perf_counter()),
+                                    seed=seed, score=score))
+    if time.perf_counter() > deadline:
+        log.info("the tour search reached optimization.time_limit_s (%.1f s) before its work "
+                 "limit: the tour may differ between runs", time_limit_s)
     tours = [_tour_stats(r, reward, closure) for r in routes]
     tours.append(_tour_stats((0, 0), reward, closure))
     feasible = [t for t in tours if t.length_m <= max_length_m + 1e-6 and all(
         s <= l + 1e-6 for s, l in zip(t.restricted_m, restricted_limits_m))]
     if not feasible:
         return _tour_stats((0, 0), reward, closure)
+    if score is not None:
+        return max(feasible, key=lambda t: score(t.order))
     return max(feasible, key=lambda t: objective(t, lambda_))
+
+
+def _ortools_gls(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
+                 limits: tuple[float, ...], start: tuple[int, ...], solutions: int,
+                 time_limit_s: float) -> tuple[int, ...] | None:
+    """OR-Tools routing model of Eq. 8, guided local search from ``start``.
+
+    Optional nodes (disjunction penalty = reward), arc cost λ · length, dimensions for path
+    length and each restricted label's metres (integers, rounded up so the budgets hold for
+    the true lengths). The search stops after ``solutions`` improving solutions (deterministic)
+    or ``time_limit_s``. OR-Tools' own first-solution heuristics insert every feasible node
+    regardless of its reward and then need far longer to drop the poor ones, hence the start
+    from our profit-aware insertion."""
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    k = len(closure.nodes)
+    S = SOLVER_SCALE
+    big = 10**12
+    eucl = np.where(np.isfinite(closure.eucl), closure.eucl, big / S)
+
+    def as_int(mat: np.ndarray) -> list:
+        m = np.ceil(S * mat).astype(np.int64)
+        np.fill_diagonal(m, 0)
+        return m.tolist()
+
+    manager = pywrapcp.RoutingIndexManager(k, 1, 0)
+    routing = pywrapcp.RoutingModel(manager)
+    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(
+        as_int(lambda_ * eucl)))
+    routing.AddDimension(routing.RegisterTransitMatrix(as_int(eucl)), 0,
+                         int(math.floor(S * max_length_m)), True, "length")
+    for r, limit in enumerate(limits):
+        routing.AddDimension(routing.RegisterTransitMatrix(as_int(closure.sem[r])), 0,
+                             int(math.floor(S * limit)), True, f"restricted_{r}")
+    for node in range(1, k):
+        routing.AddDisjunction([manager.NodeToIndex(node)], int(round(S * reward[node])))
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+    params.solution_limit = solutions
+    params.time_limit.FromMilliseconds(max(50, int(1000 * time_limit_s)))
+    params.log_search = False
+    routing.CloseModelWithParameters(params)
+    init = routing.ReadAssignmentFromRoutes([list(start[1:-1])], True)
+    if init is None:             # rounding made the start infeasible in integers
+        return None
+    sol = routing.SolveFromAssignmentWithParameters(init, params)
+    if sol is None:
+        return None
+    idx, order = routing.Start(0), []
+    while not routing.IsEnd(idx):
+        order.append(manager.IndexToNode(idx))
+        idx = sol.Value(routing.NextVar(idx))
+    return (*order, 0)
 
 
 def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
@@ -362,26 +390,41 @@ def _value(order, closure: Closure, reward: np.ndarray, lambda_: float) -> float
 
 
 def ruin_and_recreate(order, closure: Closure, reward: np.ndarray, lambda_: float,
-                      max_length_m: float, limits: tuple[float, ...], time_limit_s: float,
-                      seed: int = 0) -> tuple[int, ...]:
-    """Iterated local search: remove a random run of stops (10–30 %), re-insert greedily by
-    profit, polish with :func:`improve_tour`, keep the result if it is better. Escapes the
-    local optima where guided local search stalls on reward-sparse instances."""
+                      max_length_m: float, limits: tuple[float, ...], iterations: int,
+                      time_limit_s: float = math.inf, seed: int = 0,
+                      score: Callable[[tuple[int, ...]], float] | None = None
+                      ) -> tuple[int, ...]:
+    """Iterated local search: remove a random run of stops (10–30 %; up to all of a tour under
+    ten stops), re-insert greedily by jittered profit, polish with :func:`improve_tour`, keep
+    the result if it is better. Escapes the
+    local optima where guided local search stalls on reward-sparse instances. ``iterations``
+    rounds (seeded: deterministic), unless ``time_limit_s`` runs out first. Candidates are
+    built with the additive ``reward`` and accepted by ``score`` (default: the additive
+    objective; the planner passes the true objective of Eq. 8, see planning.polish)."""
+    if score is None:
+        def score(t):
+            return _value(t, closure, reward, lambda_)
     rng = np.random.default_rng(seed)
     best = tuple(order)
-    best_v = _value(best, closure, reward, lambda_)
+    best_v = score(best)
     deadline = time.perf_counter() + time_limit_s
-    while time.perf_counter() < deadline and len(best) > 3:
+    for _ in range(iterations):
+        if time.perf_counter() > deadline or len(best) < 3:
+            break
         stops = list(best[1:-1])
-        k = max(1, int(len(stops) * rng.uniform(0.1, 0.3)))
+        # Small tours may be ruined completely (a restart), large ones lose a run of stops.
+        k = max(1, int(round(len(stops) * rng.uniform(0.1, 1.0 if len(stops) < 10 else 0.3))))
         at = int(rng.integers(0, len(stops) - k + 1))
         removed = set(stops[at:at + k])
         partial = (0, *stops[:at], *stops[at + k:], 0)
-        cand = insertion_tour(closure, reward, lambda_, max_length_m, limits, start=partial,
+        # Recreate with rewards jittered by ±15 %, so repeated rounds explore different
+        # insertions (acceptance still uses the true score).
+        jitter = reward * rng.uniform(0.85, 1.15, len(reward))
+        cand = insertion_tour(closure, jitter, lambda_, max_length_m, limits, start=partial,
                               banned=removed if rng.random() < 0.5 else None)
         cand = improve_tour(cand, closure, reward, lambda_, max_length_m, limits,
-                            max_passes=200, time_limit_s=max(0.2, 0.1 * time_limit_s))
-        v = _value(cand, closure, reward, lambda_)
+                            max_passes=200)
+        v = score(cand)
         if v > best_v + 1e-9:
             best, best_v = cand, v
     return best

@@ -29,6 +29,7 @@ from .geodesy import LocalFrame
 from .graph import CameraGraph, build_graph
 from .io_util import atomic_path, write_json
 from .orienteering import expand, metric_closure, reward_nodes, solve
+from .polish import TourObjective, polish_tour
 from .quality import assess, certainty_curve
 from .rewards import GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
@@ -174,13 +175,22 @@ def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
     patch = m.target.surface_spacing_m ** 2 / REWARD_PATCH_M2
     reward = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]]) * patch
     _explain_unreachable(site, closure, reward)
-    tour = solve(closure, reward, lam, m.optimization.max_length_m,
-                 site.airspace.restricted_limits_m, m.optimization.time_limit_s,
-                 m.optimization.seed)
+    opt = m.optimization
+    t0 = time.perf_counter()
+    # Search with the additive rewards, but accept and finish on the true objective F(T) of
+    # Eq. 8 over every view the tour takes (planning.polish): the additive rewards are exact
+    # only along the greedy order.
+    true_f = TourObjective(closure, site.views, m.requirements.views_per_point, patch, lam,
+                           site.graph.home)
+    tour = solve(closure, reward, lam, opt.max_length_m, site.airspace.restricted_limits_m,
+                 0.7 * opt.time_limit_s, opt.seed, score=true_f)
     if len(tour.order) <= 2:
         raise InfeasiblePlan("the optimiser found no tour whose reward outweighs its length: "
                              "lower optimization.lambda or relax the limits")
-    return _walk_to_trajectory(site, expand(closure, tour.order))
+    left = opt.time_limit_s - (time.perf_counter() - t0)         # at least 30 % of it
+    order = polish_tour(tour.order, true_f, opt.max_length_m, site.airspace.restricted_limits_m,
+                        time_limit_s=left)
+    return _walk_to_trajectory(site, expand(closure, order))
 
 
 def _explain_unreachable(site: Site, closure, reward) -> None:
@@ -362,14 +372,12 @@ def zones(site: Site) -> dict:
     f = a.field
     out = {"prohibited": [], "restricted": []}
     for l in site.mission.airspace.prohibited:
-        mask = (f.top_label == l) | (L.base_label(f.top_label.ravel()).reshape(f.shape) == l)
-        mask &= a.prohibited_cells
+        mask = f.over(l) & a.prohibited_cells
         for p in _mask_polygons(a, mask):
             out["prohibited"].append({"label": L.name_of(l),
                                         "polygon_enu": [list(c) for c in p.exterior.coords]})
     for l, lim in zip(a.restricted_labels, a.restricted_limits_m):
-        mask = (f.top_label == l) | (L.base_label(f.top_label.ravel()).reshape(f.shape) == l)
-        for p in _mask_polygons(a, mask):
+        for p in _mask_polygons(a, f.over(l)):
             out["restricted"].append({"label": L.name_of(l), "limit_m": lim,
                                       "polygon_enu": [list(c) for c in p.exterior.coords]})
     return out

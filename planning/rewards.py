@@ -81,33 +81,98 @@ class Coverage:
         self.best[k] = np.maximum(self.best[k], self.a[s])
 
 
-def greedy_rewards(views: Views, views_per_point: int, candidates: np.ndarray | None = None
-                   ) -> GreedyResult:
-    """Lazy greedy over ``candidates`` (default: all viewpoints)."""
+class SetObjective:
+    """f(S) of any view set from scratch (not incremental), for searches that also remove views.
+
+    Shares :class:`Coverage`'s sorted per-view arrays; one evaluation costs O(pairs of S)."""
+
+    def __init__(self, views: Views, views_per_point: int):
+        c = Coverage(views, views_per_point)
+        self.ptr, self.key, self.a, self.vp = c.ptr, c.key, c.a, c.vp
+        self.n_points = views.n_points
+        self._best = np.zeros(self.n_points * N_SEGMENTS)
+
+    def _pairs(self, selected) -> np.ndarray:
+        sel = np.unique(np.asarray(selected, np.int64))
+        lo, hi = self.ptr[sel], self.ptr[sel + 1]
+        n = hi - lo
+        return np.repeat(lo - np.concatenate([[0], np.cumsum(n)[:-1]]), n) + np.arange(n.sum())
+
+    def value(self, selected) -> float:
+        idx = self._pairs(selected)
+        if len(idx) == 0:
+            return 0.0
+        k = self.key[idx]
+        best = self._best
+        np.maximum.at(best, k, self.a[idx])
+        R = best.reshape(self.n_points, N_SEGMENTS).sum(axis=1)
+        best[k] = 0.0                                   # leave the buffer clean
+        return float(np.minimum(R, 1.0).sum())
+
+    def removal_losses(self, selected) -> dict[int, float]:
+        """f(S) − f(S ∖ {i}) for every i in S, in one vectorised pass (best and second-best
+        view per point and segment). By submodularity, removing a set A loses at least the
+        sum of its members' losses."""
+        idx = self._pairs(selected)
+        if len(idx) == 0:
+            return {}
+        k, a, vp = self.key[idx], self.a[idx], self.vp[idx]
+        o = np.lexsort((-a, k))
+        k, a, vp = k[o], a[o], vp[o]
+        first = np.ones(len(k), bool)
+        first[1:] = k[1:] != k[:-1]
+        second = np.zeros(len(k))
+        has2 = np.zeros(len(k), bool)
+        has2[:-1] = first[:-1] & ~first[1:]
+        second[np.flatnonzero(has2)] = a[np.flatnonzero(has2) + 1]
+        top = np.flatnonzero(first)
+        pts = k[top] // N_SEGMENTS
+        R = np.bincount(pts, weights=a[top], minlength=self.n_points)
+        red = a[top] - second[top]
+        loss = np.minimum(R[pts], 1.0) - np.minimum(R[pts] - red, 1.0)
+        per_view = np.bincount(vp[top], weights=loss, minlength=len(self.ptr) - 1)
+        return {int(i): float(per_view[i]) for i in np.unique(vp)}
+
+
+def greedy_rewards(views: Views, views_per_point: int, candidates: np.ndarray | None = None,
+                   first: np.ndarray | None = None) -> GreedyResult:
+    """Lazy greedy over ``candidates`` (default: all viewpoints).
+
+    With ``first``, the greedy orders those views among themselves before all others: the
+    rewards are then the modular lower bound of f along that chain, exact (Σ = f) on ``first``
+    and every greedy prefix of it, and ≤ f on any set (f is submodular) — the linearisation
+    that :func:`planning.pipeline.plan_global` re-solves around its current tour."""
     n = views.n_views
     cov = Coverage(views, views_per_point)
-    cand = np.arange(n) if candidates is None else np.asarray(candidates)
+    cand = np.arange(n) if candidates is None else np.asarray(candidates, np.int64)
     bound = cov.upper_bounds()
-    heap = [(-float(bound[i]), int(i)) for i in cand]
-    heapq.heapify(heap)
     reward = np.zeros(n)
     order: list[int] = []
     evaluations = 0
-    while heap:
-        neg_b, i = heapq.heappop(heap)
-        if -neg_b <= 0.0:
-            # No remaining view gains anything (gains only shrink): they all get reward 0.
-            order.append(i)
-            order.extend(j for _, j in sorted(heap))
-            break
-        g = cov.gain(i)
-        evaluations += 1
-        if not heap or g >= -heap[0][0] - 1e-12:
-            reward[i] = g
-            order.append(i)
-            cov.add(i)
-        else:
-            heapq.heappush(heap, (-g, i))
+    if first is None:
+        stages = [cand]
+    else:
+        head = np.isin(cand, np.asarray(first, np.int64))
+        stages = [cand[head], cand[~head]]
+    for stage in stages:
+        heap = [(-float(bound[i]), int(i)) for i in stage]
+        heapq.heapify(heap)
+        while heap:
+            neg_b, i = heapq.heappop(heap)
+            if -neg_b <= 0.0:
+                # No remaining view gains anything (gains only shrink): they all get reward 0.
+                order.append(i)
+                order.extend(j for _, j in sorted(heap))
+                break
+            g = cov.gain(i)
+            evaluations += 1
+            bound[i] = g
+            if not heap or g >= -heap[0][0] - 1e-12:
+                reward[i] = g
+                order.append(i)
+                cov.add(i)
+            else:
+                heapq.heappush(heap, (-g, i))
     return GreedyResult(np.asarray(order, np.int64), reward, np.minimum(cov.R, 1.0), evaluations)
 
 

@@ -63,3 +63,24 @@ def test_budget_and_semantic_limit_bind():
     assert limited.restricted_m[0] <= 15.0
     short = solve(cl, reward, 0.1, 30.0, (100.0,), method="exact")
     assert short.length_m <= 30.0
+
+
+def _random_instance(seed, n=30):
+    rng = np.random.default_rng(seed)
+    pos = np.vstack([rng.uniform(0, 60, (n, 3)), [[0, 0, 0]]])
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    edges = sorted({(i, j) for i in range(n + 1) for j in range(i + 1, n + 1) if d[i, j] < 22}
+                   | {(i, i + 1) for i in range(n)})
+    sem = rng.uniform(0, 8, len(edges)) * (rng.random(len(edges)) < 0.3)
+    g = graph_from(pos, edges, home=n, sem=sem)
+    return rng, g, metric_closure(g, np.array([n, *range(n)]))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_search_is_deterministic_within_its_work_limits(seed):
+    rng, g, cl = _random_instance(seed)
+    reward = np.concatenate([[0], rng.uniform(0, 40, len(cl.nodes) - 1)])
+    a = solve(cl, reward, 0.3, 300.0, (20.0,), time_limit_s=60.0, seed=3)
+    b = solve(cl, reward, 0.3, 300.0, (20.0,), time_limit_s=60.0, seed=3)
+    assert a.order == b.order and len(a.order) > 3
+    assert a.length_m <= 300.0 + 1e-6 and a.restricted_m[0] <= 20.0 + 1e-6

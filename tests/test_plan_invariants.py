@@ -13,7 +13,7 @@ import pytest
 from planning import labels as L
 from planning.config import load_mission
 from planning.errors import InfeasiblePlan
-from planning.pipeline import make_plan, write_plan_dir
+from planning.pipeline import make_plan, plan_global, write_plan_dir
 from planning.scene.synthetic import SyntheticScene
 from planning.trajectory import check_safety
 
@@ -154,3 +154,15 @@ def test_check_safety_rejects_a_leg_through_the_building(site_factory):
     pos[k] = [0.0, 0.0, 8.0]                 # inside the house, under the ridge
     with pytest.raises(InfeasiblePlan, match="obstacle"):
         check_safety(mission, site.airspace, replace(traj, positions=pos))
+
+
+def test_the_same_mission_gives_the_same_plan(site_factory):
+    # Work limits, not the clock, end the tour search: planning twice gives the same flight
+    # (a generous time cap so a loaded test machine never cuts the search).
+    import dataclasses
+
+    mission, site = site_factory("lshape", 0, "lshape")
+    opt = dataclasses.replace(mission.optimization, time_limit_s=120.0)
+    site = dataclasses.replace(site, mission=dataclasses.replace(mission, optimization=opt))
+    a, b = plan_global(site), plan_global(site)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.capture, b.capture)

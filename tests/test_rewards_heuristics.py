@@ -6,7 +6,7 @@ import pytest
 from planning.heuristics import (SEG_DISCARDED, SEG_FRONTAL, angle_reward, distance_reward,
                                  observation_segments)
 from planning.quality import reconstructability
-from planning.rewards import greedy_rewards, naive_greedy_rewards
+from planning.rewards import SetObjective, greedy_rewards, naive_greedy_rewards
 from planning.viewpoints.visibility import Views
 
 
@@ -87,3 +87,34 @@ def test_hand_solved_two_views():
     assert g.order.tolist() == [1, 0]
     assert g.reward.tolist() == pytest.approx([0.25, 0.75])
     assert reconstructability(v, [0, 1], 2) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_set_objective_and_removal_losses_match_the_definition(seed):
+    rng = np.random.default_rng(200 + seed)
+    v = random_views(rng)
+    f = SetObjective(v, 3)
+    for _ in range(5):
+        s = rng.choice(v.n_views, size=int(rng.integers(1, v.n_views)), replace=False)
+        full = reconstructability(v, s, 3)
+        assert f.value(s) == pytest.approx(full)
+        loss = f.removal_losses(s)
+        for i in s:
+            rest = s[s != i]
+            assert loss.get(int(i), 0.0) == pytest.approx(full - reconstructability(v, rest, 3),
+                                                          abs=1e-9)
+    assert f.value([]) == 0.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rewards_around_a_set_are_a_tight_modular_lower_bound(seed):
+    rng = np.random.default_rng(300 + seed)
+    v = random_views(rng)
+    first = rng.choice(v.n_views, size=8, replace=False)
+    g = greedy_rewards(v, 3, first=first)
+    # Exact on the set it was built around ...
+    assert g.reward[first].sum() == pytest.approx(reconstructability(v, first, 3))
+    # ... and never above f anywhere else (f is submodular).
+    for _ in range(20):
+        s = rng.choice(v.n_views, size=int(rng.integers(1, v.n_views)), replace=False)
+        assert g.reward[s].sum() <= reconstructability(v, s, 3) + 1e-9

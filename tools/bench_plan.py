@@ -3,7 +3,7 @@
 
 Prints path length, images, certainty R(T)/J and stage timings for λ ∈ {0.1, 0.5, 1, 2} and
 the baselines (random over N seeds, NBV, orbits), node/edge counts for NS / B / BS / BCS, the
-solver against a 10× longer solve, and peak memory. Figures, not a test:
+solver against a 10× longer search (effort 10), and peak memory. Figures, not a test:
 
     .venv/bin/python tools/bench_plan.py [--mission missions/house.toml] [--seeds 50]
 """
@@ -93,12 +93,15 @@ def main() -> None:
         cl = metric_closure(site.graph, nodes)
         rw = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]])
         tl = m.optimization.time_limit_s
-        a = solve(cl, rw, 1.0, m.optimization.max_length_m, site.airspace.restricted_limits_m, tl)
-        b = solve(cl, rw, 1.0, m.optimization.max_length_m, site.airspace.restricted_limits_m,
-                  10 * tl)
-        print(f"\nsolver: objective {objective(a, 1.0):.1f} in {tl:g} s vs {objective(b, 1.0):.1f} "
-              f"in {10 * tl:g} s ({100 * (objective(a, 1.0) / objective(b, 1.0) - 1):+.2f} %, "
-              "target within 1 %)")
+        lim = site.airspace.restricted_limits_m
+        t0 = time.perf_counter()
+        a = solve(cl, rw, 1.0, m.optimization.max_length_m, lim, tl)
+        t1 = time.perf_counter()
+        b = solve(cl, rw, 1.0, m.optimization.max_length_m, lim, 10 * tl, effort=10.0)
+        t2 = time.perf_counter()
+        print(f"\nsolver (additive rewards, λ=1): objective {objective(a, 1.0):.1f} at effort 1 "
+              f"({t1 - t0:.1f} s) vs {objective(b, 1.0):.1f} at effort 10 ({t2 - t1:.1f} s): "
+              f"{100 * (objective(a, 1.0) / objective(b, 1.0) - 1):+.2f} % (target within 1 %)")
 
         print("\n| variant | nodes | restricted nodes | edges | restricted edges | length m | "
               "images | certainty |")

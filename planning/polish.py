@@ -1,0 +1,180 @@
+"""Polish an orienteering tour on the true (submodular) objective (paper §3.5, Eq. 7–8).
+
+The orienteering solve (:mod:`planning.orienteering`) works with additive rewards I_i^add from
+the greedy of Algorithm 1. They are exact only along the greedy order: a tour that skips some
+early greedy picks under-rates the later views that would stand in for them, and a tour that
+takes two views of the same surface from the same direction counts both although the second
+adds almost nothing. The tour also photographs every viewpoint it flies *through* between
+stops, which the additive model does not credit at all.
+
+This step fixes all three by local search on what Eq. 8 really asks for,
+
+    F(T) = patch · f(captures(T)) − λ · length(T),
+
+with f the objective of :mod:`planning.rewards` over every vertex the expanded tour visits.
+Moves: drop a stop, insert an unvisited reward node at its cheapest feasible position, and
+replace a stop by another node at the same position. Each pass scores exactly the most
+promising drops (ranked by length saved against the stop's own removal loss, a lower bound of
+the true loss since f is submodular) and insertions / replacements (ranked by single-view gain
+against the current captures minus detour), applies the best strict improvement and repeats
+until nothing improves or time runs out. Budgets (L_eucl and each restricted label's metres) are checked on
+the closure's true lengths for every move, so the result stays feasible.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+
+import numpy as np
+
+from .orienteering import Closure
+from .rewards import Coverage, SetObjective
+from .viewpoints.visibility import Views
+
+log = logging.getLogger(__name__)
+
+# Insertion / replacement candidates scored exactly per pass (the best by single-view gain
+# minus λ-weighted detour); the rest are ranked again in the next pass.
+CANDIDATES_PER_PASS = 24
+
+
+class _TourPaths:
+    """Interior graph vertices of closure legs, cached (a leg's path never changes)."""
+
+    def __init__(self, closure: Closure, home_vertex: int):
+        self.closure = closure
+        self.home = home_vertex
+        self._cache: dict[tuple[int, int], tuple[int, ...]] = {}
+
+    def leg(self, a: int, b: int) -> tuple[int, ...]:
+        key = (a, b) if a <= b else (b, a)
+        if key not in self._cache:
+            self._cache[key] = tuple(v for v in self.closure.path(*key) if v != self.home)
+        return self._cache[key]
+
+    def visits(self, order) -> Counter:
+        c: Counter = Counter()
+        for a, b in zip(order[:-1], order[1:]):
+            if a != b:
+                c.update(self.leg(a, b))
+        return c
+
+
+class TourObjective:
+    """F(T) = patch · f(captures(T)) − λ · length(T) of a closure tour (callable on an order)."""
+
+    def __init__(self, closure: Closure, views: Views, views_per_point: int, patch: float,
+                 lambda_: float, home_vertex: int):
+        self.closure = closure
+        self.paths = _TourPaths(closure, home_vertex)
+        self.f = SetObjective(views, views_per_point)
+        self.views, self.views_per_point = views, views_per_point
+        self.patch, self.lambda_ = patch, lambda_
+        self.d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
+
+    def length(self, order) -> float:
+        a, b = np.asarray(order[:-1]), np.asarray(order[1:])
+        return float(self.d[a, b].sum())
+
+    def of_visits(self, visit: Counter, length: float) -> float:
+        return (self.patch * self.f.value(np.fromiter(visit.keys(), np.int64))
+                - self.lambda_ * length)
+
+    def __call__(self, order) -> float:
+        return self.of_visits(self.paths.visits(order), self.length(order))
+
+
+def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: float,
+                limits: tuple[float, ...], time_limit_s: float = 2.0) -> tuple[int, ...]:
+    """Local search on F(T) from ``order`` (closure indices, home = 0 at both ends)."""
+    closure, views, f = objective.closure, objective.views, objective.f
+    patch, lambda_, paths, d = objective.patch, objective.lambda_, objective.paths, objective.d
+    sem = closure.sem
+    lim = np.asarray(limits, float)
+    n_r = len(lim)
+    node_vertex = closure.nodes
+
+    def budgets(t: list[int]) -> tuple[float, np.ndarray]:
+        a, b = np.array(t[:-1]), np.array(t[1:])
+        return float(d[a, b].sum()), (sem[:, a, b].sum(axis=1) if n_r else np.zeros(0))
+
+    def feasible(t: list[int]) -> tuple[bool, float]:
+        length, s = budgets(t)
+        ok = length <= max_length_m + 1e-6 and (not n_r or bool(np.all(s <= lim + 1e-6)))
+        return ok, length
+
+    value = objective.of_visits
+
+    tour = list(order)
+    if len(tour) < 3:
+        return tuple(tour)
+    visit = paths.visits(tour)
+    current = value(visit, budgets(tour)[0])
+    deadline = time.perf_counter() + time_limit_s
+    while True:
+        if time.perf_counter() > deadline:
+            log.info("the tour polish reached its time limit (%.1f s) before converging: the "
+                     "tour may differ between runs", time_limit_s)
+            break
+        best_val, best_tour, best_visit = current + 1e-9, None, None
+
+        def consider(t: list[int], removed_legs, added_legs):
+            nonlocal best_val, best_tour, best_visit
+            ok, t_len = feasible(t)
+            if not ok:
+                return
+            v = visit.copy()
+            for a, b in removed_legs:
+                v.subtract(paths.leg(a, b))
+            for a, b in added_legs:
+                v.update(paths.leg(a, b))
+            v = +v                                   # drop zero counts
+            val = value(v, t_len)
+            if val > best_val:
+                best_val, best_tour, best_visit = val, t, v
+
+        # Drop a stop: rank by the λ-weighted length saved minus the stop's own loss (a lower
+        # bound of what leaving its vertices out costs), score the best exactly.
+        loss = f.removal_losses(np.fromiter(visit.keys(), np.int64))
+        drops = []
+        for k in range(1, len(tour) - 1):
+            p, s, n = tour[k - 1], tour[k], tour[k + 1]
+            saved = d[p, s] + d[s, n] - d[p, n]
+            gone = Counter(paths.leg(p, s)) + Counter(paths.leg(s, n))
+            lost = sum(loss.get(x, 0.0) for x, c in gone.items() if visit[x] <= c)
+            drops.append((lambda_ * saved - patch * lost, k))
+        for _, k in sorted(drops, reverse=True)[:CANDIDATES_PER_PASS]:
+            p, s, n = tour[k - 1], tour[k], tour[k + 1]
+            consider(tour[:k] + tour[k + 1:], [(p, s), (s, n)], [(p, n)])
+        # Insert or replace with the most promising unvisited reward nodes.
+        cov = Coverage(views, objective.views_per_point)
+        for vtx in visit:
+            cov.add(int(vtx))
+        in_tour = np.zeros(len(node_vertex), bool)
+        in_tour[tour] = True
+        seen_vertex = np.isin(node_vertex, np.fromiter(visit.keys(), np.int64))
+        cand = np.flatnonzero(~in_tour & ~seen_vertex)
+        if len(cand):
+            t = np.array(tour)
+            a, b = t[:-1], t[1:]
+            detour = d[a][:, cand] + d[cand][:, b].T - d[a, b][:, None]     # (legs, cand)
+            leg = np.argmin(detour, axis=0)
+            gain = np.array([cov.gain(int(node_vertex[c])) for c in cand])
+            score = patch * gain - lambda_ * detour[leg, np.arange(len(cand))]
+            top = np.argsort(-score)[:CANDIDATES_PER_PASS]
+            for j in top:
+                c, k = int(cand[j]), int(leg[j])
+                p, n = tour[k], tour[k + 1]
+                consider(tour[:k + 1] + [c] + tour[k + 1:], [(p, n)], [(p, c), (c, n)])
+                # Replace the stop before or after the cheapest leg by c.
+                for r in (k, k + 1):
+                    if 0 < r < len(tour) - 1:
+                        pr, s, nx = tour[r - 1], tour[r], tour[r + 1]
+                        consider(tour[:r] + [c] + tour[r + 1:], [(pr, s), (s, nx)],
+                                 [(pr, c), (c, nx)])
+        if best_tour is None:
+            break
+        tour, visit, current = best_tour, best_visit, best_val
+    return tuple(tour)
