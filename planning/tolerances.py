@@ -30,6 +30,11 @@ LEG_STEP_M = 0.1
 # height-field mesh represents only to within about a raster-cell diagonal.
 VISIBILITY_TOLERANCE_M = 0.8
 
+# A nadir proxy does not see the ground under parked cars and tree crowns. For "metres above
+# street" (and prohibited ground labels) such cells take the nearest observed ground label up
+# to this distance (m): half a car's length fits easily, and most crowns over a road are within.
+GROUND_BENEATH_FILL_M = 6.0
+
 # Shortest paths between reward nodes prefer detours around restricted (soft) airspace: each
 # metre above restricted labels costs this many metres of detour when routing between nodes.
 SEMANTIC_DETOUR_WEIGHT = 2.0

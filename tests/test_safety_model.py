@@ -53,6 +53,32 @@ def test_street_limit_counts_its_subtypes():
     assert m[0, 0] == pytest.approx(10.0, abs=0.3)
 
 
+def test_street_under_a_parked_car_or_a_crown_counts_as_street():
+    # A 20 x 10 m street; a car (x 8-12) and a tree crown (x 14-17) hide it from the nadir
+    # flight; a house beside the street (y 10-16) stands on its own ground.
+    pts, lab = [], []
+    for x in np.arange(0, 20, 0.25):
+        for y in np.arange(0, 16, 0.25):
+            if y >= 10:
+                pts.append([x, y, 6.0]), lab.append(L.BUILDING)
+            elif 8 <= x < 12 and 3 <= y < 7:
+                pts.append([x, y, 1.5]), lab.append(L.CAR)
+            elif 14 <= x < 17 and 2 <= y < 8:
+                pts.append([x, y, 7.0]), lab.append(L.TREE)
+            else:
+                pts.append([x, y, 0.0]), lab.append(L.STREET_SIDE)
+    f = HeightField.from_proxy(ProxyModel(np.array(pts), np.array(lab, np.uint8)), (0, 0),
+                               (20, 16))
+    m = f.label_lengths(np.array([[1.0, 5, 10], [1.0, 13, 10]]),
+                        np.array([[19.0, 5, 10], [19.0, 13, 10]]), (L.STREET, L.CAR))
+    assert m[0, 0] == pytest.approx(18.0, abs=0.3)          # the whole leg, car and crown too
+    assert m[0, 1] == pytest.approx(4.0, abs=0.3)           # ... 4 m of it above the car
+    assert m[1, 0] == pytest.approx(0.0, abs=1e-9)          # the roof is not street
+    over = f.over(L.STREET)
+    i, j, _ = f.cell_index(np.array([[10.0, 5.0], [15.5, 5.0], [10.0, 13.0]]))
+    assert over[i, j].tolist() == [True, True, False]
+
+
 def test_home_within_a_tree_buffer_is_refused_with_a_suggestion(tmp_path):
     p = tmp_path / "m.toml"
     p.write_text(f'extends = "{ROOT / "missions/house.toml"}"\n'

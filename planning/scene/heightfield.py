@@ -20,7 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 from .. import labels as L
-from ..tolerances import LEG_STEP_M, RASTER_CELL_M
+from ..tolerances import GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M
 from .proxy import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
@@ -40,6 +40,7 @@ class HeightField:
     label_z: dict            # label -> (nx, ny) highest z of that label, -inf where none
     ground_z: float          # robust ground level of the box (m)
     mapped: np.ndarray       # (nx, ny) bool, inside the proxy's extent (outside is unknown)
+    under_label: np.ndarray  # (nx, ny) uint8 ground label beneath (street under a car), 0 if none
 
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
@@ -66,6 +67,7 @@ class HeightField:
             np.maximum.at(z, flat[m], p[m, 2])
             label_z[int(l)] = z.reshape(nx, ny)
         top, top_lab, observed = top.reshape(nx, ny), top_lab.reshape(nx, ny), observed.reshape(nx, ny)
+        under = _ground_beneath(p, lab, flat, top_lab, nx, ny, cell_m)
         if not observed.any():
             ground = 0.0
         else:
@@ -87,7 +89,7 @@ class HeightField:
         mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
                   & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
-                   ground, mapped)
+                   ground, mapped, under)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -166,8 +168,17 @@ class HeightField:
         np.logical_or.at(bad, seg, ~ok)
         return ~bad
 
+    def over(self, label: int) -> np.ndarray:
+        """(nx, ny) bool: cells a vehicle flying there is above ``label`` — the top label or,
+        for ground labels, what lies beneath a car or a crown; a label covers its subtypes."""
+        out = np.zeros(self.shape, bool)
+        for lab in (self.top_label, self.under_label):
+            base = L.base_label(lab.ravel()).reshape(self.shape)
+            out |= (lab == label) | (base == label)
+        return out
+
     def label_lengths(self, a: np.ndarray, b: np.ndarray, labels_of_interest) -> np.ndarray:
-        """(k, len(labels)) metres of each segment flown above each label (top label of cells).
+        """(k, len(labels)) metres of each segment flown above each label (cells :meth:`over`).
 
         Horizontal metres: a vertical climb over a street does not widen what lies under the
         vehicle, a level leg across it does."""
@@ -177,12 +188,10 @@ class HeightField:
             return out
         pts, seg = self.sample_segments(a, b)
         i, j, inside = self.cell_index(pts[:, :2])
-        lab = self.top_label[i, j]
-        base = L.base_label(lab)
         n = np.bincount(seg, minlength=len(a))
         length = np.linalg.norm((b - a)[:, :2], axis=1)
         for c, l in enumerate(labels_of_interest):
-            over = (lab == l) | (base == l)        # a street limit covers its subtypes too
+            over = self.over(l)[i, j]
             hits = np.bincount(seg, weights=(over & inside).astype(float), minlength=len(a))
             out[:, c] = length * hits / np.maximum(n, 1)
         return out
@@ -258,3 +267,23 @@ def dilate_half_ball(z: np.ndarray, radius_m: float, cell_m: float) -> np.ndarra
                                 mode="constant", cval=-1e9)
     out[out < -1e8] = -np.inf
     return out
+
+
+def _ground_beneath(p: np.ndarray, lab: np.ndarray, flat: np.ndarray, top_lab: np.ndarray,
+                    nx: int, ny: int, cell_m: float) -> np.ndarray:
+    """Ground label per cell: the lowest ground-labelled point there, or, under a car or a
+    tree crown that hid the ground from the nadir flight, the nearest observed ground label
+    within :data:`GROUND_BENEATH_FILL_M` (a parked car stands on the street around it; a crown
+    over a road overhangs it). Buildings keep 0: their footprint is not street."""
+    under = np.zeros(nx * ny, np.uint8)
+    g = np.isin(lab, list(GROUND_LABELS))
+    order = np.argsort(-p[g, 2], kind="stable")          # lowest point written last
+    under[flat[g][order]] = lab[g][order]
+    under = under.reshape(nx, ny)
+    has = under > 0
+    hidden = ~has & np.isin(L.base_label(top_lab.ravel()).reshape(nx, ny), [L.CAR, L.TREE])
+    if hidden.any() and has.any():
+        dist, (ii, jj) = ndimage.distance_transform_edt(~has, return_indices=True)
+        fill = hidden & (dist * cell_m <= GROUND_BENEATH_FILL_M)
+        under[fill] = under[ii[fill], jj[fill]]
+    return under

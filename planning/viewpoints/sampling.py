@@ -104,8 +104,9 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     prohibited = np.zeros(field.shape, bool)
     air = mission.airspace
     if air.prohibited:
-        base_top = L.base_label(field.top_label.ravel()).reshape(field.shape)
-        pro = np.isin(field.top_label, air.prohibited) | np.isin(base_top, air.prohibited)
+        pro = np.zeros(field.shape, bool)
+        for l in air.prohibited:
+            pro |= field.over(l)
         if L.BUILDING in air.prohibited:
             # "Prohibit buildings" means the others: the target's footprint (and its own
             # points, for sparse proxies whose cells the footprint may miss) stays allowed.
