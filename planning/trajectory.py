@@ -98,6 +98,14 @@ def restricted_lengths(airspace: Airspace, traj: Trajectory, labels: tuple[int, 
     return airspace.field.label_lengths(a, b, labels).sum(axis=0)
 
 
+def _why_not_clear(airspace: Airspace, p: np.ndarray) -> str:
+    f = airspace.field
+    i, j, inside = f.cell_index(p[None, :2])
+    if not (inside[0] and f.mapped[i[0], j[0]]):
+        return "lies outside the mapped area (unknown airspace is not free)"
+    return "is closer to an obstacle than its safety buffer"
+
+
 def check_safety(mission: Mission, airspace: Airspace, traj: Trajectory) -> dict:
     """Raise InfeasiblePlan on the first violated invariant; return measured figures."""
     pos = traj.positions
@@ -115,8 +123,8 @@ def check_safety(mission: Mission, airspace: Airspace, traj: Trajectory) -> dict
     clear = airspace.is_clear(pos[airborne])
     if not clear.all():
         k = np.flatnonzero(airborne)[np.flatnonzero(~clear)[0]]
-        raise InfeasiblePlan(f"waypoint {k} at {np.round(pos[k], 1).tolist()} is closer to an "
-                             "obstacle than its safety buffer")
+        raise InfeasiblePlan(f"waypoint {k} at {np.round(pos[k], 1).tolist()} "
+                             f"{_why_not_clear(airspace, pos[k])}")
     # Legs: every leg except the vertical take-off and landing over home.
     a, b = pos[:-1], pos[1:]
     vertical_home = (kinds[:-1] == "home") | (kinds[1:] == "home")

@@ -11,6 +11,7 @@ solver against a 10× longer search (effort 10), and peak memory. Figures, not a
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import resource
 import sys
 import time
@@ -79,6 +80,17 @@ def main() -> None:
             note = f"UNSAFE: {e}"
         row(name, t, p, note)
 
+    # The target read as a budget: the global planner given half of NBV's / random's length
+    # (L_eucl), with the small λ that lets it use that budget.
+    half = {}
+    for name, length in (("nbv", res["nbv"][0].length_m), ("random", res["random"][0])):
+        opt = dataclasses.replace(m.optimization, max_length_m=0.5 * length)
+        s_half = dataclasses.replace(site, mission=dataclasses.replace(m, optimization=opt))
+        t = plan_global(s_half, 0.1)
+        p, _, _ = evaluate(s_half, t)
+        half[name] = p["certainty"]
+        row(f"global λ=0.1, ½ {name} L", t, p, f"L_eucl {0.5 * length:.0f} m")
+
     g1, g01 = res[1.0], res[0.1]
     nbv = res["nbv"]
     print(f"\nλ=1 vs λ=0.1: certainty {100 * (g1[1]['certainty'] / g01[1]['certainty'] - 1):+.1f} %"
@@ -86,6 +98,8 @@ def main() -> None:
     print(f"global λ=1 vs NBV: certainty {g1[1]['certainty']:.3f} vs {nbv[1]['certainty']:.3f}, "
           f"length ×{g1[0].length_m / nbv[0].length_m:.2f}; vs random: {res['random'][1]:.3f}, "
           f"×{g1[0].length_m / res['random'][0]:.2f}  (target: ≥ certainty at ≤ ×0.5)")
+    print(f"global with half their length as L_eucl (λ=0.1): {half['nbv']:.3f} vs NBV "
+          f"{nbv[1]['certainty']:.3f}, {half['random']:.3f} vs random {res['random'][1]:.3f}")
 
     if not args.quick:
         from planning.orienteering import metric_closure, objective, reward_nodes, solve
