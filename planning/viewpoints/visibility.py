@@ -68,55 +68,114 @@ def make_occluder(vertices: np.ndarray, triangles: np.ndarray):
     return rs
 
 
+# Work in blocks of about this many pairs: small enough for the temporaries to stay in cache.
+_BLOCK_PAIRS = 200_000
+# Rays per open3d call: few calls (each one waits for all its threads; on a busy machine many
+# small calls wait often), each well below the memory of the old single batch.
+_RAYS_PER_CAST = 1_000_000
+# Slack of the float32 prefilter in _candidate_blocks over the exact float64 test after it, on
+# the range (m) and on the facing dot product (m; unit normals). Coordinates are taken relative
+# to the target's centroid; even 1 km from it float32 rounds them by 6e-5 m, so squared
+# distances near the range err by < 0.01 m² (the slack allows 2·range·0.05 ≈ 4 m²) and the dot
+# product by < 1e-3 m: no pair that the exact test keeps is dropped.
+_PREFILTER_RANGE_SLACK_M = 0.05
+_PREFILTER_FACING_SLACK_M = 0.01
+
+
+def _candidate_blocks(cams: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                      max_range_m: float):
+    """Pairs within range and front-facing, one block of viewpoints at a time, in (vp, sp)
+    order: yields (vp, sp, dist, unit point→camera).
+
+    Per block, the points in the block's bounding box grown by the range, then a float32
+    test with slack on those pairs, leave the candidates; the exact test (float64 difference,
+    norm, dot product) runs on the candidates only. The pairs and every value are those of the
+    exact test on all I·J pairs, at a fraction of the memory traffic."""
+    shift = points.mean(axis=0)
+    p32 = (points - shift).astype(np.float32)
+    n32 = normals.astype(np.float32)
+    c32 = (cams - shift).astype(np.float32)
+    r2 = np.float32((max_range_m + _PREFILTER_RANGE_SLACK_M) ** 2)
+    grow = max_range_m + _PREFILTER_RANGE_SLACK_M
+    block = max(1, _BLOCK_PAIRS // len(points))
+    for a in range(0, len(cams), block):
+        c = c32[a:a + block]
+        near = np.flatnonzero(np.all((p32 >= c.min(axis=0) - grow)
+                                     & (p32 <= c.max(axis=0) + grow), axis=1))
+        p, n = p32[near].T, n32[near].T
+        dx, dy, dz = c[:, 0:1] - p[0], c[:, 1:2] - p[1], c[:, 2:3] - p[2]  # point -> camera
+        facing = dx * n[0]
+        facing += dy * n[1]
+        facing += dz * n[2]
+        dx *= dx
+        dy *= dy
+        dz *= dz
+        dx += dy
+        dx += dz
+        ok = (dx < r2) & (facing > -_PREFILTER_FACING_SLACK_M)
+        ci = np.repeat(np.arange(a, a + len(c)), ok.sum(axis=1))
+        pi = near[np.flatnonzero(ok) - (ci - a) * len(near)]
+        diff = cams[ci] - points[pi]                                      # point -> camera
+        d = np.linalg.norm(diff, axis=1)
+        facing = np.einsum("pk,pk->p", diff, normals[pi]) > 1e-9 * d
+        keep = np.flatnonzero((d < max_range_m) & (d > 1e-6) & facing)
+        d = d[keep]
+        yield ci[keep], pi[keep], d, diff[keep] / d[:, None]
+
+
 def _visible_pairs(cams: np.ndarray, points: np.ndarray, normals: np.ndarray, occluder,
                    max_range_m: float):
-    """Pairs within range, front-facing and unoccluded: (vp, sp, dist, unit point→camera)."""
-    parts = []
-    chunk = max(1, 2_000_000 // max(len(points), 1))
-    for a in range(0, len(cams), chunk):
-        c = cams[a:a + chunk]
-        # Points near this chunk's bounding box only (cheap prefilter for large sites).
-        near = np.flatnonzero(np.all((points >= c.min(axis=0) - max_range_m)
-                                     & (points <= c.max(axis=0) + max_range_m), axis=1))
-        diff = c[:, None, :] - points[None, near, :]                      # point -> camera
-        d = np.linalg.norm(diff, axis=2)
-        facing = np.einsum("cpk,pk->cp", diff, normals[near]) > 1e-9 * d
-        ci, pi = np.nonzero((d < max_range_m) & (d > 1e-6) & facing)
-        parts.append((ci + a, near[pi], d[ci, pi], diff[ci, pi] / d[ci, pi, None]))
+    """Pairs within range, front-facing and unoccluded: (vp, sp, dist, unit point→camera),
+    sorted by (vp, sp)."""
+    parts, pending = [], []
+
+    def cast(blocks):
+        ci, pi, d, to_cam = (np.concatenate(x) for x in zip(*blocks))
+        rays = np.empty((len(ci), 6), np.float32)
+        rays[:, :3] = cams[ci]
+        np.negative(to_cam, out=rays[:, 3:], casting="same_kind")
+        t_hit = occluder.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        vis = np.flatnonzero(t_hit >= d - VISIBILITY_TOLERANCE_M)
+        parts.append((ci[vis], pi[vis], d[vis], to_cam[vis]))
+
+    if len(cams) and len(points):
+        n_pending = 0
+        for block in _candidate_blocks(cams, points, normals, max_range_m):
+            pending.append(block)
+            n_pending += len(block[0])
+            if n_pending >= _RAYS_PER_CAST:
+                cast(pending)
+                pending, n_pending = [], 0
+        if pending:
+            cast(pending)
     if not parts:
         e = np.zeros(0, np.int32)
         return e, e, np.zeros(0), np.zeros((0, 3))
-    vp = np.concatenate([p[0] for p in parts]).astype(np.int32)
-    sp = np.concatenate([p[1] for p in parts]).astype(np.int32)
-    dist = np.concatenate([p[2] for p in parts])
-    to_cam = np.concatenate([p[3] for p in parts])
-    if len(vp) == 0:
-        return vp, sp, dist, to_cam
-    rays = np.hstack([cams[vp], -to_cam]).astype(np.float32)
-    t_hit = np.empty(len(rays), np.float32)
-    chunk = 4_000_000
-    for a in range(0, len(rays), chunk):
-        t_hit[a:a + chunk] = occluder.cast_rays(o3d.core.Tensor(rays[a:a + chunk]))["t_hit"].numpy()
-    vis = t_hit >= dist - VISIBILITY_TOLERANCE_M
-    return vp[vis], sp[vis], dist[vis], to_cam[vis]
+    return (np.concatenate([p[0] for p in parts]).astype(np.int32),
+            np.concatenate([p[1] for p in parts]).astype(np.int32),
+            np.concatenate([p[2] for p in parts]),
+            np.concatenate([p[3] for p in parts]))
 
 
-def look_at(cams: np.ndarray, points: np.ndarray, vp: np.ndarray, sp: np.ndarray,
-            dist: np.ndarray, k: float) -> np.ndarray:
-    """Eq. 2–3: (I, 3) unit look-at vectors; NaN rows for viewpoints that see nothing."""
-    n = len(cams)
-    dmin = np.full(n, np.inf)
-    dmax = np.full(n, -np.inf)
-    np.minimum.at(dmin, vp, dist)
-    np.maximum.at(dmax, vp, dist)
+def look_at(n_views: int, vp: np.ndarray, dist: np.ndarray, to_cam: np.ndarray,
+            k: float) -> np.ndarray:
+    """Eq. 2–3: (I, 3) unit look-at vectors; NaN rows for viewpoints that see nothing.
+
+    vp, dist, to_cam: visible pairs grouped by viewpoint (as :func:`_visible_pairs` returns
+    them); the look-at direction of a pair is −to_cam."""
+    dmin = np.full(n_views, np.inf)
+    dmax = np.full(n_views, -np.inf)
+    if len(vp):
+        starts = np.flatnonzero(np.r_[True, vp[1:] != vp[:-1]])
+        dmin[vp[starts]] = np.minimum.reduceat(dist, starts)
+        dmax[vp[starts]] = np.maximum.reduceat(dist, starts)
     span = dmax[vp] - dmin[vp]
     rel = np.where(span > 1e-9, (dist - dmin[vp]) / np.where(span > 1e-9, span, 1.0), 0.0)
     tau = 1.0 - rel ** (1.0 / k)
     tau = np.maximum(tau, 1e-6)  # the farthest point still counts a little (avoids 0/0)
-    u = (points[sp] - cams[vp]) / dist[:, None]
-    acc = np.zeros((n, 3))
+    acc = np.zeros((n_views, 3))
     for c in range(3):
-        acc[:, c] = np.bincount(vp, weights=tau * u[:, c], minlength=n)
+        acc[:, c] = -np.bincount(vp, weights=tau * to_cam[:, c], minlength=n_views)
     norm = np.linalg.norm(acc, axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(norm > 1e-9, acc / norm, np.nan)
@@ -129,7 +188,7 @@ def compute_views(cams: np.ndarray, points: np.ndarray, normals: np.ndarray, occ
     points = np.asarray(points, float)
     normals = np.asarray(normals, float)
     vp, sp, dist, to_cam = _visible_pairs(cams, points, normals, occluder, 2.0 * d_max_m)
-    n_look = look_at(cams, points, vp, sp, dist, look_at_k)
+    n_look = look_at(len(cams), vp, dist, to_cam, look_at_k)
     yaw, pitch = yaw_pitch_from_forward(np.where(np.isnan(n_look), [0.0, 1.0, 0.0], n_look))
     yaw = np.where(np.isnan(n_look[:, 0]), 0.0, yaw)
     pitch = np.clip(np.where(np.isnan(n_look[:, 0]), -90.0, pitch), *GIMBAL_PITCH_RANGE_DEG)
@@ -144,13 +203,17 @@ def orient_and_score(cams, points, normals, vp, sp, dist, to_cam, yaw_deg, pitch
                      camera: CameraIntrinsics, d_max_m, alpha_min_deg, alpha_max_deg) -> Views:
     """Restrict visible pairs to each camera's frustum and score them (Eq. 4–6, segments)."""
     R = rotation_world_from_camera(yaw_deg, pitch_deg)              # (I, 3, 3)
-    local = np.einsum("pk,pkc->pc", points[sp] - cams[vp], R[vp])   # camera coordinates
-    z = local[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.focal_px * local[:, 0] / z + camera.image_width_px / 2.0
-        v = camera.focal_px * local[:, 1] / z + camera.image_height_px / 2.0
-    inside = ((z > 0) & (u >= 0) & (u <= camera.image_width_px) & (v >= 0)
-              & (v <= camera.image_height_px))
+    inside = np.empty(len(vp), bool)
+    for a in range(0, len(vp), _BLOCK_PAIRS):
+        v_, s_ = vp[a:a + _BLOCK_PAIRS], sp[a:a + _BLOCK_PAIRS]
+        local = np.einsum("pk,pkc->pc", points[s_] - cams[v_], R[v_])  # camera coordinates
+        z = local[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = camera.focal_px * local[:, 0] / z + camera.image_width_px / 2.0
+            v = camera.focal_px * local[:, 1] / z + camera.image_height_px / 2.0
+        inside[a:a + _BLOCK_PAIRS] = ((z > 0) & (u >= 0) & (u <= camera.image_width_px)
+                                      & (v >= 0) & (v <= camera.image_height_px))
+    inside = np.flatnonzero(inside)
     vp, sp, dist, to_cam = vp[inside], sp[inside], dist[inside], to_cam[inside]
     cosang = np.clip(np.einsum("ij,ij->i", to_cam, normals[sp]), -1.0, 1.0)
     alpha = np.degrees(np.arccos(cosang))
