@@ -44,7 +44,31 @@ def _true_distance(scene: SyntheticScene, pts, faces):
 def test_global_plan_is_safe_against_the_true_scene(site_factory, scene_name, seed, base,
                                                     tmp_path):
     mission, site = site_factory(scene_name, seed, base)
-    result = make_plan(mission, baselines=False, site=site)
+    _assert_safe_against_the_true_scene(mission, make_plan(mission, baselines=False, site=site),
+                                        tmp_path)
+
+
+# Settings and a layout the embedded missions never use: a randomised training layout (its
+# own target), a finer GSD with a larger buffer, a 2 m grid with four views per point and a
+# tight street limit.
+VARIATIONS = [
+    ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n"),
+    ("house", 7, "house_bs", "[requirements]\ngsd_cm = 1.5\n[viewpoints]\nsafety_buffer_m = 5.0\n"),
+    ("lshape", 11, "lshape", "[viewpoints]\ngrid_spacing_m = 2.0\n[requirements]\n"
+     "views_per_point = 4\n[airspace]\nrestricted = { street = 3.0 }\n"),
+]
+
+
+@pytest.mark.parametrize("scene_name, seed, base, extra", VARIATIONS)
+def test_unseen_settings_and_layouts_stay_safe(tmp_path, scene_name, seed, base, extra):
+    from conftest import write_mission
+
+    mission = load_mission(write_mission(tmp_path / "m", scene_name, seed, base=base,
+                                         extra="\n" + extra))
+    _assert_safe_against_the_true_scene(mission, make_plan(mission, baselines=False), tmp_path)
+
+
+def _assert_safe_against_the_true_scene(mission, result, tmp_path):
     traj = result.trajectory
     gt = SyntheticScene.from_ply(mission.scene.ground_truth)
     pts = _samples(traj)
