@@ -255,52 +255,80 @@ def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_len
                    limits: tuple[float, ...], start: tuple[int, ...] = (0, 0),
                    banned: set | None = None) -> tuple[int, ...]:
     """Profit-aware cheapest insertion: repeatedly insert the node whose reward minus the
-    λ-weighted detour is largest and positive, keeping every budget. (k, tour) vectorised."""
+    λ-weighted detour is largest and positive, keeping every budget.
+
+    The (leg, candidate) detour matrices are built once and updated per insertion (the leg
+    that is split loses its row, the two new legs get theirs), so a step costs one pass of
+    comparisons instead of fresh gathers from the closure."""
     d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
     sem = closure.sem
+    lim = np.asarray(limits, float)
+    R = len(lim)
     tour = list(start)
     left = np.ones(len(reward), bool)
     left[list(set(tour))] = False
     if banned:
         left[list(banned)] = False
+    cand = np.flatnonzero(left)
+    if len(cand) == 0:
+        return tuple(tour)
     a0, b0 = np.array(tour[:-1]), np.array(tour[1:])
     length = float(d[a0, b0].sum())
-    lim = np.asarray(limits, float)
-    used = sem[:, a0, b0].sum(axis=1) if len(lim) else np.zeros(0)
+    used = sem[:, a0, b0].sum(axis=1) if R else np.zeros(0)
+    # Rows are legs in any order; leg_a / leg_b hold their end nodes.
+    leg_a, leg_b = list(a0), list(b0)
+    D = d[a0][:, cand] + d[cand][:, b0].T - d[a0, b0][:, None]                  # (legs, C)
+    S = (sem[:, a0][:, :, cand] + np.transpose(sem[:, cand][:, :, b0], (0, 2, 1))
+         - sem[:, a0, b0][:, :, None]) if R else None                        # (R, legs, C)
+    gain = reward[cand]
+    alive = np.ones(len(cand), bool)
     seeded = len(tour) > 2
-    while left.any():
-        cand = np.flatnonzero(left)
-        a, b = np.array(tour[:-1]), np.array(tour[1:])
-        detour = d[a][:, cand] + d[cand][:, b].T - d[a, b][:, None]        # (legs, cand)
-        ok = length + detour <= max_length_m
-        if len(lim):
-            dsem = sem[:, a][:, :, cand] + np.transpose(sem[:, cand][:, :, b], (0, 2, 1)) \
-                - sem[:, a, b][:, :, None]
-            ok &= np.all(used[:, None, None] + dsem <= lim[:, None, None] + 1e-9, axis=0)
-        net = np.where(ok, reward[cand][None, :] - lambda_ * detour, -np.inf)
-        leg, c = np.unravel_index(np.argmax(net), net.shape)
+
+    def rows(x, y):
+        r = d[x, cand] + d[cand, y] - d[x, y]
+        rs = (sem[:, x, cand] + sem[:, cand, y] - sem[:, x, y][:, None]) if R else None
+        return r, rs
+
+    while alive.any():
+        ok = (length + D <= max_length_m) & alive[None, :]
+        if R:
+            ok &= np.all(used[:, None, None] + S <= lim[:, None, None] + 1e-9, axis=0)
+        net = np.where(ok, gain[None, :] - lambda_ * D, -np.inf)
+        row, c = np.unravel_index(np.argmax(net), net.shape)
         # The first stop may cost more than it earns (the flight out and back); its
         # neighbours then come cheaply. Seed with the best one anyway; the caller compares
         # the finished tour with staying at home.
-        if not np.isfinite(net[leg, c]) or (net[leg, c] <= 0 and seeded):
+        if not np.isfinite(net[row, c]) or (net[row, c] <= 0 and seeded):
             break
         seeded = True
-        node = int(cand[c])
-        tour.insert(leg + 1, node)
-        length += float(detour[leg, c])
-        if len(lim):
-            used += dsem[:, leg, c]
-        left[node] = False
+        node, x, y = int(cand[c]), leg_a[row], leg_b[row]
+        pos = 0 if x == tour[0] and tour[1] == y else tour.index(x, 1)
+        tour.insert(pos + 1, node)
+        length += float(D[row, c])
+        if R:
+            used += S[:, row, c]
+        alive[c] = False
+        r1, s1 = rows(x, node)
+        r2, s2 = rows(node, y)
+        D[row] = r1
+        D = np.vstack([D, r2[None]])
+        if R:
+            S[:, row] = s1
+            S = np.concatenate([S, s2[:, None]], axis=1)
+        leg_b[row] = node
+        leg_a.append(node)
+        leg_b.append(y)
     return tuple(tour)
 
 
 def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
                  max_length_m: float, limits: tuple[float, ...], max_passes: int = 2000,
-                 time_limit_s: float = 2.0) -> tuple[int, ...]:
-    """Best-improvement local search: drop a stop, insert a node, or reverse a segment
-    (2-opt), while the objective improves and every budget holds. Moves are scored by their
-    deltas, vectorised over all positions. It complements guided local search, which on small
-    instances sometimes stops short of dropping or adding the right node."""
+                 time_limit_s: float = 2.0, insert: bool = True) -> tuple[int, ...]:
+    """Best-improvement local search: drop a stop, insert a node (unless ``insert`` is
+    False: after a greedy recreate the insertions are already the best ones), or reverse a
+    segment (2-opt), while the objective improves and every budget holds. Moves are scored by
+    their deltas, vectorised over all positions. It complements guided local search, which on
+    small instances sometimes stops short of dropping or adding the right node."""
     d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
     sem = closure.sem
     lim = np.asarray(limits, float)
@@ -334,7 +362,7 @@ def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
             if gain[k] > best[0]:
                 best = (gain[k], ("drop", k + 1))
         # Insert an unvisited node after position k.
-        cand = np.flatnonzero(~visited)
+        cand = np.flatnonzero(~visited) if insert else np.zeros(0, np.int64)
         if len(cand):
             a, b = t[:-1], t[1:]
             dl = d[a][:, cand] + d[cand][:, b].T - d[a, b][:, None]
@@ -423,7 +451,7 @@ def ruin_and_recreate(order, closure: Closure, reward: np.ndarray, lambda_: floa
         cand = insertion_tour(closure, jitter, lambda_, max_length_m, limits, start=partial,
                               banned=removed if rng.random() < 0.5 else None)
         cand = improve_tour(cand, closure, reward, lambda_, max_length_m, limits,
-                            max_passes=200)
+                            max_passes=200, insert=False)
         v = score(cand)
         if v > best_v + 1e-9:
             best, best_v = cand, v

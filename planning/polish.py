@@ -105,20 +105,29 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
         ok = length <= max_length_m + 1e-6 and (not n_r or bool(np.all(s <= lim + 1e-6)))
         return ok, length
 
-    value = objective.of_visits
-
     tour = list(order)
     if len(tour) < 3:
         return tuple(tour)
     visit = paths.visits(tour)
-    current = value(visit, budgets(tour)[0])
     deadline = time.perf_counter() + time_limit_s
     while True:
         if time.perf_counter() > deadline:
             log.info("the tour polish reached its time limit (%.1f s) before converging: the "
                      "tour may differ between runs", time_limit_s)
             break
+        # Moves are scored by f's change over the keys the changed views touch (exact).
+        st = f.state(np.fromiter(visit.keys(), np.int64))
+        current = patch * st.value - lambda_ * budgets(tour)[0]
         best_val, best_tour, best_visit = current + 1e-9, None, None
+        cov = Coverage(views, objective.views_per_point)
+        for vtx in visit:
+            cov.add(int(vtx))
+        gains: dict[int, float] = {}
+
+        def gain_of(x: int) -> float:
+            if x not in gains:
+                gains[x] = cov.gain(int(x))
+            return gains[x]
 
         def consider(t: list[int], removed_legs, added_legs):
             nonlocal best_val, best_tour, best_visit
@@ -131,7 +140,13 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
             for a, b in added_legs:
                 v.update(paths.leg(a, b))
             v = +v                                   # drop zero counts
-            val = value(v, t_len)
+            gone = [x for x in visit if x not in v]
+            new = [x for x in v if x not in visit]
+            # Exact pruning: f can rise at most by the new views' gains against S (f is
+            # submodular) and only falls by what goes.
+            if patch * (st.value + sum(gain_of(x) for x in new)) - lambda_ * t_len <= best_val:
+                return
+            val = patch * (st.value + f.delta(st, gone, new)) - lambda_ * t_len
             if val > best_val:
                 best_val, best_tour, best_visit = val, t, v
 
@@ -149,9 +164,6 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
             p, s, n = tour[k - 1], tour[k], tour[k + 1]
             consider(tour[:k] + tour[k + 1:], [(p, s), (s, n)], [(p, n)])
         # Insert or replace with the most promising unvisited reward nodes.
-        cov = Coverage(views, objective.views_per_point)
-        for vtx in visit:
-            cov.add(int(vtx))
         in_tour = np.zeros(len(node_vertex), bool)
         in_tour[tour] = True
         seen_vertex = np.isin(node_vertex, np.fromiter(visit.keys(), np.int64))
@@ -161,7 +173,7 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
             a, b = t[:-1], t[1:]
             detour = d[a][:, cand] + d[cand][:, b].T - d[a, b][:, None]     # (legs, cand)
             leg = np.argmin(detour, axis=0)
-            gain = np.array([cov.gain(int(node_vertex[c])) for c in cand])
+            gain = np.array([gain_of(int(node_vertex[c])) for c in cand])
             score = patch * gain - lambda_ * detour[leg, np.arange(len(cand))]
             top = np.argsort(-score)[:CANDIDATES_PER_PASS]
             for j in top:
@@ -176,5 +188,5 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
                                  [(pr, c), (c, nx)])
         if best_tour is None:
             break
-        tour, visit, current = best_tour, best_visit, best_val
+        tour, visit = best_tour, best_visit
     return tuple(tour)

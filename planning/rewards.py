@@ -81,6 +81,17 @@ class Coverage:
         self.best[k] = np.maximum(self.best[k], self.a[s])
 
 
+@dataclass(eq=False)
+class SetState:
+    """A view set S as :class:`SetObjective` sees it: membership (I,), best value per (point,
+    segment) key (J·5,), R per point (J,), and f(S)."""
+
+    inside: np.ndarray
+    best: np.ndarray
+    R: np.ndarray
+    value: float
+
+
 class SetObjective:
     """f(S) of any view set from scratch (not incremental), for searches that also remove views.
 
@@ -90,13 +101,54 @@ class SetObjective:
         c = Coverage(views, views_per_point)
         self.ptr, self.key, self.a, self.vp = c.ptr, c.key, c.a, c.vp
         self.n_points = views.n_points
+        self.n_views = views.n_views
         self._best = np.zeros(self.n_points * N_SEGMENTS)
+        # The same pairs sorted by (point, segment) key, for deltas over the touched keys.
+        o = np.argsort(self.key, kind="stable")
+        self._kv, self._ka = self.vp[o], self.a[o]
+        self._kptr = np.searchsorted(self.key[o], np.arange(self.n_points * N_SEGMENTS + 1))
+
+    @staticmethod
+    def _ranges(lo: np.ndarray, n: np.ndarray) -> np.ndarray:
+        return np.repeat(lo - np.concatenate([[0], np.cumsum(n)[:-1]]), n) + np.arange(n.sum())
+
+    def state(self, selected) -> "SetState":
+        """The set's membership, best value per (point, segment) and R per point."""
+        idx = self._pairs(selected)
+        best = np.zeros(self.n_points * N_SEGMENTS)
+        np.maximum.at(best, self.key[idx], self.a[idx])
+        inside = np.zeros(self.n_views, bool)
+        inside[np.asarray(selected, np.int64)] = True
+        R = best.reshape(self.n_points, N_SEGMENTS).sum(axis=1)
+        return SetState(inside, best, R, float(np.minimum(R, 1.0).sum()))
+
+    def delta(self, st: "SetState", removed, added) -> float:
+        """f(S ∖ removed ∪ added) − f(S) from the keys the changed views touch only."""
+        rem = np.asarray(list(removed), np.int64)
+        add = np.asarray(list(added), np.int64)
+        idx = self._pairs(np.concatenate([rem, add]))
+        if len(idx) == 0:
+            return 0.0
+        K = np.unique(self.key[idx])
+        lo = self._kptr[K]
+        n = self._kptr[K + 1] - lo
+        g = self._ranges(lo, n)
+        was = st.inside[add]
+        st.inside[rem] = False
+        st.inside[add] = True
+        vals = np.where(st.inside[self._kv[g]], self._ka[g], 0.0)
+        st.inside[add] = was
+        st.inside[rem] = True
+        new_best = np.maximum.reduceat(vals, np.concatenate([[0], np.cumsum(n)[:-1]]))
+        pts, inv = np.unique(K // N_SEGMENTS, return_inverse=True)
+        dR = np.bincount(inv, weights=new_best - st.best[K], minlength=len(pts))
+        R0 = st.R[pts]
+        return float(np.sum(np.minimum(R0 + dR, 1.0) - np.minimum(R0, 1.0)))
 
     def _pairs(self, selected) -> np.ndarray:
         sel = np.unique(np.asarray(selected, np.int64))
-        lo, hi = self.ptr[sel], self.ptr[sel + 1]
-        n = hi - lo
-        return np.repeat(lo - np.concatenate([[0], np.cumsum(n)[:-1]]), n) + np.arange(n.sum())
+        lo = self.ptr[sel]
+        return self._ranges(lo, self.ptr[sel + 1] - lo)
 
     def value(self, selected) -> float:
         idx = self._pairs(selected)
