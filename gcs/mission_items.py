@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from planning.config import VehicleConfig
 from planning.errors import InfeasiblePlan, InputError
 from planning.geodesy import LocalFrame
 
@@ -58,9 +59,9 @@ GIMBAL_MODES = ("manager", "mount")
 
 # Defaults for plans without a "vehicle" block (e.g. imported from elsewhere): the values of
 # planning.config.VehicleConfig, a PX4 flight controller's item limit.
-DEFAULT_VEHICLE = {"home_enu_m": None, "speed_m_s": 3.0, "min_altitude_m": 2.0,
-                   "max_altitude_m": 120.0, "usable_flight_time_s": 1200.0,
-                   "acceptance_radius_m": 1.0, "hold_s": 1.0, "max_mission_items": 500}
+# The mission file's [vehicle] defaults (one source); a plan without a home takes its first
+# waypoint instead.
+DEFAULT_VEHICLE = {**asdict(VehicleConfig()), "home_enu_m": None}
 # Vertical speed assumed by the flight-time estimate (PX4 MPC_Z_VEL_MAX_UP is 3 m/s, down 1.5).
 VERTICAL_SPEED_M_S = 1.5
 # Time for one single-shot capture after the hold (trigger + write), s.
