@@ -17,8 +17,11 @@ replace a stop by another node at the same position. Each pass scores exactly th
 promising drops (ranked by length saved against the stop's own removal loss, a lower bound of
 the true loss since f is submodular) and insertions / replacements (ranked by single-view gain
 against the current captures minus detour), applies the best strict improvement and repeats
-until nothing improves or time runs out. Budgets (L_eucl and each restricted label's metres) are checked on
-the closure's true lengths for every move, so the result stays feasible.
+until nothing improves or time runs out. A move's f is its change over the (point, segment)
+keys the changed views touch (:meth:`SetObjective.delta`), skipped exactly when even the new
+views' summed gains could not beat the best move so far. Budgets (L_eucl and each restricted
+label's metres) are checked on the closure's true lengths for every move, so the result stays
+feasible.
 """
 
 from __future__ import annotations
@@ -49,10 +52,10 @@ class _TourPaths:
         self._cache: dict[tuple[int, int], tuple[int, ...]] = {}
 
     def leg(self, a: int, b: int) -> tuple[int, ...]:
-        key = (a, b) if a <= b else (b, a)
-        if key not in self._cache:
-            self._cache[key] = tuple(v for v in self.closure.path(*key) if v != self.home)
-        return self._cache[key]
+        # Directed, as planning.orienteering.expand flies it (tied shortest paths may differ).
+        if (a, b) not in self._cache:
+            self._cache[(a, b)] = tuple(v for v in self.closure.path(a, b) if v != self.home)
+        return self._cache[(a, b)]
 
     def visits(self, order) -> Counter:
         c: Counter = Counter()
