@@ -79,10 +79,15 @@ def main() -> None:
         out["labels_from_render"] = {**res.figures, **ground_truth_figures(res.proxy, scene)}
         if args.segmentation:
             try:
+                import torch
+
                 seg = segmentation_labeller()
                 res2 = build_proxy(Path(tmp) / "imgs", mission, labeller=seg)
                 out["labels_from_segmentation"] = {**res2.figures,
                                                    **ground_truth_figures(res2.proxy, scene)}
+                out["labels_from_segmentation"]["torch_threads"] = torch.get_num_threads()
+                out["labels_from_segmentation"]["read_and_label_s_per_photo"] = (
+                    res2.figures["timings_s"]["read_and_label"] / n)
             except Exception as e:   # report, do not hide: the render figures still stand
                 out["labels_from_segmentation"] = {"error": str(e)}
     text = json.dumps(out, indent=1, default=float)

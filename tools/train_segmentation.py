@@ -5,13 +5,23 @@
 
 Training data: labelled renders (planning.scene.render) of ``--scenes`` randomised layouts
 (build_scene("random", seed): roof shapes and colours, roads, trees, cars, lawn / paved ground)
-from nadir and oblique poses at random altitudes, headings and focal lengths (GSD ~3-50 cm,
+from nadir (50 %) and oblique poses at random altitudes, headings and focal lengths (GSD ~3-80
+cm, which covers exploration photos after segment()'s down-sampling and 0.5 m orthophotos;
 128 x 96 px: small images keep rendering and training within the CPU budget).
 The House scene is never rendered for training: it is the held-out test, as is "lshape".
-60 % of the layouts get an extra clump of tree crowns (woods, hedgerows). Augmentation: flips,
-per-class colour gains, colour jitter (brightness, contrast, saturation, hue), sensor noise,
-blur and down-sampling, speckled leaf texture on tree pixels, so the network does not fit
-the renderer's exact palette and smooth crowns.
+A layout gets a clump of tree crowns (woods, hedgerows) with probability 0.75, another with 0.3.
+Augmentation, so the network does not fit the renderer's palette and smooth crowns: flips,
+per-class colour gains, roofs recoloured to real roof colours (red / brown tiles, greys, dark
+slate), lawns to real lawn greens, crowns darkened and shaded with multi-scale clumpy noise,
+partial colour-statistics transfer toward real aerial crops, colour jitter (brightness,
+contrast, saturation, hue), sensor noise, blur and down-sampling.
+
+Unsupervised domain adaptation (``--real-batch``, default 8): every batch also carries crops
+of the UNLABELLED Zurich orthophotos (--zurich; the 21 tiles without masks and big_img with the
+footprint of every masked tile cut out; big_img contains tile 00). They get no loss; they share
+the batch-norm statistics, in training and in the running statistics used at inference, and
+their colour statistics are the colour-transfer targets. The four masked tiles are the test
+set and never enter training or adaptation.
 
 Evaluation (written to ``--report``, JSON, and printed):
 - House / L-shape held-out renders: pixel accuracy and mean IoU over the six classes (pixels
@@ -42,9 +52,12 @@ from planning import labels as L
 from planning.camera import CameraIntrinsics
 from planning.semantics.segmentation import (
     CLASS_LABELS,
+    MEAN_RGB,
     N_CLASSES,
+    STD_RGB,
     WEIGHTS_PATH,
     UNet,
+    auto_scale,
     load_model,
     predict_logits,
     save_weights,
@@ -65,14 +78,16 @@ def target_labels(labels: np.ndarray, depth: np.ndarray) -> np.ndarray:
 
 
 def sample_pose(rng: np.random.Generator, extent: float = 30.0):
-    """(camera, position, yaw, pitch): nadir (40 %) or oblique, GSD about 3-50 cm."""
+    """(camera, position, yaw, pitch): nadir (50 %) or oblique, GSD about 3-80 cm (exploration
+    photos are 3-10 cm, network input after auto_scale 6-20 cm, orthophotos such as Zurich's
+    50 cm)."""
     f_mm = float(rng.uniform(6.0, 30.0))
     cam = CameraIntrinsics(SENSOR_W_MM, SENSOR_W_MM * IMG_H / IMG_W, f_mm, IMG_W, IMG_H)
     yaw = float(rng.uniform(0, 360))
     target = np.append(rng.uniform(-extent * 0.6, extent * 0.6, 2), 0.0)
-    gsd = float(np.exp(rng.uniform(np.log(0.03), np.log(0.5))))
+    gsd = float(np.exp(rng.uniform(np.log(0.03), np.log(0.8))))
     dist = gsd * cam.focal_px
-    if rng.random() < 0.4:
+    if rng.random() < 0.5:
         pitch = -90.0
         pos = target + (0.0, 0.0, max(dist, 15.0))
     else:
@@ -108,7 +123,8 @@ def with_woodland(scene, rng: np.random.Generator):
         n += len(v)
         verts.append(v)
         tris.append(t)
-        c = (rng.integers(15, 75), rng.integers(50, 135), rng.integers(15, 65))
+        # Real crowns are dark and vary from blue-green to olive / brown (conifers, autumn).
+        c = (rng.integers(10, 80), rng.integers(30, 120), rng.integers(10, 60))
         cols.append(np.tile(np.array(c, np.uint8), (len(t), 1)))
     extra = sum(len(t) for t in tris[1:])
     return SyntheticScene(
@@ -131,7 +147,7 @@ def render_scene(args) -> list[tuple[np.ndarray, np.ndarray]]:
     torch.set_num_threads(1)
     scene = build_scene(name, seed)
     rng = np.random.default_rng(10_000 + seed)
-    if rng.random() < 0.6:
+    for _ in range(int(rng.random() < 0.75) + int(rng.random() < 0.3)):
         scene = with_woodland(scene, rng)
     out = []
     for _ in range(n_views):
@@ -185,14 +201,16 @@ def evaluate_scene(model: UNet, scene_name: str) -> dict:
     conf = np.zeros((N_CLASSES, N_CLASSES), np.int64)
     for cam, pos, yaw, pitch in eval_poses(scene_name):
         r = render(scene, cam, pos, yaw, pitch)
-        pred = predict_logits(model, r.rgb).argmax(0).numpy()
+        pred = predict_logits(model, r.rgb, auto_scale(*r.rgb.shape[:2])).argmax(0).numpy()
         conf += confusion(pred, target_labels(r.labels, r.depth))
     out = scores(conf)
     out["images"] = len(eval_poses(scene_name))
     return out
 
 
-def evaluate_zurich(model: UNet, data: Path) -> dict | None:
+def evaluate_zurich(model: UNet, data: Path, scale: float = 1.0) -> dict | None:
+    """Tree vs rest on the four masked tiles (the held-out real test set); ``scale``: input
+    resampling as in segment(rgb, scale=...)."""
     from PIL import Image
 
     masks = sorted((data / "response_img").glob("*.tif"))
@@ -202,7 +220,7 @@ def evaluate_zurich(model: UNet, data: Path) -> dict | None:
     for mpath in masks:
         rgb = np.asarray(Image.open(data / "img" / mpath.name).convert("RGB"))
         truth = np.asarray(Image.open(mpath)) > 0
-        pred = predict_logits(model, rgb).argmax(0).numpy() == L.TREE
+        pred = predict_logits(model, rgb, scale).argmax(0).numpy() == L.TREE
         agree += int((pred == truth).sum())
         base += int((~truth).sum())
         tp += int((pred & truth).sum())
@@ -211,12 +229,103 @@ def evaluate_zurich(model: UNet, data: Path) -> dict | None:
         n += truth.size
     return {"tiles": len(masks), "tree_vs_rest_agreement": agree / n,
             "tree_iou": tp / max(tp + fp + fn, 1), "tree_fraction_truth": (tp + fn) / n,
-            "tree_fraction_pred": (tp + fp) / n, "baseline_all_not_tree_agreement": base / n}
+            "tree_fraction_pred": (tp + fp) / n, "tree_precision": tp / max(tp + fp, 1),
+            "tree_recall": tp / max(tp + fn, 1), "baseline_all_not_tree_agreement": base / n,
+            "scale": scale}
 
 
-def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
-    """(b, 3, h, w) float in 0..1 and (b, h, w) targets -> jittered copy (per image)."""
-    b = rgb.shape[0]
+def _footprint(path: Path) -> tuple[float, float, float, int, int]:
+    """GeoTIFF (x_left, y_top, pixel size, width, height) in its CRS (tie point + pixel scale)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        tie, scale = im.tag_v2[33922], im.tag_v2[33550]
+        return float(tie[3]), float(tie[4]), float(scale[0]), im.size[0], im.size[1]
+
+
+def real_pool(data: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Unlabelled real orthophotos for domain adaptation: [(rgb (h, w, 3) uint8, usable (h, w)
+    bool)] of every image in ``img/`` and ``big_img/`` except the masked test tiles; pixels
+    inside a masked tile's footprint are not usable (big_img contains tile 00). The four masked
+    tiles are the test set and never enter training or adaptation."""
+    from PIL import Image
+
+    masked = {p.name for p in (data / "response_img").glob("*.tif")}
+    test = [_footprint(data / "img" / n) for n in sorted(masked)]
+    out = []
+    for path in sorted((data / "img").glob("*.tif")) + sorted((data / "big_img").glob("*.tif")):
+        if path.parent.name == "img" and path.name in masked:
+            continue
+        x0, y0, px, w, h = _footprint(path)
+        usable = np.ones((h, w), bool)
+        for tx, ty, tpx, tw, th in test:     # the test tile's rectangle in this image's pixels
+            c0, c1 = int(np.floor((tx - x0) / px)), int(np.ceil((tx + tw * tpx - x0) / px))
+            r0, r1 = int(np.floor((y0 - ty) / px)), int(np.ceil((y0 - ty + th * tpx) / px))
+            usable[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = False
+        if usable.any():
+            out.append((np.asarray(Image.open(path).convert("RGB")), usable))
+    return out
+
+
+def real_crops(pool, n: int, crop: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, crop, crop, 3) uint8 random crops of usable pixels only, randomly flipped/rotated."""
+    weights = np.array([u.sum() for _, u in pool], float)
+    out = []
+    while len(out) < n:
+        rgb, usable = pool[rng.choice(len(pool), p=weights / weights.sum())]
+        h, w = usable.shape
+        if h < crop or w < crop:
+            continue
+        r, c = rng.integers(0, h - crop + 1), rng.integers(0, w - crop + 1)
+        if not usable[r:r + crop, c:c + crop].all():
+            continue
+        x = np.rot90(rgb[r:r + crop, c:c + crop], int(rng.integers(4)))
+        out.append(x[:, ::-1] if rng.random() < 0.5 else x)
+    return np.ascontiguousarray(np.stack(out))
+
+
+def real_colour_stats(pool, rng: np.random.Generator, n: int = 400,
+                      crop: int = 64) -> np.ndarray:
+    """(n, 2, 3) per-channel mean and std (0..1) of random real crops: targets of the colour
+    transfer in :func:`augment`."""
+    x = real_crops(pool, n, crop, rng).reshape(n, -1, 3) / 255.0
+    return np.stack([x.mean(1), x.std(1)], axis=1).astype(np.float32)
+
+
+# Roof colours of real towns (0..1 RGB): red / brown tiles, greys, dark slate and bitumen.
+ROOF_PALETTE = np.array([(0.58, 0.33, 0.27), (0.50, 0.30, 0.24), (0.42, 0.33, 0.28),
+                         (0.32, 0.24, 0.21), (0.52, 0.51, 0.50), (0.68, 0.67, 0.64),
+                         (0.26, 0.27, 0.29), (0.40, 0.44, 0.48)], np.float32)
+# Lawn and meadow colours of real aerial images: lush, dark, dry.
+LAWN_PALETTE = np.array([(0.36, 0.48, 0.26), (0.28, 0.38, 0.21), (0.46, 0.50, 0.32),
+                         (0.40, 0.52, 0.30)], np.float32)
+
+
+def _noise(b: int, h: int, w: int, cell: int) -> torch.Tensor:
+    """(b, 1, h, w) smooth unit noise with features of about ``cell`` px."""
+    z = torch.randn(b, 1, h // cell + 2, w // cell + 2)
+    return nn.functional.interpolate(z, size=(h, w), mode="bilinear", align_corners=False)
+
+
+def _recolour(x: torch.Tensor, mask: torch.Tensor, palette: np.ndarray, p: float,
+              rng: np.random.Generator) -> torch.Tensor:
+    """Give the masked pixels of each image (with probability p) a palette colour, keeping their
+    relative brightness (texture, shading)."""
+    b = x.shape[0]
+    lum = x.mean(dim=1, keepdim=True)
+    area = mask.sum(dim=(1, 2, 3), keepdim=True).clamp(min=1)
+    rel = lum / ((lum * mask).sum(dim=(1, 2, 3), keepdim=True) / area).clamp(min=1e-3)
+    col = palette[rng.integers(0, len(palette), b)] * rng.uniform(0.8, 1.2, (b, 1))
+    col = torch.tensor(col, dtype=torch.float32).view(b, 3, 1, 1)
+    on = torch.tensor(rng.random(b) < p, dtype=torch.float32).view(b, 1, 1, 1) * mask
+    return x * (1 - on) + rel * col * on
+
+
+def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator,
+            real_stats: np.ndarray | None = None) -> torch.Tensor:
+    """(b, 3, h, w) float in 0..1 and (b, h, w) targets -> jittered copy (per image).
+    ``real_stats``: (n, 2, 3) colour statistics of real images (see real_colour_stats)."""
+    b, _, h, w = rgb.shape
     g = lambda lo, hi: torch.tensor(rng.uniform(lo, hi, b), dtype=torch.float32).view(b, 1, 1, 1)
     # Per-class colour randomisation: each class gets its own per-channel gain, so the network
     # learns texture and context, not only the renderer's exact palette.
@@ -224,10 +333,25 @@ def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator) -
     cls = target.clamp(max=N_CLASSES)                              # ignore -> its own slot
     per_px = gains[torch.arange(b)[:, None, None], cls]            # (b, h, w, 3)
     x = rgb * per_px.permute(0, 3, 1, 2)
-    # Leaf texture: real crowns are speckled with shadow at every scale, rendered ones smooth.
+    # Real roofs and lawns: the renderer's palette is narrower (dark roofs were taken for trees).
+    x = _recolour(x, (target == L.BUILDING).unsqueeze(1).float(), ROOF_PALETTE, 0.5, rng)
+    x = _recolour(x, (target == L.LOW_VEGETATION).unsqueeze(1).float(), LAWN_PALETTE, 0.4, rng)
+    # Crowns: real ones are dark, clumpy and self-shadowed at several scales (leaves, branches,
+    # the crown's shadow side); rendered ones are smooth low-poly spheres.
     tree = (target == L.TREE).unsqueeze(1).float()
-    speck = nn.functional.avg_pool2d(torch.randn(b, 1, *target.shape[1:]), 3, 1, 1) * 2.0
-    x = x * (1.0 + tree * speck * g(0.0, 0.45)) * (1.0 - tree * g(0.0, 0.4))
+    clumps = (_noise(b, h, w, 1) * 0.5 + _noise(b, h, w, 3) + _noise(b, h, w, 8) * 0.7) / 1.3
+    shade = (1.0 + clumps * g(0.1, 0.6)).clamp(0.15, 1.8) * (1.0 - g(0.0, 0.5))
+    x = x * (1.0 - tree) + x * shade * tree
+    if real_stats is not None:                    # colour statistics of a random real crop
+        ref = torch.tensor(real_stats[rng.integers(0, len(real_stats), b)])  # (b, 2, 3)
+        hit = (target != IGNORE).unsqueeze(1).float()                # sky does not count
+        n = hit.sum(dim=(2, 3), keepdim=True).clamp(min=1)
+        mu = (x * hit).sum(dim=(2, 3), keepdim=True) / n
+        sd = (((x - mu) ** 2 * hit).sum(dim=(2, 3), keepdim=True) / n).sqrt().clamp(min=1e-3)
+        moved = (x - mu) / sd * ref[:, 1].view(b, 3, 1, 1) + ref[:, 0].view(b, 3, 1, 1)
+        # Partial transfer: a full per-channel match casts colour on one-class crops.
+        k = g(0.3, 0.8) * torch.tensor(rng.random(b) < 0.5, dtype=torch.float32).view(b, 1, 1, 1)
+        x = x * (1 - k) + moved * k
     x = x * g(0.65, 1.35)                                          # brightness
     mean = x.mean(dim=(1, 2, 3), keepdim=True)
     x = (x - mean) * g(0.6, 1.4) + mean                            # contrast
@@ -240,12 +364,39 @@ def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator) -
         k = (k[:, None] * k[None, :]) / 16.0
         x = nn.functional.conv2d(x, k.expand(3, 1, 3, 3).contiguous(), padding=1, groups=3)
     if rng.random() < 0.3:                                         # lower resolution
-        h, w = x.shape[2:]
         s = float(rng.uniform(0.35, 0.7))
         x = nn.functional.interpolate(x, scale_factor=s, mode="bilinear", align_corners=False)
         x = nn.functional.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
     x = x + torch.randn_like(x) * float(rng.uniform(0.0, 0.04))   # sensor noise
     return x.clamp(0.0, 1.0)
+
+
+def recompute_batchnorm(model: UNet, rgbs: np.ndarray, tgts: np.ndarray, pool, crop: int,
+                        rng: np.random.Generator, n_batches: int = 40, half: int = 16) -> None:
+    """Replace the running batch-norm statistics (an exponential average over the last, most
+    augmented batches) by exact averages over ``n_batches`` batches of ``half`` plain synthetic
+    and ``half`` real crops (AdaBN over both domains; the real ones from ``pool``)."""
+    bns = [m for m in model.modules() if isinstance(m, nn.BatchNorm2d)]
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None                                   # cumulative average
+    mean = torch.tensor(MEAN_RGB).view(1, 3, 1, 1)
+    std = torch.tensor(STD_RGB).view(1, 3, 1, 1)
+    syn = batches(rgbs, tgts, half, crop, rng)
+    model.train()
+    with torch.no_grad():
+        for _ in range(n_batches):
+            x = np.concatenate([next(syn)[0], real_crops(pool, half, crop, rng)])
+            xt = torch.from_numpy(np.ascontiguousarray(x)).float().div_(255).permute(0, 3, 1, 2)
+            model((xt - mean) / std)
+    for m in bns:
+        m.momentum = 0.1
+    model.eval()
+
+
+def g_bright(b: int, rng: np.random.Generator) -> torch.Tensor:
+    """(b, 1, 1, 1) mild brightness gains for the real crops."""
+    return torch.tensor(rng.uniform(0.85, 1.15, b), dtype=torch.float32).view(b, 1, 1, 1)
 
 
 def batches(rgbs: np.ndarray, tgts: np.ndarray, batch: int, crop: int,
@@ -266,12 +417,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", type=int, default=300, help="random training layouts")
     ap.add_argument("--views", type=int, default=6, help="renders per layout")
-    ap.add_argument("--minutes", type=float, default=11.0, help="training time budget")
+    ap.add_argument("--minutes", type=float, default=11.0,
+                    help="training time budget (0 with --init: only re-estimate batch norm)")
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--crop", type=int, default=80)
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 was fastest on the shared 2-core machine)")
     ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--real-batch", type=int, default=8,
+                    help="unlabelled real crops (--zurich, masked test tiles excluded) per batch; "
+                         "0: synthetic only")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=WEIGHTS_PATH)
@@ -298,8 +453,8 @@ def main(argv=None) -> int:
                 rgbs, tgts = z["rgb"], z["target"]
         else:
             jobs = [("random", s, a.views) for s in range(a.scenes)]
-            with mp.get_context("spawn").Pool(a.workers) as pool:
-                data = [im for part in pool.imap(render_scene, jobs, chunksize=4)
+            with mp.get_context("spawn").Pool(a.workers) as workers:
+                data = [im for part in workers.imap(render_scene, jobs, chunksize=4)
                         for im in part]
             rgbs = np.stack([d[0] for d in data])
             tgts = np.stack([d[1] for d in data])
@@ -314,6 +469,10 @@ def main(argv=None) -> int:
         # Class weights ~ 1/sqrt(frequency), so cars and trees count.
         cw = torch.tensor(1.0 / np.sqrt(np.maximum(freq, 1e-4)), dtype=torch.float32)
         cw = cw / cw.mean()
+        pool = real_pool(a.zurich) if a.real_batch and (a.zurich / "img").is_dir() else []
+        real_stats = real_colour_stats(pool, rng) if pool else None
+        log.info("domain adaptation: %d unlabelled real images (%s)", len(pool),
+                 "colour transfer + shared batch norm" if pool else "none")
         model = UNet()
         if a.init is not None:
             model.load_state_dict(load_model(str(a.init)).state_dict())
@@ -323,19 +482,26 @@ def main(argv=None) -> int:
         budget = a.minutes * 60.0
         t0 = time.time()
         it, run = 0, 0.0
-        mean = torch.tensor((0.45, 0.47, 0.42)).view(1, 3, 1, 1)
-        std = torch.tensor((0.22, 0.21, 0.22)).view(1, 3, 1, 1)
+        mean = torch.tensor(MEAN_RGB).view(1, 3, 1, 1)
+        std = torch.tensor(STD_RGB).view(1, 3, 1, 1)
         model.train()
         for x, t in batches(rgbs, tgts, a.batch, a.crop, rng):
-            frac = (time.time() - t0) / budget
+            frac = (time.time() - t0) / budget if budget > 0 else 1.0
             if frac >= 1.0:
                 break
             for gparam in opt.param_groups:  # warm-up then cosine decay, by elapsed time
                 gparam["lr"] = a.lr * min(1.0, frac / 0.03) * 0.5 * (1 + np.cos(np.pi * frac))
             xt = torch.from_numpy(np.ascontiguousarray(x)).float().div_(255).permute(0, 3, 1, 2)
             tt = torch.from_numpy(np.ascontiguousarray(t)).long()
-            xt = (augment(xt, tt, rng) - mean) / std
-            loss = lossf(model(xt), tt)
+            xt = (augment(xt, tt, rng, real_stats) - mean) / std
+            if pool:
+                # Unlabelled real crops share the batch: batch-norm statistics (in training and
+                # the running ones used at inference) cover both domains; no loss on them.
+                xr = torch.from_numpy(real_crops(pool, a.real_batch, a.crop, rng)).float()
+                xr = xr.div_(255).permute(0, 3, 1, 2)
+                xr = (xr * g_bright(len(xr), rng) - mean) / std
+                xt = torch.cat([xt, xr])
+            loss = lossf(model(xt)[:len(tt)], tt)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -345,10 +511,13 @@ def main(argv=None) -> int:
                 log.info("iter %d  %.0f s  loss %.3f  lr %.2e", it, time.time() - t0, run,
                          opt.param_groups[0]["lr"])
         model.eval()
+        if pool:
+            recompute_batchnorm(model, rgbs, tgts, pool, a.crop, rng)
         train_info = {"init": None if a.init is None else a.init.name, "iterations": it,
                       "train_seconds": round(time.time() - t0, 1),
                       "render_seconds": round(t_render, 1), "train_images": len(rgbs),
-                      "layouts": a.scenes, "batch": a.batch, "crop_px": a.crop}
+                      "layouts": a.scenes, "batch": a.batch, "crop_px": a.crop,
+                      "real_images": len(pool), "real_batch": a.real_batch if pool else 0}
         save_weights(model, a.out, meta={k: v for k, v in train_info.items()})
         log.info("saved %s (%.2f MB)", a.out, a.out.stat().st_size / 1e6)
 
@@ -357,6 +526,7 @@ def main(argv=None) -> int:
               "house": evaluate_scene(model, "house"),
               "lshape": evaluate_scene(model, "lshape"),
               "zurich": evaluate_zurich(model, a.zurich),
+              "zurich_x2": evaluate_zurich(model, a.zurich, 2.0),
               "machine": f"{mp.cpu_count()}-core {sys.platform}",
               "total_seconds": round(time.time() - t_start, 1)}
     a.report.parent.mkdir(parents=True, exist_ok=True)

@@ -4,15 +4,17 @@ image; the labels are then voted onto the proxy's 3D points).
 The paper fine-tuned FCN-8s on 3069 real UAV / aerial images. No pretrained weights can be
 downloaded here, so this is a small U-Net (about 0.23 M parameters, under 1 MB of float32 weights)
 trained from scratch on rendered, labelled nadir and oblique images of randomised synthetic
-scenes (``tools/train_segmentation.py``; the House scene is held out). The classes are the
-paper's six: other, building, street, low vegetation, tree, car; the network's class index *is*
-the label id in :mod:`planning.labels` (0..5). Water is not a network class (it is learnt as
-other); road subtypes come from map overlays (:mod:`planning.semantics.osm`), not from pixels.
+scenes, with unlabelled real orthophotos for domain adaptation (``tools/train_segmentation.py``;
+the House scene and the masked Zurich tiles are held out). The classes are the paper's six:
+other, building, street, low vegetation, tree, car; the network's class index *is* the label id
+in :mod:`planning.labels` (0..5). Water is not a network class (it is learnt as other); road
+subtypes come from map overlays (:mod:`planning.semantics.osm`), not from pixels.
 
-``segment(rgb)`` pads the image to a multiple of 8 pixels, runs the network on the CPU and
-returns label ids. Weights ship in ``planning/semantics/weights/seg_v1.pt`` and are loaded with
-``torch.load(..., weights_only=True)`` (a dict of tensors and plain metadata, no pickled code).
-Measured accuracy: docs/semantics.md.
+``segment(rgb)`` runs the network at the ground sampling distance it was trained at: images
+with a long side over 400 px are halved (see :func:`auto_scale`), the logits are up-sampled back
+to full size; CPU, inference mode. Weights ship in ``planning/semantics/weights/seg_v2.pt`` and
+are loaded with ``torch.load(..., weights_only=True)`` (a dict of tensors and plain metadata, no
+pickled code). Measured accuracy and speed: docs/semantics.md.
 """
 
 from __future__ import annotations
@@ -33,11 +35,13 @@ log = logging.getLogger(__name__)
 # Network class index -> label id (identity, kept explicit as the contract).
 CLASS_LABELS: tuple[int, ...] = (L.OTHER, L.BUILDING, L.STREET, L.LOW_VEGETATION, L.TREE, L.CAR)
 N_CLASSES = len(CLASS_LABELS)
-WEIGHTS_PATH = Path(__file__).with_name("weights") / "seg_v1.pt"
+WEIGHTS_PATH = Path(__file__).with_name("weights") / "seg_v2.pt"
 DEFAULT_CHANNELS = (16, 32, 48, 64)
 # Input normalisation (fixed, not per image: absolute colour is a cue for vegetation).
 MEAN_RGB = (0.45, 0.47, 0.42)
 STD_RGB = (0.22, 0.21, 0.22)
+# segment() halves larger images to this long side (see auto_scale).
+MAX_INPUT_SIDE_PX = 400
 
 
 def _block(cin: int, cout: int) -> nn.Sequential:
@@ -128,21 +132,48 @@ def load_model(path: str | Path = WEIGHTS_PATH) -> UNet:
     return model
 
 
-def predict_logits(model: UNet, rgb: np.ndarray) -> torch.Tensor:
-    """(h, w, 3) uint8 -> logits (N_CLASSES, h, w); pads to the network stride (reflect)."""
+def auto_scale(h: int, w: int) -> float:
+    """Input scale at which ``segment`` runs the network on an (h, w) image: halved until the
+    long side is at most ``MAX_INPUT_SIDE_PX``.
+
+    Why: the network was trained on 128 x 96 px renders at 3-80 cm GSD. A 750 x 500 exploration
+    photo at 60 m (5.9 cm GSD) halves to 375 x 250 px at 11.8 cm, the middle of that range, at a
+    quarter of the cost; the logits are up-sampled back, so label edges stay within one input
+    pixel (12 cm), well under the 0.5 m proxy grid the labels are voted onto."""
+    s = 1.0
+    while max(h, w) * s > MAX_INPUT_SIDE_PX:
+        s *= 0.5
+    return s
+
+
+def predict_logits(model: UNet, rgb: np.ndarray, scale: float = 1.0) -> torch.Tensor:
+    """(h, w, 3) uint8 -> logits (N_CLASSES, h, w). The image is resampled by ``scale`` (area
+    average when shrinking, bilinear when enlarging), padded to the network stride (reflect),
+    and the logits are resampled (bilinear) back to (h, w)."""
     h, w = rgb.shape[:2]
-    s = model.stride
-    ph, pw = (-h) % s, (-w) % s
     x = to_tensor(rgb)
+    if scale != 1.0:
+        size = (max(8, round(h * scale)), max(8, round(w * scale)))
+        x = nn.functional.interpolate(x, size=size, mode="area" if scale < 1 else "bilinear")
+    hs, ws = x.shape[2:]
+    s = model.stride
+    ph, pw = (-hs) % s, (-ws) % s
     if ph or pw:
-        x = nn.functional.pad(x, (0, pw, 0, ph), mode="reflect" if min(h, w) > max(ph, pw)
+        x = nn.functional.pad(x, (0, pw, 0, ph), mode="reflect" if min(hs, ws) > max(ph, pw)
                               else "replicate")
     with torch.inference_mode():
-        return model(x)[0, :, :h, :w]
+        logits = model(x)[:, :, :hs, :ws]
+        if (hs, ws) != (h, w):
+            logits = nn.functional.interpolate(logits, size=(h, w), mode="bilinear",
+                                               align_corners=False)
+        return logits[0]
 
 
-def segment(rgb: np.ndarray, weights: str | Path = WEIGHTS_PATH) -> np.ndarray:
-    """Label image of one RGB image: (h, w, 3) uint8 -> (h, w) uint8 label ids (0..5)."""
+def segment(rgb: np.ndarray, weights: str | Path = WEIGHTS_PATH,
+            scale: float | None = None) -> np.ndarray:
+    """Label image of one RGB image: (h, w, 3) uint8 -> (h, w) uint8 label ids (0..5).
+    ``scale``: input resampling factor (None: :func:`auto_scale`; 2.0 doubles the size, e.g. for
+    coarse 0.5 m orthophotos)."""
     a = np.asarray(rgb)
     if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
         raise InputError(f"expected an (h, w, 3) uint8 RGB image, got shape {a.shape} dtype "
@@ -150,6 +181,9 @@ def segment(rgb: np.ndarray, weights: str | Path = WEIGHTS_PATH) -> np.ndarray:
     if min(a.shape[:2]) < 8:
         raise InputError(f"image {a.shape[1]}x{a.shape[0]} px is too small (min 8x8)",
                          source="segment")
+    if scale is not None and not 0.05 <= scale <= 8.0:
+        raise InputError(f"scale {scale} outside 0.05..8", source="segment")
     model = load_model(str(weights))
-    cls = predict_logits(model, a).argmax(dim=0).numpy().astype(np.uint8)
+    s = auto_scale(*a.shape[:2]) if scale is None else float(scale)
+    cls = predict_logits(model, a, s).argmax(dim=0).numpy().astype(np.uint8)
     return np.asarray(CLASS_LABELS, dtype=np.uint8)[cls]
