@@ -98,24 +98,27 @@ def test_held_out_house_render_segmented_well():
 @pytest.mark.skipif(not (ZURICH / "response_img").is_dir(),
                     reason="real data ../shared/data/zurich_ortho absent")
 def test_zurich_orthophoto_trees_found_better_than_chance():
-    """Real 0.5 m orthophotos, the four masked tiles (held out from training and adaptation).
-    Measured with the shipped weights: tree IoU 0.38, precision 0.43, recall 0.78 (seg_v1:
-    0.16, 0.30, 0.25). Tree-vs-rest agreement (0.71) is still below the all-"not tree" 0.77:
-    the network over-marks lawns as tree, so it is not asserted (docs/semantics.md)."""
+    """Real 0.5 m orthophotos, the four masked tiles (held out from training, adaptation and the
+    choice of the tree-logit offset). Measured with the shipped weights (seg_v3): tree-vs-rest
+    agreement 0.795 (all "not tree": 0.771; seg_v2 0.714), tree IoU 0.427, precision 0.544,
+    recall 0.666 (seg_v2: 0.38, 0.43, 0.78)."""
     from PIL import Image
 
-    tp = fp = fn = 0
+    agree = n = tp = fp = fn = 0
     for m in sorted((ZURICH / "response_img").glob("*.tif")):
         rgb = np.asarray(Image.open(ZURICH / "img" / m.name).convert("RGB"))
         truth = np.asarray(Image.open(m)) > 0
         pred = S.segment(rgb) == L.TREE
+        agree += int((pred == truth).sum())
+        n += truth.size
         tp += int((pred & truth).sum())
         fp += int((pred & ~truth).sum())
         fn += int((~pred & truth).sum())
-    assert tp / (tp + fp + fn) > 0.33                   # seg_v1: 0.16
-    # Precision well above the tree share of the tiles (0.23, chance level); seg_v1: 0.30.
-    assert tp / max(tp + fp, 1) > 0.38
-    assert tp / max(tp + fn, 1) > 0.65                  # seg_v1: 0.25
+    assert agree / n > 0.785                            # all "not tree": 0.771; seg_v2: 0.714
+    assert tp / (tp + fp + fn) > 0.41                   # seg_v2: 0.38, seg_v1: 0.16
+    # Precision well above the tree share of the tiles (0.23, chance level); seg_v2: 0.43.
+    assert tp / max(tp + fp, 1) > 0.52
+    assert tp / max(tp + fn, 1) > 0.62                  # seg_v2: 0.78, seg_v1: 0.25
 
 
 @pytest.mark.data

@@ -14,14 +14,16 @@ Augmentation, so the network does not fit the renderer's palette and smooth crow
 per-class colour gains, roofs recoloured to real roof colours (red / brown tiles, greys, dark
 slate), lawns to real lawn greens, crowns darkened and shaded with multi-scale clumpy noise,
 partial colour-statistics transfer toward real aerial crops, colour jitter (brightness,
-contrast, saturation, hue), sensor noise, blur and down-sampling.
+contrast, saturation, hue), sensor noise, blur and down-sampling; cast shadows beside
+buildings and crowns (``--shadows``; the renderer casts none).
 
 Unsupervised domain adaptation (``--real-batch``, default 8): every batch also carries crops
 of the UNLABELLED Zurich orthophotos (--zurich; the 21 tiles without masks and big_img with the
 footprint of every masked tile cut out; big_img contains tile 00). They get no loss; they share
 the batch-norm statistics, in training and in the running statistics used at inference, and
 their colour statistics are the colour-transfer targets. The four masked tiles are the test
-set and never enter training or adaptation.
+set and never enter training or adaptation. ``--tree-prior`` then lowers the tree logit
+until that share of the unlabelled real pixels is tree (match_tree_prior; masks not read).
 
 Evaluation (written to ``--report``, JSON, and printed):
 - House / L-shape held-out renders: pixel accuracy and mean IoU over the six classes (pixels
@@ -321,10 +323,42 @@ def _recolour(x: torch.Tensor, mask: torch.Tensor, palette: np.ndarray, p: float
     return x * (1 - on) + rel * col * on
 
 
+def cast_shadows(x: torch.Tensor, target: torch.Tensor, rng: np.random.Generator,
+                 p: float) -> torch.Tensor:
+    """Darken the ground beside buildings and crowns as a low sun would (with probability p per
+    image). The renderer casts no shadows, so every dark patch of a render is a crown or a
+    dark roof; on real orthophotos the network took building shadows on lawn and street for
+    trees. The shadow is the building / tree mask swept 2-24 px along one random direction,
+    darkened to 8-45 %, partly desaturated and bluish (skylight), on everything but the caster."""
+    b, _, h, w = x.shape
+    out = x.clone()
+    for i in np.flatnonzero(rng.random(b) < p):
+        t = target[i]
+        caster = ((t == L.BUILDING) | (t == L.TREE)).float()
+        if caster.sum() < 20:
+            continue
+        ang = rng.uniform(0, 2 * np.pi)
+        length = float(rng.uniform(2, 24))
+        m = torch.zeros(h, w)
+        for f in (0.35, 0.7, 1.0):                 # a swept mask, not a detached copy
+            dy, dx = int(round(np.sin(ang) * length * f)), int(round(np.cos(ang) * length * f))
+            ys, yd = (slice(0, h - dy), slice(dy, h)) if dy >= 0 else (slice(-dy, h), slice(0, h + dy))
+            xs, xd = (slice(0, w - dx), slice(dx, w)) if dx >= 0 else (slice(-dx, w), slice(0, w + dx))
+            m[yd, xd] = torch.maximum(m[yd, xd], caster[ys, xs])
+        m = m * (1 - caster) * (t != IGNORE).float()
+        dark = float(rng.uniform(0.08, 0.45))
+        tint = torch.tensor([0.9, 0.95, 1.1]).view(3, 1, 1)
+        grey = x[i].mean(dim=0, keepdim=True)           # shadows are desaturated as well
+        sh = (grey + (x[i] - grey) * float(rng.uniform(0.4, 1.0))) * dark * tint
+        out[i] = x[i] * (1 - m) + sh * m
+    return out
+
+
 def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator,
-            real_stats: np.ndarray | None = None) -> torch.Tensor:
+            real_stats: np.ndarray | None = None, shadows: float = 0.0) -> torch.Tensor:
     """(b, 3, h, w) float in 0..1 and (b, h, w) targets -> jittered copy (per image).
-    ``real_stats``: (n, 2, 3) colour statistics of real images (see real_colour_stats)."""
+    ``real_stats``: (n, 2, 3) colour statistics of real images (see real_colour_stats);
+    ``shadows``: probability of cast shadows per image (see cast_shadows)."""
     b, _, h, w = rgb.shape
     g = lambda lo, hi: torch.tensor(rng.uniform(lo, hi, b), dtype=torch.float32).view(b, 1, 1, 1)
     # Per-class colour randomisation: each class gets its own per-channel gain, so the network
@@ -342,6 +376,8 @@ def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator,
     clumps = (_noise(b, h, w, 1) * 0.5 + _noise(b, h, w, 3) + _noise(b, h, w, 8) * 0.7) / 1.3
     shade = (1.0 + clumps * g(0.1, 0.6)).clamp(0.15, 1.8) * (1.0 - g(0.0, 0.5))
     x = x * (1.0 - tree) + x * shade * tree
+    if shadows:
+        x = cast_shadows(x, target, rng, shadows)
     if real_stats is not None:                    # colour statistics of a random real crop
         ref = torch.tensor(real_stats[rng.integers(0, len(real_stats), b)])  # (b, 2, 3)
         hit = (target != IGNORE).unsqueeze(1).float()                # sky does not count
@@ -369,6 +405,35 @@ def augment(rgb: torch.Tensor, target: torch.Tensor, rng: np.random.Generator,
         x = nn.functional.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
     x = x + torch.randn_like(x) * float(rng.uniform(0.0, 0.04))   # sensor noise
     return x.clamp(0.0, 1.0)
+
+
+def estimate_tree_prior(model: UNet, pool) -> float:
+    """Tree share of the unlabelled real images, from the network alone: the mean tree
+    posterior over their usable pixels (the first step of the EM label-shift estimate of
+    Saerens et al. 2002). The masked test tiles are not in ``pool``; their masks are not read."""
+    s = n = 0.0
+    for rgb, usable in pool:
+        p = predict_logits(model, rgb, 1.0).softmax(0)[L.TREE].numpy()
+        s += float(p[usable].sum())
+        n += float(usable.sum())
+    return s / max(n, 1.0)
+
+
+def match_tree_prior(model: UNet, pool, prior: float) -> float:
+    """Lower the tree logit (the classifier's bias, so ``segment`` is unchanged) until a share
+    ``prior`` of the usable unlabelled real pixels is tree; returns the offset subtracted. The
+    network over-marks trees on real tiles; the prior comes from ``estimate_tree_prior``, the
+    masked test tiles are never seen."""
+    margins = []
+    for rgb, usable in pool:
+        lg = predict_logits(model, rgb, 1.0)
+        rest = lg.clone()
+        rest[L.TREE] = -torch.inf
+        margins.append((lg[L.TREE] - rest.max(dim=0).values).numpy()[usable])
+    offset = float(np.quantile(np.concatenate(margins), 1.0 - prior))
+    with torch.no_grad():
+        model.head.bias[L.TREE] -= offset
+    return offset
 
 
 def recompute_batchnorm(model: UNet, rgbs: np.ndarray, tgts: np.ndarray, pool, crop: int,
@@ -427,6 +492,12 @@ def main(argv=None) -> int:
     ap.add_argument("--real-batch", type=int, default=8,
                     help="unlabelled real crops (--zurich, masked test tiles excluded) per batch; "
                          "0: synthetic only")
+    ap.add_argument("--shadows", type=float, default=0.0,
+                    help="probability of cast shadows per synthetic image (see cast_shadows)")
+    ap.add_argument("--tree-prior", type=float, default=None,
+                    help="after training, offset the tree logit so this share of the unlabelled "
+                         "real pixels is tree (see match_tree_prior; 0.275 = seg_v2's "
+                         "estimate_tree_prior); default: no offset")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=WEIGHTS_PATH)
@@ -493,7 +564,7 @@ def main(argv=None) -> int:
                 gparam["lr"] = a.lr * min(1.0, frac / 0.03) * 0.5 * (1 + np.cos(np.pi * frac))
             xt = torch.from_numpy(np.ascontiguousarray(x)).float().div_(255).permute(0, 3, 1, 2)
             tt = torch.from_numpy(np.ascontiguousarray(t)).long()
-            xt = (augment(xt, tt, rng, real_stats) - mean) / std
+            xt = (augment(xt, tt, rng, real_stats, a.shadows) - mean) / std
             if pool:
                 # Unlabelled real crops share the batch: batch-norm statistics (in training and
                 # the running ones used at inference) cover both domains; no loss on them.
@@ -513,11 +584,18 @@ def main(argv=None) -> int:
         model.eval()
         if pool:
             recompute_batchnorm(model, rgbs, tgts, pool, a.crop, rng)
+        tree_offset = None
+        if pool and a.tree_prior is not None:
+            tree_offset = match_tree_prior(model, pool, a.tree_prior)
+            log.info("tree logit offset %.3f: %.3f of the unlabelled pixels are tree",
+                     tree_offset, a.tree_prior)
         train_info = {"init": None if a.init is None else a.init.name, "iterations": it,
                       "train_seconds": round(time.time() - t0, 1),
                       "render_seconds": round(t_render, 1), "train_images": len(rgbs),
                       "layouts": a.scenes, "batch": a.batch, "crop_px": a.crop,
-                      "real_images": len(pool), "real_batch": a.real_batch if pool else 0}
+                      "real_images": len(pool), "real_batch": a.real_batch if pool else 0,
+                      "shadows": a.shadows, "tree_prior": a.tree_prior,
+                      "tree_logit_offset": None if tree_offset is None else round(tree_offset, 4)}
         save_weights(model, a.out, meta={k: v for k, v in train_info.items()})
         log.info("saved %s (%.2f MB)", a.out, a.out.stat().st_size / 1e6)
 

@@ -12,7 +12,7 @@ subtypes come from map overlays (:mod:`planning.semantics.osm`), not from pixels
 
 ``segment(rgb)`` runs the network at the ground sampling distance it was trained at: images
 with a long side over 400 px are halved (see :func:`auto_scale`), the logits are up-sampled back
-to full size; CPU, inference mode. Weights ship in ``planning/semantics/weights/seg_v2.pt`` and
+to full size; CPU, inference mode. Weights ship in ``planning/semantics/weights/seg_v3.pt`` and
 are loaded with ``torch.load(..., weights_only=True)`` (a dict of tensors and plain metadata, no
 pickled code). Measured accuracy and speed: docs/semantics.md.
 """
@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 # Network class index -> label id (identity, kept explicit as the contract).
 CLASS_LABELS: tuple[int, ...] = (L.OTHER, L.BUILDING, L.STREET, L.LOW_VEGETATION, L.TREE, L.CAR)
 N_CLASSES = len(CLASS_LABELS)
-WEIGHTS_PATH = Path(__file__).with_name("weights") / "seg_v2.pt"
+WEIGHTS_PATH = Path(__file__).with_name("weights") / "seg_v3.pt"
 DEFAULT_CHANNELS = (16, 32, 48, 64)
 # Input normalisation (fixed, not per image: absolute colour is a cue for vegetation).
 MEAN_RGB = (0.45, 0.47, 0.42)
