@@ -102,7 +102,6 @@ class SetObjective:
         self.ptr, self.key, self.a, self.vp = c.ptr, c.key, c.a, c.vp
         self.n_points = views.n_points
         self.n_views = views.n_views
-        self._best = np.zeros(self.n_points * N_SEGMENTS)
         # The same pairs sorted by (point, segment) key, for deltas over the touched keys.
         o = np.argsort(self.key, kind="stable")
         self._kv, self._ka = self.vp[o], self.a[o]
@@ -151,15 +150,7 @@ class SetObjective:
         return self._ranges(lo, self.ptr[sel + 1] - lo)
 
     def value(self, selected) -> float:
-        idx = self._pairs(selected)
-        if len(idx) == 0:
-            return 0.0
-        k = self.key[idx]
-        best = self._best
-        np.maximum.at(best, k, self.a[idx])
-        R = best.reshape(self.n_points, N_SEGMENTS).sum(axis=1)
-        best[k] = 0.0                                   # leave the buffer clean
-        return float(np.minimum(R, 1.0).sum())
+        return self.state(selected).value
 
     def removal_losses(self, selected) -> dict[int, float]:
         """f(S) − f(S ∖ {i}) for every i in S, in one vectorised pass (best and second-best
@@ -186,45 +177,33 @@ class SetObjective:
         return {int(i): float(per_view[i]) for i in np.unique(vp)}
 
 
-def greedy_rewards(views: Views, views_per_point: int, candidates: np.ndarray | None = None,
-                   first: np.ndarray | None = None) -> GreedyResult:
-    """Lazy greedy over ``candidates`` (default: all viewpoints).
-
-    With ``first``, the greedy orders those views among themselves before all others: the
-    rewards are then the modular lower bound of f along that chain, exact (Σ = f) on ``first``
-    and every greedy prefix of it, and ≤ f on any set (f is submodular) — the linearisation
-    that :func:`planning.pipeline.plan_global` re-solves around its current tour."""
+def greedy_rewards(views: Views, views_per_point: int, candidates: np.ndarray | None = None
+                   ) -> GreedyResult:
+    """Lazy greedy over ``candidates`` (default: all viewpoints)."""
     n = views.n_views
     cov = Coverage(views, views_per_point)
-    cand = np.arange(n) if candidates is None else np.asarray(candidates, np.int64)
+    cand = np.arange(n) if candidates is None else np.asarray(candidates)
     bound = cov.upper_bounds()
+    heap = [(-float(bound[i]), int(i)) for i in cand]
+    heapq.heapify(heap)
     reward = np.zeros(n)
     order: list[int] = []
     evaluations = 0
-    if first is None:
-        stages = [cand]
-    else:
-        head = np.isin(cand, np.asarray(first, np.int64))
-        stages = [cand[head], cand[~head]]
-    for stage in stages:
-        heap = [(-float(bound[i]), int(i)) for i in stage]
-        heapq.heapify(heap)
-        while heap:
-            neg_b, i = heapq.heappop(heap)
-            if -neg_b <= 0.0:
-                # No remaining view gains anything (gains only shrink): they all get reward 0.
-                order.append(i)
-                order.extend(j for _, j in sorted(heap))
-                break
-            g = cov.gain(i)
-            evaluations += 1
-            bound[i] = g
-            if not heap or g >= -heap[0][0] - 1e-12:
-                reward[i] = g
-                order.append(i)
-                cov.add(i)
-            else:
-                heapq.heappush(heap, (-g, i))
+    while heap:
+        neg_b, i = heapq.heappop(heap)
+        if -neg_b <= 0.0:
+            # No remaining view gains anything (gains only shrink): they all get reward 0.
+            order.append(i)
+            order.extend(j for _, j in sorted(heap))
+            break
+        g = cov.gain(i)
+        evaluations += 1
+        if not heap or g >= -heap[0][0] - 1e-12:
+            reward[i] = g
+            order.append(i)
+            cov.add(i)
+        else:
+            heapq.heappush(heap, (-g, i))
     return GreedyResult(np.asarray(order, np.int64), reward, np.minimum(cov.R, 1.0), evaluations)
 
 

@@ -90,7 +90,7 @@ def test_hand_solved_two_views():
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_set_objective_and_removal_losses_match_the_definition(seed):
+def test_set_objective_deltas_and_removal_losses_match_the_definition(seed):
     rng = np.random.default_rng(200 + seed)
     v = random_views(rng)
     f = SetObjective(v, 3)
@@ -103,18 +103,11 @@ def test_set_objective_and_removal_losses_match_the_definition(seed):
             rest = s[s != i]
             assert loss.get(int(i), 0.0) == pytest.approx(full - reconstructability(v, rest, 3),
                                                           abs=1e-9)
+        # A move's change, from the keys it touches only, equals the change of f.
+        st = f.state(s)
+        gone = s[:3]
+        new = np.setdiff1d(np.arange(v.n_views), s)[:2]
+        after = np.concatenate([s[3:], new])
+        assert st.value + f.delta(st, gone, new) == pytest.approx(
+            reconstructability(v, after, 3), abs=1e-9)
     assert f.value([]) == 0.0
-
-
-@pytest.mark.parametrize("seed", range(4))
-def test_rewards_around_a_set_are_a_tight_modular_lower_bound(seed):
-    rng = np.random.default_rng(300 + seed)
-    v = random_views(rng)
-    first = rng.choice(v.n_views, size=8, replace=False)
-    g = greedy_rewards(v, 3, first=first)
-    # Exact on the set it was built around ...
-    assert g.reward[first].sum() == pytest.approx(reconstructability(v, first, 3))
-    # ... and never above f anywhere else (f is submodular).
-    for _ in range(20):
-        s = rng.choice(v.n_views, size=int(rng.integers(1, v.n_views)), replace=False)
-        assert g.reward[s].sum() <= reconstructability(v, s, 3) + 1e-9
