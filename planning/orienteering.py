@@ -184,8 +184,9 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
                                     time_limit_s=max(0.0, deadline - time.perf_counter()),
                                     seed=seed, score=score))
     if time.perf_counter() > deadline:
-        log.info("the tour search reached optimization.time_limit_s (%.1f s) before its work "
-                 "limit: the tour may differ between runs", time_limit_s)
+        log.warning("the tour search reached its time cap (%.1f s) before its work limit: "
+                    "the plan may differ between runs; raise optimization.time_limit_s",
+                    time_limit_s)
     tours = [_tour_stats(r, reward, closure) for r in routes]
     tours.append(_tour_stats((0, 0), reward, closure))
     feasible = [t for t in tours if t.length_m <= max_length_m + 1e-6 and all(

@@ -115,8 +115,9 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
     deadline = time.perf_counter() + time_limit_s
     while True:
         if time.perf_counter() > deadline:
-            log.info("the tour polish reached its time limit (%.1f s) before converging: the "
-                     "tour may differ between runs", time_limit_s)
+            log.warning("the tour polish reached its time cap (%.1f s) before converging: "
+                        "the plan may differ between runs; raise optimization.time_limit_s",
+                        time_limit_s)
             break
         # Moves are scored by f's change over the keys the changed views touch (exact).
         st = f.state(np.fromiter(visit.keys(), np.int64))
