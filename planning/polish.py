@@ -33,7 +33,7 @@ from collections import Counter
 import numpy as np
 
 from .orienteering import Closure
-from .rewards import Coverage, SetObjective
+from .rewards import SetObjective
 from .viewpoints.visibility import Views
 
 log = logging.getLogger(__name__)
@@ -73,7 +73,6 @@ class TourObjective:
         self.closure = closure
         self.paths = _TourPaths(closure, home_vertex)
         self.f = SetObjective(views, views_per_point)
-        self.views, self.views_per_point = views, views_per_point
         self.patch, self.lambda_ = patch, lambda_
         self.d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
 
@@ -92,7 +91,7 @@ class TourObjective:
 def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: float,
                 limits: tuple[float, ...], time_limit_s: float = 2.0) -> tuple[int, ...]:
     """Local search on F(T) from ``order`` (closure indices, home = 0 at both ends)."""
-    closure, views, f = objective.closure, objective.views, objective.f
+    closure, f = objective.closure, objective.f
     patch, lambda_, paths, d = objective.patch, objective.lambda_, objective.paths, objective.d
     sem = closure.sem
     lim = np.asarray(limits, float)
@@ -123,14 +122,11 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
         st = f.state(np.fromiter(visit.keys(), np.int64))
         current = patch * st.value - lambda_ * budgets(tour)[0]
         best_val, best_tour, best_visit = current + 1e-9, None, None
-        cov = Coverage(views, objective.views_per_point)
-        for vtx in visit:
-            cov.add(int(vtx))
         gains: dict[int, float] = {}
 
         def gain_of(x: int) -> float:
             if x not in gains:
-                gains[x] = cov.gain(int(x))
+                gains[x] = f.gain(st, int(x))
             return gains[x]
 
         def consider(t: list[int], removed_legs, added_legs):

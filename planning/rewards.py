@@ -121,6 +121,14 @@ class SetObjective:
         R = best.reshape(self.n_points, N_SEGMENTS).sum(axis=1)
         return SetState(inside, best, R, float(np.minimum(R, 1.0).sum()))
 
+    def gain(self, st: "SetState", i: int) -> float:
+        """f(S ∪ {i}) − f(S), as :meth:`Coverage.gain` against the same state."""
+        s = slice(self.ptr[i], self.ptr[i + 1])
+        k = self.key[s]
+        imp = np.maximum(self.a[s] - st.best[k], 0.0)
+        r = st.R[k // N_SEGMENTS]
+        return float(np.sum(np.minimum(1.0, r + imp) - np.minimum(1.0, r)))
+
     def delta(self, st: "SetState", removed, added) -> float:
         """f(S ∖ removed ∪ added) − f(S) from the keys the changed views touch only."""
         rem = np.asarray(list(removed), np.int64)

@@ -110,4 +110,7 @@ def test_set_objective_deltas_and_removal_losses_match_the_definition(seed):
         after = np.concatenate([s[3:], new])
         assert st.value + f.delta(st, gone, new) == pytest.approx(
             reconstructability(v, after, 3), abs=1e-9)
+        for i in new:
+            assert f.gain(st, int(i)) == pytest.approx(
+                reconstructability(v, np.append(s, i), 3) - full, abs=1e-9)
     assert f.value([]) == 0.0
