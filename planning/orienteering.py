@@ -159,13 +159,17 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
     ``method="ortools"``: profit-aware insertion, OR-Tools guided local search from it, our
     local search, then ruin-and-recreate, each bounded by a work limit (× ``effort``) so the
     same input gives the same tour on every run; ``time_limit_s`` caps the whole solve (a
-    solve cut by it is logged, as it may then differ between runs and machines)."""
+    solve cut by it is warned about, as it may then differ between runs and machines).
+    Tours are compared by ``score`` (default: the additive objective of Eq. 8)."""
     if method == "exact":
         return _solve_exact(closure, reward, lambda_, max_length_m, restricted_limits_m)
     if method != "ortools":
         raise ValueError(f"unknown method {method!r}; allowed: ortools, exact")
     deadline = time.perf_counter() + time_limit_s
     limits = restricted_limits_m
+    if score is None:
+        def score(t):
+            return _value(t, closure, reward, lambda_)
     start = insertion_tour(closure, reward, lambda_, max_length_m, limits)
     routes = [start]
     if len(start) > 3:
@@ -178,7 +182,7 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
                            max_passes=int(IMPROVE_PASSES * effort),
                            time_limit_s=max(0.05, deadline - time.perf_counter()))
               for r in routes]
-    best = max(routes, key=score or (lambda r: _value(r, closure, reward, lambda_)))
+    best = max(routes, key=score)
     routes.append(ruin_and_recreate(best, closure, reward, lambda_, max_length_m, limits,
                                     iterations=max(1, int(RUIN_ITERATIONS * effort)),
                                     time_limit_s=max(0.0, deadline - time.perf_counter()),
@@ -193,9 +197,7 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
         s <= l + 1e-6 for s, l in zip(t.restricted_m, restricted_limits_m))]
     if not feasible:
         return _tour_stats((0, 0), reward, closure)
-    if score is not None:
-        return max(feasible, key=lambda t: score(t.order))
-    return max(feasible, key=lambda t: objective(t, lambda_))
+    return max(feasible, key=lambda t: score(t.order))
 
 
 def _ortools_gls(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,

@@ -187,7 +187,7 @@ def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
     if len(tour.order) <= 2:
         raise InfeasiblePlan("the optimiser found no tour whose reward outweighs its length: "
                              "lower optimization.lambda or relax the limits")
-    left = opt.time_limit_s - (time.perf_counter() - t0)         # at least 30 % of it
+    left = opt.time_limit_s - (time.perf_counter() - t0)   # ~30 % unless the search overran
     order = polish_tour(tour.order, true_f, opt.max_length_m, site.airspace.restricted_limits_m,
                         time_limit_s=left)
     return _walk_to_trajectory(site, expand(closure, order))
