@@ -421,8 +421,10 @@ def score_flight(mission, enu: np.ndarray, yaw_deg: np.ndarray, pitch_deg: np.nd
                  capture: np.ndarray) -> Score:
     """Score a flight exactly as ``gcs plan`` scores its own: the mission's site (proxy,
     target, airspace) from ``planning.pipeline.prepare``, quality and the certainty curve from
-    ``planning.pipeline.evaluate``, metres over restricted labels (horizontal, as for our
-    plans) and capture positions in prohibited cells from the site's airspace."""
+    ``planning.pipeline.evaluate``, metres over restricted labels (3D length over each
+    label's grown area, ``planning.trajectory.restricted_lengths``, as for our plans: climbs and
+    descents over a street count) and capture positions in prohibited cells from the site's
+    airspace."""
     from planning import pipeline as P
     from planning.trajectory import Trajectory, restricted_lengths
 

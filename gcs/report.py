@@ -6,7 +6,8 @@ What the operator reads before flying (plots after the paper, §4.1):
   (against its limit L_sem), prohibited viewpoints (must be 0), predicted certainty R/R_max, and
   the baselines when they were computed;
 - certainty vs path length along each flown path, planner and baselines (Fig. 7);
-- proportions of traversed ground labels under the path (Fig. 9);
+- the share of the path flown above each label (Fig. 9; the planner's accounting: 3D metres over
+  each label's area grown by the restricted margin, so shares overlap at label borders);
 - per surface point: distinct observation segments, minimum observation angle and minimum
   observation distance with the d_max line (Fig. 10), and the achieved GSD;
 - a top-down map of the proxy labels, zones, camera graph, path and viewpoints.
@@ -27,67 +28,45 @@ import numpy as np
 
 from planning import labels as L
 from planning.io_util import write_bytes, write_text
+from planning.scene.heightfield import HeightField
+from planning.scene.proxy import ProxyModel
+from planning.tolerances import RESTRICTED_MARGIN_M
 
 from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB, PlanDir, load_plan_dir
 
 log = logging.getLogger(__name__)
 
-PATH_SAMPLE_M = 0.5          # spacing of the samples that look up the label under the path
-LABEL_SEARCH_M = 3.0         # a proxy point farther than this (xy) from a sample: "no data"
-NO_LABEL = -1
+NO_LABEL = -1                # "no data": path over cells outside the proxy's extent
 MAP_MAX_POINTS = 150_000     # proxy points drawn on the map at most (every k-th beyond)
 
 
 # ------------------------------------------------------------------------ computations
-def sample_polyline(points_enu: np.ndarray, step_m: float = PATH_SAMPLE_M
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Midpoints (k, 3) of pieces of at most ``step_m`` along a polyline, and their lengths (k,)."""
-    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
-    mids, lens = [], []
-    for a, b in zip(p[:-1], p[1:]):
-        seg = float(np.linalg.norm(b - a))
-        if seg <= 0:
-            continue
-        n = max(1, int(np.ceil(seg / step_m)))
-        t = (np.arange(n) + 0.5) / n
-        mids.append(a + t[:, None] * (b - a))
-        lens.append(np.full(n, seg / n))
-    if not mids:
-        return np.zeros((0, 3)), np.zeros(0)
-    return np.concatenate(mids), np.concatenate(lens)
-
-
-def labels_below(xy: np.ndarray, proxy_points: np.ndarray, proxy_labels: np.ndarray,
-                 search_m: float = LABEL_SEARCH_M) -> np.ndarray:
-    """(k,) label of the top-most proxy point near each (k, 2) position; NO_LABEL if none.
-
-    Of the 8 nearest proxy points (xy) within ``search_m`` the highest wins: seen from above,
-    a car or a roof covers the street or lawn under it.
-    """
-    from scipy.spatial import cKDTree
-
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    if len(xy) == 0 or len(proxy_points) == 0:
-        return np.full(len(xy), NO_LABEL, dtype=np.int64)
-    k = min(8, len(proxy_points))
-    dist, idx = cKDTree(proxy_points[:, :2]).query(xy, k=k, distance_upper_bound=search_m)
-    dist, idx = dist.reshape(len(xy), k), idx.reshape(len(xy), k)
-    valid = np.isfinite(dist)
-    z = np.where(valid, proxy_points[np.minimum(idx, len(proxy_points) - 1), 2], -np.inf)
-    best = np.argmax(z, axis=1)
-    top = idx[np.arange(len(xy)), best]
-    out = np.full(len(xy), NO_LABEL, dtype=np.int64)
-    ok = valid.any(axis=1)
-    out[ok] = np.asarray(proxy_labels)[top[ok]]
-    return out
+def path_length_m(path_enu: np.ndarray) -> float:
+    """3D length of a polyline (P, 3)."""
+    p = np.asarray(path_enu, dtype=np.float64).reshape(-1, 3)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
 def traversed_label_lengths(path_enu: np.ndarray, proxy_points: np.ndarray,
                             proxy_labels: np.ndarray) -> dict[int, float]:
-    """Metres of path (3D length) over each ground label, paper Fig. 9; NO_LABEL = no data."""
-    mids, lens = sample_polyline(path_enu)
-    lab = labels_below(mids[:, :2], np.asarray(proxy_points, float), proxy_labels)
-    return {int(k): float(lens[lab == k].sum()) for k in np.unique(lab)}
+    """Label -> metres of path above it (paper Fig. 9), for plans whose plan.json lacks the
+    planner's own ``metrics.traversed_length_m``; NO_LABEL = metres outside the proxy.
+
+    Not a second accounting: a height field of the proxy around the path and
+    :meth:`planning.scene.heightfield.HeightField.label_lengths`, the planner's own function
+    (3D length over each label's area grown by the restricted margin). Grown areas overlap at
+    label borders, so the figures may sum to more than the path length."""
+    path = np.asarray(path_enu, dtype=np.float64).reshape(-1, 3)
+    pts = np.asarray(proxy_points, dtype=np.float64).reshape(-1, 3)
+    if len(path) < 2 or len(pts) == 0:
+        return {NO_LABEL: path_length_m(path)} if len(path) >= 2 else {}
+    pad = RESTRICTED_MARGIN_M + 2.0
+    field = HeightField.from_proxy(ProxyModel(pts, np.asarray(proxy_labels, np.uint8)),
+                                   path[:, :2].min(axis=0) - pad, path[:, :2].max(axis=0) + pad)
+    labels = [int(k) for k in np.unique(proxy_labels)]
+    masks = [field.restricted_area(k) & field.mapped for k in labels] + [~field.mapped]
+    metres = field.mask_lengths(path[:-1], path[1:], masks).sum(axis=0)
+    return {k: float(v) for k, v in zip(labels + [NO_LABEL], metres) if v > 0}
 
 
 def restricted_limits(plan: dict) -> dict[str, float]:
@@ -265,12 +244,14 @@ def plot_ground_labels(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> Non
     if lengths is None:
         _empty(ax, title, "no proxy in plan_data.npz")
         return
-    total = sum(lengths.values())
-    if total <= 0:
+    # Shares of the path's length: label areas are grown by the restricted margin and overlap
+    # at their borders, so the bars may add up to more than 100 %.
+    total = path_length_m(pd.path_enu)
+    if total <= 0 or not lengths:
         _empty(ax, title, "path has no length")
         return
     more = [(o, _traversed(o)) for o in others]
-    more = [(o, t) for o, t in more if t and sum(t.values()) > 0]
+    more = [(o, t) for o, t in more if t and path_length_m(o.path_enu) > 0]
     keys = sorted(lengths, key=lambda k: -lengths[k])
     keys += sorted({k for _, t in more for k in t} - set(keys))
     names = [L.name_of(k) if k != NO_LABEL else "no data" for k in keys]
@@ -278,7 +259,7 @@ def plot_ground_labels(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> Non
     if more:
         series = [(plan_name(pd), "tab:blue", np.array(frac))]
         for j, (o, t) in enumerate(more):
-            tot = sum(t.values())
+            tot = path_length_m(o.path_enu)
             series.append((plan_name(o), COMPARE_COLORS[j % len(COMPARE_COLORS)],
                            np.array([100 * t.get(k, 0.0) / tot for k in keys])))
         _grouped_barh(ax, keys, names, series)
@@ -342,8 +323,8 @@ def _others_array(others: tuple[PlanDir, ...], key: str) -> tuple[tuple[str, str
 
 
 def _traversed(pd: PlanDir) -> dict[int, float] | None:
-    """Metres above each label: the planner's own figures (metrics.traversed_length_m,
-    horizontal, from its height field) where present, else looked up on the proxy here."""
+    """Metres above each label: the planner's own figures (metrics.traversed_length_m, from
+    its height field) where present, else the same accounting on the proxy here."""
     given = pd.plan["metrics"].get("traversed_length_m")
     if isinstance(given, dict) and given:
         out: dict[int, float] = {}

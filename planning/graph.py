@@ -11,12 +11,16 @@ against the paper's 10, ours 19) but split the L-shaped test scene's graph into 
 and cut off 46 % of its reward; a graph that cannot reach the façades is worse than a dense one.
 
 w_eucl is the segment length; w_sem[l] the metres of the segment flown above restricted label
-l (length × share of the segment's ground samples labelled l: the paper's "mean distribution of
-assigned labels of ground points between both nodes"). Hard restrictions already removed nodes
+l: its 3D length over the label's area grown by the restricted margin
+(:meth:`planning.scene.heightfield.HeightField.label_lengths`, the paper's "length of an edge
+above the class"; a vertical edge over a street lies wholly above it). The same function
+measures the flown trajectory in :func:`planning.trajectory.check_safety`, so the budget the
+orienteering keeps is the one the check enforces. Hard restrictions already removed nodes
 (:func:`planning.viewpoints.sampling.sample_viewpoints`) and remove edges here.
 
 Home is attached as one extra vertex: the vehicle climbs vertically above home to a node's
-altitude and flies a straight level leg to it (both checked like any edge); these arcs carry no
+altitude and flies a straight level leg to it (both checked like any edge, and both counted in
+w_sem: a home within the margin of a street pays for its climb); these arcs carry no
 image-overlap requirement, since no photo is taken at home.
 """
 
@@ -149,9 +153,12 @@ def _graph(view_edges, pos, home_enu, airspace, overlap, max_home_arcs=40) -> Ca
     a, b = positions[edges[:, 0]], positions[edges[:, 1]]
     w_eucl = np.linalg.norm(a - b, axis=1)
     w_eucl[len(view_edges):] = length[cand]
-    # Semantic cost of home arcs: their level leg (the climb is over home itself).
-    b_leg = b.copy()
-    b_leg[len(view_edges):, 2] = a[len(view_edges):, 2]
-    w_sem = airspace.field.label_lengths(a, b_leg, airspace.restricted_labels)
+    # Semantic cost of home arcs: the climb above home plus the level leg, the very segments
+    # the trajectory flies (planning.trajectory.from_poses).
+    nv = len(view_edges)
+    above = b.copy()
+    above[nv:, 2] = a[nv:, 2]
+    w_sem = airspace.field.label_lengths(a, above, airspace.restricted_labels)
+    w_sem[nv:] += airspace.field.label_lengths(b[nv:], above[nv:], airspace.restricted_labels)
     ov = np.concatenate([overlap, np.full(len(cand), np.nan)])
     return CameraGraph(edges, w_eucl, w_sem, ov, positions, n, len(view_edges))

@@ -377,7 +377,7 @@ def zones(site: Site) -> dict:
             out["prohibited"].append({"label": L.name_of(l),
                                         "polygon_enu": [list(c) for c in p.exterior.coords]})
     for l, lim in zip(a.restricted_labels, a.restricted_limits_m):
-        for p in _mask_polygons(a, f.over(l)):
+        for p in _mask_polygons(a, f.restricted_area(l)):      # the area lengths count over
             out["restricted"].append({"label": L.name_of(l), "limit_m": lim,
                                       "polygon_enu": [list(c) for c in p.exterior.coords]})
     return out

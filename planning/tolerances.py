@@ -18,6 +18,15 @@ COLUMN_OCCUPANCY = True
 # multicopter. A viewpoint or leg within this margin of a prohibited cell counts as above it.
 PROHIBITED_MARGIN_M = 1.0
 
+# Horizontal margin (m) by which a restricted (soft) label's area grows before the metres flown
+# above it are measured (planning.scene.heightfield.restricted_area). The vehicle may be 1 m off
+# its track (GNSS error, as PROHIBITED_MARGIN_M), and the proxy's label border is itself known
+# only to one raster cell (RASTER_CELL_M = 0.5 m: a cell takes the label of one of its points,
+# and a nadir proxy places a road's kerb only to about its point spacing). Measured on the
+# embedded scenes, the proxy's street area already ends within one cell of the true one; a
+# field where segmentation labels are coarser needs a larger value (not a mission key yet).
+RESTRICTED_MARGIN_M = PROHIBITED_MARGIN_M + RASTER_CELL_M
+
 # Segment sampling step (m) for leg checks against rasters. Every point of a leg lies within
 # half a step of a checked sample, and each sample keeps its full buffer from anything in any
 # cell (buffers are measured between cells), so a leg keeps its buffer less at most 5 cm.

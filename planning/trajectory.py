@@ -5,6 +5,12 @@ home to the first node's altitude, the graph vertices (a photo at the first visi
 its look-at yaw and gimbal pitch), and the mirror-image descent. :func:`check_safety` re-checks
 every invariant on the final waypoints with no trust in how they were made — it is applied to
 every plan before it is written, whatever planner made it.
+
+Metres above a restricted label (:func:`restricted_lengths`) are the 3D length of every leg —
+climbs and descents over home included — over the label's area grown by
+:data:`planning.tolerances.RESTRICTED_MARGIN_M`: the same function that gives the camera
+graph's w_sem, so a tour the orienteering keeps within L_sem passes this check, and the plan's
+metrics, zones, report and imported plans all quote the same figure.
 """
 
 from __future__ import annotations
@@ -93,7 +99,8 @@ def waypoints_from_vertices(vertices: list[int], home_vertex: int, positions: np
 
 def restricted_lengths(airspace: Airspace, traj: Trajectory, labels: tuple[int, ...]
                        ) -> np.ndarray:
-    """Metres flown (horizontally) above each label in ``labels``."""
+    """(len(labels),) metres flown above each label: 3D length of every leg over the label's
+    grown area (:meth:`planning.scene.heightfield.HeightField.label_lengths`)."""
     a, b = traj.positions[:-1].copy(), traj.positions[1:].copy()
     return airspace.field.label_lengths(a, b, labels).sum(axis=0)
 

@@ -46,13 +46,14 @@ def test_traversed_lengths_hand_solved():
     pts[car, 2], lab[car] = 2.0, L.CAR
     path = np.array([[-10.0, 0, 5], [10.0, 0, 5], [10.0, 0, 15], [30.0, 0, 15]])
     got = R.traversed_label_lengths(path, pts, lab)
-    assert got[L.STREET] == pytest.approx(10.0, abs=0.6)
-    # Highest of the nearest points: a tall object grows by about one proxy spacing (0.5 m)
-    # on each side, the conservative side for counting metres over it.
-    assert 2.0 <= got[L.CAR] <= 3.1
-    assert got[L.CAR] + got[L.LOW_VEGETATION] == pytest.approx(10.0 + 10.0 + 13.0, abs=0.6)
-    assert got[R.NO_LABEL] == pytest.approx(7.0, abs=0.6)       # beyond x = 23: no proxy
-    assert sum(got.values()) == pytest.approx(50.0)
+    # The planner's accounting (HeightField.label_lengths): 3D metres over each label's area
+    # grown by the restricted margin (1.5 m, reaching up to one 0.5 m cell farther).
+    assert got[L.STREET] == pytest.approx(12.0, abs=0.3)          # x -10 .. 0, + 2 m
+    assert got[L.CAR] == pytest.approx(5.5, abs=0.3)              # x 4.5 .. 6 cells, + margin
+    # The lawn (also under the car) from x = -2 to the proxy's end at x = 20: the level legs
+    # and the whole 10 m vertical climb at x = 10.
+    assert got[L.LOW_VEGETATION] == pytest.approx(12.0 + 10.0 + 10.0, abs=0.3)
+    assert got[R.NO_LABEL] == pytest.approx(10.0, abs=0.3)      # beyond x = 20: no proxy
 
 
 def test_warnings_flag_prohibited_viewpoints_and_exceeded_limits(plan_dir):

@@ -69,11 +69,16 @@ def test_street_under_a_parked_car_or_a_crown_counts_as_street():
                 pts.append([x, y, 0.0]), lab.append(L.STREET_SIDE)
     f = HeightField.from_proxy(ProxyModel(np.array(pts), np.array(lab, np.uint8)), (0, 0),
                                (20, 16))
-    m = f.label_lengths(np.array([[1.0, 5, 10], [1.0, 13, 10]]),
-                        np.array([[19.0, 5, 10], [19.0, 13, 10]]), (L.STREET, L.CAR))
+    a, b = np.array([[1.0, 5, 10], [1.0, 13, 10]]), np.array([[19.0, 5, 10], [19.0, 13, 10]])
+    m = f.label_lengths(a, b, (L.STREET, L.CAR), margin_m=0.0)     # the label areas themselves
     assert m[0, 0] == pytest.approx(18.0, abs=0.3)          # the whole leg, car and crown too
     assert m[0, 1] == pytest.approx(4.0, abs=0.3)           # ... 4 m of it above the car
     assert m[1, 0] == pytest.approx(0.0, abs=1e-9)          # the roof is not street
+    # As counted (restricted margin 1.5 m): the car's area grows by 1.5-2 m on each side; the
+    # roof leg 3 m from the street stays outside it.
+    m = f.label_lengths(a, b, (L.STREET, L.CAR))
+    assert 4.0 + 2 * 1.5 <= m[0, 1] <= 4.0 + 2 * 2.0 + 0.2
+    assert m[1, 0] == pytest.approx(0.0, abs=1e-9)
     over = f.over(L.STREET)
     i, j, _ = f.cell_index(np.array([[10.0, 5.0], [15.5, 5.0], [10.0, 13.0]]))
     assert over[i, j].tolist() == [True, True, False]

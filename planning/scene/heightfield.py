@@ -10,6 +10,11 @@ larger buffers than walls). A viewpoint ``c`` is safe iff ``c.z > clearance(c.xy
 
 The same columns, as a closed "skyline" mesh, are the occluders for visibility (open3d
 RaycastingScene): the whole scene occludes, not only the target.
+
+Metres above a restricted label (the paper's w_sem, its L_sem limits) are one accounting,
+:meth:`HeightField.label_lengths`: the 3D length of path over the label's area grown by
+:data:`planning.tolerances.RESTRICTED_MARGIN_M` (:meth:`HeightField.restricted_area`), since a
+climb above a street is flown above it and the proxy's label borders are uncertain.
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ import numpy as np
 from scipy import ndimage
 
 from .. import labels as L
-from ..tolerances import GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M
+from ..tolerances import (GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M,
+                          RESTRICTED_MARGIN_M)
 from .proxy import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
@@ -177,23 +183,52 @@ class HeightField:
             out |= (lab == label) | (base == label)
         return out
 
-    def label_lengths(self, a: np.ndarray, b: np.ndarray, labels_of_interest) -> np.ndarray:
-        """(k, len(labels)) metres of each segment flown above each label (cells :meth:`over`).
+    def restricted_area(self, label: int, margin_m: float = RESTRICTED_MARGIN_M) -> np.ndarray:
+        """(nx, ny) bool: the cells counted as above a restricted ``label`` — :meth:`over`
+        grown by ``margin_m`` (:data:`planning.tolerances.RESTRICTED_MARGIN_M`: GNSS error
+        plus the proxy's label-border uncertainty), measured between cells like the
+        prohibited margin, so every point within ``margin_m`` of the label counts."""
+        return grow_cells(self.over(label), margin_m, self.cell_m)
 
-        Horizontal metres: a vertical climb over a street does not widen what lies under the
-        vehicle, a level leg across it does."""
+    def label_lengths(self, a: np.ndarray, b: np.ndarray, labels_of_interest,
+                      margin_m: float = RESTRICTED_MARGIN_M) -> np.ndarray:
+        """(k, len(labels)) metres of each segment a[k] -> b[k] flown above each label.
+
+        The one accounting of "metres above a label" (w_sem of the camera graph, the
+        restricted limits in the orienteering and in ``check_safety``, plan metrics, zones,
+        report, imported plans): the **3D** length of the segment's pieces over
+        :meth:`restricted_area`. The paper's w_sem is the length of an edge above the class;
+        a vertical climb over a street lies wholly above it, so it counts in full (the
+        horizontal ground track alone under-counted climbs and slanted legs)."""
+        masks = [self.restricted_area(l, margin_m) for l in labels_of_interest]
+        return self.mask_lengths(a, b, masks)
+
+    def mask_lengths(self, a: np.ndarray, b: np.ndarray, masks) -> np.ndarray:
+        """(k, len(masks)) 3D metres of each segment over each (nx, ny) bool cell mask.
+
+        Segments are sampled every :data:`LEG_STEP_M`; a piece between two consecutive
+        samples counts in full when either end lies in a masked cell (so a leg that only
+        touches the area counts at least one piece: the conservative side). Samples outside
+        the raster count for no mask. Each segment is sampled from its lexicographically
+        smaller end, so a graph edge and the leg that flies it backwards get the same figure
+        to the last bit (the orienteering's sums then equal ``check_safety``'s)."""
         a, b = np.atleast_2d(a).astype(float), np.atleast_2d(b).astype(float)
-        out = np.zeros((len(a), len(labels_of_interest)))
-        if len(a) == 0 or len(labels_of_interest) == 0:
+        out = np.zeros((len(a), len(masks)))
+        if len(a) == 0 or len(masks) == 0:
             return out
+        swap = ((a[:, 0] > b[:, 0])
+                | ((a[:, 0] == b[:, 0]) & ((a[:, 1] > b[:, 1])
+                                           | ((a[:, 1] == b[:, 1]) & (a[:, 2] > b[:, 2])))))
+        a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)
         pts, seg = self.sample_segments(a, b)
         i, j, inside = self.cell_index(pts[:, :2])
-        n = np.bincount(seg, minlength=len(a))
-        length = np.linalg.norm((b - a)[:, :2], axis=1)
-        for c, l in enumerate(labels_of_interest):
-            over = self.over(l)[i, j]
-            hits = np.bincount(seg, weights=(over & inside).astype(float), minlength=len(a))
-            out[:, c] = length * hits / np.maximum(n, 1)
+        n = np.bincount(seg, minlength=len(a))                 # samples per segment, >= 2
+        piece = np.linalg.norm(b - a, axis=1) / (n - 1)
+        same = seg[:-1] == seg[1:]
+        w = np.where(same, piece[seg[:-1]], 0.0)
+        for c, mask in enumerate(masks):
+            s = np.asarray(mask, bool)[i, j] & inside
+            out[:, c] = np.bincount(seg[:-1], weights=w * (s[:-1] | s[1:]), minlength=len(a))
         return out
 
     # ------------------------------------------------------------------ mesh
@@ -267,6 +302,21 @@ def dilate_half_ball(z: np.ndarray, radius_m: float, cell_m: float) -> np.ndarra
                                 mode="constant", cval=-1e9)
     out[out < -1e8] = -np.inf
     return out
+
+
+def grow_cells(mask: np.ndarray, margin_m: float, cell_m: float) -> np.ndarray:
+    """(nx, ny) bool: cells whose square comes within ``margin_m`` of a ``mask`` cell's square.
+
+    Distances between squares, not centres (as for the buffers): a point anywhere in a
+    returned cell may lie within the margin of the mask, and every point within the margin of
+    it lies in a returned cell. ``margin_m <= 0`` returns the mask itself."""
+    mask = np.asarray(mask, bool)
+    if margin_m <= 0 or not mask.any():
+        return mask.copy()
+    r = int(np.ceil(margin_m / cell_m)) + 1
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1] * cell_m
+    gap = np.hypot(np.maximum(np.abs(xx) - cell_m, 0), np.maximum(np.abs(yy) - cell_m, 0))
+    return ndimage.binary_dilation(mask, structure=gap <= margin_m)
 
 
 def _ground_beneath(p: np.ndarray, lab: np.ndarray, flat: np.ndarray, top_lab: np.ndarray,
