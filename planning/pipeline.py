@@ -34,7 +34,7 @@ from .quality import assess, certainty_curve
 from .rewards import GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
 from .semantics.target import Target, extract_target
-from .tolerances import REWARD_PATCH_M2
+from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
 from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
 from .viewpoints.sampling import Airspace, Viewpoints, build_airspace, sample_viewpoints
@@ -121,13 +121,18 @@ def prepare(mission: Mission, progress: Progress | None = None,
 
 def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
     """The open-ground take-off spot nearest to ``near_xy``: mapped, on a ground label, no
-    obstacle buffer over its column. None if there is none."""
+    obstacle buffer over its column, and outside every restricted area where there is such
+    ground (the climb and the descent over home count against L_sem). None if there is none."""
     f = airspace.field
     from .scene.heightfield import GROUND_LABELS
     ok = (f.mapped & ~np.isfinite(airspace.obstacle_clearance)
           & np.isin(f.top_label, list(GROUND_LABELS)) & (f.top_z <= f.ground_z + 0.5))
     if not ok.any():
         return None
+    unrestricted = ok.copy()
+    for label in airspace.restricted_labels:
+        unrestricted &= ~f.restricted_area(label)
+    ok = unrestricted if unrestricted.any() else ok
     c = f.cell_centres()[ok]
     k = int(np.argmin(np.linalg.norm(c - np.asarray(near_xy, float)[:2], axis=1)))
     z = float(f.top_z[ok][k])
@@ -205,8 +210,13 @@ def _explain_unreachable(site: Site, closure, reward) -> None:
                                      site.airspace.restricted_limits_m)):
         need = closure.sem[r, 0, 1:] + closure.sem[r, 1:, 0]
         if not np.any(need <= lim + 1e-9):
+            f = site.airspace.field
+            i, j, _ = f.cell_index(np.asarray(m.vehicle.home_enu_m, float)[None, :2])
+            why = (f" (home lies within {RESTRICTED_MARGIN_M:g} m of {L.name_of(l)}: the climb "
+                   "and the descent over it count; move vehicle.home_enu_m)"
+                   if f.restricted_area(l)[i[0], j[0]] else "")
             raise InfeasiblePlan(f"{L.name_of(l)} limit {lim:g} m is below the {need.min():.0f} m "
-                                 "needed to reach any rewarding viewpoint and return")
+                                 f"needed to reach any rewarding viewpoint and return{why}")
 
 
 

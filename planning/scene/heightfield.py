@@ -25,8 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from .. import labels as L
-from ..tolerances import (GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M,
-                          RESTRICTED_MARGIN_M)
+from ..tolerances import GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M, RESTRICTED_MARGIN_M
 from .proxy import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
