@@ -23,8 +23,10 @@ PROHIBITED_MARGIN_M = 1.0
 # its track (GNSS error, as PROHIBITED_MARGIN_M), and the proxy's label border is itself known
 # only to one raster cell (RASTER_CELL_M = 0.5 m: a cell takes the label of one of its points,
 # and a nadir proxy places a road's kerb only to about its point spacing). Measured on the
-# embedded scenes, the proxy's street area already ends within one cell of the true one; a
-# field where segmentation labels are coarser needs a larger value (not a mission key yet).
+# embedded House and L-shape and 12 random layouts, true street (not under a building) lies at
+# most 0.87 m outside the proxy's street area (tests/test_restricted_length.py pins that the
+# grown area covers it). A proxy whose labels come from a coarser segmentation needs a larger
+# value (not a mission key yet).
 RESTRICTED_MARGIN_M = PROHIBITED_MARGIN_M + RASTER_CELL_M
 
 # Segment sampling step (m) for leg checks against rasters. Every point of a leg lies within
