@@ -179,10 +179,12 @@ def test_airspace_is_held_against_the_mission(plan_dir, tmp_path):
     from gcs.report import warnings
 
     assert warnings(plan) == ["1 viewpoint(s) in prohibited airspace"]
-    # The street band -16 < y < -10 is crossed twice: out from home (-20,-20) to (19,17),
-    # 6 m north over a 39 x 37 m diagonal, and back from (0,0) to home, 6 m over a 20 x 20 one.
+    # The street band -16 < y < -10 is crossed twice: out from home (-20,-20) to (19,17) over
+    # a 39 x 37 m diagonal, and back from (0,0) to home over a 20 x 20 one. Counted as the
+    # planner counts: its cells (y -16 .. -9.5) grown by the 1.5 m restricted margin (to the
+    # next cell border, 2 m), 10.5 m north, along each diagonal.
     street = plan["metrics"]["restricted_length_m"]["street"]
-    assert street == pytest.approx(6 * math.hypot(39, 37) / 37 + 6 * math.sqrt(2), abs=1.5)
+    assert street == pytest.approx(10.5 * math.hypot(39, 37) / 37 + 10.5 * math.sqrt(2), abs=1.0)
 
 
 @pytest.mark.parametrize("mutate, message", [
