@@ -44,6 +44,21 @@ def test_target_is_the_clicked_building_completed_to_the_ground(name, seed):
     assert np.mean(t.normals[top, 2] > 0.5) > 0.8
 
 
+@pytest.mark.parametrize("name, seed", [("lshape", 0), ("lshape", 7)])
+def test_target_does_not_depend_on_the_proxy_point_order(name, seed):
+    """The same proxy listed in another order gives the same surface points and normals (the
+    k-nearest normals and first-in-voxel thinning once made lshape-7 differ between machines)."""
+    scene = build_scene(name, seed)
+    proxy = proxy_from_nadir_rays(scene, seed=seed)
+    ref = extract_target(proxy, scene.target_seed_enu)
+    for s in (1, 2):
+        perm = np.random.default_rng(s).permutation(len(proxy.labels))
+        t = extract_target(ProxyModel(proxy.points_enu[perm], proxy.labels[perm]),
+                           scene.target_seed_enu)
+        assert np.array_equal(t.points, ref.points)
+        assert np.allclose(t.normals, ref.normals, atol=1e-6)
+
+
 def test_house_footprint_includes_the_attached_garage():
     scene = build_scene("house", 0)
     t = extract_target(proxy_from_nadir_rays(scene), scene.target_seed_enu)

@@ -38,6 +38,11 @@ from ..scene.proxy import ProxyModel
 
 log = logging.getLogger(__name__)
 
+# PCA normal radius in proxy point spacings (clipped to 0.5-1.5 m): ~100 points on a plane, so
+# the rim of a small roof box or dormer still gets its plate's normal, while a 0.15 m proxy
+# keeps a ~1 m radius that does not smear the two planes of a gable ridge.
+NORMAL_RADIUS_SPACINGS = 6.0
+
 
 @dataclass(frozen=True, eq=False)
 class Target:
@@ -103,6 +108,9 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
     spacing = point_spacing(bpts)
     radius = float(np.clip(2.5 * spacing, 0.3, 3.0))
     comp = bidx[grow_region(bpts[:, :2], int(nb), radius)]
+    # Canonical (lexicographic) point order: every later step -- neighbourhoods, thinning --
+    # then gives the same target whatever order the proxy file lists its points in.
+    comp = comp[np.lexsort(proxy.points_enu[comp].T[::-1])]
     pts = proxy.points_enu[comp]
     if len(comp) < 10:
         raise InputError(f"the building under the seed has only {len(comp)} proxy points; "
@@ -123,7 +131,8 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
     # Observed façade points (steep normals near the outline) are samples of the surface the
     # completion covers; under eaves they even lie inside the occupancy model's solid, where
     # no camera could see them. Drop them in favour of the completed façade.
-    normals = _pca_normals(pts, footprint)
+    normals = _pca_normals(pts, footprint, radius_m=float(np.clip(NORMAL_RADIUS_SPACINGS * spacing,
+                                                                  0.5, 1.5)))
     dist_outline = shapely.distance(shapely.points(pts[:, :2]), footprint.boundary)
     is_wall = (dist_outline < 1.5) & (np.abs(normals[:, 2]) < 0.5)
     keep, keep_n = pts[~is_wall], normals[~is_wall]
@@ -195,11 +204,18 @@ def _sample_outline(footprint, pts: np.ndarray, ground_z: float, spacing: float
     return np.concatenate(out_p), np.concatenate(out_n)
 
 
-def _pca_normals(pts: np.ndarray, footprint) -> np.ndarray:
+def _pca_normals(pts: np.ndarray, footprint, radius_m: float) -> np.ndarray:
+    """Unit normals from PCA over every point within ``radius_m``.
+
+    A fixed radius, not the k nearest: on the regular grids of lidar and ray-cast proxies many
+    neighbours are equidistant, and which of them a k-nearest query keeps depends on point
+    order and on the KD-tree's tie-breaking (it differed between machines); all points within a
+    radius are the same set everywhere.
+    """
     if len(pts) == 0:
         return np.zeros((0, 3))
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=1.5, max_nn=30))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamRadius(radius=radius_m))
     n = np.asarray(pc.normals).copy()
     # Mostly horizontal surfaces face up; steep ones face out of the footprint.
     flat = np.abs(n[:, 2]) >= 0.3
