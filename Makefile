@@ -5,17 +5,19 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# Every version the project installs, so every machine gets the same set (`make lock` refreshes).
+LOCK   := constraints.txt
 SYSPKGS := libusb-1.0-0 libgomp1 chromium
 
-.PHONY: demo test test-fast sysdeps venv bench clean
+.PHONY: demo test test-fast lint sysdeps venv bench lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	@$(MAKE) --no-print-directory sysdeps
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c $(LOCK) pip
 	# torch first, pinned: 2.13.0 is the local CPU build; anything else pulls CUDA wheels
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -c $(LOCK) torch==2.13.0
+	$(PY) -m pip install --quiet -c $(LOCK) -e '.[dev]'
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -35,11 +37,25 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+lint: $(STAMP)
+	$(VENV)/bin/ruff check planning gcs tests tools
+
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
 bench: $(STAMP)
 	$(PY) tools/bench_plan.py
+
+# Re-resolve pyproject.toml's ranges from nothing in a scratch venv and write every version.
+lock:
+	rm -rf build/lock-venv && $(PYTHON) -m venv build/lock-venv
+	build/lock-venv/bin/python -m pip install --quiet --upgrade pip
+	build/lock-venv/bin/python -m pip install --quiet torch==2.13.0
+	build/lock-venv/bin/python -m pip install --quiet -e '.[dev]'
+	{ echo "# Written by 'make lock' from pyproject.toml; every machine installs these versions."; \
+	  build/lock-venv/bin/python -m pip freeze --exclude-editable --all \
+	    | grep -v '^setuptools==\|^wheel==' | sed 's/^torch==\([0-9.]*\)+cpu/torch==\1/'; } > $(LOCK)
+	rm -rf build/lock-venv
 
 clean:
 	rm -rf $(VENV) build *.egg-info
