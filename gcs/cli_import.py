@@ -101,6 +101,32 @@ def apply_road_overlays(imp: ImportedProxy, frame: LocalFrame, *, roads_file: Pa
     return proxy
 
 
+def build_proxy(mission) -> ProxyModel:
+    """Build the proxy a mission's ``[scene.import]`` describes and write ``scene.proxy``.
+
+    The same steps as ``gcs import-proxy`` (crop, thin, classes, road overlays); the PLY is
+    written atomically, so a failed build leaves no file behind.
+    """
+    spec = mission.scene.proxy_import
+    if spec is None:
+        raise InputError("the proxy file is missing and the mission has no [scene.import] "
+                         "describing how to build it", source=str(mission.scene.proxy))
+    s = mission.scene
+    frame = LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+    log.warning("%s does not exist yet: building it from %s (once)", s.proxy,
+                ", ".join(str(f) for f in spec.files))
+    imp = import_proxy(list(spec.files), spec.epsg, frame, Crop(radius_m=spec.radius_m),
+                       voxel_m=spec.voxel_m, class_map={},
+                       tall_unclassified_as_tree_m=spec.tall_unclassified_as_tree_m,
+                       spacing_m=spec.spacing_m)
+    proxy = apply_road_overlays(imp, frame, roads_file=spec.roads, roads_attr=spec.roads_attr,
+                                roads_epsg=spec.roads_epsg, roads_map=None, osm_file=spec.osm,
+                                osm_map=None, radius_m=spec.radius_m)
+    s.proxy.parent.mkdir(parents=True, exist_ok=True)
+    proxy.to_ply(s.proxy)
+    return proxy
+
+
 def register(app: typer.Typer) -> None:
     from gcs.cli import console, fail
 

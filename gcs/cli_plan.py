@@ -52,6 +52,9 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
     from planning.pipeline import make_plan, write_plan_dir
 
     mission = load_mission(mission_path)
+    if not mission.scene.proxy.exists() and mission.scene.proxy_import is not None:
+        from .cli_import import build_proxy
+        build_proxy(mission)
     if console is not None:
         with console.status("planning") as status:
             result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,

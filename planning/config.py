@@ -22,6 +22,23 @@ from .io_util import read_toml
 
 
 @dataclass(frozen=True)
+class ProxyImport:
+    """``[scene.import]``: how to build the proxy when its file is missing (``gcs plan`` then
+    runs what ``gcs import-proxy`` would, once, and writes ``scene.proxy``), so a mission over
+    public lidar / city-model files plans with one command from a fresh clone."""
+    files: tuple[Path, ...]
+    epsg: str
+    radius_m: float = 150.0
+    voxel_m: float = 0.5
+    spacing_m: float = 0.5
+    tall_unclassified_as_tree_m: float | None = None
+    roads: Path | None = None
+    roads_attr: str = "function"
+    roads_epsg: int | None = None
+    osm: Path | None = None
+
+
+@dataclass(frozen=True)
 class SceneConfig:
     proxy: Path
     origin_lat_deg: float
@@ -29,6 +46,7 @@ class SceneConfig:
     origin_alt_m: float
     # Optional ground-truth mesh (synthetic scenes): renderer, simulator camera, evaluation.
     ground_truth: Path | None = None
+    proxy_import: ProxyImport | None = None
 
 
 @dataclass(frozen=True)
@@ -255,8 +273,56 @@ def _resolve_paths(data: dict, folder: Path) -> dict:
         for k in ("proxy", "ground_truth"):
             if isinstance(scene.get(k), str) and not Path(scene[k]).expanduser().is_absolute():
                 scene[k] = str((folder / scene[k]).resolve())
+        imp = scene.get("import")
+        if isinstance(imp, dict):
+            imp = dict(imp)
+
+            def absolute(v):
+                if isinstance(v, str) and not Path(v).expanduser().is_absolute():
+                    return str((folder / v).resolve())
+                return v
+            for k in ("roads", "osm"):
+                imp[k] = absolute(imp.get(k))
+            if isinstance(imp.get("files"), list):
+                imp["files"] = [absolute(v) for v in imp["files"]]
+            scene["import"] = {k: v for k, v in imp.items() if v is not None}
         data = dict(data, scene=scene)
     return data
+
+
+def _proxy_import(src: str, table: Any, base: Path) -> ProxyImport:
+    r = _Reader(src, "scene.import", table)
+    files = r.t.pop("files", None)
+    if (not isinstance(files, list) or not files
+            or not all(isinstance(f, str) and f for f in files)):
+        raise InputError(f"{files!r} is not a non-empty list of file paths (LAS/LAZ, PLY, XYZ, "
+                         "CityJSON)", source=src, key="scene.import.files")
+    epsg = r.t.pop("epsg", None)
+    if isinstance(epsg, int) and not isinstance(epsg, bool):
+        epsg = str(epsg)
+    if not isinstance(epsg, str) or not epsg:
+        raise InputError(f"{epsg!r} is not a CRS code (e.g. \"28992\")", source=src,
+                         key="scene.import.epsg")
+    d = ProxyImport(files=(), epsg="")
+    roads_attr = r.t.pop("roads_attr", d.roads_attr)
+    if not isinstance(roads_attr, str) or not roads_attr:
+        raise InputError(f"{roads_attr!r} is not an attribute name", source=src,
+                         key="scene.import.roads_attr")
+    out = ProxyImport(
+        files=tuple(Path(f).expanduser() if Path(f).expanduser().is_absolute()
+                    else (base / f).resolve() for f in files),
+        epsg=epsg,
+        radius_m=r.number("radius_m", d.radius_m, lo=0.0, lo_open=True, hi=10000.0),
+        voxel_m=r.number("voxel_m", d.voxel_m, lo=0.0, hi=50.0),
+        spacing_m=r.number("spacing_m", d.spacing_m, lo=0.0, lo_open=True, hi=50.0),
+        tall_unclassified_as_tree_m=(r.number("tall_unclassified_as_tree_m", lo=0.0, hi=500.0)
+                                     if r.has("tall_unclassified_as_tree_m") else None),
+        roads=r.path("roads", base, required=False),
+        roads_attr=roads_attr,
+        roads_epsg=r.integer("roads_epsg", lo=1, hi=999999) if r.has("roads_epsg") else None,
+        osm=r.path("osm", base, required=False))
+    r.done()
+    return out
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -271,11 +337,14 @@ def load_mission(path: str | Path) -> Mission:
     base = path.parent
 
     r = _Reader(src, "scene", data.get("scene", {}))
+    imp_table = r.t.pop("import", None)
     scene = SceneConfig(proxy=r.path("proxy", base),
                         origin_lat_deg=r.number("origin_lat_deg", lo=-90, hi=90),
                         origin_lon_deg=r.number("origin_lon_deg", lo=-180, hi=180),
                         origin_alt_m=r.number("origin_alt_m", lo=-500, hi=9000),
-                        ground_truth=r.path("ground_truth", base, required=False))
+                        ground_truth=r.path("ground_truth", base, required=False),
+                        proxy_import=None if imp_table is None
+                        else _proxy_import(src, imp_table, base))
     r.done()
 
     r = _Reader(src, "target", data.get("target", {}))

@@ -249,6 +249,25 @@ def run_gcs(*args) -> subprocess.CompletedProcess:
                           timeout=900, check=False)
 
 
+def test_scene_import_recipe_is_validated_naming_the_key(tmp_path):
+    from planning.config import load_mission
+    m = tmp_path / "m.toml"
+    m.write_text(f'extends = "{DELFT_MISSION}"\n[scene.import]\nfiles = []\n')
+    with pytest.raises(InputError, match="non-empty list") as e:
+        load_mission(m)
+    assert e.value.key == "scene.import.files"
+    m.write_text(f'extends = "{DELFT_MISSION}"\n[scene.import]\nfiles = ["a.laz"]\n'
+                 'epsg = "28992"\nvoxel = 0.5\n')
+    with pytest.raises(InputError, match="unknown key") as e:
+        load_mission(m)
+    assert e.value.key == "scene.import.voxel"
+    # Paths are resolved against the file that wrote them (missions/, not tmp_path).
+    spec = load_mission(DELFT_MISSION).scene.proxy_import
+    assert spec.files[0] == (ROOT.parent / "shared" / "data" / "delft" /
+                             "ahn3_cropped_1.laz").resolve()
+    assert spec.epsg == "28992" and spec.radius_m == 80.0
+
+
 @needs_data
 @pytest.mark.data
 def test_cli_import_delft_with_bgt_roads_and_bad_epsg_writes_nothing(tmp_path):
@@ -275,18 +294,17 @@ def test_cli_import_delft_with_bgt_roads_and_bad_epsg_writes_nothing(tmp_path):
 @pytest.mark.data
 @pytest.mark.slow
 def test_delft_mission_plans_end_to_end_from_imported_lidar_and_bgt(tmp_path):
-    """missions/delft.toml as documented: import AHN3 + BGT roads, then `gcs plan`."""
+    """missions/delft.toml as documented: one `gcs plan` builds the proxy from AHN3 + BGT roads
+    ([scene.import]) on the first run, then plans; a second run reuses the proxy."""
     proxy = tmp_path / "proxy.ply"
     mission = tmp_path / "delft.toml"
     mission.write_text(f'extends = "{DELFT_MISSION}"\n[scene]\nproxy = "proxy.ply"\n'
                        "[optimization]\ntime_limit_s = 5.0\nmax_length_m = 500.0\n")
-    r = run_gcs("import-proxy", DATA / "ahn3_cropped_1.laz", DATA / "ahn3_cropped_2.laz",
-                "--epsg", "28992", "--mission", mission, "--radius", "80", "--voxel", "0.5",
-                "--tall-unclassified-as-tree", "2.5",
-                "--roads", DATA / "bgt" / "bgt_wegdeel.sqlite", "--out", proxy)
-    assert r.returncode == 0, r.stderr
     r = run_gcs("plan", mission, "--out", tmp_path / "plan", "--no-report", "--no-baselines")
     assert r.returncode == 0, r.stderr
+    assert "building it from" in r.stderr and proxy.is_file()
+    built = ProxyModel.from_ply(proxy)
+    assert {L.BUILDING, L.TREE, L.STREET_SIDE, L.PARKING} <= set(np.unique(built.labels))
     plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
     m = plan["metrics"]
     views = [w for w in plan["waypoints"] if w.get("capture")]
