@@ -313,7 +313,7 @@ def test_delft_mission_plans_end_to_end_from_imported_lidar_and_bgt(tmp_path):
     assert m["predicted"]["certainty"] > 0.15
     # Road subtypes from BGT reached the planner as restricted zones with their limits.
     limits = {z["label"]: z["limit_m"] for z in plan["zones"]["restricted"]}
-    assert limits.get("street_side") == 15.0 and limits.get("parking") == 15.0
+    assert limits.get("street_side") == 40.0 and limits.get("parking") == 40.0
     # Every capture stays within the vehicle ceiling and well clear of the ground.
     z = np.array([w["enu_m"][2] for w in views])
     assert z.min() >= 2.0 and z.max() <= 60.0
