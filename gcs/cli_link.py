@@ -2,6 +2,12 @@
 
 Thin wrappers over :mod:`gcs.link`, :mod:`gcs.upload`, :mod:`gcs.session` and :mod:`gcs.sim`.
 A user-fixable problem (bad plan, no vehicle, rejected upload) prints one line and exits 2.
+
+A plan whose safety check failed (plan.json ``safety.safe`` false, or no safety record) is
+refused before any connection is opened. ``--accept-unsafe`` lists the reasons and asks the
+operator to type a confirmation on the terminal; where there is no terminal (a script, CI) it
+refuses unless ``--yes`` confirms it as well, so an unsafe plan is never flown by a flag alone
+that someone typed without seeing the reasons.
 """
 
 from __future__ import annotations
@@ -26,6 +32,10 @@ log = logging.getLogger(__name__)
 URL_DEFAULT = "udpin://0.0.0.0:14540"
 FRAME_HELP = "altitude frame of the mission items: relative (to home) or amsl"
 GIMBAL_HELP = "gimbal items: manager (MAVLink gimbal v2) or mount (DO_MOUNT_CONTROL, older)"
+UNSAFE_HELP = ("fly a plan whose safety check failed: lists the reasons and asks to confirm "
+               "on the terminal")
+YES_HELP = "with --accept-unsafe where there is no terminal (scripts): confirm without asking"
+CONFIRM_TEXT = "fly unsafe"
 
 
 def _run(coro):
@@ -43,6 +53,36 @@ def _summary_table(summary: dict) -> Table:
         if k in summary:
             t.add_row(k, str(summary[k]))
     return t
+
+
+def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console) -> bool:
+    """Before connecting: refuse an unsafe plan (exit 2), or with ``--accept-unsafe`` list its
+    reasons and get the operator's confirmation. Returns whether an unsafe plan was accepted."""
+    from .cli import fail
+    from .session import load_plan, require_safe, unsafe_reasons
+
+    try:
+        plan = load_plan(plan_dir)
+        reasons = unsafe_reasons(plan)
+        if not reasons:
+            return False
+        require_safe(plan, accept_unsafe)
+    except PlanningError as exc:
+        raise fail(exc) from None
+    console.print("[bold red]This plan is not safe to fly:[/]")
+    for r in reasons:
+        console.print(f"  - {r}", highlight=False)
+    if yes:
+        console.print("accepted with --accept-unsafe --yes")
+        return True
+    if not sys.stdin.isatty():
+        raise fail("--accept-unsafe: no terminal to confirm on; add --yes to accept these "
+                   "reasons from a script") from None
+    answer = typer.prompt(f"Type '{CONFIRM_TEXT}' to fly it anyway", default="",
+                          show_default=False)
+    if answer.strip() != CONFIRM_TEXT:
+        raise fail("not confirmed; nothing was sent to the vehicle") from None
+    return True
 
 
 def register(app: typer.Typer) -> None:
@@ -71,15 +111,20 @@ def register(app: typer.Typer) -> None:
                url: str = typer.Argument(URL_DEFAULT),
                sortie: int = typer.Option(1, help="which sortie (1-based)"),
                frame: str = typer.Option("relative", help=FRAME_HELP),
-               gimbal: str = typer.Option("manager", help=GIMBAL_HELP)):
+               gimbal: str = typer.Option("manager", help=GIMBAL_HELP),
+               accept_unsafe: bool = typer.Option(False, "--accept-unsafe", help=UNSAFE_HELP),
+               yes: bool = typer.Option(False, "--yes", help=YES_HELP)):
         """Upload one sortie with its geofence, read it back and compare item by item."""
         from . import upload as U
         from .geofence import fence_items
         from .link import open_link
-        from .session import check_plan, load_plan
+        from .session import check_plan, load_plan, require_safe
+
+        accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
 
         async def go():
             plan = load_plan(plan_dir)
+            require_safe(plan, accepted)
             sorties = M.build_sorties(plan, altitude_frame=frame, gimbal=gimbal)
             fence = fence_items(plan)
             check_plan(plan, sorties, fence)
@@ -98,8 +143,10 @@ def register(app: typer.Typer) -> None:
                       f"read back identical ({rep.verify_s:.2f} s); "
                       f"{len(M.capture_seqs(items))} captures")
 
-    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False):
+    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False,
+             accept_unsafe=False, yes=False):
         from .session import FlyOptions, fly as fly_session
+        accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
         viewer = None
         if preview:
             from .preview import LivePreview
@@ -109,7 +156,8 @@ def register(app: typer.Typer) -> None:
         opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, download=download,
                           live=live and console.is_terminal,
                           prompt_between=prompt and sys.stdin.isatty(),
-                          observer=viewer.follow if viewer is not None else None)
+                          observer=viewer.follow if viewer is not None else None,
+                          accept_unsafe=accepted)
         try:
             summary = _run(fly_session(plan_dir, url, opts, console=console))
         finally:
@@ -129,9 +177,12 @@ def register(app: typer.Typer) -> None:
             live: bool = typer.Option(True, help="live view and keys p/r/h/l"),
             prompt: bool = typer.Option(True, help="ask for a battery swap between sorties"),
             preview: bool = typer.Option(False, help="live meshcat 3D view of the vehicle, "
-                                         "reached items and photos")):
+                                         "reached items and photos"),
+            accept_unsafe: bool = typer.Option(False, "--accept-unsafe", help=UNSAFE_HELP),
+            yes: bool = typer.Option(False, "--yes", help=YES_HELP)):
         """Fly every sortie of a plan: upload+verify, checks, arm, start, monitor, log."""
-        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview)
+        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview,
+             accept_unsafe, yes)
 
     @app.command()
     def explore(plan_dir: Path = typer.Argument(..., help="exploration plan directory"),
@@ -139,9 +190,12 @@ def register(app: typer.Typer) -> None:
                 frame: str = typer.Option("relative", help=FRAME_HELP),
                 resume: bool = typer.Option(False, help="continue an interrupted flight"),
                 live: bool = typer.Option(True),
-                prompt: bool = typer.Option(True)):
+                prompt: bool = typer.Option(True),
+                accept_unsafe: bool = typer.Option(False, "--accept-unsafe", help=UNSAFE_HELP),
+                yes: bool = typer.Option(False, "--yes", help=YES_HELP)):
         """Fly the exploration plan, then download its photos to PLAN_DIR/photos (FTP)."""
-        s = _fly(plan_dir, url, frame, "manager", resume, True, live, prompt)
+        s = _fly(plan_dir, url, frame, "manager", resume, True, live, prompt, False,
+                 accept_unsafe, yes)
         console.print(f"photos in [bold]{Path(plan_dir) / 'photos'}[/]: "
                       f"{s['photos_downloaded']} (`gcs proxy {Path(plan_dir) / 'photos'} ...`)")
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import logging
 from pathlib import Path
 from typing import Optional
@@ -60,12 +59,9 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
         result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines)
     write_plan_dir(out, result)
     if report:
-        try:
-            write_report = importlib.import_module("gcs.report").write_report
-        except (ImportError, AttributeError):
-            log.info("report module not available; skipping the report")
-        else:
-            write_report(out)
+        from .report import write_report
+
+        write_report(out)
     return result.plan
 
 
@@ -121,12 +117,9 @@ def register(app: typer.Typer) -> None:
         _print_summary(console, p, out)
         if not fly:
             return
-        try:
-            demo_flight = importlib.import_module("gcs.session").demo_flight
-        except (ImportError, AttributeError):
-            console.print("[yellow]simulated flight not available yet (gcs.session)[/]")
-            return
         from .errors import LinkError
+        from .session import demo_flight
+
         try:
             summary = demo_flight(out, speed_factor=speed_factor)
         except LinkError as e:

@@ -58,12 +58,8 @@ class ProxyResult:
 
 def segmentation_labeller() -> Callable[[np.ndarray], np.ndarray]:
     """The segmentation network's ``segment(rgb) -> labels`` (imported lazily: torch is heavy)."""
-    try:
-        from planning.semantics.segmentation import segment
-    except ImportError as e:
-        raise PlanningError(
-            f"no segmentation network available (planning.semantics.segmentation: {e}); "
-            "label with --labels-from-render for rendered synthetic photos") from None
+    from planning.semantics.segmentation import segment
+
     return segment
 
 
@@ -226,10 +222,11 @@ def _folder_swap(out: Path):
         raise
 
 
-def render_exploration(mission: Mission, plan: dict, out: str | Path, scene_name: str | None,
+def render_exploration(mission: Mission, plan, out: str | Path, scene_name: str | None,
                        gps_noise_m: float = 0.0, seed: int = 0) -> int:
-    """Render the capture waypoints of ``plan`` into ``out`` (JPEG + sidecar + labels/)."""
-    from planning.exploration import capture_poses
+    """Render the capture waypoints of ``plan`` (a Plan or plan.json mapping) into ``out``
+    (JPEG + sidecar + labels/)."""
+    from planning.plan_file import as_plan
     from planning.scene.images import write_image
     from planning.scene.render import renderer_for
     from planning.semantics.voting import NO_LABEL
@@ -237,7 +234,7 @@ def render_exploration(mission: Mission, plan: dict, out: str | Path, scene_name
     scene = _scene_for(mission, scene_name)
     r = renderer_for(scene)
     frame = _frame(mission)
-    pos, yaw, pitch = capture_poses(plan)
+    pos, yaw, pitch = as_plan(plan).captures()
     if len(pos) == 0:
         raise InputError("the plan has no capture waypoints", key="waypoints")
     if not 0.0 <= gps_noise_m <= 100.0:
@@ -277,7 +274,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
         from planning.exploration import default_area, exploration_plan
-        from planning.io_util import write_json
+        from planning.plan_file import Plan, write_plan_dir
+        from planning.plan_safety import check_plan
 
         try:
             t0 = time.perf_counter()
@@ -289,9 +287,15 @@ def register(app: typer.Typer) -> None:
             lo, hi = default_area(mission, extent, half_size)
             plan = exploration_plan(mission, lo, hi, altitude, front_overlap, side_overlap)
             plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
-            write_json(out / "plan.json", plan)
+            typed = Plan.from_json(plan, "exploration plan")
+            safety = check_plan(typed, mission)
+            write_plan_dir(out, typed.with_safety(safety))
         except PlanningError as e:
             raise fail(e)
+        if not safety.safe:
+            console.print(f"[bold red]not safe[/] against the mission's proxy: "
+                          f"{'; '.join(safety.reasons)} (gcs fly refuses it without "
+                          "--accept-unsafe)")
         m, ex = plan["metrics"], plan["exploration"]
         pr = m["predicted"]
         console.print(f"wrote [bold]{out / 'plan.json'}[/]: {m['images']} nadir photos at "
@@ -307,27 +311,22 @@ def register(app: typer.Typer) -> None:
             None, "--scene", help="synthetic scene (house | lshape | random); default: the "
             "mission's [scene] ground_truth"),
         plan_file: Path | None = typer.Option(
-            None, "--plan", help="plan.json to render (default: plan the exploration grid)"),
+            None, "--plan", help="plan directory or plan.json to render (default: plan the "
+            "exploration grid)"),
         altitude: float | None = typer.Option(None, "--altitude", help="as explore-plan"),
         half_size: float | None = typer.Option(None, "--half-size", help="as explore-plan"),
         gps_noise: float = typer.Option(0.0, "--gps-noise", help="GNSS error (m, 1 sigma) "
                                         "added to the recorded positions"),
     ) -> None:
         """Render the exploration flight's photos (JPEG + GPS EXIF + pose JSON + labels/)."""
-        import json
-
         from planning.exploration import default_area, exploration_plan
+        from planning.plan_file import read_plan
 
         try:
             t0 = time.perf_counter()
             mission = load_mission(mission_file)
             if plan_file is not None:
-                try:
-                    plan = json.loads(Path(plan_file).read_text())
-                    if not isinstance(plan, dict) or not isinstance(plan.get("waypoints"), list):
-                        raise ValueError("no waypoints list")
-                except (OSError, ValueError) as e:
-                    raise InputError(f"not a readable plan.json ({e})", source=str(plan_file))
+                plan = read_plan(plan_file)
             else:
                 s = _scene_for(mission, scene)
                 lo, hi = default_area(mission, (s.extent_min, s.extent_max), half_size)
@@ -335,9 +334,6 @@ def register(app: typer.Typer) -> None:
             n = render_exploration(mission, plan, out, scene, gps_noise)
         except PlanningError as e:
             raise fail(e)
-        except (KeyError, TypeError) as e:
-            raise fail(InputError(f"waypoint field missing or wrong ({e!r})",
-                                  source=str(plan_file)))
         console.print(f"wrote {n} photos to [bold]{out}[/] in {time.perf_counter() - t0:.1f} s")
 
     @app.command("proxy")

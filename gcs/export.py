@@ -23,21 +23,21 @@ import logging
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from planning.errors import InputError, PlanningError
-from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
-
-from .preview import PlanDir, load_plan_dir
+from planning.plan_file import Plan, PlanDir, Zones, as_plan, read_plan, read_plan_dir
 
 log = logging.getLogger(__name__)
 
 QGC_FIRMWARE_PX4 = 12
 QGC_VEHICLE_MULTIROTOR = 2
 QGC_ALTITUDE_MODE = {"relative": 1, "amsl": 2}     # QGC's AltitudeMode: Relative, AbsoluteMSL
-MAV_FRAME_MISSION = 2
+MAV_FRAME_MISSION = mavlink.MAV_FRAME_MISSION
 KML_NS = "http://www.opengis.net/kml/2.2"
 
 
@@ -79,12 +79,13 @@ def _fence_polygons(fence) -> list[dict]:
     return out
 
 
-def qgc_plan(plan: dict, *, altitude_frame: str = "relative", gimbal: str = "manager"
-             ) -> tuple[dict, list, list]:
-    """(QGC plan dict, mission RawItems, fence RawItems) of a plan.json dict. Pure."""
+def qgc_plan(plan: Plan | Mapping, *, altitude_frame: str = "relative",
+             gimbal: str = "manager") -> tuple[dict, list, list]:
+    """(QGC plan dict, mission RawItems, fence RawItems) of a plan. Pure."""
     from .geofence import fence_items
-    from .mission_items import build_items, build_sorties, home_of, vehicle_of
+    from .mission_items import build_items, build_sorties
 
+    plan = as_plan(plan)
     if altitude_frame not in QGC_ALTITUDE_MODE:
         raise InputError(f"{altitude_frame!r}; allowed: {', '.join(QGC_ALTITUDE_MODE)}",
                          key="--frame")
@@ -101,13 +102,13 @@ def qgc_plan(plan: dict, *, altitude_frame: str = "relative", gimbal: str = "man
         fence = fence_items(plan)
     except ValueError as e:
         raise InputError(str(e), source="plan.json", key="geofence") from None
-    lat, lon, alt = home_of(plan)
-    v = vehicle_of(plan)
+    lat, lon, alt = plan.home_geodetic
+    v = plan.vehicle
     doc = {
         "fileType": "Plan", "version": 1, "groundStation": "semantic-uav-planner",
         "mission": {"version": 2, "firmwareType": QGC_FIRMWARE_PX4,
                     "vehicleType": QGC_VEHICLE_MULTIROTOR,
-                    "cruiseSpeed": float(v["speed_m_s"]), "hoverSpeed": float(v["speed_m_s"]),
+                    "cruiseSpeed": float(v.speed_m_s), "hoverSpeed": float(v.speed_m_s),
                     "globalPlanAltitudeMode": QGC_ALTITUDE_MODE[altitude_frame],
                     "plannedHomePosition": [lat, lon, alt],
                     "items": [_simple_item(it, altitude_frame) for it in items]},
@@ -120,8 +121,7 @@ def qgc_plan(plan: dict, *, altitude_frame: str = "relative", gimbal: str = "man
 def write_qgc_plan(plan_dir: str | Path, out: str | Path, *, altitude_frame: str = "relative",
                    gimbal: str = "manager") -> int:
     """Write the QGC .plan of DIR to ``out`` (atomically); returns the number of mission items."""
-    pd = load_plan_dir(plan_dir)
-    doc, items, _ = qgc_plan(pd.plan, altitude_frame=altitude_frame, gimbal=gimbal)
+    doc, items, _ = qgc_plan(read_plan(plan_dir), altitude_frame=altitude_frame, gimbal=gimbal)
     write_json(out, doc)
     return len(items)
 
@@ -180,14 +180,13 @@ def kml_document(pd: PlanDir) -> str:
     """KML 2.2 text of a plan: path, viewpoints, home, geofence and zones. Pure."""
     ET.register_namespace("", KML_NS)
     plan = pd.plan
-    fr = plan["frame"]
-    lf = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"])
+    lf = plan.frame
     root = ET.Element(f"{{{KML_NS}}}kml")
     doc = _sub(root, "Document")
     _sub(doc, "name", f"plan {pd.path.resolve().name}")
-    m = plan["metrics"]
+    m = plan.metrics
     _sub(doc, "description", f"{m.get('path_length_m', 0):.0f} m, {m.get('images', 0)} images, "
-         f"planner {plan.get('planner', '?')}")
+         f"planner {plan.planner or '?'}")
     _style(doc, "path", line_abgr="ffff00ff", width=3)
     _style(doc, "view", icon_scale=0.8)
     _style(doc, "home", icon_scale=1.2)
@@ -209,23 +208,21 @@ def kml_document(pd: PlanDir) -> str:
     f_view = _sub(doc, "Folder")
     _sub(f_view, "name", "Viewpoints")
     k = 0
-    for i, w in enumerate(plan["waypoints"]):
-        if not w["capture"]:
+    for i, w in enumerate(plan.waypoints):
+        if not w.capture:
             continue
         k += 1
         pm = _sub(f_view, "Placemark")
         _sub(pm, "name", f"view {k}")
-        _sub(pm, "description", f"waypoint {i}: yaw {w['yaw_deg']:.1f} deg, gimbal pitch "
-             f"{w['gimbal_pitch_deg']:.1f} deg, {w['alt_m']:.1f} m AMSL")
+        _sub(pm, "description", f"waypoint {i}: yaw {w.yaw_deg:.1f} deg, gimbal pitch "
+             f"{w.gimbal_pitch_deg:.1f} deg, {w.alt_m:.1f} m AMSL")
         st = _sub(pm, "Style")
-        _sub(_sub(st, "IconStyle"), "heading", f"{w['yaw_deg'] % 360.0:.1f}")
+        _sub(_sub(st, "IconStyle"), "heading", f"{w.yaw_deg % 360.0:.1f}")
         pt = _sub(pm, "Point")
         _sub(pt, "altitudeMode", "absolute")
-        _sub(pt, "coordinates", _coords(w["lat_deg"], w["lon_deg"], w["alt_m"]))
+        _sub(pt, "coordinates", _coords(w.lat_deg, w.lon_deg, w.alt_m))
 
-    from .preview import _home_enu
-
-    hl, ho, ha = lf.to_geodetic(_home_enu(pd))
+    hl, ho, ha = plan.home_geodetic
     pm = _sub(doc, "Placemark")
     _sub(pm, "name", "home")
     _sub(pm, "styleUrl", "#home")
@@ -235,23 +232,23 @@ def kml_document(pd: PlanDir) -> str:
 
     f_zone = _sub(doc, "Folder")
     _sub(f_zone, "name", "Airspace")
-    gf = plan.get("geofence") or {}
-    ceiling = gf.get("max_altitude_m")
-    ceiling = float(ceiling) if isinstance(ceiling, (int, float)) else float(alt.max()) + 10.0
-    if gf.get("inclusion"):
-        ring = np.asarray(gf["inclusion"], dtype=np.float64)
+    gf = plan.geofence
+    ceiling = gf.max_altitude_m if gf is not None else None
+    ceiling = float(ceiling) if ceiling is not None else float(alt.max()) + 10.0
+    if gf is not None and gf.inclusion:
+        ring = np.asarray(gf.inclusion, dtype=np.float64)
         _polygon(f_zone, "geofence (inclusion)", "fence", ring[:, 0], ring[:, 1], ceiling,
                  f"ceiling {ceiling:.1f} m AMSL")
-    zones = plan.get("zones") or {}
+    zones = plan.zones or Zones()
     for kind in ("prohibited", "restricted"):
-        for z in zones.get(kind) or []:
-            poly = np.asarray(z.get("polygon_enu") or [], dtype=np.float64).reshape(-1, 2)
+        for z in getattr(zones, kind):
+            poly = np.asarray(z.polygon_enu, dtype=np.float64).reshape(-1, 2)
             if len(poly) < 3:
                 continue
             zl, zo, _ = lf.to_geodetic(np.c_[poly, np.zeros(len(poly))])
-            desc = (f"{kind}: {z.get('label', '')}" +
-                    (f", at most {z['limit_m']:.1f} m of path above" if "limit_m" in z else ""))
-            _polygon(f_zone, f"{kind} {z.get('label', '')}", kind, zl, zo,
+            desc = (f"{kind}: {z.label}" + (f", at most {z.limit_m:.1f} m of path above"
+                                           if z.limit_m is not None else ""))
+            _polygon(f_zone, f"{kind} {z.label}", kind, zl, zo,
                      ceiling if kind == "prohibited" else None, desc)
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
@@ -259,6 +256,6 @@ def kml_document(pd: PlanDir) -> str:
 
 def write_kml(plan_dir: str | Path, out: str | Path) -> Path:
     """Write the KML 2.2 file of DIR to ``out`` (atomically)."""
-    pd = load_plan_dir(plan_dir)
+    pd = read_plan_dir(plan_dir)
     write_text(out, kml_document(pd))
     return Path(out)

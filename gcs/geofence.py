@@ -1,8 +1,8 @@
 """Geofence of a plan as MAVLink fence items, and the containment test both ends use. Pure.
 
-plan["geofence"] (CONTRACTS.md) holds an inclusion polygon around the planning box and one
-exclusion polygon per prohibited area, vertices as [lat, lon]. They become MISSION_ITEM_INT
-items of mission type FENCE: MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) /
+The plan's geofence (planning.plan_file.Geofence) holds an inclusion polygon around the
+planning box and one exclusion polygon per prohibited area, vertices as [lat, lon]. They
+become MISSION_ITEM_INT items of mission type FENCE: MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) /
 _EXCLUSION (5002), param1 = vertex count of the polygon, param2 = inclusion group (0). The
 altitude ceiling (``max_altitude_m``, AMSL) has no fence item in MAVLink; on PX4 it is the
 parameter GF_MAX_VER_DIST (relative to home), see docs/link.md.
@@ -18,20 +18,22 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Mapping
 
 import numpy as np
 import shapely
+from pymavlink.dialects.v20 import common as mavlink
 from shapely.geometry import MultiPoint, Point, Polygon
 
-from planning.geodesy import LocalFrame
+from planning.plan_file import Plan, as_plan
 
 from .mission_items import (FRAME_GLOBAL, MISSION_TYPE_FENCE, NAV_COMMANDS, NAV_RETURN_TO_LAUNCH,
                             RawItem)
 
 log = logging.getLogger(__name__)
 
-FENCE_INCLUSION = 5001
-FENCE_EXCLUSION = 5002
+FENCE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+FENCE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
 FALLBACK_MARGIN_M = 10.0
 
 
@@ -51,32 +53,33 @@ def _polygon_items(ring, command: int) -> list[RawItem]:
             for lat, lon in ring]
 
 
-def fallback_inclusion(plan: dict, margin_m: float = FALLBACK_MARGIN_M) -> list[list[float]]:
+def fallback_inclusion(plan: Plan | Mapping,
+                       margin_m: float = FALLBACK_MARGIN_M) -> list[list[float]]:
     """Convex hull of the waypoints grown by ``margin_m``, as [[lat, lon], ...]."""
-    fr = plan["frame"]
-    lf = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"])
-    wps = plan["waypoints"]
-    enu = lf.to_enu([w["lat_deg"] for w in wps], [w["lon_deg"] for w in wps],
-                    [w["alt_m"] for w in wps])
+    plan = as_plan(plan)
+    lf = plan.frame
+    wps = plan.waypoints
+    enu = lf.to_enu([w.lat_deg for w in wps], [w.lon_deg for w in wps], [w.alt_m for w in wps])
     hull = MultiPoint([tuple(p) for p in enu[:, :2]]).convex_hull.buffer(margin_m, quad_segs=2)
     xy = np.asarray(hull.exterior.coords)[:-1]
     lat, lon, _ = lf.to_geodetic(np.column_stack([xy, np.zeros(len(xy))]))
     return [[float(a), float(o)] for a, o in zip(lat, lon)]
 
 
-def fence_items(plan: dict) -> list[RawItem]:
+def fence_items(plan: Plan | Mapping) -> list[RawItem]:
     """Fence items of a plan: the inclusion polygon first, then each exclusion polygon.
 
     Sequence numbers run over all items; ``mission_type`` is FENCE. Raises ValueError on a
     polygon with fewer than three vertices.
     """
-    gf = plan.get("geofence") or {}
-    inclusion = gf.get("inclusion")
+    plan = as_plan(plan)
+    gf = plan.geofence
+    inclusion = gf.inclusion if gf is not None else ()
     if not inclusion:
         log.warning("plan has no geofence; using the waypoints' hull + %.0f m", FALLBACK_MARGIN_M)
         inclusion = fallback_inclusion(plan)
     items = _polygon_items(_ring(inclusion), FENCE_INCLUSION)
-    for poly in gf.get("exclusions") or ():
+    for poly in (gf.exclusions if gf is not None else ()):
         items += _polygon_items(_ring(poly), FENCE_EXCLUSION)
     return [RawItem(i, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
                     it.x, it.y, it.z, it.mission_type) for i, it in enumerate(items)]

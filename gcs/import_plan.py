@@ -13,13 +13,17 @@ scored with our quality model and compared with ours, the .plan is *flown on pap
    region of interest, camera trigger by distance or interval) and returns the flown path and
    each photo's pose. Defaults where a plan says nothing: gimbal pitch -90 (nadir, the survey
    convention), yaw along the direction of travel.
-3. :func:`import_qgc_plan` writes DIR/plan.json (contract: plan.schema.json) and
-   DIR/plan_data.npz. Given a mission file, the plan is put in the mission's ENU frame, metres
-   over each restricted label and viewpoints over prohibited labels are counted on the proxy,
+3. :func:`import_qgc_plan` writes DIR/plan.json and DIR/plan_data.npz (through
+   :mod:`planning.plan_file`: validated, atomic). Given a mission file, the plan is put in
+   the mission's ENU frame, metres over each restricted label and viewpoints over prohibited labels are counted on the proxy,
    and the photos are scored with our planner's own quality model and airspace
    (:func:`score_flight`, on ``planning.pipeline``), so the numbers compare with our plans'.
    Without a mission file only the flight itself is recorded (no proxy, no scores) and
    ``prohibited_viewpoints`` is 0 because nothing is known to be prohibited.
+4. The imported plan can be flown, so it is checked as every plan is
+   (:func:`planning.plan_safety.check_plan`, the planner's ``check_safety`` against the
+   mission's proxy) and carries the verdict in ``safety``; without a mission it is "not
+   checked", i.e. unsafe, and ``gcs fly`` refuses it unless the operator accepts it.
 """
 
 from __future__ import annotations
@@ -28,37 +32,55 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from planning import labels as L
 from planning.camera import yaw_pitch_from_forward
+from planning.config import VehicleConfig
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-from planning.io_util import atomic_path, write_json
+from planning.plan_file import Plan, write_plan_dir
+from planning.plan_safety import check_plan
 
 log = logging.getLogger(__name__)
 
-# MAVLink ids (common.xml) the importer understands.
-NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME = 16, 17, 18, 19
-NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 20, 21, 22
-DO_CHANGE_SPEED = 178
-DO_SET_ROI_LOCATION, DO_SET_ROI_WPNEXT_OFFSET, DO_SET_ROI_NONE, DO_SET_ROI = 195, 196, 197, 201
-DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST = 203, 205, 206
-DO_SET_CAM_TRIGG_INTERVAL = 214
-DO_GIMBAL_MANAGER_PITCHYAW = 1000
-IMAGE_START_CAPTURE, IMAGE_STOP_CAPTURE = 2000, 2001
+# MAVLink ids the importer understands, from pymavlink's common.xml dialect (the constants
+# mavutil.mavlink re-exports; common is taken directly so no MAVLINK_DIALECT setting changes
+# them).
+NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+NAV_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
+NAV_LOITER_TURNS = mavlink.MAV_CMD_NAV_LOITER_TURNS
+NAV_LOITER_TIME = mavlink.MAV_CMD_NAV_LOITER_TIME
+NAV_RETURN_TO_LAUNCH = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+DO_SET_ROI_LOCATION = mavlink.MAV_CMD_DO_SET_ROI_LOCATION
+DO_SET_ROI_WPNEXT_OFFSET = mavlink.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET
+DO_SET_ROI_NONE = mavlink.MAV_CMD_DO_SET_ROI_NONE
+DO_SET_ROI = mavlink.MAV_CMD_DO_SET_ROI
+DO_DIGICAM_CONTROL = mavlink.MAV_CMD_DO_DIGICAM_CONTROL
+DO_MOUNT_CONTROL = mavlink.MAV_CMD_DO_MOUNT_CONTROL
+DO_SET_CAM_TRIGG_DIST = mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST
+DO_SET_CAM_TRIGG_INTERVAL = mavlink.MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL
+DO_GIMBAL_MANAGER_PITCHYAW = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+IMAGE_START_CAPTURE = mavlink.MAV_CMD_IMAGE_START_CAPTURE
+IMAGE_STOP_CAPTURE = mavlink.MAV_CMD_IMAGE_STOP_CAPTURE
 NAV_POSITION = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME,
                 NAV_TAKEOFF, NAV_LAND}
-FRAMES_AMSL = {0, 5}                 # MAV_FRAME_GLOBAL(_INT)
-FRAMES_RELATIVE = {3, 6}             # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
-FRAMES_TERRAIN = {10, 11}            # MAV_FRAME_GLOBAL_TERRAIN_ALT(_INT): read as relative
-FRAME_MISSION = 2
+FRAMES_AMSL = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
+FRAMES_RELATIVE = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+# Terrain-relative altitudes are read as relative to home.
+FRAMES_TERRAIN = {mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
+FRAME_MISSION = mavlink.MAV_FRAME_MISSION
 # Understood, and without effect on where the vehicle flies or where photos are taken: gimbal
 # manager configure, camera mode / zoom / focus.
-NO_EFFECT = frozenset({1001, 530, 531, 532})
+NO_EFFECT = frozenset({mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_SET_CAMERA_MODE,
+                       mavlink.MAV_CMD_SET_CAMERA_ZOOM, mavlink.MAV_CMD_SET_CAMERA_FOCUS})
 
 DEFAULT_PITCH_DEG = -90.0
 DEFAULT_SPEED_M_S = 5.0
@@ -415,6 +437,7 @@ class Score:
     prohibited_viewpoints: int
     arrays: dict[str, np.ndarray]
     zones: dict | None
+    airspace: object = None             # the mission's (planning.plan_safety checks against it)
 
 
 def score_flight(mission, enu: np.ndarray, yaw_deg: np.ndarray, pitch_deg: np.ndarray,
@@ -446,11 +469,9 @@ def score_flight(mission, enu: np.ndarray, yaw_deg: np.ndarray, pitch_deg: np.nd
               "proxy_labels": site.proxy.labels, "surface_points": site.target.points,
               "surface_normals": site.target.normals, "curve_import": np.asarray(curve),
               **{k: np.asarray(v) for k, v in per_point.items()}}
-    # The planner's zone polygons, so preview and report draw the same airspace. pipeline
-    # has no public name for them yet (_zones); without it the plan simply has no zones.
-    zones_fn = getattr(P, "zones", None) or getattr(P, "_zones", None)
-    zones = zones_fn(site) if zones_fn else None
-    return Score(dict(predicted), restricted, traversed, prohibited, arrays, zones)
+    # The planner's zone polygons, so preview and report draw the same airspace.
+    return Score(dict(predicted), restricted, traversed, prohibited, arrays, P.zones(site),
+                 a)
 
 
 # ------------------------------------------------------------------------------- writing
@@ -498,21 +519,10 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
     if mission is not None:
         score = score_flight(mission, enu, yaw, pitch, cap)
         arrays.update(score.arrays)
-        c = mission.camera
-        camera = {"sensor_width_mm": c.sensor_width_mm, "sensor_height_mm": c.sensor_height_mm,
-                  "focal_length_mm": c.focal_length_mm, "image_width_px": c.image_width_px,
-                  "image_height_px": c.image_height_px}
+        camera = asdict(mission.camera)
 
-    from .mission_items import DEFAULT_VEHICLE
-
-    vehicle = dict(DEFAULT_VEHICLE)
-    if mission is not None:
-        v = mission.vehicle
-        vehicle.update(speed_m_s=v.speed_m_s, min_altitude_m=v.min_altitude_m,
-                       max_altitude_m=v.max_altitude_m,
-                       usable_flight_time_s=v.usable_flight_time_s,
-                       acceptance_radius_m=v.acceptance_radius_m, hold_s=v.hold_s,
-                       max_mission_items=v.max_mission_items)
+    # The mission's vehicle (defaults without one), taking off where the .plan's home is.
+    vehicle = asdict(mission.vehicle if mission is not None else VehicleConfig())
     vehicle.update(home_enu_m=[float(v) for v in enu[0]], speed_m_s=float(speed))
 
     plan: dict = {
@@ -552,10 +562,10 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
     if flight.ignored:
         plan["ignored_commands"] = {str(k): v for k, v in sorted(flight.ignored.items())}
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_dir / "plan_data.npz") as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-    write_json(out_dir / "plan.json", plan)
-    log.info("imported %s: %d waypoints, %d photos, %.0f m", src, n, int(cap.sum()), length)
-    return out_dir / "plan.json"
+    # Flyable, so checked like every plan: against the mission's proxy, or "not checked".
+    typed = Plan.from_json(plan, f"{src} (imported)")
+    safety = check_plan(typed, mission, score.airspace if score is not None else None)
+    path = write_plan_dir(out_dir, typed.with_safety(safety), arrays)
+    log.info("imported %s: %d waypoints, %d photos, %.0f m, %s", src, n, int(cap.sum()), length,
+             "safe" if safety.safe else "NOT safe: " + "; ".join(safety.reasons))
+    return path

@@ -19,49 +19,52 @@ vehicle's item limit or its usable flight time (battery), estimated by :func:`so
 
 Altitudes are either relative to home (``altitude_frame="relative"``, MAV_FRAME_GLOBAL_RELATIVE_ALT)
 or AMSL (``"amsl"``, MAV_FRAME_GLOBAL), chosen explicitly by the caller.
+
+The plan is a typed :class:`planning.plan_file.Plan` (home, vehicle and frame resolved once when
+it was read); a plan.json mapping is accepted too and read into one at the entry points.
+MAVLink ids are pymavlink's (common.xml).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
+from typing import Mapping
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from planning.config import VehicleConfig
 from planning.errors import InfeasiblePlan, InputError
 from planning.geodesy import LocalFrame
+from planning.plan_file import Plan, Waypoint, as_plan
 
 log = logging.getLogger(__name__)
 
-# MAVLink ids (common.xml).
-FRAME_GLOBAL = 0                      # AMSL, for MISSION_ITEM_INT
-FRAME_MISSION = 2                     # command items without a position
-FRAME_GLOBAL_RELATIVE_ALT = 3         # altitude relative to home
-MISSION_TYPE_MISSION = 0
-MISSION_TYPE_FENCE = 1
+# MAVLink ids: pymavlink's common.xml dialect (what mavutil.mavlink re-exports; common is taken
+# directly so that no MAVLINK_DIALECT setting changes them).
+FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL                          # AMSL
+FRAME_MISSION = mavlink.MAV_FRAME_MISSION                        # items without a position
+FRAME_GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT  # altitude relative to home
+MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+MISSION_TYPE_FENCE = mavlink.MAV_MISSION_TYPE_FENCE
 
-NAV_WAYPOINT = 16
-NAV_RETURN_TO_LAUNCH = 20
-NAV_LAND = 21
-NAV_TAKEOFF = 22
-DO_CHANGE_SPEED = 178
-DO_MOUNT_CONTROL = 205
-DO_GIMBAL_MANAGER_PITCHYAW = 1000
-DO_GIMBAL_MANAGER_CONFIGURE = 1001
-IMAGE_START_CAPTURE = 2000
+NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+NAV_RETURN_TO_LAUNCH = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+DO_MOUNT_CONTROL = mavlink.MAV_CMD_DO_MOUNT_CONTROL
+DO_GIMBAL_MANAGER_PITCHYAW = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+DO_GIMBAL_MANAGER_CONFIGURE = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
+IMAGE_START_CAPTURE = mavlink.MAV_CMD_IMAGE_START_CAPTURE
 NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF})
-MOUNT_MODE_MAVLINK_TARGETING = 2
+MOUNT_MODE_MAVLINK_TARGETING = mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING
 
 ALTITUDE_FRAMES = {"relative": FRAME_GLOBAL_RELATIVE_ALT, "amsl": FRAME_GLOBAL}
 GIMBAL_MODES = ("manager", "mount")
 
-# Defaults for plans without a "vehicle" block (e.g. imported from elsewhere): the values of
-# planning.config.VehicleConfig, a PX4 flight controller's item limit.
-# The mission file's [vehicle] defaults (one source); a plan without a home takes its first
-# waypoint instead.
-DEFAULT_VEHICLE = {**asdict(VehicleConfig()), "home_enu_m": None}
 # Vertical speed assumed by the flight-time estimate (PX4 MPC_Z_VEL_MAX_UP is 3 m/s, down 1.5).
 VERTICAL_SPEED_M_S = 1.5
 # Time for one single-shot capture after the hold (trigger + write), s.
@@ -99,8 +102,10 @@ class _Setup:
     home_alt_m: float           # AMSL
     frame: int
     gimbal: str
-    vehicle: dict
+    vehicle: VehicleConfig
     transit_rel_m: float        # transit altitude above home
+    local: LocalFrame           # the plan's frame (flight-time estimates)
+    home_enu: np.ndarray
 
 
 def _cmd(command: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0,
@@ -113,59 +118,23 @@ def _e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
-def vehicle_of(plan: dict) -> dict:
-    """The plan's vehicle block with defaults filled in for missing keys."""
-    v = dict(DEFAULT_VEHICLE)
-    v.update(plan.get("vehicle") or {})
-    return v
-
-
-def home_of(plan: dict) -> tuple[float, float, float]:
-    """Home (lat_deg, lon_deg, alt_m AMSL): ``vehicle.home_enu_m`` in the plan's frame, else the
-    first waypoint (plans go from home back to home)."""
-    _check_plan(plan)
-    home_enu = (plan.get("vehicle") or {}).get("home_enu_m")
-    if home_enu is not None:
-        fr = plan["frame"]
-        lf = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"])
-        lat, lon, alt = lf.to_geodetic(np.asarray(home_enu, float))
-        return float(lat[0]), float(lon[0]), float(alt[0])
-    w = plan["waypoints"][0]
-    return float(w["lat_deg"]), float(w["lon_deg"]), float(w["alt_m"])
-
-
-def _check_plan(plan: dict) -> None:
-    if not isinstance(plan, dict) or "waypoints" not in plan or "frame" not in plan:
-        raise InputError("not a plan: needs 'frame' and 'waypoints' (see plan.schema.json)",
-                         source="plan.json")
-    wps = plan["waypoints"]
-    if len(wps) < 2:
-        raise InputError(f"{len(wps)} waypoint(s); a plan needs home and at least one more",
-                         source="plan.json", key="waypoints")
-    for i, w in enumerate(wps):
-        for k in ("lat_deg", "lon_deg", "alt_m", "yaw_deg", "gimbal_pitch_deg"):
-            if not isinstance(w.get(k), (int, float)) or not math.isfinite(w[k]):
-                raise InputError(f"missing or non-finite {k!r}", source="plan.json",
-                                 key=f"waypoints[{i}].{k}")
-
-
-def _setup(plan: dict, altitude_frame: str, gimbal: str) -> _Setup:
+def _setup(plan: Plan, altitude_frame: str, gimbal: str) -> _Setup:
     if altitude_frame not in ALTITUDE_FRAMES:
         raise InputError(f"altitude frame {altitude_frame!r}; allowed: "
                          f"{', '.join(ALTITUDE_FRAMES)}", key="altitude_frame")
     if gimbal not in GIMBAL_MODES:
         raise InputError(f"gimbal mode {gimbal!r}; allowed: {', '.join(GIMBAL_MODES)}",
                          key="gimbal")
-    lat, lon, alt = home_of(plan)
-    v = vehicle_of(plan)
-    top_rel = max(w["alt_m"] for w in plan["waypoints"]) - alt
-    ceiling_rel = float(v["max_altitude_m"])
-    fence_max = (plan.get("geofence") or {}).get("max_altitude_m")
-    if fence_max is not None:
-        ceiling_rel = min(ceiling_rel, float(fence_max) - alt)
+    lat, lon, alt = plan.home_geodetic
+    v = plan.vehicle
+    top_rel = max(w.alt_m for w in plan.waypoints) - alt
+    ceiling_rel = float(v.max_altitude_m)
+    if plan.geofence is not None and plan.geofence.max_altitude_m is not None:
+        ceiling_rel = min(ceiling_rel, plan.geofence.max_altitude_m - alt)
     transit = min(top_rel + TRANSIT_MARGIN_M, ceiling_rel)
-    transit = max(transit, top_rel, float(v["min_altitude_m"]))
-    return _Setup(lat, lon, alt, ALTITUDE_FRAMES[altitude_frame], gimbal, v, transit)
+    transit = max(transit, top_rel, float(v.min_altitude_m))
+    return _Setup(lat, lon, alt, ALTITUDE_FRAMES[altitude_frame], gimbal, v, transit,
+                  plan.frame, plan.home_enu)
 
 
 def _z(s: _Setup, alt_amsl_m: float) -> float:
@@ -174,7 +143,7 @@ def _z(s: _Setup, alt_amsl_m: float) -> float:
 
 def _nav(s: _Setup, lat: float, lon: float, alt_amsl: float, hold_s: float,
          yaw_deg: float) -> RawItem:
-    return _cmd(NAV_WAYPOINT, hold_s, s.vehicle["acceptance_radius_m"], 0.0, yaw_deg,
+    return _cmd(NAV_WAYPOINT, hold_s, s.vehicle.acceptance_radius_m, 0.0, yaw_deg,
                 _e7(lat), _e7(lon), _z(s, alt_amsl), frame=s.frame)
 
 
@@ -185,34 +154,34 @@ def _gimbal_item(s: _Setup, pitch_deg: float) -> RawItem:
     return _cmd(DO_MOUNT_CONTROL, pitch_deg, 0.0, 0.0, 0.0, 0, 0, MOUNT_MODE_MAVLINK_TARGETING)
 
 
-def _waypoint_items(s: _Setup, w: dict) -> list[RawItem]:
-    yaw = round(float(w["yaw_deg"]) % 360.0, 6) % 360.0      # [0, 360), never 360.0
-    if w.get("capture"):
-        return [_gimbal_item(s, w["gimbal_pitch_deg"]),
-                _nav(s, w["lat_deg"], w["lon_deg"], w["alt_m"], s.vehicle["hold_s"], yaw),
+def _waypoint_items(s: _Setup, w: Waypoint) -> list[RawItem]:
+    yaw = round(w.yaw_deg % 360.0, 6) % 360.0      # [0, 360), never 360.0
+    if w.capture:
+        return [_gimbal_item(s, w.gimbal_pitch_deg),
+                _nav(s, w.lat_deg, w.lon_deg, w.alt_m, s.vehicle.hold_s, yaw),
                 _cmd(IMAGE_START_CAPTURE, 0, 0, 1, 0)]
-    if w.get("kind") == "transit":
-        return [_nav(s, w["lat_deg"], w["lon_deg"], w["alt_m"], 0.0, math.nan)]
-    return [_nav(s, w["lat_deg"], w["lon_deg"], w["alt_m"], 0.0, yaw)]
+    if w.kind == "transit":
+        return [_nav(s, w.lat_deg, w.lon_deg, w.alt_m, 0.0, math.nan)]
+    return [_nav(s, w.lat_deg, w.lon_deg, w.alt_m, 0.0, yaw)]
 
 
 def _header(s: _Setup, takeoff_rel_m: float) -> list[RawItem]:
     items = [_cmd(NAV_TAKEOFF, 0, 0, 0, math.nan, _e7(s.home_lat_deg), _e7(s.home_lon_deg),
                   _z(s, s.home_alt_m + takeoff_rel_m), frame=s.frame),
-             _cmd(DO_CHANGE_SPEED, 1, s.vehicle["speed_m_s"], -1, 0)]
+             _cmd(DO_CHANGE_SPEED, 1, s.vehicle.speed_m_s, -1, 0)]
     if s.gimbal == "manager":
         # -2: the mission takes primary control of all gimbals (device id 0).
         items.append(_cmd(DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -1, -1, 0, 0, 0.0))
     return items
 
 
-def _above(s: _Setup, w: dict) -> RawItem:
-    return _nav(s, w["lat_deg"], w["lon_deg"], s.home_alt_m + s.transit_rel_m, 0.0, math.nan)
+def _above(s: _Setup, w: Waypoint) -> RawItem:
+    return _nav(s, w.lat_deg, w.lon_deg, s.home_alt_m + s.transit_rel_m, 0.0, math.nan)
 
 
-def _sortie_items(s: _Setup, body: list[dict], first: bool, last: bool) -> list[RawItem]:
+def _sortie_items(s: _Setup, body: list[Waypoint], first: bool, last: bool) -> list[RawItem]:
     if first:
-        takeoff = max(float(s.vehicle["min_altitude_m"]), body[0]["alt_m"] - s.home_alt_m)
+        takeoff = max(float(s.vehicle.min_altitude_m), body[0].alt_m - s.home_alt_m)
         items = _header(s, takeoff)
     else:
         items = _header(s, s.transit_rel_m) + [_above(s, body[0])]
@@ -224,58 +193,60 @@ def _sortie_items(s: _Setup, body: list[dict], first: bool, last: bool) -> list[
     return [replace(it, seq=i, current=int(i == 0)) for i, it in enumerate(items)]
 
 
-def _home_frame(s: _Setup) -> LocalFrame:
-    return LocalFrame.from_origin(s.home_lat_deg, s.home_lon_deg, s.home_alt_m)
-
-
-def sortie_time_s(plan: dict, items: list[RawItem]) -> float:
+def sortie_time_s(plan: Plan | Mapping, items: list[RawItem]) -> float:
     """Estimated flight time (s) of one sortie: straight legs between its position items at the
     vehicle speed (vertical legs at VERTICAL_SPEED_M_S, a leg takes the longer of the two),
     holds, captures, and the return and descent to home."""
-    s = _setup(plan, "amsl" if items and items[0].frame == FRAME_GLOBAL else "relative",
+    s = _setup(as_plan(plan), "amsl" if items and items[0].frame == FRAME_GLOBAL else "relative",
                "manager")
-    return _time_of(s, _home_frame(s), items)
+    return _time_of(s, items)
 
 
-def _time_of(s: _Setup, lf: LocalFrame, items: list[RawItem]) -> float:
-    pts = [np.zeros(3)]
+def _time_of(s: _Setup, items: list[RawItem]) -> float:
+    pts = [s.home_enu]
     t = 0.0
     for it in items:
         if it.command in (NAV_WAYPOINT, NAV_TAKEOFF):
             alt = it.z + s.home_alt_m if it.frame == FRAME_GLOBAL_RELATIVE_ALT else it.z
-            pts.append(lf.to_enu(it.x / 1e7, it.y / 1e7, alt)[0])
+            pts.append(s.local.to_enu(it.x / 1e7, it.y / 1e7, alt)[0])
             if it.command == NAV_WAYPOINT:
                 t += it.param1
         elif it.command == IMAGE_START_CAPTURE:
             t += CAPTURE_S
-    pts.append(np.zeros(3))
+    pts.append(s.home_enu)
     p = np.asarray(pts)
     d = np.diff(p, axis=0)
-    horiz = np.hypot(d[:, 0], d[:, 1]) / float(s.vehicle["speed_m_s"])
+    horiz = np.hypot(d[:, 0], d[:, 1]) / float(s.vehicle.speed_m_s)
     vert = np.abs(d[:, 2]) / VERTICAL_SPEED_M_S
     return float(t + np.maximum(horiz, vert).sum())
 
 
-def build_sorties(plan: dict, *, altitude_frame: str = "relative",
+def _body(plan: Plan) -> list[Waypoint]:
+    body = list(plan.waypoints[1:-1])
+    if not body:
+        raise InputError("the plan has no waypoint between its two home waypoints",
+                         source="plan.json", key="waypoints")
+    return body
+
+
+def build_sorties(plan: Plan | Mapping, *, altitude_frame: str = "relative",
                   gimbal: str = "manager") -> list[list[RawItem]]:
     """Mission items of each sortie, each within the vehicle's ``max_mission_items`` and
-    ``usable_flight_time_s`` (plan["vehicle"], defaults :data:`DEFAULT_VEHICLE`).
+    ``usable_flight_time_s`` (the plan's vehicle; the mission file's defaults where it gives
+    none).
 
     Greedy in flight order: a sortie takes waypoints while the closed sortie still fits.
     Raises InfeasiblePlan when a single waypoint cannot be flown within one battery.
     """
+    plan = as_plan(plan)
     s = _setup(plan, altitude_frame, gimbal)
-    lf = _home_frame(s)
-    body_all = plan["waypoints"][1:-1]
-    if not body_all:
-        raise InputError("the plan has no waypoint between its two home waypoints",
-                         source="plan.json", key="waypoints")
-    max_items = int(s.vehicle["max_mission_items"])
-    budget_s = float(s.vehicle["usable_flight_time_s"])
+    body_all = _body(plan)
+    max_items = int(s.vehicle.max_mission_items)
+    budget_s = float(s.vehicle.usable_flight_time_s)
 
-    def fits(body: list[dict], first: bool, last: bool) -> bool:
+    def fits(body: list[Waypoint], first: bool, last: bool) -> bool:
         items = _sortie_items(s, body, first, last)
-        return len(items) <= max_items and _time_of(s, lf, items) <= budget_s
+        return len(items) <= max_items and _time_of(s, items) <= budget_s
 
     def infeasible(i: int) -> InfeasiblePlan:
         return InfeasiblePlan(
@@ -283,8 +254,8 @@ def build_sorties(plan: dict, *, altitude_frame: str = "relative",
             f"(max_mission_items {max_items}, usable_flight_time_s {budget_s:.0f}); raise "
             "[vehicle] usable_flight_time_s or move home closer")
 
-    sorties: list[list[dict]] = []
-    cur: list[dict] = []
+    sorties: list[list[Waypoint]] = []
+    cur: list[Waypoint] = []
     for i, w in enumerate(body_all):
         # Only the sortie holding the plan's last waypoint returns along the planned path.
         last = i == len(body_all) - 1
@@ -303,15 +274,12 @@ def build_sorties(plan: dict, *, altitude_frame: str = "relative",
     return out
 
 
-def build_items(plan: dict, *, altitude_frame: str = "relative",
+def build_items(plan: Plan | Mapping, *, altitude_frame: str = "relative",
                 gimbal: str = "manager") -> list[RawItem]:
     """All mission items of the plan as one sortie (no item or battery limit applied)."""
-    s = _setup(plan, altitude_frame, gimbal)
-    body = plan["waypoints"][1:-1]
-    if not body:
-        raise InputError("the plan has no waypoint between its two home waypoints",
-                         source="plan.json", key="waypoints")
-    return _sortie_items(s, body, first=True, last=True)
+    plan = as_plan(plan)
+    return _sortie_items(_setup(plan, altitude_frame, gimbal), _body(plan), first=True,
+                         last=True)
 
 
 def capture_seqs(items: list[RawItem]) -> list[int]:
@@ -333,7 +301,7 @@ def same_item(a: RawItem, b: RawItem, *, tol_z_m: float = 0.01) -> bool:
     return abs(a.z - b.z) <= tol_z_m
 
 
-def resume_items(plan: dict, sortie: list[RawItem], next_seq: int, *,
+def resume_items(plan: Plan | Mapping, sortie: list[RawItem], next_seq: int, *,
                  altitude_frame: str = "relative",
                  gimbal: str = "manager") -> tuple[list[RawItem], list[int | None]]:
     """The rest of an interrupted sortie, flown from home after a battery swap.
@@ -343,7 +311,7 @@ def resume_items(plan: dict, sortie: list[RawItem], next_seq: int, *,
     Returns the items and, per item, the sequence number it had in ``sortie`` (None for the
     new take-off and entry items), so the flight log keeps counting in the original sortie.
     """
-    s = _setup(plan, altitude_frame, gimbal)
+    s = _setup(as_plan(plan), altitude_frame, gimbal)
     if not 0 <= next_seq < len(sortie):
         raise InputError(f"resume item {next_seq} outside the sortie (0..{len(sortie) - 1})",
                          key="resume")
@@ -360,7 +328,7 @@ def resume_items(plan: dict, sortie: list[RawItem], next_seq: int, *,
     first_nav = next((it for it in rest if it.command == NAV_WAYPOINT), None)
     header = _header(s, s.transit_rel_m)
     if first_nav is not None:
-        header.append(_cmd(NAV_WAYPOINT, 0.0, s.vehicle["acceptance_radius_m"], 0.0, math.nan,
+        header.append(_cmd(NAV_WAYPOINT, 0.0, s.vehicle.acceptance_radius_m, 0.0, math.nan,
                            first_nav.x, first_nav.y, _z(s, s.home_alt_m + s.transit_rel_m),
                            frame=s.frame))
     items = header + list(rest)

@@ -1,7 +1,7 @@
 """3D preview of a plan directory in meshcat: what will be flown, where, and how well it sees.
 
 The scene is built as a list of :class:`SceneItem` (meshcat path, meshcat object, visible) by
-pure functions over the arrays of ``plan.json`` / ``plan_data.npz`` (docs/CONTRACTS.md), in the
+pure functions over a plan directory read by :mod:`planning.plan_file` (docs/CONTRACTS.md), in the
 mission's ENU frame (meshcat is z-up like ENU, so no axis swap):
 
 - ``proxy``        the proxy cloud coloured by semantic label (paper Fig. 3 palette);
@@ -24,12 +24,10 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import logging
 import os
 import signal
 import subprocess
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +38,7 @@ from planning import labels as L
 from planning.camera import CameraIntrinsics, rotation_world_from_camera
 from planning.errors import InputError
 from planning.io_util import write_text
+from planning.plan_file import PlanDir, Zones, read_plan_dir
 
 log = logging.getLogger(__name__)
 
@@ -68,115 +67,8 @@ COLOR_BY = ("segments", "gsd")
 PROXY_MAX_POINTS = 400_000
 
 
-# --------------------------------------------------------------------------------- plan dir
-@dataclass(frozen=True, eq=False)
-class PlanDir:
-    """A plan directory as read from disk: ``plan`` (plan.json), ``data`` (plan_data.npz)."""
-
-    path: Path
-    plan: dict
-    data: dict[str, np.ndarray]
-
-    def array(self, key: str, shape_tail: tuple[int, ...] = ()) -> np.ndarray | None:
-        """An optional array, or None when absent or empty."""
-        a = self.data.get(key)
-        if a is None or a.size == 0:
-            return None
-        if shape_tail and a.shape[1:] != shape_tail:
-            raise InputError(f"shape {a.shape}, expected (n, {', '.join(map(str, shape_tail))})",
-                             source=str(self.path / "plan_data.npz"), key=key)
-        return a
-
-    @property
-    def waypoints_enu(self) -> np.ndarray:
-        return np.array([w["enu_m"] for w in self.plan["waypoints"]], dtype=np.float64)
-
-    @property
-    def path_enu(self) -> np.ndarray:
-        """(P, 3) flown path: ``path_enu`` from the npz, else the waypoints in order."""
-        p = self.array("path_enu", (3,))
-        return self.waypoints_enu if p is None else p.astype(np.float64)
-
-    @property
-    def camera(self) -> CameraIntrinsics | None:
-        c = self.plan.get("camera")
-        if not isinstance(c, dict):
-            return None
-        try:
-            return CameraIntrinsics(float(c["sensor_width_mm"]), float(c["sensor_height_mm"]),
-                                    float(c["focal_length_mm"]), int(c["image_width_px"]),
-                                    int(c["image_height_px"]))
-        except (KeyError, TypeError, ValueError) as e:
-            raise InputError(f"camera entry unusable ({e})", source=str(self.path / "plan.json"),
-                             key="camera") from None
-
-
-def load_plan_dir(plan_dir: str | Path) -> PlanDir:
-    """Read DIR/plan.json and DIR/plan_data.npz; InputError names the file and key at fault."""
-    plan_dir = Path(plan_dir)
-    pj = plan_dir / "plan.json"
-    if not plan_dir.is_dir():
-        raise InputError("not a plan directory (run `gcs plan MISSION --out DIR`)",
-                         source=str(plan_dir))
-    try:
-        plan = json.loads(pj.read_text())
-    except FileNotFoundError:
-        raise InputError("missing (not a plan directory?)", source=str(pj)) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"not readable JSON ({e})", source=str(pj)) from None
-    _check_plan(plan, str(pj))
-    npz = plan_dir / "plan_data.npz"
-    data: dict[str, np.ndarray] = {}
-    if npz.exists():
-        try:
-            with np.load(npz, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-            raise InputError(f"not a readable .npz archive ({e})", source=str(npz)) from None
-    else:
-        log.warning("%s missing: showing waypoints only", npz)
-    for a, b in (("proxy_points", "proxy_labels"), ("nodes_enu", "nodes_yaw_deg"),
-                 ("edges", "edge_w_sem"), ("surface_points", "surface_segments")):
-        if a in data and b in data and len(data[a]) != len(data[b]):
-            raise InputError(f"{len(data[a])} rows but {b} has {len(data[b])}",
-                             source=str(npz), key=a)
-    e = data.get("edges")
-    if e is not None and "nodes_enu" in data and e.size and (
-            e.max() >= len(data["nodes_enu"]) or e.min() < 0):
-        raise InputError("edge index outside nodes_enu", source=str(npz), key="edges")
-    return PlanDir(plan_dir, plan, data)
-
-
-def _check_plan(plan: Any, src: str) -> None:
-    """The contract keys the viewers rely on (plan.schema.json: frame, waypoints, metrics)."""
-    if not isinstance(plan, dict):
-        raise InputError("top level is not an object", source=src)
-    for key in ("frame", "waypoints", "metrics"):
-        if key not in plan:
-            raise InputError("missing (required by plan.schema.json)", source=src, key=key)
-    for k in ("origin_lat_deg", "origin_lon_deg", "origin_alt_m"):
-        if not _is_number(plan["frame"].get(k) if isinstance(plan["frame"], dict) else None):
-            raise InputError("missing or not a number", source=src, key=f"frame.{k}")
-    wps = plan["waypoints"]
-    if not isinstance(wps, list) or len(wps) < 2:
-        raise InputError("must be a list of at least 2 waypoints", source=src, key="waypoints")
-    for i, w in enumerate(wps):
-        if not isinstance(w, dict):
-            raise InputError("not an object", source=src, key=f"waypoints[{i}]")
-        e = w.get("enu_m")
-        if not (isinstance(e, list) and len(e) == 3 and all(_is_number(v) for v in e)):
-            raise InputError("enu_m must be [x, y, z] numbers", source=src,
-                             key=f"waypoints[{i}].enu_m")
-        for k in ("lat_deg", "lon_deg", "alt_m", "yaw_deg", "gimbal_pitch_deg"):
-            if not _is_number(w.get(k)):
-                raise InputError("missing or not a number", source=src, key=f"waypoints[{i}].{k}")
-        if not isinstance(w.get("capture"), bool):
-            raise InputError("missing or not true/false", source=src,
-                             key=f"waypoints[{i}].capture")
-    if not isinstance(plan["metrics"], dict):
-        raise InputError("not an object", source=src, key="metrics")
-
-
+# A plan directory is read by planning.plan_file.read_plan_dir (validated; plan_data.npz checked
+# to belong to the plan).
 def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
 
@@ -295,8 +187,8 @@ def surface_colors(pd: PlanDir, color_by: str = "segments") -> np.ndarray | None
 
 def _required_gsd_cm(pd: PlanDir) -> float:
     """GSD the plan was made for: from d_max and the camera, else 2 cm."""
-    d_max = pd.plan["metrics"].get("predicted", {}).get("d_max_m")
-    cam = pd.camera
+    d_max = (pd.plan.metrics.get("predicted") or {}).get("d_max_m")
+    cam = pd.plan.camera
     if _is_number(d_max) and cam is not None:
         return float(cam.gsd_at(d_max)) * 100.0
     return 2.0
@@ -337,17 +229,17 @@ def scene_items(pd: PlanDir, color_by: str = "segments") -> list[SceneItem]:
     path = pd.path_enu
     top_m = _zone_top_m(pd, path)
     ground_m = float(np.percentile(pts[:, 2], 2)) if pts is not None else 0.0
-    zones = pd.plan.get("zones") or {}
+    zones = pd.plan.zones or Zones()
     for kind, rgb, opacity in (("prohibited", PROHIBITED_RGB, 0.2),
                                ("restricted", RESTRICTED_RGB, 0.2)):
-        for k, z in enumerate(zones.get(kind) or []):
-            poly = np.asarray(z.get("polygon_enu") or [], dtype=np.float64).reshape(-1, 2)
+        for k, z in enumerate(getattr(zones, kind)):
+            poly = np.asarray(z.polygon_enu, dtype=np.float64).reshape(-1, 2)
             # Prohibited: a wall up to the ceiling; restricted (allowed for limit_m): a slab.
             v, f = prism_mesh(poly, ground_m, top_m if kind == "prohibited"
                               else ground_m + RESTRICTED_SLAB_M)
             if len(f) == 0:
                 continue
-            name = f"zones/{kind}/{k}_{z.get('label', 'zone')}"
+            name = f"zones/{kind}/{k}_{z.label or 'zone'}"
             items.append(SceneItem(name, g.Mesh(
                 g.TriangularMeshGeometry(v, f),
                 g.MeshBasicMaterial(color=_hex(rgb), opacity=opacity, transparent=True,
@@ -380,34 +272,25 @@ def scene_items(pd: PlanDir, color_by: str = "segments") -> list[SceneItem]:
         items.append(SceneItem("path", g.Mesh(g.TriangularMeshGeometry(v, f),
                                               g.MeshBasicMaterial(color=_hex(PATH_RGB)))))
 
-    wps = pd.plan["waypoints"]
-    cap = [w for w in wps if w["capture"]]
-    if cap:
-        segs = frustum_segments([w["enu_m"] for w in cap], [w["yaw_deg"] for w in cap],
-                                [w["gimbal_pitch_deg"] for w in cap], pd.camera)
+    pos, yaw, pitch = pd.plan.captures()
+    if len(pos):
+        segs = frustum_segments(pos, yaw, pitch, pd.plan.camera)
         items.append(SceneItem("frustums", g.LineSegments(
             g.PointsGeometry(f32(segs).T), g.LineBasicMaterial(color=_hex(FRUSTUM_RGB)))))
 
     items.append(SceneItem("home", g.Mesh(g.Sphere(0.8),
                                           g.MeshBasicMaterial(color=_hex(HOME_RGB))),
-                           transform=_translation(_home_enu(pd))))
+                           transform=_translation(pd.plan.home_enu)))
     return items
-
-
-def _home_enu(pd: PlanDir) -> np.ndarray:
-    h = (pd.plan.get("vehicle") or {}).get("home_enu_m")
-    if isinstance(h, list) and len(h) == 3 and all(_is_number(v) for v in h):
-        return np.asarray(h, dtype=np.float64)
-    return np.asarray(pd.plan["waypoints"][0]["enu_m"], dtype=np.float64)
 
 
 def _zone_top_m(pd: PlanDir, path_enu: np.ndarray) -> float:
     """Height (ENU z) the prohibited walls reach: the fence ceiling, at most a little above
     the path (higher walls would only hide the path)."""
-    gf = pd.plan.get("geofence") or {}
-    ceiling = gf.get("max_altitude_m")
-    if _is_number(ceiling):
-        top = float(ceiling) - float(pd.plan["frame"]["origin_alt_m"])
+    gf = pd.plan.geofence
+    ceiling = gf.max_altitude_m if gf is not None else None
+    if ceiling is not None:
+        top = float(ceiling) - pd.plan.frame.origin_alt_m
         if top > 0:
             return min(top, float(path_enu[:, 2].max()) + ZONE_ABOVE_PATH_M)
     return float(path_enu[:, 2].max()) + ZONE_ABOVE_PATH_M
@@ -488,7 +371,7 @@ class _Viewer:
 def write_static_html(plan_dir: str | Path, out: str | Path | None = None,
                       color_by: str = "segments") -> Path:
     """Render DIR/preview.html (self-contained, opens offline); returns its path."""
-    pd = load_plan_dir(plan_dir)
+    pd = read_plan_dir(plan_dir)
     out = Path(out) if out is not None else pd.path / "preview.html"
     viewer = _Viewer()
     try:
@@ -515,7 +398,7 @@ class LivePreview:
     """
 
     def __init__(self, plan_dir: str | Path, color_by: str = "segments"):
-        self.plan = load_plan_dir(plan_dir)
+        self.plan = read_plan_dir(plan_dir)
         self._viewer = _Viewer()
         self._photos: list[np.ndarray] = []
         self._reached: set[int] = set()
@@ -568,14 +451,14 @@ class LivePreview:
         """Mark waypoint ``waypoint_index`` (index into plan.json "waypoints") as reached."""
         import meshcat.geometry as g
 
-        wps = self.plan.plan["waypoints"]
+        wps = self.plan.plan.waypoints
         i = int(waypoint_index)
         if not 0 <= i < len(wps) or i in self._reached:
             return
         self._reached.add(i)
         node = self._viewer.vis[f"live/reached/{i}"]
         node.set_object(g.Sphere(0.5), g.MeshBasicMaterial(color=_hex(REACHED_RGB)))
-        node.set_transform(_translation(np.asarray(wps[i]["enu_m"], dtype=np.float64)))
+        node.set_transform(_translation(np.asarray(wps[i].enu_m, dtype=np.float64)))
 
     def add_photo(self, enu_m) -> None:
         """Add the position (3,) ENU where a photo was taken; all photos are one point cloud."""
@@ -594,12 +477,8 @@ class LivePreview:
         ``state.items`` marks the plan waypoint at its position; each new capture counted in
         ``state.captures`` adds a photo where the vehicle is (it holds at the viewpoint).
         """
-        from planning.geodesy import LocalFrame
-
         if self._frame is None:
-            fr = self.plan.plan["frame"]
-            self._frame = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"],
-                                                 fr["origin_alt_m"])
+            self._frame = self.plan.plan.frame
         sortie = getattr(state, "sortie", 0)
         if sortie != self._sortie:                 # a new sortie uploads new items
             self._sortie, self._items_done, self._captures_done = sortie, 0, 0
@@ -627,15 +506,15 @@ class LivePreview:
 
     def _waypoint_at(self, item) -> int | None:
         """Index of the plan waypoint at a position item's location (within 1.5 m), or None."""
-        from .mission_items import FRAME_GLOBAL_RELATIVE_ALT, NAV_COMMANDS, home_of
+        from .mission_items import FRAME_GLOBAL_RELATIVE_ALT, NAV_COMMANDS
 
         if item.command not in NAV_COMMANDS or (item.x == 0 and item.y == 0):
             return None
         if self._home_alt_m is None:
-            self._home_alt_m = home_of(self.plan.plan)[2]
+            self._home_alt_m = self.plan.plan.home_geodetic[2]
         alt = item.z + self._home_alt_m if item.frame == FRAME_GLOBAL_RELATIVE_ALT else item.z
         p = self._frame.to_enu(item.x / 1e7, item.y / 1e7, alt)[0]
-        d = np.linalg.norm(self.plan.waypoints_enu - p, axis=1)
+        d = np.linalg.norm(self.plan.plan.enu - p, axis=1)
         k = int(np.argmin(d))
         return k if d[k] <= WAYPOINT_MATCH_M else None
 

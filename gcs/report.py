@@ -28,7 +28,9 @@ import numpy as np
 from planning import labels as L
 from planning.io_util import write_bytes, write_text
 
-from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB, PlanDir, load_plan_dir
+from planning.plan_file import PlanDir, Zones, read_plan_dir
+
+from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB
 
 log = logging.getLogger(__name__)
 
@@ -189,12 +191,12 @@ COMPARE_COLORS = ("tab:purple", "tab:brown", "tab:olive", "tab:pink", "tab:gray"
 
 
 def plan_name(pd: PlanDir) -> str:
-    return f"{pd.path.resolve().name} ({pd.plan.get('planner', '?')})"
+    return f"{pd.path.resolve().name} ({pd.plan.planner or '?'})"
 
 
 def _own_curve(pd: PlanDir) -> np.ndarray | None:
     """The (k, 2) certainty curve of the plan itself: curve_<planner>, else the only one."""
-    c = pd.data.get(f"curve_{pd.plan.get('planner', '')}")
+    c = pd.data.get(f"curve_{pd.plan.planner or ''}")
     if c is None:
         curves = [v for k, v in pd.data.items() if k.startswith("curve_")]
         c = curves[0] if len(curves) == 1 else None
@@ -204,7 +206,7 @@ def _own_curve(pd: PlanDir) -> np.ndarray | None:
 def plot_certainty(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Certainty vs path length, planner and baselines (paper Fig. 7)."""
     title = "Certainty vs path length (Fig. 7)"
-    planner = pd.plan.get("planner", "global")
+    planner = pd.plan.planner or "global"
     curves = {k[len("curve_"):]: v for k, v in pd.data.items()
               if k.startswith("curve_") and v.ndim == 2 and v.shape[1] == 2 and len(v)}
     styles = ["-", "--", ":", "-."]
@@ -215,7 +217,7 @@ def plot_certainty(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
         ax.plot(c[:, 0], c[:, 1], styles[i % 4] if not own else "-", lw=2.5 if own else 1.5,
                 color="tab:blue" if own else str(0.15 + 0.2 * (i % 4)), label=name)
         drawn = True
-    for name, length, images, cert in baseline_rows(pd.plan):
+    for name, length, images, cert in baseline_rows(pd.doc):
         if np.isfinite(length) and np.isfinite(cert):
             own = name.endswith("(this plan)")
             ax.plot([length], [cert], "o" if own else "s", ms=7,
@@ -227,7 +229,7 @@ def plot_certainty(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
         c = _own_curve(o)
         if c is not None:
             ax.plot(c[:, 0], c[:, 1], "-", lw=2.5, color=color, label=plan_name(o))
-        m = o.plan["metrics"]
+        m = o.plan.metrics
         cert = (m.get("predicted") or {}).get("certainty")
         if isinstance(cert, (int, float)) and isinstance(m.get("path_length_m"), (int, float)):
             ax.plot([m["path_length_m"]], [cert], "o", ms=7, color=color,
@@ -344,7 +346,7 @@ def _others_array(others: tuple[PlanDir, ...], key: str) -> tuple[tuple[str, str
 def _traversed(pd: PlanDir) -> dict[int, float] | None:
     """Metres above each label: the planner's own figures (metrics.traversed_length_m,
     horizontal, from its height field) where present, else looked up on the proxy here."""
-    given = pd.plan["metrics"].get("traversed_length_m")
+    given = pd.plan.metrics.get("traversed_length_m")
     if isinstance(given, dict) and given:
         out: dict[int, float] = {}
         for name, metres in given.items():
@@ -411,7 +413,7 @@ def plot_distances(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
         _empty(ax, title, "no surface data")
         return
     more = _others_array(others, "surface_min_distance_m")
-    d_max = (pd.plan["metrics"].get("predicted") or {}).get("d_max_m")
+    d_max = (pd.plan.metrics.get("predicted") or {}).get("d_max_m")
     hi = max([np.nanmax(a) for _, _, a in ((None, None, d),) + more if np.isfinite(a).any()]
              or [1.0])
     if isinstance(d_max, (int, float)):
@@ -438,14 +440,10 @@ def plot_gsd(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
 
 def _in_frame_of(pd: PlanDir, other: PlanDir) -> np.ndarray:
     """The path of ``other`` in the ENU frame of ``pd`` (plans may have different origins)."""
-    from planning.geodesy import LocalFrame
-
-    f0, f1 = pd.plan["frame"], other.plan["frame"]
-    keys = ("origin_lat_deg", "origin_lon_deg", "origin_alt_m")
-    if all(f0[k] == f1[k] for k in keys):
+    f0, f1 = pd.plan.frame, other.plan.frame
+    if f0 == f1:
         return other.path_enu
-    lat, lon, alt = LocalFrame.from_origin(*(f1[k] for k in keys)).to_geodetic(other.path_enu)
-    return LocalFrame.from_origin(*(f0[k] for k in keys)).to_enu(lat, lon, alt)
+    return f0.to_enu(*f1.to_geodetic(other.path_enu))
 
 
 def plot_map(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
@@ -465,18 +463,19 @@ def plot_map(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
         for k in present:
             ax.scatter([], [], color=_rgb(L.COLORS.get(int(k), (160, 160, 160))), marker="s",
                        label=L.name_of(int(k)))
-    zones = pd.plan.get("zones") or {}
+    zones = pd.plan.zones or Zones()
     for kind, rgb, hatch in (("prohibited", PROHIBITED_RGB, "xx"),
                              ("restricted", RESTRICTED_RGB, "..")):
-        for i, z in enumerate(zones.get(kind) or []):
-            poly = np.asarray(z.get("polygon_enu") or [], dtype=np.float64).reshape(-1, 2)
+        for i, z in enumerate(getattr(zones, kind)):
+            poly = np.asarray(z.polygon_enu, dtype=np.float64).reshape(-1, 2)
             if len(poly) < 3:
                 continue
-            lim = f" ≤ {z['limit_m']:.0f} m" if kind == "restricted" and "limit_m" in z else ""
+            lim = f" ≤ {z.limit_m:.0f} m" if kind == "restricted" and z.limit_m is not None \
+                else ""
             ax.add_patch(Polygon(poly, closed=True, fill=False, edgecolor=_rgb(rgb), lw=2,
                                  hatch=hatch, label=(f"{kind} zone" if i == 0 else None)))
             c = poly.mean(0)
-            ax.text(c[0], c[1], f"{z.get('label', '')}{lim}", color=_rgb(rgb), fontsize=7,
+            ax.text(c[0], c[1], f"{z.label}{lim}", color=_rgb(rgb), fontsize=7,
                     ha="center", va="center", weight="bold")
     nodes, edges = pd.array("nodes_enu", (3,)), pd.array("edges", (2,))
     if nodes is not None and edges is not None:
@@ -496,15 +495,12 @@ def plot_map(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
         op = _in_frame_of(pd, o)
         ax.plot(op[:, 0], op[:, 1], "--", lw=1.8, color=COMPARE_COLORS[j % len(COMPARE_COLORS)],
                 label=f"path of {plan_name(o)}")
-    cap = [w for w in pd.plan["waypoints"] if w["capture"]]
-    if cap:
-        xy = np.array([w["enu_m"][:2] for w in cap])
-        yaw = np.radians([w["yaw_deg"] for w in cap])
+    xy, yaw, _ = pd.plan.captures()
+    if len(xy):
+        yaw = np.radians(yaw)
         ax.quiver(xy[:, 0], xy[:, 1], np.sin(yaw), np.cos(yaw), color="black", scale=30,
-                  width=0.004, label=f"viewpoints ({len(cap)})")
-    from .preview import _home_enu
-
-    h = _home_enu(pd)
+                  width=0.004, label=f"viewpoints ({len(xy)})")
+    h = pd.plan.home_enu
     ax.plot([h[0]], [h[1]], "*", ms=14, color="tab:cyan", mec="black", label="home")
     ax.set_aspect("equal")
     ax.set_xlabel("east [m]")
@@ -514,7 +510,7 @@ def plot_map(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
 
 
 def plot_metrics_table(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
-    rows = metrics_rows(pd.plan)
+    rows = metrics_rows(pd.doc)
     ax.axis("off")
     ax.set_title("Plan metrics")
     if rows:
@@ -548,10 +544,10 @@ def summary_png(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> bytes:
     title = f"Plan report: {pd.path.resolve().name}"
     if others:
         title += " compared with " + ", ".join(plan_name(o) for o in others)
-    warn = warnings(pd.plan)
+    warn = warnings(pd.doc)
     lines = ["warning: " + "; ".join(warn)] if warn else []
     lines += [f"warning ({plan_name(o)}): " + "; ".join(w) for o in others
-              if (w := warnings(o.plan))]
+              if (w := warnings(o.doc))]
     fig.suptitle("\n".join([title, *lines]), fontsize=15 if not others else 13,
                  color="black" if not lines else "darkred")
     buf = io.BytesIO()
@@ -593,7 +589,7 @@ def comparison_rows(plans: list[PlanDir]) -> list[list[str]]:
             "angle <= 15°", "distance <= d_max", "prohibited viewpoints", "flown above"]
     rows = [head]
     for p in plans:
-        m = p.plan["metrics"]
+        m = p.plan.metrics
         pr = m.get("predicted") or {}
         above = ", ".join(f"{k} {v:.0f} m" for k, v in
                           sorted((m.get("restricted_length_m") or {}).items())) or "–"
@@ -610,8 +606,8 @@ def report_html(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> str:
     """report.html text: metrics and baseline tables, inline SVG plots, the map as PNG."""
     esc = html.escape
     rows = "".join(f"<tr><th>{esc(a)}</th><td>{esc(b)}</td></tr>" for a, b in
-                   metrics_rows(pd.plan))
-    baselines = (pd.plan["metrics"].get("baselines") or {})
+                   metrics_rows(pd.doc))
+    baselines = (pd.plan.metrics.get("baselines") or {})
 
     def safety(name: str) -> str:
         b = baselines.get(name)
@@ -621,7 +617,7 @@ def report_html(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> str:
 
     base = "".join(
         f"<tr><th>{esc(n)}</th><td>{l:.1f}</td><td>{i:.0f}</td><td>{c:.3f}</td>"
-        f"<td>{safety(n)}</td></tr>" for n, l, i, c in baseline_rows(pd.plan))
+        f"<td>{safety(n)}</td></tr>" for n, l, i, c in baseline_rows(pd.doc))
     compare = ""
     if others:
         head, *body = comparison_rows([pd, *others])
@@ -631,7 +627,7 @@ def report_html(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> str:
                              for r in body) + "</table>")
         for o in others:
             compare += "".join(f'<p class="warn">warning ({esc(plan_name(o))}): {esc(w)}</p>'
-                               for w in warnings(o.plan))
+                               for w in warnings(o.doc))
     parts = []
     for name, fn in _PANELS[2:]:
         svg = _panel(fn, pd, "svg", others=others).decode("utf-8")
@@ -640,7 +636,7 @@ def report_html(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> str:
                      "</figcaption></figure>")
     png = base64.b64encode(_panel(plot_map, pd, "png", size=(10, 8), others=others)
                            ).decode("ascii")
-    warn = "".join(f'<p class="warn">warning: {esc(w)}</p>' for w in warnings(pd.plan))
+    warn = "".join(f'<p class="warn">warning: {esc(w)}</p>' for w in warnings(pd.doc))
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Plan report {esc(pd.path.name)}</title>
 <style>
@@ -672,8 +668,8 @@ def write_report(plan_dir: Path, compare: tuple[Path, ...] = ()) -> tuple[Path, 
     ``compare``: other plan directories (e.g. an imported Structure Scan, a semantic variant)
     drawn into the same plots and a side-by-side table (paper Figs. 7, 9, 10 compare paths).
     """
-    pd = load_plan_dir(plan_dir)
-    others = tuple(load_plan_dir(c) for c in compare)
+    pd = read_plan_dir(plan_dir)
+    others = tuple(read_plan_dir(c) for c in compare)
     html_path, png_path = pd.path / "report.html", pd.path / "report.png"
     text = report_html(pd, others)
     png = summary_png(pd, others)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import os
 import shutil
@@ -35,6 +34,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from planning.errors import InfeasiblePlan, InputError
+from planning.plan_file import Plan, read_plan
 
 from . import mission_items as M
 from .errors import LinkError, UploadRejected
@@ -69,64 +69,64 @@ class FlyOptions:
     sortie_timeout_s: float | None = None   # default: 3 × estimate / speed factor + 120 s
     discover_timeout_s: float = 20.0
     observer: object = None         # callable(FlightState) per monitor tick, e.g. LivePreview.follow
+    accept_unsafe: bool = False     # fly a plan whose safety check failed (the CLI confirms it)
 
 
-def load_plan(plan_dir: Path) -> dict:
-    """plan_dir/plan.json, parsed and checked (InputError naming the file otherwise)."""
-    path = Path(plan_dir) / "plan.json"
-    if not path.exists():
-        raise InputError("no plan.json here; run `gcs plan MISSION --out DIR` first",
-                         source=str(path))
-    try:
-        plan = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc})", source=str(path)) from None
-    with contextlib.suppress(ImportError):
-        import jsonschema
-        schema = Path(__file__).resolve().parents[2] / "shared/contracts/plan.schema.json"
-        if schema.exists():
-            try:
-                jsonschema.validate(plan, json.loads(schema.read_text()))
-            except jsonschema.ValidationError as exc:
-                where = ".".join(str(p) for p in exc.absolute_path) or None
-                raise InputError(exc.message, source=str(path), key=where) from None
-    M.home_of(plan)     # basic checks with clear messages
-    return plan
+def load_plan(plan_dir: Path) -> Plan:
+    """plan_dir/plan.json read once into a typed Plan (planning.plan_file: schema-validated,
+    InputError naming the file and key otherwise); everything downstream takes this Plan."""
+    return read_plan(plan_dir)
 
 
-def check_plan(plan: dict, sorties: list[list[M.RawItem]], fence: list[M.RawItem]) -> None:
+def unsafe_reasons(plan: Plan) -> list[str]:
+    """Why the plan may not be flown as it is (empty: its safety check passed)."""
+    if plan.safety is None:
+        return ["plan.json carries no safety record (written by hand or before plans were "
+                "checked): re-run the command that wrote it"]
+    return [] if plan.safety.safe else list(plan.safety.reasons or ("marked unsafe",))
+
+
+def require_safe(plan: Plan, accept_unsafe: bool = False) -> list[str]:
+    """Refuse an unsafe plan (InfeasiblePlan, before any link is opened) unless the operator
+    accepted it; returns the reasons accepted (empty for a safe plan)."""
+    reasons = unsafe_reasons(plan)
+    if reasons and not accept_unsafe:
+        raise InfeasiblePlan("the plan is not safe to fly: " + "; ".join(reasons)
+                             + " (--accept-unsafe to fly it anyway, after confirming)")
+    return reasons
+
+
+def check_plan(plan: Plan, sorties: list[list[M.RawItem]], fence: list[M.RawItem]) -> None:
     """Re-check the invariants that make a plan safe to fly (raise InfeasiblePlan)."""
     f = Fence.from_items(fence)
-    lat, lon, _ = M.home_of(plan)
+    lat, lon, _ = plan.home_geodetic
     if not f.allows(lat, lon):
         raise InfeasiblePlan("home is outside the geofence's inclusion polygon; move home")
-    v = M.vehicle_of(plan)
+    v = plan.vehicle
     for k, items in enumerate(sorties):
         bad = f.violations(items)
         if bad:
             raise InfeasiblePlan(f"sortie {k + 1}: {bad[0]}")
-        if len(items) > int(v["max_mission_items"]):
+        if len(items) > int(v.max_mission_items):
             raise InfeasiblePlan(f"sortie {k + 1} has {len(items)} items, more than "
-                                 f"max_mission_items {v['max_mission_items']}")
+                                 f"max_mission_items {v.max_mission_items}")
         t = M.sortie_time_s(plan, items)
-        if t > float(v["usable_flight_time_s"]):
+        if t > float(v.usable_flight_time_s):
             raise InfeasiblePlan(f"sortie {k + 1} needs ~{t:.0f} s, more than the usable "
-                                 f"flight time {v['usable_flight_time_s']:.0f} s")
-    planned = sum(bool(w.get("capture")) for w in plan["waypoints"])
+                                 f"flight time {v.usable_flight_time_s:.0f} s")
+    planned = plan.images
     flown = sum(len(M.capture_seqs(s)) for s in sorties)
     if planned != flown:
         raise InfeasiblePlan(f"{planned} captures planned but {flown} in the mission items")
 
 
-async def check_home(link, plan: dict) -> float:
+async def check_home(link, plan: Plan) -> float:
     """The vehicle's home must be the plan's: items are relative to it and the fence around
     it. Returns the horizontal distance (m); raises LinkError beyond HOME_TOLERANCE_M."""
-    from planning.geodesy import LocalFrame
     h = await link.telemetry.home()
-    lat, lon, alt = M.home_of(plan)
-    e = LocalFrame.from_origin(lat, lon, alt).to_enu(h.latitude_deg, h.longitude_deg,
-                                                     h.absolute_altitude_m)[0]
-    dist = float((e[0] ** 2 + e[1] ** 2) ** 0.5)
+    lat, lon, _ = plan.home_geodetic
+    e = plan.frame.to_enu(h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)[0]
+    dist = float(((e[0] - plan.home_enu[0]) ** 2 + (e[1] - plan.home_enu[1]) ** 2) ** 0.5)
     if dist > HOME_TOLERANCE_M:
         raise LinkError(f"the vehicle's home ({h.latitude_deg:.6f}, {h.longitude_deg:.6f}) is "
                         f"{dist:.0f} m from the plan's home ({lat:.6f}, {lon:.6f}); put the "
@@ -135,7 +135,7 @@ async def check_home(link, plan: dict) -> float:
     return dist
 
 
-async def check_rtl_altitude(link, plan: dict, flog: FlightLog) -> float | None:
+async def check_rtl_altitude(link, plan: Plan, flog: FlightLog) -> float | None:
     """Warn (log + logger) when the vehicle's RTL_RETURN_ALT (PX4 and our simulator) is below
     the plan's highest waypoint: an RTL from beside the building would then return too low."""
     rtl = None
@@ -148,7 +148,7 @@ async def check_rtl_altitude(link, plan: dict, flog: FlightLog) -> float | None:
             await asyncio.sleep(0.5)
     if rtl is None:
         return None
-    top = max(w["alt_m"] for w in plan["waypoints"]) - M.home_of(plan)[2]
+    top = max(w.alt_m for w in plan.waypoints) - plan.home_geodetic[2]
     if rtl < top:
         msg = (f"RTL_RETURN_ALT {rtl:.0f} m is below the plan's highest waypoint ({top:.0f} m "
                "above home): raise it on the vehicle before relying on RTL")
@@ -280,7 +280,7 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     flog.write("upload", sortie=k, mission_items=rep.mission_items, fence_items=rep.fence_items,
                upload_s=round(rep.upload_s, 3), verify_s=round(rep.verify_s, 3))
     est = M.sortie_time_s(plan, items)
-    usable = float(M.vehicle_of(plan)["usable_flight_time_s"])
+    usable = float(plan.vehicle.usable_flight_time_s)
     needed = min(100.0, 100.0 * est / usable * BATTERY_MARGIN)
     try:
         pct = await _wait_battery(link, needed, 5.0 if not opts.prompt_between else 60.0)
@@ -353,6 +353,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
     """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary."""
     plan_dir = Path(plan_dir)
     plan = load_plan(plan_dir)
+    accepted = require_safe(plan, opts.accept_unsafe)
     sorties = M.build_sorties(plan, altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
     check_plan(plan, sorties, fence_items(plan))
     log_path = plan_dir / LOG_NAME
@@ -376,6 +377,8 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
         flog.write("session", plan=str(plan_dir / "plan.json"), url=url, sorties=len(sorties),
                    images=n_images, resume=list(start) if opts.resume else None,
                    altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
+        if accepted:
+            flog.write("unsafe_accepted", reasons=accepted)
         try:
             async with open_link(url, discover_timeout_s=opts.discover_timeout_s) as link:
                 ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
@@ -527,7 +530,7 @@ def demo_flight(plan_dir: Path, speed_factor: float = 10.0, timeout_s: float = 6
     """Fly plan_dir/plan.json on the simulator (subprocess, free UDP port) at ``speed_factor``,
     download the photos to plan_dir/photos; returns the :func:`fly` summary plus wall time."""
     plan_dir = Path(plan_dir)
-    load_plan(plan_dir)
+    require_safe(load_plan(plan_dir))
     port = free_udp_port()
     vehicle_dir = plan_dir / "sim_vehicle"
     shutil.rmtree(vehicle_dir, ignore_errors=True)

@@ -15,14 +15,26 @@ The paper writes the look-at → Euler conversion for its own axis order (θ = a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
 
 import numpy as np
+
+from .errors import InputError
+
+# Allowed values of each camera field (inclusive), wherever a camera comes from (mission file,
+# plan.json, an imported plan's CameraCalc, code): from a phone sensor to medium format, and
+# images no smaller than the 16 px the renderer still resolves.
+CAMERA_LIMITS: dict[str, tuple[float, float]] = {
+    "sensor_width_mm": (1.0, 100.0), "sensor_height_mm": (1.0, 100.0),
+    "focal_length_mm": (1.0, 1000.0),
+    "image_width_px": (16, 100_000), "image_height_px": (16, 100_000)}
 
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """A frame camera. Values validated by :mod:`planning.config`.
+    """A frame camera, validated on construction (:data:`CAMERA_LIMITS`; InputError naming
+    ``camera.<field>``, which the readers complete with their file).
 
     Pixels are taken as square with the pitch of the sensor width (22.2 mm / 750 px); the
     vertical field of view follows from the image height in those pixels.
@@ -33,6 +45,20 @@ class CameraIntrinsics:
     focal_length_mm: float
     image_width_px: int
     image_height_px: int
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            lo, hi = CAMERA_LIMITS[f.name]
+            key = f"camera.{f.name}"
+            if f.name.endswith("_px"):
+                if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                    raise InputError(f"{v!r} is not an integer", key=key)
+            elif isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(v):
+                raise InputError(f"{v!r} is not a finite number", key=key)
+            if not lo <= v <= hi:
+                raise InputError(f"{v} out of range; allowed {lo:g} to {hi:g}", key=key)
 
     @property
     def pixel_size_mm(self) -> float:

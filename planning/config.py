@@ -288,12 +288,16 @@ def load_mission(path: str | Path) -> Mission:
     r.done()
 
     r = _Reader(src, "camera", data.get("camera", {}))
-    camera = CameraIntrinsics(
-        sensor_width_mm=r.number("sensor_width_mm", lo=1.0, hi=100.0),
-        sensor_height_mm=r.number("sensor_height_mm", lo=1.0, hi=100.0),
-        focal_length_mm=r.number("focal_length_mm", lo=1.0, hi=1000.0),
-        image_width_px=r.integer("image_width_px", lo=16, hi=100_000),
-        image_height_px=r.integer("image_height_px", lo=16, hi=100_000))
+    # Types here; the allowed ranges are the camera's own (CameraIntrinsics.__post_init__).
+    try:
+        camera = CameraIntrinsics(
+            sensor_width_mm=r.number("sensor_width_mm"),
+            sensor_height_mm=r.number("sensor_height_mm"),
+            focal_length_mm=r.number("focal_length_mm"),
+            image_width_px=r.integer("image_width_px"),
+            image_height_px=r.integer("image_height_px"))
+    except InputError as e:
+        raise e.at(src) from None
     r.done()
 
     r = _Reader(src, "requirements", data.get("requirements", {}))

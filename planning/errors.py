@@ -18,12 +18,17 @@ class InputError(PlanningError):
     def __init__(self, message: str, *, source: str | None = None, key: str | None = None):
         self.source = source
         self.key = key
+        self.detail = message
         prefix = ""
         if source:
             prefix += f"{source}: "
         if key:
             prefix += f"{key}: "
         super().__init__(prefix + message)
+
+    def at(self, source: str) -> "InputError":
+        """The same error, naming ``source`` (a file) where it was raised without one."""
+        return InputError(self.detail, source=self.source or source, key=self.key)
 
 
 class InfeasiblePlan(PlanningError):

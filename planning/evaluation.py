@@ -96,42 +96,16 @@ class Captures:
         return cls(names, p, yaw, pitch)
 
 
-def captures_from_plan(plan: dict, source: str = "plan.json") -> Captures:
-    """The ``capture: true`` waypoints of a plan.json (docs/CONTRACTS.md), in order."""
-    wps = plan.get("waypoints") if isinstance(plan, dict) else None
-    if not isinstance(wps, list):
-        raise InputError("no 'waypoints' list", source=source, key="waypoints")
-    pos, yaw, pitch = [], [], []
-    for i, wp in enumerate(wps):
-        if not isinstance(wp, dict) or not wp.get("capture"):
-            continue
-        try:
-            pos.append([float(v) for v in wp["enu_m"]][:3])
-            yaw.append(float(wp["yaw_deg"]))
-            pitch.append(float(wp["gimbal_pitch_deg"]))
-        except (KeyError, TypeError, ValueError):
-            raise InputError("capture waypoint needs enu_m [x, y, z], yaw_deg and "
-                             "gimbal_pitch_deg", source=source, key=f"waypoints[{i}]") from None
-    if not pos:
+def captures_from_plan(plan, source: str = "plan.json") -> Captures:
+    """The ``capture: true`` waypoints of a plan (a :class:`planning.plan_file.Plan` or a
+    plan.json mapping), in order."""
+    from .plan_file import as_plan
+
+    pos, yaw, pitch = as_plan(plan, source).captures()
+    if not len(pos):
         raise InputError("the plan has no capture waypoints; nothing to reconstruct",
                          source=source, key="waypoints")
     return Captures.from_arrays(pos, yaw, pitch)
-
-
-def camera_from_plan(plan: dict, source: str = "plan.json") -> CameraIntrinsics | None:
-    """The plan's ``camera`` block as :class:`CameraIntrinsics`, or None when absent."""
-    c = plan.get("camera")
-    if c is None:
-        return None
-    keys = ("sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px",
-            "image_height_px")
-    try:
-        vals = [float(c[k]) for k in keys]
-    except (KeyError, TypeError, ValueError):
-        raise InputError(f"camera needs {', '.join(keys)}", source=source, key="camera") from None
-    if min(vals) <= 0:
-        raise InputError("camera values must be positive", source=source, key="camera")
-    return CameraIntrinsics(vals[0], vals[1], vals[2], int(vals[3]), int(vals[4]))
 
 
 # ------------------------------------------------------------------------------- ground truth
@@ -578,25 +552,16 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
     scene ``scene_name`` when given, else the mission's ``[scene] ground_truth`` PLY. Raises
     :class:`InputError` (one line, naming the file) when any of it is missing.
     """
-    import json
-
     from .config import load_mission
+    from .plan_file import PLAN_JSON, read_plan
     from .scene.synthetic import SyntheticScene, build_scene
 
     plan_dir = Path(plan_dir)
-    plan_path = plan_dir / "plan.json"
-    if not plan_dir.is_dir():
-        raise InputError("plan directory not found (run `gcs plan MISSION --out DIR`)",
-                         source=str(plan_dir))
-    try:
-        plan = json.loads(plan_path.read_text())
-    except FileNotFoundError:
-        raise InputError("no plan.json in the plan directory", source=str(plan_dir)) from None
-    except (OSError, ValueError) as e:
-        raise InputError(f"not readable JSON ({e})", source=str(plan_path)) from None
+    plan_path = plan_dir / PLAN_JSON
+    plan = read_plan(plan_dir)
     captures = captures_from_plan(plan, source=str(plan_path))
     mission = None
-    mission_file = plan.get("mission_file")
+    mission_file = plan.mission_file
     if mission_file:
         mpath = Path(mission_file)
         if not mpath.is_absolute():
@@ -604,8 +569,7 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
         mission = load_mission(mpath) if mpath.exists() else None
         if mission is None:
             log.warning("mission file %s not found; using plan.json and defaults", mpath)
-    camera = camera_from_plan(plan, source=str(plan_path)) or (mission.camera if mission
-                                                                 else None)
+    camera = plan.camera or (mission.camera if mission else None)
     if camera is None:
         raise InputError("no camera: plan.json has no 'camera' block and no readable "
                          "mission_file", source=str(plan_path), key="camera")

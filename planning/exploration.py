@@ -19,8 +19,9 @@ systems resulting in grid-like ... patterns". The paper's House scene used 10 na
 - the geofence is the rectangle around everything flown (home included) plus
   :data:`FENCE_MARGIN_M`, with the vehicle's ceiling.
 
-The result follows the plan.json contract (docs/CONTRACTS.md) so the ground-control code flies it
-like any plan. Pure: the CLI writes it.
+The result follows the plan.json contract (planning/plan_file.py) so the ground-control code flies
+it like any plan. Pure: the CLI checks it against the mission's proxy (planning/plan_safety.py)
+and writes it (planning.plan_file.write_plan_dir).
 """
 
 from __future__ import annotations
@@ -182,14 +183,6 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
         "camera": asdict(cam),
         "vehicle": asdict(veh),
     }
-
-
-def capture_poses(plan: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(positions_enu (n, 3), yaw_deg (n,), pitch_deg (n,)) of the capture waypoints of a plan."""
-    wps = [w for w in plan["waypoints"] if w.get("capture")]
-    return (np.array([w["enu_m"] for w in wps], float).reshape(-1, 3),
-            np.array([w["yaw_deg"] for w in wps], float),
-            np.array([w["gimbal_pitch_deg"] for w in wps], float))
 
 
 def default_area(mission: Mission, scene_extent: tuple[np.ndarray, np.ndarray] | None = None,

@@ -22,13 +22,14 @@ import shapely
 from shapely.geometry import MultiPoint
 
 from . import labels as L
+from . import plan_file
 from .baselines import nbv_walk, orbit_poses, random_walk
 from .config import Mission
 from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
 from .graph import CameraGraph, build_graph
-from .io_util import atomic_path, write_json
 from .orienteering import expand, metric_closure, reward_nodes, solve
+from .plan_file import Safety
 from .polish import TourObjective, polish_tour
 from .quality import assess, certainty_curve
 from .rewards import GreedyResult, greedy_rewards
@@ -307,6 +308,8 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
     timings = dict(site.timings)
     plan = _plan_json(site, traj, planner, lambda_, restricted, predicted, baseline_metrics,
                       timings)
+    # check_safety above passed (it raises otherwise): the verdict every plan file carries.
+    plan["safety"] = Safety(True, (), str(mission.scene.proxy)).to_json()
     arrays = _plan_arrays(site, traj, per_point, curves)
     return PlanResult(plan, arrays, traj, site)
 
@@ -482,14 +485,8 @@ def _plan_arrays(site: Site, traj: Trajectory, per_point: dict, curves: dict) ->
 
 
 def write_plan_dir(out_dir: str | Path, result: PlanResult) -> Path:
-    """Write plan.json and plan_data.npz, each atomically (nothing half-written)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "plan_data.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **result.arrays)
-    write_json(out / "plan.json", result.plan)
-    return out / "plan.json"
+    """Write plan.json and plan_data.npz (planning.plan_file: validated, atomic)."""
+    return plan_file.write_plan_dir(out_dir, result.plan, result.arrays)
 
 
 def assess_views(mission: Mission, positions_enu: np.ndarray, yaw_deg: np.ndarray,

@@ -2,6 +2,8 @@
 
 An orbit of capture viewpoints around a 10 m house at the origin, with a transit waypoint out of
 and back to home; every plan is validated against the shared schema before it is returned.
+There is no proxy behind these plans: their safety record says so (``checked_against`` names
+this fixture), and ``safe=False`` gives the unsafe variant the refusal tests need.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import jsonschema
 import numpy as np
 
 from planning.geodesy import LocalFrame
-from planning.io_util import write_json
+from planning import plan_file
 
 SCHEMA = Path(__file__).resolve().parents[2] / "shared" / "contracts" / "plan.schema.json"
 
@@ -29,7 +31,7 @@ CAMERA = {"sensor_width_mm": 22.2, "sensor_height_mm": 14.8, "focal_length_mm": 
 
 def make_plan(n_views: int = 8, radius_m: float = 15.0, height_m: float = 8.0,
               vehicle: dict | None = None, with_geofence: bool = True,
-              with_vehicle: bool = True) -> dict:
+              with_vehicle: bool = True, safe: bool = True) -> dict:
     """A plan orbiting the origin: home → transit → n_views captures → transit → home."""
     lf = LocalFrame.from_origin(*ORIGIN)
     veh = dict(VEHICLE, **(vehicle or {}))
@@ -60,6 +62,8 @@ def make_plan(n_views: int = 8, radius_m: float = 15.0, height_m: float = 8.0,
         "metrics": {"path_length_m": length, "images": int(sum(capture)),
                     "restricted_length_m": {}, "prohibited_viewpoints": 0,
                     "predicted": {}, "timings_s": {}},
+        "safety": {"safe": safe, "reasons": [] if safe else ["fixture marked unsafe"],
+                   "checked_against": "tests/link_fixtures.py: an orbit in empty airspace"},
     }
     if with_vehicle:
         plan["vehicle"] = veh
@@ -81,9 +85,8 @@ def make_plan(n_views: int = 8, radius_m: float = 15.0, height_m: float = 8.0,
 
 
 def write_plan_dir(tmp: Path, plan: dict) -> Path:
-    """A plan directory holding plan.json (what `gcs plan --out DIR` writes)."""
-    tmp.mkdir(parents=True, exist_ok=True)
-    write_json(tmp / "plan.json", plan)
+    """A plan directory (plan.json + plan_data.npz) written as every command writes one."""
+    plan_file.write_plan_dir(tmp, plan)
     return tmp
 
 

@@ -7,7 +7,9 @@ import pytest
 
 from gcs import mission_items as M
 from link_fixtures import make_plan
+from planning.config import VehicleConfig
 from planning.errors import InfeasiblePlan, InputError
+from planning.plan_file import as_plan
 
 
 def _commands(items):
@@ -31,7 +33,7 @@ def test_single_sortie_structure_and_values():
         w = views[k]
         assert wp.command == M.NAV_WAYPOINT and gim.command == M.DO_GIMBAL_MANAGER_PITCHYAW
         assert wp.x == round(w["lat_deg"] * 1e7) and wp.y == round(w["lon_deg"] * 1e7)
-        home_alt = M.home_of(plan)[2]
+        home_alt = as_plan(plan).home_geodetic[2]
         assert wp.z == pytest.approx(w["alt_m"] - home_alt, abs=1e-6)
         assert wp.frame == M.FRAME_GLOBAL_RELATIVE_ALT
         assert wp.param1 == plan["vehicle"]["hold_s"]
@@ -47,7 +49,7 @@ def test_amsl_frame_and_mount_gimbal():
     plan = make_plan(n_views=3)
     rel = M.build_items(plan)
     amsl = M.build_items(plan, altitude_frame="amsl", gimbal="mount")
-    home_alt = M.home_of(plan)[2]
+    home_alt = as_plan(plan).home_geodetic[2]
     rel_nav = [it for it in rel if it.command in (M.NAV_WAYPOINT, M.NAV_TAKEOFF)]
     amsl_nav = [it for it in amsl if it.command in (M.NAV_WAYPOINT, M.NAV_TAKEOFF)]
     assert all(it.frame == M.FRAME_GLOBAL for it in amsl_nav)
@@ -83,7 +85,7 @@ def test_item_limit_splits_into_sorties_covering_every_capture_once(limit):
 def test_later_sorties_enter_and_leave_at_transit_altitude():
     plan = make_plan(n_views=20, vehicle={"max_mission_items": 25})
     sorties = M.build_sorties(plan)
-    top = max(w["alt_m"] for w in plan["waypoints"]) - M.home_of(plan)[2]
+    top = max(w["alt_m"] for w in plan["waypoints"]) - as_plan(plan).home_geodetic[2]
     second = sorties[1]
     assert second[0].z == pytest.approx(top + M.TRANSIT_MARGIN_M)
     entry = next(it for it in second if it.command == M.NAV_WAYPOINT)
@@ -124,7 +126,7 @@ def test_infeasible_when_one_waypoint_exceeds_the_battery():
 def test_plan_without_vehicle_uses_defaults():
     plan = make_plan(n_views=5, with_vehicle=False)
     items = M.build_items(plan)
-    assert items[1].param2 == M.DEFAULT_VEHICLE["speed_m_s"]
+    assert items[1].param2 == VehicleConfig().speed_m_s
     # home falls back to the first waypoint
     assert items[0].x == round(plan["waypoints"][0]["lat_deg"] * 1e7)
     assert len(M.build_sorties(plan)) == 1

@@ -20,6 +20,7 @@ from gcs import preview as P
 from planning import labels as L
 from planning.camera import forward_from_yaw_pitch
 from planning.errors import InputError
+from planning.plan_file import read_plan_dir
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -83,7 +84,7 @@ def test_prism_caps_cover_a_concave_polygon_exactly():
 
 
 def test_scene_items_colour_the_proxy_by_label_and_hide_the_graph(plan_dir):
-    pd = P.load_plan_dir(plan_dir)
+    pd = read_plan_dir(plan_dir)
     items = {it.path: it for it in P.scene_items(pd)}
     for name in ("proxy", "surface", "path", "frustums", "home", "graph/edges"):
         assert name in items
@@ -92,13 +93,13 @@ def test_scene_items_colour_the_proxy_by_label_and_hide_the_graph(plan_dir):
     assert any(k.startswith("zones/restricted/") for k in items)
     col = items["proxy"].obj.geometry.color.T
     np.testing.assert_allclose(col * 255, L.colors_for(pd.data["proxy_labels"]), atol=0.01)
-    n_capture = sum(w["capture"] for w in pd.plan["waypoints"])
+    n_capture = pd.plan.images
     assert items["frustums"].obj.geometry.position.shape[1] == 20 * n_capture
-    np.testing.assert_allclose(items["home"].transform[:3, 3], pd.plan["vehicle"]["home_enu_m"])
+    np.testing.assert_allclose(items["home"].transform[:3, 3], pd.plan.vehicle.home_enu_m)
 
 
 def test_surface_colours_follow_segments(plan_dir):
-    pd = P.load_plan_dir(plan_dir)
+    pd = read_plan_dir(plan_dir)
     c = P.surface_colors(pd, "segments")
     seg = pd.data["surface_segments"]
     np.testing.assert_allclose(c[seg == 0][0] * 255, P.SEGMENT_RGB[0])
@@ -115,7 +116,7 @@ def test_surface_colours_follow_segments(plan_dir):
     ("nojson", "plan.json: missing"),
     ("badjson", "plan.json: not readable JSON"),
     ("nokey", "plan.json: waypoints: missing"),
-    ("badwp", "waypoints[1].lat_deg: missing or not a number"),
+    ("badwp", "waypoints[1].lat_deg: missing"),
     ("badnpz", "plan_data.npz: not a readable .npz archive"),
     ("badedge", "plan_data.npz: edges: edge index outside nodes_enu"),
 ])
@@ -230,24 +231,24 @@ def test_live_preview_follows_the_monitors_flight_state(plan_dir):
     from gcs.mission_items import build_items
     from gcs.monitor import FlightState
 
-    pd = P.load_plan_dir(plan_dir)
+    pd = read_plan_dir(plan_dir)
     items = build_items(pd.plan)
-    wps = pd.plan["waypoints"]
-    first_view = next(i for i, w in enumerate(wps) if w["capture"])
+    wps = pd.plan.waypoints
+    first_view = next(i for i, w in enumerate(wps) if w.capture)
     # Items up to and including the first viewpoint's capture.
     n = next(k for k, it in enumerate(items) if it.command == 2000) + 1
     with P.LivePreview(plan_dir) as lp:
         s = FlightState(sortie=1, items=items, total=len(items))
         w = wps[first_view]
-        s.lat_deg, s.lon_deg, s.alt_m = w["lat_deg"], w["lon_deg"], w["alt_m"] - 3.0
+        s.lat_deg, s.lon_deg, s.alt_m = w.lat_deg, w.lon_deg, w.alt_m - 3.0
         lp.follow(s)
-        s.alt_m, s.reached, s.captures = w["alt_m"], n, 1
+        s.alt_m, s.reached, s.captures = w.alt_m, n, 1
         lp.follow(s)
         lp.follow(s)                                   # same state again: nothing new
         assert first_view in lp.reached
         assert lp.reached <= set(range(first_view + 1))
-        np.testing.assert_allclose(lp.photos_enu, [w["enu_m"]], atol=0.01)
+        np.testing.assert_allclose(lp.photos_enu, [w.enu_m], atol=0.01)
         cmds = _commands(lp.static_html())
     tf = [c for c in cmds if c["type"] == "set_transform" and c["path"] == "/meshcat/live/vehicle"]
     M = np.asarray(tf[-1]["matrix"], dtype=float).reshape(4, 4).T
-    np.testing.assert_allclose(M[:3, 3], w["enu_m"], atol=0.01)
+    np.testing.assert_allclose(M[:3, 3], w.enu_m, atol=0.01)

@@ -138,8 +138,10 @@ def test_cli_static_and_live_preview(plan_dir, runner_app):
 
 
 def test_report_compares_plans_side_by_side(tmp_path, runner_app):
-    from gcs.preview import PlanDir
+    from dataclasses import replace
+
     from planning.geodesy import LocalFrame
+    from planning.plan_file import PlanDir, read_plan_dir
 
     a = make_plan_dir(tmp_path / "ours")
     b = make_plan_dir(tmp_path / "theirs", baselines=False, n_views=7, seed=3)
@@ -150,7 +152,7 @@ def test_report_compares_plans_side_by_side(tmp_path, runner_app):
     text = (a / "report.html").read_text()
     p.feed(text)
     assert "comparison" in {at.get("id") for _, at in p.tags}
-    rows = R.comparison_rows([R.load_plan_dir(a), R.load_plan_dir(b)])
+    rows = R.comparison_rows([read_plan_dir(a), read_plan_dir(b)])
     assert [r[0] for r in rows[1:]] == ["ours (global)", "theirs (global)"]
     assert rows[2][2] == "7"                                   # images of the compared plan
     img = np.asarray(Image.open(a / "report.png").convert("RGB")).astype(int)
@@ -158,15 +160,12 @@ def test_report_compares_plans_side_by_side(tmp_path, runner_app):
     assert (np.abs(img - purple).max(axis=2) < 20).sum() > 300  # its path, curve and bars
 
     # A plan in another frame is drawn where it really is.
-    pa = R.load_plan_dir(a)
-    moved = dict(pa.plan, frame={"origin_lat_deg": pa.plan["frame"]["origin_lat_deg"] + 1e-4,
-                                 "origin_lon_deg": pa.plan["frame"]["origin_lon_deg"],
-                                 "origin_alt_m": pa.plan["frame"]["origin_alt_m"]})
+    pa = read_plan_dir(a)
+    f = pa.plan.frame
+    moved = replace(pa.plan, frame=LocalFrame.from_origin(f.origin_lat_deg + 1e-4,
+                                                          f.origin_lon_deg, f.origin_alt_m))
     other = PlanDir(pa.path, moved, {"path_enu": np.zeros((2, 3))})
     got = R._in_frame_of(pa, other)
-    f = pa.plan["frame"]
-    want = LocalFrame.from_origin(f["origin_lat_deg"], f["origin_lon_deg"],
-                                  f["origin_alt_m"]).to_enu(f["origin_lat_deg"] + 1e-4,
-                                                            f["origin_lon_deg"], f["origin_alt_m"])
+    want = f.to_enu(f.origin_lat_deg + 1e-4, f.origin_lon_deg, f.origin_alt_m)
     np.testing.assert_allclose(got, np.repeat(want, 2, axis=0), atol=1e-6)
     assert got[0, 1] == pytest.approx(11.1, abs=0.1)           # 1e-4 deg of latitude north

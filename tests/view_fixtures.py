@@ -10,12 +10,12 @@ Everything follows docs/CONTRACTS.md "plan directory"; ``plan.schema.json`` vali
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from planning import labels as L
+from planning import plan_file
 from planning.camera import CameraIntrinsics, yaw_pitch_from_forward
 from planning.geodesy import LocalFrame
 from planning.scene.proxy import ProxyModel
@@ -212,12 +212,11 @@ def make_plan_dir(out: Path, *, baselines: bool = True, n_views: int = 12,
         "waypoints": waypoints,
         "metrics": metrics,
     }
-    (out / "plan.json").write_text(json.dumps(plan, indent=1))
-    np.savez_compressed(
-        out / "plan_data.npz", proxy_points=proxy_pts, proxy_labels=proxy_lab,
+    plan_file.write_plan_dir(out, plan, dict(
+        proxy_points=proxy_pts, proxy_labels=proxy_lab,
         surface_points=surface, surface_normals=normals, surface_segments=segments,
         surface_min_angle_deg=min_angle, surface_min_distance_m=min_dist,
         surface_gsd_cm=gsd_cm, nodes_enu=nodes, nodes_yaw_deg=yaw, nodes_pitch_deg=pitch,
         node_reward=reward, edges=edges, edge_w_eucl=w_eucl, edge_w_sem=w_sem,
-        path_enu=path, **curves)
+        path_enu=path, **curves))
     return out

@@ -42,6 +42,8 @@ from planning.config import load_mission
 from planning.errors import PlanningError
 from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
+from planning.plan_file import Plan, write_plan_dir
+from planning.plan_safety import check_plan
 from planning.scene.synthetic import SyntheticScene
 
 log = logging.getLogger("bench_reconstruction")
@@ -113,7 +115,8 @@ def make_plan(method: str, out: Path, reuse: bool) -> Path:
     if isinstance(how, tuple):
         mission = load_mission(mission_path)
         scene = SyntheticScene.from_ply(mission.scene.ground_truth)
-        write_json(plan_dir / "plan.json", circle_plan(mission, scene, *how))
+        plan = Plan.from_json(circle_plan(mission, scene, *how), f"{method} orbit")
+        write_plan_dir(plan_dir, plan.with_safety(check_plan(plan, mission)))
         return plan_dir
     gcs = Path(sys.executable).with_name("gcs")
     cmd = [str(gcs), "plan", str(mission_path), "--out", str(plan_dir), "--planner", how,

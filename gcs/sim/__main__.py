@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import json
 import logging
 import signal
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from planning.camera import CameraIntrinsics
+from planning.errors import PlanningError
+from planning.plan_file import read_plan
 
 from . import vehicle as V
 from .server import SimConfig, run_simulator
@@ -20,20 +20,16 @@ from .server import SimConfig, run_simulator
 
 def config_from_plan(plan_dir: Path, cfg: SimConfig) -> SimConfig:
     """Home, scene frame, camera and ground-truth scene of a plan directory."""
-    from ..mission_items import home_of
-    plan = json.loads((plan_dir / "plan.json").read_text())
-    fr = plan["frame"]
-    lat, lon, alt = home_of(plan)
-    cfg = replace(cfg, home=(lat, lon, alt),
-                  scene_origin=(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"]))
-    if plan.get("camera"):
-        cfg = replace(cfg, camera=CameraIntrinsics(**{k: plan["camera"][k] for k in (
-            "sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px",
-            "image_height_px")}))
-    if cfg.scene is None and plan.get("mission_file"):
-        with contextlib.suppress(Exception):
+    plan = read_plan(plan_dir)
+    fr = plan.frame
+    cfg = replace(cfg, home=plan.home_geodetic,
+                  scene_origin=(fr.origin_lat_deg, fr.origin_lon_deg, fr.origin_alt_m))
+    if plan.camera is not None:
+        cfg = replace(cfg, camera=plan.camera)
+    if cfg.scene is None and plan.mission_file:
+        with contextlib.suppress(PlanningError):      # no mission there: a scene-less vehicle
             from planning.config import load_mission
-            gt = load_mission(plan["mission_file"]).scene.ground_truth
+            gt = load_mission(plan.mission_file).scene.ground_truth
             if gt is not None and Path(gt).exists():
                 cfg = replace(cfg, scene=str(gt))
     return cfg

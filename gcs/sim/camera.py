@@ -4,8 +4,9 @@ Photos are rendered with ``planning.scene.render.render`` from the ground-truth 
 written by ``planning.scene.images.write_image`` — the same format as every other photo in the
 project: JPEG with GPS EXIF (what ``gcs proxy`` reads), a JSON pose sidecar, and the rendered
 label image in ``labels/`` (ground truth only a simulator has; ``gcs proxy --labels-from-render``
-uses it). Both modules are imported lazily; without a scene, or where the renderer is missing,
-a clearly labelled PLACEHOLDER image with the pose written on it is saved instead.
+uses it). A simulator started without a scene (no ``--scene``, a plan without ground truth)
+has nothing to photograph: its photos are grey frames labelled "NO SCENE" with the pose
+written on them, so a flight still shows where each was taken.
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from PIL import Image, ImageDraw
 
 from planning.camera import CameraIntrinsics
 from planning.geodesy import LocalFrame
+from planning.scene import synthetic
 from planning.scene.images import write_image
+from planning.scene.render import render
 
 log = logging.getLogger(__name__)
 
@@ -38,11 +41,6 @@ def load_scene(spec: str | Path | None):
     """A SyntheticScene from a name ("house", "lshape") or a ground-truth PLY path; None → None."""
     if spec is None:
         return None
-    try:
-        from planning.scene import synthetic
-    except ImportError as exc:
-        log.warning("no scene module (%s): photos will be placeholders", exc)
-        return None
     p = Path(str(spec))
     if p.suffix.lower() == ".ply":
         return synthetic.SyntheticScene.from_ply(p)
@@ -59,24 +57,18 @@ def scaled(camera: CameraIntrinsics, scale: float) -> CameraIntrinsics:
 
 def render_photo(scene, camera: CameraIntrinsics, pose: PhotoPose
                  ) -> tuple[np.ndarray, np.ndarray | None]:
-    """(h, w, 3) uint8 image and (h, w) labels, or a placeholder image and None."""
-    if scene is not None:
-        try:
-            from planning.scene.render import render
-        except ImportError as exc:
-            log.warning("no renderer (%s): placeholder photo", exc)
-        else:
-            r = render(scene, camera, np.asarray(pose.enu_m, float), pose.yaw_deg,
-                       pose.pitch_deg)
-            return r.rgb, r.labels
-    return placeholder(camera, pose), None
+    """(h, w, 3) uint8 image and (h, w) labels; without a scene a "NO SCENE" frame and None."""
+    if scene is None:
+        return no_scene_frame(camera, pose), None
+    r = render(scene, camera, np.asarray(pose.enu_m, float), pose.yaw_deg, pose.pitch_deg)
+    return r.rgb, r.labels
 
 
-def placeholder(camera: CameraIntrinsics, pose: PhotoPose) -> np.ndarray:
+def no_scene_frame(camera: CameraIntrinsics, pose: PhotoPose) -> np.ndarray:
     img = Image.new("RGB", (camera.image_width_px, camera.image_height_px), (90, 90, 90))
     d = ImageDraw.Draw(img)
     e = pose.enu_m
-    lines = ["PLACEHOLDER - no scene/renderer", f"photo {pose.index}",
+    lines = ["NO SCENE (simulator started without one)", f"photo {pose.index}",
              f"ENU {e[0]:.1f} {e[1]:.1f} {e[2]:.1f} m",
              f"yaw {pose.yaw_deg:.0f} pitch {pose.pitch_deg:.0f}"]
     for k, line in enumerate(lines):

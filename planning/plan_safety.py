@@ -1,0 +1,78 @@
+"""Every plan that can be flown is checked: one safety verdict for plans from any command.
+
+``gcs plan`` refuses to write a plan that fails :func:`planning.trajectory.check_safety`; the
+other writers (``gcs explore-plan``, ``gcs import-plan``) write what they were asked for, but
+with the same check's verdict in plan.json's ``safety`` block, so ``gcs upload`` / ``gcs fly``
+can refuse an unsafe plan before they connect (``--accept-unsafe`` to override, with the
+reasons shown). The check is the planner's own, against the mission's proxy: the airspace
+(occupancy, buffers, prohibited and restricted labels) is built from the proxy and the target
+exactly as for planning, and the plan's waypoints are checked with no trust in how they were
+made.
+
+Choices:
+- The plan is held to its own vehicle block (home, altitude limits): an imported plan takes off
+  where its author put home, and the check asks whether *that* flight is safe here.
+- A plan in another frame than the mission's cannot be checked (its ENU coordinates mean other
+  places): unsafe, saying so.
+- No mission (an import without ``--mission``) or no proxy file: unsafe, "not checked" — an
+  unchecked plan is flown only when the operator accepts it explicitly.
+- ``check_safety`` stops at the first violated invariant, so ``reasons`` holds that one.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+
+from .config import Mission
+from .errors import InfeasiblePlan
+from .plan_file import Plan, Safety
+
+log = logging.getLogger(__name__)
+
+# Frames whose origins differ by less than this (m, horizontally and vertically) are the same.
+SAME_FRAME_M = 0.01
+
+
+def mission_airspace(mission: Mission):
+    """The planner's airspace of the mission (proxy → target → occupancy and restrictions)."""
+    from .scene.proxy import ProxyModel
+    from .semantics.target import extract_target
+    from .viewpoints.sampling import build_airspace
+
+    proxy = ProxyModel.from_ply(mission.scene.proxy)
+    target = extract_target(proxy, mission.target.seed_enu_m,
+                            surface_spacing_m=mission.target.surface_spacing_m,
+                            seed_radius_m=mission.target.seed_radius_m,
+                            source=str(mission.scene.proxy))
+    return build_airspace(mission, proxy, target)
+
+
+def not_checked(why: str) -> Safety:
+    return Safety(False, (f"not checked: {why}",), None)
+
+
+def check_plan(plan: Plan, mission: Mission | None, airspace=None) -> Safety:
+    """The safety verdict of ``plan`` against ``mission``'s proxy (``airspace``: the mission's,
+    when the caller has it already)."""
+    if mission is None:
+        return not_checked("no mission file, so no proxy to hold the plan against "
+                           "(give --mission)")
+    proxy = str(mission.scene.proxy)
+    if airspace is None and not mission.scene.proxy.exists():
+        return not_checked(f"the mission's proxy {proxy} does not exist")
+    s = mission.scene
+    off = plan.frame.to_enu(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)[0]
+    if abs(off).max() > SAME_FRAME_M:
+        return Safety(False, (f"the plan's frame origin lies {abs(off).max():.1f} m from the "
+                              f"mission's; its coordinates cannot be checked against "
+                              f"{proxy}",), proxy)
+    from .trajectory import check_safety
+
+    airspace = airspace if airspace is not None else mission_airspace(mission)
+    try:
+        check_safety(replace(mission, vehicle=plan.vehicle), airspace, plan.trajectory())
+    except InfeasiblePlan as e:
+        log.warning("plan is not safe against %s: %s", proxy, e)
+        return Safety(False, (str(e),), proxy)
+    return Safety(True, (), proxy)
