@@ -157,7 +157,10 @@ def _plan(positions, yaw, pitch, **extra) -> dict:
              "yaw_deg": float(y), "gimbal_pitch_deg": float(t), "capture": True}
             for p, y, t in zip(positions, yaw, pitch)]
     return {"frame": {"origin_lat_deg": 48.0, "origin_lon_deg": 11.0, "origin_alt_m": 500.0},
-            "waypoints": wps + wps[:1], "metrics": {}, **extra}
+            "waypoints": wps + wps[:1], **extra,
+            "metrics": {"path_length_m": 0.0, "images": len(positions),
+                        "restricted_length_m": {}, "prohibited_viewpoints": 0, "predicted": {},
+                        "timings_s": {}}}
 
 
 def test_captures_from_plan_keeps_capture_waypoints_in_order():
@@ -174,7 +177,7 @@ def test_plan_without_captures_is_an_input_error():
 
 
 def test_missing_plan_dir_and_missing_ground_truth(tmp_path):
-    with pytest.raises(InputError, match="plan directory not found"):
+    with pytest.raises(InputError, match="not a plan directory"):
         E.load_plan_input(tmp_path / "nope")
     with pytest.raises(InputError, match="no plan.json"):
         E.load_plan_input(tmp_path)

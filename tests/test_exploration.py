@@ -11,7 +11,8 @@ import pytest
 from planning.camera import in_frustum
 from planning.config import load_mission
 from planning.errors import InfeasiblePlan, InputError
-from planning.exploration import capture_poses, default_area, exploration_plan, survey_grid
+from planning.exploration import default_area, exploration_plan, survey_grid
+from planning.plan_file import as_plan
 
 from conftest import SCHEMA
 from mission_text import mission_toml
@@ -77,7 +78,7 @@ def test_plan_follows_the_contract(tmp_path):
         np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     # lat/lon/alt agree with enu_m (alt AMSL = origin + up).
     assert wps[1]["alt_m"] == pytest.approx(519.0 + 70.0, abs=0.01)
-    pos, _, pitch = capture_poses(plan)
+    pos, _, pitch = as_plan(plan).captures()
     assert pos.shape == (len(caps), 3) and (pitch == -90).all()
     # Every waypoint lies inside the geofence, 10 m from its edge; ceiling home + 120 m.
     from shapely.geometry import Point, Polygon
@@ -112,6 +113,9 @@ def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
     assert r.exit_code == 0, r.output
     plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
     assert plan["planner"] == "exploration" and plan["metrics"]["images"] == 18
+    # No proxy at the mission's path: written, but not claimed safe (gcs fly refuses it).
+    assert plan["safety"]["safe"] is False and plan["safety"]["checked_against"] is None
+    assert "does not exist" in plan["safety"]["reasons"][0] and "not safe" in r.output
     bad = tmp_path / "bad.toml"
     bad.write_text(_mission_text().replace("focal_length_mm = 30.0", ""))
     r = CliRunner().invoke(app, ["explore-plan", str(bad), "--out", str(tmp_path / "p2")])

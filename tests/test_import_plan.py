@@ -6,12 +6,17 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import pty
+import subprocess
+import sys
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
+from link_fixtures import Simulator
 from view_fixtures import ORIGIN, make_plan_dir
 
 from gcs import export as E
@@ -19,11 +24,12 @@ from gcs import import_plan as I
 from gcs.mission_items import IMAGE_START_CAPTURE, build_items
 from gcs.report import write_report
 from planning.camera import forward_from_yaw_pitch
-from planning.errors import InputError
+from planning.errors import InfeasiblePlan, InputError
 from planning.geodesy import LocalFrame
 
 SCHEMA = Path(__file__).resolve().parents[2] / "shared" / "contracts" / "plan.schema.json"
 HOME = (48.1490, 11.5680, 520.0)
+GCS = str(Path(sys.executable).parent / "gcs")
 
 
 @pytest.fixture(scope="module")
@@ -231,8 +237,87 @@ def test_gcs_fly_flies_an_imported_plan(tmp_path):
     d = I.import_qgc_plan(tmp_path / "ours.plan", tmp_path / "imported").parent
     plan = json.loads((d / "plan.json").read_text())
     assert plan["metrics"]["images"] == 4
+    # Imported without a mission, so never checked against a proxy: refused before any link is
+    # opened, flown once the operator accepts it (the CLI confirms; here the option says so).
+    assert plan["safety"]["safe"] is False and "not checked" in plan["safety"]["reasons"][0]
+    with pytest.raises(InfeasiblePlan, match="not safe to fly: not checked"):
+        run(fly(d, "udpin://127.0.0.1:9", FlyOptions(download=False)))
+    assert not (d / "flight_log.jsonl").exists()
     with Simulator(tmp_path, "--scene", "house", plan_dir=d, speed_factor=20) as sim:
-        summary = run(fly(d, sim.url, FlyOptions(download=False, speed_factor=20)))
+        summary = run(fly(d, sim.url, FlyOptions(download=False, speed_factor=20,
+                                                 accept_unsafe=True)))
     assert summary["complete"]
+    assert '"unsafe_accepted"' in (d / "flight_log.jsonl").read_text()
     assert summary["items_reached"] == summary["items_total"] == len(build_items(plan))
     assert summary["captures_taken"] == 4
+
+
+def _gcs(*args, stdin=subprocess.DEVNULL, timeout=180):
+    env = dict(os.environ, COLUMNS="200")
+    return subprocess.run([GCS, *map(str, args)], stdin=stdin, capture_output=True, text=True,
+                          env=env, timeout=timeout)
+
+
+def _foreign(tmp_path: Path, name: str, legs: list[tuple[float, float, float]]) -> Path:
+    """A QGC .plan from home (-20, -20): take off, fly ``legs`` (ENU x, y, height above home),
+    a photo at the last one, return to launch."""
+    frame = LocalFrame.from_origin(*ORIGIN)
+    items = [_simple(22, [0, 0, 0, None, 0, 0, legs[0][2]])]
+    items += [_simple(16, [0, 0, 0, None, *_ll(frame, x, y), z]) for x, y, z in legs]
+    items += [_simple(2000, [0, 0, 1, 0, 0, 0, 0], 2), _simple(20, [0] * 7, frame=2)]
+    doc = json.loads(_qgc(items))
+    doc["mission"]["plannedHomePosition"] = [*_ll(frame, -20.0, -20.0), ORIGIN[2]]
+    (tmp_path / name).write_text(json.dumps(doc))
+    return tmp_path / name
+
+
+@pytest.mark.sim
+def test_a_foreign_plan_through_a_tree_is_refused_until_confirmed(plan_dir, tmp_path):
+    """Real processes: `gcs import-plan` checks a foreign plan against the mission's proxy like
+    our own; `gcs fly` / `gcs upload` refuse the unsafe one before connecting, and fly it only
+    when the operator confirms (typed on a terminal, or --yes where there is none)."""
+    mission = plan_dir / "mission.toml"
+    # Clear of everything at 20 m: checked and safe.
+    r = _gcs("import-plan", _foreign(tmp_path, "high.plan", [(-20.0, 0.0, 20.0)]),
+             "--mission", mission, "--out", tmp_path / "high")
+    assert r.returncode == 0, r.stderr
+    high = json.loads((tmp_path / "high" / "plan.json").read_text())
+    assert high["safety"] == {"safe": True, "reasons": [],
+                              "checked_against": str(plan_dir / "proxy.ply")}
+    # 5 m up straight through the tree crown (7 m high at (-15, 12)): written, marked unsafe.
+    d = tmp_path / "tree"
+    r = _gcs("import-plan", _foreign(tmp_path, "tree.plan", [(-15.0, 12.0, 5.0)]),
+             "--mission", mission, "--out", d)
+    assert r.returncode == 0, r.stderr
+    safety = json.loads((d / "plan.json").read_text())["safety"]
+    assert safety["safe"] is False and "obstacle" in safety["reasons"][0]
+    # Refused before any link is opened: no vehicle listens at port 9, no flight log.
+    for cmd in (("fly", d, "udpin://127.0.0.1:9", "--no-live", "--no-prompt"),
+                ("upload", d, "udpin://127.0.0.1:9")):
+        r = _gcs(*cmd)
+        lines = [x for x in r.stderr.splitlines() if x.strip()]
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert "not safe to fly: " + safety["reasons"][0] in lines[0] and "--accept-unsafe" \
+            in lines[0]
+    r = _gcs("upload", d, "udpin://127.0.0.1:9", "--accept-unsafe")       # no terminal
+    assert r.returncode == 2 and "no terminal to confirm on; add --yes" in r.stderr
+    assert safety["reasons"][0] in r.stdout                                 # reasons listed
+    assert not (d / "flight_log.jsonl").exists()
+    with Simulator(tmp_path, plan_dir=d) as sim:
+        # On a terminal: a wrong answer sends nothing, the confirmation text uploads.
+        for answer, code in (("no\n", 2), ("fly unsafe\n", 0)):
+            master, slave = pty.openpty()
+            proc = subprocess.Popen([GCS, "upload", str(d), sim.url, "--accept-unsafe"],
+                                    stdin=slave, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True,
+                                    env=dict(os.environ, COLUMNS="200"))
+            os.close(slave)
+            os.write(master, answer.encode())
+            out, err = proc.communicate(timeout=120)
+            os.close(master)
+            assert proc.returncode == code, out + err
+            assert safety["reasons"][0] in " ".join(out.split())
+        assert "not confirmed; nothing was sent" not in out and \
+            "read back identical" in " ".join(out.split())
+        r = _gcs("upload", d, sim.url, "--accept-unsafe", "--yes")
+        assert r.returncode == 0 and "read back identical" in " ".join(r.stdout.split())

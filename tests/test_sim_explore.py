@@ -9,7 +9,8 @@ import pytest
 from gcs.session import FlyOptions, fly
 from link_fixtures import Simulator, run, write_plan_dir
 from planning.config import load_mission
-from planning.exploration import capture_poses, default_area, exploration_plan
+from planning.exploration import default_area, exploration_plan
+from planning.plan_file import as_plan
 from planning.geodesy import LocalFrame
 from planning.scene.images import list_images, read_pose
 
@@ -30,7 +31,7 @@ def test_explore_house_grid_photos_ready_for_proxy(tmp_path):
     s = mission.scene
     frame = LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
     photos = list_images(d / "photos")
-    pos, _, pitch = capture_poses(plan)
+    pos, _, pitch = as_plan(plan).captures()
     got = np.array([read_pose(p, frame).position_enu for p in photos])
     assert len(photos) == n
     assert np.abs(got - pos).max() <= mission.vehicle.acceptance_radius_m + 0.05
