@@ -1,9 +1,9 @@
 """Geofence of a plan as MAVLink fence items, and the containment test both ends use. Pure.
 
-The plan's geofence (planning.plan_file.Geofence) holds an inclusion polygon around the
-planning box and one exclusion polygon per prohibited area, vertices as [lat, lon]. They
-become MISSION_ITEM_INT items of mission type FENCE:
-MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) / _EXCLUSION (5002), param1 = vertex count of the polygon, param2 = inclusion group (0). The
+The plan's geofence (planning.plan_file.Geofence) holds an inclusion polygon around the planning
+box and one exclusion polygon per prohibited area, vertices as [lat, lon]. They become
+MISSION_ITEM_INT items of mission type FENCE: MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001)
+/ _EXCLUSION (5002), param1 = vertex count of the polygon, param2 = inclusion group (0). The
 altitude ceiling (``max_altitude_m``, AMSL) has no fence item in MAVLink; on PX4 it is the
 parameter GF_MAX_VER_DIST (relative to home), see docs/link.md.
 

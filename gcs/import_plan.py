@@ -14,11 +14,11 @@ scored with our quality model and compared with ours, the .plan is *flown on pap
    each photo's pose. Defaults where a plan says nothing: gimbal pitch -90 (nadir, the survey
    convention), yaw along the direction of travel.
 3. :func:`import_qgc_plan` writes DIR/plan.json and DIR/plan_data.npz (through
-   :mod:`planning.plan_file`: validated, atomic). Given a mission file, the plan is put in
-   the mission's ENU frame, metres over each restricted label and viewpoints over prohibited labels are counted on the proxy,
-   and the photos are scored with our planner's own quality model and airspace
-   (:func:`score_flight`, on ``planning.pipeline``), so the numbers compare with our plans'.
-   Without a mission file only the flight itself is recorded (no proxy, no scores) and
+   :mod:`planning.plan_file`: validated, atomic). Given a mission file, the plan is put in the
+   mission's ENU frame, metres over each restricted label and viewpoints over prohibited labels are
+   counted on the proxy, and the photos are scored with our planner's own quality model and airspace
+   (:func:`score_flight`, on ``planning.pipeline``), so the numbers compare with our plans'. Without
+   a mission file only the flight itself is recorded (no proxy, no scores) and
    ``prohibited_viewpoints`` is 0 because nothing is known to be prohibited.
 4. The imported plan can be flown, so it is checked as every plan is
    (:func:`planning.plan_safety.check_plan`, the planner's ``check_safety`` against the

@@ -53,5 +53,7 @@ MIN_REWARD = 1e-3
 # the insertion heuristic grow quadratically, and the tail is photographed in passing anyway.
 MAX_REWARD_NODES = 700
 
-# Extra check in tests: costly invariant re-checks (set by tests/conftest.py).
+# Costly invariant re-checks, on in the tests (tests/conftest.py): planning.plan_file checks
+# every waypoint's lat/lon/alt against its ENU position through the frame and reads back each
+# plan directory it writes, which must give the same plan.
 strict = False

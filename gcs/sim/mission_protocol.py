@@ -27,16 +27,18 @@ import time
 from dataclasses import dataclass, field
 from typing import Awaitable, Callable
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from .. import mission_items as M
 
 log = logging.getLogger(__name__)
 
 RETRY_S = 0.3
 GIVE_UP_S = 5.0
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_ERROR = 1
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_MISSION_ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
+MAV_MISSION_ERROR = mavlink.MAV_MISSION_ERROR
+MAV_MISSION_INVALID_SEQUENCE = mavlink.MAV_MISSION_INVALID_SEQUENCE
+MAV_CMD_DO_SET_MISSION_CURRENT = mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
 _FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3",
            "param4", "x", "y", "z", "mission_type")
 

@@ -36,6 +36,8 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from planning.camera import CameraIntrinsics
 from planning.geodesy import LocalFrame
 
@@ -49,15 +51,16 @@ log = logging.getLogger(__name__)
 
 PX4_DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 DEFAULT_CAMERA = CameraIntrinsics(22.2, 14.8, 20.0, 750, 500)
-MAV_MISSION_NO_SPACE = 4
-MAV_MISSION_DENIED = 14
-GIMBAL_MANAGER_FLAGS_YAW_LOCK = 16
+# MAVLink enums: pymavlink's common.xml.
+MAV_MISSION_NO_SPACE = mavlink.MAV_MISSION_NO_SPACE
+MAV_MISSION_DENIED = mavlink.MAV_MISSION_DENIED
+GIMBAL_MANAGER_FLAGS_YAW_LOCK = mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK
 TAKEOFF_DEFAULT_M = 2.5
-SYS_STATUS_PREARM_CHECK = 0x10000000
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_DO_SET_MODE = 176
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_DENIED = 2
+SYS_STATUS_PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
 # PX4 custom (main, sub) modes as MAVSDK sends them in DO_SET_MODE param2/param3.
 PX4_MODES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND"}
 BATTERY_LOW = 0.20
