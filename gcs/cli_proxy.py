@@ -274,8 +274,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
         from planning.exploration import default_area, exploration_plan
-        from planning.plan_file import Plan, write_plan_dir
-        from planning.plan_safety import check_plan
+        from planning.plan_file import write_plan_dir
+        from planning.plan_safety import checked
 
         try:
             t0 = time.perf_counter()
@@ -287,9 +287,9 @@ def register(app: typer.Typer) -> None:
             lo, hi = default_area(mission, extent, half_size)
             plan = exploration_plan(mission, lo, hi, altitude, front_overlap, side_overlap)
             plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
-            typed = Plan.from_json(plan, "exploration plan")
-            safety = check_plan(typed, mission)
-            write_plan_dir(out, typed.with_safety(safety))
+            typed = checked(plan, mission, source="exploration plan")
+            write_plan_dir(out, typed)
+            safety = typed.safety
         except PlanningError as e:
             raise fail(e)
         if not safety.safe:

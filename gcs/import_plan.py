@@ -43,8 +43,8 @@ from planning.camera import yaw_pitch_from_forward
 from planning.config import VehicleConfig
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-from planning.plan_file import Plan, write_plan_dir
-from planning.plan_safety import check_plan
+from planning.plan_file import write_plan_dir
+from planning.plan_safety import checked
 
 log = logging.getLogger(__name__)
 
@@ -563,9 +563,10 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
         plan["ignored_commands"] = {str(k): v for k, v in sorted(flight.ignored.items())}
 
     # Flyable, so checked like every plan: against the mission's proxy, or "not checked".
-    typed = Plan.from_json(plan, f"{src} (imported)")
-    safety = check_plan(typed, mission, score.airspace if score is not None else None)
-    path = write_plan_dir(out_dir, typed.with_safety(safety), arrays)
+    typed = checked(plan, mission, score.airspace if score is not None else None,
+                    f"{src} (imported)")
+    safety = typed.safety
+    path = write_plan_dir(out_dir, typed, arrays)
     log.info("imported %s: %d waypoints, %d photos, %.0f m, %s", src, n, int(cap.sum()), length,
              "safe" if safety.safe else "NOT safe: " + "; ".join(safety.reasons))
     return path

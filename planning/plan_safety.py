@@ -26,7 +26,7 @@ from dataclasses import replace
 
 from .config import Mission
 from .errors import InfeasiblePlan
-from .plan_file import Plan, Safety
+from .plan_file import Plan, Safety, as_plan
 
 log = logging.getLogger(__name__)
 
@@ -76,3 +76,10 @@ def check_plan(plan: Plan, mission: Mission | None, airspace=None) -> Safety:
         log.warning("plan is not safe against %s: %s", proxy, e)
         return Safety(False, (str(e),), proxy)
     return Safety(True, (), proxy)
+
+
+def checked(plan, mission: Mission | None, airspace=None, source: str = "plan") -> Plan:
+    """``plan`` (a Plan or a plan.json mapping) with its safety verdict against ``mission``:
+    what every writer of a flyable plan hands to :func:`planning.plan_file.write_plan_dir`."""
+    plan = as_plan(plan, source)
+    return plan.with_safety(check_plan(plan, mission, airspace))

@@ -112,10 +112,11 @@ def _assert_safe_against_the_true_scene(mission, result, tmp_path):
     assert m["images"] >= 20 and m["predicted"]["certainty"] > 0.3
     # The written plan satisfies the contract schema.
     write_plan_dir(tmp_path, result)
-    jsonschema = pytest.importorskip("jsonschema")
-    if SCHEMA.exists():
-        jsonschema.validate(json.loads((tmp_path / "plan.json").read_text()),
-                            json.loads(SCHEMA.read_text()))
+    import jsonschema
+    written = json.loads((tmp_path / "plan.json").read_text())
+    jsonschema.validate(written, json.loads(SCHEMA.read_text()))
+    assert written["safety"] == {"safe": True, "reasons": [],
+                                 "checked_against": str(mission.scene.proxy)}
     data = np.load(tmp_path / "plan_data.npz")
     assert data["surface_points"].shape == data["surface_normals"].shape
     assert data["path_enu"].shape == (len(result.plan["waypoints"]), 3)

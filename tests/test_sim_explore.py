@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from gcs.session import FlyOptions, fly
-from link_fixtures import Simulator, run, write_plan_dir
+from link_fixtures import Simulator, run
 from planning.config import load_mission
 from planning.exploration import default_area, exploration_plan
-from planning.plan_file import as_plan
 from planning.geodesy import LocalFrame
+from planning.plan_file import as_plan, write_plan_dir
+from planning.plan_safety import checked
 from planning.scene.images import list_images, read_pose
 
 pytestmark = pytest.mark.sim
@@ -23,7 +24,8 @@ def test_explore_house_grid_photos_ready_for_proxy(tmp_path):
     mission = load_mission(HOUSE)
     lo, hi = default_area(mission, half_size_m=20.0)
     plan = exploration_plan(mission, lo, hi, altitude_m=50.0, front_overlap=0.6, side_overlap=0.5)
-    d = write_plan_dir(tmp_path / "explore", plan)
+    d = tmp_path / "explore"
+    write_plan_dir(d, checked(plan, mission))              # as `gcs explore-plan` writes it
     with Simulator(tmp_path, "--photo-scale", "0.3", plan_dir=d, speed_factor=20) as sim:
         summary = run(fly(d, sim.url, FlyOptions(download=True, speed_factor=20)))
     n = plan["metrics"]["images"]

@@ -42,8 +42,8 @@ from planning.config import load_mission
 from planning.errors import PlanningError
 from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
-from planning.plan_file import Plan, write_plan_dir
-from planning.plan_safety import check_plan
+from planning.plan_file import write_plan_dir
+from planning.plan_safety import checked
 from planning.scene.synthetic import SyntheticScene
 
 log = logging.getLogger("bench_reconstruction")
@@ -115,8 +115,8 @@ def make_plan(method: str, out: Path, reuse: bool) -> Path:
     if isinstance(how, tuple):
         mission = load_mission(mission_path)
         scene = SyntheticScene.from_ply(mission.scene.ground_truth)
-        plan = Plan.from_json(circle_plan(mission, scene, *how), f"{method} orbit")
-        write_plan_dir(plan_dir, plan.with_safety(check_plan(plan, mission)))
+        write_plan_dir(plan_dir, checked(circle_plan(mission, scene, *how), mission,
+                                         source=f"{method} orbit"))
         return plan_dir
     gcs = Path(sys.executable).with_name("gcs")
     cmd = [str(gcs), "plan", str(mission_path), "--out", str(plan_dir), "--planner", how,
