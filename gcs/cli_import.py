@@ -25,9 +25,7 @@ log = logging.getLogger(__name__)
 
 
 def _frame(mission_path: Path) -> LocalFrame:
-    m = load_mission(mission_path)
-    s = m.scene
-    return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+    return load_mission(mission_path).frame
 
 
 def _class_map(spec: str | None) -> dict[int, int]:

@@ -494,8 +494,7 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
         from planning.config import load_mission
 
         mission = load_mission(mission_file)
-        s = mission.scene
-        frame = LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+        frame = mission.frame
     else:
         frame = LocalFrame.from_origin(qp.home_lat_deg, qp.home_lon_deg, qp.home_alt_m)
     flight = fly_items(qp, frame)

@@ -1,7 +1,10 @@
 """A flight session: plan directory + vehicle URL → sorties uploaded, flown, logged, photos fetched.
 
-:func:`fly` is what ``gcs fly`` / ``gcs explore`` run: load and re-check the plan (items inside
-the geofence, captures complete, every sortie within the item limit and the battery), connect
+:func:`fly` is what ``gcs fly`` / ``gcs explore`` run: read the plan once into a typed
+:class:`planning.plan_file.Plan` (passed on to everything below), refuse it when its safety
+record is not ``safe`` unless the operator accepted it (:func:`require_safe`, before any link is
+opened; the acceptance is logged), re-check it (items inside the geofence, captures complete,
+every sortie within the item limit and the battery), connect
 and pass the readiness gates, then per sortie: upload + verify, battery check, arm, start,
 watch (:mod:`gcs.monitor`) until the vehicle has landed and disarmed. A failure while the
 vehicle flies ends in RTL, logged (``action``), and the error is raised. ``resume=True`` reads
@@ -32,9 +35,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Mapping
 
 from planning.errors import InfeasiblePlan, InputError
-from planning.plan_file import Plan, read_plan
+from planning.plan_file import Plan, as_plan, read_plan
 
 from . import mission_items as M
 from .errors import LinkError, UploadRejected
@@ -120,9 +124,10 @@ def check_plan(plan: Plan, sorties: list[list[M.RawItem]], fence: list[M.RawItem
         raise InfeasiblePlan(f"{planned} captures planned but {flown} in the mission items")
 
 
-async def check_home(link, plan: Plan) -> float:
+async def check_home(link, plan: Plan | Mapping) -> float:
     """The vehicle's home must be the plan's: items are relative to it and the fence around
     it. Returns the horizontal distance (m); raises LinkError beyond HOME_TOLERANCE_M."""
+    plan = as_plan(plan)
     h = await link.telemetry.home()
     lat, lon, _ = plan.home_geodetic
     e = plan.frame.to_enu(h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)[0]
@@ -135,9 +140,10 @@ async def check_home(link, plan: Plan) -> float:
     return dist
 
 
-async def check_rtl_altitude(link, plan: Plan, flog: FlightLog) -> float | None:
+async def check_rtl_altitude(link, plan: Plan | Mapping, flog: FlightLog) -> float | None:
     """Warn (log + logger) when the vehicle's RTL_RETURN_ALT (PX4 and our simulator) is below
     the plan's highest waypoint: an RTL from beside the building would then return too low."""
+    plan = as_plan(plan)
     rtl = None
     for _ in range(3):      # right after discovery the parameter list may not be there yet
         try:

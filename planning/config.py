@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from . import labels as L
 from .camera import CameraIntrinsics
 from .errors import InputError
+from .geodesy import LocalFrame
 from .io_util import read_toml
 
 
@@ -102,6 +104,12 @@ class Mission:
     airspace: AirspaceConfig
     optimization: OptimizationConfig
     vehicle: VehicleConfig
+
+    @cached_property
+    def frame(self) -> LocalFrame:
+        """The mission's local ENU frame (origin from [scene]), built once."""
+        s = self.scene
+        return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
 
     @property
     def d_max_m(self) -> float:

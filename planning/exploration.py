@@ -33,7 +33,6 @@ import numpy as np
 
 from .config import Mission
 from .errors import InfeasiblePlan, InputError
-from .geodesy import LocalFrame
 
 log = logging.getLogger(__name__)
 
@@ -134,8 +133,7 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
     above_home = np.array([home[0], home[1], altitude_m])
     path = np.vstack([home, above_home, grid.positions_enu, above_home, home])
     kinds = (["home", "transit"] + ["view"] * len(grid.positions_enu) + ["transit", "home"])
-    frame = LocalFrame.from_origin(mission.scene.origin_lat_deg, mission.scene.origin_lon_deg,
-                                   mission.scene.origin_alt_m)
+    frame = mission.frame
     lat, lon, alt = frame.to_geodetic(path)
     waypoints = []
     for i, (p, kind) in enumerate(zip(path, kinds)):

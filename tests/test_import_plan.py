@@ -278,10 +278,8 @@ def test_a_foreign_plan_through_a_tree_is_refused_until_confirmed(plan_dir, tmp_
     when the operator confirms (typed on a terminal, or --yes where there is none)."""
     mission = plan_dir / "mission.toml"
     # Clear of everything at 20 m: checked and safe.
-    r = _gcs("import-plan", _foreign(tmp_path, "high.plan", [(-20.0, 0.0, 20.0)]),
-             "--mission", mission, "--out", tmp_path / "high")
-    assert r.returncode == 0, r.stderr
-    high = json.loads((tmp_path / "high" / "plan.json").read_text())
+    high = json.loads(I.import_qgc_plan(_foreign(tmp_path, "high.plan", [(-20.0, 0.0, 20.0)]),
+                                        tmp_path / "high", mission_file=mission).read_text())
     assert high["safety"] == {"safe": True, "reasons": [],
                               "checked_against": str(plan_dir / "proxy.ply")}
     # 5 m up straight through the tree crown (7 m high at (-15, 12)): written, marked unsafe.
