@@ -105,12 +105,18 @@ def register(app: typer.Typer) -> None:
             None, "--mission", help="mission TOML: put the plan in its frame and score it"),
     ) -> None:
         """Turn a plan made elsewhere (QGC waypoints, survey, Structure Scan) into DIR/plan.json."""
+        from planning.plan_file import read_plan
+
         from .import_plan import import_qgc_plan
 
         try:
             path = import_qgc_plan(plan_file, out, mission_file=mission)
+            safety = read_plan(path).safety
         except PlanningError as e:
             raise fail(e)
         except OSError as e:                     # e.g. an output folder that is not writable
             raise fail(_os_error(e))
         console.print(f"wrote [bold]{path}[/]; preview with `gcs preview {out}`")
+        if not safety.safe:
+            console.print(f"[bold red]not safe to fly[/]: {'; '.join(safety.reasons)} (`gcs fly` "
+                          "refuses it without --accept-unsafe)", highlight=False)

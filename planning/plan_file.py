@@ -313,8 +313,13 @@ def _lists(ring) -> list:
     return [list(p) for p in ring]
 
 
-def _ring(v) -> Ring:
-    return tuple(tuple(float(x) for x in p) for p in (v or ()))
+def _ring(v, key: str) -> Ring:
+    """[[a, b], ...] of finite numbers as a tuple ring; InputError naming ``key`` otherwise."""
+    try:
+        ring = tuple((_number(p[0], key), _number(p[1], key)) for p in (v or ()))
+    except (TypeError, IndexError, KeyError):
+        raise InputError(f"{v!r} is not a list of [a, b] vertices", key=key) from None
+    return ring
 
 
 def _plain(obj):
@@ -340,8 +345,8 @@ def _number(v, key: str) -> float:
 
 def _build(doc: Mapping) -> Plan:
     fr = doc["frame"]
-    frame = LocalFrame.from_origin(fr["origin_lat_deg"], fr["origin_lon_deg"],
-                                   _number(fr["origin_alt_m"], "frame.origin_alt_m"))
+    frame = LocalFrame.from_origin(*(_number(fr[k], f"frame.{k}") for k in
+                                     ("origin_lat_deg", "origin_lon_deg", "origin_alt_m")))
     wps = []
     for i, w in enumerate(doc["waypoints"]):
         vals = {k: _number(w[k], f"waypoints[{i}].{k}") for k in
@@ -400,10 +405,15 @@ def _build(doc: Mapping) -> Plan:
         if not isinstance(g, Mapping):
             raise InputError("not an object", key="geofence")
         mx = g.get("max_altitude_m")
-        geofence = Geofence(_ring(g.get("inclusion")),
-                            tuple(_ring(r) for r in g.get("exclusions") or ()),
-                            _ring(g.get("inclusion_enu")),
-                            tuple(_ring(r) for r in g.get("exclusions_enu") or ()),
+        for k in ("exclusions", "exclusions_enu"):
+            if not isinstance(g.get(k) or [], list):
+                raise InputError(f"{g[k]!r} is not a list of polygons", key=f"geofence.{k}")
+        geofence = Geofence(_ring(g.get("inclusion"), "geofence.inclusion"),
+                            tuple(_ring(r, f"geofence.exclusions[{i}]")
+                                  for i, r in enumerate(g.get("exclusions") or ())),
+                            _ring(g.get("inclusion_enu"), "geofence.inclusion_enu"),
+                            tuple(_ring(r, f"geofence.exclusions_enu[{i}]")
+                                  for i, r in enumerate(g.get("exclusions_enu") or ())),
                             None if mx is None else _number(mx, "geofence.max_altitude_m"))
 
     zones = None
@@ -411,7 +421,7 @@ def _build(doc: Mapping) -> Plan:
     if z is not None:
         def zone(d, key):
             lim = d.get("limit_m")
-            return Zone(str(d["label"]), _ring(d["polygon_enu"]),
+            return Zone(str(d["label"]), _ring(d["polygon_enu"], f"{key}.polygon_enu"),
                         None if lim is None else _number(lim, f"{key}.limit_m"))
         try:
             zones = Zones(*(tuple(zone(d, f"zones.{kind}[{i}]")

@@ -289,6 +289,7 @@ def test_a_foreign_plan_through_a_tree_is_refused_until_confirmed(plan_dir, tmp_
     assert r.returncode == 0, r.stderr
     safety = json.loads((d / "plan.json").read_text())["safety"]
     assert safety["safe"] is False and "obstacle" in safety["reasons"][0]
+    assert "not safe to fly: " + safety["reasons"][0] in " ".join(r.stdout.split())
     # Refused before any link is opened: no vehicle listens at port 9, no flight log.
     for cmd in (("fly", d, "udpin://127.0.0.1:9", "--no-live", "--no-prompt"),
                 ("upload", d, "udpin://127.0.0.1:9")):

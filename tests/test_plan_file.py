@@ -126,6 +126,9 @@ def test_edited_plan_json_is_one_line_naming_file_and_key_as_a_real_process(tmp_
     (lambda d: d["camera"].pop("image_width_px"), "camera.image_width_px: missing"),
     (lambda d: d["vehicle"].update(max_mission_items=12.5), "vehicle.max_mission_items"),
     (lambda d: d.update(safety={"safe": True}), "safety.reasons: missing"),
+    (lambda d: d["frame"].update(origin_lat_deg=float("nan")), "frame.origin_lat_deg: nan"),
+    (lambda d: d["geofence"]["exclusions"][0].__setitem__(1, [48.0, float("inf")]),
+     "geofence.exclusions[0]: inf is not a finite number"),
 ])
 def test_an_invalid_plan_is_never_written(tmp_path, mutate, key):
     good = make_plan(n_views=3)
