@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from rich.markup import escape
 from rich.progress import Progress
 from rich.table import Table
 
@@ -71,7 +72,7 @@ def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console) -> b
         raise fail(exc) from None
     console.print("[bold red]This plan is not safe to fly:[/]")
     for r in reasons:
-        console.print(f"  - {r}", highlight=False)
+        console.print(f"  - {escape(r)}", highlight=False)
     if yes:
         console.print("accepted with --accept-unsafe --yes")
         return True

@@ -274,6 +274,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
         from planning.exploration import default_area, exploration_plan
+        from rich.markup import escape
+
         from planning.plan_file import write_plan_dir
         from planning.plan_safety import checked
 
@@ -294,8 +296,8 @@ def register(app: typer.Typer) -> None:
             raise fail(e)
         if not safety.safe:
             console.print(f"[bold red]not safe[/] against the mission's proxy: "
-                          f"{'; '.join(safety.reasons)} (gcs fly refuses it without "
-                          "--accept-unsafe)")
+                          f"{escape('; '.join(safety.reasons))} (gcs fly refuses it without "
+                          "--accept-unsafe)", highlight=False)
         m, ex = plan["metrics"], plan["exploration"]
         pr = m["predicted"]
         console.print(f"wrote [bold]{out / 'plan.json'}[/]: {m['images']} nadir photos at "

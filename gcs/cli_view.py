@@ -105,6 +105,8 @@ def register(app: typer.Typer) -> None:
             None, "--mission", help="mission TOML: put the plan in its frame and score it"),
     ) -> None:
         """Turn a plan made elsewhere (QGC waypoints, survey, Structure Scan) into DIR/plan.json."""
+        from rich.markup import escape
+
         from planning.plan_file import read_plan
 
         from .import_plan import import_qgc_plan
@@ -118,5 +120,6 @@ def register(app: typer.Typer) -> None:
             raise fail(_os_error(e))
         console.print(f"wrote [bold]{path}[/]; preview with `gcs preview {out}`")
         if not safety.safe:
-            console.print(f"[bold red]not safe to fly[/]: {'; '.join(safety.reasons)} (`gcs fly` "
-                          "refuses it without --accept-unsafe)", highlight=False)
+            why = escape("; ".join(safety.reasons))
+            console.print(f"[bold red]not safe to fly[/]: {why} (`gcs fly` refuses it without "
+                          "--accept-unsafe)", highlight=False)
