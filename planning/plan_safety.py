@@ -17,12 +17,19 @@ Choices:
 - No mission (an import without ``--mission``) or no proxy file: unsafe, "not checked" — an
   unchecked plan is flown only when the operator accepts it explicitly.
 - ``check_safety`` stops at the first violated invariant, so ``reasons`` holds that one.
+- The check takes the take-off and the landing as vertical columns over home (it checks the
+  column, not those legs). A foreign plan may leave home on a slant (a first waypoint without a
+  take-off item); ``gcs fly`` flies that as a vertical take-off to the first waypoint's altitude
+  and a level leg (:mod:`gcs.mission_items`), and the landing as a return at altitude and a
+  descent (RTL), so the check is applied to that path (:func:`as_flown`).
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import replace
+
+import numpy as np
 
 from .config import Mission
 from .errors import InfeasiblePlan
@@ -32,6 +39,8 @@ log = logging.getLogger(__name__)
 
 # Frames whose origins differ by less than this (m, horizontally and vertically) are the same.
 SAME_FRAME_M = 0.01
+# A leg from or to home counts as vertical when it moves less than this horizontally (m).
+VERTICAL_M = 0.05
 
 
 def mission_airspace(mission: Mission):
@@ -71,11 +80,38 @@ def check_plan(plan: Plan, mission: Mission | None, airspace=None) -> Safety:
 
     airspace = airspace if airspace is not None else mission_airspace(mission)
     try:
-        check_safety(replace(mission, vehicle=plan.vehicle), airspace, plan.trajectory())
+        check_safety(replace(mission, vehicle=plan.vehicle), airspace, as_flown(plan))
     except InfeasiblePlan as e:
         log.warning("plan is not safe against %s: %s", proxy, e)
         return Safety(False, (str(e),), proxy)
     return Safety(True, (), proxy)
+
+
+def as_flown(plan: Plan):
+    """The plan's trajectory with slanted legs out of / into home replaced by what is flown: a
+    vertical climb above home to the next waypoint's altitude (at least the vehicle's floor)
+    and, on the way back, a level return above home before the descent."""
+    from .trajectory import Trajectory
+
+    t = plan.trajectory()
+    pos, n = t.positions, len(t.positions)
+    home = plan.home_enu
+    floor = home[2] + plan.vehicle.min_altitude_m
+    ins: list[tuple[int, np.ndarray]] = []      # (insert before index, position)
+    if n >= 2 and np.hypot(*(pos[1, :2] - pos[0, :2])) > VERTICAL_M:
+        ins.append((1, np.array([pos[0, 0], pos[0, 1], max(pos[1, 2], floor)])))
+    if n >= 2 and np.hypot(*(pos[-1, :2] - pos[-2, :2])) > VERTICAL_M:
+        ins.append((n - 1, np.array([pos[-1, 0], pos[-1, 1], max(pos[-2, 2], floor)])))
+    if not ins:
+        return t
+    at = [k for k, _ in ins]
+    kinds = list(t.kind)
+    for k in reversed(at):
+        kinds.insert(k, "transit")
+    return Trajectory(np.insert(pos, at, [p for _, p in ins], axis=0),
+                      np.insert(t.yaw_deg, at, 0.0), np.insert(t.pitch_deg, at, 0.0),
+                      np.insert(t.capture, at, False), np.insert(t.viewpoint, at, -1),
+                      tuple(kinds))
 
 
 def checked(plan, mission: Mission | None, airspace=None, source: str = "plan") -> Plan:

@@ -162,3 +162,21 @@ def test_cameras_are_checked_wherever_they_are_built():
     with pytest.raises(InputError, match="camera.sensor_height_mm: nan is not a finite"):
         CameraIntrinsics(22.2, float("nan"), 30.0, 750, 500)
     assert CameraIntrinsics(22.2, 14.6, 30.0, np.int64(750), 500).image_width_px == 750
+
+
+def test_a_slanted_take_off_is_checked_as_it_is_flown():
+    """A foreign plan leaving home on a slant is flown as a vertical take-off to the first
+    waypoint's altitude and a level leg (gcs.mission_items), and checked on that path."""
+    from planning.plan_safety import as_flown
+
+    doc = make_plan(n_views=3)
+    del doc["waypoints"][1], doc["waypoints"][-2]          # no climb, no descent column
+    plan = PF.as_plan(doc)
+    t = as_flown(plan)
+    home, first, last = plan.enu[0], plan.enu[1], plan.enu[-2]
+    assert len(t.positions) == len(plan.enu) + 2
+    np.testing.assert_allclose(t.positions[1], [home[0], home[1], first[2]])
+    np.testing.assert_allclose(t.positions[-2], [home[0], home[1], last[2]])
+    assert t.kind[1] == t.kind[-2] == "transit" and not t.capture[[1, -2]].any()
+    np.testing.assert_allclose(t.positions[2:-2], plan.enu[1:-1])
+    assert len(as_flown(PF.as_plan(make_plan(n_views=3))).positions) == len(doc["waypoints"]) + 2
