@@ -56,9 +56,10 @@ def _summary_table(summary: dict) -> Table:
     return t
 
 
-def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console) -> bool:
-    """Before connecting: refuse an unsafe plan (exit 2), or with ``--accept-unsafe`` list its
-    reasons and get the operator's confirmation. Returns whether an unsafe plan was accepted."""
+def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console):
+    """Read the plan and, before connecting, refuse it when unsafe (exit 2) or, with
+    ``--accept-unsafe``, list its reasons and get the operator's confirmation. Returns (the
+    plan, whether an unsafe plan was accepted)."""
     from .cli import fail
     from .session import load_plan, require_safe, unsafe_reasons
 
@@ -66,7 +67,7 @@ def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console) -> b
         plan = load_plan(plan_dir)
         reasons = unsafe_reasons(plan)
         if not reasons:
-            return False
+            return plan, False
         require_safe(plan, accept_unsafe)
     except PlanningError as exc:
         raise fail(exc) from None
@@ -75,7 +76,7 @@ def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console) -> b
         console.print(f"  - {escape(r)}", highlight=False)
     if yes:
         console.print("accepted with --accept-unsafe --yes")
-        return True
+        return plan, True
     if not sys.stdin.isatty():
         raise fail("--accept-unsafe: no terminal to confirm on; add --yes to accept these "
                    "reasons from a script") from None
@@ -83,7 +84,7 @@ def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console) -> b
                           show_default=False)
     if answer.strip() != CONFIRM_TEXT:
         raise fail("not confirmed; nothing was sent to the vehicle") from None
-    return True
+    return plan, True
 
 
 def register(app: typer.Typer) -> None:
@@ -119,12 +120,11 @@ def register(app: typer.Typer) -> None:
         from . import upload as U
         from .geofence import fence_items
         from .link import open_link
-        from .session import check_plan, load_plan, require_safe
+        from .session import check_plan, require_safe
 
-        accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
+        plan, accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
 
         async def go():
-            plan = load_plan(plan_dir)
             require_safe(plan, accepted)
             sorties = M.build_sorties(plan, altitude_frame=frame, gimbal=gimbal)
             fence = fence_items(plan)
@@ -147,7 +147,7 @@ def register(app: typer.Typer) -> None:
     def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False,
              accept_unsafe=False, yes=False):
         from .session import FlyOptions, fly as fly_session
-        accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
+        plan, accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
         viewer = None
         if preview:
             from .preview import LivePreview
@@ -160,7 +160,7 @@ def register(app: typer.Typer) -> None:
                           observer=viewer.follow if viewer is not None else None,
                           accept_unsafe=accepted)
         try:
-            summary = _run(fly_session(plan_dir, url, opts, console=console))
+            summary = _run(fly_session(plan_dir, url, opts, console=console, plan=plan))
         finally:
             if viewer is not None:
                 viewer.close()

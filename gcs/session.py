@@ -355,10 +355,12 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     return state
 
 
-async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None) -> dict:
-    """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary."""
+async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None, *,
+              plan: Plan | None = None) -> dict:
+    """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary.
+    ``plan``: that plan when the caller has read it already (it is read once)."""
     plan_dir = Path(plan_dir)
-    plan = load_plan(plan_dir)
+    plan = plan if plan is not None else load_plan(plan_dir)
     accepted = require_safe(plan, opts.accept_unsafe)
     sorties = M.build_sorties(plan, altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
     check_plan(plan, sorties, fence_items(plan))

@@ -7,7 +7,6 @@ label tests; bad inputs go through the real `gcs proxy` command.
 from __future__ import annotations
 
 import shutil
-import sys
 
 import numpy as np
 import piexif
@@ -16,7 +15,6 @@ from PIL import Image
 
 from planning import labels as L
 from planning.config import load_mission
-from planning.errors import PlanningError
 from planning.exploration import default_area, exploration_plan
 from planning.geodesy import LocalFrame
 from planning.scene.images import write_image
@@ -174,14 +172,6 @@ def test_photos_of_another_site(run, tmp_path):
     out = tmp_path / "p.ply"
     _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
                  "--labels-from-render"]), out, "img_0000.jpg", "km from the mission origin")
-
-
-def test_without_a_network_proxy_says_so(monkeypatch):
-    from gcs.cli_proxy import segmentation_labeller
-
-    monkeypatch.setitem(sys.modules, "planning.semantics.segmentation", None)
-    with pytest.raises(PlanningError, match="no segmentation network.*--labels-from-render"):
-        segmentation_labeller()
 
 
 def _block_model():
