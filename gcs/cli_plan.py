@@ -125,7 +125,7 @@ def register(app: typer.Typer) -> None:
 
         try:
             summary = demo_flight(out, speed_factor=speed_factor)
-        except LinkError as e:
+        except (LinkError, PlanningError) as e:
             raise fail(e)
         t = Table(title="simulated flight", show_header=False)
         for k, v in summary.items():
