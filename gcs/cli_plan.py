@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 from rich.table import Table
 
@@ -44,10 +45,60 @@ def _print_summary(console, plan: dict, out_dir: Path) -> None:
     console.print(t)
 
 
+def run_frontier(result, out: Path, budgets_m=None, console=None) -> dict:
+    """Plan the certainty-vs-length frontier beside ``result`` (the chosen plan, DIR/plan.json):
+    one plan per length budget in DIR/frontier/L<budget>m/, the curve in
+    DIR/frontier/frontier.json and DIR/frontier/frontier.png, a table on the console."""
+    from planning.io_util import write_json
+    from planning.pipeline import evaluate, frontier_results, plan_nbv, write_plan_dir
+
+    site = result.site
+    if console is not None:
+        with console.status("planning the frontier"):
+            plans = frontier_results(site, budgets_m)
+    else:
+        plans = frontier_results(site, budgets_m)
+    rows = []
+    for b, r in plans:
+        d = out / "frontier" / f"L{b:04.0f}m"
+        write_plan_dir(d, r)
+        m = r.plan["metrics"]
+        rows.append({"budget_m": round(float(b), 1), "path_length_m": m["path_length_m"],
+                     "images": m["images"], "certainty": m["predicted"]["certainty"],
+                     "flight_time_s": m["flight_time_s"], "plan": str(d / "plan.json")})
+    nbv = result.arrays.get("curve_nbv")
+    if nbv is None:
+        _, _, nbv = evaluate(site, plan_nbv(site))
+    m = result.plan["metrics"]
+    chosen = {"path_length_m": m["path_length_m"], "images": m["images"],
+              "certainty": m["predicted"]["certainty"], "plan": str(out / "plan.json"),
+              "lambda": result.plan["lambda"]}
+    data = {"frontier": rows, "chosen": chosen, "nbv_curve": np.asarray(nbv).tolist()}
+    write_json(out / "frontier" / "frontier.json", data)
+    from .report import write_frontier_figure
+    write_frontier_figure(out / "frontier" / "frontier.png", data)
+    if console is not None:
+        t = Table(title=f"certainty vs length → {out / 'frontier'}")
+        for col in ("budget", "length", "images", "flight time", "certainty", "NBV at length"):
+            t.add_column(col, justify="right")
+        c = np.asarray(nbv).reshape(-1, 2)
+        for row in rows:
+            k = np.searchsorted(c[:, 0], row["path_length_m"], side="right") - 1 if len(c) else -1
+            t.add_row(f"{row['budget_m']:.0f} m", f"{row['path_length_m']:.0f} m",
+                      str(row["images"]), f"{row['flight_time_s'] / 60:.1f} min",
+                      f"{row['certainty']:.3f}", f"{c[k, 1]:.3f}" if k >= 0 else "–")
+        t.add_row("chosen (λ)", f"{chosen['path_length_m']:.0f} m", str(chosen["images"]),
+                  f"{m['flight_time_s'] / 60:.1f} min", f"{chosen['certainty']:.3f}", "")
+        console.print(t)
+    return data
+
+
 def run_plan(mission_path: Path, out: Path, planner: str = "global",
              lambda_: Optional[float] = None, baselines: bool = True, report: bool = True,
-             console=None) -> dict:
-    """Plan a mission and write DIR/plan.json (+ data, + report). Raises PlanningError."""
+             console=None, frontier: bool = False) -> dict:
+    """Plan a mission and write DIR/plan.json (+ data, + report); with ``frontier`` (global
+    planner only) also the certainty-vs-length frontier (:func:`run_frontier`). Raises
+    PlanningError."""
     from planning.config import load_mission
     from planning.pipeline import make_plan, write_plan_dir
 
@@ -59,6 +110,8 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
     else:
         result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines)
     write_plan_dir(out, result)
+    if frontier:
+        run_frontier(result, out, console=console)
     if report:
         try:
             write_report = importlib.import_module("gcs.report").write_report
@@ -79,12 +132,19 @@ def register(app: typer.Typer) -> None:
              lambda_: Optional[float] = typer.Option(None, "--lambda",
                                                      help="path-length weight λ (Eq. 8)"),
              baselines: bool = typer.Option(True, help="also score the baselines"),
-             report: bool = typer.Option(True, help="write report.html / report.png")) -> None:
+             report: bool = typer.Option(True, help="write report.html / report.png"),
+             frontier: bool = typer.Option(
+                 False, "--frontier", help="also plan at 10 length budgets up to L_eucl and "
+                 "show certainty vs length (DIR/frontier/); DIR/plan.json stays the λ plan")
+             ) -> None:
         """Plan the acquisition flight: writes DIR/plan.json and prints a summary."""
         if lambda_ is not None and not (0.0 <= lambda_ <= 1000.0):
             raise fail(f"--lambda: {lambda_} out of range; allowed 0..1000")
+        if frontier and planner != "global":
+            raise fail(f"--frontier: only with --planner global (got {planner!r})")
         try:
-            p = run_plan(mission, out, planner, lambda_, baselines, report, console)
+            p = run_plan(mission, out, planner, lambda_, baselines, report, console,
+                         frontier=frontier)
         except PlanningError as e:
             raise fail(e)
         _print_summary(console, p, out)

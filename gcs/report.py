@@ -681,3 +681,43 @@ def write_report(plan_dir: Path, compare: tuple[Path, ...] = ()) -> tuple[Path, 
     write_bytes(png_path, png)
     log.info("wrote %s and %s", html_path, png_path)
     return html_path, png_path
+
+
+def frontier_png(data: dict) -> bytes:
+    """Certainty vs path length of the frontier's plans (one point per length budget, joined),
+    the chosen plan and next-best-view's curve (the report's Fig. 7 with the global planner as
+    a curve of plans). ``data``: DIR/frontier/frontier.json."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.2), dpi=100)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.12, top=0.92)
+    ax = fig.add_subplot()
+    rows = data.get("frontier") or []
+    if rows:
+        ax.plot([r["path_length_m"] for r in rows], [r["certainty"] for r in rows], "o-",
+                lw=2.5, color="tab:blue", label="global, one plan per budget")
+    nbv = np.asarray(data.get("nbv_curve") or [], float).reshape(-1, 2)
+    if len(nbv):
+        ax.plot(nbv[:, 0], nbv[:, 1], "--", color="0.35", label="next-best-view (prefixes)")
+    ch = data.get("chosen")
+    if ch:
+        ax.plot([ch["path_length_m"]], [ch["certainty"]], "*", ms=14, color="tab:red",
+                label=f"chosen plan (λ = {ch.get('lambda', '?')})")
+    ax.set_title("Certainty vs path length: the frontier")
+    ax.set_xlabel("path length [m]")
+    ax.set_ylabel("certainty R / R_max")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def write_frontier_figure(path: Path, data: dict) -> Path:
+    """Write :func:`frontier_png` to ``path`` (atomically)."""
+    write_bytes(Path(path), frontier_png(data))
+    return Path(path)

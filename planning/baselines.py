@@ -5,7 +5,9 @@
   included). The paper averages 50 seeds.
 - ``nbv``: greedy next-best-view — from the viewpoint with the largest reward, step to the
   neighbour with the largest marginal gain (Eq. 7 with segments, as in Algorithm 1) until the
-  budget is spent. It gets stuck on plateaus of zero gain, as the paper observes; on a plateau
+  budget is spent. It keeps the same limits as the global planner — L_eucl and the metres
+  above each restricted label, the way home included — so the two are compared on plans that
+  could both be flown. It gets stuck on plateaus of zero gain, as the paper observes; on a plateau
   it steps to the nearest unvisited neighbour so it keeps exploring.
 - ``circle``: the off-the-shelf orbit, N photos evenly spaced on a circle at a fixed altitude
   and radius around the target centre, looking at the centre. Not in the graph; scored with
@@ -38,7 +40,8 @@ def _path(pred_row: np.ndarray, src: int, dst: int) -> list[int]:
 class _Walker:
     """Walk bookkeeping: shortest paths on demand, budget including the way home."""
 
-    def __init__(self, graph: CameraGraph, max_length_m: float):
+    def __init__(self, graph: CameraGraph, max_length_m: float,
+                 restricted_limits_m: tuple[float, ...] = ()):
         self.g = graph
         self.adj = graph.adjacency(graph.w_eucl)
         self.home_dist, self.home_pred = dijkstra(self.adj, directed=False, indices=graph.home,
@@ -46,6 +49,25 @@ class _Walker:
         self.budget = max_length_m
         self.walk = [graph.home]
         self.length = 0.0
+        self.limits = np.asarray(restricted_limits_m, float)
+        self.sem_used = np.zeros(len(self.limits))
+        V = graph.n_vertices
+        e = graph.edges
+        self._edge = {(int(a), int(b)): k for k, (a, b) in enumerate(e)}
+        self._edge.update({(int(b), int(a)): k for k, (a, b) in enumerate(e)})
+        # Restricted metres of the way home from every vertex (along the home tree).
+        self.home_sem = np.zeros((V, len(self.limits)))
+        if len(self.limits):
+            for v in np.argsort(self.home_dist):
+                p = int(self.home_pred[v])
+                if p >= 0:
+                    self.home_sem[v] = self.home_sem[p] + graph.w_sem[self._edge[(p, int(v))]]
+
+    def _sem_of(self, path: list[int]) -> np.ndarray:
+        out = np.zeros(len(self.limits))
+        for a, b in zip(path[:-1], path[1:]):
+            out += self.g.w_sem[self._edge[(int(a), int(b))]]
+        return out
 
     def tree(self, v: int):
         return dijkstra(self.adj, directed=False, indices=v, return_predecessors=True)
@@ -54,6 +76,11 @@ class _Walker:
         end = path[-1]
         if self.length + length + self.home_dist[end] > self.budget:
             return False
+        if len(self.limits):
+            sem = self.sem_used + self._sem_of(path)
+            if np.any(sem + self.home_sem[end] > self.limits + 1e-9):
+                return False
+            self.sem_used = sem
         self.walk.extend(path[1:])
         self.length += length
         return True
@@ -87,10 +114,10 @@ def random_walk(graph: CameraGraph, max_length_m: float, seed: int) -> list[int]
     return w.close()
 
 
-def nbv_walk(graph: CameraGraph, views: Views, views_per_point: int, max_length_m: float
-             ) -> list[int]:
+def nbv_walk(graph: CameraGraph, views: Views, views_per_point: int, max_length_m: float,
+             restricted_limits_m: tuple[float, ...] = ()) -> list[int]:
     cov = Coverage(views, views_per_point)
-    w = _Walker(graph, max_length_m)
+    w = _Walker(graph, max_length_m, restricted_limits_m)
     n = graph.home
     bounds = cov.upper_bounds()
     start_cand = np.flatnonzero(np.isfinite(w.home_dist[:n]))

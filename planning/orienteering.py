@@ -25,7 +25,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 from scipy.sparse import csr_matrix, diags
@@ -90,10 +90,39 @@ def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
                                                   return_predecessors=True)
     V = graph.n_vertices
     k = len(nodes)
+    R = graph.w_sem.shape[1]
     # Length of each vertex's tree edge (parent -> vertex), found by a sorted edge-key lookup.
     e = graph.edges
     key = np.minimum(e[:, 0], e[:, 1]) * V + np.maximum(e[:, 0], e[:, 1])
     order_e = np.argsort(key)
+    eucl = np.empty((k, k))
+    sem = np.zeros((R, k, k))
+    # Rows in chunks: the pointer doubling holds a few (rows, V) arrays at a time, so memory
+    # stays near the (k, V) predecessor table even for thousands of nodes.
+    for lo in range(0, k, CLOSURE_CHUNK_ROWS):
+        hi = min(k, lo + CLOSURE_CHUNK_ROWS)
+        eucl[lo:hi], s_rows = _tree_lengths(graph, nodes, dist[lo:hi], pred[lo:hi], key,
+                                            order_e)
+        if R:
+            sem[:, lo:hi] = s_rows
+    del dist
+    # Legs back home: the reverse of the home row's paths (home is node 0).
+    eucl[1:, 0] = eucl[0, 1:]
+    if R:
+        sem[:, 1:, 0] = sem[:, 0, 1:]
+    return Closure(nodes, eucl, sem, pred)
+
+
+# Closure rows processed together (memory ~ 10 × rows × V × 8 bytes).
+CLOSURE_CHUNK_ROWS = 256
+
+
+def _tree_lengths(graph: CameraGraph, nodes: np.ndarray, dist: np.ndarray, pred: np.ndarray,
+                  key: np.ndarray, order_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Metres and restricted metres along each row's shortest-path tree to ``nodes``."""
+    V = graph.n_vertices
+    R = graph.w_sem.shape[1]
+    k = len(dist)
     key_sorted = key[order_e]
     reach = np.isfinite(dist)
     par = pred.astype(np.int64)
@@ -104,8 +133,9 @@ def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
     step_e = np.where(has_par, graph.w_eucl[idx], 0.0)
     step_s = (np.where(has_par[None], np.moveaxis(graph.w_sem[idx], -1, 0), 0.0) if R
               else np.zeros((0, k, V)))
+    del q, idx
     # Pointer doubling: acc[v] = step[v] + acc[parent(v)], log2(depth) rounds.
-    acc_e, acc_s = step_e.copy(), step_s.copy()
+    acc_e, acc_s = step_e, step_s
     up = np.where(has_par, par, cols)
     rows = np.arange(k)[:, None]
     for _ in range(64):
@@ -116,12 +146,8 @@ def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
             acc_s = acc_s + np.where((up != cols)[None], acc_s[:, rows, up], 0.0)
         up = up[rows, up]
     eucl = np.where(reach[:, nodes], acc_e[:, nodes], np.inf)
-    sem = acc_s[:, :, nodes] if R else np.zeros((0, k, k))
-    # Legs back home: the reverse of the home row's paths (home is node 0).
-    eucl[1:, 0] = eucl[0, 1:]
-    if R:
-        sem[:, 1:, 0] = sem[:, 0, 1:]
-    return Closure(nodes, eucl, sem, pred)
+    sem = acc_s[:, :, nodes] if R else np.zeros((0, k, len(nodes)))
+    return eucl, sem
 
 
 @dataclass(frozen=True)
@@ -148,19 +174,25 @@ def _tour_stats(order, reward, closure: Closure) -> Tour:
 GLS_SOLUTIONS = 25           # OR-Tools guided local search from our insertion tour
 RUIN_ITERATIONS = 80         # ruin-and-recreate rounds after it
 IMPROVE_PASSES = 2000        # improve_tour passes per call
+# Stages after the insertion: OR-Tools guided local search, our local search, ruin-and-recreate.
+SOLVER_STAGES = frozenset({"gls", "improve", "ruin"})
 
 
 def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
           restricted_limits_m: tuple[float, ...], time_limit_s: float = 5.0, seed: int = 0,
           method: str = "ortools", effort: float = 1.0,
-          score: Callable[[tuple[int, ...]], float] | None = None) -> Tour:
+          score: Callable[[tuple[int, ...]], float] | None = None,
+          stages: frozenset[str] = SOLVER_STAGES) -> Tour:
     """Best closed tour from node 0; ``reward`` (k,) per closure node (reward[0] = home = 0).
 
     ``method="ortools"``: profit-aware insertion, OR-Tools guided local search from it, our
     local search, then ruin-and-recreate, each bounded by a work limit (× ``effort``) so the
-    same input gives the same tour on every run; ``time_limit_s`` caps the whole solve (a
+    same input gives the same tour on every run; ``stages`` switches the stages after the
+    insertion off for measurement (tools/bench_plan.py --ablation); ``time_limit_s`` caps the whole solve (a
     solve cut by it is warned about, as it may then differ between runs and machines).
-    Tours are compared by ``score`` (default: the additive objective of Eq. 8)."""
+    Tours are compared by ``score`` (default: the additive objective of Eq. 8). (A true-gain
+    insertion start, as :func:`budget_tours` uses, was tried here and measured worse: on the
+    House at λ = 1 it led ruin-and-recreate and the polish to F 1155.7 against 1203.5.)"""
     if method == "exact":
         return _solve_exact(closure, reward, lambda_, max_length_m, restricted_limits_m)
     if method != "ortools":
@@ -170,23 +202,29 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
     if score is None:
         def score(t):
             return _value(t, closure, reward, lambda_)
+    unknown = set(stages) - set(SOLVER_STAGES)
+    if unknown:
+        raise ValueError(f"unknown solver stages {sorted(unknown)}; allowed: "
+                         f"{', '.join(sorted(SOLVER_STAGES))}")
     start = insertion_tour(closure, reward, lambda_, max_length_m, limits)
     routes = [start]
-    if len(start) > 3:
+    if len(start) > 3 and "gls" in stages:
         gls = _ortools_gls(closure, reward, lambda_, max_length_m, limits, start,
                            solutions=max(1, int(GLS_SOLUTIONS * effort)),
                            time_limit_s=0.4 * time_limit_s)
         if gls is not None:
             routes.append(gls)
-    routes = [improve_tour(r, closure, reward, lambda_, max_length_m, limits,
-                           max_passes=int(IMPROVE_PASSES * effort),
-                           time_limit_s=max(0.05, deadline - time.perf_counter()))
-              for r in routes]
+    if "improve" in stages:
+        routes = [improve_tour(r, closure, reward, lambda_, max_length_m, limits,
+                               max_passes=int(IMPROVE_PASSES * effort),
+                               time_limit_s=max(0.05, deadline - time.perf_counter()))
+                  for r in routes]
     best = max(routes, key=score)
-    routes.append(ruin_and_recreate(best, closure, reward, lambda_, max_length_m, limits,
-                                    iterations=max(1, int(RUIN_ITERATIONS * effort)),
-                                    time_limit_s=max(0.0, deadline - time.perf_counter()),
-                                    seed=seed, score=score))
+    if "ruin" in stages:
+        routes.append(ruin_and_recreate(best, closure, reward, lambda_, max_length_m, limits,
+                                        iterations=max(1, int(RUIN_ITERATIONS * effort)),
+                                        time_limit_s=max(0.0, deadline - time.perf_counter()),
+                                        seed=seed, score=score))
     if time.perf_counter() > deadline:
         log.warning("the tour search reached its time cap (%.1f s) before its work limit: "
                     "the plan may differ between runs; raise optimization.time_limit_s",
@@ -254,11 +292,28 @@ def _ortools_gls(closure: Closure, reward: np.ndarray, lambda_: float, max_lengt
     return (*order, 0)
 
 
+class Marginal(Protocol):
+    """True marginal gains of closure nodes against the stops taken so far (f submodular:
+    a gain never rises as stops are added, so the last gain seen is an upper bound:
+    ``upper_bounds`` returns those, starting from each view's gain on its own)."""
+
+    def upper_bounds(self, nodes: np.ndarray) -> np.ndarray: ...
+    def gain(self, node: int) -> float: ...
+    def add(self, node: int) -> None: ...
+
+
 def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
                    limits: tuple[float, ...], start: tuple[int, ...] = (0, 0),
-                   banned: set | None = None) -> tuple[int, ...]:
+                   banned: set | None = None, marginal: Marginal | None = None,
+                   fill: bool = False) -> tuple[int, ...]:
     """Profit-aware cheapest insertion: repeatedly insert the node whose reward minus the
     λ-weighted detour is largest and positive, keeping every budget.
+
+    With ``marginal`` (holding the stops of ``start``; the insertions are added to it), a
+    node's reward is its true marginal gain against the stops already in the tour instead of
+    the fixed ``reward``, evaluated lazily (stale gains are upper bounds). ``fill``: keep inserting while anything with a gain still
+    fits in ``max_length_m``, even when its gain no longer pays for its detour (λ then only
+    prices the detours that rank the candidates).
 
     The (leg, candidate) detour matrices are built once and updated per insertion (the leg
     that is split loses its row, the two new legs get theirs), so a step costs one pass of
@@ -284,6 +339,9 @@ def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_len
     S = (sem[:, a0][:, :, cand] + np.transpose(sem[:, cand][:, :, b0], (0, 2, 1))
          - sem[:, a0, b0][:, :, None]) if R else None                        # (R, legs, C)
     gain = reward[cand]
+    if marginal is not None:
+        gain = np.asarray(marginal.upper_bounds(cand), float).copy()
+        stale = np.ones(len(cand), bool)
     alive = np.ones(len(cand), bool)
     seeded = len(tour) > 2
 
@@ -296,12 +354,26 @@ def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_len
         ok = (length + D <= max_length_m) & alive[None, :]
         if R:
             ok &= np.all(used[:, None, None] + S <= lim[:, None, None] + 1e-9, axis=0)
-        net = np.where(ok, gain[None, :] - lambda_ * D, -np.inf)
-        row, c = np.unravel_index(np.argmax(net), net.shape)
+        if marginal is None:
+            net = np.where(ok, gain[None, :] - lambda_ * D, -np.inf)
+            row, c = np.unravel_index(np.argmax(net), net.shape)
+            value = net[row, c]
+        else:
+            best_leg = np.argmin(np.where(ok, D, np.inf), axis=0)
+            detour = D[best_leg, np.arange(len(cand))]
+            feasible = ok[best_leg, np.arange(len(cand))]
+            while True:          # lazy: re-evaluate the top bound until it is fresh
+                score = np.where(feasible & (gain > 0), gain - lambda_ * detour, -np.inf)
+                c = int(np.argmax(score))
+                if not stale[c] or not np.isfinite(score[c]):
+                    break
+                gain[c] = marginal.gain(int(cand[c]))
+                stale[c] = False
+            row, value = int(best_leg[c]), score[c]
         # The first stop may cost more than it earns (the flight out and back); its
         # neighbours then come cheaply. Seed with the best one anyway; the caller compares
         # the finished tour with staying at home.
-        if not np.isfinite(net[row, c]) or (net[row, c] <= 0 and seeded):
+        if not np.isfinite(value) or (value <= 0 and seeded and not fill):
             break
         seeded = True
         node, x, y = int(cand[c]), leg_a[row], leg_b[row]
@@ -311,6 +383,9 @@ def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_len
         if R:
             used += S[:, row, c]
         alive[c] = False
+        if marginal is not None:
+            marginal.add(node)
+            stale[:] = True
         r1, s1 = rows(x, node)
         r2, s2 = rows(node, y)
         D[row] = r1
@@ -415,6 +490,55 @@ def improve_tour(order, closure: Closure, reward: np.ndarray, lambda_: float,
     return tuple(tour)
 
 
+def shorten(order, closure: Closure, max_length_m: float, limits: tuple[float, ...]
+            ) -> tuple[int, ...]:
+    """The same stops in a shorter order (2-opt on length alone, every budget kept)."""
+    keep = np.full(len(closure.nodes), 1e12)        # no drop can pay for itself
+    return improve_tour(order, closure, keep, 1.0, max_length_m, limits, insert=False,
+                        max_passes=SHORTEN_PASSES)
+
+
+# Prices of a metre of detour (in λ's units) tried by budget_tours; the best tour wins. On the
+# farm building (2 m grid) a budget filled at price 1–2 beat one filled at 4–16 (cheap nearby
+# stops) by 0.15–0.5 certainty (so 4 and more are not tried) and beat ranking by gain per metre (the cost-benefit greedy of
+# budgeted submodular maximisation) by 0.1–0.15 at 300–500 m.
+BUDGET_PRICES = (0.5, 1.0, 2.0)
+SHORTEN_PASSES = 300         # 2-opt moves per shorten() call (work limit: deterministic)
+
+
+def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
+                 limits: tuple[float, ...], score: Callable[[tuple[int, ...]], float],
+                 prices: tuple[float, ...] = BUDGET_PRICES, rounds: int = 2
+                 ) -> list[tuple[int, ...]]:
+    """Budget-driven tours: for each length budget in ``budgets_m`` (ascending), the most
+    reconstructability within it (Eq. 8 with L_eucl as the lever instead of λ). For each price
+    μ in ``prices``: fill the budget by true-gain insertion ranked by gain − μ · detour
+    (:func:`insertion_tour` with ``fill``), then ``rounds`` of 2-opt, which frees length, and
+    insertion into what was freed; the next budget starts from that tour (and its gains). Per
+    budget the tour with the best ``score`` wins. ``marginal`` makes a fresh
+    :class:`Marginal` (nothing taken).
+    Deterministic (no random choices)."""
+    zero = np.zeros(len(closure.nodes))
+    best: list[tuple[int, ...]] = [(0, 0)] * len(budgets_m)
+    best_v = [-math.inf] * len(budgets_m)
+    for mu in prices:
+        tour: tuple[int, ...] = (0, 0)
+        gains = marginal()              # the stop set only grows along the chain of budgets
+        for k, b in enumerate(budgets_m):
+            tour = insertion_tour(closure, zero, mu, b, limits, start=tour, marginal=gains,
+                                  fill=True)
+            for _ in range(rounds):
+                short = shorten(tour, closure, b, limits)
+                if short == tour:
+                    break
+                tour = insertion_tour(closure, zero, mu, b, limits, start=short,
+                                      marginal=gains, fill=True)
+            v = score(tour)
+            if v > best_v[k]:
+                best[k], best_v[k] = tour, v
+    return best
+
+
 def _value(order, closure: Closure, reward: np.ndarray, lambda_: float) -> float:
     a, b = np.array(order[:-1]), np.array(order[1:])
     return float(reward[list(set(order))].sum() - lambda_ * closure.eucl[a, b].sum())
@@ -501,6 +625,25 @@ def reward_nodes(graph: CameraGraph, node_reward: np.ndarray) -> np.ndarray:
         log.info("%d rewarding viewpoints are not connected to home (reward %.1f lost)",
                     len(lost), node_reward[lost].sum())
     return np.concatenate([[graph.home], cand])
+
+
+def candidate_nodes(graph: CameraGraph, node_reward: np.ndarray, bounds: np.ndarray,
+                    max_nodes: int) -> np.ndarray:
+    """Home first, then the reward nodes of :func:`reward_nodes` and, up to ``max_nodes`` in
+    all, the connected viewpoints with the largest gain on their own (``bounds``, f of the
+    view alone). For length budgets: the greedy's additive reward is 0 for every view the
+    complete greedy set makes redundant, yet on a short tour those views are what there is
+    to take (next-best-view takes them too)."""
+    from scipy.sparse.csgraph import connected_components
+    base = reward_nodes(graph, node_reward)
+    _, comp = connected_components(graph.adjacency(graph.w_eucl), directed=False)
+    n = len(node_reward)
+    ok = (bounds[:n] > MIN_REWARD) & (comp[:n] == comp[graph.home])
+    ok[base[1:]] = False
+    extra = np.flatnonzero(ok)
+    room = max(0, max_nodes - (len(base) - 1))
+    extra = extra[np.argsort(-bounds[extra], kind="stable")[:room]]
+    return np.concatenate([[graph.home], np.sort(np.concatenate([base[1:], extra]))])
 
 
 def expand(closure: Closure, order: tuple[int, ...]) -> list[int]:

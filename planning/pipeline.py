@@ -28,8 +28,9 @@ from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
 from .graph import CameraGraph, build_graph
 from .io_util import atomic_path, write_json
-from .orienteering import expand, metric_closure, reward_nodes, solve
-from .polish import TourObjective, polish_tour
+from .orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure, reward_nodes,
+                           solve)
+from .polish import StopGains, TourObjective, polish_tour
 from .quality import assess, certainty_curve
 from .rewards import GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
@@ -164,9 +165,10 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
 # ---------------------------------------------------------------------------------------------
 # Planners: each returns a Trajectory.
 
-def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
+def _global_problem(site: Site, lambda_: float):
+    """Closure over the reward nodes, their additive rewards (× patch), the true objective
+    F(T) of Eq. 8 at ``lambda_`` and a factory of true marginal gains."""
     m = site.mission
-    lam = m.optimization.lambda_ if lambda_ is None else lambda_
     nodes = reward_nodes(site.graph, site.greedy.reward)
     if len(nodes) < 2:
         raise InfeasiblePlan("no rewarding viewpoint is connected to home: check the home "
@@ -175,22 +177,56 @@ def plan_global(site: Site, lambda_: float | None = None) -> Trajectory:
     patch = m.target.surface_spacing_m ** 2 / REWARD_PATCH_M2
     reward = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]]) * patch
     _explain_unreachable(site, closure, reward)
+    true_f = TourObjective(closure, site.views, m.requirements.views_per_point, patch, lambda_,
+                           site.graph.home)
+    gains = StopGains(closure, site.views, m.requirements.views_per_point, patch)
+    return closure, reward, true_f, gains
+
+
+def plan_global(site: Site, lambda_: float | None = None,
+                stages: frozenset[str] = SOLVER_STAGES | {"polish"}) -> Trajectory:
+    """The global plan at ``lambda_``; ``stages`` (solver stages and "polish") switches stages
+    off for measurement only (tools/bench_plan.py --ablation)."""
+    m = site.mission
+    lam = m.optimization.lambda_ if lambda_ is None else lambda_
+    closure, reward, true_f, _ = _global_problem(site, lam)
     opt = m.optimization
     t0 = time.perf_counter()
     # Search with the additive rewards, but accept and finish on the true objective F(T) of
     # Eq. 8 over every view the tour takes (planning.polish): the additive rewards are exact
     # only along the greedy order.
-    true_f = TourObjective(closure, site.views, m.requirements.views_per_point, patch, lam,
-                           site.graph.home)
     tour = solve(closure, reward, lam, opt.max_length_m, site.airspace.restricted_limits_m,
-                 0.7 * opt.time_limit_s, opt.seed, score=true_f)
+                 0.7 * opt.time_limit_s, opt.seed, score=true_f,
+                 stages=frozenset(stages) & SOLVER_STAGES)
     if len(tour.order) <= 2:
         raise InfeasiblePlan("the optimiser found no tour whose reward outweighs its length: "
                              "lower optimization.lambda or relax the limits")
     left = opt.time_limit_s - (time.perf_counter() - t0)   # ~30 % unless the search overran
-    order = polish_tour(tour.order, true_f, opt.max_length_m, site.airspace.restricted_limits_m,
-                        time_limit_s=left)
+    order = (polish_tour(tour.order, true_f, opt.max_length_m,
+                         site.airspace.restricted_limits_m, time_limit_s=left)
+             if "polish" in stages else tour.order)
     return _walk_to_trajectory(site, expand(closure, order))
+
+
+# Length budgets of the frontier, as fractions of L_eucl.
+FRONTIER_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+
+
+def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
+                  ) -> list[tuple[float, Trajectory]]:
+    """Certainty-vs-length frontier: one budget-driven plan per length budget (default:
+    :data:`FRONTIER_FRACTIONS` of L_eucl), by :func:`planning.orienteering.budget_tours` on the
+    true objective. Returns (budget m, trajectory) for every budget a tour fits in; a plan
+    is never longer than its budget."""
+    m = site.mission
+    L = m.optimization.max_length_m
+    budgets = tuple(sorted(budgets_m)) if budgets_m else tuple(f * L for f in FRONTIER_FRACTIONS)
+    # λ tiny: F ranks by f, and between equal f the shorter tour.
+    closure, _, true_f, gains = _global_problem(site, 1e-6)
+    lim = site.airspace.restricted_limits_m
+    orders = budget_tours(closure, gains.fresh, [min(b, L) for b in budgets], lim, true_f)
+    return [(b, _walk_to_trajectory(site, expand(closure, o)))
+            for b, o in zip(budgets, orders) if len(o) > 2]
 
 
 def _explain_unreachable(site: Site, closure, reward) -> None:
@@ -219,7 +255,7 @@ def _walk_to_trajectory(site: Site, walk: list[int]) -> Trajectory:
 
 def plan_nbv(site: Site) -> Trajectory:
     walk = nbv_walk(site.graph, site.views, site.mission.requirements.views_per_point,
-                    site.mission.optimization.max_length_m)
+                    site.mission.optimization.max_length_m, site.airspace.restricted_limits_m)
     return _walk_to_trajectory(site, walk)
 
 
@@ -309,6 +345,21 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
                       timings)
     arrays = _plan_arrays(site, traj, per_point, curves)
     return PlanResult(plan, arrays, traj, site)
+
+
+def frontier_results(site: Site, budgets_m: tuple[float, ...] | None = None
+                     ) -> list[tuple[float, PlanResult]]:
+    """The frontier's plans (:func:`plan_frontier`), each checked for safety and scored like
+    any plan: (budget m, result) with ``plan["frontier_budget_m"]`` set."""
+    out = []
+    for b, traj in plan_frontier(site, budgets_m):
+        restricted = check_safety(site.mission, site.airspace, traj)
+        predicted, per_point, curve = evaluate(site, traj)
+        plan = _plan_json(site, traj, "global", None, restricted, predicted, {}, {})
+        plan["frontier_budget_m"] = round(float(b), 1)
+        out.append((b, PlanResult(plan, _plan_arrays(site, traj, per_point,
+                                                     {"curve_global": curve}), traj, site)))
+    return out
 
 
 def run_baselines(site: Site, exclude: str = "", random_seeds: int = 5

@@ -26,6 +26,7 @@ feasible.
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from collections import Counter
@@ -33,7 +34,7 @@ from collections import Counter
 import numpy as np
 
 from .orienteering import Closure
-from .rewards import SetObjective
+from .rewards import Coverage, SetObjective
 from .viewpoints.visibility import Views
 
 log = logging.getLogger(__name__)
@@ -63,6 +64,40 @@ class _TourPaths:
             if a != b:
                 c.update(self.leg(a, b))
         return c
+
+
+class StopGains:
+    """True marginal gains (× patch) of closure nodes' views against the stops taken so far,
+    for :func:`planning.orienteering.insertion_tour` (a :class:`Marginal`). The views a leg
+    only flies through are not credited here; the polish and the final score count them."""
+
+    def __init__(self, closure: Closure, views: Views, views_per_point: int, patch: float):
+        self.cov = Coverage(views, views_per_point)
+        self.vertex = closure.nodes
+        self.patch = patch
+        self._ub0 = self.cov.upper_bounds()
+        self._ub = self._ub0.copy()
+
+    def fresh(self) -> "StopGains":
+        """A copy with nothing taken (shares the sorted view arrays)."""
+        out = copy.copy(self)
+        out.cov = copy.copy(self.cov)
+        out.cov.R = np.zeros_like(self.cov.R)
+        out.cov.best = np.zeros_like(self.cov.best)
+        out._ub = self._ub0.copy()
+        return out
+
+    def upper_bounds(self, nodes: np.ndarray) -> np.ndarray:
+        """The last gain seen per node (its own gain at first): upper bounds, f submodular."""
+        return self.patch * self._ub[self.vertex[nodes]]
+
+    def gain(self, node: int) -> float:
+        v = int(self.vertex[node])
+        self._ub[v] = self.cov.gain(v)
+        return self.patch * self._ub[v]
+
+    def add(self, node: int) -> None:
+        self.cov.add(int(self.vertex[node]))
 
 
 class TourObjective:

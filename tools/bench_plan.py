@@ -6,6 +6,17 @@ the baselines (random over N seeds, NBV, orbits), node/edge counts for NS / B / 
 solver against a 10× longer search (effort 10), and peak memory. Figures, not a test:
 
     .venv/bin/python tools/bench_plan.py [--mission missions/house.toml] [--seeds 50]
+
+``--curves SITE ...``: global (the frontier of budget-driven plans and λ plans) against
+next-best-view at every length, side by side, and the worst ratio. A SITE is a mission TOML or
+``scene:seed:grid_m`` (scenes built on the fly by tools/bench_sites.py, e.g. ``farm:0:2``, the
+long farm building). NBV's curve is taken two ways: its prefixes as flown (no way home) and
+closed (each prefix plus the way home, a plan that could be flown).
+``--ablation SITE ...``: each solver stage switched off in turn (objective F, certainty, time).
+``--scale SITE ...``: each site planned (λ plan) in a fresh process: viewpoints (candidates),
+surface points, visibility pairs, wall time per stage and peak memory, and the growth of time
+and memory against candidates × surface points between consecutive sites.
+Every run prints the git commit.
 """
 
 from __future__ import annotations
@@ -13,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -23,8 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planning.config import load_mission  # noqa: E402
-from planning.pipeline import (evaluate, make_plan, plan_circle, plan_global, plan_nbv,  # noqa: E402
-                               plan_random, prepare)
+from planning.pipeline import (evaluate, make_plan, plan_circle, plan_frontier,  # noqa: E402
+                               plan_global, plan_nbv, plan_random, prepare)
 from planning.trajectory import check_safety  # noqa: E402
 
 
@@ -33,12 +45,183 @@ def row(name, traj, pred, extra=""):
           f"| {pred['certainty_eq7']:.3f} | {extra}")
 
 
+def load_site(spec: str, time_limit_s: float | None = None):
+    """A prepared Site from a mission path or ``scene:seed:grid_m``, and its prepare time;
+    ``time_limit_s`` overrides the search's time cap (so work limits bind on a loaded box)."""
+    if spec.endswith(".toml"):
+        path = Path(spec)
+    else:
+        sys.path.insert(0, str(ROOT / "tools"))
+        from bench_sites import site_mission
+        scene, seed, grid = spec.split(":")
+        path = site_mission(scene, int(seed), float(grid))
+    t0 = time.perf_counter()
+    m = load_mission(path)
+    if time_limit_s:
+        m = m.with_overrides(time_limit_s=time_limit_s)
+    site = prepare(m)
+    return site, time.perf_counter() - t0
+
+
+def nbv_curves(site):
+    """NBV's certainty after each capture: (lengths as flown, lengths + way home, certainty)."""
+    from scipy.sparse.csgraph import dijkstra
+    traj = plan_nbv(site)
+    _, _, curve = evaluate(site, traj)
+    home = dijkstra(site.graph.adjacency(site.graph.w_eucl), directed=False,
+                    indices=site.graph.home)
+    back = home[traj.viewpoint[np.flatnonzero(traj.capture)]]
+    return curve[:, 0], curve[:, 0] + back, curve[:, 1]
+
+
+def at_length(lengths, certs, ell):
+    """The best certainty among points no longer than ``ell`` (0 if none)."""
+    ok = np.asarray(lengths) <= ell + 1e-6
+    return float(np.max(np.asarray(certs)[ok])) if ok.any() else 0.0
+
+
+def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
+           time_limit_s: float | None = None) -> float:
+    site, t_prep = load_site(spec, time_limit_s)
+    n_rw = int((site.greedy.reward > 1e-3).sum())
+    from planning.tolerances import MAX_REWARD_NODES
+    print(f"\n## {spec}: {len(site.viewpoints.positions_enu)} viewpoints, {n_rw} with reward "
+          f"(cap {MAX_REWARD_NODES}), {site.views.n_points} surface points, "
+          f"L_eucl {site.mission.optimization.max_length_m:.0f} m; prepare {t_prep:.0f} s")
+    flown, closed, nbv_c = nbv_curves(site)
+    t0 = time.perf_counter()
+    L = site.mission.optimization.max_length_m
+    budgets = tuple(np.arange(step_m, L + 1e-6, step_m))
+    front = [(b, tr, evaluate(site, tr)[0]["certainty"])
+             for b, tr in plan_frontier(site, budgets)]
+    t_front = time.perf_counter() - t0
+    pts = [(tr.length_m, c) for _, tr, c in front]
+    print(f"frontier: {len(front)} budgets in {t_front:.0f} s")
+    print("| budget m | global length m | images | global certainty | NBV closed | NBV flown "
+          "| ratio closed | ratio flown |")
+    print("|---|---|---|---|---|---|---|---|")
+    for b, tr, c in front:
+        nc, nf = at_length(closed, nbv_c, tr.length_m), at_length(flown, nbv_c, tr.length_m)
+        print(f"| {b:.0f} | {tr.length_m:.0f} | {tr.n_images} | {c:.3f} | {nc:.3f} | {nf:.3f} "
+              f"| {c / max(nc, 1e-9):.3f} | {c / max(nf, 1e-9):.3f} |")
+    for lam in lambdas:
+        t0 = time.perf_counter()
+        tr = plan_global(site, lam)
+        c = evaluate(site, tr)[0]["certainty"]
+        pts.append((tr.length_m, c))
+        nc, nf = at_length(closed, nbv_c, tr.length_m), at_length(flown, nbv_c, tr.length_m)
+        print(f"| λ = {lam:g} | {tr.length_m:.0f} | {tr.n_images} | {c:.3f} | {nc:.3f} | "
+              f"{nf:.3f} | {c / max(nc, 1e-9):.3f} | {c / max(nf, 1e-9):.3f} | "
+              f"{time.perf_counter() - t0:.0f} s")
+    # Every length of NBV's curve from the smallest budget on: the best global plan no longer.
+    lo = front[0][0] if front else 0.0
+    ls, cs = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+    worst = {}
+    for name, ell in (("closed", closed), ("flown", flown)):
+        ok = ell >= lo
+        r = [at_length(ls, cs, x) / max(y, 1e-9) for x, y in zip(ell[ok], nbv_c[ok])]
+        k = int(np.argmin(r)) if r else 0
+        worst[name] = (min(r), ell[ok][k]) if r else (np.nan, np.nan)
+    print(f"worst ratio global / NBV over NBV's curve from {lo:.0f} m: closed "
+          f"{worst['closed'][0]:.3f} (at {worst['closed'][1]:.0f} m), flown "
+          f"{worst['flown'][0]:.3f} (at {worst['flown'][1]:.0f} m)")
+    return worst["closed"][0]
+
+
+def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> None:
+    """Each solver stage off in turn: F(T) (true objective), certainty, length, time."""
+    from planning.orienteering import SOLVER_STAGES
+    from planning.tolerances import REWARD_PATCH_M2
+    site, _ = load_site(spec, time_limit_s)
+    patch = site.mission.target.surface_spacing_m ** 2 / REWARD_PATCH_M2
+    full = SOLVER_STAGES | {"polish"}
+    print(f"\n## ablation {spec}, λ = {lam:g}")
+    print("| stages | F | certainty | length m | time s |")
+    print("|---|---|---|---|---|")
+    variants = [("all", full)] + [(f"no {x}", full - {x}) for x in sorted(full)] + \
+        [("insertion only", frozenset())]
+    for name, st in variants:
+        t0 = time.perf_counter()
+        tr = plan_global(site, lam, stages=st)
+        dt = time.perf_counter() - t0
+        p = evaluate(site, tr)[0]
+        print(f"| {name} | {patch * p['R'] - lam * tr.length_m:.1f} | {p['certainty']:.3f} | "
+              f"{tr.length_m:.0f} | {dt:.1f} |")
+
+
+def scale_one(spec: str) -> dict:
+    """Plan one site from scratch in this process; figures as a dict (one JSON line)."""
+    t0 = time.perf_counter()
+    site, _ = load_site(spec)
+    traj = plan_global(site)
+    t_plan = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    plan_frontier(site)
+    t_front = time.perf_counter() - t1
+    return {"site": spec, "candidates": len(site.viewpoints.positions_enu),
+            "surface_points": site.views.n_points, "pairs": int(len(site.views.vp)),
+            "reward_nodes": int((site.greedy.reward > 1e-3).sum()),
+            "wall_s": round(t_plan, 1), "frontier_s": round(t_front, 1),
+            "stages_s": {k: round(v, 1) for k, v in site.timings.items()},
+            "peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+            "length_m": round(traj.length_m)}
+
+
+def scale(specs) -> None:
+    import json
+    rows = []
+    print("| site | candidates | surface points | pairs | reward nodes | proxy → λ plan s | "
+          "frontier s | peak MB | stages s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for spec in specs:
+        out = subprocess.run([sys.executable, __file__, "--scale-one", spec], cwd=ROOT,
+                             capture_output=True, text=True)
+        line = [x for x in out.stdout.splitlines() if x.startswith("{")]
+        if not line:
+            print(f"| {spec} | failed: {out.stderr.strip().splitlines()[-1:]} |")
+            continue
+        r = json.loads(line[-1])
+        rows.append(r)
+        print(f"| {spec} | {r['candidates']} | {r['surface_points']} | {r['pairs']} | "
+              f"{r['reward_nodes']} | {r['wall_s']} | {r['frontier_s']} | {r['peak_mb']} | "
+              + ", ".join(f"{k} {v}" for k, v in r["stages_s"].items()) + " |")
+    for a, b in zip(rows[:-1], rows[1:]):
+        size = (b["candidates"] * b["surface_points"]) / (a["candidates"] * a["surface_points"])
+        print(f"{a['site']} → {b['site']}: candidates × points ×{size:.2f}, time "
+              f"×{b['wall_s'] / a['wall_s']:.2f}, memory ×{b['peak_mb'] / a['peak_mb']:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--mission", default=str(ROOT / "missions/house.toml"))
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--quick", action="store_true", help="skip the 10x solve and variants")
+    ap.add_argument("--curves", nargs="+", metavar="SITE", help="global vs NBV at every length")
+    ap.add_argument("--ablation", nargs="+", metavar="SITE", help="solver stages switched off")
+    ap.add_argument("--scale", nargs="+", metavar="SITE", help="time and memory vs size")
+    ap.add_argument("--scale-one", metavar="SITE", help=argparse.SUPPRESS)
+    ap.add_argument("--step", type=float, default=25.0, help="--curves: budget ladder step, m")
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="override optimization.time_limit_s (--curves, --ablation)")
     args = ap.parse_args()
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip()
+    if args.scale_one:
+        import json
+        print(json.dumps(scale_one(args.scale_one)))
+        return
+    print(f"commit {commit}")
+    if args.scale:
+        scale(args.scale)
+        return
+    if args.curves or args.ablation:
+        worst = [curves(s, step_m=args.step, time_limit_s=args.time_limit)
+                 for s in args.curves or ()]
+        if worst:
+            print(f"\nworst ratio over all sites (closed NBV prefixes): {min(worst):.3f}")
+        for s in args.ablation or ():
+            ablation(s, time_limit_s=args.time_limit)
+        return
     m = load_mission(args.mission)
 
     t0 = time.perf_counter()

@@ -7,6 +7,12 @@ over trunks), two neighbouring buildings, a main road crossing the scene, cars o
 and in front of the house, lawn elsewhere. "lshape" is a smaller scene with an L-shaped,
 flat-roofed building beside a road, so nothing is tuned to one geometry. "random" draws
 randomised layouts (roof shapes, colours, roads, vegetation, cars) for training data.
+"farm" is a long, low farm building (about 60 × 16 m, walls 5 m, ridge 9 m, gable roof with
+0.8 m overhangs) with a road along it and trees beside it: the case where a large candidate set
+tests the planner. "random_large" draws one large or long target building (footprints 30–80 m,
+low or high, gable roofs with overhangs or flat roofs with cornices) with a road and trees
+beside it, for planner benchmarks at scale. The two were added as new names so that the older
+scenes and seeds stay byte-identical.
 
 Scenes are triangle meshes with a label, an object instance and a base colour per face. Objects
 are unions of closed primitives (boxes, prisms, cylinders, spheres); where two primitives touch,
@@ -30,7 +36,7 @@ from .. import labels as L
 from ..errors import InputError
 from ..io_util import atomic_path
 
-SCENE_NAMES = ("house", "lshape", "random")
+SCENE_NAMES = ("house", "lshape", "random", "farm", "random_large")
 
 
 @dataclass(frozen=True, eq=False)
@@ -435,9 +441,85 @@ def _random_scene(seed: int) -> SyntheticScene:
     return b.finish("random", seed, first[0], first[1], (-half, -half, 0), (half, half, 30))
 
 
+def _long_building_site(b: _Builder, rng, name: str, seed: int, length: float, width: float,
+                        wall_h: float, ridge_h: float | None, overhang: float, road_gap: float,
+                        n_trees: int) -> SyntheticScene:
+    """A target building along x centred at the origin, a road parallel to it to the south,
+    trees scattered along the north side and the ends. ``ridge_h`` None: flat roof with a
+    cornice of ``overhang``."""
+    hx = 0.5 * (length + 50.0)
+    # 33 m: the exploration proxy's two rows of nadir images (planning.scene.raycast_proxy)
+    # still overlap along the middle of the scene, so the roof is mapped everywhere.
+    hy = 33.0
+    road_y1 = -width / 2 - road_gap
+    road_y0 = road_y1 - 6.5
+
+    def ground_label(x, y):
+        lab = np.full(x.shape, L.LOW_VEGETATION)
+        lab[(y >= road_y0) & (y <= road_y1)] = L.STREET
+        # Farmyard: paved apron in front of the building's east half.
+        lab[(x >= 0.1 * length) & (x <= 0.45 * length) & (y > road_y1)
+            & (y < -width / 2)] = L.OTHER
+        return lab
+
+    b.ground(-np.ceil(hx), np.ceil(hx), -np.ceil(hy), np.ceil(hy), ground_label)
+    x0, y0 = -length / 2, -width / 2
+    wall, roof = (205, 190, 165), tuple(int(c) for c in rng.choice(
+        [(150, 60, 45), (90, 90, 100), (120, 130, 110), (170, 100, 60)]))
+    if ridge_h is not None:
+        inst = _gable_house(b, x0, y0, length, width, wall_h, ridge_h, overhang, 0, wall, roof)
+        top = ridge_h
+    else:
+        inst = b.new_instance()
+        b.box((x0, y0, 0), (x0 + length, y0 + width, wall_h), L.BUILDING, inst, wall)
+        b.box((x0 - overhang, y0 - overhang, wall_h),
+              (x0 + length + overhang, y0 + width + overhang, wall_h + 0.4), L.BUILDING, inst,
+              roof)
+        top = wall_h + 0.4
+    # Trees: along the north side (some close enough to hide parts of the façade), and at
+    # the ends; never on the road or inside the building.
+    for _ in range(n_trees):
+        for _try in range(20):
+            x = float(rng.uniform(-hx + 4, hx - 4))
+            y = float(rng.uniform(width / 2 + 4, hy - 4)) if rng.random() < 0.7 else \
+                float(rng.uniform(road_y1 + 3, hy - 4))
+            if abs(x) < length / 2 + 6 and abs(y) < width / 2 + 6:
+                continue
+            b.tree(x, y, float(rng.uniform(2.5, 5.0)), float(rng.uniform(2.0, 3.5)))
+            break
+    for _ in range(int(rng.integers(1, 4))):
+        b.car(float(rng.uniform(-hx + 5, hx - 5)), road_y1 - 1.6, 0.0)
+    return b.finish(name, seed, inst, (0.0, 0.0, top - 0.1), (-hx, -hy, 0), (hx, hy, 30))
+
+
+def _farm_scene(seed: int) -> SyntheticScene:
+    """The long, low farm building of the planner's hard case (seed 0: 60 × 16 m, walls 5 m,
+    ridge 9 m, 0.8 m overhangs, a road 8 m south of it, seven trees)."""
+    rng = np.random.default_rng(seed)
+    j = (lambda s: 0.0) if seed == 0 else (lambda s: float(rng.uniform(-s, s)))
+    b = _Builder(rng=np.random.default_rng(seed + 4000))
+    return _long_building_site(b, np.random.default_rng(seed + 4100), "farm", seed,
+                               60.0 + j(4), 16.0 + j(1), 5.0 + j(0.5), 9.0 + j(0.5), 0.8,
+                               8.0 + j(1), 7)
+
+
+def _random_large_scene(seed: int) -> SyntheticScene:
+    """A large or long target: footprint 30–80 m × 10–25 m, walls 4–15 m, gable roof with
+    0.4–1.2 m overhangs (60 %) or a flat roof with a cornice, a road and trees beside."""
+    rng = np.random.default_rng(seed + 5000)
+    b = _Builder(rng=np.random.default_rng(seed + 5100))
+    length, width = float(rng.uniform(30, 80)), float(rng.uniform(10, 25))
+    wall_h = float(rng.uniform(4, 15))
+    ridge = wall_h + float(rng.uniform(2, 6)) if rng.random() < 0.6 else None
+    return _long_building_site(b, rng, "random_large", seed, length, width, wall_h, ridge,
+                               float(rng.uniform(0.4, 1.2)), float(rng.uniform(5, 12)),
+                               int(rng.integers(3, 10)))
+
+
 def build_scene(name: str = "house", seed: int = 0) -> SyntheticScene:
     """Build one of :data:`SCENE_NAMES` deterministically from ``seed``."""
-    builders = {"house": _house_scene, "lshape": _lshape_scene, "random": _random_scene}
+    builders = {"house": _house_scene, "lshape": _lshape_scene, "random": _random_scene,
+                "farm": _farm_scene, "random_large": _random_large_scene}
     if name not in builders:
         raise InputError(f"unknown scene {name!r}; allowed: {', '.join(SCENE_NAMES)}",
                          key="scene")

@@ -1,0 +1,73 @@
+"""Budget-driven planning and the certainty-vs-length frontier (planning.orienteering.budget_tours,
+planning.pipeline.plan_frontier, `gcs plan --frontier`)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from planning.orienteering import budget_tours, expand, metric_closure
+from planning.pipeline import evaluate, make_plan, plan_frontier, plan_nbv
+from planning.polish import StopGains, TourObjective
+from test_orienteering import graph_from
+from test_polish import views_of
+
+
+def _line_instance():
+    # Home at x = 0; views every 5 m along x at 5..40. Each view sees its own 4 points from
+    # its own segment (v = 1: one view fills a point), so f = 4 per view taken and the best
+    # tour within a budget B flies out as far as B allows: stops at 5..floor(B/2 / 5) * 5.
+    n = 8
+    pos = [[5.0 * (i + 1), 0, 0] for i in range(n)] + [[0, 0, 0]]
+    edges = [(i, i + 1) for i in range(n - 1)] + [(0, n)]
+    g = graph_from(pos, edges, home=n)
+    cl = metric_closure(g, np.array([n, *range(n)]))
+    pairs = [(i, 4 * i + j, 1, 1.0) for i in range(n) for j in range(4)]
+    return g, cl, views_of(pairs, n + 1, 4 * n)
+
+
+def test_budget_tours_fill_each_budget_with_the_optimum():
+    g, cl, v = _line_instance()
+    F = TourObjective(cl, v, 1, patch=1.0, lambda_=1e-6, home_vertex=g.home)
+    gains = StopGains(cl, v, 1, patch=1.0)
+    budgets = [9.0, 10.0, 31.0, 80.0]
+    tours = budget_tours(cl, gains.fresh, budgets, (), F)
+    for b, t, views in zip(budgets, tours, (0, 1, 3, 8)):
+        assert F.length(t) <= b + 1e-9
+        walk = set(expand(cl, t)) - {g.home}
+        assert len(walk) == views                         # the hand-solved optimum
+        assert F(t) + 1e-6 * F.length(t) == pytest.approx(4.0 * views)
+
+
+def test_frontier_beats_nbv_and_is_deterministic(house):
+    _, site = house
+    budgets = (150.0, 300.0)
+    a = plan_frontier(site, budgets)
+    b = plan_frontier(site, budgets)
+    assert [t.positions.tolist() for _, t in a] == [t.positions.tolist() for _, t in b]
+    nbv = plan_nbv(site)
+    _, _, curve = evaluate(site, nbv)
+    last = 0.0
+    for budget, traj in a:
+        assert traj.length_m <= budget + 1e-6
+        cert = evaluate(site, traj)[0]["certainty"]
+        # NBV's prefix as flown (not even counting its way home) at the plan's length.
+        k = np.searchsorted(curve[:, 0], traj.length_m, side="right") - 1
+        assert cert >= curve[k, 1]
+        assert cert >= last                    # more length never gives less
+        last = cert
+
+
+def test_cli_frontier_writes_the_plans_side_by_side(house, tmp_path):
+    from gcs.cli_plan import run_frontier
+    mission, site = house
+    result = make_plan(mission, baselines=False, site=site)
+    data = run_frontier(result, tmp_path, budgets_m=(120.0, 240.0))
+    written = json.loads((tmp_path / "frontier" / "frontier.json").read_text())
+    assert written["frontier"] == json.loads(json.dumps(data["frontier"]))
+    assert (tmp_path / "frontier" / "frontier.png").stat().st_size > 0
+    assert len(data["frontier"]) == 2 and len(data["nbv_curve"]) > 0
+    for row in data["frontier"]:
+        plan = json.loads(open(row["plan"]).read())
+        assert plan["metrics"]["path_length_m"] <= row["budget_m"] + 1e-6
+        assert plan["frontier_budget_m"] == row["budget_m"]
