@@ -24,6 +24,7 @@ from scipy.sparse.csgraph import dijkstra
 from .camera import yaw_pitch_from_forward
 from .graph import CameraGraph
 from .rewards import Coverage
+from .tolerances import SEMANTIC_DETOUR_WEIGHT
 from .viewpoints.visibility import Views
 
 
@@ -44,24 +45,29 @@ class _Walker:
                  restricted_limits_m: tuple[float, ...] = ()):
         self.g = graph
         self.adj = graph.adjacency(graph.w_eucl)
-        self.home_dist, self.home_pred = dijkstra(self.adj, directed=False, indices=graph.home,
-                                                  return_predecessors=True)
+        self.limits = np.asarray(restricted_limits_m, float)
+        # The way home as the global planner routes it (planning.orienteering.metric_closure):
+        # around restricted airspace where a short detour does.
+        route = graph.adjacency(graph.w_eucl + SEMANTIC_DETOUR_WEIGHT * graph.w_sem.sum(axis=1))
+        order_dist, self.home_pred = dijkstra(route, directed=False, indices=graph.home,
+                                              return_predecessors=True)
         self.budget = max_length_m
         self.walk = [graph.home]
         self.length = 0.0
-        self.limits = np.asarray(restricted_limits_m, float)
         self.sem_used = np.zeros(len(self.limits))
         V = graph.n_vertices
         e = graph.edges
         self._edge = {(int(a), int(b)): k for k, (a, b) in enumerate(e)}
         self._edge.update({(int(b), int(a)): k for k, (a, b) in enumerate(e)})
-        # Restricted metres of the way home from every vertex (along the home tree).
+        # Metres and restricted metres of the way home from every vertex (along that tree).
+        self.home_dist = np.where(np.isfinite(order_dist), 0.0, np.inf)
         self.home_sem = np.zeros((V, len(self.limits)))
-        if len(self.limits):
-            for v in np.argsort(self.home_dist):
-                p = int(self.home_pred[v])
-                if p >= 0:
-                    self.home_sem[v] = self.home_sem[p] + graph.w_sem[self._edge[(p, int(v))]]
+        for v in np.argsort(order_dist):
+            p = int(self.home_pred[v])
+            if p >= 0:
+                k = self._edge[(p, int(v))]
+                self.home_dist[v] = self.home_dist[p] + graph.w_eucl[k]
+                self.home_sem[v] = self.home_sem[p] + graph.w_sem[k]
 
     def _sem_of(self, path: list[int]) -> np.ndarray:
         out = np.zeros(len(self.limits))
@@ -121,10 +127,12 @@ def nbv_walk(graph: CameraGraph, views: Views, views_per_point: int, max_length_
     n = graph.home
     bounds = cov.upper_bounds()
     start_cand = np.flatnonzero(np.isfinite(w.home_dist[:n]))
-    if len(start_cand) == 0:
-        return [graph.home, graph.home]
-    start = int(start_cand[np.argmax(bounds[start_cand])])
-    if not w.try_go(_path(w.home_pred, graph.home, start), float(w.home_dist[start])):
+    # Start at the best view whose round trip keeps the limits.
+    for start in start_cand[np.argsort(-bounds[start_cand], kind="stable")]:
+        start = int(start)
+        if w.try_go(_path(w.home_pred, graph.home, start), float(w.home_dist[start])):
+            break
+    else:
         return [graph.home, graph.home]
     cov.add(start)
     nbrs = [[] for _ in range(graph.n_vertices)]

@@ -512,31 +512,41 @@ def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
                  ) -> list[tuple[int, ...]]:
     """Budget-driven tours: for each length budget in ``budgets_m`` (ascending), the most
     reconstructability within it (Eq. 8 with L_eucl as the lever instead of λ). For each price
-    μ in ``prices``: fill the budget by true-gain insertion ranked by gain − μ · detour
-    (:func:`insertion_tour` with ``fill``), then ``rounds`` of 2-opt, which frees length, and
-    insertion into what was freed; the next budget starts from that tour (and its gains). Per
-    budget the tour with the best ``score`` wins. ``marginal`` makes a fresh
-    :class:`Marginal` (nothing taken).
-    Deterministic (no random choices)."""
+    μ in ``prices`` and budget: fill the budget by true-gain insertion ranked by
+    gain − μ · detour (:func:`insertion_tour` with ``fill``), then ``rounds`` of 2-opt, which
+    frees length, and insertion into what was freed — once from scratch and once from the
+    previous budget's tour (and its gains). Each budget gets the best-``score`` tour of all
+    found that fit it, so more length never gives less. ``marginal`` makes a fresh
+    :class:`Marginal` (nothing taken). Deterministic (no random choices)."""
     zero = np.zeros(len(closure.nodes))
-    best: list[tuple[int, ...]] = [(0, 0)] * len(budgets_m)
-    best_v = [-math.inf] * len(budgets_m)
-    for mu in prices:
-        tour: tuple[int, ...] = (0, 0)
-        gains = marginal()              # the stop set only grows along the chain of budgets
-        for k, b in enumerate(budgets_m):
-            tour = insertion_tour(closure, zero, mu, b, limits, start=tour, marginal=gains,
+    d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
+
+    def fill(tour, b, mu, gains):
+        tour = insertion_tour(closure, zero, mu, b, limits, start=tour, marginal=gains,
+                              fill=True)
+        for _ in range(rounds):
+            short = shorten(tour, closure, b, limits)
+            if short == tour:
+                break
+            tour = insertion_tour(closure, zero, mu, b, limits, start=short, marginal=gains,
                                   fill=True)
-            for _ in range(rounds):
-                short = shorten(tour, closure, b, limits)
-                if short == tour:
-                    break
-                tour = insertion_tour(closure, zero, mu, b, limits, start=short,
-                                      marginal=gains, fill=True)
-            v = score(tour)
-            if v > best_v[k]:
-                best[k], best_v[k] = tour, v
-    return best
+        return tour
+
+    found: dict[tuple[int, ...], float] = {(0, 0): score((0, 0))}
+    for mu in prices:
+        chained: tuple[int, ...] = (0, 0)
+        gains = marginal()              # the stop set only grows along the chain of budgets
+        for b in budgets_m:
+            chained = fill(chained, b, mu, gains)
+            for t in (chained, fill((0, 0), b, mu, marginal())):
+                if t not in found:
+                    found[t] = score(t)
+    length = {t: float(d[np.array(t[:-1]), np.array(t[1:])].sum()) for t in found}
+    out = []
+    for b in budgets_m:
+        fits = [t for t in found if length[t] <= b + 1e-6]
+        out.append(max(fits, key=lambda t: (found[t], -length[t])))
+    return out
 
 
 def _value(order, closure: Closure, reward: np.ndarray, lambda_: float) -> float:
