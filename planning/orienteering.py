@@ -16,6 +16,13 @@ fly. Integer arc values are rounded up, so the constraints hold for the true len
 The solver is a parameter: ``method="ortools"`` (profit-aware insertion, OR-Tools guided local
 search from it, our vectorised local search and ruin-and-recreate; deterministic work limits,
 capped by ``time_limit_s``) or ``method="exact"`` (enumeration, for small test instances).
+
+Budget-driven mode (:func:`budget_tours`, for the certainty-vs-length frontier): maximise the
+true objective f subject to length ≤ B for a ladder of budgets B, by insertion on true marginal
+gains (lazy, f is submodular) priced at a few λ-like prices, with 2-opt rounds that free
+length for more insertions. Additive rewards are the wrong currency there: the greedy gives 0
+to every view that the complete greedy set makes redundant, yet on a short tour those views
+are what there is to take.
 """
 
 from __future__ import annotations
@@ -173,9 +180,10 @@ def _tour_stats(order, reward, closure: Closure) -> Tour:
 # CPU) they take 2–5 s in all.
 GLS_SOLUTIONS = 25           # OR-Tools guided local search from our insertion tour
 RUIN_ITERATIONS = 80         # ruin-and-recreate rounds after it
-IMPROVE_PASSES = 2000        # improve_tour passes per call
-# Stages after the insertion: OR-Tools guided local search, our local search, ruin-and-recreate.
-SOLVER_STAGES = frozenset({"gls", "improve", "ruin"})
+# Stages after the insertion, each kept because some instance needs it to reach the optimum
+# (tests/test_orienteering.py::test_each_solver_stage_is_needed): OR-Tools guided local search
+# and ruin-and-recreate (which polishes each candidate with improve_tour).
+SOLVER_STAGES = frozenset({"gls", "ruin"})
 
 
 def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
@@ -185,8 +193,8 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
           stages: frozenset[str] = SOLVER_STAGES) -> Tour:
     """Best closed tour from node 0; ``reward`` (k,) per closure node (reward[0] = home = 0).
 
-    ``method="ortools"``: profit-aware insertion, OR-Tools guided local search from it, our
-    local search, then ruin-and-recreate, each bounded by a work limit (× ``effort``) so the
+    ``method="ortools"``: profit-aware insertion, OR-Tools guided local search from it, then
+    ruin-and-recreate with our local search, each bounded by a work limit (× ``effort``) so the
     same input gives the same tour on every run; ``stages`` switches the stages after the
     insertion off for measurement (tools/bench_plan.py --ablation); ``time_limit_s`` caps the whole solve (a
     solve cut by it is warned about, as it may then differ between runs and machines).
@@ -214,11 +222,10 @@ def solve(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: fl
                            time_limit_s=0.4 * time_limit_s)
         if gls is not None:
             routes.append(gls)
-    if "improve" in stages:
-        routes = [improve_tour(r, closure, reward, lambda_, max_length_m, limits,
-                               max_passes=int(IMPROVE_PASSES * effort),
-                               time_limit_s=max(0.05, deadline - time.perf_counter()))
-                  for r in routes]
+    # (A pass of improve_tour over these routes used to follow. Switched off it changed
+    # nothing: the same House tour at λ = 1 (F 1203.5), the same L-shape objective, and no
+    # small instance whose optimum needed it (tools/bench_plan.py --ablation); ruin-and-
+    # recreate runs improve_tour on every candidate anyway.)
     best = max(routes, key=score)
     if "ruin" in stages:
         routes.append(ruin_and_recreate(best, closure, reward, lambda_, max_length_m, limits,

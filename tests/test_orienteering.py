@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planning.graph import CameraGraph
-from planning.orienteering import expand, metric_closure, objective, solve
+from planning.orienteering import SOLVER_STAGES, expand, metric_closure, objective, solve
 
 
 def graph_from(positions, edges, home, sem=None):
@@ -32,10 +32,8 @@ def test_hand_solved_square():
     assert walk[0] == 4 and walk[-1] == 4 and 4 not in walk[1:-1]
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_ortools_finds_the_exact_optimum_on_small_instances(seed):
+def _small_instance(seed, n=6):
     rng = np.random.default_rng(seed)
-    n = 6
     pos = np.vstack([rng.uniform(0, 30, (n, 3)), [[0, 0, 0]]])
     edges = [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < 0.5]
     edges += [(i, i + 1) for i in range(n - 1)] + [(0, n), (n - 1, n)]
@@ -43,8 +41,16 @@ def test_ortools_finds_the_exact_optimum_on_small_instances(seed):
     sem = rng.uniform(0, 8, len(edges)) * (rng.random(len(edges)) < 0.4)
     g = graph_from(pos, edges, home=n, sem=sem)
     cl = metric_closure(g, np.array([n, *range(n)]))
-    reward = np.concatenate([[0], rng.uniform(0, 60, n)])
-    for lam, L, Ls in ((1.0, 1000.0, (1000.0,)), (0.5, 120.0, (6.0,)), (2.0, 200.0, (3.0,))):
+    return cl, np.concatenate([[0], rng.uniform(0, 60, n)])
+
+
+SMALL_CASES = {1.0: (1000.0, (1000.0,)), 0.5: (120.0, (6.0,)), 2.0: (200.0, (3.0,))}
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ortools_finds_the_exact_optimum_on_small_instances(seed):
+    cl, reward = _small_instance(seed)
+    for lam, (L, Ls) in SMALL_CASES.items():
         exact = solve(cl, reward, lam, L, Ls, method="exact")
         ort = solve(cl, reward, lam, L, Ls, time_limit_s=1.0)
         assert ort.length_m <= L + 1e-6 and ort.restricted_m[0] <= Ls[0] + 1e-6
@@ -84,3 +90,19 @@ def test_the_search_is_deterministic_within_its_work_limits(seed):
     b = solve(cl, reward, 0.3, 300.0, (20.0,), time_limit_s=60.0, seed=3)
     assert a.order == b.order and len(a.order) > 3
     assert a.length_m <= 300.0 + 1e-6 and a.restricted_m[0] <= 20.0 + 1e-6
+
+
+@pytest.mark.parametrize("stage, seed, lam", [("gls", 6, 1.0), ("ruin", 1, 0.5),
+                                              ("ruin", 3, 0.5)])
+def test_each_solver_stage_is_needed(stage, seed, lam):
+    # Instances (found by search) where the solver reaches the exact optimum only with the
+    # stage: OR-Tools' guided local search where the insertion's first stop does not pay
+    # for its flight out and back, ruin-and-recreate where the local search is stuck.
+    cl, reward = _small_instance(seed)
+    L, Ls = SMALL_CASES[lam]
+    exact = objective(solve(cl, reward, lam, L, Ls, method="exact"), lam)
+    full = solve(cl, reward, lam, L, Ls, time_limit_s=20.0)
+    without = solve(cl, reward, lam, L, Ls, time_limit_s=20.0,
+                    stages=SOLVER_STAGES - {stage})
+    assert objective(full, lam) == pytest.approx(exact, abs=1e-3)
+    assert objective(without, lam) < exact - 1.0
