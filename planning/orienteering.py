@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import Callable, Protocol
 
 import numpy as np
-from scipy.sparse import csr_matrix, diags
+from scipy.sparse import diags
 from scipy.sparse.csgraph import dijkstra
 
 from .errors import InfeasiblePlan

@@ -159,12 +159,14 @@ def polish_tour(order: tuple[int, ...], objective: TourObjective, max_length_m: 
         best_val, best_tour, best_visit = current + 1e-9, None, None
         gains: dict[int, float] = {}
 
-        def gain_of(x: int) -> float:
+        # This pass's state is bound as defaults: the closures never outlive the pass.
+        def gain_of(x: int, gains=gains, st=st) -> float:
             if x not in gains:
                 gains[x] = f.gain(st, int(x))
             return gains[x]
 
-        def consider(t: list[int], removed_legs, added_legs):
+        def consider(t: list[int], removed_legs, added_legs, st=st, visit=visit,
+                     gain_of=gain_of):
             nonlocal best_val, best_tour, best_visit
             ok, t_len = feasible(t)
             if not ok:
