@@ -4,6 +4,8 @@
       → viewpoints (grid) → views (visibility U, look-at, frustum, heuristics)
       → camera graph → additive rewards (greedy) → tour (orienteering | baseline)
       → trajectory → safety check → quality → plan.json + plan_data.npz
+    (--frontier: the same site → budget-driven tours at a ladder of lengths → one checked
+     plan per budget, :func:`frontier_results`)
 
 Each stage is a pure function of the previous ones; :class:`Site` keeps their results so the
 baselines and the benchmark reuse one preparation.
