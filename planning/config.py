@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from . import labels as L
 from .camera import CameraIntrinsics
 from .errors import InputError
+from .geodesy import LocalFrame
 from .io_util import read_toml
 
 
@@ -120,6 +122,12 @@ class Mission:
     airspace: AirspaceConfig
     optimization: OptimizationConfig
     vehicle: VehicleConfig
+
+    @cached_property
+    def frame(self) -> LocalFrame:
+        """The mission's local ENU frame (origin from [scene]), built once."""
+        s = self.scene
+        return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
 
     @property
     def d_max_m(self) -> float:
@@ -357,12 +365,16 @@ def load_mission(path: str | Path) -> Mission:
     r.done()
 
     r = _Reader(src, "camera", data.get("camera", {}))
-    camera = CameraIntrinsics(
-        sensor_width_mm=r.number("sensor_width_mm", lo=1.0, hi=100.0),
-        sensor_height_mm=r.number("sensor_height_mm", lo=1.0, hi=100.0),
-        focal_length_mm=r.number("focal_length_mm", lo=1.0, hi=1000.0),
-        image_width_px=r.integer("image_width_px", lo=16, hi=100_000),
-        image_height_px=r.integer("image_height_px", lo=16, hi=100_000))
+    # Types here; the allowed ranges are the camera's own (CameraIntrinsics.__post_init__).
+    try:
+        camera = CameraIntrinsics(
+            sensor_width_mm=r.number("sensor_width_mm"),
+            sensor_height_mm=r.number("sensor_height_mm"),
+            focal_length_mm=r.number("focal_length_mm"),
+            image_width_px=r.integer("image_width_px"),
+            image_height_px=r.integer("image_height_px"))
+    except InputError as e:
+        raise e.at(src) from None
     r.done()
 
     r = _Reader(src, "requirements", data.get("requirements", {}))
