@@ -149,7 +149,8 @@ def register(app: typer.Typer) -> None:
         _print_summary(console, p, out)
 
     @app.command()
-    def scene(name: str = typer.Argument("house", help="house | lshape | random"),
+    def scene(name: str = typer.Argument(
+            "house", help="house | lshape | random | farm | random_large"),
               out: Path = typer.Option(ROOT / "missions" / "scenes", "--out"),
               seed: int = typer.Option(0, help="layout seed (0 = the canonical scene)")) -> None:
         """Write a synthetic scene's ground-truth mesh and its exploration proxy (PLY)."""
