@@ -26,6 +26,7 @@ _COMMAND_MODULES = (
     "gcs.cli_proxy",
     "gcs.cli_eval",
     "gcs.cli_link",
+    "gcs.cli_app",
 )
 
 

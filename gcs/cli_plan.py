@@ -46,8 +46,10 @@ def _print_summary(console, plan: dict, out_dir: Path) -> None:
 
 def run_plan(mission_path: Path, out: Path, planner: str = "global",
              lambda_: Optional[float] = None, baselines: bool = True, report: bool = True,
-             console=None) -> dict:
-    """Plan a mission and write DIR/plan.json (+ data, + report). Raises PlanningError."""
+             console=None, progress=None) -> dict:
+    """Plan a mission and write DIR/plan.json (+ data, + report). Raises PlanningError.
+
+    ``progress(stage)`` is called as each pipeline stage starts (``gcs app`` streams it)."""
     from planning.config import load_mission
     from planning.pipeline import make_plan, write_plan_dir
 
@@ -57,7 +59,8 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
             result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,
                                progress=lambda s: status.update(f"planning: {s}"))
     else:
-        result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines)
+        result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,
+                           progress=progress)
     write_plan_dir(out, result)
     if report:
         try:

@@ -514,9 +514,11 @@ class LivePreview:
     ``planning.geodesy.LocalFrame.to_enu``.
     """
 
-    def __init__(self, plan_dir: str | Path, color_by: str = "segments"):
+    def __init__(self, plan_dir: str | Path, color_by: str = "segments", viewer=None):
         self.plan = load_plan_dir(plan_dir)
-        self._viewer = _Viewer()
+        # ``viewer``: draw into an existing _Viewer (``gcs app`` keeps one); it stays open.
+        self._own_viewer = viewer is None
+        self._viewer = viewer if viewer is not None else _Viewer()
         self._photos: list[np.ndarray] = []
         self._reached: set[int] = set()
         # follow(): where the flight state was at the last tick.
@@ -531,7 +533,8 @@ class LivePreview:
             self._viewer.draw(self.plan, color_by)
             self._draw_vehicle_model()
         except BaseException:
-            self._viewer.close()
+            if self._own_viewer:
+                self._viewer.close()
             raise
 
     @property
@@ -652,7 +655,8 @@ class LivePreview:
         return self._viewer.static_html()
 
     def close(self) -> None:
-        self._viewer.close()
+        if self._own_viewer:
+            self._viewer.close()
 
     def __enter__(self) -> LivePreview:
         return self

@@ -349,8 +349,12 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     return state
 
 
-async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None) -> dict:
-    """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary."""
+async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None, *,
+              link=None) -> dict:
+    """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary.
+
+    ``link``: an open :class:`gcs.link.Link` to fly on instead of connecting to ``url`` (``gcs
+    app`` holds one link for the whole session)."""
     plan_dir = Path(plan_dir)
     plan = load_plan(plan_dir)
     sorties = M.build_sorties(plan, altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
@@ -377,7 +381,8 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                    images=n_images, resume=list(start) if opts.resume else None,
                    altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
         try:
-            async with open_link(url, discover_timeout_s=opts.discover_timeout_s) as link:
+            async with (contextlib.nullcontext(link) if link is not None else
+                        open_link(url, discover_timeout_s=opts.discover_timeout_s)) as link:
                 ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
                 flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
                 await check_home(link, plan)

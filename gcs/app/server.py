@@ -1,0 +1,393 @@
+"""The app's web server (aiohttp): routes, the websocket hub, planning jobs, security.
+
+One event loop runs the web server, the MAVSDK link and its telemetry (:mod:`.vehicle`). CPU
+work never runs on it: target extraction and the map raster in a one-process pool (spawned,
+warm, proxy cached), planning in a spawned process of its own per plan so that Cancel can stop
+it (a ProcessPoolExecutor task cannot be stopped once it runs). One plan at a time: a second
+request while one runs is refused with a message naming the running plan.
+
+Security: binds 127.0.0.1 unless ``--host`` is given; then every request must carry the token
+printed at start (``?token=`` once, which sets a cookie, or the ``X-GCS-Token`` header). Files
+are served only from the app's static folder and from inside the site folder
+(:meth:`.site.Site.file`); requests never reach a shell; the vehicle is commanded only through
+the routes below (connect, upload, fly, the four actions, download).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import logging
+import multiprocessing as mp
+import queue as queue_mod
+import secrets
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from aiohttp import WSMsgType, web
+
+from planning.errors import InputError, PlanningError
+
+from ..errors import LinkError
+from . import jobs
+from .site import FIELDS, Site, field_of, form_text
+from .vehicle import ACTIONS, DEFAULT_URL, VehicleSession
+from .view3d import View3D
+
+log = logging.getLogger(__name__)
+
+STATIC = Path(__file__).resolve().parent / "static"
+CLIENT_QUEUE = 500
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+@dataclass
+class PlanJob:
+    name: str
+    process: object
+    queue: object
+    started: float = field(default_factory=time.time)
+    stage: str = "starting"
+    cancelled: bool = False
+
+
+class App:
+    def __init__(self, site: Site, token: str | None, vehicle_url: str = DEFAULT_URL):
+        self.site, self.token, self.vehicle_url = site, token, vehicle_url
+        self.clients: set[asyncio.Queue] = set()
+        self.events: list[dict] = []
+        self.job: PlanJob | None = None
+        self.target: dict | None = None
+        self.raster: dict | None = None
+        self.pool: ProcessPoolExecutor | None = None
+        self.view = View3D()
+        self.vehicle = VehicleSession(self.publish, self.frame, self.view)
+        self._frame = None
+
+    # -- plumbing ------------------------------------------------------------------------------
+    def frame(self):
+        from planning.geodesy import LocalFrame
+        s = self.site.values["scene"]
+        key = (s["origin_lat_deg"], s["origin_lon_deg"], s["origin_alt_m"])
+        if self._frame is None or self._frame[0] != key:
+            self._frame = (key, LocalFrame.from_origin(*key))
+        return self._frame[1]
+
+    def publish(self, msg: dict) -> None:
+        if msg.get("type") not in ("telemetry", "upload", "download"):
+            self.events = (self.events + [msg])[-200:]
+        for q in list(self.clients):
+            if q.full():            # a stalled page loses old messages, never stalls the loop
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    q.get_nowait()
+            q.put_nowait(msg)
+
+    async def run_cpu(self, fn, *args):
+        return await asyncio.get_running_loop().run_in_executor(self.pool, fn, *args)
+
+    async def startup(self, app: web.Application) -> None:
+        self.pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        await self.view.start()
+        asyncio.create_task(self._load_site())
+
+    async def _load_site(self) -> None:
+        proxy = str(self.site.proxy_path)
+        try:
+            self.raster = await self.run_cpu(jobs.site_raster, proxy)
+            pts, lab = await self.run_cpu(jobs.proxy_arrays, proxy)
+            await self.view.show_site(pts, lab)
+            name = self.site.selected
+            if name:
+                await self._select(name)
+            seed = self.site.values["target"]["seed_enu_m"]
+            await self._target(list(seed))
+        except PlanningError as exc:
+            self.publish({"type": "error", "where": "site", "message": str(exc)})
+            return
+        self.publish({"type": "site_ready"})
+
+    async def cleanup(self, app: web.Application) -> None:
+        if self.job is not None:
+            self._kill_job()
+        with contextlib.suppress(Exception):
+            await self.vehicle.disconnect()
+        await self.view.close()
+        if self.pool is not None:
+            self.pool.shutdown(wait=False, cancel_futures=True)
+
+    def state(self) -> dict:
+        return {"site": str(self.site.root), "mission": str(self.site.mission_path),
+                "fields": [f.__dict__ for f in FIELDS], "form": form_text(self.site.values),
+                "plans": self.site.plans(), "selected": self.site.selected,
+                "job": None if self.job is None else {"name": self.job.name,
+                                                      "stage": self.job.stage},
+                "vehicle": self.vehicle.snapshot(), "vehicle_url": self.vehicle_url,
+                "view_url": self.view.url, "target": self.target,
+                "site_ready": self.raster is not None, "actions": ACTIONS}
+
+    # -- target --------------------------------------------------------------------------------
+    async def _target(self, seed: list[float]) -> dict:
+        t = self.site.values["target"]
+        res = await self.run_cpu(jobs.target_at, str(self.site.proxy_path), seed,
+                                 t["surface_spacing_m"], t["seed_radius_m"])
+        if "error" not in res:
+            self.site.set_value("target.seed_enu_m", res["seed"])
+            self.target = res
+            await self.view.show_target(res["points"])
+        return res
+
+    # -- plans ---------------------------------------------------------------------------------
+    async def start_plan(self, form: dict, planner: str) -> str:
+        if self.job is not None:
+            raise LinkError(f"plan {self.job.name!r} is running ({self.job.stage}); wait for it "
+                            "or cancel it")
+        from planning.pipeline import PLANNERS
+        if planner not in PLANNERS:
+            raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
+                             key="planner")
+        self.site.save(form)
+        name = self.site.new_plan_name(planner, self.site.mission.optimization.lambda_)
+        out = self.site.plan_dir(name)
+        out.mkdir(parents=True)
+        try:
+            self.site.save(form, dest=out / "mission.toml")
+        except PlanningError:
+            shutil.rmtree(out, ignore_errors=True)
+            raise
+        ctx = mp.get_context("spawn")
+        q = ctx.Queue()
+        p = ctx.Process(target=jobs.plan_in_worker, daemon=True,
+                        args=(str(out / "mission.toml"), str(out), planner, None, True, q))
+        p.start()
+        self.job = PlanJob(name, p, q)
+        self.publish({"type": "plan_started", "name": name, "planner": planner})
+        asyncio.create_task(self._watch(self.job, out))
+        return name
+
+    async def _watch(self, job: PlanJob, out: Path) -> None:
+        loop = asyncio.get_running_loop()
+        result = None
+        while result is None:
+            try:
+                kind, value = await loop.run_in_executor(None, job.queue.get, True, 0.25)
+            except queue_mod.Empty:
+                if job.cancelled:
+                    result = ("cancelled", "cancelled by the operator")
+                elif not job.process.is_alive():
+                    result = ("error", f"the planning process ended (exit code "
+                                       f"{job.process.exitcode})")
+                continue
+            if kind == "stage":
+                job.stage = value
+                self.publish({"type": "plan_stage", "name": job.name, "stage": value,
+                              "elapsed_s": round(time.time() - job.started, 1)})
+            else:
+                result = (kind, value)
+        await loop.run_in_executor(None, job.process.join, 10)
+        self.job = None
+        kind, value = result
+        wall = round(time.time() - job.started, 2)
+        if kind != "done":
+            shutil.rmtree(out, ignore_errors=True)      # nothing half-written stays
+            self.publish({"type": "plan_" + ("cancelled" if kind == "cancelled" else "error"),
+                          "name": job.name, "message": value, "wall_s": wall})
+            return
+        log.info("plan %s done in %.1f s", job.name, wall)
+        self.site.select(job.name)
+        await self._select(job.name)
+        self.publish({"type": "plan_done", "name": job.name, "wall_s": wall,
+                      "plans": self.site.plans()})
+
+    def _kill_job(self) -> None:
+        job = self.job
+        job.cancelled = True
+        if job.process.is_alive():
+            job.process.terminate()
+
+    async def _select(self, name: str) -> None:
+        d = self.site.plan_dir(name)
+        self.vehicle.plan_dir = d
+        await self.view.show_plan(d)
+        await self.vehicle.check_home_distance()
+
+    def plan_geometry(self, name: str) -> dict:
+        import json
+        plan = json.loads((self.site.plan_dir(name) / "plan.json").read_text())
+        return {"name": name, "waypoints": [
+            {"enu_m": w["enu_m"], "capture": w["capture"], "yaw_deg": w["yaw_deg"],
+             "kind": w["kind"]} for w in plan["waypoints"]],
+            "zones": plan.get("zones", {}), "home": plan.get("vehicle", {}).get("home_enu_m"),
+            "metrics": plan["metrics"], "planner": plan.get("planner"),
+            "lambda": plan.get("lambda")}
+
+
+# ------------------------------------------------------------------------------------ routes
+def _json_error(exc: Exception, status: int = 400) -> web.Response:
+    body = {"error": str(exc)}
+    key = getattr(exc, "key", None)
+    if key:
+        body["field"] = field_of(key)
+    return web.json_response(body, status=status)
+
+
+def make_app(core: App) -> web.Application:
+    routes = web.RouteTableDef()
+
+    @web.middleware
+    async def security(request: web.Request, handler):
+        if core.token is not None:
+            given = (request.query.get("token") or request.headers.get("X-GCS-Token")
+                     or request.cookies.get("gcs_token") or "")
+            if not hmac.compare_digest(given, core.token):
+                return web.Response(status=403, text="token required (printed by gcs app)")
+        try:
+            resp = await handler(request)
+        except (PlanningError, LinkError) as exc:
+            return _json_error(exc, 409 if "running" in str(exc) else 400)
+        if core.token is not None and request.query.get("token"):
+            resp.set_cookie("gcs_token", core.token, httponly=True, samesite="Strict")
+        return resp
+
+    @routes.get("/")
+    async def index(request):
+        return web.FileResponse(STATIC / "index.html")
+
+    @routes.get("/api/state")
+    async def state(request):
+        return web.json_response(core.state())
+
+    @routes.get("/api/map")
+    async def map_(request):
+        if core.raster is None:
+            return web.json_response({"error": "the site is still loading"}, status=503)
+        return web.json_response(core.raster)
+
+    @routes.post("/api/target")
+    async def target(request):
+        body = await request.json()
+        x, y = float(body["x"]), float(body["y"])
+        seed = await core.run_cpu(jobs.seed_at, str(core.site.proxy_path), x, y)
+        return web.json_response(await core._target(seed))
+
+    @routes.post("/api/mission")
+    async def mission(request):
+        body = await request.json()
+        core.site.save(body["form"])
+        return web.json_response({"ok": True, "path": str(core.site.mission_path),
+                                  "form": form_text(core.site.values)})
+
+    @routes.post("/api/plan")
+    async def plan(request):
+        body = await request.json()
+        name = await core.start_plan(body["form"], body.get("planner", "global"))
+        return web.json_response({"ok": True, "name": name})
+
+    @routes.post("/api/plan/cancel")
+    async def cancel(request):
+        if core.job is None:
+            raise LinkError("no plan is running")
+        core._kill_job()
+        return web.json_response({"ok": True})
+
+    @routes.get("/api/plans/{name}")
+    async def plan_geometry(request):
+        return web.json_response(core.plan_geometry(request.match_info["name"]))
+
+    @routes.post("/api/select")
+    async def select(request):
+        name = (await request.json())["name"]
+        if core.vehicle.op is not None and not core.vehicle.op.done():
+            raise LinkError(f"{core.vehicle.op_name} in progress; select after it")
+        core.site.select(name)
+        await core._select(name)
+        return web.json_response({"ok": True, "selected": name})
+
+    @routes.post("/api/vehicle/connect")
+    async def connect(request):
+        core.vehicle.connect((await request.json()).get("url") or core.vehicle_url)
+        return web.json_response({"ok": True})
+
+    @routes.post("/api/vehicle/disconnect")
+    async def disconnect(request):
+        await core.vehicle.disconnect()
+        return web.json_response({"ok": True})
+
+    @routes.post("/api/vehicle/{op}")
+    async def vehicle_op(request):
+        op = request.match_info["op"]
+        v = core.vehicle
+        if op == "upload":
+            v.start_upload()
+        elif op == "fly":
+            v.start_fly()
+        elif op == "download":
+            v.start_download()
+        elif op in ACTIONS:
+            return web.json_response({"ok": await v.action(op)})
+        else:
+            raise web.HTTPNotFound()
+        return web.json_response({"ok": True})
+
+    @routes.get("/site/{path:.*}")
+    async def site_file(request):
+        p = core.site.file(request.match_info["path"])
+        if not p.is_file():
+            raise web.HTTPNotFound()
+        return web.FileResponse(p)
+
+    @routes.get("/ws")
+    async def ws(request):
+        sock = web.WebSocketResponse(heartbeat=20)
+        await sock.prepare(request)
+        q: asyncio.Queue = asyncio.Queue(CLIENT_QUEUE)
+        core.clients.add(q)
+
+        async def sender():
+            while True:
+                await sock.send_json(await q.get())
+        task = asyncio.create_task(sender())
+        try:
+            async for msg in sock:
+                if msg.type == WSMsgType.ERROR:
+                    break
+        finally:
+            core.clients.discard(q)
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+        return sock
+
+    app = web.Application(middlewares=[security], client_max_size=1 << 20)
+    app.add_routes(routes)
+    app.router.add_static("/static", STATIC, follow_symlinks=False)
+    app.on_startup.append(core.startup)
+    app.on_cleanup.append(core.cleanup)
+    return app
+
+
+async def serve(site_arg: Path, port: int, host: str, open_browser: bool,
+                vehicle_url: str = DEFAULT_URL, announce=print) -> None:
+    """Run the app until cancelled (Ctrl-C). ``announce(line)`` prints the URL (+ token)."""
+    site = Site(site_arg)
+    token = None if host in LOCAL_HOSTS else secrets.token_urlsafe(18)
+    core = App(site, token, vehicle_url)
+    runner = web.AppRunner(make_app(core), access_log=None)
+    await runner.setup()
+    tcp = web.TCPSite(runner, host, port)
+    await tcp.start()
+    real_port = tcp._server.sockets[0].getsockname()[1]
+    shown = "127.0.0.1" if host in LOCAL_HOSTS else host
+    url = f"http://{shown}:{real_port}/" + (f"?token={token}" if token else "")
+    announce(f"gcs app: {url}  (site {site.root})")
+    if token:
+        announce(f"token: {token}  (required on every request: --host {host})")
+    if open_browser:
+        import webbrowser
+        webbrowser.open(url)
+    try:
+        await asyncio.Event().wait()
+    finally:
+        await runner.cleanup()

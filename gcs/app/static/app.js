@@ -1,0 +1,303 @@
+// The page: state from /api/state, live messages over /ws, commands as POSTs.
+import { SiteMap } from "./map.js";
+
+const $ = (id) => document.getElementById(id);
+const token = new URLSearchParams(location.search).get("token");
+const state = { fields: [], selected: null, plans: [] };
+// Arrival times (ms) of telemetry messages at the page, for the operator's link display and the
+// tests' measurement of gaps while a plan runs.
+window.gcsStats = { telemetry: [] };
+
+async function api(path, body) {
+  const opts = { headers: { "Content-Type": "application/json" } };
+  if (token) opts.headers["X-GCS-Token"] = token;
+  if (body !== undefined) { opts.method = "POST"; opts.body = JSON.stringify(body); }
+  const r = await fetch(path, opts);
+  const data = await r.json().catch(() => ({ error: `HTTP ${r.status}` }));
+  if (!r.ok && !data.error) data.error = `HTTP ${r.status}`;
+  return data;
+}
+
+function logLine(text, cls) {
+  const li = document.createElement("li");
+  li.textContent = `${new Date().toLocaleTimeString()} ${text}`;
+  if (cls) li.className = cls;
+  $("log").prepend(li);
+}
+
+const map = new SiteMap($("map"), $("hover"));
+window.gcsMap = map;      // the tests click the map in world coordinates
+
+// ------------------------------------------------------------------ form
+function buildForm(fields, form) {
+  const f = $("form");
+  f.innerHTML = "";
+  for (const fd of fields) {
+    const lab = document.createElement("label");
+    lab.htmlFor = `f-${fd.key}`;
+    lab.textContent = fd.label;
+    const wrap = document.createElement("span");
+    const inp = document.createElement("input");
+    inp.id = `f-${fd.key}`; inp.dataset.key = fd.key; inp.value = form[fd.key] ?? "";
+    inp.title = fd.key;
+    wrap.append(inp);
+    if (fd.unit) { const u = document.createElement("span"); u.className = "unit"; u.textContent = ` ${fd.unit}`; wrap.append(u); }
+    const err = document.createElement("div");
+    err.className = "err"; err.id = `err-${fd.key}`;
+    f.append(lab, wrap, err);
+  }
+  f.addEventListener("input", () => { readHome(); map.draw(); });
+}
+
+function formValues() {
+  const out = {};
+  for (const inp of $("form").querySelectorAll("input")) out[inp.dataset.key] = inp.value;
+  return out;
+}
+
+function setField(key, text) { const el = $(`f-${key}`); if (el) el.value = text; }
+
+function readHome() {
+  const v = ($("f-vehicle.home_enu_m") || {}).value || "";
+  const p = v.split(",").map(Number);
+  map.home = p.length === 3 && p.every(Number.isFinite) ? p : null;
+}
+
+function clearErrors() {
+  for (const e of document.querySelectorAll(".err")) e.textContent = "";
+  $("form-msg").textContent = "";
+}
+
+function showFormError(res) {
+  const el = res.field && $(`err-${res.field}`);
+  if (el) el.textContent = res.error;
+  $("form-msg").textContent = res.error;
+  $("form-msg").className = "bad";
+}
+
+// ------------------------------------------------------------------ target
+function showTarget(t) {
+  map.target = t;
+  const el = $("target-info");
+  if (!t) { el.textContent = ""; return; }
+  if (t.error) {
+    el.innerHTML = "";
+    const s = document.createElement("span");
+    s.className = "bad"; s.id = "target-error"; s.textContent = t.error;
+    el.append(s);
+  } else {
+    el.className = "good";
+    el.textContent = `target: ${t.proxy_points} proxy points, ${t.surface_points} surface points ` +
+      `(${t.completed} completed), roof ${t.top_z} m; seed [${t.seed.join(", ")}]`;
+    el.dataset.ok = "1";
+    setField("target.seed_enu_m", t.seed.join(", "));
+  }
+  map.draw();
+}
+
+$("map").addEventListener("click", async (e) => {
+  if (!map.raster) return;
+  const [x, y] = map.eventWorld(e);
+  if (e.shiftKey) {
+    setField("vehicle.home_enu_m", `${x.toFixed(1)}, ${y.toFixed(1)}, 0.0`);
+    readHome(); map.draw();
+    logLine(`home set to ${x.toFixed(1)}, ${y.toFixed(1)} (save or plan to apply)`);
+    return;
+  }
+  $("target-info").textContent = "extracting the target…";
+  delete $("target-info").dataset.ok;
+  const t = await api("/api/target", { x, y });
+  showTarget(t);
+  logLine(t.error ? `target: ${t.error}` : `target at [${t.seed.join(", ")}]`, t.error ? "bad" : "");
+});
+
+// ------------------------------------------------------------------ plans
+function renderPlans() {
+  const tb = $("plans").querySelector("tbody");
+  tb.innerHTML = "";
+  for (const p of state.plans) {
+    const tr = document.createElement("tr");
+    tr.dataset.name = p.name;
+    if (p.name === state.selected) tr.className = "selected";
+    const cells = [p.name === state.selected ? "▶" : "", p.name, p.path_length_m.toFixed(0), p.images,
+      p.certainty == null ? "-" : p.certainty.toFixed(3), p.flight_time_s ? (p.flight_time_s / 60).toFixed(1) : "-"];
+    for (const c of cells) { const td = document.createElement("td"); td.textContent = c; tr.append(td); }
+    const td = document.createElement("td");
+    const b = document.createElement("button");
+    b.textContent = "select"; b.type = "button"; b.className = "select-btn";
+    b.onclick = async () => {
+      const r = await api("/api/select", { name: p.name });
+      if (r.error) logLine(r.error, "bad"); else { state.selected = p.name; await showPlan(p.name); renderPlans(); }
+    };
+    td.append(b);
+    if (p.report) { const a = document.createElement("a"); a.href = `/site/plans/${p.name}/report.html`; a.target = "_blank"; a.textContent = " report"; td.append(a); }
+    tr.append(td);
+    tb.append(tr);
+  }
+}
+
+async function showPlan(name) {
+  if (!name) return;
+  const g = await api(`/api/plans/${encodeURIComponent(name)}`);
+  if (g.error) { logLine(g.error, "bad"); return; }
+  map.plan = g; map.track = [];
+  map.draw();
+  const m = g.metrics, p = m.predicted || {};
+  const rows = [["plan", `${name} (${g.planner}, λ ${g.lambda ?? "mission"})`],
+    ["path length", `${m.path_length_m.toFixed(0)} m`], ["images", m.images],
+    ["certainty", p.certainty?.toFixed(3)], ["seen", p.fraction_seen != null ? `${(100 * p.fraction_seen).toFixed(0)} %` : "-"],
+    ["flight time", `${(m.flight_time_s / 60).toFixed(1)} min`]];
+  for (const [b, v] of Object.entries(m.baselines || {})) {
+    rows.push([`baseline ${b}`, `${v.path_length_m.toFixed(0)} m, ${v.images} images, certainty ${v.certainty.toFixed(3)}${v.safe === false ? " [unsafe]" : ""}`]);
+  }
+  const el = $("metrics");
+  el.innerHTML = "";
+  const t = document.createElement("table");
+  t.id = "metrics-table";
+  for (const [k, v] of rows) { const tr = t.insertRow(); tr.insertCell().textContent = k; tr.insertCell().textContent = v; }
+  el.append(t);
+  const plan = state.plans.find((q) => q.name === name);
+  if (plan && plan.report) { const img = document.createElement("img"); img.src = `/site/plans/${name}/report.png`; img.style.width = "100%"; el.append(img); }
+}
+
+$("plan-btn").onclick = async () => {
+  clearErrors();
+  const r = await api("/api/plan", { form: formValues(), planner: $("planner").value });
+  if (r.error) { if (r.field) showFormError(r); else { $("plan-progress").textContent = r.error; $("plan-progress").className = "bad"; } logLine(r.error, "bad"); return; }
+  $("plan-progress").className = ""; $("plan-progress").textContent = `planning ${r.name}…`;
+};
+$("cancel-btn").onclick = async () => { const r = await api("/api/plan/cancel", {}); if (r.error) logLine(r.error, "bad"); };
+$("save-btn").onclick = async () => {
+  clearErrors();
+  const r = await api("/api/mission", { form: formValues() });
+  if (r.error) { showFormError(r); logLine(r.error, "bad"); return; }
+  $("form-msg").className = "good"; $("form-msg").textContent = `saved ${r.path}`;
+};
+
+// ------------------------------------------------------------------ vehicle
+function renderGates(gates) {
+  const ul = $("gates"); ul.innerHTML = "";
+  for (const [g, v] of Object.entries(gates || {})) {
+    const li = document.createElement("li");
+    li.dataset.gate = g;
+    li.className = v.startsWith("ok") ? "ok" : v.startsWith("failed") ? "failed" : "";
+    li.textContent = `${g}: ${v}`;
+    ul.append(li);
+  }
+}
+
+function confirmed(what) { return window.confirm(what); }
+
+$("connect-btn").onclick = async () => {
+  const r = await api("/api/vehicle/connect", { url: $("url").value });
+  if (r.error) logLine(r.error, "bad"); else logLine(`connecting to ${$("url").value}`);
+};
+$("disconnect-btn").onclick = async () => { const r = await api("/api/vehicle/disconnect", {}); if (r.error) logLine(r.error, "bad"); };
+const ops = { "upload-btn": ["upload", null], "fly-btn": ["fly", "Arm and fly the selected plan?"],
+  "hold-btn": ["hold", "Pause (hold position)?"], "resume-btn": ["resume", "Resume the mission?"],
+  "rtl-btn": ["rtl", "Return to launch?"], "land-btn": ["land", "Land here, now?"],
+  "download-btn": ["download", null] };
+for (const [id, [op, ask]] of Object.entries(ops)) {
+  $(id).onclick = async () => {
+    if (ask && !confirmed(ask)) return;
+    const r = await api(`/api/vehicle/${op}`, {});
+    if (r.error) logLine(`${op}: ${r.error}`, "bad"); else logLine(`${op} sent${r.ok === false ? " (refused)" : ""}`);
+  };
+}
+
+function onTelemetry(m) {
+  window.gcsStats.telemetry.push(performance.now());
+  if (window.gcsStats.telemetry.length > 5000) window.gcsStats.telemetry.splice(0, 1000);
+  $("tel-link").textContent = m.link_up ? "up" : `LOST ${m.heard_s_ago.toFixed(0)} s`;
+  $("tel-link").className = m.link_up ? "good" : "bad";
+  $("tel-mode").textContent = `${m.mode}${m.armed ? " armed" : ""}${m.in_air ? " in air" : ""}`;
+  $("tel-battery").textContent = Number.isFinite(m.battery_pct) ? `${m.battery_pct.toFixed(0)} %` : "-";
+  $("tel-alt").textContent = m.rel_alt_m != null ? `${m.rel_alt_m.toFixed(1)} m rel` : "-";
+  $("tel-pos").textContent = m.lat_deg != null ? `${m.lat_deg.toFixed(7)}, ${m.lon_deg.toFixed(7)} heading ${(m.heading_deg ?? 0).toFixed(0)}°` : "-";
+  const f = m.flight;
+  if (f) {
+    $("tel-item").textContent = `${f.current}/${f.total}`;
+    $("tel-item").dataset.current = f.current; $("tel-item").dataset.total = f.total;
+    $("tel-photos").textContent = `${f.captures}/${f.captures_total}`;
+    $("tel-photos").dataset.captures = f.captures;
+    $("flight-progress").value = f.total ? f.reached / f.total : 0;
+  }
+  if (m.enu) {
+    map.vehicle = { enu: m.enu, heading: m.heading_deg };
+    if (m.in_air) {
+      const last = map.track[map.track.length - 1];
+      if (!last || Math.hypot(last[0] - m.enu[0], last[1] - m.enu[1]) > 0.3) map.track.push(m.enu);
+    }
+    map.draw();
+  }
+  $("busy").textContent = m.op ? `vehicle: ${m.op}` : "";
+}
+
+const handlers = {
+  telemetry: onTelemetry,
+  gate: (m) => { state.gates = { ...(state.gates || {}), [m.gate]: m.value }; renderGates(state.gates); },
+  vehicle: (m) => { state.gates = m.gates; renderGates(m.gates); $("busy").textContent = m.op ? `vehicle: ${m.op}` : ""; },
+  error: (m) => logLine(`${m.where}: ${m.message}`, "bad"),
+  status_text: (m) => logLine(`vehicle: ${m.text}`),
+  upload: (m) => {
+    $("upload-progress").value = m.progress;
+    if (m.verified) { $("upload-msg").textContent = `uploaded and verified: ${m.mission_items} items + ${m.fence_items} fence`; $("upload-msg").dataset.verified = "1"; logLine($("upload-msg").textContent); }
+  },
+  sorties: (m) => { $("sorties").textContent = m.sorties.map((s) => `sortie ${s.sortie}: ${s.items} items, ${s.captures} photos, ~${(s.estimated_s / 60).toFixed(1)} min`).join("; "); },
+  action: (m) => logLine(`${m.name}: ${m.ok ? "done" : "refused"}`, m.ok ? "" : "bad"),
+  flown: (m) => { const s = m.summary; logLine(`flight complete: ${s.items_reached}/${s.items_total} items, ${s.captures_taken} photos`); $("tel-item").dataset.complete = s.complete ? "1" : "0"; },
+  download: (m) => { $("download-msg").textContent = `${m.photos} photos…`; },
+  downloaded: (m) => {
+    $("download-msg").textContent = `${m.photos.length} photos in plans/${state.selected}/photos`;
+    $("download-msg").dataset.count = m.photos.length;
+    const el = $("photos"); el.innerHTML = "";
+    for (const p of m.photos.slice(0, 60)) { const img = document.createElement("img"); img.loading = "lazy"; img.src = `/site/plans/${state.selected}/photos/${p}`; el.append(img); }
+  },
+  plan_started: (m) => { $("cancel-btn").disabled = false; $("plan-progress").textContent = `${m.name}: starting`; logLine(`planning ${m.name}`); },
+  plan_stage: (m) => { $("plan-progress").textContent = `${m.name}: ${m.stage} (${m.elapsed_s} s)`; $("plan-progress").dataset.stage = m.stage; },
+  plan_done: async (m) => {
+    $("cancel-btn").disabled = true; state.plans = m.plans; state.selected = m.name;
+    $("plan-progress").textContent = `${m.name}: done in ${m.wall_s} s`; $("plan-progress").dataset.done = m.name;
+    logLine(`plan ${m.name} done in ${m.wall_s} s`); renderPlans(); await showPlan(m.name);
+  },
+  plan_error: (m) => { $("cancel-btn").disabled = true; $("plan-progress").textContent = m.message; $("plan-progress").className = "bad"; logLine(m.message, "bad"); },
+  plan_cancelled: (m) => { $("cancel-btn").disabled = true; $("plan-progress").textContent = `${m.name}: cancelled`; $("plan-progress").dataset.cancelled = m.name; logLine(`plan ${m.name} cancelled`); },
+  site_ready: () => loadMap(),
+};
+
+async function loadMap() {
+  const r = await api("/api/map");
+  if (r.error) return;
+  map.setRaster(r);
+  const lg = $("legend"); lg.innerHTML = "";
+  for (const [id, name] of Object.entries(r.names)) {
+    const s = document.createElement("span"); const i = document.createElement("i");
+    i.style.background = `rgb(${r.colors[id].join(",")})`; s.append(i, name); lg.append(s);
+  }
+  $("map").dataset.ready = "1";
+  const st = await api("/api/state");
+  if (st.target) showTarget(st.target);
+}
+
+function connectWs() {
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws${token ? `?token=${token}` : ""}`);
+  ws.onmessage = (e) => { const m = JSON.parse(e.data); const h = handlers[m.type]; if (h) h(m); };
+  ws.onclose = () => { logLine("connection to the app lost; retrying", "bad"); setTimeout(connectWs, 1000); };
+}
+
+async function init() {
+  const st = await api("/api/state");
+  if (st.error) { document.body.textContent = st.error; return; }
+  Object.assign(state, st);
+  $("site-name").textContent = st.site;
+  buildForm(st.fields, st.form);
+  readHome();
+  $("url").value = st.vehicle_url;
+  $("view").src = st.view_url;
+  renderPlans(); renderGates(st.vehicle.gates);
+  connectWs();
+  if (st.site_ready) await loadMap();
+  if (st.selected) await showPlan(st.selected);
+  if (st.job) { $("cancel-btn").disabled = false; $("plan-progress").textContent = `${st.job.name}: ${st.job.stage}`; }
+}
+init();

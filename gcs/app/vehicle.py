@@ -1,0 +1,317 @@
+"""The vehicle side of the app: one MAVSDK link on the app's event loop.
+
+Connect opens :func:`gcs.link.open_link` and keeps it for the session; the readiness gates
+(link, GPS fix, home, armable, battery, home distance to the selected plan) are run one by one
+with :meth:`gcs.link.Link.wait_ready` so the page sees each pass. While connected, the
+telemetry streams (position, heading, battery, flight mode, armed, in air) feed a state that a
+publisher sends to the page at :data:`TELEMETRY_HZ` and to the 3D view at :data:`VIEW_HZ`.
+
+Flight logic is :mod:`gcs.session`'s, not a copy: Upload is :func:`gcs.upload.upload` (with
+its read-back verification) after :func:`gcs.session.check_plan` / ``check_home``; Fly is
+:func:`gcs.session.fly` on the app's open link (its ``observer`` hands the monitor's
+FlightState to the page); Pause / Resume / RTL / Land are :func:`gcs.session.vehicle_action`,
+logged in the plan's flight log; Download is :func:`gcs.session.download_photos`, whose
+``download`` log records drive the progress on the page.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+from .. import mission_items as M
+from ..errors import LinkError
+from ..flightlog import LOG_NAME, FlightLog
+from ..geofence import fence_items
+from ..link import check_url, open_link
+from ..monitor import LINK_LOST_S, _stream
+from ..upload import upload
+
+log = logging.getLogger(__name__)
+
+DEFAULT_URL = "udpin://0.0.0.0:14540"
+TELEMETRY_HZ = 10.0
+VIEW_HZ = 5.0
+GATES = ("link", "gps", "home", "armable", "battery", "home_distance")
+ACTIONS = ("hold", "resume", "rtl", "land")
+
+
+class _CountingLog:
+    """A FlightLog that also reports each ``download`` record (download progress)."""
+
+    def __init__(self, flog: FlightLog, on_download):
+        self.flog, self.on_download = flog, on_download
+
+    def write(self, kind: str, **fields) -> dict:
+        rec = self.flog.write(kind, **fields)
+        if kind == "download":
+            self.on_download(fields)
+        return rec
+
+
+class VehicleSession:
+    """The link, its telemetry and the vehicle operations; ``publish(dict)`` reaches the page."""
+
+    def __init__(self, publish, frame_of, view=None):
+        self.publish, self.frame_of, self.view = publish, frame_of, view
+        self.url: str | None = None
+        self.link = None
+        self.task: asyncio.Task | None = None
+        self.op: asyncio.Task | None = None
+        self.op_name: str | None = None
+        self.gates: dict[str, str] = {}
+        self.tel = dict(lat_deg=math.nan, lon_deg=math.nan, alt_m=math.nan, rel_alt_m=math.nan,
+                        heading_deg=math.nan, battery_pct=math.nan, mode="?", armed=False,
+                        in_air=False)
+        self.last_heard = 0.0
+        self.flight = None                  # gcs.monitor.FlightState while flying
+        self.last_status = ""
+        self.plan_dir: Path | None = None   # the plan selected for flight
+        self._view_busy = False
+
+    # -- status --------------------------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        if self.task is None:
+            return "disconnected"
+        return "connected" if self.link is not None else "connecting"
+
+    def snapshot(self) -> dict:
+        f = self.flight
+        return {"state": self.state, "url": self.url, "gates": dict(self.gates),
+                "op": self.op_name, "flight": None if f is None else {
+                    "current": f.current, "total": f.total, "reached": f.reached,
+                    "captures": f.captures, "captures_total": f.captures_total,
+                    "sortie": f.sortie, "sorties": f.sorties, "gaps": f.gaps}}
+
+    def _gate(self, name: str, value: str) -> None:
+        self.gates[name] = value
+        self.publish({"type": "gate", "gate": name, "value": value})
+
+    def _error(self, where: str, exc: BaseException) -> None:
+        msg = str(exc) or type(exc).__name__
+        log.error("%s: %s", where, msg)
+        self.publish({"type": "error", "where": where, "message": msg})
+
+    # -- connect -------------------------------------------------------------------------------
+    def connect(self, url: str) -> None:
+        check_url(url)
+        if self.task is not None:
+            raise LinkError(f"already {self.state} to {self.url}; disconnect first")
+        self.url, self.gates = url, {g: "pending" for g in GATES}
+        self.task = asyncio.create_task(self._run(url))
+
+    async def disconnect(self) -> None:
+        if self.op is not None and not self.op.done():
+            raise LinkError(f"{self.op_name} in progress; land before disconnecting")
+        task, self.task = self.task, None
+        if task is not None:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+        self.publish({"type": "vehicle", **self.snapshot()})
+
+    async def _run(self, url: str) -> None:
+        try:
+            async with open_link(url) as link:
+                self.link = link
+                self.last_heard = time.time()
+                self._gate("link", "ok")
+                self.publish({"type": "vehicle", **self.snapshot()})
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._streams(link))
+                    tg.create_task(self._publisher())
+                    tg.create_task(self._gates(link))
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:            # LinkError and MAVSDK's own: shown, logged
+            self._gate("link", f"failed: {exc}")
+            self._error("connect", exc)
+        finally:
+            self.link = None
+            if self.task is asyncio.current_task():
+                self.task = None
+            self.publish({"type": "vehicle", **self.snapshot()})
+
+    async def _gates(self, link) -> None:
+        for gate in ("gps", "home", "armable"):
+            try:
+                seen = await link.wait_ready(gates=(gate,))
+            except LinkError as exc:
+                self._gate(gate, f"failed: {exc}")
+                return
+            extra = f" ({seen.get('satellites')} satellites)" if gate == "gps" else ""
+            self._gate(gate, "ok" + extra)
+        with contextlib.suppress(Exception):
+            b = await link.telemetry.battery()
+            self._gate("battery", f"{b.remaining_percent:.0f} %")
+        await self.check_home_distance()
+
+    async def check_home_distance(self) -> None:
+        from ..session import check_home, load_plan
+        if self.link is None or self.plan_dir is None:
+            return
+        try:
+            d = await check_home(self.link, load_plan(self.plan_dir))
+            self._gate("home_distance", f"ok ({d:.1f} m from the plan's home)")
+        except Exception as exc:
+            self._gate("home_distance", f"failed: {exc}")
+
+    async def _streams(self, link) -> None:
+        t, tel = link.telemetry, self.tel
+
+        def on_pos(p) -> None:
+            self.last_heard = time.time()
+            tel.update(lat_deg=p.latitude_deg, lon_deg=p.longitude_deg,
+                       alt_m=p.absolute_altitude_m, rel_alt_m=p.relative_altitude_m)
+
+        def setter(key, fn):
+            return lambda v: tel.__setitem__(key, fn(v))
+
+        def on_status(st) -> None:
+            self.last_status = st.text
+            self.publish({"type": "status_text", "text": st.text})
+
+        async def guarded(gen, fn):
+            try:
+                await _stream(gen, fn)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:        # one stream failing must not end the link
+                log.warning("telemetry stream ended: %s", exc)
+
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(guarded(t.subscribe_position(), on_pos))
+            tg.create_task(guarded(t.subscribe_heading(), setter("heading_deg",
+                                                                 lambda h: h.heading_deg)))
+            tg.create_task(guarded(t.subscribe_battery(), setter("battery_pct",
+                                                                 lambda b: b.remaining_percent)))
+            tg.create_task(guarded(t.subscribe_flight_mode(), setter("mode", lambda m: m.name)))
+            tg.create_task(guarded(t.subscribe_armed(), setter("armed", bool)))
+            tg.create_task(guarded(t.subscribe_in_air(), setter("in_air", bool)))
+            tg.create_task(guarded(t.subscribe_status_text(), on_status))
+
+    async def _publisher(self) -> None:
+        period, every = 1.0 / TELEMETRY_HZ, max(1, round(TELEMETRY_HZ / VIEW_HZ))
+        k = 0
+        while True:
+            await asyncio.sleep(period)
+            tel = dict(self.tel)
+            enu = None
+            frame = self.frame_of()
+            if frame is not None and all(math.isfinite(tel[c]) for c in
+                                         ("lat_deg", "lon_deg", "alt_m")):
+                enu = [round(float(v), 2) for v in
+                       frame.to_enu(tel["lat_deg"], tel["lon_deg"], tel["alt_m"])[0]]
+            age = time.time() - self.last_heard
+            f = self.flight
+            msg = {"type": "telemetry", "t": time.time(), **tel, "enu": enu,
+                   "link_up": age < LINK_LOST_S, "heard_s_ago": round(age, 2),
+                   "op": self.op_name, "flight": self.snapshot()["flight"]}
+            self.publish(msg)
+            k += 1
+            if self.view is not None and k % every == 0 and not self._view_busy:
+                ns = SimpleNamespace(lat_deg=tel["lat_deg"], lon_deg=tel["lon_deg"],
+                                     alt_m=tel["alt_m"], yaw_deg=tel["heading_deg"],
+                                     sortie=getattr(f, "sortie", 0),
+                                     items=list(getattr(f, "items", []) or []),
+                                     reached=getattr(f, "reached", 0),
+                                     captures=getattr(f, "captures", 0))
+                self._view_busy = True
+                task = asyncio.ensure_future(self.view.follow(ns))
+                task.add_done_callback(self._view_done)
+
+    def _view_done(self, task: asyncio.Task) -> None:
+        self._view_busy = False
+        if not task.cancelled() and task.exception() is not None:
+            log.warning("3D view update failed: %s", task.exception())
+
+    # -- operations ----------------------------------------------------------------------------
+    def _start_op(self, name: str, coro) -> None:
+        if self.link is None:
+            coro.close()
+            raise LinkError("no vehicle connected; connect first")
+        if self.op is not None and not self.op.done():
+            coro.close()
+            raise LinkError(f"{self.op_name} is in progress; wait for it to finish")
+        if self.plan_dir is None:
+            coro.close()
+            raise LinkError("no plan selected for flight; plan or select one")
+        self.op_name = name
+
+        async def run():
+            try:
+                await coro
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                self._error(name, exc)
+            finally:
+                self.op_name = None
+                self.publish({"type": "vehicle", **self.snapshot()})
+        self.op = asyncio.create_task(run())
+
+    def start_upload(self) -> None:
+        self._start_op("upload", self._upload(self.plan_dir))
+
+    async def _upload(self, plan_dir: Path) -> None:
+        from ..session import check_home, check_plan, load_plan
+        plan = load_plan(plan_dir)
+        sorties = M.build_sorties(plan)
+        fence = fence_items(plan)
+        check_plan(plan, sorties, fence)
+        await check_home(self.link, plan)
+        self.publish({"type": "sorties", "sorties": [
+            {"sortie": k + 1, "items": len(s), "captures": len(M.capture_seqs(s)),
+             "estimated_s": round(M.sortie_time_s(plan, s), 1)} for k, s in enumerate(sorties)]})
+        rep = await upload(self.link, sorties[0], fence, progress=lambda f: self.publish(
+            {"type": "upload", "progress": round(f, 3)}))
+        self.publish({"type": "upload", "progress": 1.0, "verified": True,
+                      "mission_items": rep.mission_items, "fence_items": rep.fence_items,
+                      "upload_s": round(rep.upload_s, 2), "verify_s": round(rep.verify_s, 2)})
+
+    def start_fly(self) -> None:
+        self._start_op("fly", self._fly(self.plan_dir))
+
+    async def _fly(self, plan_dir: Path) -> None:
+        from ..session import FlyOptions, fly
+
+        def on_tick(state) -> None:
+            self.flight = state
+        opts = FlyOptions(observer=on_tick)
+        self.flight = None
+        summary = await fly(plan_dir, self.url, opts, link=self.link)
+        self.publish({"type": "flown", "summary": summary})
+
+    async def action(self, name: str) -> bool:
+        from ..session import vehicle_action
+        if name not in ACTIONS:
+            raise LinkError(f"unknown action {name!r}; allowed: {', '.join(ACTIONS)}")
+        if self.link is None:
+            raise LinkError("no vehicle connected")
+        with FlightLog(self.plan_dir / LOG_NAME) if self.plan_dir else contextlib.nullcontext(
+                SimpleNamespace(write=lambda *a, **k: None)) as flog:
+            ok = await vehicle_action(self.link, flog, name, "operator (gcs app)")
+        self.publish({"type": "action", "name": name, "ok": ok})
+        return ok
+
+    def start_download(self) -> None:
+        self._start_op("download", self._download(self.plan_dir))
+
+    async def _download(self, plan_dir: Path) -> None:
+        from ..session import PHOTO_DIR, download_photos
+        n = [0]
+
+        def on_file(rec: dict) -> None:
+            if rec.get("file", "").lower().endswith((".jpg", ".jpeg")):
+                n[0] += 1
+                self.publish({"type": "download", "photos": n[0], "file": rec["file"]})
+        with FlightLog(plan_dir / LOG_NAME) as flog:
+            counts = await download_photos(self.link, plan_dir / PHOTO_DIR,
+                                           _CountingLog(flog, on_file))
+        photos = sorted(p.name for p in (plan_dir / PHOTO_DIR).glob("*.jpg"))
+        self.publish({"type": "downloaded", "counts": counts, "photos": photos})

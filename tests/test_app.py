@@ -1,0 +1,246 @@
+"""`gcs app` end to end: a real app process, real simulated vehicles, headless Chromium.
+
+The app (``gcs app SITE/house.toml --port 0``) and each simulated vehicle (``python -m gcs.sim
+--plan``) are separate processes on free ports; Playwright drives the Debian chromium. One plan
+per module (the House takes ~10 s CPU): the module fixture clicks the house and plans it, the
+flight tests fly that plan. Screenshots are kept under the pytest tmp dir (``app-shots``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from link_fixtures import Simulator
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]
+PATH_RGB = (255, 0, 255)
+
+pytestmark = [pytest.mark.browser, pytest.mark.sim, pytest.mark.slow,
+              pytest.mark.skipif(not shutil.which(CHROMIUM), reason="Debian chromium missing")]
+playwright_sync = pytest.importorskip("playwright.sync_api")
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("app-shots")
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    """The app process on a copy of missions/; yields (url, site folder)."""
+    site = tmp_path_factory.mktemp("site") / "missions"
+    shutil.copytree(ROOT / "missions", site)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "app", str(site / "house.toml"),
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=env, cwd=ROOT)
+    url = None
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        line = proc.stdout.readline()
+        m = re.search(r"(http://127\.0\.0\.1:\d+/)", line)
+        if m:
+            url = m.group(1)
+            break
+        if proc.poll() is not None:
+            break
+    assert url, "the app did not print its URL"
+    yield url, site
+    proc.send_signal(signal.SIGINT)         # lets the app stop its meshcat server
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def page(app):
+    with playwright_sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pg = browser.new_page(viewport={"width": 1400, "height": 1000})
+        pg.on("dialog", lambda d: d.accept())       # the confirmations of fly / hold / RTL
+        pg.goto(app[0])
+        pg.wait_for_selector("#map[data-ready='1']", timeout=120_000)
+        yield pg
+        browser.close()
+
+
+def _iframe_rgb(page, path: Path) -> np.ndarray:
+    from PIL import Image
+    page.locator("#view").screenshot(path=str(path))
+    return np.asarray(Image.open(path).convert("RGB")).astype(np.int64)
+
+
+def _count(img: np.ndarray, rgb, tol: int = 30) -> int:
+    return int((np.abs(img - np.array(rgb)).max(axis=2) <= tol).sum())
+
+
+def _click_world(page, x: float, y: float, **kw) -> None:
+    """Click the map at ENU (x, y) using the page's own transform."""
+    cx, cy = page.evaluate("""([x, y]) => {
+        const c = document.getElementById('map'), b = c.getBoundingClientRect();
+        const r = window.gcsMap.raster, s = window.gcsMap.scale;
+        return [b.left + (x - r.x0) * s * b.width / c.width,
+                b.top + (c.height - (y - r.y0) * s) * b.height / c.height]; }""", [x, y])
+    page.mouse.click(cx, cy, **kw)
+
+
+@pytest.fixture(scope="module")
+def planned(page, app, shots):
+    """Click the house, see the target, plan; returns (plan name, plan dir)."""
+    url, site = app
+    page.wait_for_timeout(2500)                     # the 3D view draws the site
+    before = _iframe_rgb(page, shots / "3d_site.png")
+    _click_world(page, 1.0, 1.0)
+    page.wait_for_selector("#target-info[data-ok='1']", timeout=60_000)
+    page.screenshot(path=str(shots / "target.png"))
+    t0 = time.time()
+    page.click("#plan-btn")
+    page.wait_for_selector("#plan-progress[data-done]", timeout=300_000)
+    name = page.get_attribute("#plan-progress", "data-done")
+    print(f"app plan wall {time.time() - t0:.1f} s")
+    page.wait_for_selector("#metrics-table", timeout=30_000)
+    page.wait_for_timeout(3000)                     # the 3D view draws the plan
+    after = _iframe_rgb(page, shots / "3d_plan.png")
+    page.screenshot(path=str(shots / "planned.png"))
+    return name, site / "plans" / name, before, after
+
+
+def test_bad_form_value_shows_the_loaders_message_and_writes_nothing(page, app, tmp_path):
+    from planning.config import load_mission
+    from planning.errors import InputError
+
+    _, site = app
+    before = {p: p.stat().st_mtime_ns for p in site.rglob("*")}
+    page.fill("#f-requirements\\.gsd_cm", "-1")
+    page.click("#save-btn")
+    page.wait_for_function("document.getElementById('err-requirements.gsd_cm').textContent")
+    shown = page.text_content("#err-requirements\\.gsd_cm")
+    # The loader's message for the same value, in a mission of our own.
+    bad = tmp_path / "bad.toml"
+    bad.write_text((site / "house.toml").read_text().replace("gsd_cm = 2.0", "gsd_cm = -1"))
+    with pytest.raises(InputError) as exc:
+        load_mission(bad)
+    expected = str(exc.value).split("requirements.gsd_cm: ", 1)[1]
+    assert shown.endswith("requirements.gsd_cm: " + expected), shown
+    page.click("#plan-btn")                         # Plan validates the same way
+    page.wait_for_function("document.getElementById('form-msg').textContent.includes('gsd')")
+    page.screenshot(path=str(tmp_path / "bad_form.png"))
+    after = {p: p.stat().st_mtime_ns for p in site.rglob("*")}
+    assert after == before, "a rejected form wrote to the site folder"
+    page.fill("#f-requirements\\.gsd_cm", "2.0")
+
+
+def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
+    name, plan_dir, before, after = planned
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    # The same formats as the CLI, beside the mission it was planned from.
+    assert (plan_dir / "plan_data.npz").exists() and (plan_dir / "mission.toml").exists()
+    assert Path(plan["mission_file"]) == plan_dir / "mission.toml"
+    assert page.locator("#plans tbody tr").count() >= 1
+    assert str(plan["metrics"]["images"]) in page.text_content("#metrics-table")
+    # The 3D view drew the path: magenta pixels appeared where the site had none.
+    assert _count(after, PATH_RGB) > 300 > _count(before, PATH_RGB) + 100
+    assert np.mean(np.abs(after - before).max(axis=2) > 30) > 0.02
+
+    captures = sum(w["capture"] for w in plan["waypoints"])
+    with Simulator(tmp_path, "--photo-scale", "0.25", plan_dir=plan_dir, speed_factor=20.0) as sim:
+        page.fill("#url", sim.url)
+        page.click("#connect-btn")
+        for gate in ("link", "gps", "home", "armable"):
+            page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=60_000)
+        page.wait_for_selector("#gates li[data-gate='home_distance'].ok", timeout=30_000)
+        page.click("#upload-btn")
+        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=60_000)
+        page.click("#fly-btn")
+        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
+                               timeout=60_000)
+        page.screenshot(path=str(shots / "flying.png"))
+        page.wait_for_selector("#tel-item[data-complete='1']", timeout=400_000)
+        cur = int(page.get_attribute("#tel-item", "data-current"))
+        total = int(page.get_attribute("#tel-item", "data-total"))
+        assert cur >= total - 1
+        assert int(page.get_attribute("#tel-photos", "data-captures")) == captures
+        page.click("#download-btn")
+        page.wait_for_selector("#download-msg[data-count]", timeout=300_000)
+        assert int(page.get_attribute("#download-msg", "data-count")) == captures
+        assert len(list((plan_dir / "photos").glob("*.jpg"))) == captures
+        page.screenshot(path=str(shots / "flown.png"))
+        page.click("#disconnect-btn")
+        page.wait_for_function("!document.querySelector(\"#gates li[data-gate='link'].ok\")")
+    kinds = [json.loads(line)["kind"] for line in (plan_dir / "flight_log.jsonl").open()]
+    assert "sortie_end" in kinds and "download" in kinds
+
+
+def _mode(page) -> str:
+    return page.text_content("#tel-mode")
+
+
+def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots, tmp_path):
+    """Mid-flight: a second plan runs (telemetry keeps arriving within 0.5 s; a third request
+    is refused; the plan is cancelled), then pause, resume and RTL."""
+    name, plan_dir, _, _ = planned
+    with Simulator(tmp_path, "--photo-scale", "0.25", plan_dir=plan_dir, speed_factor=20.0) as sim:
+        page.fill("#url", sim.url)
+        page.click("#connect-btn")
+        page.wait_for_selector("#gates li[data-gate='armable'].ok", timeout=60_000)
+        page.click("#fly-btn")
+        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
+                               timeout=60_000)
+        # Plan again while the vehicle flies.
+        page.evaluate("window.gcsStats.telemetry = []")
+        page.click("#plan-btn")
+        page.wait_for_selector("#plan-progress[data-stage='visibility']", timeout=120_000)
+        t_vis = page.evaluate("performance.now()")
+        page.click("#plan-btn")                     # a second request while one runs
+        page.wait_for_function("document.getElementById('plan-progress').textContent"
+                               ".includes('is running')", timeout=10_000)
+        page.wait_for_timeout(2000)                 # visibility + graph: the heavy stages
+        times = np.array(page.evaluate("window.gcsStats.telemetry"))
+        page.click("#cancel-btn")
+        page.wait_for_selector("#plan-progress[data-cancelled]", timeout=30_000)
+        cancelled = page.get_attribute("#plan-progress", "data-cancelled")
+        assert not (plan_dir.parent / cancelled).exists(), "a cancelled plan left files"
+        gaps = np.diff(times) / 1000.0
+        print(f"telemetry during planning: {len(times)} messages, max gap {gaps.max():.3f} s, "
+              f"window {(times[-1] - times[0]) / 1000:.1f} s (visibility at "
+              f"{(t_vis - times[0]) / 1000:.1f} s)")
+        assert len(times) > 20 and gaps.max() < 0.5
+
+        page.click("#hold-btn")
+        page.wait_for_function("document.getElementById('tel-mode').textContent"
+                               ".startsWith('HOLD')", timeout=20_000)
+        held = int(page.get_attribute("#tel-item", "data-current"))
+        page.wait_for_timeout(1500)
+        assert int(page.get_attribute("#tel-item", "data-current")) == held
+        page.screenshot(path=str(shots / "paused.png"))
+        page.click("#resume-btn")
+        page.wait_for_function("document.getElementById('tel-mode').textContent"
+                               ".startsWith('MISSION')", timeout=20_000)
+        page.wait_for_function(f"+document.getElementById('tel-item').dataset.current > {held}",
+                               timeout=60_000)
+        page.click("#rtl-btn")
+        page.wait_for_function("document.getElementById('tel-mode').textContent"
+                               ".startsWith('RETURN_TO_LAUNCH')", timeout=20_000)
+        # The vehicle lands at home before the last item: fly() reports the early end.
+        page.wait_for_function("document.getElementById('log').textContent.includes('ended "
+                               "early')", timeout=120_000)
+        page.click("#disconnect-btn")
+    actions = [r.get("name") for r in map(json.loads, (plan_dir / "flight_log.jsonl").open())
+               if r["kind"] == "action"]
+    assert actions[-3:] == ["hold", "resume", "rtl"], actions
