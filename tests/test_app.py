@@ -74,6 +74,9 @@ def page(app):
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         pg = browser.new_page(viewport={"width": 1400, "height": 1000})
         pg.on("dialog", lambda d: d.accept())       # the confirmations of fly / hold / RTL
+        # Chromium renders the meshcat iframe's WebGL in software (SwiftShader) on a loaded
+        # 2-core machine: a frame took up to 8 s in flight, and clicks wait for frames.
+        pg.set_default_timeout(120_000)
         pg.goto(app[0])
         pg.wait_for_selector("#map[data-ready='1']", timeout=120_000)
         yield pg

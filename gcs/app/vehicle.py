@@ -113,6 +113,7 @@ class VehicleSession:
         if task is not None:
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)
+        self.gates, self.flight = {}, None
         self.publish({"type": "vehicle", **self.snapshot()})
 
     async def _run(self, url: str) -> None:
