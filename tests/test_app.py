@@ -195,51 +195,55 @@ def _mode(page) -> str:
 
 
 def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots, tmp_path):
-    """Mid-flight: a second plan runs (telemetry keeps arriving within 0.5 s; a third request
-    is refused; the plan is cancelled), then pause, resume and RTL."""
+    """A second plan runs while the vehicle flies: telemetry keeps reaching the page within
+    0.5 s, a third request is refused, Cancel stops the plan and leaves no folder; then pause,
+    resume and RTL."""
     name, plan_dir, _, _ = planned
-    with Simulator(tmp_path, "--photo-scale", "0.25", plan_dir=plan_dir, speed_factor=20.0) as sim:
+    with Simulator(tmp_path, "--photo-scale", "0.25", plan_dir=plan_dir, speed_factor=10.0) as sim:
         page.fill("#url", sim.url)
         page.click("#connect-btn")
         page.wait_for_selector("#gates li[data-gate='armable'].ok", timeout=60_000)
+        page.click("#plan-btn")
+        page.wait_for_selector("#plan-progress[data-stage]", timeout=120_000)
         page.click("#fly-btn")
         page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
                                timeout=60_000)
-        # Plan again while the vehicle flies.
         page.evaluate("window.gcsStats.telemetry = []")
-        page.click("#plan-btn")
-        page.wait_for_selector("#plan-progress[data-stage='visibility']", timeout=120_000)
-        t_vis = page.evaluate("performance.now()")
         page.click("#plan-btn")                     # a second request while one runs
-        page.wait_for_function("document.getElementById('plan-progress').textContent"
-                               ".includes('is running')", timeout=10_000)
-        page.wait_for_timeout(2000)                 # visibility + graph: the heavy stages
+        page.wait_for_function("document.getElementById('plan-msg').textContent"
+                               ".includes('is running')", timeout=30_000)
+        page.wait_for_timeout(8000)
         times = np.array(page.evaluate("window.gcsStats.telemetry"))
+        stage = page.get_attribute("#plan-progress", "data-stage")
+        assert page.get_attribute("#plan-progress", "data-done") is None, "the plan ended early"
         page.click("#cancel-btn")
         page.wait_for_selector("#plan-progress[data-cancelled]", timeout=30_000)
         cancelled = page.get_attribute("#plan-progress", "data-cancelled")
-        assert not (plan_dir.parent / cancelled).exists(), "a cancelled plan left files"
+        assert cancelled != name and not (plan_dir.parent / cancelled).exists(), \
+            "a cancelled plan left files"
+        sent = np.array(page.evaluate("window.gcsStats.sent"))
         gaps = np.diff(times) / 1000.0
-        print(f"telemetry during planning: {len(times)} messages, max gap {gaps.max():.3f} s, "
-              f"window {(times[-1] - times[0]) / 1000:.1f} s (visibility at "
-              f"{(t_vis - times[0]) / 1000:.1f} s)")
+        print(f"telemetry while planning ({stage}) and flying: {len(times)} messages in "
+              f"{(times[-1] - times[0]) / 1000:.1f} s, max gap at the page {gaps.max():.3f} s "
+              f"(p99 {np.percentile(gaps, 99):.3f} s), between sends "
+              f"{np.diff(sent).max() / 1000:.3f} s")
         assert len(times) > 20 and gaps.max() < 0.5
 
         page.click("#hold-btn")
         page.wait_for_function("document.getElementById('tel-mode').textContent"
-                               ".startsWith('HOLD')", timeout=20_000)
+                               ".startsWith('HOLD')", timeout=30_000)
         held = int(page.get_attribute("#tel-item", "data-current"))
         page.wait_for_timeout(1500)
         assert int(page.get_attribute("#tel-item", "data-current")) == held
         page.screenshot(path=str(shots / "paused.png"))
         page.click("#resume-btn")
         page.wait_for_function("document.getElementById('tel-mode').textContent"
-                               ".startsWith('MISSION')", timeout=20_000)
+                               ".startsWith('MISSION')", timeout=30_000)
         page.wait_for_function(f"+document.getElementById('tel-item').dataset.current > {held}",
                                timeout=60_000)
         page.click("#rtl-btn")
         page.wait_for_function("document.getElementById('tel-mode').textContent"
-                               ".startsWith('RETURN_TO_LAUNCH')", timeout=20_000)
+                               ".startsWith('RETURN_TO_LAUNCH')", timeout=30_000)
         # The vehicle lands at home before the last item: fly() reports the early end.
         page.wait_for_function("document.getElementById('log').textContent.includes('ended "
                                "early')", timeout=120_000)

@@ -113,8 +113,13 @@ class App:
     async def cleanup(self, app: web.Application) -> None:
         if self.job is not None:
             self._kill_job()
-        with contextlib.suppress(Exception):
-            await self.vehicle.disconnect()
+        v = self.vehicle
+        for task in (v.op, v.task):     # a flight still watched: fly() sends RTL as it ends
+            if task is not None and not task.done():
+                task.cancel()
+                with contextlib.suppress(BaseException):
+                    async with asyncio.timeout(10):
+                        await asyncio.gather(task, return_exceptions=True)
         await self.view.close()
         if self.pool is not None:
             self.pool.shutdown(wait=False, cancel_futures=True)

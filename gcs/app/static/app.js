@@ -163,7 +163,8 @@ async function showPlan(name) {
 $("plan-btn").onclick = async () => {
   clearErrors();
   const r = await api("/api/plan", { form: formValues(), planner: $("planner").value });
-  if (r.error) { if (r.field) showFormError(r); else { $("plan-progress").textContent = r.error; $("plan-progress").className = "bad"; } logLine(r.error, "bad"); return; }
+  $("plan-msg").textContent = "";
+  if (r.error) { if (r.field) showFormError(r); else $("plan-msg").textContent = r.error; logLine(r.error, "bad"); return; }
   $("plan-progress").className = ""; $("plan-progress").textContent = `planning ${r.name}…`;
 };
 $("cancel-btn").onclick = async () => { const r = await api("/api/plan/cancel", {}); if (r.error) logLine(r.error, "bad"); };
@@ -206,9 +207,12 @@ for (const [id, [op, ask]] of Object.entries(ops)) {
 }
 
 function onTelemetry(m) {
-  window.gcsStats.telemetry.push(performance.now());
-  if (window.gcsStats.telemetry.length > 5000) window.gcsStats.telemetry.splice(0, 1000);
-  $("tel-link").textContent = m.link_up ? "up" : `LOST ${m.heard_s_ago.toFixed(0)} s`;
+  const st = window.gcsStats;
+  st.telemetry.push(performance.now());
+  (st.sent = st.sent || []).push(m.t * 1000);          // the server's send time, ms
+  if (st.telemetry.length > 5000) { st.telemetry.splice(0, 1000); st.sent.splice(0, 1000); }
+  const gaps = m.flight && m.flight.gaps ? ` (${m.flight.gaps} gap${m.flight.gaps > 1 ? "s" : ""})` : "";
+  $("tel-link").textContent = (m.link_up ? "up" : `LOST ${m.heard_s_ago.toFixed(0)} s`) + gaps;
   $("tel-link").className = m.link_up ? "good" : "bad";
   $("tel-mode").textContent = `${m.mode}${m.armed ? " armed" : ""}${m.in_air ? " in air" : ""}`;
   $("tel-battery").textContent = Number.isFinite(m.battery_pct) ? `${m.battery_pct.toFixed(0)} %` : "-";
@@ -253,7 +257,7 @@ const handlers = {
     const el = $("photos"); el.innerHTML = "";
     for (const p of m.photos.slice(0, 60)) { const img = document.createElement("img"); img.loading = "lazy"; img.src = `/site/plans/${state.selected}/photos/${p}`; el.append(img); }
   },
-  plan_started: (m) => { $("cancel-btn").disabled = false; $("plan-progress").textContent = `${m.name}: starting`; logLine(`planning ${m.name}`); },
+  plan_started: (m) => { $("cancel-btn").disabled = false; $("plan-progress").className = ""; for (const k of ["done", "stage", "cancelled"]) delete $("plan-progress").dataset[k]; $("plan-progress").textContent = `${m.name}: starting`; logLine(`planning ${m.name}`); },
   plan_stage: (m) => { $("plan-progress").textContent = `${m.name}: ${m.stage} (${m.elapsed_s} s)`; $("plan-progress").dataset.stage = m.stage; },
   plan_done: async (m) => {
     $("cancel-btn").disabled = true; state.plans = m.plans; state.selected = m.name;
@@ -285,6 +289,19 @@ function connectWs() {
   ws.onclose = () => { logLine("connection to the app lost; retrying", "bad"); setTimeout(connectWs, 1000); };
 }
 
+// The 3D view under another host name for the same loopback address: a cross-site iframe gets
+// its own renderer process, so meshcat's WebGL (software-rendered on a laptop without GPU
+// acceleration) never delays the telemetry on this page (measured: arrival gaps of 4.6 s in one
+// process, 0.19 s with the view out of it).
+function viewUrl(url) {
+  const u = new URL(url);
+  const loop = ["127.0.0.1", "localhost"];
+  if (loop.includes(u.hostname) && loop.includes(location.hostname)) {
+    u.hostname = location.hostname === "localhost" ? "127.0.0.1" : "localhost";
+  }
+  return u.toString();
+}
+
 async function init() {
   const st = await api("/api/state");
   if (st.error) { document.body.textContent = st.error; return; }
@@ -293,7 +310,7 @@ async function init() {
   buildForm(st.fields, st.form);
   readHome();
   $("url").value = st.vehicle_url;
-  $("view").src = st.view_url;
+  $("view").src = viewUrl(st.view_url);
   renderPlans(); renderGates(st.vehicle.gates);
   connectWs();
   if (st.site_ready) await loadMap();
