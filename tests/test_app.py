@@ -120,7 +120,7 @@ def planned(page, app, shots):
     page.wait_for_selector("#metrics-table", timeout=30_000)
     page.wait_for_timeout(3000)                     # the 3D view draws the plan
     after = _iframe_rgb(page, shots / "3d_plan.png")
-    page.screenshot(path=str(shots / "planned.png"))
+    page.screenshot(path=str(shots / "planned.png"), full_page=True)
     return name, site / "plans" / name, before, after
 
 
@@ -173,7 +173,7 @@ def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
         page.click("#fly-btn")
         page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
                                timeout=60_000)
-        page.screenshot(path=str(shots / "flying.png"))
+        page.screenshot(path=str(shots / "flying.png"), full_page=True)
         page.wait_for_selector("#tel-item[data-complete='1']", timeout=400_000)
         cur = int(page.get_attribute("#tel-item", "data-current"))
         total = int(page.get_attribute("#tel-item", "data-total"))
@@ -183,7 +183,7 @@ def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
         page.wait_for_selector("#download-msg[data-count]", timeout=300_000)
         assert int(page.get_attribute("#download-msg", "data-count")) == captures
         assert len(list((plan_dir / "photos").glob("*.jpg"))) == captures
-        page.screenshot(path=str(shots / "flown.png"))
+        page.screenshot(path=str(shots / "flown.png"), full_page=True)
         page.click("#disconnect-btn")
         page.wait_for_function("!document.querySelector(\"#gates li[data-gate='link'].ok\")")
     kinds = [json.loads(line)["kind"] for line in (plan_dir / "flight_log.jsonl").open()]
@@ -208,12 +208,13 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
         page.click("#fly-btn")
         page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
                                timeout=60_000)
-        page.evaluate("window.gcsStats.telemetry = []")
+        page.evaluate("window.gcsStats.telemetry = []; window.gcsStats.sent = []")
         page.click("#plan-btn")                     # a second request while one runs
         page.wait_for_function("document.getElementById('plan-msg').textContent"
                                ".includes('is running')", timeout=30_000)
         page.wait_for_timeout(8000)
-        times = np.array(page.evaluate("window.gcsStats.telemetry"))
+        times, sent = map(np.array, page.evaluate("[window.gcsStats.telemetry, "
+                                                  "window.gcsStats.sent]"))
         stage = page.get_attribute("#plan-progress", "data-stage")
         assert page.get_attribute("#plan-progress", "data-done") is None, "the plan ended early"
         page.click("#cancel-btn")
@@ -221,7 +222,6 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
         cancelled = page.get_attribute("#plan-progress", "data-cancelled")
         assert cancelled != name and not (plan_dir.parent / cancelled).exists(), \
             "a cancelled plan left files"
-        sent = np.array(page.evaluate("window.gcsStats.sent"))
         gaps = np.diff(times) / 1000.0
         print(f"telemetry while planning ({stage}) and flying: {len(times)} messages in "
               f"{(times[-1] - times[0]) / 1000:.1f} s, max gap at the page {gaps.max():.3f} s "
@@ -235,7 +235,7 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
         held = int(page.get_attribute("#tel-item", "data-current"))
         page.wait_for_timeout(1500)
         assert int(page.get_attribute("#tel-item", "data-current")) == held
-        page.screenshot(path=str(shots / "paused.png"))
+        page.screenshot(path=str(shots / "paused.png"), full_page=True)
         page.click("#resume-btn")
         page.wait_for_function("document.getElementById('tel-mode').textContent"
                                ".startsWith('MISSION')", timeout=30_000)

@@ -14,7 +14,6 @@ call of a site loads the PLY, later clicks reuse it.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import logging
 import os
@@ -29,7 +28,6 @@ MAP_CELL_M = 0.5
 # a click on a roof becomes a seed on the roof (the CLI's seed is a 3D point).
 CLICK_RADIUS_M = 0.75
 TARGET_POINTS_SHOWN = 4000
-PLAN_NICE = 5
 
 
 @functools.lru_cache(maxsize=4)
@@ -108,10 +106,6 @@ def plan_in_worker(mission_path: str, out_dir: str, planner: str, lambda_: float
     from gcs.cli_plan import run_plan
     from planning.errors import PlanningError
 
-    # The link and the page come first: on a 2-core field laptop the planner yields the CPU
-    # to the app's event loop (no effect on an otherwise idle machine).
-    with contextlib.suppress(OSError):
-        os.nice(PLAN_NICE)
     try:
         run_plan(Path(mission_path), Path(out_dir), planner, lambda_, baselines, True,
                  progress=lambda stage: queue.put(("stage", stage)))

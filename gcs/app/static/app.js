@@ -157,7 +157,7 @@ async function showPlan(name) {
   for (const [k, v] of rows) { const tr = t.insertRow(); tr.insertCell().textContent = k; tr.insertCell().textContent = v; }
   el.append(t);
   const plan = state.plans.find((q) => q.name === name);
-  if (plan && plan.report) { const img = document.createElement("img"); img.src = `/site/plans/${name}/report.png`; img.style.width = "100%"; el.append(img); }
+  if (plan && plan.report) { const img = document.createElement("img"); img.src = `/site/plans/${name}/report.png`; img.style.maxWidth = "440px"; img.alt = "plan report"; el.append(img); }
 }
 
 $("plan-btn").onclick = async () => {
