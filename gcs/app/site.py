@@ -19,6 +19,7 @@ but letters, digits, ``-``, ``_``, ``.`` is refused.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -86,6 +87,11 @@ def mission_values(m: Mission) -> dict:
              "origin_lon_deg": m.scene.origin_lon_deg, "origin_alt_m": m.scene.origin_alt_m}
     if m.scene.ground_truth is not None:
         scene["ground_truth"] = str(m.scene.ground_truth)
+    imp = getattr(m.scene, "proxy_import", None)
+    if imp is not None:             # [scene.import], written as an inline table of [scene]
+        scene["import"] = {k: ([str(x) for x in v] if isinstance(v, tuple) else
+                               str(v) if isinstance(v, Path) else v)
+                           for k, v in dataclasses.asdict(imp).items() if v is not None}
     return {
         "scene": scene,
         "target": {"seed_enu_m": list(m.target.seed_enu_m),
