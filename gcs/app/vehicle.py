@@ -260,8 +260,9 @@ class VehicleSession:
         self._start_op("upload", self._upload(self.plan_dir))
 
     async def _upload(self, plan_dir: Path) -> None:
-        from ..session import check_home, check_plan, load_plan
+        from ..session import check_home, check_plan, load_plan, require_safe
         plan = load_plan(plan_dir)
+        require_safe(plan)          # the app has no "accept unsafe": such a plan is not flown
         sorties = M.build_sorties(plan)
         fence = fence_items(plan)
         check_plan(plan, sorties, fence)
