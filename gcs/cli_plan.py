@@ -94,10 +94,12 @@ def run_frontier(result, out: Path, budgets_m=None, console=None) -> dict:
 
 def run_plan(mission_path: Path, out: Path, planner: str = "global",
              lambda_: Optional[float] = None, baselines: bool = True, report: bool = True,
-             console=None, frontier: bool = False) -> dict:
+             console=None, frontier: bool = False, progress=None) -> dict:
     """Plan a mission and write DIR/plan.json (+ data, + report); with ``frontier`` (global
     planner only) also the certainty-vs-length frontier (:func:`run_frontier`). Raises
-    PlanningError."""
+    PlanningError.
+
+    ``progress(stage)`` is called as each pipeline stage starts (``gcs app`` streams it)."""
     from planning.config import load_mission
     from planning.pipeline import make_plan, write_plan_dir
 
@@ -110,7 +112,8 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
             result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,
                                progress=lambda s: status.update(f"planning: {s}"))
     else:
-        result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines)
+        result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,
+                           progress=progress)
     write_plan_dir(out, result)
     if frontier:
         run_frontier(result, out, console=console)

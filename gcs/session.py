@@ -356,9 +356,11 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
 
 
 async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None, *,
-              plan: Plan | None = None) -> dict:
+              plan: Plan | None = None, link=None) -> dict:
     """Fly every sortie of plan_dir/plan.json on the vehicle at ``url``; returns the summary.
-    ``plan``: that plan when the caller has read it already (it is read once)."""
+    ``plan``: that plan when the caller has read it already (it is read once). ``link``: an
+    open :class:`gcs.link.Link` to fly on instead of connecting to ``url`` (``gcs app`` holds
+    one link for the whole session)."""
     plan_dir = Path(plan_dir)
     plan = plan if plan is not None else load_plan(plan_dir)
     accepted = require_safe(plan, opts.accept_unsafe)
@@ -388,7 +390,8 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
         if accepted:
             flog.write("unsafe_accepted", reasons=accepted)
         try:
-            async with open_link(url, discover_timeout_s=opts.discover_timeout_s) as link:
+            async with (contextlib.nullcontext(link) if link is not None else
+                        open_link(url, discover_timeout_s=opts.discover_timeout_s)) as link:
                 ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
                 flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
                 await check_home(link, plan)
