@@ -1,6 +1,7 @@
-"""`gcs connect`, `gcs upload`, `gcs fly`, `gcs explore`, `gcs sim`: the link commands.
+"""`gcs connect`, `gcs upload`, `gcs fly`, `gcs explore`, `gcs sim`, `gcs sitl`: the link commands.
 
-Thin wrappers over :mod:`gcs.link`, :mod:`gcs.upload`, :mod:`gcs.session` and :mod:`gcs.sim`.
+Thin wrappers over :mod:`gcs.link`, :mod:`gcs.upload`, :mod:`gcs.session`, :mod:`gcs.sim` and
+:mod:`gcs.sitl`.
 A user-fixable problem (bad plan, no vehicle, rejected upload) prints one line and exits 2.
 """
 
@@ -39,7 +40,8 @@ def _run(coro):
 def _summary_table(summary: dict) -> Table:
     t = Table(show_header=False, box=None)
     for k in ("sorties", "items_reached", "items_total", "captures_taken", "captures_planned",
-              "photos_downloaded", "flight_time_s", "link_gaps", "log"):
+              "photos_downloaded", "flight_time_s", "vehicle_flight_time_s",
+              "estimated_flight_time_s", "link_gaps", "log"):
         if k in summary:
             t.add_row(k, str(summary[k]))
     return t
@@ -87,6 +89,9 @@ def register(app: typer.Typer) -> None:
                 raise LinkError(f"--sortie {sortie}: the plan has {len(sorties)} sortie(s)")
             items = sorties[sortie - 1]
             async with open_link(url) as link:
+                got = await U.push_params(link, U.plan_params(plan))
+                console.print("vehicle parameters (read back): " + ", ".join(
+                    f"{k}={'missing' if v is None else v}" for k, v in got.items()))
                 with Progress(console=console, transient=True) as prog:
                     task = prog.add_task(f"uploading {len(items)} items", total=1.0)
                     rep = await U.upload(link, items, fence,
@@ -98,8 +103,12 @@ def register(app: typer.Typer) -> None:
                       f"read back identical ({rep.verify_s:.2f} s); "
                       f"{len(M.capture_seqs(items))} captures")
 
-    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False):
+    def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False,
+             sitl=False, speed=10.0, px4=None):
         from .session import FlyOptions, fly as fly_session
+        px4_proc = None
+        if sitl:
+            px4_proc, url = _start_sitl(plan_dir, None, speed, px4, None)
         viewer = None
         if preview:
             from .preview import LivePreview
@@ -109,12 +118,16 @@ def register(app: typer.Typer) -> None:
         opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, download=download,
                           live=live and console.is_terminal,
                           prompt_between=prompt and sys.stdin.isatty(),
-                          observer=viewer.follow if viewer is not None else None)
+                          observer=viewer.follow if viewer is not None else None,
+                          speed_factor=speed if sitl else 1.0)
         try:
             summary = _run(fly_session(plan_dir, url, opts, console=console))
         finally:
             if viewer is not None:
                 viewer.close()
+            if px4_proc is not None:
+                px4_proc.stop()
+                console.print("PX4 SITL stopped")
         console.print(_summary_table(summary))
         return summary
 
@@ -129,9 +142,16 @@ def register(app: typer.Typer) -> None:
             live: bool = typer.Option(True, help="live view and keys p/r/h/l"),
             prompt: bool = typer.Option(True, help="ask for a battery swap between sorties"),
             preview: bool = typer.Option(False, help="live meshcat 3D view of the vehicle, "
-                                         "reached items and photos")):
+                                         "reached items and photos"),
+            sitl: bool = typer.Option(False, help="dry run: start PX4 SITL at the plan's home, "
+                                      "fly on it (URL ignored), stop it at the end"),
+            speed: float = typer.Option(10.0, help="with --sitl: PX4's simulation speed"),
+            px4: Optional[Path] = typer.Option(None, help="with --sitl: the PX4 SITL kit's "
+                                               "`run` script (default $GCS_PX4_SITL or "
+                                               "../shared/px4-sitl/run)")):
         """Fly every sortie of a plan: upload+verify, checks, arm, start, monitor, log."""
-        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview)
+        _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview, sitl, speed,
+             px4)
 
     @app.command()
     def explore(plan_dir: Path = typer.Argument(..., help="exploration plan directory"),
@@ -144,6 +164,57 @@ def register(app: typer.Typer) -> None:
         s = _fly(plan_dir, url, frame, "manager", resume, True, live, prompt)
         console.print(f"photos in [bold]{Path(plan_dir) / 'photos'}[/]: "
                       f"{s['photos_downloaded']} (`gcs proxy {Path(plan_dir) / 'photos'} ...`)")
+
+    def _start_sitl(plan_dir, home, speed, px4, instance):
+        from planning.errors import InputError
+        from .sitl import Sitl, parse_home, plan_home
+        from .cli import fail
+        try:
+            if plan_dir is not None and home is not None:
+                raise InputError("give --plan DIR or --home LAT,LON,ALT, not both", key="home")
+            where = plan_home(plan_dir) if plan_dir is not None else (
+                parse_home(home) if home is not None else None)
+            if where is None:
+                raise InputError("PX4 SITL needs a home: --plan DIR (its first waypoint) or "
+                                 "--home LAT,LON,ALT_AMSL", key="home")
+            proc = Sitl.start(where, speed=speed, kit=px4, instance=instance)
+        except (PlanningError, LinkError) as exc:
+            raise fail(exc) from None
+        lat, lon, alt = where
+        console.print(f"PX4 SITL instance {proc.instance} (×{speed:g}) ready at home "
+                      f"{lat:.7f}, {lon:.7f}, {alt:.1f} m AMSL; connect with [bold]{proc.url}"
+                      "[/]")
+        return proc, proc.url
+
+    @app.command()
+    def sitl(plan: Optional[Path] = typer.Option(None, help="plan directory: home = its first "
+                                                 "waypoint"),
+             home: Optional[str] = typer.Option(None, help="lat,lon,alt_amsl (instead of "
+                                                "--plan)"),
+             speed: float = typer.Option(10.0, help="simulation speed (×10, ×20 on 2 cores)"),
+             px4: Optional[Path] = typer.Option(None, help="the kit's `run` script (default "
+                                                "$GCS_PX4_SITL, then ../shared/px4-sitl/run)"),
+             instance: Optional[int] = typer.Option(None, help="PX4 instance (ports +I); "
+                                                    "default the first free one")):
+        """Start PX4 SITL (the real autopilot, SIH quad) at the plan's home until Ctrl-C."""
+        import signal
+
+        def _stop(*_):
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGTERM, _stop)        # a SIGTERM stops PX4 too, as Ctrl-C does
+        proc, url = _start_sitl(plan, home, speed, px4, instance)
+        fly_dir = plan if plan is not None else "DIR"
+        console.print(f"fly it: [bold]gcs fly {fly_dir} {url}[/]; Ctrl-C stops PX4 "
+                      f"(console: {proc.log_path})")
+        try:
+            code = proc.proc.wait()
+            console.print(f"PX4 SITL exited ({code}): {proc.console_tail(4)}")
+            raise typer.Exit(2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            proc.stop()
+        console.print("PX4 SITL stopped")
 
     @app.command()
     def sim(plan: Optional[Path] = typer.Option(None, help="plan directory: home, scene frame, "

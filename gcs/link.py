@@ -73,6 +73,8 @@ class Link:
     param: object
     info: object
     direct: object
+    # PX4 says why it will not fly a mission (feasibility check) in events, not status text
+    events: object = None
 
     async def wait_ready(self, *, timeout_s: float = GATE_TIMEOUT_S,
                          gates: tuple[str, ...] = ("gps", "home", "armable")) -> dict:
@@ -129,6 +131,7 @@ async def open_link(url: str, *, discover_timeout_s: float = DISCOVER_TIMEOUT_S
     route_mavsdk_logs()
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.events import EventsAsync
     from mavsdk.asyncio.plugins.ftp import FtpAsync
     from mavsdk.asyncio.plugins.info import InfoAsync
     from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
@@ -150,5 +153,5 @@ async def open_link(url: str, *, discover_timeout_s: float = DISCOVER_TIMEOUT_S
         log.info("vehicle found on %s", url)
         link = Link(url, m, system, TelemetryAsync(system), ActionAsync(system),
                     MissionRawAsync(system), FtpAsync(system), ParamAsync(system),
-                    InfoAsync(system), MavlinkDirectAsync(system))
+                    InfoAsync(system), MavlinkDirectAsync(system), EventsAsync(system))
         yield link

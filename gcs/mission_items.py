@@ -319,18 +319,52 @@ def capture_seqs(items: list[RawItem]) -> list[int]:
     return [it.seq for it in items if it.command == IMAGE_START_CAPTURE]
 
 
+# What the MAVLink mission protocol promises to round-trip, and what it does not:
+# - a global frame may come back as its _INT twin (PX4 stores lat/lon as integers and answers
+#   MAV_FRAME_GLOBAL → GLOBAL_INT, GLOBAL_RELATIVE_ALT → GLOBAL_RELATIVE_ALT_INT,
+#   GLOBAL_TERRAIN_ALT → GLOBAL_TERRAIN_ALT_INT); both mean the same altitude reference;
+# - params and z travel as float32 (NaN = "not set" must stay NaN);
+# - x/y are int32 degrees · 1e7 for positions: compared after that quantisation, exactly;
+# - ``current`` is the vehicle's progress, not part of an item (the vehicle sets it), and for
+#   fence vertices ``autocontinue`` means nothing (PX4 answers 0, with current 1 on vertex 0).
+# Everything else (seq, command, mission type, autocontinue of mission items, every param)
+# must come back as sent.
+INT_FRAME_TWINS = {0: 5, 3: 6, 10: 11}
+_SAME_FRAME = {**{k: k for k in range(64)}, **{v: k for k, v in INT_FRAME_TWINS.items()}}
+
+
+def same_frame(a: int, b: int) -> bool:
+    """Frames equal up to the INT/non-INT twin (0 ≡ 5, 3 ≡ 6, 10 ≡ 11)."""
+    return _SAME_FRAME.get(int(a), int(a)) == _SAME_FRAME.get(int(b), int(b))
+
+
+def item_differences(a: RawItem, b: RawItem, *, tol_z_m: float = 0.01) -> list[str]:
+    """The fields in which read-back item ``b`` differs from sent item ``a`` (empty: same),
+    by the round-trip rules above; each entry names the field and both values."""
+    out = []
+    if not same_frame(a.frame, b.frame):
+        out.append(f"frame {a.frame} != {b.frame}")
+    fields = ["seq", "command", "mission_type"]
+    if a.mission_type != MISSION_TYPE_FENCE:
+        fields.append("autocontinue")
+    out += [f"{f} {getattr(a, f)} != {getattr(b, f)}" for f in fields
+            if getattr(a, f) != getattr(b, f)]
+    for f in ("x", "y"):
+        if int(round(getattr(a, f))) != int(round(getattr(b, f))):
+            out.append(f"{f} {getattr(a, f)} != {getattr(b, f)}")
+    for f in ("param1", "param2", "param3", "param4"):
+        pa, pb = float(getattr(a, f)), float(getattr(b, f))
+        if math.isnan(pa) != math.isnan(pb) or (
+                not math.isnan(pa) and abs(pa - pb) > 1e-4 * max(1.0, abs(pa))):
+            out.append(f"{f} {pa} != {pb}")
+    if not abs(a.z - b.z) <= tol_z_m:
+        out.append(f"z {a.z} != {b.z}")
+    return out
+
+
 def same_item(a: RawItem, b: RawItem, *, tol_z_m: float = 0.01) -> bool:
-    """Item equality after a round trip through the vehicle (float32 params, NaN == NaN)."""
-    if (a.seq, a.frame, a.command, a.autocontinue, a.x, a.y, a.mission_type) != \
-            (b.seq, b.frame, b.command, b.autocontinue, b.x, b.y, b.mission_type):
-        return False
-    for pa, pb in ((a.param1, b.param1), (a.param2, b.param2), (a.param3, b.param3),
-                   (a.param4, b.param4)):
-        if math.isnan(pa) != math.isnan(pb):
-            return False
-        if not math.isnan(pa) and abs(pa - pb) > 1e-4 * max(1.0, abs(pa)):
-            return False
-    return abs(a.z - b.z) <= tol_z_m
+    """Item equality after a round trip through the vehicle (see :func:`item_differences`)."""
+    return not item_differences(a, b, tol_z_m=tol_z_m)
 
 
 def resume_items(plan: dict, sortie: list[RawItem], next_seq: int, *,

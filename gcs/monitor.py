@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import time
@@ -70,6 +71,15 @@ class FlightState:
 
     airborne_seen: bool = False
     restored_at: float = 0.0
+    # The vehicle's own clock (SYSTEM_TIME.time_boot_ms, s): simulated time on PX4 SITL and on
+    # our simulator, so a flight's length can be judged apart from how fast the machine ran.
+    clock_first_s: float = math.nan
+    clock_s: float = math.nan
+
+    @property
+    def vehicle_flight_s(self) -> float:
+        """Vehicle-clock seconds from the mission start (first clock heard) to now / landed."""
+        return self.clock_s - self.clock_first_s
 
     @property
     def landed(self) -> bool:
@@ -147,7 +157,8 @@ def position_handler(state: FlightState, flog: FlightLog):
                        alt_m=round(state.alt_m, 2), rel_alt_m=round(state.rel_alt_m, 2),
                        ground_speed_m_s=round(state.ground_speed_m_s, 2),
                        battery_pct=round(state.battery_pct, 1), mode=state.mode,
-                       armed=state.armed, in_air=state.in_air, current=state.current)
+                       armed=state.armed, in_air=state.in_air, current=state.current,
+                       vehicle_clock_s=state.clock_s)
     return on_position
 
 
@@ -189,6 +200,15 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
     def on_in_air(v: bool) -> None:
         state.in_air = v
         state.airborne_seen = state.airborne_seen or v
+
+    def on_clock(msg) -> None:
+        with contextlib.suppress(ValueError, KeyError, TypeError):
+            c = float(json.loads(msg.fields_json)["time_boot_ms"]) / 1000.0
+            if state.done:
+                return              # landed and disarmed: the flight's clock has stopped
+            if not math.isfinite(state.clock_first_s):
+                state.clock_first_s = c
+            state.clock_s = c
 
     def on_velocity(v) -> None:
         state.ground_speed_m_s = math.hypot(v.north_m_s, v.east_m_s)
@@ -232,6 +252,7 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
                 tg.create_task(_stream(t.subscribe_status_text(), on_status)),
                 tg.create_task(_stream(link.mission_raw.subscribe_mission_progress(),
                                        progress_handler(state, flog))),
+                tg.create_task(_stream(link.direct.subscribe_message("SYSTEM_TIME"), on_clock)),
                 tg.create_task(watchdog()),
             ]
             try:

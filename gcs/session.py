@@ -23,6 +23,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import os
 import shutil
 import signal
@@ -42,7 +43,7 @@ from .flightlog import LOG_NAME, FlightLog, read_log, resume_point
 from .geofence import Fence, fence_items
 from .link import open_link
 from .monitor import FlightState, progress_handler, render_view, watch_sortie
-from .upload import upload
+from .upload import StatusTexts, plan_params, push_params, upload
 
 log = logging.getLogger(__name__)
 
@@ -135,26 +136,50 @@ async def check_home(link, plan: dict) -> float:
     return dist
 
 
-async def check_rtl_altitude(link, plan: dict, flog: FlightLog) -> float | None:
-    """Warn (log + logger) when the vehicle's RTL_RETURN_ALT (PX4 and our simulator) is below
-    the plan's highest waypoint: an RTL from beside the building would then return too low."""
-    rtl = None
-    for _ in range(3):      # right after discovery the parameter list may not be there yet
-        try:
-            async with asyncio.timeout(3.0):
-                rtl = float(await link.param.get_param_float("RTL_RETURN_ALT"))
-            break
-        except Exception:   # no such parameter (other autopilots) or no answer
-            await asyncio.sleep(0.5)
-    if rtl is None:
-        return None
+async def check_params(link, plan: dict, flog: FlightLog, console=None) -> dict:
+    """Push the parameters the plan relies on (ceiling, RTL altitude, take-off altitude, fence
+    action; :func:`gcs.upload.plan_params`), read each back and report it: logger, flight log
+    (``params``) and console. A parameter the vehicle lacks is a ``warning`` record; an RTL
+    altitude below the plan's highest waypoint (left as it was) too."""
+    wanted = plan_params(plan)
+    got = await push_params(link, wanted)
+    flog.write("params", **got)
+    for p in wanted:
+        if got.get(p.name) is None:
+            flog.write("warning", message=f"the vehicle has no parameter {p.name} ({p.why}): "
+                                          "not enforced on board")
+    rtl = got.get("RTL_RETURN_ALT")
     top = max(w["alt_m"] for w in plan["waypoints"]) - M.home_of(plan)[2]
-    if rtl < top:
+    if rtl is not None and rtl < top:
         msg = (f"RTL_RETURN_ALT {rtl:.0f} m is below the plan's highest waypoint ({top:.0f} m "
                "above home): raise it on the vehicle before relying on RTL")
         log.warning(msg)
         flog.write("warning", message=msg)
-    return rtl
+    if console is not None:
+        console.print("vehicle parameters (read back): " + ", ".join(
+            f"{k}={'missing' if v is None else v}" for k, v in got.items()))
+    return got
+
+
+async def _battery_swap_prompt(done: int) -> None:
+    """Wait for Enter between sorties; end of input (the operator stops here) is an error that
+    says how to go on, with sortie ``done`` logged as ended."""
+    try:
+        await asyncio.to_thread(input, f"Sortie {done} done. Swap the battery, then press Enter "
+                                "to fly the next one.")
+    except EOFError:
+        raise LinkError(f"stopped after sortie {done} at the battery swap; run `gcs fly DIR URL "
+                        f"--resume` to fly sortie {done + 1} and on") from None
+
+
+async def wait_mode(link, mode: str, timeout_s: float) -> bool:
+    """True once the vehicle reports flight mode ``mode`` within ``timeout_s``."""
+    with contextlib.suppress(TimeoutError):
+        async with asyncio.timeout(timeout_s):
+            async for m in link.telemetry.subscribe_flight_mode():
+                if m.name == mode:
+                    return True
+    return False
 
 
 class _Keys:
@@ -243,34 +268,33 @@ async def _wait_battery(link, needed_pct: float, timeout_s: float) -> float:
                 return b.remaining_percent
 
 
-async def command(link, fn, call: str) -> None:
+# How long a started mission may take to show up as the MISSION flight mode.
+MISSION_MODE_TIMEOUT_S = 5.0
+
+
+async def command(link, fn, call: str, *, expect_mode: str | None = None) -> None:
     """A vehicle command; its refusal becomes UploadRejected with the vehicle's result and the
-    status text it sent with it (why), where one came within a second."""
-    texts = link.telemetry.subscribe_status_text()
-    heard: list[str] = []
-
-    async def listen():
-        async for st in texts:
-            heard.append(st.text)
-
-    task = asyncio.ensure_future(listen())
-    await asyncio.sleep(0.05)           # let the subscription start before the command goes
-    try:
-        await fn()
-    except Exception as exc:
-        result = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
-        def reasons() -> list[str]:
-            return [t for t in heard if any(w in t.lower() for w in ("refus", "reject", "deni"))]
-        with contextlib.suppress(TimeoutError):
-            async with asyncio.timeout(1.0):
-                while not reasons():
-                    await asyncio.sleep(0.05)
-        raise UploadRejected(result, call, (reasons() or heard or [""])[-1]) from None
-    finally:
-        task.cancel()
-        await asyncio.gather(task, return_exceptions=True)
-        with contextlib.suppress(Exception):
-            await texts.aclose()
+    status text it sent with it (why), where one came within a second. With ``expect_mode``
+    an acknowledged command whose flight mode never shows up is a refusal too (PX4 acks the
+    mission start of a mission that failed its check, then says "Switching to Mission is
+    currently not available")."""
+    async with StatusTexts(link) as heard:
+        def why() -> str:
+            return (heard.refusals(("refus", "reject", "deni", "not available", "fail"))
+                    or heard.texts or [""])[-1]
+        try:
+            await fn()
+        except Exception as exc:
+            result = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(1.0):
+                    while not heard.refusals(("refus", "reject", "deni")):
+                        await asyncio.sleep(0.05)
+            raise UploadRejected(result, call, why()) from None
+        if expect_mode is not None and not await wait_mode(link, expect_mode,
+                                                           MISSION_MODE_TIMEOUT_S):
+            raise UploadRejected("DENIED", call, why() or f"the vehicle never switched to "
+                                 f"{expect_mode}")
 
 
 async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOptions,
@@ -301,7 +325,8 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     try:
         await command(link, link.action.arm, "arm")
         state.armed = True
-        await command(link, link.mission_raw.start_mission, "start_mission")
+        await command(link, link.mission_raw.start_mission, "start_mission",
+                      expect_mode="MISSION")
         flog.write("action", name="start", reason="sortie", sortie=k)
         timeout = opts.sortie_timeout_s or 3.0 * est / max(opts.speed_factor, 1e-3) + 120.0
         on_tick = None
@@ -336,7 +361,9 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
             live.stop()
     if not state.complete:
         flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
-                   flight_s=round(time.time() - t0, 2), gaps=state.gaps, interrupted=True)
+                   flight_s=round(time.time() - t0, 2),
+                   vehicle_flight_s=round(state.vehicle_flight_s, 2), gaps=state.gaps,
+                   interrupted=True)
         nxt = state.origin[state.reached] if state.reached < len(state.origin) else None
         raise LinkError(f"sortie {k + 1} ended early: the vehicle landed at item "
                         f"{state.current}/{state.total} (last status: "
@@ -345,7 +372,9 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
     # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
     progress_handler(state, flog)(SimpleNamespace(current=len(items), total=len(items)))
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
-               flight_s=round(time.time() - t0, 2), gaps=state.gaps, interrupted=False)
+               flight_s=round(time.time() - t0, 2),
+               vehicle_flight_s=round(state.vehicle_flight_s, 2), gaps=state.gaps,
+               interrupted=False)
     return state
 
 
@@ -369,7 +398,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
     summary = {"plan_dir": str(plan_dir), "url": url, "sorties": len(sorties),
                "items_total": sum(len(s) for s in sorties), "items_reached": 0,
                "captures_planned": n_images, "captures_taken": 0, "photos_downloaded": 0,
-               "flight_time_s": 0.0, "link_gaps": 0, "log": str(log_path), "complete": False,
+               "flight_time_s": 0.0, "vehicle_flight_time_s": 0.0, "link_gaps": 0, "log": str(log_path), "complete": False,
                "estimated_flight_time_s": round(sum(M.sortie_time_s(plan, s) for s in sorties),
                                                 1)}
     with FlightLog(log_path) as flog:
@@ -381,7 +410,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                 ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
                 flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
                 await check_home(link, plan)
-                await check_rtl_altitude(link, plan, flog)
+                summary["params"] = await check_params(link, plan, flog, console)
                 for k in range(start[0], len(sorties)):
                     items, origin = sorties[k], list(range(len(sorties[k])))
                     if opts.resume and k == start[0] and start[1] > 0:
@@ -389,13 +418,14 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                                                        altitude_frame=opts.altitude_frame,
                                                        gimbal=opts.gimbal)
                     if k > start[0] and opts.prompt_between:
-                        await asyncio.to_thread(input, f"Sortie {k} done. Swap the battery, "
-                                                "then press Enter to fly the next one.")
+                        await _battery_swap_prompt(k)
                     st = await _fly_sortie(link, plan, flog, k, len(sorties), items, origin,
                                            opts, console)
                     summary["items_reached"] += st.reached
                     summary["captures_taken"] += st.captures
                     summary["flight_time_s"] += time.time() - st.started
+                    if math.isfinite(st.vehicle_flight_s):     # vehicles without SYSTEM_TIME
+                        summary["vehicle_flight_time_s"] += st.vehicle_flight_s
                     summary["link_gaps"] += st.gaps
                 if opts.download:
                     got = await download_photos(link, plan_dir / PHOTO_DIR, flog,
@@ -404,6 +434,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                     summary["download"] = got
             summary["complete"] = True
             summary["flight_time_s"] = round(summary["flight_time_s"], 2)
+            summary["vehicle_flight_time_s"] = round(summary["vehicle_flight_time_s"], 2)
         except BaseException as exc:
             flog.write("error", message=f"{type(exc).__name__}: {exc}")
             raise

@@ -124,3 +124,103 @@ class Simulator:
 def run(coro):
     import asyncio
     return asyncio.run(coro)
+
+
+# ------------------------------------------------------------------------- PX4 SITL
+def px4_kit():
+    """The PX4 SITL kit's `run` script (gcs.sitl.find_kit), or None when there is none."""
+    from gcs.sitl import kit_available
+    return kit_available()
+
+
+def skip_without_px4():
+    import pytest
+    kit = px4_kit()
+    return pytest.mark.skipif(kit is None, reason="no PX4 SITL kit (../shared/px4-sitl/run or "
+                                                  "$GCS_PX4_SITL): the px4 tests need one")
+
+
+def start_px4(plan: dict, workdir: Path, speed: float = 10.0):
+    """PX4 SITL at the plan's home on a free instance, its console in workdir/px4.log; the
+    caller stops it (``with start_px4(...) as px4:`` or ``px4.stop()`` in a finally)."""
+    from gcs.mission_items import home_of
+    from gcs.sitl import Sitl
+    return Sitl.start(home_of(plan), speed=speed, log_path=Path(workdir) / "px4.log")
+
+
+def relay_main(listen_port: int, gcs_port: int) -> None:
+    """The relay loop (its own process, see :class:`UdpRelay`): SIGUSR1 silences the link,
+    SIGUSR2 brings it back; prints the number of dropped datagrams on SIGTERM."""
+    import select
+    import signal
+    import sys
+    state = {"silent": False, "dropped": 0, "run": True}
+    signal.signal(signal.SIGUSR1, lambda *_: state.update(silent=True))
+    signal.signal(signal.SIGUSR2, lambda *_: state.update(silent=False))
+    signal.signal(signal.SIGTERM, lambda *_: state.update(run=False))
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)        # faces PX4
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)        # faces the GCS
+    for s in (a, b):        # PX4 at ×10 sends thousands of datagrams a second: absorb bursts
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+    a.bind(("127.0.0.1", listen_port))
+    b.bind(("127.0.0.1", 0))
+    print("ready", flush=True)
+    px4_addr = None
+    while state["run"]:
+        try:
+            ready, _, _ = select.select([a, b], [], [], 0.1)
+        except InterruptedError:
+            continue
+        for s in ready:
+            data, addr = s.recvfrom(65536)
+            if state["silent"]:
+                state["dropped"] += 1
+                continue
+            if s is a:
+                px4_addr = addr
+                b.sendto(data, ("127.0.0.1", gcs_port))
+            elif px4_addr is not None:
+                a.sendto(data, px4_addr)
+    print("dropped", state["dropped"], flush=True)
+    sys.exit(0)
+
+
+class UdpRelay:
+    """A radio link that can go silent: PX4 → relay (PX4's API port) → GCS, and back.
+
+    PX4 sends to 127.0.0.1:``listen_port``; the relay forwards each datagram to the GCS at
+    127.0.0.1:``gcs_port`` (``url``) and the GCS's answers back to where PX4 sent from. While
+    silent, every datagram in both directions is dropped, as when a radio is out of range. The
+    relay is its own process (PX4 at ×10 is too chatty to share the GCS's interpreter); a
+    context manager."""
+
+    def __init__(self, listen_port: int):
+        self.listen_port = listen_port
+        self.gcs_port = free_udp_port()
+        self.url = f"udpin://127.0.0.1:{self.gcs_port}"
+        self.dropped = 0
+
+    def __enter__(self) -> "UdpRelay":
+        import subprocess
+        import sys
+        code = ("import sys; sys.path.insert(0, sys.argv[1]); import link_fixtures as f; "
+                "f.relay_main(int(sys.argv[2]), int(sys.argv[3]))")
+        self.proc = subprocess.Popen([sys.executable, "-c", code, str(Path(__file__).parent),
+                                      str(self.listen_port), str(self.gcs_port)],
+                                     stdout=subprocess.PIPE, text=True)
+        assert self.proc.stdout.readline().strip() == "ready"
+        return self
+
+    def silence(self, on: bool) -> None:
+        import signal
+        self.proc.send_signal(signal.SIGUSR1 if on else signal.SIGUSR2)
+
+    def __exit__(self, *exc) -> None:
+        import subprocess
+        self.proc.terminate()
+        try:
+            out, _ = self.proc.communicate(timeout=5)
+            self.dropped = int(out.split()[-1]) if out.strip() else 0
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()

@@ -1,5 +1,7 @@
 """The link commands as the operator runs them: `gcs connect / upload / fly`, errors exit 2."""
 
+import re
+
 import pytest
 from typer.testing import CliRunner
 
@@ -31,7 +33,7 @@ def test_connect_upload_fly_against_the_simulator(tmp_path):
         r = runner.invoke(app, ["fly", str(d), sim.url, "--no-live", "--no-prompt",
                                 "--download"])
         assert r.exit_code == 0, r.output
-    assert "photos_downloaded  4" in " ".join(r.output.split("\n"))
+    assert re.search(r"photos_downloaded +4\b", r.output)
     assert len(list((d / "photos").glob("IMG_*.jpg"))) == 4
 
 

@@ -1,5 +1,7 @@
 """Connecting: the errors an operator sees when something is wrong, and the readiness gates."""
 
+import contextlib
+
 import pytest
 
 from gcs.errors import LinkError
@@ -45,16 +47,34 @@ def test_vehicle_elsewhere_than_the_plan_home_is_refused(tmp_path):
 
 
 @pytest.mark.sim
-def test_low_rtl_altitude_is_a_logged_warning(tmp_path):
+def test_plan_params_pushed_read_back_and_obeyed(tmp_path):
+    """Ceiling, RTL altitude, take-off altitude and fence action go to the vehicle (the same
+    PX4 names on our simulator), are read back and logged; the simulator then takes off to the
+    pushed MIS_TAKEOFF_ALT (6 m, not its 2.5 m default), as PX4's take-off mode does."""
+    import asyncio
     from gcs.flightlog import FlightLog, read_log
-    from gcs.session import check_rtl_altitude
+    from gcs.session import check_params
     from link_fixtures import make_plan
-    plan = make_plan(n_views=3, height_m=40.0)          # above the simulator's 30 m RTL
-    with Simulator(tmp_path) as sim:
+    plan = make_plan(n_views=3, height_m=40.0, vehicle={"min_altitude_m": 6.0})
+    with Simulator(tmp_path, speed_factor=10) as sim:
         async def go():
             async with open_link(sim.url) as link:
+                await link.wait_ready()
                 with FlightLog(tmp_path / "log.jsonl") as flog:
-                    return await check_rtl_altitude(link, plan, flog)
-        assert run(go()) == 30.0
-    warn = [r for r in read_log(tmp_path / "log.jsonl") if r["kind"] == "warning"]
-    assert len(warn) == 1 and "RTL_RETURN_ALT 30 m is below" in warn[0]["message"]
+                    got = await check_params(link, plan, flog)
+                await link.action.arm()
+                await link.action.takeoff()
+                alts = []
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(3):
+                        async for p in link.telemetry.subscribe_position():
+                            alts.append(p.relative_altitude_m)
+                return got, max(alts)
+        got, top = run(go())
+    # 40 m + the 2 m of the view pattern + the 5 m transit margin
+    assert got == {"GF_MAX_VER_DIST": 60.0, "RTL_RETURN_ALT": 47.0, "MIS_TAKEOFF_ALT": 6.0,
+                   "GF_ACTION": 3}
+    assert 5.5 < top < 6.5
+    recs = read_log(tmp_path / "log.jsonl")
+    assert [r for r in recs if r["kind"] == "params"][0]["RTL_RETURN_ALT"] == 47.0
+    assert not [r for r in recs if r["kind"] == "warning"]

@@ -142,10 +142,9 @@ def test_vehicle_refuses_a_mission_leaving_its_fence(tmp_path):
             async with open_link(sim.url) as link:
                 await link.wait_ready()
                 await upload(link, items, fence_items(plan))
-                await command(link, link.action.arm, "arm")
-                await command(link, link.mission_raw.start_mission, "start_mission")
         with pytest.raises(UploadRejected) as e:
             run(go())
-    assert e.value.call == "start_mission"
+    # refused at the upload, in PX4's words, before anything arms
+    assert e.value.call == "upload_mission"
     assert e.value.result == "DENIED"
-    assert f"Mission refused: item {k} outside fence" in str(e.value)
+    assert f"Geofence violation for waypoint {k + 1}" in str(e.value)

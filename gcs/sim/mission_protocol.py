@@ -12,7 +12,11 @@ machine. This module speaks the protocol instead (https://mavlink.io/en/services
 - MISSION_CLEAR_ALL, MISSION_SET_CURRENT and MAV_CMD_DO_SET_MISSION_CURRENT;
 - progress: :meth:`MissionProtocol.report` sends MISSION_CURRENT and MISSION_ITEM_REACHED.
 
-Mission and fence (mission_type 0 and 1) are kept apart. MissionRawServer is still created once
+What is read back is what PX4 stores, not what was sent: global frames come back as their
+``_INT`` twins (3 → 6, 0 → 5, 10 → 11) and fence vertices with autocontinue 0 and current 1 on
+the first (:func:`as_stored`); an item with a command the vehicle does not know is refused
+with MISSION_ACK UNSUPPORTED, as PX4 does. Mission and fence (mission_type 0 and 1) are kept
+apart. MissionRawServer is still created once
 and destroyed at start-up: that is what makes the vehicle announce MISSION_INT support.
 """
 
@@ -35,6 +39,7 @@ RETRY_S = 0.3
 GIVE_UP_S = 5.0
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_ERROR = 1
+MAV_MISSION_UNSUPPORTED = 3
 MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 _FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3",
@@ -59,6 +64,23 @@ def _item(f: dict) -> M.RawItem:
                      int(f["autocontinue"]), num("param1"), num("param2"), num("param3"),
                      num("param4"), int(f["x"]), int(f["y"]), num("z"),
                      int(f.get("mission_type", 0)))
+
+
+# Commands the simulated vehicle executes or stores (anything else: MAV_MISSION_UNSUPPORTED).
+KNOWN_COMMANDS = frozenset({
+    M.NAV_WAYPOINT, M.NAV_RETURN_TO_LAUNCH, M.NAV_LAND, M.NAV_TAKEOFF, M.DO_CHANGE_SPEED,
+    M.DO_MOUNT_CONTROL, M.DO_GIMBAL_MANAGER_PITCHYAW, M.DO_GIMBAL_MANAGER_CONFIGURE,
+    M.IMAGE_START_CAPTURE,
+    5001, 5002, 5003, 5004, 5100})      # fence polygon / circle vertices, rally point
+
+
+def as_stored(it: M.RawItem) -> M.RawItem:
+    """The item as PX4 answers it on download (see the module docstring)."""
+    from dataclasses import replace
+    it = replace(it, frame=M.INT_FRAME_TWINS.get(it.frame, it.frame))
+    if it.mission_type == M.MISSION_TYPE_FENCE:
+        it = replace(it, autocontinue=0, current=int(it.seq == 0))
+    return it
 
 
 def _fields(it: M.RawItem) -> dict:
@@ -151,7 +173,15 @@ class MissionProtocol:
         if seq != len(t.items):         # a duplicate after a retry: ask for what is missing
             await self._ask(t)
             return
-        t.items.append(_item(f))
+        it = _item(f)
+        if it.command not in KNOWN_COMMANDS:
+            log.warning("upload refused: item %d has command %d, not supported", seq,
+                        it.command)
+            del self.incoming[mtype]
+            await self._send("MISSION_ACK", sender, {"type": MAV_MISSION_UNSUPPORTED,
+                                                     "mission_type": mtype, "opaque_id": 0})
+            return
+        t.items.append(it)
         if len(t.items) < t.count:
             await self._ask(t)
         else:
@@ -192,7 +222,7 @@ class MissionProtocol:
             await self._send("MISSION_ACK", sender, {"type": MAV_MISSION_INVALID_SEQUENCE,
                                                      "mission_type": mtype, "opaque_id": 0})
             return
-        await self._send("MISSION_ITEM_INT", sender, _fields(items[seq]))
+        await self._send("MISSION_ITEM_INT", sender, _fields(as_stored(items[seq])))
 
     async def _clear(self, sender, f) -> None:
         mtype = int(f.get("mission_type", 0))

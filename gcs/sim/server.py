@@ -77,7 +77,11 @@ class SimConfig:
     photo_scale: float = 1.0
     limits: V.Limits = field(default_factory=V.Limits)
     telemetry_hz: float = 20.0
-    rtl_return_alt_m: float = 30.0
+    # PX4's parameters, served under PX4's names with PX4's defaults (a GCS sets them).
+    rtl_return_alt_m: float = 30.0        # RTL_RETURN_ALT
+    ceiling_m: float = 0.0                # GF_MAX_VER_DIST above home, 0 = none
+    takeoff_min_m: float = TAKEOFF_DEFAULT_M   # MIS_TAKEOFF_ALT
+    gf_action: int = 2                    # GF_ACTION (served; breaches are refused pre-flight)
     silent_after_s: float | None = None   # wall s after mission start
     silent_for_s: float = 10.0
     reject_uploads: bool = False
@@ -169,6 +173,9 @@ class Simulator:
             await self.act.set_disarmable(True, True)
             await self._allow_modes(True)
             await self.par.provide_param_float("RTL_RETURN_ALT", self.cfg.rtl_return_alt_m)
+            await self.par.provide_param_float("GF_MAX_VER_DIST", self.cfg.ceiling_m)
+            await self.par.provide_param_float("MIS_TAKEOFF_ALT", self.cfg.takeoff_min_m)
+            await self.par.provide_param_int("GF_ACTION", self.cfg.gf_action)
             await self.par.provide_param_int("SIM_MAX_ITEMS", self.cfg.max_mission_items)
             if self.cam is not None:
                 await self._camera_info()
@@ -186,6 +193,7 @@ class Simulator:
                     tg.create_task(self._commands(MAV_CMD_NAV_LAND))
                     tg.create_task(self._takeoff())
                     tg.create_task(self._param_changes())
+                    tg.create_task(self._param_changes_int())
                     if self.cam is not None:
                         tg.create_task(self._take_photo_requests())
                     if self.cfg.silent_after_s is not None:
@@ -232,6 +240,11 @@ class Simulator:
 
     async def _check_fence(self) -> None:
         problems = self.v.fence.violations(self.v.mission) if self.v.mission else []
+        if self.cfg.ceiling_m > 0:      # PX4 checks the items against GF_MAX_VER_DIST too
+            problems += [f"item {it.seq} (command {it.command}) above the ceiling"
+                         for it in self.v.mission if it.command in (M.NAV_WAYPOINT,
+                                                                    M.NAV_TAKEOFF)
+                         and self.v.enu_of(it)[2] > self.cfg.ceiling_m + 0.01]
         lat, lon, _ = self.cfg.home
         if self.v.mission and not self.v.fence.allows(lat, lon):
             problems.insert(0, "home is outside the geofence")
@@ -239,7 +252,9 @@ class Simulator:
         self.v.fence_problems = [_short_problem(p) for p in problems]
         if problems:
             log.warning("mission refused: %s", problems[0])
+            # as PX4's navigator says it, at upload time
             await self.status(self.v.fence_problems[0], "CRITICAL")
+            await self.status("mission check failed", "WARNING")
         await self._allow_modes(not problems)
 
     async def _accept(self, count: int, mission_type: int) -> int | None:
@@ -322,7 +337,12 @@ class Simulator:
     async def _set_mode(self, name: str) -> None:
         from mavsdk.asyncio.plugins.action_server import FlightMode
         if name == "HOLD":
-            self.v.hold_pos = self.v.s.pos
+            # PX4 brakes and holds where it comes to rest (not where the switch happened,
+            # which would mean overshooting and flying back)
+            st, a = self.v.s, self.v.lim.accel_m_s2
+            k = st.ground_speed_m_s / (2 * a)       # braking along the horizontal velocity
+            self.v.hold_pos = (st.x_m + st.vx_m_s * k, st.y_m + st.vy_m_s * k,
+                               st.z_m + st.vz_m_s * abs(st.vz_m_s) / (2 * a))
         if name == "RTL":
             self.v.rtl_phase = ""
         self.v.mode = name
@@ -334,13 +354,23 @@ class Simulator:
     async def _takeoff(self) -> None:
         async for _result, _ in self.act.subscribe_takeoff():
             if self.v.armed:
-                self.v.takeoff_alt_m = TAKEOFF_DEFAULT_M
+                self.v.takeoff_alt_m = self.cfg.takeoff_min_m      # PX4: MIS_TAKEOFF_ALT
                 await self._set_mode("TAKEOFF")
 
     async def _param_changes(self) -> None:
+        fields = {"RTL_RETURN_ALT": "rtl_return_alt_m", "GF_MAX_VER_DIST": "ceiling_m",
+                  "MIS_TAKEOFF_ALT": "takeoff_min_m"}
         async for p in self.par.subscribe_changed_param_float():
-            if p.name == "RTL_RETURN_ALT":
-                self.cfg = replace(self.cfg, rtl_return_alt_m=p.value)
+            if p.name in fields:
+                self.cfg = replace(self.cfg, **{fields[p.name]: float(p.value)})
+                log.info("param %s = %s", p.name, p.value)
+                if p.name == "GF_MAX_VER_DIST":
+                    await self._check_fence()
+
+    async def _param_changes_int(self) -> None:
+        async for p in self.par.subscribe_changed_param_int():
+            if p.name == "GF_ACTION":
+                self.cfg = replace(self.cfg, gf_action=int(p.value))
 
     async def _take_photo_requests(self) -> None:
         from mavsdk.asyncio.plugins.camera_server import CameraFeedback
@@ -404,6 +434,7 @@ class Simulator:
                     GpsInfo(num_satellites=14, fix_type=FixType.FIX_3D))
                 await self.tel.publish_battery(battery)
                 await self._sys_status(s.battery)
+                await self._system_time()
                 await self.tel.publish_extended_sys_state(VtolState.UNDEFINED, landed)
             await asyncio.sleep(0.5)
 
@@ -413,6 +444,16 @@ class Simulator:
         while True:
             await asyncio.sleep(1.0)
             await self.proto.report(self.v.index, None, self.v.mode == "MISSION")
+
+    async def _system_time(self) -> None:
+        """SYSTEM_TIME with the simulated clock as time since boot, as PX4 SITL (lockstep)
+        sends its simulated time: a GCS measures flight time on the vehicle's clock."""
+        from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
+        await self.direct.send_message(MavlinkMessage(
+            message_name="SYSTEM_TIME", system_id=1, component_id=1, target_system_id=0,
+            target_component_id=0, fields_json=json.dumps({
+                "time_unix_usec": int(time.time() * 1e6),
+                "time_boot_ms": int(self.v.sim_time_s * 1000)})))
 
     async def _sys_status(self, battery: float) -> None:
         """SYS_STATUS with every sensor and the pre-arm check healthy (MAVSDK's ``is_armable``
@@ -523,7 +564,8 @@ class Simulator:
         v.item_started = True
         c = it.command
         if c == M.NAV_TAKEOFF:
-            target = (v.s.x_m, v.s.y_m, self.v.enu_of(it)[2])
+            # PX4: the take-off item's altitude, at least MIS_TAKEOFF_ALT
+            target = (v.s.x_m, v.s.y_m, max(self.v.enu_of(it)[2], self.cfg.takeoff_min_m))
             v.s = V.step(v.s, target, v.lim, dt)
             if abs(v.s.z_m - target[2]) < 0.2:
                 await self._complete_item()
@@ -593,7 +635,8 @@ class Simulator:
 
 def _short_problem(problem: str) -> str:
     m = re.match(r"item (\d+) ", problem)
-    return f"Mission refused: item {m.group(1)} outside fence" if m else \
+    # PX4 numbers the waypoints in this message from 1 (mission seq + 1)
+    return f"Geofence violation for waypoint {int(m.group(1)) + 1}" if m else \
         "Mission refused: home outside fence"
 
 
