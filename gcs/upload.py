@@ -78,13 +78,22 @@ RETRIES = 5
 RETRY_WAIT_S = 0.5
 
 
+# A whole transfer that timed out (a lossy radio, a loaded machine) is tried once more.
+TIMEOUT_RETRIES = 1
+
+
 async def _call(make, call: str):
     """Await ``make()``; MissionRawError → UploadRejected, transient results retried."""
     from mavsdk.asyncio.plugins.mission_raw import MissionRawError
+    timeouts = 0
     for attempt in range(RETRIES):
         try:
             return await make()
         except MissionRawError as exc:
+            if exc.result.name == "TIMEOUT" and timeouts < TIMEOUT_RETRIES:
+                timeouts += 1
+                log.warning("%s: no answer in time, trying once more", call)
+                continue
             if exc.result.name in _RETRY_RESULTS and attempt < RETRIES - 1:
                 log.info("%s: %s, retrying", call, exc.result.name)
                 await asyncio.sleep(RETRY_WAIT_S)

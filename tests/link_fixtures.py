@@ -165,6 +165,8 @@ def relay_main(listen_port: int, gcs_port: int) -> None:
     a.bind(("127.0.0.1", listen_port))
     b.bind(("127.0.0.1", 0))
     print("ready", flush=True)
+    a.setblocking(False)
+    b.setblocking(False)
     px4_addr = None
     while state["run"]:
         try:
@@ -172,15 +174,22 @@ def relay_main(listen_port: int, gcs_port: int) -> None:
         except InterruptedError:
             continue
         for s in ready:
-            data, addr = s.recvfrom(65536)
-            if state["silent"]:
-                state["dropped"] += 1
-                continue
-            if s is a:
-                px4_addr = addr
-                b.sendto(data, ("127.0.0.1", gcs_port))
-            elif px4_addr is not None:
-                a.sendto(data, px4_addr)
+            for _ in range(2000):           # drain what is queued: one select per burst
+                try:
+                    data, addr = s.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                if state["silent"]:
+                    state["dropped"] += 1
+                    continue
+                try:
+                    if s is a:
+                        px4_addr = addr
+                        b.sendto(data, ("127.0.0.1", gcs_port))
+                    elif px4_addr is not None:
+                        a.sendto(data, px4_addr)
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass                    # a full or closed peer loses the datagram, as UDP does
     print("dropped", state["dropped"], flush=True)
     sys.exit(0)
 

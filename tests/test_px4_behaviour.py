@@ -174,6 +174,7 @@ def test_geofence_uploaded_read_back_and_item_outside_refused(px4, tmp_path):
             with pytest.raises(UploadRejected) as e:             # ... and so does PX4
                 await upload(link, bad, fence)
             armed = await link.telemetry.armed()
+            await upload(link, items, fence)        # leave PX4 a valid mission for the next test
             return got, e.value, armed
 
     got, err, armed = run(go())
@@ -230,7 +231,7 @@ def test_what_px4_refuses_is_a_clear_error(px4, tmp_path):
 
     async def go():
         async with open_link(px4.url) as link:
-            await link.wait_ready(timeout_s=60)
+            await link.wait_ready(timeout_s=60, gates=("gps", "home"))
             errs = []
             for mission in (many, odd):
                 with pytest.raises(UploadRejected) as e:
