@@ -30,7 +30,7 @@ def test_hold_resume_land(tmp_path):
                 await asyncio.sleep(2.0)
                 flog = FlightLog(tmp_path / "log.jsonl")
                 assert await vehicle_action(link, flog, "hold", "test")
-                await asyncio.sleep(0.3)
+                await asyncio.sleep(1.0)       # braking to a stop (PX4-like, 1.6 m/s²)
                 p0 = await link.telemetry.position()
                 c0 = (await link.mission_raw.mission_progress()).current
                 await asyncio.sleep(1.0)

@@ -61,6 +61,9 @@ MAV_RESULT_DENIED = 2
 # PX4 custom (main, sub) modes as MAVSDK sends them in DO_SET_MODE param2/param3.
 PX4_MODES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND"}
 BATTERY_LOW = 0.20
+YAW_ACCEPT_DEG = 12.0         # PX4 MIS_YAW_ERR
+ALT_ACCEPT_M = 0.8            # PX4 NAV_MC_ALT_RAD
+SETTLED_M_S = 0.3             # at rest, for waypoints with a hold
 BATTERY_CRITICAL = 0.05
 
 
@@ -408,6 +411,7 @@ class Simulator:
                 await self.tel.publish_position(Position(lat, lon, alt, s.z_m),
                                                 VelocityNed(s.vy_m_s, s.vx_m_s, -s.vz_m_s),
                                                 Heading(s.yaw_deg))
+                await self._system_time()
             await asyncio.sleep(max(0.0, period - (time.monotonic() - t0)))
 
     async def _slow_telemetry(self) -> None:
@@ -434,7 +438,6 @@ class Simulator:
                     GpsInfo(num_satellites=14, fix_type=FixType.FIX_3D))
                 await self.tel.publish_battery(battery)
                 await self._sys_status(s.battery)
-                await self._system_time()
                 await self.tel.publish_extended_sys_state(VtolState.UNDEFINED, landed)
             await asyncio.sleep(0.5)
 
@@ -575,8 +578,15 @@ class Simulator:
             radius = it.param2 if it.param2 > 0 else 1.0
             v.s = V.step(v.s, target, v.lim, dt, yaw_deg=yaw)
             if v.hold_until is None:
-                yaw_ok = yaw is None or abs(V.wrap_deg(yaw - v.s.yaw_deg)) < 3.0
-                if V.distance_m(v.s, target) <= radius and yaw_ok:
+                # PX4 (multicopter): inside the acceptance radius horizontally, within
+                # NAV_MC_ALT_RAD vertically, heading within MIS_YAW_ERR; a waypoint with a
+                # hold counts once the vehicle has come to rest there (PX4's waypoint times
+                # on the House, tools/bench_link.py), then the hold runs
+                yaw_ok = yaw is None or abs(V.wrap_deg(yaw - v.s.yaw_deg)) < YAW_ACCEPT_DEG
+                near = math.hypot(v.s.x_m - target[0], v.s.y_m - target[1]) <= radius and \
+                    abs(v.s.z_m - target[2]) <= ALT_ACCEPT_M
+                settled = it.param1 <= 0 or v.s.ground_speed_m_s < SETTLED_M_S
+                if near and yaw_ok and settled:
                     v.hold_until = v.sim_time_s + max(0.0, it.param1)
             if v.hold_until is not None and v.sim_time_s >= v.hold_until:
                 await self._complete_item()

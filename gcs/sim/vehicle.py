@@ -4,7 +4,14 @@ Position in ENU metres relative to home (x east, y north, z up). Horizontal and 
 are limited separately, as a multicopter's position controller does (PX4 MPC_XY_VEL_MAX,
 MPC_Z_VEL_MAX_UP/DN, MPC_ACC_HOR): the commanded velocity points at the target with the cruise
 speed, reduced near the target to sqrt(2·a·d) so the vehicle brakes in time, and the velocity
-changes by at most ``accel_m_s2 · dt`` per step. Heading turns toward a commanded yaw at
+changes by at most ``accel_m_s2 · dt`` per step.
+
+The default acceleration is not PX4's MPC_ACC_HOR (3 m/s²) but what reproduces PX4's flight
+times: PX4 also limits the jerk (MPC_JERK_AUTO 4 m/s³), and on the 3–5 m legs between
+viewpoints, where the vehicle stops for every photo, that makes a rest-to-rest leg take
+(32·d/j)^(1/3) ≈ 3.1 s for 3.7 m. A point mass does the same leg in that time at about
+1.6 m/s²; at 3 m/s² it flew the House in 217 s of simulated time where PX4 took 358 s
+(tools/bench_link.py). Heading turns toward a commanded yaw at
 ``yaw_rate_deg_s``. The battery drains linearly with time in the air.
 """
 
@@ -20,12 +27,12 @@ DT_S = 0.05
 @dataclass(frozen=True)
 class Limits:
     cruise_m_s: float = 5.0
-    max_speed_m_s: float = 15.0
-    accel_m_s2: float = 3.0
+    max_speed_m_s: float = 12.0           # PX4 MPC_XY_VEL_MAX
+    accel_m_s2: float = 1.6               # PX4's jerk-limited legs, see the module docstring
     climb_m_s: float = 3.0
     descent_m_s: float = 1.5
     land_m_s: float = 0.7
-    yaw_rate_deg_s: float = 90.0
+    yaw_rate_deg_s: float = 60.0          # PX4 MPC_YAWRAUTO_MAX
     # Seconds in the air from a full to an empty battery.
     battery_endurance_s: float = 1500.0
 
