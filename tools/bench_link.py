@@ -9,9 +9,10 @@ upload and `gcs.session.fly` at the same speed factor; the figures come from eac
   plan's estimate at 1×;
 - track deviation: distance of each in-air telemetry sample (10 Hz wall) from the planned
   polyline (home → waypoints → home), median / 95th percentile / max;
-- acceptance at each waypoint: where the vehicle was when it reported a capture waypoint
-  reached, against the planned viewpoint (median / max), and the vehicle-clock time per
-  waypoint item (median);
+- acceptance at each waypoint: where the vehicle was (nearest telemetry sample) when the GCS
+  saw a capture waypoint done (its hold over), against the planned viewpoint (median / max;
+  PX4 reports progress less promptly, so its maximum includes some departure), and the
+  vehicle-clock time per waypoint item (median);
 - RTL path: highest point after the RTL item started, horizontal distance flown in it, and
   where it landed against home.
 
@@ -160,7 +161,7 @@ ROWS = [("items reached", "items", "{}"), ("captures", "captures", "{}"),
         ("plan's estimate at 1× (s)", "estimate_s", "{:.0f}"),
         ("track deviation median / p95 / max (m)", ("dev_median_m", "dev_p95_m", "dev_max_m"),
          "{:.2f} / {:.2f} / {:.2f}"),
-        ("at capture waypoint reached: from viewpoint, median / max (m)",
+        ("when the GCS saw a capture waypoint done: from its viewpoint, median / max (m)",
          ("accept_median_m", "accept_max_m"), "{:.2f} / {:.2f}"),
         ("vehicle time per waypoint, median (s)", "per_waypoint_s", "{:.2f}"),
         ("RTL: highest point (m above home)", "rtl_top_m", "{:.1f}"),
