@@ -281,13 +281,18 @@ async def push_params(link, params: list[Param]) -> dict[str, float | None]:
         else:
             setter, getter, value = link.param.set_param_float, link.param.get_param_float, \
                 float(p.value)
-        before = await _param_call(lambda: getter(p.name), p.name, "get_param")
+        def get(getter=getter, name=p.name):
+            return getter(name)
+
+        def put(setter=setter, name=p.name, value=value):
+            return setter(name, value)
+        before = await _param_call(get, p.name, "get_param")
         if before is None:
             log.warning("the vehicle has no parameter %s (%s): not set", p.name, p.why)
             out[p.name] = None
             continue
-        await _param_call(lambda: setter(p.name, value), p.name, "set_param")
-        got = await _param_call(lambda: getter(p.name), p.name, "get_param")
+        await _param_call(put, p.name, "set_param")
+        got = await _param_call(get, p.name, "get_param")
         if got is None or abs(float(got) - value) > PARAM_TOL * max(1.0, abs(value)):
             raise VerifyMismatch(f"parameter {p.name}: set {value}, the vehicle reads back "
                                  f"{got}; set it on the vehicle and try again")

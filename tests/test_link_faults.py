@@ -130,7 +130,6 @@ def test_vehicle_refuses_a_mission_leaving_its_fence(tmp_path):
     import dataclasses
     from gcs.geofence import fence_items
     from gcs.link import open_link
-    from gcs.session import command
     from gcs.upload import upload
     plan = make_plan(n_views=4)
     items = M.build_items(plan)

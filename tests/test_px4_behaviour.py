@@ -9,7 +9,6 @@ a plan split into two sorties by battery and resumed, and what PX4 refuses as th
 
 import asyncio
 import builtins
-import contextlib
 import dataclasses
 import math
 

@@ -71,8 +71,6 @@ def analyse(plan: dict, log_path: Path) -> dict:
     summ = recs[-1]
     tel = [r for r in recs if r["kind"] == "telemetry"]
     air = [r for r in tel if r["in_air"]]
-    pts = lf.to_enu([r["lat_deg"] for r in air], [r["lon_deg"] for r in air],
-                    [r["alt_m"] for r in air]) if air else np.zeros((0, 3))
     items = M.build_sorties(plan)[0]
     rtl_seq = len(items) - 1
     # the RTL part of the track: telemetry with the RTL item current (or later)
