@@ -9,8 +9,10 @@ session            plan, url, sorties, images, resume (start of one `gcs fly` ru
 vehicle            what the vehicle reports (autopilot, components, …) and the ready gates
 sortie_start       sortie, items, captures, estimated_s, start_seq
 upload             sortie, mission_items, fence_items, upload_s, verify_s
+params             name → value read back of each parameter pushed (None: the vehicle has none)
 telemetry          lat_deg, lon_deg, alt_m (AMSL), rel_alt_m, ground_speed_m_s, battery_pct,
-                   mode, armed, in_air, current (mission item)
+                   mode, armed, in_air, current (mission item), vehicle_clock_s (the vehicle's
+                   SYSTEM_TIME: simulated time on PX4 SITL and our simulator)
 item               sortie, seq, command (a mission item reached/completed); inferred=true when
                    it was completed while the link was down
 capture            sortie, seq, n (captures so far in this sortie)
@@ -18,7 +20,7 @@ status_text        severity, text (from the vehicle)
 link_lost          last_heard_t
 link_restored      gap_s
 action             name (hold, resume, rtl, land, …), reason
-sortie_end         sortie, reached, captures, flight_s
+sortie_end         sortie, reached, captures, flight_s (wall), vehicle_flight_s (vehicle clock)
 download           file, bytes, status (new | resumed | refetched | skipped)
 summary            the dict `gcs fly` returns
 warning            message (a pre-flight concern that does not stop the flight)
