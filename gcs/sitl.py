@@ -97,9 +97,8 @@ def parse_home(text: str) -> tuple[float, float, float]:
 
 def plan_home(plan_dir: os.PathLike) -> tuple[float, float, float]:
     """The home (lat, lon, alt AMSL) of a plan directory, where its mission items start."""
-    from .mission_items import home_of
     from .session import load_plan
-    return home_of(load_plan(Path(plan_dir)))
+    return tuple(float(v) for v in load_plan(Path(plan_dir)).home_geodetic)
 
 
 def api_url(instance: int = 0) -> str:

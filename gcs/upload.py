@@ -220,7 +220,7 @@ GF_ACTION_RETURN = 3
 PARAM_TOL = 1e-3
 
 
-def plan_params(plan: dict) -> list[Param]:
+def plan_params(plan) -> list[Param]:
     """The vehicle parameters a plan relies on (PX4 names; our simulator serves the same).
 
     - ``GF_MAX_VER_DIST``: the altitude ceiling above home (MAVLink fences have no ceiling
@@ -232,10 +232,12 @@ def plan_params(plan: dict) -> list[Param]:
       take-off item's own altitude is what the vehicle flies;
     - ``GF_ACTION``: return when the fence is breached.
     """
-    lat, lon, alt = M.home_of(plan)
-    v = M.vehicle_of(plan)
-    ceiling = float(v["max_altitude_m"])
-    fence_max = (plan.get("geofence") or {}).get("max_altitude_m")
+    from planning.plan_file import as_plan
+    plan = as_plan(plan)
+    alt = plan.home_geodetic[2]
+    v = plan.vehicle
+    ceiling = float(v.max_altitude_m)
+    fence_max = plan.geofence.max_altitude_m if plan.geofence is not None else None
     if fence_max is not None:
         ceiling = min(ceiling, float(fence_max) - alt)
     # The transit altitude as the mission items use it (one definition, in mission_items).
@@ -243,7 +245,7 @@ def plan_params(plan: dict) -> list[Param]:
     return [Param("GF_MAX_VER_DIST", round(ceiling, 2), "float", "altitude ceiling above home"),
             Param("RTL_RETURN_ALT", round(math.ceil(transit * 10) / 10, 1), "float",
                   "RTL climbs to the transit altitude before returning"),
-            Param("MIS_TAKEOFF_ALT", float(v["min_altitude_m"]), "float",
+            Param("MIS_TAKEOFF_ALT", float(v.min_altitude_m), "float",
                   "lowest take-off altitude (the take-off item's own altitude is flown)"),
             Param("GF_ACTION", GF_ACTION_RETURN, "int", "fence breach: return to launch")]
 

@@ -25,6 +25,7 @@ from gcs.upload import compare, from_mavsdk, upload
 from link_fixtures import (UdpRelay, make_plan, run, skip_without_px4, start_px4,
                            write_plan_dir)
 from planning.errors import InfeasiblePlan
+from planning.plan_file import as_plan
 
 pytestmark = [pytest.mark.px4, skip_without_px4()]
 
@@ -70,7 +71,7 @@ def test_pause_resume_then_rtl_mid_mission(px4, tmp_path):
     plan = make_plan(n_views=8)
     items = M.build_items(plan)
     caps = M.capture_seqs(items)
-    home = M.home_of(plan)
+    home = as_plan(plan).home_geodetic
 
     async def go():
         async with open_link(px4.url) as link:
@@ -113,7 +114,7 @@ def test_pause_resume_then_rtl_mid_mission(px4, tmp_path):
     assert last < len(items) - 1                    # RTL cut the mission short ...
     assert _dist_m(end.latitude_deg, end.longitude_deg, home[0], home[1]) < 2.0  # ... at home
     # PX4's RTL climbs to the RTL_RETURN_ALT pushed from the plan (transit altitude) first
-    assert top >= M._setup(plan, "relative", "manager").transit_rel_m - 1.0
+    assert top >= M._setup(as_plan(plan), "relative", "manager").transit_rel_m - 1.0
     acts = [r["name"] for r in read_log(tmp_path / "log.jsonl") if r["kind"] == "action"]
     assert acts == ["hold", "resume", "rtl"]
 

@@ -20,6 +20,7 @@ from gcs.upload import from_mavsdk, plan_params, push_params, upload
 from link_fixtures import run, skip_without_px4, start_px4
 from planning.config import load_mission
 from planning.geodesy import LocalFrame
+from planning.plan_file import as_plan
 
 pytestmark = [pytest.mark.px4, pytest.mark.slow, skip_without_px4()]
 
@@ -55,7 +56,7 @@ def test_house_uploads_and_reads_back_from_px4_as_planned(house):
             return params, from_mavsdk(await link.mission_raw.download_mission())
     params, got = run(go())
 
-    lat0, lon0, alt0 = M.home_of(plan)
+    lat0, lon0, alt0 = as_plan(plan).home_geodetic
     assert params["GF_MAX_VER_DIST"] == pytest.approx(plan["geofence"]["max_altitude_m"] - alt0)
     top = max(w["alt_m"] for w in plan["waypoints"]) - alt0
     assert params["RTL_RETURN_ALT"] >= top and params["GF_ACTION"] == 3
@@ -103,7 +104,7 @@ def test_house_flies_to_the_end_on_px4(house):
     tel = [r for r in recs if r["kind"] == "telemetry"]
     assert any(r["in_air"] for r in tel)
     assert not tel[-1]["armed"] and not tel[-1]["in_air"]       # landed and disarmed ...
-    lat0, lon0, alt0 = M.home_of(plan)
+    lat0, lon0, alt0 = as_plan(plan).home_geodetic
     home = LocalFrame.from_origin(lat0, lon0, alt0)
     assert math.hypot(*home.to_enu(tel[-1]["lat_deg"], tel[-1]["lon_deg"], alt0)[0][:2]) < 2.0
     assert recs[-1]["kind"] == "summary" and recs[-1]["complete"]

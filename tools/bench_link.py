@@ -44,6 +44,7 @@ from gcs.flightlog import read_log  # noqa: E402
 from gcs.session import (FlyOptions, fly, free_udp_port, start_simulator,  # noqa: E402
                          stop_simulator)
 from planning.geodesy import LocalFrame  # noqa: E402
+from planning.plan_file import as_plan  # noqa: E402
 
 
 def commit() -> str:
@@ -63,7 +64,7 @@ def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def analyse(plan: dict, log_path: Path) -> dict:
     recs = read_log(log_path)
-    lat0, lon0, alt0 = M.home_of(plan)
+    lat0, lon0, alt0 = as_plan(plan).home_geodetic
     lf = LocalFrame.from_origin(lat0, lon0, alt0)
     wps = plan["waypoints"]
     path = lf.to_enu([w["lat_deg"] for w in wps], [w["lon_deg"] for w in wps],
@@ -131,7 +132,7 @@ def analyse(plan: dict, log_path: Path) -> dict:
 def fly_sim(plan_dir: Path, speed: float) -> Path:
     port = free_udp_port()
     plan = json.loads((plan_dir / "plan.json").read_text())
-    lat, lon, alt = M.home_of(plan)
+    lat, lon, alt = as_plan(plan).home_geodetic
     photos = Path(tempfile.mkdtemp(prefix="bench-sim-"))
     proc = start_simulator(port, plan_dir / "sim.log", "--home", f"{lat},{lon},{alt}",
                            "--speed-factor", str(speed), "--photos", str(photos))
@@ -146,7 +147,7 @@ def fly_sim(plan_dir: Path, speed: float) -> Path:
 def fly_px4(plan_dir: Path, speed: float) -> Path:
     from gcs.sitl import Sitl
     plan = json.loads((plan_dir / "plan.json").read_text())
-    with Sitl.start(M.home_of(plan), speed=speed, log_path=plan_dir / "px4.log") as px4:
+    with Sitl.start(as_plan(plan).home_geodetic, speed=speed, log_path=plan_dir / "px4.log") as px4:
         asyncio.run(fly(plan_dir, px4.url, FlyOptions(speed_factor=speed,
                                                       discover_timeout_s=60,
                                                       ready_timeout_s=60)))
