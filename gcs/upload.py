@@ -137,7 +137,10 @@ class StatusTexts:
                     if getattr(e.log_level, "name", "") in _EVENT_LEVELS:
                         self.texts.append(str(e.message).strip())
             self._tasks.append(asyncio.ensure_future(events()))
-        await asyncio.sleep(0.05)           # let the subscriptions start before the request
+        await asyncio.sleep(0.1)            # let the subscriptions start before the request
+        # Whatever arrived already is about an earlier request (a new subscription may be
+        # handed the latest event again): only what comes after the request counts.
+        self.texts.clear()
         return self
 
     async def __aexit__(self, *exc) -> None:
@@ -159,44 +162,41 @@ async def upload(link, mission: list[RawItem], fence: list[RawItem] | None = Non
                  verify: bool = True,
                  progress: Callable[[float], None] | None = None) -> UploadReport:
     """Upload ``fence`` (if any) and ``mission``; read both back when ``verify``. A mission the
-    vehicle accepts but refuses in its status text raises UploadRejected with that text."""
+    vehicle accepts but refuses in its status text or events raises UploadRejected with it."""
+    from mavsdk.asyncio.plugins.mission_raw import MissionPlan
+    t0 = time.perf_counter()
+    if fence:
+        await _call(lambda: link.mission_raw.upload_geofence(to_mavsdk(fence)),
+                    "upload_geofence")
+    # Listened to from the mission upload on: a new fence makes PX4 re-check the mission it
+    # still holds, and its verdict on that old mission says nothing about this one.
     async with StatusTexts(link) as heard:
-        rep = await _upload(link, mission, fence, verify=verify, progress=progress)
+        if progress is None:
+            await _call(lambda: link.mission_raw.upload_mission(to_mavsdk(mission)),
+                        "upload_mission")
+        else:
+            async def stream():
+                async for _, data in link.mission_raw.upload_mission_with_progress(
+                        MissionPlan(to_mavsdk(mission))):
+                    if data is not None and data.progress == data.progress:
+                        progress(float(data.progress))
+            await _call(stream, "upload_mission")
+        t1 = time.perf_counter()
+        if verify:
+            got = from_mavsdk(await _call(link.mission_raw.download_mission,
+                                          "download_mission"))
+            compare(mission, got, "mission")
+            if fence:
+                got_f = from_mavsdk(await _call(link.mission_raw.download_geofence,
+                                                "download_geofence"))
+                compare(fence, got_f, "geofence")
+        t2 = time.perf_counter()
         deadline = time.monotonic() + REFUSAL_WAIT_S
         while not heard.refusals() and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
     why = heard.refusals()
     if why:
         raise UploadRejected("DENIED", "upload_mission", "; ".join(dict.fromkeys(why)))
-    return rep
-
-
-async def _upload(link, mission: list[RawItem], fence: list[RawItem] | None, *, verify: bool,
-                  progress: Callable[[float], None] | None) -> UploadReport:
-    from mavsdk.asyncio.plugins.mission_raw import MissionPlan
-    t0 = time.perf_counter()
-    if fence:
-        await _call(lambda: link.mission_raw.upload_geofence(to_mavsdk(fence)),
-                    "upload_geofence")
-    if progress is None:
-        await _call(lambda: link.mission_raw.upload_mission(to_mavsdk(mission)),
-                    "upload_mission")
-    else:
-        async def stream():
-            async for _, data in link.mission_raw.upload_mission_with_progress(
-                    MissionPlan(to_mavsdk(mission))):
-                if data is not None and data.progress == data.progress:
-                    progress(float(data.progress))
-        await _call(stream, "upload_mission")
-    t1 = time.perf_counter()
-    if verify:
-        got = from_mavsdk(await _call(link.mission_raw.download_mission, "download_mission"))
-        compare(mission, got, "mission")
-        if fence:
-            got_f = from_mavsdk(await _call(link.mission_raw.download_geofence,
-                                            "download_geofence"))
-            compare(fence, got_f, "geofence")
-    t2 = time.perf_counter()
     log.info("uploaded %d mission + %d fence items in %.2f s, verified in %.2f s",
              len(mission), len(fence or ()), t1 - t0, t2 - t1)
     return UploadReport(len(mission), len(fence or ()), t1 - t0, t2 - t1)

@@ -162,7 +162,7 @@ def test_geofence_uploaded_read_back_and_item_outside_refused(px4, tmp_path):
     # the GCS refuses it itself before anything goes to the vehicle ...
     from gcs.session import check_plan
     with pytest.raises(InfeasiblePlan, match=f"item {k} .* outside the geofence"):
-        check_plan(plan, [bad], fence)
+        check_plan(as_plan(plan), [bad], fence)
 
     async def go():
         async with open_link(px4.url) as link:
