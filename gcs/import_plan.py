@@ -42,6 +42,7 @@ from planning import labels as L
 from planning.camera import yaw_pitch_from_forward
 from planning.config import VehicleConfig
 from planning.errors import InputError
+from planning.flight_time import flight_time_s
 from planning.geodesy import LocalFrame
 from planning.plan_file import write_plan_dir
 from planning.plan_safety import checked
@@ -84,7 +85,6 @@ NO_EFFECT = frozenset({mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_
 
 DEFAULT_PITCH_DEG = -90.0
 DEFAULT_SPEED_M_S = 5.0
-CAPTURE_S = 1.0                      # flight-time estimate: time per photo
 HOME_CLOSE_M = 0.5
 # Waypoints closer than this to the previous one add nothing (1e-7 deg rounding is ~1 cm).
 SAME_POINT_M = 0.05
@@ -537,7 +537,10 @@ def import_qgc_plan(plan_file: str | Path, out_dir: str | Path,
                     "prohibited_viewpoints": score.prohibited_viewpoints if score else 0,
                     "predicted": score.predicted if score else {},
                     "timings_s": {"import": time.perf_counter() - t0},
-                    "flight_time_s": length / speed + CAPTURE_S * int(cap.sum())},
+                    "flight_time_s": flight_time_s(
+                        enu, cap | (np.arange(n) == 0) | (np.arange(n) == n - 1), speed,
+                        hold_s=np.where(cap, float(vehicle["hold_s"]), 0.0),
+                        captures=int(cap.sum()))},
     }
     if score is not None:
         plan["metrics"]["traversed_length_m"] = score.traversed_m

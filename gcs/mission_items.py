@@ -37,6 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from planning.config import VehicleConfig
 from planning.errors import InfeasiblePlan, InputError
+from planning.flight_time import CAPTURE_S, leg_times_s
 from planning.geodesy import LocalFrame
 from planning.plan_file import Plan, Waypoint, as_plan
 
@@ -65,10 +66,6 @@ MOUNT_MODE_MAVLINK_TARGETING = mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING
 ALTITUDE_FRAMES = {"relative": FRAME_GLOBAL_RELATIVE_ALT, "amsl": FRAME_GLOBAL}
 GIMBAL_MODES = ("manager", "mount")
 
-# Vertical speed assumed by the flight-time estimate (PX4 MPC_Z_VEL_MAX_UP is 3 m/s, down 1.5).
-VERTICAL_SPEED_M_S = 1.5
-# Time for one single-shot capture after the hold (trigger + write), s.
-CAPTURE_S = 1.0
 # Transit altitude between sorties: this much above the highest planned waypoint.
 TRANSIT_MARGIN_M = 5.0
 
@@ -194,31 +191,30 @@ def _sortie_items(s: _Setup, body: list[Waypoint], first: bool, last: bool) -> l
 
 
 def sortie_time_s(plan: Plan | Mapping, items: list[RawItem]) -> float:
-    """Estimated flight time (s) of one sortie: straight legs between its position items at the
-    vehicle speed (vertical legs at VERTICAL_SPEED_M_S, a leg takes the longer of the two),
-    holds, captures, and the return and descent to home."""
+    """Estimated flight time (s) of one sortie (:mod:`planning.flight_time`): legs between its
+    position items with a stop at take-off, at every waypoint that holds (the captures) and at
+    home, holds, captures, and the return and descent to home."""
     s = _setup(as_plan(plan), "amsl" if items and items[0].frame == FRAME_GLOBAL else "relative",
                "manager")
     return _time_of(s, items)
 
 
 def _time_of(s: _Setup, items: list[RawItem]) -> float:
-    pts = [s.home_enu]
+    pts, stops = [s.home_enu], [True]
     t = 0.0
     for it in items:
         if it.command in (NAV_WAYPOINT, NAV_TAKEOFF):
             alt = it.z + s.home_alt_m if it.frame == FRAME_GLOBAL_RELATIVE_ALT else it.z
             pts.append(s.local.to_enu(it.x / 1e7, it.y / 1e7, alt)[0])
-            if it.command == NAV_WAYPOINT:
-                t += it.param1
+            hold = it.param1 if it.command == NAV_WAYPOINT else 0.0
+            stops.append(it.command == NAV_TAKEOFF or hold > 0)
+            t += hold
         elif it.command == IMAGE_START_CAPTURE:
             t += CAPTURE_S
     pts.append(s.home_enu)
-    p = np.asarray(pts)
-    d = np.diff(p, axis=0)
-    horiz = np.hypot(d[:, 0], d[:, 1]) / float(s.vehicle.speed_m_s)
-    vert = np.abs(d[:, 2]) / VERTICAL_SPEED_M_S
-    return float(t + np.maximum(horiz, vert).sum())
+    stops.append(True)
+    return float(t + leg_times_s(np.asarray(pts), np.asarray(stops),
+                                 float(s.vehicle.speed_m_s)).sum())
 
 
 def _body(plan: Plan) -> list[Waypoint]:

@@ -38,6 +38,7 @@ from .quality import assess, certainty_curve
 from .rewards import GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
 from .semantics.target import Target, extract_target
+from .flight_time import flight_time_s as _flight_time
 from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
 from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
@@ -317,8 +318,13 @@ def evaluate(site: Site, traj: Trajectory) -> tuple[dict, dict, np.ndarray]:
 
 
 def flight_time_s(mission: Mission, traj: Trajectory) -> float:
+    """Estimated seconds (:mod:`planning.flight_time`): a stop with a hold at every capture,
+    at home and at the top of the take-off climb."""
     v = mission.vehicle
-    return float(traj.length_m / v.speed_m_s + traj.n_images * v.hold_s)
+    stops = traj.capture.copy()
+    stops[[0, 1, -2, -1]] = True
+    return _flight_time(traj.positions, stops, v.speed_m_s,
+                        hold_s=np.where(traj.capture, v.hold_s, 0.0), captures=traj.n_images)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -110,14 +110,10 @@ def test_house_flies_to_the_end_on_px4(house):
     assert recs[-1]["kind"] == "summary" and recs[-1]["complete"]
 
 
-# The issue asks for ±20 % of the plan's estimate. Measured on the House: PX4's clock 349 s and
-# 363 s against estimates of 294 s and 290 s (+19 %, +25 %; two plans, the polish is time-capped).
-# The estimate (gcs.mission_items.sortie_time_s, owned elsewhere) flies straight legs at cruise
-# speed and adds 1 s per capture; PX4 stops at every hold waypoint, accelerates jerk-limited
-# (4.0 s per ~3.7 m leg against 2.2 s estimated) and passes a capture item in no time without a
-# camera. Until the estimate models that, ±20 % holds about half the time, so the bound here is
-# the one the measurements support: it still fails when PX4 hovers, loops or lands early.
-FLIGHT_TIME_RATIO = (0.8, 1.5)
+# ±20 % of the plan's estimate (planning.flight_time: a stop, hold and photo at every capture,
+# trapezoidal legs at the acceleration that matches PX4's jerk-limited ones). The cruise-only
+# estimate it replaced was 19-25 % short of PX4's clock on the House.
+FLIGHT_TIME_RATIO = (0.8, 1.2)
 
 
 def test_house_flight_time_against_the_estimate(house):
