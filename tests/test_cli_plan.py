@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, write_mission
+from conftest import ROOT
 
 GCS = [str(Path(sys.executable).parent / "gcs")]
 
