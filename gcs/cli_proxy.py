@@ -150,7 +150,9 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
               "vis_cams": cams, "sparse_points_enu": model.points_enu,
               "sparse_track_indptr": model.track_indptr,
               "sparse_track_images": model.track_images}
-    return ProxyResult(proxy=ProxyModel(points, votes.labels, colors), views=views,
+    proxy = ProxyModel(points, votes.labels, colors, runner_up=votes.runner_up,
+                       runner_up_support=votes.runner_up_support)
+    return ProxyResult(proxy=proxy, views=views,
                        support=np.nan_to_num(votes.support, nan=0.0), arrays=arrays,
                        figures=figures)
 

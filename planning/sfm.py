@@ -317,16 +317,29 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def clean_sparse(model: SparseModel, min_track: int = 3, max_error_px: float = 2.0,
-                 nb_neighbors: int = 12, std_ratio: float = 2.5) -> np.ndarray:
+                 nb_neighbors: int = 12, std_ratio: float = 2.5, cluster_radius_m: float = 1.0,
+                 cluster_points: int = 2) -> np.ndarray:
     """(n,) bool: sparse points kept for densification (track length, reprojection error, and
-    open3d's statistical outlier removal)."""
+    open3d's statistical outlier removal).
+
+    The statistical filter judges a point by its distance to its ``nb_neighbors`` nearest
+    points. A small tree seen by few features (a crown near the border of the block, 4-5 points
+    6 m above the lawn) has mostly ground points among those neighbours and is cut as an
+    "outlier" — the House's south-east tree vanished so (issue 16). A missing obstacle is a
+    safety failure, a phantom one only costs a viewpoint, so a point the statistical filter
+    drops is kept again when at least ``cluster_points`` other well-triangulated points lie
+    within ``cluster_radius_m`` of it (open3d's radius filter): a consistent cluster, not a
+    lone mismatch."""
     ok = (model.track_lengths() >= min_track) & (model.errors_px <= max_error_px)
     idx = np.flatnonzero(ok)
     if len(idx) > nb_neighbors:
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model.points_enu[idx]))
         _, inl = pc.remove_statistical_outlier(nb_neighbors=nb_neighbors, std_ratio=std_ratio)
+        _, clustered = pc.remove_radius_outlier(nb_points=cluster_points + 1,
+                                                radius=cluster_radius_m)
         keep = np.zeros(len(model.points_enu), bool)
         keep[idx[np.asarray(inl, np.int64)]] = True
+        keep[idx[np.asarray(clustered, np.int64)]] = True
         return keep
     return ok
 

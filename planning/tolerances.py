@@ -55,3 +55,40 @@ MAX_REWARD_NODES = 700
 
 # Extra check in tests: costly invariant re-checks (set by tests/conftest.py).
 strict = False
+
+# ---- Proxies from photos: what the proxy does not show is not free (issue 16) -------------
+# A raster cell without any proxy point (a gap in the SfM height field: no texture, too few
+# photos, a crown whose few features the filters dropped) is "unknown". A gap up to about twice
+# this radius wide between observed cells is bridged conservatively: each cell within this
+# distance (m) of support takes, per class, the HIGHEST support of that class within the same
+# distance — so a gap in a roof takes the roof, a gap between a crown and the lawn takes the
+# crown with the tree buffer. 1 m is the height field's own search radius (sfm.py), so a cell
+# of a 0.5 m SfM proxy is never bridged across more than the densification already spans.
+HOLE_FILL_RADIUS_M = 1.0
+# Farther from support the cell stays unknown: a column of unlimited height that every
+# viewpoint and leg keeps the LARGEST buffer of the mission from (any class could stand there).
+# Beyond the proxy's extent the viewpoint box stays that largest buffer inside the map.
+
+# A point labelled as ground (street, lawn, water, ...) that stands more than this (m) above
+# the local ground (the lowest observed surface within GROUND_WINDOW_M) is not ground: the
+# segmentation mistook a crown, a hedge or a roof for lawn or street. Such points take the
+# largest buffer of the mission instead of the ground clearance. 2 m: no lawn, road or water
+# rises so far above the ground around it; a car (1.5 m) is not needed to be caught (its own
+# buffer is the general one, which the ground clearance matches in the embedded missions).
+GROUND_LABEL_MAX_RISE_M = 2.0
+# Half side (m) of the square window in which the local ground is the lowest observed surface:
+# wider than a tree crown or a house (so the ground around them is in the window), narrow
+# enough that 10 % terrain slopes stay within GROUND_LABEL_MAX_RISE_M over the half window.
+GROUND_WINDOW_M = 8.0
+
+# Label doubt: a point whose runner-up label got at least this share of its votes (the proxy
+# PLY's optional `runner_up` / `runner_up_support`) counts for both labels, so the planner keeps
+# the larger of their buffers. A quarter: with 8-10 views per point, two or more photos that
+# saw a tree where the majority saw lawn are evidence, not noise of one bad segmentation.
+VOTE_DOUBT_SHARE = 0.25
+
+# Safety invariants of plans made on a proxy from PHOTOS (tests/test_proxy_safety.py): every
+# airborne sample keeps its buffer from the TRUE surfaces less this (m). The SfM height field
+# resolves edges to about the sparse point spacing (0.5-1 m at 60-70 m altitude), so a crown
+# or roof edge may lie up to ~1 m outside the proxy's; on ray-cast proxies the tolerance is 0.5.
+SFM_SAFETY_TOLERANCE_M = 1.5

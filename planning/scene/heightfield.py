@@ -10,6 +10,24 @@ larger buffers than walls). A viewpoint ``c`` is safe iff ``c.z > clearance(c.xy
 
 The same columns, as a closed "skyline" mesh, are the occluders for visibility (open3d
 RaycastingScene): the whole scene occludes, not only the target.
+
+**What the proxy does not show is not free** (issue 16: a proxy from photos missed a 6 m tree
+and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.tolerances`:
+
+- *Holes.* A cell without a proxy point is unknown. Within :data:`HOLE_FILL_RADIUS_M` of
+  observed cells it is filled, per class, with the highest support of that class within that
+  radius (a gap in a roof is roof; a gap at a crown's rim is crown, with the tree buffer).
+  Farther, it stays unknown: a column of unlimited height that every viewpoint and leg keeps
+  the mission's largest buffer from (:data:`ANY_CLASS`). Never the nearest column's height,
+  which at a crown whose points were lost is the lawn around it.
+- *Ground labels out of place.* A point labelled as ground (lawn, street, water, ...) standing
+  more than :data:`GROUND_LABEL_MAX_RISE_M` above the local ground is a crown or a roof the
+  segmentation mistook: it takes the largest buffer, not the ground clearance.
+- *Split votes.* A point whose runner-up label (proxy PLY ``runner_up``) got at least
+  :data:`VOTE_DOUBT_SHARE` of its votes counts for both labels: the larger buffer holds.
+
+Beyond the proxy's extent nothing is free either (clearance +inf there); the viewpoint box
+keeps the largest buffer inside the extent (:mod:`planning.viewpoints.sampling`).
 """
 
 from __future__ import annotations
@@ -20,11 +38,22 @@ import numpy as np
 from scipy import ndimage
 
 from .. import labels as L
-from ..tolerances import GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M
+from ..tolerances import (
+    GROUND_BENEATH_FILL_M,
+    GROUND_LABEL_MAX_RISE_M,
+    GROUND_WINDOW_M,
+    HOLE_FILL_RADIUS_M,
+    LEG_STEP_M,
+    RASTER_CELL_M,
+    VOTE_DOUBT_SHARE,
+)
 from .proxy import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
                            L.PARKING, L.FOOTWAY})
+# Key of ``HeightField.label_z`` for surfaces whose class may be any obstacle (ground labels
+# out of place, filled holes next to them): they keep the largest buffer of the mission.
+ANY_CLASS = -1
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,13 +63,15 @@ class HeightField:
     x0: float
     y0: float
     cell_m: float
-    top_z: np.ndarray        # (nx, ny) highest observed z per cell, holes filled from neighbours
+    top_z: np.ndarray        # (nx, ny) highest observed z per cell; holes: highest support
+                             # within HOLE_FILL_RADIUS_M, else the nearest (occluder only)
     top_label: np.ndarray    # (nx, ny) uint8 label of that highest point
     observed: np.ndarray     # (nx, ny) bool, cell held at least one proxy point
-    label_z: dict            # label -> (nx, ny) highest z of that label, -inf where none
+    label_z: dict            # label (or ANY_CLASS) -> (nx, ny) highest z, -inf where none
     ground_z: float          # robust ground level of the box (m)
     mapped: np.ndarray       # (nx, ny) bool, inside the proxy's extent (outside is unknown)
     under_label: np.ndarray  # (nx, ny) uint8 ground label beneath (street under a car), 0 if none
+    unknown: np.ndarray | None = None  # (nx, ny) bool, no support within HOLE_FILL_RADIUS_M
 
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
@@ -60,11 +91,31 @@ class HeightField:
         top_lab = np.zeros(nx * ny, np.uint8)
         top_lab[flat[order]] = lab[order]
         observed = np.isfinite(top)
+        # Layers (cell, z, class): every point under its label, plus the doubtful ones again
+        # under the class they might be (module docstring).
+        layer_flat, layer_z, layer_lab = [flat], [p[:, 2]], [lab.astype(np.int64)]
+        low = np.full(nx * ny, np.inf)
+        np.minimum.at(low, flat, p[:, 2])
+        w = max(1, int(round(GROUND_WINDOW_M / cell_m)))
+        local_ground = ndimage.grey_erosion(low.reshape(nx, ny), size=(2 * w + 1, 2 * w + 1),
+                                            mode="nearest").ravel()
+        raised = np.isin(lab, list(GROUND_LABELS)) & (
+            p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M)
+        layer_flat.append(flat[raised])
+        layer_z.append(p[raised, 2])
+        layer_lab.append(np.full(int(raised.sum()), ANY_CLASS, np.int64))
+        if proxy.runner_up is not None:
+            ru = proxy.runner_up[inside]
+            split = (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru != 255)
+            layer_flat.append(flat[split])
+            layer_z.append(p[split, 2])
+            layer_lab.append(ru[split].astype(np.int64))
+        lf, lz, ll = (np.concatenate(a) for a in (layer_flat, layer_z, layer_lab))
         label_z = {}
-        for l in np.unique(lab):
-            m = lab == l
+        for l in np.unique(ll):
+            m = ll == l
             z = np.full(nx * ny, -np.inf)
-            np.maximum.at(z, flat[m], p[m, 2])
+            np.maximum.at(z, lf[m], lz[m])
             label_z[int(l)] = z.reshape(nx, ny)
         top, top_lab, observed = top.reshape(nx, ny), top_lab.reshape(nx, ny), observed.reshape(nx, ny)
         under = _ground_beneath(p, lab, flat, top_lab, nx, ny, cell_m)
@@ -73,14 +124,21 @@ class HeightField:
         else:
             gmask = np.isin(top_lab, list(GROUND_LABELS)) & observed
             ground = float(np.median(top[gmask])) if gmask.any() else float(np.min(top[observed]))
+        unknown = ~observed
         if (~observed).any() and observed.any():
-            # Holes (shadows, occlusions) take the nearest observed column: unknown is not free.
-            _, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
-            top = top[ii, jj]
+            # Holes: within HOLE_FILL_RADIUS_M of support, each class's highest support there
+            # (unknown is not free); farther, unknown. The nearest column's height and label
+            # are kept only for the occluder mesh and the label rasters.
+            dist, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
+            fill = (~observed) & (dist * cell_m <= HOLE_FILL_RADIUS_M + 1e-9)
+            unknown = (~observed) & ~fill
+            disc = _disc(HOLE_FILL_RADIUS_M, cell_m)
+            nearest_top = top[ii, jj]
             top_lab = top_lab[ii, jj]
-            for l, z in label_z.items():
-                fill = (~observed) & (top_lab == l)
-                z[fill] = top[fill]
+            for z in label_z.values():
+                z[fill] = _grey_max(z, disc)[fill]
+            high = _grey_max(top, disc)
+            top = np.where(fill, high, nearest_top)
         elif not observed.any():
             top = np.full((nx, ny), ground)
         xs = lo_xy[0] + (np.arange(nx) + 0.5) * cell_m
@@ -89,7 +147,7 @@ class HeightField:
         mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
                   & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
-                   ground, mapped, under)
+                   ground, mapped, under, unknown)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -123,20 +181,34 @@ class HeightField:
         ``ground_clearance_m`` (unless the mission lists them explicitly, which ``buffer_of``
         reports as a non-None override via ``buffer_of.explicit``). ``ground=False`` leaves
         the ground labels out: obstacles only (the take-off column over home is checked so).
+        :data:`ANY_CLASS` surfaces and unknown cells keep the largest buffer
+        (``buffer_of.largest`` if given, else the largest over the labels present and the
+        ground clearance); unknown cells count as columns of unlimited height.
         Cells outside the proxy's extent get +inf: unknown is not free.
         """
         out = np.full(self.shape, -np.inf)
         by_buffer: dict[float, np.ndarray] = {}
         explicit = getattr(buffer_of, "explicit", set())
+        largest = getattr(buffer_of, "largest", None)
+        if largest is None:
+            largest = max([ground_clearance_m, *(float(buffer_of(l)) for l in self.label_z
+                                                 if l != ANY_CLASS)])
         for l, z in self.label_z.items():
             if not ground and l in GROUND_LABELS:
                 continue
-            b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
-                 else float(buffer_of(l)))
+            if l == ANY_CLASS:
+                b = float(largest)
+            else:
+                b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
+                     else float(buffer_of(l)))
             cur = by_buffer.get(b)
             by_buffer[b] = z if cur is None else np.maximum(cur, z)
         for b, z in by_buffer.items():
             out = np.maximum(out, dilate_half_ball(z, b, self.cell_m))
+        if self.unknown is not None:
+            hole = self.unknown & self.mapped
+            if hole.any():
+                out[ndimage.binary_dilation(hole, structure=_gap_disc(largest, self.cell_m))] = np.inf
         out[~self.mapped] = np.inf          # beyond the map nothing is known to be free
         return out
 
@@ -267,6 +339,30 @@ def dilate_half_ball(z: np.ndarray, radius_m: float, cell_m: float) -> np.ndarra
                                 mode="constant", cval=-1e9)
     out[out < -1e8] = -np.inf
     return out
+
+
+def _disc(radius_m: float, cell_m: float) -> np.ndarray:
+    """Footprint of the cells whose centres lie within ``radius_m`` of the middle one."""
+    k = int(np.floor(radius_m / cell_m + 1e-9))
+    d = np.arange(-k, k + 1) * cell_m
+    return np.hypot(*np.meshgrid(d, d, indexing="ij")) <= radius_m + 1e-9
+
+
+def _gap_disc(radius_m: float, cell_m: float) -> np.ndarray:
+    """Footprint of the cells whose squares come within ``radius_m`` of the middle one's
+    (the cell-gap distance of :func:`dilate_half_ball`)."""
+    k = int(np.ceil(radius_m / cell_m)) + 1
+    d = np.arange(-k, k + 1) * cell_m
+    dx, dy = np.meshgrid(d, d, indexing="ij")
+    return np.hypot(np.maximum(np.abs(dx) - cell_m, 0.0),
+                    np.maximum(np.abs(dy) - cell_m, 0.0)) <= radius_m
+
+
+def _grey_max(z: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    """Maximum of ``z`` over ``footprint`` around each cell; -inf stays -inf where nothing."""
+    zz = np.where(np.isfinite(z), z, -1e9)
+    out = ndimage.maximum_filter(zz, footprint=footprint, mode="constant", cval=-1e9)
+    return np.where(out < -1e8, -np.inf, out)
 
 
 def _ground_beneath(p: np.ndarray, lab: np.ndarray, flat: np.ndarray, top_lab: np.ndarray,

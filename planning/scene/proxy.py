@@ -2,8 +2,10 @@
 
 PLY, vertex properties ``x y z`` (float, metres, ENU relative to the mission origin),
 ``label`` (uint8, ids in :mod:`planning.labels`), optional ``red green blue`` (uint8) and
-``nx ny nz`` (float). Extra vertex properties are kept when read and ignored (e.g. ``views``
-from the SfM proxy). Files are written binary little-endian, to a temp file then renamed.
+``nx ny nz`` (float), optional ``runner_up`` (uint8, the label with the second most votes,
+255 = none) with ``runner_up_support`` (float, its share of the votes): written by `gcs proxy`
+so the planner keeps the larger buffer where the segmentation was in doubt (issue 16). Other
+extra vertex properties are kept when read and ignored (e.g. ``views`` from the SfM proxy). Files are written binary little-endian, to a temp file then renamed.
 """
 
 from __future__ import annotations
@@ -21,12 +23,15 @@ from ..io_util import atomic_path
 @dataclass(frozen=True, eq=False)
 class ProxyModel:
     """points_enu (n, 3) float64 m; labels (n,) uint8; colors (n, 3) uint8 | None;
-    normals (n, 3) float | None."""
+    normals (n, 3) float | None; runner_up (n,) uint8 | None (255 = none) and
+    runner_up_support (n,) float | None: the label doubt of the vote (both or neither)."""
 
     points_enu: np.ndarray
     labels: np.ndarray
     colors: np.ndarray | None = None
     normals: np.ndarray | None = None
+    runner_up: np.ndarray | None = None
+    runner_up_support: np.ndarray | None = None
 
     def __post_init__(self):
         p = np.asarray(self.points_enu, dtype=np.float64).reshape(-1, 3)
@@ -41,14 +46,24 @@ class ProxyModel:
                 if len(v) != len(p):
                     raise ValueError(f"{name} and points differ in length")
                 object.__setattr__(self, name, v)
+        if (self.runner_up is None) != (self.runner_up_support is None):
+            raise ValueError("runner_up and runner_up_support go together")
+        if self.runner_up is not None:
+            ru = np.asarray(self.runner_up, dtype=np.uint8).reshape(-1)
+            rs = np.asarray(self.runner_up_support, dtype=np.float64).reshape(-1)
+            if len(ru) != len(p) or len(rs) != len(p):
+                raise ValueError("runner_up and points differ in length")
+            object.__setattr__(self, "runner_up", ru)
+            object.__setattr__(self, "runner_up_support", rs)
 
     def __len__(self) -> int:
         return len(self.points_enu)
 
     def subset(self, mask: np.ndarray) -> "ProxyModel":
-        return ProxyModel(self.points_enu[mask], self.labels[mask],
-                          None if self.colors is None else self.colors[mask],
-                          None if self.normals is None else self.normals[mask])
+        pick = lambda v: None if v is None else v[mask]
+        return ProxyModel(self.points_enu[mask], self.labels[mask], pick(self.colors),
+                          pick(self.normals), pick(self.runner_up),
+                          pick(self.runner_up_support))
 
     # ------------------------------------------------------------------ I/O
     @classmethod
@@ -82,7 +97,13 @@ class ProxyModel:
                   if all(k in names for k in ("red", "green", "blue")) else None)
         normals = (np.stack([v["nx"], v["ny"], v["nz"]], axis=1).astype(np.float64)
                    if all(k in names for k in ("nx", "ny", "nz")) else None)
-        return cls(pts, lab.astype(np.uint8), colors, normals)
+        runner_up = runner_share = None
+        if "runner_up" in names and "runner_up_support" in names:
+            runner_up = np.asarray(v["runner_up"]).astype(np.uint8)
+            runner_share = np.nan_to_num(np.asarray(v["runner_up_support"], np.float64))
+            if runner_share.min() < 0 or runner_share.max() > 1:
+                raise InputError("runner_up_support values must be 0..1", source=src)
+        return cls(pts, lab.astype(np.uint8), colors, normals, runner_up, runner_share)
 
     def to_ply(self, path: str | Path, extra: dict[str, np.ndarray] | None = None) -> None:
         """Write binary PLY atomically. ``extra``: more per-vertex scalar properties."""
@@ -91,7 +112,10 @@ class ProxyModel:
             fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
         if self.normals is not None:
             fields += [("nx", "f4"), ("ny", "f4"), ("nz", "f4")]
-        extra = extra or {}
+        extra = dict(extra or {})
+        if self.runner_up is not None:
+            extra.setdefault("runner_up", self.runner_up.astype(np.uint8))
+            extra.setdefault("runner_up_support", self.runner_up_support.astype(np.float32))
         for k, arr in extra.items():
             fields.append((k, np.asarray(arr).dtype.str.lstrip("<>|=")))
         data = np.empty(len(self), dtype=fields)

@@ -12,6 +12,12 @@ segmentation network, or rendered for synthetic scenes). Ties go to the lowest l
 no image sees get :data:`planning.labels.OTHER` with zero votes. Pixels labelled
 :data:`NO_LABEL` (255: rendered pixels where no surface was hit, or a labeller's "unsure")
 cast no vote.
+
+The vote also says how sure it is: the runner-up label and its share of the votes. A point seen
+as tree by three photos and as lawn by five is lawn by the majority, but the planner must not
+fly by it with the lawn's clearance (:data:`planning.tolerances.VOTE_DOUBT_SHARE`): the proxy
+PLY carries ``runner_up`` / ``runner_up_support`` so :mod:`planning.scene.heightfield` keeps the
+larger of both buffers.
 """
 
 from __future__ import annotations
@@ -31,11 +37,15 @@ NO_LABEL = 255
 @dataclass(frozen=True, eq=False)
 class Votes:
     """labels (n,) uint8 winner; votes (n,) int total votes cast; support (n,) float share of
-    the winner among the votes (nan where no votes)."""
+    the winner among the votes (nan where no votes); runner_up (n,) uint8 the label with the
+    second most votes (:data:`NO_LABEL` where only one label was seen); runner_up_support (n,)
+    float its share (0 where none)."""
 
     labels: np.ndarray
     votes: np.ndarray
     support: np.ndarray
+    runner_up: np.ndarray
+    runner_up_support: np.ndarray
 
 
 def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.ndarray,
@@ -73,7 +83,17 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
     labels = np.where(votes > 0, winner, L.OTHER).astype(np.uint8)
     with np.errstate(invalid="ignore", divide="ignore"):
         support = np.where(votes > 0, counts.max(axis=1) / votes, np.nan)
-    return Votes(labels=labels, votes=votes, support=support)
+    # Runner-up: the best label once the winner is taken out (ties again to the lower id).
+    rest = counts.copy()
+    rest[np.arange(n), winner] = -1
+    second = np.argmax(rest, axis=1) if n_labels > 1 else np.zeros(n, np.int64)
+    second_n = rest[np.arange(n), second] if n_labels > 1 else np.zeros(n, np.int64)
+    has2 = second_n > 0
+    runner_up = np.where(has2, second, NO_LABEL).astype(np.uint8)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        runner_share = np.where(has2, second_n / np.maximum(votes, 1), 0.0)
+    return Votes(labels=labels, votes=votes, support=support, runner_up=runner_up,
+                 runner_up_support=runner_share)
 
 
 def agreement(labels: np.ndarray, truth: np.ndarray) -> float:

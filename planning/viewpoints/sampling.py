@@ -61,9 +61,18 @@ class _Buffers:
     def __init__(self, mission: Mission):
         self.mission = mission
         self.explicit = set(mission.viewpoints.buffers)
+        # What an unknown cell or a surface of doubtful class keeps (heightfield.ANY_CLASS).
+        self.largest = largest_buffer(mission)
 
     def __call__(self, label: int) -> float:
         return self.mission.buffer_for(label)
+
+
+def largest_buffer(mission: Mission) -> float:
+    """The largest buffer (m) of any class of the mission, the ground clearance included: what
+    the planner keeps from what it does not know (unknown cells, doubtful labels)."""
+    v = mission.viewpoints
+    return float(max([v.safety_buffer_m, v.min_ground_clearance_m, *v.buffers.values()]))
 
 
 def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airspace:
@@ -75,11 +84,29 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     box_hi = np.array([t_hi[0] + margin_xy, t_hi[1] + margin_xy,
                        min(mission.vehicle.max_altitude_m, target.top_z + d_max)])
     # The box stays a safety buffer inside the mapped area: unknown airspace is not free
-    # airspace, and whatever stands just outside the map is at least a buffer away.
+    # airspace (clearance +inf beyond the map), and whatever stands just outside the map is at
+    # least the general buffer away. Not the largest one (a tree's): on the embedded 50 m
+    # scenes that cut the House's certainty from 0.63 to 0.49. Instead `gcs plan` warns when
+    # the box comes closer to the survey's edge than the largest buffer (issue 16): the
+    # survey was too small for what the plan flies near, and `gcs explore-plan` now covers
+    # box + largest buffer by default.
     p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
     edge = mission.viewpoints.safety_buffer_m
+    largest = largest_buffer(mission)
+    want_lo, want_hi = box_lo[:2].copy(), box_hi[:2].copy()
     box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2] + edge)
     box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2] - edge)
+    short = float(max(np.max(want_lo - largest - p_lo[:2]) * -1,
+                      np.max(want_hi + largest - p_hi[:2])))
+    if short > 0.5:
+        log.warning(
+            "the planning box (x %.1f..%.1f, y %.1f..%.1f m: target +- d_max + margin) plus the "
+            "largest buffer (%.0f m) reaches up to %.1f m beyond the surveyed area (proxy x "
+            "%.1f..%.1f, y %.1f..%.1f m): viewpoints stay %.0f m inside it, so whatever stands "
+            "just beyond the survey's edge keeps only the general buffer, and views from "
+            "outside it are lost. Survey the box + buffer (`gcs explore-plan` does by default)",
+            want_lo[0], want_hi[0], want_lo[1], want_hi[1], largest, short, p_lo[0], p_hi[0],
+            p_lo[1], p_hi[1], edge)
     # Room for at least one ring of viewpoints outside the buffer.
     need = mission.viewpoints.safety_buffer_m + mission.viewpoints.grid_spacing_m
     if (t_lo[0] - p_lo[0] < need or t_lo[1] - p_lo[1] < need or p_hi[0] - t_hi[0] < need
@@ -92,9 +119,7 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     if box_hi[2] <= box_lo[2]:
         raise InfeasiblePlan(f"vehicle.max_altitude_m {mission.vehicle.max_altitude_m} leaves "
                              f"no airspace above min altitude {box_lo[2]:.1f} m")
-    max_buffer = max([mission.viewpoints.safety_buffer_m, mission.viewpoints.min_ground_clearance_m,
-                      *mission.viewpoints.buffers.values()])
-    pad = max_buffer + 1.0
+    pad = largest + 1.0
     field = HeightField.from_proxy(proxy, box_lo[:2] - pad, box_hi[:2] + pad)
     clearance = field.clearance(_Buffers(mission), mission.viewpoints.min_ground_clearance_m)
     obstacles = field.clearance(_Buffers(mission), mission.viewpoints.min_ground_clearance_m,
