@@ -160,7 +160,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
 def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
     """How the proxy compares with a synthetic scene's ground truth: distance of its points to
     the surface, median height of the ground points, label agreement (overall and per true
-    class: the share of points of that class labelled correctly)."""
+    class: the share of points of that class labelled correctly) — all of which only judge the
+    points the proxy has — and its completeness (:func:`proxy_completeness`: what it lacks)."""
     from planning.scene.render import renderer_for
     from planning.semantics.voting import agreement
 
@@ -174,7 +175,40 @@ def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
             "ground_bias_m": float(np.median(pts[ground, 2])) if ground.any() else float("nan"),
             "label_agreement": agreement(proxy.labels, truth),
             "recall_per_class": {L.name_of(k): round(float(np.mean(proxy.labels[truth == k] == k)),
-                                                     3) for k in np.unique(truth)}}
+                                                     3) for k in np.unique(truth)},
+            "completeness": proxy_completeness(proxy, scene)}
+
+
+def proxy_completeness(proxy: ProxyModel, scene, cell_m: float = 0.5) -> dict:
+    """:func:`planning.scene.completeness.completeness` of the raw proxy (highest point per
+    cell) and of the occupancy the planner flies by, over the proxy's extent within the scene."""
+    from planning.scene import completeness as C
+    from planning.scene.heightfield import HeightField
+
+    lo = np.maximum(proxy.points_enu.min(axis=0)[:2], scene.extent_min[:2])
+    hi = np.minimum(proxy.points_enu.max(axis=0)[:2], scene.extent_max[:2])
+    lo = np.floor(lo / cell_m) * cell_m
+    tz, tl, tg = C.true_top_surface(scene, lo, hi, cell_m)
+    raw = C.raw_top(proxy.points_enu, lo, tz.shape, cell_m)
+    hf = HeightField.from_proxy(proxy, lo, hi, cell_m)
+    known = hf.mapped & (~hf.unknown if hf.unknown is not None else True)
+    return {"proxy": C.completeness(tz, tl, tg, raw, cell_m=cell_m),
+            "occupancy": C.completeness(tz, tl, tg, hf.top_z, known, cell_m=cell_m)}
+
+
+def completeness_lines(c: dict) -> list[str]:
+    """Operator-readable lines of :func:`proxy_completeness`."""
+    lines = []
+    for name, what in (("proxy", "proxy points"), ("occupancy", "planner occupancy")):
+        g = c[name]
+        per = ", ".join(f"{k} {v['within_0.5m']:.0%}/{v['within_2m']:.0%}"
+                        f" (missed {v['missed_2m']:.1%})"
+                        for k, v in g["per_class"].items() if v["area_m2"] > 0)
+        lines.append(f"completeness of the {what} (share of the true top surface within 0.5 m / "
+                     f"2 m, and > 2 m above it): {per}; obstacles missed "
+                     f"{g['obstacle_missed_m2']:.1f} of {g['obstacle_area_m2']:.0f} m², unknown "
+                     f"{g['unknown_m2']:.1f} m²")
+    return lines
 
 
 def write_proxy(result: ProxyResult, out: str | Path) -> Path:
@@ -278,7 +312,7 @@ def register(app: typer.Typer) -> None:
             "target seed (default: the ground-truth scene extent, else 25 m)"),
     ) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
-        from planning.exploration import default_area, exploration_plan
+        from planning.exploration import coverage_note, default_area, exploration_plan
         from planning.io_util import write_json
 
         try:
@@ -300,6 +334,7 @@ def register(app: typer.Typer) -> None:
                       f"{ex['altitude_m']:.0f} m (GSD {pr['gsd_cm']:.1f} cm, overlap front "
                       f"{pr['front_overlap']:.0%} / side {pr['side_overlap']:.0%}), path "
                       f"{m['path_length_m']:.0f} m, ~{m['flight_time_s'] / 60:.1f} min")
+        console.print(coverage_note(mission, lo, hi))
 
     @app.command("render-exploration")
     def render_exploration_cmd(
@@ -381,3 +416,5 @@ def register(app: typer.Typer) -> None:
                 f"{d['median']:.3f} m, p90 {d['p90']:.3f} m; label agreement "
                 f"{g['label_agreement']:.3f} (" + ", ".join(
                     f"{k} {v:.2f}" for k, v in g["recall_per_class"].items()) + ")")
+            for line in completeness_lines(g["completeness"]):
+                console.print(line)

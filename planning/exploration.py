@@ -39,9 +39,9 @@ log = logging.getLogger(__name__)
 DEFAULT_ALTITUDE_M = 70.0
 DEFAULT_FRONT_OVERLAP = 0.80
 DEFAULT_SIDE_OVERLAP = 0.70
-# Half side of the surveyed square around the target seed when the mission has no ground truth
-# extent: the paper's House scene is 50 × 50 m.
-DEFAULT_HALF_SIZE_M = 25.0
+# Half extent (m) from its seed assumed for a target not yet mapped (the survey comes first):
+# the House's 16 m gable plus its garage reach 13 m from the ridge seed.
+DEFAULT_TARGET_HALF_SIZE_M = 13.0
 # Horizontal margin of the geofence around everything the exploration flight flies over.
 FENCE_MARGIN_M = 10.0
 
@@ -192,15 +192,56 @@ def capture_poses(plan: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.array([w["gimbal_pitch_deg"] for w in wps], float))
 
 
+def needed_half_size(mission: Mission, target_half_size_m: float = DEFAULT_TARGET_HALF_SIZE_M
+                     ) -> float:
+    """Half side (m) of the square around the target seed that the planner will fly near: the
+    planning box (target ± d_max + box margin, :mod:`planning.viewpoints.sampling`) plus the
+    mission's largest buffer, for a target reaching ``target_half_size_m`` from its seed.
+
+    What the survey does not cover is unknown, and the planner keeps the largest buffer from
+    unknown ground; objects at the border of a survey are seen from few photos (the House's
+    south-east tree, issue 16). Covering box + buffer puts everything the plan flies near well
+    inside the block."""
+    from .viewpoints.sampling import largest_buffer
+
+    return (target_half_size_m + mission.d_max_m + mission.viewpoints.box_margin_m
+            + largest_buffer(mission))
+
+
 def default_area(mission: Mission, scene_extent: tuple[np.ndarray, np.ndarray] | None = None,
                  half_size_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Survey rectangle: ``half_size_m`` around the target seed when given, else the ground-truth
-    scene extent when known, else :data:`DEFAULT_HALF_SIZE_M` around the target seed."""
+    """Survey rectangle: ``half_size_m`` around the target seed when given, else the square the
+    planner will fly near (:func:`needed_half_size`) — clipped to the ground-truth scene extent
+    when known (a synthetic world ends there; photos beyond it would show only sky)."""
     seed = np.asarray(mission.target.seed_enu_m[:2], float)
     if half_size_m is not None:
         if not half_size_m > 0:
             raise InputError(f"{half_size_m} out of range; allowed > 0 m", key="half_size_m")
         return seed - half_size_m, seed + half_size_m
+    need = needed_half_size(mission)
+    lo, hi = seed - need, seed + need
     if scene_extent is not None:
-        return np.asarray(scene_extent[0][:2], float), np.asarray(scene_extent[1][:2], float)
-    return seed - DEFAULT_HALF_SIZE_M, seed + DEFAULT_HALF_SIZE_M
+        lo = np.maximum(lo, np.asarray(scene_extent[0][:2], float))
+        hi = np.minimum(hi, np.asarray(scene_extent[1][:2], float))
+    return lo, hi
+
+
+def coverage_note(mission: Mission, area_min_xy, area_max_xy,
+                  target_half_size_m: float = DEFAULT_TARGET_HALF_SIZE_M) -> str:
+    """One line for the operator: what the survey covers and whether it spans what the planner
+    will fly near (box + largest buffer for a target within ``target_half_size_m`` of its
+    seed), or by how much it falls short on which side."""
+    seed = np.asarray(mission.target.seed_enu_m[:2], float)
+    lo, hi = np.asarray(area_min_xy, float), np.asarray(area_max_xy, float)
+    need = needed_half_size(mission, target_half_size_m)
+    short = {"west": lo[0] - (seed[0] - need), "south": lo[1] - (seed[1] - need),
+             "east": (seed[0] + need) - hi[0], "north": (seed[1] + need) - hi[1]}
+    head = (f"survey covers x {lo[0]:.1f}..{hi[0]:.1f}, y {lo[1]:.1f}..{hi[1]:.1f} m; the "
+            f"planner flies near seed ± {need:.0f} m (a target within {target_half_size_m:g} m of "
+            f"the seed + d_max {mission.d_max_m:.1f} m + box margin + largest buffer)")
+    gaps = {k: v for k, v in short.items() if v > 0.5}
+    if not gaps:
+        return head + ": covered"
+    return head + ": short by " + ", ".join(f"{v:.1f} m {k}" for k, v in gaps.items()) + (
+        " — objects there are unknown or seen by few photos; `gcs plan` keeps viewpoints "
+        "inside the survey and warns")

@@ -84,7 +84,8 @@ def test_plan_follows_the_contract(tmp_path):
 
     fence = Polygon(plan["geofence"]["inclusion_enu"])
     assert all(fence.contains(Point(w["enu_m"][:2])) for w in wps)
-    assert min(fence.exterior.distance(Point(w["enu_m"][:2])) for w in wps) == pytest.approx(10)
+    assert min(fence.exterior.distance(Point(w["enu_m"][:2])) for w in wps) == pytest.approx(
+        10, abs=1e-3)                                  # enu_m is rounded to 0.1 mm
     assert plan["geofence"]["max_altitude_m"] == pytest.approx(519.0 + 120.0)
     assert max(w["alt_m"] for w in wps) <= plan["geofence"]["max_altitude_m"]
 
@@ -111,9 +112,34 @@ def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
     r = CliRunner().invoke(app, ["explore-plan", str(m), "--out", str(tmp_path / "plan")])
     assert r.exit_code == 0, r.output
     plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
-    assert plan["planner"] == "exploration" and plan["metrics"]["images"] == 18
+    assert plan["planner"] == "exploration" and plan["metrics"]["images"] > 18
+    # The default survey spans what the planner will fly near: box + largest buffer (issue 16),
+    # and the command says so.
+    from planning.exploration import needed_half_size
+    from planning.viewpoints.sampling import largest_buffer
+
+    mm = load_mission(m)
+    need = needed_half_size(mm)
+    seed = np.asarray(mm.target.seed_enu_m[:2])
+    ex = plan["exploration"]
+    assert need == pytest.approx(13.0 + mm.d_max_m + mm.viewpoints.box_margin_m
+                                 + largest_buffer(mm))
+    assert np.allclose(ex["area_min_xy"], seed - need) and np.allclose(ex["area_max_xy"], seed + need)
+    text = " ".join(r.output.split())
+    assert "survey covers" in text and ": covered" in text, text
     bad = tmp_path / "bad.toml"
     bad.write_text(_mission_text().replace("focal_length_mm = 30.0", ""))
     r = CliRunner().invoke(app, ["explore-plan", str(bad), "--out", str(tmp_path / "p2")])
     assert r.exit_code == 2 and "camera.focal_length_mm" in r.output
     assert not (tmp_path / "p2").exists()
+
+
+def test_coverage_note_names_the_sides_a_small_survey_misses(tmp_path):
+    from planning.exploration import coverage_note, needed_half_size
+
+    m = mission(tmp_path)
+    need = needed_half_size(m)
+    seed = np.asarray(m.target.seed_enu_m[:2])
+    note = coverage_note(m, seed - need, seed + [need - 8.0, need])
+    assert "short by 8.0 m east" in note and "west" not in note.split("short by")[1]
+    assert coverage_note(m, seed - need - 1, seed + need + 1).endswith(": covered")

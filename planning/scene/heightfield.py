@@ -18,13 +18,15 @@ and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.toler
   observed cells it is filled, per class, with the highest support of that class within that
   radius (a gap in a roof is roof; a gap at a crown's rim is crown, with the tree buffer).
   Farther, it stays unknown: a column of unlimited height that every viewpoint and leg keeps
-  the mission's largest buffer from (:data:`ANY_CLASS`). Never the nearest column's height,
-  which at a crown whose points were lost is the lawn around it.
+  the mission's largest buffer from. Never the nearest column's height, which at a crown
+  whose points were lost is the lawn around it.
 - *Ground labels out of place.* A point labelled as ground (lawn, street, water, ...) standing
-  more than :data:`GROUND_LABEL_MAX_RISE_M` above the local ground is a crown or a roof the
-  segmentation mistook: it takes the largest buffer, not the ground clearance.
-- *Split votes.* A point whose runner-up label (proxy PLY ``runner_up``) got at least
-  :data:`VOTE_DOUBT_SHARE` of its votes counts for both labels: the larger buffer holds.
+  more than :data:`GROUND_LABEL_MAX_RISE_M` above the local ground is something the
+  segmentation mistook (:data:`RAISED_GROUND_MAY_BE`): raised lawn keeps the tree buffer,
+  raised street the building's / car's, never the ground clearance.
+- *Split votes.* A point standing above the local ground whose runner-up label (proxy PLY
+  ``runner_up``) got at least :data:`VOTE_DOUBT_SHARE` of its votes counts for both labels:
+  the larger buffer holds. (On the ground the class does not move the surface.)
 
 Beyond the proxy's extent nothing is free either (clearance +inf there); the viewpoint box
 keeps the largest buffer inside the extent (:mod:`planning.viewpoints.sampling`).
@@ -51,9 +53,12 @@ from .proxy import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
                            L.PARKING, L.FOOTWAY})
-# Key of ``HeightField.label_z`` for surfaces whose class may be any obstacle (ground labels
-# out of place, filled holes next to them): they keep the largest buffer of the mission.
-ANY_CLASS = -1
+# What a ground-labelled surface standing well above the ground may really be
+# (GROUND_LABEL_MAX_RISE_M): raised "lawn" is vegetation standing up, a crown or a hedge (or a
+# green roof); raised street, water, parking, footway (None: every other ground label) is a
+# flat roof, a car or a wall top the segmentation took for asphalt, never a crown. Such points
+# count for these classes too, so the larger buffer holds (the tree's for raised lawn).
+RAISED_GROUND_MAY_BE = {L.LOW_VEGETATION: (L.TREE, L.BUILDING), None: (L.BUILDING, L.CAR)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,7 +72,7 @@ class HeightField:
                              # within HOLE_FILL_RADIUS_M, else the nearest (occluder only)
     top_label: np.ndarray    # (nx, ny) uint8 label of that highest point
     observed: np.ndarray     # (nx, ny) bool, cell held at least one proxy point
-    label_z: dict            # label (or ANY_CLASS) -> (nx, ny) highest z, -inf where none
+    label_z: dict            # label -> (nx, ny) highest z, -inf where none
     ground_z: float          # robust ground level of the box (m)
     mapped: np.ndarray       # (nx, ny) bool, inside the proxy's extent (outside is unknown)
     under_label: np.ndarray  # (nx, ny) uint8 ground label beneath (street under a car), 0 if none
@@ -101,12 +106,31 @@ class HeightField:
                                             mode="nearest").ravel()
         raised = np.isin(lab, list(GROUND_LABELS)) & (
             p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M)
-        layer_flat.append(flat[raised])
-        layer_z.append(p[raised, 2])
-        layer_lab.append(np.full(int(raised.sum()), ANY_CLASS, np.int64))
+        # ... unless it is the fringe of a roof: a height-field node just beyond a wall takes
+        # the roof's height and the lawn's label (the photo shows the lawn there). Within
+        # HOLE_FILL_RADIUS_M of building points at least as high (less 0.5 m) it is building.
+        bld = np.full(nx * ny, -np.inf)
+        b = lab == L.BUILDING
+        np.maximum.at(bld, flat[b], p[b, 2])
+        bld = _grey_max(bld.reshape(nx, ny), _disc(HOLE_FILL_RADIUS_M, cell_m)).ravel()
+        fringe = raised & (bld[flat] >= p[:, 2] - 0.5)
+        layer_flat.append(flat[fringe])
+        layer_z.append(p[fringe, 2])
+        layer_lab.append(np.full(int(fringe.sum()), L.BUILDING, np.int64))
+        raised &= ~fringe
+        for was, may_be in RAISED_GROUND_MAY_BE.items():
+            m = raised & ((lab == was) if was is not None else
+                          ~np.isin(lab, [k for k in RAISED_GROUND_MAY_BE if k is not None]))
+            for l in may_be:
+                layer_flat.append(flat[m])
+                layer_z.append(p[m, 2])
+                layer_lab.append(np.full(int(m.sum()), l, np.int64))
         if proxy.runner_up is not None:
             ru = proxy.runner_up[inside]
-            split = (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru != 255)
+            # Only where the surface stands up: a point on the ground is ground whatever the
+            # photos called it (lawn with a crown's shadow), so its class does not move it.
+            up = p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M
+            split = (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru != 255) & up
             layer_flat.append(flat[split])
             layer_z.append(p[split, 2])
             layer_lab.append(ru[split].astype(np.int64))
@@ -181,9 +205,9 @@ class HeightField:
         ``ground_clearance_m`` (unless the mission lists them explicitly, which ``buffer_of``
         reports as a non-None override via ``buffer_of.explicit``). ``ground=False`` leaves
         the ground labels out: obstacles only (the take-off column over home is checked so).
-        :data:`ANY_CLASS` surfaces and unknown cells keep the largest buffer
+        Unknown cells are columns of unlimited height that keep the largest buffer
         (``buffer_of.largest`` if given, else the largest over the labels present and the
-        ground clearance); unknown cells count as columns of unlimited height.
+        ground clearance): any class could stand there.
         Cells outside the proxy's extent get +inf: unknown is not free.
         """
         out = np.full(self.shape, -np.inf)
@@ -191,16 +215,12 @@ class HeightField:
         explicit = getattr(buffer_of, "explicit", set())
         largest = getattr(buffer_of, "largest", None)
         if largest is None:
-            largest = max([ground_clearance_m, *(float(buffer_of(l)) for l in self.label_z
-                                                 if l != ANY_CLASS)])
+            largest = max([ground_clearance_m, *(float(buffer_of(l)) for l in self.label_z)])
         for l, z in self.label_z.items():
             if not ground and l in GROUND_LABELS:
                 continue
-            if l == ANY_CLASS:
-                b = float(largest)
-            else:
-                b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
-                     else float(buffer_of(l)))
+            b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
+                 else float(buffer_of(l)))
             cur = by_buffer.get(b)
             by_buffer[b] = z if cur is None else np.maximum(cur, z)
         for b, z in by_buffer.items():

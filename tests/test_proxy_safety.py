@@ -1,0 +1,286 @@
+"""Plans on proxies made from PHOTOS are safe against the true scene (issue 16).
+
+The other safety tests plan on proxies ray-cast from the true scene, which never miss an
+object. Here the operator's path runs for real: rendered exploration photos (the default
+`gcs explore-plan` block, 18 photos at 70 m) → `gcs proxy` (pycolmap SfM, height field,
+labels voted from the SEGMENTATION NETWORK) → `gcs plan`; every airborne sample is then
+measured against the true surfaces. The House case of the issue — the tree south-east of the
+garage that the proxy lost — is a named regression test.
+
+The SfM runs are cached per module (one per scene, ~1-2 min each on 2 cores); the occupancy
+rules themselves are pinned by small hand-made proxies first.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+
+import numpy as np
+import pytest
+
+from planning import labels as L
+from planning.config import load_mission
+from planning.errors import InputError
+from planning.scene.heightfield import HeightField
+from planning.scene.proxy import ProxyModel
+from planning.tolerances import SFM_SAFETY_TOLERANCE_M
+
+from conftest import write_mission
+
+
+def _lawn(extent=40.0, spacing=0.5, z=0.0):
+    g = np.arange(0.0, extent, spacing) + spacing / 2
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    return np.column_stack([xx.ravel(), yy.ravel(), np.full(xx.size, z)])
+
+
+def _field(pts, lab, **kw):
+    return HeightField.from_proxy(ProxyModel(pts, np.asarray(lab, np.uint8), **kw), (0, 0),
+                                  (40, 40))
+
+
+def _buffers(tree=10.0):
+    f = lambda l: tree if l == L.TREE else 3.0      # noqa: E731
+    f.explicit, f.largest = set(), tree
+    return f
+
+
+def _at(field, clear, xy):
+    return field.clearance_at(clear, np.array([xy], float))[0]
+
+
+# --------------------------------------------------------------------------- occupancy rules
+
+def test_a_hole_in_the_proxy_is_not_lawn():
+    """A 5 x 5 m gap in a lawn (a crown whose points SfM lost): the old model filled it with
+    the lawn around it (clearance 3 m); now its inside is unknown and keeps the largest buffer
+    (10 m) everywhere within 10 m, as a column of unlimited height."""
+    pts = _lawn()
+    gap = (np.abs(pts[:, 0] - 20) < 2.5) & (np.abs(pts[:, 1] - 20) < 2.5)
+    f = _field(pts[~gap], np.full((~gap).sum(), L.LOW_VEGETATION))
+    clear = f.clearance(_buffers(), 3.0)
+    assert f.unknown[f.cell_index(np.array([[20.0, 20.0]]))[:2]].all()
+    assert np.isinf(_at(f, clear, (20.0, 20.0)))
+    assert np.isinf(_at(f, clear, (20.0 + 1.5 + 9.9, 20.0)))       # 9.9 m from the unknown
+    assert _at(f, clear, (20.0 + 1.5 + 10.6, 20.0)) == pytest.approx(3.0, abs=0.01)
+
+
+def test_a_narrow_gap_takes_the_highest_support_around_it():
+    """A one-cell gap in a 6 m roof is roof (6 m), not the lawn beside it."""
+    pts = _lawn()
+    roof = (pts[:, 0] > 10) & (pts[:, 0] < 20) & (pts[:, 1] > 10) & (pts[:, 1] < 20)
+    pts[roof, 2] = 6.0
+    lab = np.where(roof, L.BUILDING, L.LOW_VEGETATION)
+    hole = (np.abs(pts[:, 0] - 10.25) < 0.1) & (np.abs(pts[:, 1] - 15.25) < 0.1)  # roof edge
+    f = _field(pts[~hole], lab[~hole])
+    i, j, _ = f.cell_index(np.array([[10.25, 15.25]]))
+    assert not f.observed[i, j].any() and not f.unknown[i, j].any()
+    assert f.label_z[L.BUILDING][i[0], j[0]] == pytest.approx(6.0)
+    assert _at(f, f.clearance(_buffers(), 3.0), (10.25, 15.25)) >= 9.0 - 1e-9
+
+
+def test_lawn_standing_above_the_ground_keeps_the_tree_buffer_but_a_roof_fringe_does_not():
+    pts = _lawn()
+    lab = np.full(len(pts), L.LOW_VEGETATION)
+    crown = np.hypot(pts[:, 0] - 10, pts[:, 1] - 10) < 2.0          # a crown the network
+    pts[crown, 2] = 6.0                                             # called lawn
+    roof = (pts[:, 0] > 25) & (pts[:, 0] < 35) & (pts[:, 1] > 25) & (pts[:, 1] < 35)
+    pts[roof, 2] = 6.0
+    lab[roof] = L.BUILDING
+    fringe = (pts[:, 0] > 35) & (pts[:, 0] < 35.5) & (pts[:, 1] > 25) & (pts[:, 1] < 35)
+    pts[fringe, 2] = 6.0                   # the node beyond the wall: roof height, lawn label
+    f = _field(pts, lab)
+    clear = f.clearance(_buffers(), 3.0)
+    # 8 m beside the crown's edge the tree buffer holds: 6 + sqrt(10² - 8²) = 12 m.
+    assert _at(f, clear, (10.0 + 2.0 + 8.0, 10.0)) >= 12.0 - 0.1
+    # Beside the fringe only the building's 3 m: free at 4 m from it.
+    assert _at(f, clear, (35.5 + 4.0, 30.0)) == pytest.approx(3.0, abs=0.01)
+
+
+def test_split_votes_keep_the_larger_buffer_through_the_proxy_file(tmp_path):
+    """A crown the majority called building (votes 5 : 4 tree) keeps the tree's 10 m: the
+    runner-up travels in the proxy PLY (optional properties) into the occupancy."""
+    pts = _lawn()
+    lab = np.full(len(pts), L.LOW_VEGETATION)
+    crown = np.hypot(pts[:, 0] - 20, pts[:, 1] - 20) < 2.0
+    pts[crown, 2] = 6.0
+    lab[crown] = L.BUILDING
+    ru = np.where(crown, L.TREE, 255).astype(np.uint8)
+    share = np.where(crown, 4 / 9, 0.0)
+    ProxyModel(pts, lab, runner_up=ru, runner_up_support=share).to_ply(tmp_path / "p.ply")
+    back = ProxyModel.from_ply(tmp_path / "p.ply")
+    assert (back.runner_up == ru).all() and np.allclose(back.runner_up_support, share)
+    f = HeightField.from_proxy(back, (0, 0), (40, 40))
+    assert _at(f, f.clearance(_buffers(), 3.0), (20.0 + 2.0 + 8.0, 20.0)) >= 12.0 - 0.1
+    sure = HeightField.from_proxy(ProxyModel(pts, lab), (0, 0), (40, 40))
+    assert _at(sure, sure.clearance(_buffers(), 3.0), (20.0 + 2.0 + 8.0, 20.0)) < 4.0
+
+
+def test_completeness_counts_what_the_proxy_lacks():
+    """Hand-solved: 4 true tree cells at 7 m, the proxy has two of them at 6.8 m, one at 5.6 m
+    and lacks one (lawn at 0 m); 12 lawn cells all present."""
+    from planning.scene.completeness import completeness
+
+    tz = np.zeros((4, 4))
+    lab = np.full((4, 4), L.LOW_VEGETATION, np.uint8)
+    tz[:2, :2], lab[:2, :2] = 7.0, L.TREE
+    pz = np.zeros((4, 4))
+    pz[0, 0] = pz[0, 1] = 6.8
+    pz[1, 0] = 5.6
+    c = completeness(tz, lab, np.zeros((4, 4)), pz)
+    tree = c["per_class"]["tree"]
+    assert (tree["within_0.5m"], tree["within_2m"], tree["missed_2m"]) == (0.5, 0.75, 0.25)
+    assert c["per_class"]["low_vegetation"]["within_0.5m"] == 1.0
+    assert c["obstacle_area_m2"] == 1.0 and c["obstacle_missed_m2"] == 0.25
+    # The planner's view: that cell unknown (kept the largest buffer from) is not a miss.
+    known = np.ones((4, 4), bool)
+    known[1, 1] = False
+    c = completeness(tz, lab, np.zeros((4, 4)), pz, known)
+    assert c["obstacle_missed_m2"] == 0.0 and c["unknown_m2"] == 0.25
+
+
+def test_plan_warns_when_its_box_leaves_the_survey(site_factory, caplog):
+    """The House's box (target ± 22 m) + the tree buffer reaches 18 m beyond its 50 m scene:
+    `gcs plan` warns (the plan stays safe, views from there are lost), naming the survey."""
+    mission, site = site_factory("house", 0, "house")
+    from planning.viewpoints.sampling import build_airspace
+
+    with caplog.at_level(logging.WARNING, logger="planning.viewpoints.sampling"):
+        build_airspace(mission, site.proxy, site.target)
+    text = " ".join(r.getMessage() for r in caplog.records)
+    assert re.search(r"largest buffer \(10 m\) reaches up to 18\.\d m beyond the surveyed", text)
+
+
+# --------------------------------------------------------------------------- real photo path
+
+SCENES = {"house": ("house", 0, "house", ""),
+          "random3": ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n")}
+
+
+@pytest.fixture(scope="module")
+def photo_proxies(tmp_path_factory):
+    """scene key -> dict(mission, photos, result): photos rendered from the truth and turned
+    into a proxy by `gcs proxy`'s code with the segmentation network; built on first use."""
+    from gcs.cli_proxy import (
+        _scene_for,
+        build_proxy,
+        render_exploration,
+        segmentation_labeller,
+        write_proxy,
+    )
+    from planning.exploration import default_area, exploration_plan
+
+    cache = {}
+
+    def get(key):
+        if key not in cache:
+            scene, seed, base, extra = SCENES[key]
+            d = tmp_path_factory.mktemp(key)
+            m = load_mission(write_mission(d / "m", scene, seed, base=base, extra=extra))
+            s = _scene_for(m, None)
+            plan = exploration_plan(m, *default_area(m, (s.extent_min, s.extent_max)))
+            render_exploration(m, plan, d / "photos", None)
+            res = build_proxy(d / "photos", m, labeller=segmentation_labeller())
+            write_proxy(res, d / "proxy.ply")
+            cache[key] = {"dir": d, "mission": m, "result": res, "scene": s}
+        return cache[key]
+    return get
+
+
+def _on_photo_proxy(entry):
+    """The mission with [scene] proxy = the proxy from photos. A home the occupancy refuses is
+    replaced by the spot the refusal suggests (as the operator would)."""
+    from planning.pipeline import make_plan
+
+    d, m = entry["dir"], entry["mission"]
+    text = m.path.read_text().replace(str(m.scene.proxy), str(d / "proxy.ply"))
+    path = d / "on_photos.toml"
+    path.write_text(text)
+    mission = load_mission(path).with_overrides(time_limit_s=2.0)
+    try:
+        return mission, make_plan(mission, baselines=False), None
+    except InputError as e:
+        hint = re.search(r"e\.g\. \[([-\d., ]+)\]", str(e))
+        if e.key != "vehicle.home_enu_m" or hint is None:
+            raise
+        home = f"home_enu_m = [{hint.group(1)}]"
+        path.write_text(re.sub(r"home_enu_m = \[[^\]]*\]", home, text) if "home_enu_m" in text
+                        else text + f"\n[vehicle]\n{home}\n")
+        mission = load_mission(path).with_overrides(time_limit_s=2.0)
+        return mission, make_plan(mission, baselines=False), str(e)
+
+
+def _true_clearances(mission, traj, scene):
+    from test_plan_invariants import _samples, _true_distance
+
+    pts = _samples(traj)
+    tree = scene.face_labels == L.TREE
+    solid = np.isin(scene.face_labels, [L.BUILDING, L.CAR, L.OTHER]) & (scene.face_instance > 0)
+    ground = scene.face_instance == 0
+    return pts, {k: _true_distance(scene, pts, m) for k, m in
+                 (("tree", tree), ("solid", solid), ("ground", ground)) if m.any()}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", list(SCENES))
+def test_plans_on_proxies_from_photos_are_safe_against_the_true_scene(photo_proxies, key):
+    entry = photo_proxies(key)
+    mission, result, _ = _on_photo_proxy(entry)
+    traj = result.trajectory
+    _, d = _true_clearances(mission, traj, entry["scene"])
+    tol = SFM_SAFETY_TOLERANCE_M
+    assert d["tree"].min() >= mission.buffer_for(L.TREE) - tol
+    assert d["solid"].min() >= mission.viewpoints.safety_buffer_m - tol
+    assert d["ground"].min() >= mission.viewpoints.min_ground_clearance_m - tol
+    v = mission.vehicle
+    air = traj.positions[1:-1]
+    assert air[:, 2].min() >= v.min_altitude_m and air[:, 2].max() <= v.max_altitude_m
+    assert np.allclose(traj.positions[0], v.home_enu_m)
+    assert result.plan["metrics"]["images"] >= 20
+
+
+@pytest.mark.slow
+def test_house_tree_south_east_of_the_garage_is_kept_at_its_buffer(photo_proxies):
+    """Issue 16's case: the SfM proxy lacked the ~7 m tree at (21, -23) (its five crown points
+    were cut as outliers; the hole took the lawn around it) and the plan passed 5.3 m from it
+    (3.3 m in the issue's run). Now the crown is in the occupancy and the plan keeps 10 m."""
+    entry = photo_proxies("house")
+    scene = entry["scene"]
+    proxy = entry["result"].proxy
+    crown = np.hypot(proxy.points_enu[:, 0] - 21.0, proxy.points_enu[:, 1] + 23.0) < 2.2
+    assert proxy.points_enu[crown, 2].max() > 5.0          # the crown is in the proxy
+    mission, result, _ = _on_photo_proxy(entry)
+    tree9 = (scene.face_labels == L.TREE) & (
+        np.hypot(*(scene.vertices[scene.triangles[:, 0], :2] - [21.0, -23.0]).T) < 3.0)
+    from test_plan_invariants import _samples, _true_distance
+
+    d = _true_distance(scene, _samples(result.trajectory), tree9)
+    assert d.min() >= mission.buffer_for(L.TREE) - SFM_SAFETY_TOLERANCE_M
+
+
+@pytest.mark.slow
+def test_a_proxy_from_one_flight_line_is_refused_with_the_reason(photo_proxies, tmp_path):
+    """Too poor to plan on: the photos of the western flight line only map x < ~-2 m, through
+    the target. `gcs plan` refuses and says why; nothing is flown."""
+    import shutil
+
+    from gcs.cli_proxy import build_proxy, segmentation_labeller, write_proxy
+    from planning.pipeline import make_plan
+
+    entry = photo_proxies("house")
+    src, m = entry["dir"] / "photos", entry["mission"]
+    line = tmp_path / "line"
+    line.mkdir()
+    import json
+    for j in sorted(src.glob("*.json")):
+        if json.loads(j.read_text())["enu_m"][0] < -10:
+            for f in (j, j.with_suffix(".jpg")):
+                shutil.copy(f, line)
+    res = build_proxy(line, m, labeller=segmentation_labeller())
+    write_proxy(res, tmp_path / "line.ply")
+    path = tmp_path / "m.toml"
+    path.write_text(m.path.read_text().replace(str(m.scene.proxy), str(tmp_path / "line.ply")))
+    with pytest.raises(InputError, match="touches the border of the proxy") as e:
+        make_plan(load_mission(path), baselines=False)
+    assert e.value.key == "scene.proxy"
