@@ -206,8 +206,9 @@ def completeness_lines(c: dict) -> list[str]:
                         for k, v in g["per_class"].items() if v["area_m2"] > 0)
         lines.append(f"completeness of the {what} (share of the true top surface within 0.5 m / "
                      f"2 m, and > 2 m above it): {per}; obstacles missed "
-                     f"{g['obstacle_missed_m2']:.1f} of {g['obstacle_area_m2']:.0f} m², unknown "
-                     f"{g['unknown_m2']:.1f} m²")
+                     f"{g['obstacle_missed_m2']:.1f} of {g['obstacle_area_m2']:.0f} m² "
+                     f"({g['obstacle_missed_beyond_edges_m2']:.1f} m² farther than 1 m from "
+                     f"what the proxy has of them), unknown {g['unknown_m2']:.1f} m²")
     return lines
 
 

@@ -7,7 +7,8 @@ labels voted from the SEGMENTATION NETWORK) → `gcs plan`; every airborne sampl
 measured against the true surfaces. The House case of the issue — the tree south-east of the
 garage that the proxy lost — is a named regression test.
 
-The SfM runs are cached per module (one per scene, ~1-2 min each on 2 cores); the occupancy
+The SfM runs and the plans on them are cached per module (one per scene: render, segment,
+reconstruct, plan — ~2 min each on 2 idle cores, 4-5 min under a load of 12); the occupancy
 rules themselves are pinned by small hand-made proxies first.
 """
 
@@ -133,6 +134,9 @@ def test_completeness_counts_what_the_proxy_lacks():
     assert (tree["within_0.5m"], tree["within_2m"], tree["missed_2m"]) == (0.5, 0.75, 0.25)
     assert c["per_class"]["low_vegetation"]["within_0.5m"] == 1.0
     assert c["obstacle_area_m2"] == 1.0 and c["obstacle_missed_m2"] == 0.25
+    assert c["obstacle_missed_beyond_edges_m2"] == 0.0      # 0.5 m from the tree it has
+    lost = completeness(tz, lab, np.zeros((4, 4)), np.zeros((4, 4)))   # the whole tree lost
+    assert lost["obstacle_missed_m2"] == lost["obstacle_missed_beyond_edges_m2"] == 1.0
     # The planner's view: that cell unknown (kept the largest buffer from) is not a miss.
     known = np.ones((4, 4), bool)
     known[1, 1] = False
@@ -154,8 +158,11 @@ def test_plan_warns_when_its_box_leaves_the_survey(site_factory, caplog):
 
 # --------------------------------------------------------------------------- real photo path
 
-SCENES = {"house": ("house", 0, "house", ""),
-          "random3": ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n")}
+# The House and a randomised House layout (trees, cars, the road and the neighbours moved; its
+# own home). The random training layouts ("random") are 60 m wide (more photos) and on seed 3
+# the network labels the target's roof next to the seed street, so the plan is refused at
+# the target ("seed ... is not on a building") — a refusal with its reason, but no flight.
+SCENES = {"house": ("house", 0, "house", ""), "house_seed3": ("house", 3, "house", "")}
 
 
 @pytest.fixture(scope="module")
@@ -184,6 +191,7 @@ def photo_proxies(tmp_path_factory):
             res = build_proxy(d / "photos", m, labeller=segmentation_labeller())
             write_proxy(res, d / "proxy.ply")
             cache[key] = {"dir": d, "mission": m, "result": res, "scene": s}
+            cache[key]["plan"] = _on_photo_proxy(cache[key])
         return cache[key]
     return get
 
@@ -226,7 +234,7 @@ def _true_clearances(mission, traj, scene):
 @pytest.mark.parametrize("key", list(SCENES))
 def test_plans_on_proxies_from_photos_are_safe_against_the_true_scene(photo_proxies, key):
     entry = photo_proxies(key)
-    mission, result, _ = _on_photo_proxy(entry)
+    mission, result, _ = entry["plan"]
     traj = result.trajectory
     _, d = _true_clearances(mission, traj, entry["scene"])
     tol = SFM_SAFETY_TOLERANCE_M
@@ -250,7 +258,7 @@ def test_house_tree_south_east_of_the_garage_is_kept_at_its_buffer(photo_proxies
     proxy = entry["result"].proxy
     crown = np.hypot(proxy.points_enu[:, 0] - 21.0, proxy.points_enu[:, 1] + 23.0) < 2.2
     assert proxy.points_enu[crown, 2].max() > 5.0          # the crown is in the proxy
-    mission, result, _ = _on_photo_proxy(entry)
+    mission, result, _ = entry["plan"]
     tree9 = (scene.face_labels == L.TREE) & (
         np.hypot(*(scene.vertices[scene.triangles[:, 0], :2] - [21.0, -23.0]).T) < 3.0)
     from test_plan_invariants import _samples, _true_distance

@@ -31,6 +31,11 @@ def test_majority_ties_and_unseen_points():
     assert v.labels.tolist() == [L.TREE, L.OTHER]
     assert v.votes.tolist() == [3, 0] and v.support[0] == pytest.approx(2 / 3)
     assert np.isnan(v.support[1])
+    # The doubt travels with the vote: runner-up building with 1 of 3 votes; none for the unseen.
+    assert v.runner_up.tolist() == [L.BUILDING, 255]
+    assert v.runner_up_support[0] == pytest.approx(1 / 3) and v.runner_up_support[1] == 0.0
+    unanimous = vote_labels(pts, ip, cm, c, R, CAM, [full(L.TREE)] * 3)
+    assert unanimous.runner_up[0] == 255 and unanimous.runner_up_support[0] == 0.0
     # Tie 1 : 1 goes to the lower id.
     v = vote_labels(pts, ip, cm, c, R, CAM, [full(L.TREE), full(L.STREET), full(L.OTHER)])
     assert v.labels[0] == L.OTHER          # 0 (other), 2 (street), 4 (tree): 1 : 1 : 1 -> 0

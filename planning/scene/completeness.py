@@ -21,6 +21,7 @@ is pure over the rasters.
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from .. import labels as L
 
@@ -28,6 +29,9 @@ from .. import labels as L
 # is an obstacle (m): more than a kerb or a lawn's relief, less than a car (1.5 m).
 WITHIN_M = (0.5, 2.0)
 OBSTACLE_RISE_M = 0.5
+# Misses within this distance (m) of surface of their class that the proxy has count as soft
+# edges, farther as lost objects (``obstacle_missed_beyond_edges_m2``).
+EDGE_M = 1.0
 
 
 def true_top_surface(scene, lo_xy, hi_xy, cell_m: float = 0.5
@@ -75,7 +79,9 @@ def completeness(true_top_z: np.ndarray, true_label: np.ndarray, true_ground_z: 
 
     Returns ``per_class`` {name: {"area_m2", "within_0.5m", "within_2m", "missed_2m"}} (shares
     of that class's true top area), ``obstacle_area_m2``, ``obstacle_missed_m2`` (true
-    obstacle cells more than 2 m above the proxy), ``unknown_m2`` (true cells the planner does
+    obstacle cells more than 2 m above the proxy), ``obstacle_missed_beyond_edges_m2`` (of
+    those, the cells farther than :data:`EDGE_M` from surface of their class that the proxy
+    has: lost objects rather than soft edges), ``unknown_m2`` (true cells the planner does
     not model) and the same shares over all cells (``all``)."""
     tz = np.asarray(true_top_z, float)
     pz = np.asarray(proxy_top_z, float)
@@ -100,12 +106,23 @@ def completeness(true_top_z: np.ndarray, true_label: np.ndarray, true_ground_z: 
         return out
 
     per_class = {}
+    # A miss within EDGE_M of surface of the same class that the proxy has (within 2 m) is a
+    # soft edge — the height field resolves edges to its sparse point spacing, which the stated
+    # tolerance of the safety tests covers; a miss farther is a lost object (or a lost part).
+    far = np.zeros(tz.shape, bool)
     for k in np.unique(lab[valid]):
-        per_class[L.name_of(int(k))] = shares(valid & (lab == k))
+        cls = valid & (lab == k)
+        per_class[L.name_of(int(k))] = shares(cls)
+        good = cls & (np.abs(diff) <= WITHIN_M[-1])
+        if (missed & cls).any():
+            dist = (ndimage.distance_transform_edt(~good) * cell_m if good.any()
+                    else np.full(tz.shape, np.inf))
+            far |= missed & cls & (dist > EDGE_M + 1e-9)
     obstacle = valid & (tz > np.nan_to_num(true_ground_z, nan=0.0) + OBSTACLE_RISE_M)
     return {"per_class": per_class, "all": shares(valid),
             "obstacle_area_m2": round(float(obstacle.sum() * a), 2),
             "obstacle_missed_m2": round(float((obstacle & missed).sum() * a), 2),
+            "obstacle_missed_beyond_edges_m2": round(float((obstacle & far).sum() * a), 2),
             "unknown_m2": round(float(unknown.sum() * a), 2)}
 
 
