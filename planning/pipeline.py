@@ -124,7 +124,8 @@ def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
     obstacle buffer over its column. None if there is none."""
     f = airspace.field
     from .scene.heightfield import GROUND_LABELS
-    ok = (f.mapped & ~np.isfinite(airspace.obstacle_clearance)
+    # -inf: no obstacle buffer over the column (+inf: within the largest buffer of unknown).
+    ok = (f.mapped & np.isneginf(airspace.obstacle_clearance)
           & np.isin(f.top_label, list(GROUND_LABELS)) & (f.top_z <= f.ground_z + 0.5))
     if not ok.any():
         return None
@@ -153,6 +154,11 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
                          f"({L.name_of(airspace.field.top_label[i[0], j[0]])} up to {top:.1f} m); "
                          f"choose open ground{hint}", key="vehicle.home_enu_m")
     column = airspace.obstacle_clearance[i[0], j[0]]
+    if np.isposinf(column):
+        raise InputError(f"{home.round(1).tolist()}: the take-off column passes within the "
+                         "largest buffer of ground the proxy does not show (a gap in the "
+                         f"reconstruction: unknown, not free); choose mapped open ground{hint}",
+                         key="vehicle.home_enu_m")
     if column > home[2]:
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within an "
                          f"obstacle's safety buffer up to {column:.1f} m (trees keep "

@@ -67,14 +67,16 @@ strict = False
 HOLE_FILL_RADIUS_M = 1.0
 # Farther from support the cell stays unknown: a column of unlimited height that every
 # viewpoint and leg keeps the LARGEST buffer of the mission from (any class could stand there).
-# Beyond the proxy's extent the viewpoint box stays that largest buffer inside the map.
+# (Beyond the proxy's extent: clearance +inf, viewpoints a general buffer inside, and a warning
+# when the planning box + the largest buffer leaves the survey; viewpoints/sampling.py.)
 
 # A point labelled as ground (street, lawn, water, ...) that stands more than this (m) above
 # the local ground (the lowest observed surface within GROUND_WINDOW_M) is not ground: the
-# segmentation mistook a crown, a hedge or a roof for lawn or street. Such points take the
-# largest buffer of the mission instead of the ground clearance. 2 m: no lawn, road or water
-# rises so far above the ground around it; a car (1.5 m) is not needed to be caught (its own
-# buffer is the general one, which the ground clearance matches in the embedded missions).
+# segmentation mistook a crown, a hedge or a roof for lawn or street. Such points keep the
+# buffers of what they may be (heightfield.RAISED_GROUND_MAY_BE: raised lawn the tree's) instead
+# of the ground clearance. 2 m: no lawn, road or water rises so far above the ground around it;
+# a car (1.5 m) need not be caught (its buffer is the general one, which the ground clearance
+# matches in the embedded missions).
 GROUND_LABEL_MAX_RISE_M = 2.0
 # Half side (m) of the square window in which the local ground is the lowest observed surface:
 # wider than a tree crown or a house (so the ground around them is in the window), narrow

@@ -118,6 +118,30 @@ def test_split_votes_keep_the_larger_buffer_through_the_proxy_file(tmp_path):
     assert _at(sure, sure.clearance(_buffers(), 3.0), (20.0 + 2.0 + 8.0, 20.0)) < 4.0
 
 
+def test_a_small_crown_seen_by_few_features_survives_the_outlier_filter():
+    """The House's lost tree: 4 crown points 6.5 m above a lawn of well-spread ground points.
+    The statistical filter alone cuts them (their nearest neighbours are ground); the cluster
+    rule keeps them. A lone mismatch floating at 6 m is still dropped."""
+    from planning.sfm import SparseModel, clean_sparse
+
+    rng = np.random.default_rng(0)
+    ground = np.column_stack([rng.uniform(0, 20, 400), rng.uniform(0, 20, 400),
+                              rng.normal(0, 0.05, 400)])
+    crown = np.array([[10.0, 10.0, 6.8], [10.4, 10.2, 6.5], [9.7, 10.3, 6.4], [10.1, 9.6, 6.6]])
+    lone = np.array([[4.0, 15.0, 6.0]])
+    pts = np.vstack([ground, crown, lone])
+    n = len(pts)
+    model = SparseModel(image_names=("a",), centres_enu=np.zeros((1, 3)),
+                        R_world_from_camera=np.eye(3)[None], points_enu=pts,
+                        colors=np.zeros((n, 3), np.uint8), errors_px=np.full(n, 0.5),
+                        track_indptr=np.arange(0, 3 * n + 1, 3),
+                        track_images=np.zeros(3 * n, np.int64), input_names=("a",),
+                        registration_rms_m=0.0)
+    keep = clean_sparse(model)
+    assert keep[400:404].all() and not keep[404]
+    assert not clean_sparse(model, cluster_points=10)[400:404].any()   # the filter alone
+
+
 def test_completeness_counts_what_the_proxy_lacks():
     """Hand-solved: 4 true tree cells at 7 m, the proxy has two of them at 6.8 m, one at 5.6 m
     and lacks one (lawn at 0 m); 12 lawn cells all present."""
@@ -144,14 +168,17 @@ def test_completeness_counts_what_the_proxy_lacks():
     assert c["obstacle_missed_m2"] == 0.0 and c["unknown_m2"] == 0.25
 
 
-def test_plan_warns_when_its_box_leaves_the_survey(site_factory, caplog):
+def test_plan_warns_when_its_box_leaves_the_survey(caplog):
     """The House's box (target ± 22 m) + the tree buffer reaches 18 m beyond its 50 m scene:
     `gcs plan` warns (the plan stays safe, views from there are lost), naming the survey."""
-    mission, site = site_factory("house", 0, "house")
+    from conftest import ROOT
+    from planning.semantics.target import extract_target
     from planning.viewpoints.sampling import build_airspace
 
+    mission = load_mission(ROOT / "missions" / "house.toml")
+    proxy = ProxyModel.from_ply(mission.scene.proxy)
     with caplog.at_level(logging.WARNING, logger="planning.viewpoints.sampling"):
-        build_airspace(mission, site.proxy, site.target)
+        build_airspace(mission, proxy, extract_target(proxy, mission.target.seed_enu_m))
     text = " ".join(r.getMessage() for r in caplog.records)
     assert re.search(r"largest buffer \(10 m\) reaches up to 18\.\d m beyond the surveyed", text)
 

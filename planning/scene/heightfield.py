@@ -29,7 +29,8 @@ and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.toler
   the larger buffer holds. (On the ground the class does not move the surface.)
 
 Beyond the proxy's extent nothing is free either (clearance +inf there); the viewpoint box
-keeps the largest buffer inside the extent (:mod:`planning.viewpoints.sampling`).
+stays the general buffer inside the extent and `gcs plan` warns when the box plus the largest
+buffer leaves it (:mod:`planning.viewpoints.sampling`, which says why not the largest).
 """
 
 from __future__ import annotations
