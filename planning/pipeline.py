@@ -302,6 +302,8 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
                 "random": lambda: plan_random(site), "circle": lambda: plan_circle(site)}[planner]()
     with stage("safety"):
         restricted = check_safety(mission, site.airspace, traj)
+    if site.airspace.survey_note:          # the survey was smaller than what the plan flies near
+        log.warning("%s", site.airspace.survey_note)
     with stage("quality"):
         predicted, per_point, curve = evaluate(site, traj)
     curves = {f"curve_{planner}": curve}

@@ -14,7 +14,6 @@ rules themselves are pinned by small hand-made proxies first.
 
 from __future__ import annotations
 
-import logging
 import re
 
 import numpy as np
@@ -168,19 +167,28 @@ def test_completeness_counts_what_the_proxy_lacks():
     assert c["obstacle_missed_m2"] == 0.0 and c["unknown_m2"] == 0.25
 
 
-def test_plan_warns_when_its_box_leaves_the_survey(caplog):
+def test_plan_warns_when_its_box_leaves_the_survey():
     """The House's box (target ± 22 m) + the tree buffer reaches 18 m beyond its 50 m scene:
-    `gcs plan` warns (the plan stays safe, views from there are lost), naming the survey."""
+    `gcs plan` warns (the plan stays safe, views from there are lost), naming the survey —
+    once a plan is made (`make_plan` logs the airspace's note after the safety check)."""
     from conftest import ROOT
     from planning.semantics.target import extract_target
     from planning.viewpoints.sampling import build_airspace
 
     mission = load_mission(ROOT / "missions" / "house.toml")
     proxy = ProxyModel.from_ply(mission.scene.proxy)
-    with caplog.at_level(logging.WARNING, logger="planning.viewpoints.sampling"):
-        build_airspace(mission, proxy, extract_target(proxy, mission.target.seed_enu_m))
-    text = " ".join(r.getMessage() for r in caplog.records)
-    assert re.search(r"largest buffer \(10 m\) reaches up to 18\.\d m beyond the surveyed", text)
+    air = build_airspace(mission, proxy, extract_target(proxy, mission.target.seed_enu_m))
+    assert re.search(r"largest buffer \(10 m\) reaches up to 18\.\d m beyond the surveyed",
+                     air.survey_note)
+    # A survey spanning box + buffer gives no note: the House proxy grown by 20 m of lawn.
+    g = np.arange(-50.0, 50.0, 0.5)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    far = (np.abs(xx) > 26) | (np.abs(yy) > 26)
+    lawn = np.column_stack([xx[far], yy[far], np.zeros(far.sum())])
+    big = ProxyModel(np.vstack([proxy.points_enu, lawn]),
+                     np.concatenate([proxy.labels, np.full(len(lawn), L.LOW_VEGETATION)]))
+    assert build_airspace(mission, big, extract_target(big, mission.target.seed_enu_m)
+                          ).survey_note is None
 
 
 # --------------------------------------------------------------------------- real photo path

@@ -6,6 +6,7 @@ label tests; bad inputs go through the real `gcs proxy` command.
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 
@@ -265,6 +266,10 @@ def test_gcs_proxy_command_writes_the_proxy_and_compares_with_ground_truth(run, 
     assert r.exit_code == 0, r.output
     text = " ".join(r.output.split())
     assert "8/8 photos registered" in text and "label agreement 0.9" in text
+    # Completeness too (issue 16): what the proxy lacks of the true top surface, per class.
+    m = re.search(r"completeness of the planner occupancy .*? building (\d+)%/(\d+)%", text)
+    assert m and int(m.group(2)) >= 80, text
+    assert "obstacles missed" in text
     p = ProxyModel.from_ply(out)
     assert len(p) > 2000 and out.with_suffix(".views.npz").exists()
     # No temporary files left next to the outputs.

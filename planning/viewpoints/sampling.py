@@ -45,6 +45,9 @@ class Airspace:
     restricted_labels: tuple[int, ...]
     restricted_limits_m: tuple[float, ...]
     obstacle_clearance: np.ndarray   # like clearance, without ground labels (take-off column)
+    # Set when the planning box + the largest buffer leaves the surveyed area: `gcs plan` warns
+    # with it once a plan is made (not before an input error, whose one line it would muddle).
+    survey_note: str | None = None
 
     def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
         i, j, inside = self.field.cell_index(xy)
@@ -98,15 +101,17 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2] - edge)
     short = float(max(np.max(want_lo - largest - p_lo[:2]) * -1,
                       np.max(want_hi + largest - p_hi[:2])))
+    note = None
     if short > 0.5:
-        log.warning(
+        note = (
             "the planning box (x %.1f..%.1f, y %.1f..%.1f m: target +- d_max + margin) plus the "
             "largest buffer (%.0f m) reaches up to %.1f m beyond the surveyed area (proxy x "
             "%.1f..%.1f, y %.1f..%.1f m): viewpoints stay %.0f m inside it, so whatever stands "
             "just beyond the survey's edge keeps only the general buffer, and views from "
-            "outside it are lost. Survey the box + buffer (`gcs explore-plan` does by default)",
-            want_lo[0], want_hi[0], want_lo[1], want_hi[1], largest, short, p_lo[0], p_hi[0],
-            p_lo[1], p_hi[1], edge)
+            "outside it are lost. Survey the box + buffer (`gcs explore-plan` does by default)"
+            % (want_lo[0], want_hi[0], want_lo[1], want_hi[1], largest, short, p_lo[0], p_hi[0],
+               p_lo[1], p_hi[1], edge))
+        log.info("%s", note)
     # Room for at least one ring of viewpoints outside the buffer.
     need = mission.viewpoints.safety_buffer_m + mission.viewpoints.grid_spacing_m
     if (t_lo[0] - p_lo[0] < need or t_lo[1] - p_lo[1] < need or p_hi[0] - t_hi[0] < need
@@ -150,7 +155,7 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
         prohibited = ndimage.binary_dilation(pro, structure=gap <= PROHIBITED_MARGIN_M)
     restricted = tuple(sorted(air.restricted))
     return Airspace(field, clearance, box_lo, box_hi, prohibited, restricted,
-                    tuple(air.restricted[l] for l in restricted), obstacles)
+                    tuple(air.restricted[l] for l in restricted), obstacles, note)
 
 
 @dataclass(frozen=True, eq=False)
