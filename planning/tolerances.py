@@ -60,8 +60,9 @@ strict = False
 # A raster cell without any proxy point (a gap in the SfM height field: no texture, too few
 # photos, a crown whose few features the filters dropped) is "unknown". A gap up to about twice
 # this radius wide between observed cells is bridged conservatively: each cell within this
-# distance (m) of support takes, per class, the HIGHEST support of that class within the same
-# distance — so a gap in a roof takes the roof, a gap between a crown and the lawn takes the
+# distance (m) of support takes, per class, the HIGHEST support of that class around it, grown
+# inward from the hole's border ring by ring (3 x 3 maximum over the cells known so far, not
+# an object 1 m away behind observed ground) — so a gap in a roof takes the roof, a gap between a crown and the lawn takes the
 # crown with the tree buffer. 1 m is the height field's own search radius (sfm.py), so a cell
 # of a 0.5 m SfM proxy is never bridged across more than the densification already spans.
 HOLE_FILL_RADIUS_M = 1.0

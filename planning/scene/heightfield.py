@@ -15,8 +15,8 @@ RaycastingScene): the whole scene occludes, not only the target.
 and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.tolerances`:
 
 - *Holes.* A cell without a proxy point is unknown. Within :data:`HOLE_FILL_RADIUS_M` of
-  observed cells it is filled, per class, with the highest support of that class within that
-  radius (a gap in a roof is roof; a gap at a crown's rim is crown, with the tree buffer).
+  observed cells it is filled, per class, with the highest support of that class around it
+  (grown inward from the hole's border, one ring of cells at a time) (a gap in a roof is roof; a gap at a crown's rim is crown, with the tree buffer).
   Farther, it stays unknown: a column of unlimited height that every viewpoint and leg keeps
   the mission's largest buffer from. Never the nearest column's height, which at a crown
   whose points were lost is the lawn around it.
@@ -157,13 +157,22 @@ class HeightField:
             dist, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
             fill = (~observed) & (dist * cell_m <= HOLE_FILL_RADIUS_M + 1e-9)
             unknown = (~observed) & ~fill
-            disc = _disc(HOLE_FILL_RADIUS_M, cell_m)
+            # The fill grows inward from the hole's own border, one ring of cells at a time
+            # (3 x 3 maximum over the cells known so far): a hole takes what surrounds IT,
+            # not an object 1 m away behind observed ground (LiDAR's random one-cell gaps).
             nearest_top = top[ii, jj]
             top_lab = top_lab[ii, jj]
-            for z in label_z.values():
-                z[fill] = _grey_max(z, disc)[fill]
-            high = _grey_max(top, disc)
-            top = np.where(fill, high, nearest_top)
+            layers = [*label_z.values(), top]
+            known = observed.copy()
+            ring = np.ones((3, 3), bool)
+            while (fill & ~known).any():
+                grow = fill & ~known & ndimage.binary_dilation(known, structure=ring)
+                if not grow.any():
+                    break
+                for z in layers:
+                    z[grow] = _grey_max(np.where(known, z, -np.inf), ring)[grow]
+                known |= grow
+            top = np.where(fill, top, nearest_top)
         elif not observed.any():
             top = np.full((nx, ny), ground)
         xs = lo_xy[0] + (np.arange(nx) + 0.5) * cell_m
