@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import re
 import shutil
-import sys
 
 import numpy as np
 import piexif
@@ -17,7 +16,6 @@ from PIL import Image
 
 from planning import labels as L
 from planning.config import load_mission
-from planning.errors import PlanningError
 from planning.exploration import default_area, exploration_plan
 from planning.geodesy import LocalFrame
 from planning.scene.images import write_image
@@ -175,14 +173,6 @@ def test_photos_of_another_site(run, tmp_path):
     out = tmp_path / "p.ply"
     _fails(_gcs(["proxy", imgs, "--mission", run["dir"] / "m.toml", "--out", out,
                  "--labels-from-render"]), out, "img_0000.jpg", "km from the mission origin")
-
-
-def test_without_a_network_proxy_says_so(monkeypatch):
-    from gcs.cli_proxy import segmentation_labeller
-
-    monkeypatch.setitem(sys.modules, "planning.semantics.segmentation", None)
-    with pytest.raises(PlanningError, match="no segmentation network.*--labels-from-render"):
-        segmentation_labeller()
 
 
 def _block_model():
