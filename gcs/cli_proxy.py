@@ -146,7 +146,9 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
               "vis_cams": cams, "sparse_points_enu": model.points_enu,
               "sparse_track_indptr": model.track_indptr,
               "sparse_track_images": model.track_images}
-    return ProxyResult(proxy=ProxyModel(points, votes.labels, colors), views=views,
+    proxy = ProxyModel(points, votes.labels, colors, runner_up=votes.runner_up,
+                       runner_up_support=votes.runner_up_support)
+    return ProxyResult(proxy=proxy, views=views,
                        support=np.nan_to_num(votes.support, nan=0.0), arrays=arrays,
                        figures=figures)
 
@@ -154,7 +156,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
 def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
     """How the proxy compares with a synthetic scene's ground truth: distance of its points to
     the surface, median height of the ground points, label agreement (overall and per true
-    class: the share of points of that class labelled correctly)."""
+    class: the share of points of that class labelled correctly) — all of which only judge the
+    points the proxy has — and its completeness (:func:`proxy_completeness`: what it lacks)."""
     from planning.scene.render import renderer_for
     from planning.semantics.voting import agreement
 
@@ -168,7 +171,41 @@ def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
             "ground_bias_m": float(np.median(pts[ground, 2])) if ground.any() else float("nan"),
             "label_agreement": agreement(proxy.labels, truth),
             "recall_per_class": {L.name_of(k): round(float(np.mean(proxy.labels[truth == k] == k)),
-                                                     3) for k in np.unique(truth)}}
+                                                     3) for k in np.unique(truth)},
+            "completeness": proxy_completeness(proxy, scene)}
+
+
+def proxy_completeness(proxy: ProxyModel, scene, cell_m: float = 0.5) -> dict:
+    """:func:`planning.scene.completeness.completeness` of the raw proxy (highest point per
+    cell) and of the occupancy the planner flies by, over the proxy's extent within the scene."""
+    from planning.scene import completeness as C
+    from planning.scene.heightfield import HeightField
+
+    lo = np.maximum(proxy.points_enu.min(axis=0)[:2], scene.extent_min[:2])
+    hi = np.minimum(proxy.points_enu.max(axis=0)[:2], scene.extent_max[:2])
+    lo = np.floor(lo / cell_m) * cell_m
+    tz, tl, tg = C.true_top_surface(scene, lo, hi, cell_m)
+    raw = C.raw_top(proxy.points_enu, lo, tz.shape, cell_m)
+    hf = HeightField.from_proxy(proxy, lo, hi, cell_m)
+    known = hf.mapped & (~hf.unknown if hf.unknown is not None else True)
+    return {"proxy": C.completeness(tz, tl, tg, raw, cell_m=cell_m),
+            "occupancy": C.completeness(tz, tl, tg, hf.top_z, known, cell_m=cell_m)}
+
+
+def completeness_lines(c: dict) -> list[str]:
+    """Operator-readable lines of :func:`proxy_completeness`."""
+    lines = []
+    for name, what in (("proxy", "proxy points"), ("occupancy", "planner occupancy")):
+        g = c[name]
+        per = ", ".join(f"{k} {v['within_0.5m']:.0%}/{v['within_2m']:.0%}"
+                        f" (missed {v['missed_2m']:.1%})"
+                        for k, v in g["per_class"].items() if v["area_m2"] > 0)
+        lines.append(f"completeness of the {what} (share of the true top surface within 0.5 m / "
+                     f"2 m, and > 2 m above it): {per}; obstacles missed "
+                     f"{g['obstacle_missed_m2']:.1f} of {g['obstacle_area_m2']:.0f} m² "
+                     f"({g['obstacle_missed_beyond_edges_m2']:.1f} m² farther than 1 m from "
+                     f"what the proxy has of them), unknown {g['unknown_m2']:.1f} m²")
+    return lines
 
 
 def write_proxy(result: ProxyResult, out: str | Path) -> Path:
@@ -270,12 +307,13 @@ def register(app: typer.Typer) -> None:
         side_overlap: float = typer.Option(0.7, "--side-overlap", help="across-track overlap"),
         half_size: float | None = typer.Option(
             None, "--half-size", help="survey a square of this half side (m) around the "
-            "target seed (default: the ground-truth scene extent, else 25 m)"),
+            "target seed (default: the planning box + the largest buffer, within the "
+            "ground-truth scene extent)"),
     ) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
-        from planning.exploration import default_area, exploration_plan
         from rich.markup import escape
 
+        from planning.exploration import coverage_note, default_area, exploration_plan
         from planning.plan_file import write_plan_dir
         from planning.plan_safety import checked
 
@@ -304,6 +342,7 @@ def register(app: typer.Typer) -> None:
                       f"{ex['altitude_m']:.0f} m (GSD {pr['gsd_cm']:.1f} cm, overlap front "
                       f"{pr['front_overlap']:.0%} / side {pr['side_overlap']:.0%}), path "
                       f"{m['path_length_m']:.0f} m, ~{m['flight_time_s'] / 60:.1f} min")
+        console.print(coverage_note(mission, lo, hi))
 
     @app.command("render-exploration")
     def render_exploration_cmd(
@@ -377,3 +416,5 @@ def register(app: typer.Typer) -> None:
                 f"{d['median']:.3f} m, p90 {d['p90']:.3f} m; label agreement "
                 f"{g['label_agreement']:.3f} (" + ", ".join(
                     f"{k} {v:.2f}" for k, v in g["recall_per_class"].items()) + ")")
+            for line in completeness_lines(g["completeness"]):
+                console.print(line)

@@ -15,6 +15,27 @@ Metres above a restricted label (the paper's w_sem, its L_sem limits) are one ac
 :meth:`HeightField.label_lengths`: the 3D length of path over the label's area grown by
 :data:`planning.tolerances.RESTRICTED_MARGIN_M` (:meth:`HeightField.restricted_area`), since a
 climb above a street is flown above it and the proxy's label borders are uncertain.
+
+**What the proxy does not show is not free** (issue 16: a proxy from photos missed a 6 m tree
+and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.tolerances`:
+
+- *Holes.* A cell without a proxy point is unknown. Within :data:`HOLE_FILL_RADIUS_M` of
+  observed cells it is filled, per class, with the highest support of that class around it
+  (grown inward from the hole's border, one ring of cells at a time) (a gap in a roof is roof; a gap at a crown's rim is crown, with the tree buffer).
+  Farther, it stays unknown: a column of unlimited height that every viewpoint and leg keeps
+  the mission's largest buffer from. Never the nearest column's height, which at a crown
+  whose points were lost is the lawn around it.
+- *Ground labels out of place.* A point labelled as ground (lawn, street, water, ...) standing
+  more than :data:`GROUND_LABEL_MAX_RISE_M` above the local ground is something the
+  segmentation mistook (:data:`RAISED_GROUND_MAY_BE`): raised lawn keeps the tree buffer,
+  raised street the building's / car's, never the ground clearance.
+- *Split votes.* A point standing above the local ground whose runner-up label (proxy PLY
+  ``runner_up``) got at least :data:`VOTE_DOUBT_SHARE` of its votes counts for both labels:
+  the larger buffer holds. (On the ground the class does not move the surface.)
+
+Beyond the proxy's extent nothing is free either (clearance +inf there); the viewpoint box
+stays the general buffer inside the extent and `gcs plan` warns when the box plus the largest
+buffer leaves it (:mod:`planning.viewpoints.sampling`, which says why not the largest).
 """
 
 from __future__ import annotations
@@ -25,11 +46,26 @@ import numpy as np
 from scipy import ndimage
 
 from .. import labels as L
-from ..tolerances import GROUND_BENEATH_FILL_M, LEG_STEP_M, RASTER_CELL_M, RESTRICTED_MARGIN_M
+from ..tolerances import (
+    GROUND_BENEATH_FILL_M,
+    GROUND_LABEL_MAX_RISE_M,
+    GROUND_WINDOW_M,
+    HOLE_FILL_RADIUS_M,
+    LEG_STEP_M,
+    RASTER_CELL_M,
+    RESTRICTED_MARGIN_M,
+    VOTE_DOUBT_SHARE,
+)
 from .proxy import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
                            L.PARKING, L.FOOTWAY})
+# What a ground-labelled surface standing well above the ground may really be
+# (GROUND_LABEL_MAX_RISE_M): raised "lawn" is vegetation standing up, a crown or a hedge (or a
+# green roof); raised street, water, parking, footway (None: every other ground label) is a
+# flat roof, a car or a wall top the segmentation took for asphalt, never a crown. Such points
+# count for these classes too, so the larger buffer holds (the tree's for raised lawn).
+RAISED_GROUND_MAY_BE = {L.LOW_VEGETATION: (L.TREE, L.BUILDING), None: (L.BUILDING, L.CAR)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,13 +75,15 @@ class HeightField:
     x0: float
     y0: float
     cell_m: float
-    top_z: np.ndarray        # (nx, ny) highest observed z per cell, holes filled from neighbours
+    top_z: np.ndarray        # (nx, ny) highest observed z per cell; holes: highest support
+                             # within HOLE_FILL_RADIUS_M, else the nearest (occluder only)
     top_label: np.ndarray    # (nx, ny) uint8 label of that highest point
     observed: np.ndarray     # (nx, ny) bool, cell held at least one proxy point
-    label_z: dict            # label -> (nx, ny) highest z of that label, -inf where none
+    label_z: dict            # label -> (nx, ny) highest z, -inf where none
     ground_z: float          # robust ground level of the box (m)
     mapped: np.ndarray       # (nx, ny) bool, inside the proxy's extent (outside is unknown)
     under_label: np.ndarray  # (nx, ny) uint8 ground label beneath (street under a car), 0 if none
+    unknown: np.ndarray | None = None  # (nx, ny) bool, no support within HOLE_FILL_RADIUS_M
 
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
@@ -65,11 +103,50 @@ class HeightField:
         top_lab = np.zeros(nx * ny, np.uint8)
         top_lab[flat[order]] = lab[order]
         observed = np.isfinite(top)
+        # Layers (cell, z, class): every point under its label, plus the doubtful ones again
+        # under the class they might be (module docstring).
+        layer_flat, layer_z, layer_lab = [flat], [p[:, 2]], [lab.astype(np.int64)]
+        low = np.full(nx * ny, np.inf)
+        np.minimum.at(low, flat, p[:, 2])
+        w = max(1, int(round(GROUND_WINDOW_M / cell_m)))
+        local_ground = ndimage.grey_erosion(low.reshape(nx, ny), size=(2 * w + 1, 2 * w + 1),
+                                            mode="nearest").ravel()
+        raised = np.isin(lab, list(GROUND_LABELS)) & (
+            p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M)
+        # ... unless it is the fringe of a roof: a height-field node just beyond a wall takes
+        # the roof's height and the lawn's label (the photo shows the lawn there). Within
+        # HOLE_FILL_RADIUS_M of building points at least as high (less 0.5 m) it is building.
+        bld = np.full(nx * ny, -np.inf)
+        b = lab == L.BUILDING
+        np.maximum.at(bld, flat[b], p[b, 2])
+        bld = _grey_max(bld.reshape(nx, ny), _disc(HOLE_FILL_RADIUS_M, cell_m)).ravel()
+        fringe = raised & (bld[flat] >= p[:, 2] - 0.5)
+        layer_flat.append(flat[fringe])
+        layer_z.append(p[fringe, 2])
+        layer_lab.append(np.full(int(fringe.sum()), L.BUILDING, np.int64))
+        raised &= ~fringe
+        for was, may_be in RAISED_GROUND_MAY_BE.items():
+            m = raised & ((lab == was) if was is not None else
+                          ~np.isin(lab, [k for k in RAISED_GROUND_MAY_BE if k is not None]))
+            for l in may_be:
+                layer_flat.append(flat[m])
+                layer_z.append(p[m, 2])
+                layer_lab.append(np.full(int(m.sum()), l, np.int64))
+        if proxy.runner_up is not None:
+            ru = proxy.runner_up[inside]
+            # Only where the surface stands up: a point on the ground is ground whatever the
+            # photos called it (lawn with a crown's shadow), so its class does not move it.
+            up = p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M
+            split = (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru != 255) & up
+            layer_flat.append(flat[split])
+            layer_z.append(p[split, 2])
+            layer_lab.append(ru[split].astype(np.int64))
+        lf, lz, ll = (np.concatenate(a) for a in (layer_flat, layer_z, layer_lab))
         label_z = {}
-        for l in np.unique(lab):
-            m = lab == l
+        for l in np.unique(ll):
+            m = ll == l
             z = np.full(nx * ny, -np.inf)
-            np.maximum.at(z, flat[m], p[m, 2])
+            np.maximum.at(z, lf[m], lz[m])
             label_z[int(l)] = z.reshape(nx, ny)
         top, top_lab, observed = top.reshape(nx, ny), top_lab.reshape(nx, ny), observed.reshape(nx, ny)
         under = _ground_beneath(p, lab, flat, top_lab, nx, ny, cell_m)
@@ -78,14 +155,30 @@ class HeightField:
         else:
             gmask = np.isin(top_lab, list(GROUND_LABELS)) & observed
             ground = float(np.median(top[gmask])) if gmask.any() else float(np.min(top[observed]))
+        unknown = ~observed
         if (~observed).any() and observed.any():
-            # Holes (shadows, occlusions) take the nearest observed column: unknown is not free.
-            _, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
-            top = top[ii, jj]
+            # Holes: within HOLE_FILL_RADIUS_M of support, each class's highest support there
+            # (unknown is not free); farther, unknown. The nearest column's height and label
+            # are kept only for the occluder mesh and the label rasters.
+            dist, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
+            fill = (~observed) & (dist * cell_m <= HOLE_FILL_RADIUS_M + 1e-9)
+            unknown = (~observed) & ~fill
+            # The fill grows inward from the hole's own border, one ring of cells at a time
+            # (3 x 3 maximum over the cells known so far): a hole takes what surrounds IT,
+            # not an object 1 m away behind observed ground (LiDAR's random one-cell gaps).
+            nearest_top = top[ii, jj]
             top_lab = top_lab[ii, jj]
-            for l, z in label_z.items():
-                fill = (~observed) & (top_lab == l)
-                z[fill] = top[fill]
+            layers = [*label_z.values(), top]
+            known = observed.copy()
+            ring = np.ones((3, 3), bool)
+            while (fill & ~known).any():
+                grow = fill & ~known & ndimage.binary_dilation(known, structure=ring)
+                if not grow.any():
+                    break
+                for z in layers:
+                    z[grow] = _grey_max(np.where(known, z, -np.inf), ring)[grow]
+                known |= grow
+            top = np.where(fill, top, nearest_top)
         elif not observed.any():
             top = np.full((nx, ny), ground)
         xs = lo_xy[0] + (np.arange(nx) + 0.5) * cell_m
@@ -94,7 +187,7 @@ class HeightField:
         mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
                   & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
-                   ground, mapped, under)
+                   ground, mapped, under, unknown)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -128,11 +221,17 @@ class HeightField:
         ``ground_clearance_m`` (unless the mission lists them explicitly, which ``buffer_of``
         reports as a non-None override via ``buffer_of.explicit``). ``ground=False`` leaves
         the ground labels out: obstacles only (the take-off column over home is checked so).
+        Unknown cells are columns of unlimited height that keep the largest buffer
+        (``buffer_of.largest`` if given, else the largest over the labels present and the
+        ground clearance): any class could stand there.
         Cells outside the proxy's extent get +inf: unknown is not free.
         """
         out = np.full(self.shape, -np.inf)
         by_buffer: dict[float, np.ndarray] = {}
         explicit = getattr(buffer_of, "explicit", set())
+        largest = getattr(buffer_of, "largest", None)
+        if largest is None:
+            largest = max([ground_clearance_m, *(float(buffer_of(l)) for l in self.label_z)])
         for l, z in self.label_z.items():
             if not ground and l in GROUND_LABELS:
                 continue
@@ -142,6 +241,10 @@ class HeightField:
             by_buffer[b] = z if cur is None else np.maximum(cur, z)
         for b, z in by_buffer.items():
             out = np.maximum(out, dilate_half_ball(z, b, self.cell_m))
+        if self.unknown is not None:
+            hole = self.unknown & self.mapped
+            if hole.any():
+                out[ndimage.binary_dilation(hole, structure=_gap_disc(largest, self.cell_m))] = np.inf
         out[~self.mapped] = np.inf          # beyond the map nothing is known to be free
         return out
 
@@ -312,10 +415,31 @@ def grow_cells(mask: np.ndarray, margin_m: float, cell_m: float) -> np.ndarray:
     mask = np.asarray(mask, bool)
     if margin_m <= 0 or not mask.any():
         return mask.copy()
-    r = int(np.ceil(margin_m / cell_m)) + 1
-    yy, xx = np.mgrid[-r:r + 1, -r:r + 1] * cell_m
-    gap = np.hypot(np.maximum(np.abs(xx) - cell_m, 0), np.maximum(np.abs(yy) - cell_m, 0))
-    return ndimage.binary_dilation(mask, structure=gap <= margin_m)
+    return ndimage.binary_dilation(mask, structure=_gap_disc(margin_m, cell_m))
+
+
+def _disc(radius_m: float, cell_m: float) -> np.ndarray:
+    """Footprint of the cells whose centres lie within ``radius_m`` of the middle one."""
+    k = int(np.floor(radius_m / cell_m + 1e-9))
+    d = np.arange(-k, k + 1) * cell_m
+    return np.hypot(*np.meshgrid(d, d, indexing="ij")) <= radius_m + 1e-9
+
+
+def _gap_disc(radius_m: float, cell_m: float) -> np.ndarray:
+    """Footprint of the cells whose squares come within ``radius_m`` of the middle one's
+    (the cell-gap distance of :func:`dilate_half_ball`)."""
+    k = int(np.ceil(radius_m / cell_m)) + 1
+    d = np.arange(-k, k + 1) * cell_m
+    dx, dy = np.meshgrid(d, d, indexing="ij")
+    return np.hypot(np.maximum(np.abs(dx) - cell_m, 0.0),
+                    np.maximum(np.abs(dy) - cell_m, 0.0)) <= radius_m
+
+
+def _grey_max(z: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    """Maximum of ``z`` over ``footprint`` around each cell; -inf stays -inf where nothing."""
+    zz = np.where(np.isfinite(z), z, -1e9)
+    out = ndimage.maximum_filter(zz, footprint=footprint, mode="constant", cval=-1e9)
+    return np.where(out < -1e8, -np.inf, out)
 
 
 def _ground_beneath(p: np.ndarray, lab: np.ndarray, flat: np.ndarray, top_lab: np.ndarray,
