@@ -137,6 +137,13 @@ def metrics_rows(plan: dict) -> list[tuple[str, str]]:
         if isinstance(v, (int, float)):
             rows.append((name, f"{100 * v:.1f} %"))
     add("d_max (required GSD)", pred.get("d_max_m"), unit="m")
+    con = m.get("connectivity") or {}
+    if isinstance(con.get("components"), int):
+        extra = (f", {con['repair_images']} transit photo(s) added"
+                 if con.get("repair_images") else "")
+        rows.append(("predicted SfM models (sequential matching)",
+                     f"{con['components']} (window {con.get('window')}, >= "
+                     f"{con.get('min_shared_points')} shared points{extra})"))
     t = m.get("timings_s") or {}
     if t:
         top = sorted(t.items(), key=lambda kv: -kv[1])[:3]

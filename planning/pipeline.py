@@ -3,7 +3,8 @@
     proxy → target (extract, complete) → airspace (2.5D occupancy, buffers, restrictions)
       → viewpoints (grid) → views (visibility U, look-at, frustum, heuristics)
       → camera graph → additive rewards (greedy) → tour (orienteering | baseline)
-      → trajectory → safety check → quality → plan.json + plan_data.npz
+      → trajectory → connectivity (capture overlap graph, transit photos)
+      → safety check → quality → plan.json + plan_data.npz
 
 Each stage is a pure function of the previous ones; :class:`Site` keeps their results so the
 baselines and the benchmark reuse one preparation.
@@ -24,6 +25,7 @@ from shapely.geometry import MultiPoint
 from . import labels as L
 from .baselines import nbv_walk, orbit_poses, random_walk
 from .config import Mission
+from .connectivity import connect_trajectory
 from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
 from .graph import CameraGraph, build_graph
@@ -294,6 +296,11 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
     with stage("optimization"):
         traj = {"global": lambda: plan_global(site, lambda_), "nbv": lambda: plan_nbv(site),
                 "random": lambda: plan_random(site), "circle": lambda: plan_circle(site)}[planner]()
+    with stage("connectivity"):
+        traj, connectivity = connect_trajectory(
+            traj, *trajectory_views(site, traj), site.target.points,
+            mission.target.surface_spacing_m, mission.vehicle.hold_s,
+            certainty=lambda t: evaluate(site, t)[0]["certainty"])
     with stage("safety"):
         restricted = check_safety(mission, site.airspace, traj)
     with stage("quality"):
@@ -307,6 +314,7 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
     timings = dict(site.timings)
     plan = _plan_json(site, traj, planner, lambda_, restricted, predicted, baseline_metrics,
                       timings)
+    plan["metrics"]["connectivity"] = connectivity
     arrays = _plan_arrays(site, traj, per_point, curves)
     return PlanResult(plan, arrays, traj, site)
 

@@ -1,0 +1,272 @@
+"""Will the captures reconstruct as one model? The overlap graph of the capture sequence.
+
+The camera graph's edges guarantee that *neighbouring viewpoints* overlap, but a photogrammetry
+run does not follow the graph: it matches each photo with the next few in flight order
+(COLMAP's sequential matching) or with its GPS neighbours. A tour's capture sequence skips the
+nodes it passes a second time (transits take no photo), so two consecutive photos can lie on
+either side of a stretch of already-photographed nodes and share nothing; the reconstruction
+then splits into several models (issue 15: 113 of 129 photos in 2 models on an unseen site).
+
+:func:`capture_overlap_graph` predicts this from the plan alone. Two captures ``a < b`` are
+linked when
+
+- they lie within a matching window of ``W`` (= 10) in flight order, ``b - a <= W``: the pairs
+  sequential matching tries; and
+- they share at least ``N`` target surface points that both see (the visibility U of the
+  planner, :mod:`planning.viewpoints.visibility`) under view directions at most
+  ``MAX_MATCH_ANGLE_DEG`` apart at the point: SIFT descriptors are invariant to scale and
+  rotation but only to about 40° of out-of-plane viewpoint change (Mikolajczyk et al. 2005's
+  viewpoint tests: matching scores collapse beyond 40-50°), so a façade seen from both sides
+  of a corner is not a match.
+
+N is an area, not a count: ``MIN_SHARED_AREA_M2`` (8 m²) of shared surface at the target's
+sample spacing (N = ceil(8 m² / spacing²): 23 points at the House's 0.6 m). Why 8 m²: on our
+rendered textures SIFT keeps about 15-30 verified matches per square metre of shared façade at
+2 cm GSD (the House's sparse models hold 20-30 target points per m² of visible surface), so 8 m²
+give > 100 matches — comfortably above COLMAP's 15 inliers for a two-view geometry and 30 for
+registering an image by absolute pose, with margin for shadowed and low-contrast surfaces.
+
+:func:`repair_captures` then makes a broken sequence whole without flying a metre more: where
+two consecutive captures are not linked and lie in different components, it adds photos at the
+transit waypoints between them (graph nodes the path passes anyway, whose neighbours along the
+path overlap by construction of the camera graph). It takes the fewest such photos that chain
+the two captures (greedy farthest reach, optimal for chaining along a line) and repeats until
+the sequence is one component or no transit is left to use. The repair costs hold time (one
+``hold_s`` per added photo) and images; it adds no length and changes no predicted certainty
+(a transit node was photographed before, so its view adds nothing new to Eq. 7) — both are
+reported in ``metrics.connectivity`` so the operator sees the price.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+log = logging.getLogger(__name__)
+
+# Matching window in flight order (COLMAP sequential matching with overlap 10).
+MATCH_WINDOW = 10
+# Shared surface a pair needs for a reliable SIFT relative pose (m², see module docstring).
+MIN_SHARED_AREA_M2 = 8.0
+# Largest angle between the two view directions at a shared point that SIFT still matches.
+MAX_MATCH_ANGLE_DEG = 40.0
+
+
+def min_shared_points(spacing_m: float, area_m2: float = MIN_SHARED_AREA_M2) -> int:
+    """N: surface samples (at ``spacing_m``) that cover ``area_m2``; at least 5."""
+    return max(5, int(math.ceil(area_m2 / float(spacing_m) ** 2)))
+
+
+@dataclass(frozen=True, eq=False)
+class OverlapGraph:
+    """Links of a capture sequence of ``n`` photos.
+
+    ``pairs`` (m, 2) int capture indices a < b within the window; ``shared`` (m,) matchable
+    shared surface points of each; ``linked`` (m,) bool shared >= min_shared; ``labels`` (n,)
+    component of each capture (components numbered by first capture); ``components`` their
+    number (0 when n == 0).
+    """
+
+    n: int
+    pairs: np.ndarray
+    shared: np.ndarray
+    linked: np.ndarray
+    labels: np.ndarray
+    components: int
+    window: int
+    min_shared: int
+
+    def largest_fraction(self) -> float:
+        if self.n == 0:
+            return 0.0
+        return float(np.bincount(self.labels).max() / self.n)
+
+    def consecutive_breaks(self) -> np.ndarray:
+        """Indices k where captures k and k+1 are not linked (window or not)."""
+        if self.n < 2:
+            return np.zeros(0, np.int64)
+        ok = np.zeros(self.n - 1, bool)
+        cons = self.pairs[:, 1] - self.pairs[:, 0] == 1
+        ok[self.pairs[cons & self.linked, 0]] = True
+        return np.flatnonzero(~ok)
+
+
+def _point_sets(vp: np.ndarray, sp: np.ndarray, n_views: int) -> list[np.ndarray]:
+    """Sorted surface point indices seen by each view (vp sorted, as Views keeps them)."""
+    order = np.argsort(vp, kind="stable")
+    vp, sp = vp[order], sp[order]
+    bounds = np.searchsorted(vp, np.arange(n_views + 1))
+    return [np.sort(sp[bounds[i]:bounds[i + 1]]) for i in range(n_views)]
+
+
+def shared_matchable(points_enu: np.ndarray, sets: list[np.ndarray], view_a: int, view_b: int,
+                     centre_a: np.ndarray, centre_b: np.ndarray,
+                     max_angle_deg: float = MAX_MATCH_ANGLE_DEG) -> int:
+    """Surface points seen by both views whose two view directions differ by <= max_angle."""
+    common = np.intersect1d(sets[view_a], sets[view_b], assume_unique=True)
+    if len(common) == 0:
+        return 0
+    p = points_enu[common]
+    da, db = centre_a - p, centre_b - p
+    cos = np.einsum("ij,ij->i", da, db) / np.maximum(
+        np.linalg.norm(da, axis=1) * np.linalg.norm(db, axis=1), 1e-12)
+    return int(np.count_nonzero(cos >= math.cos(math.radians(max_angle_deg))))
+
+
+def capture_overlap_graph(view_of_capture: np.ndarray, centres_enu: np.ndarray, vp: np.ndarray,
+                          sp: np.ndarray, n_views: int, points_enu: np.ndarray, min_shared: int,
+                          window: int = MATCH_WINDOW,
+                          max_angle_deg: float = MAX_MATCH_ANGLE_DEG) -> OverlapGraph:
+    """Overlap graph of a capture sequence (module docstring).
+
+    ``view_of_capture`` (n,) index of each capture (flight order) into the visibility pairs
+    ``vp``/``sp`` (P,) over ``n_views`` views; ``centres_enu`` (n, 3) capture positions, metres;
+    ``points_enu`` (J, 3) the target surface points.
+    """
+    view_of_capture = np.asarray(view_of_capture, np.int64).reshape(-1)
+    centres = np.asarray(centres_enu, np.float64).reshape(-1, 3)
+    points = np.asarray(points_enu, np.float64).reshape(-1, 3)
+    n = len(view_of_capture)
+    sets = _point_sets(np.asarray(vp), np.asarray(sp), n_views)
+    pairs, shared = [], []
+    for a in range(n):
+        for b in range(a + 1, min(n, a + window + 1)):
+            pairs.append((a, b))
+            shared.append(shared_matchable(points, sets, view_of_capture[a], view_of_capture[b],
+                                           centres[a], centres[b], max_angle_deg))
+    pairs_a = np.asarray(pairs, np.int64).reshape(-1, 2)
+    shared_a = np.asarray(shared, np.int64)
+    linked = shared_a >= min_shared
+    if n == 0:
+        return OverlapGraph(0, pairs_a, shared_a, linked, np.zeros(0, np.int64), 0, window,
+                            min_shared)
+    e = pairs_a[linked]
+    adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    k, raw = connected_components(adj, directed=False)
+    # Renumber by first appearance so component 0 holds the first capture.
+    _, first = np.unique(raw, return_index=True)
+    rank = np.empty(k, np.int64)
+    rank[np.argsort(first)] = np.arange(k)
+    return OverlapGraph(n, pairs_a, shared_a, linked, rank[raw], int(k), window, min_shared)
+
+
+@dataclass(frozen=True, eq=False)
+class Repair:
+    """Result of :func:`repair_captures`: ``capture`` (w,) the new capture flags of the
+    trajectory's waypoints; ``added`` (a,) waypoint indices that became captures;
+    ``before`` / ``after`` the overlap graphs."""
+
+    capture: np.ndarray
+    added: np.ndarray
+    before: OverlapGraph
+    after: OverlapGraph
+
+
+def repair_captures(capture: np.ndarray, waypoint_view: np.ndarray, positions_enu: np.ndarray,
+                    vp: np.ndarray, sp: np.ndarray, n_views: int, points_enu: np.ndarray,
+                    min_shared: int, window: int = MATCH_WINDOW,
+                    max_angle_deg: float = MAX_MATCH_ANGLE_DEG,
+                    max_rounds: int = 20) -> Repair:
+    """Add photos at transit waypoints until the capture sequence is one component.
+
+    ``capture`` (w,) bool per waypoint; ``waypoint_view`` (w,) view index of each waypoint
+    (-1 where the waypoint has no view: home, climb); ``positions_enu`` (w, 3). Only waypoints
+    with a view and no photo are candidates.
+    """
+    cap = np.asarray(capture, bool).copy()
+    wv = np.asarray(waypoint_view, np.int64).reshape(-1)
+    pos = np.asarray(positions_enu, np.float64).reshape(-1, 3)
+    points = np.asarray(points_enu, np.float64).reshape(-1, 3)
+    sets = _point_sets(np.asarray(vp), np.asarray(sp), n_views)
+
+    def graph(c: np.ndarray) -> OverlapGraph:
+        idx = np.flatnonzero(c)
+        return capture_overlap_graph(wv[idx], pos[idx], vp, sp, n_views, points, min_shared,
+                                     window, max_angle_deg)
+
+    def linked(i: int, j: int) -> bool:
+        return shared_matchable(points, sets, wv[i], wv[j], pos[i], pos[j],
+                                max_angle_deg) >= min_shared
+
+    before = g = graph(cap)
+    for _ in range(max_rounds):
+        if g.components <= 1:
+            break
+        idx = np.flatnonzero(cap)
+        changed = False
+        for k in g.consecutive_breaks():
+            if g.labels[k] == g.labels[k + 1]:
+                continue
+            a, b = int(idx[k]), int(idx[k + 1])
+            between = [t for t in range(a + 1, b) if wv[t] >= 0 and not cap[t]]
+            chain = [a, *between, b]
+            # Greedy farthest reach along the chain: fewest photos linking a to b.
+            take, cur = [], 0
+            while cur < len(chain) - 1:
+                nxt = next((j for j in range(len(chain) - 1, cur, -1)
+                            if linked(chain[cur], chain[j])), cur + 1)
+                if nxt < len(chain) - 1:
+                    take.append(chain[nxt])
+                cur = nxt
+            if take:
+                cap[take] = True
+                changed = True
+        if not changed:
+            break
+        g = graph(cap)
+    added = np.flatnonzero(cap & ~np.asarray(capture, bool))
+    if g.components > 1:
+        log.warning("capture sequence still falls into %d components after adding %d transit "
+                    "photos: sequential matching may give several models", g.components,
+                    len(added))
+    return Repair(cap, added, before, g)
+
+
+def connect_trajectory(traj, views, capture_views: np.ndarray, points_enu: np.ndarray,
+                       spacing_m: float, hold_s: float,
+                       certainty: Callable[[object], float] | None = None,
+                       window: int = MATCH_WINDOW) -> tuple[object, dict]:
+    """The pipeline stage: repair ``traj`` (a :class:`planning.trajectory.Trajectory`) and
+    return it with ``metrics.connectivity``.
+
+    ``views`` scores the captures, ``capture_views`` (c,) the view of each capture (as
+    ``planning.pipeline.trajectory_views`` returns them). Transit waypoints can take a photo
+    only where the trajectory runs on graph nodes (``traj.viewpoint`` >= 0 at every capture,
+    so ``views`` are the graph's); orbits are measured, not repaired. ``certainty(traj)``, when
+    given, prices the repair in predicted certainty (the change is reported; photos at nodes
+    photographed before add no view, so it is 0 for graph tours).
+    """
+    on_graph = bool(len(capture_views)) and bool((traj.viewpoint[traj.capture] >= 0).all())
+    if on_graph:
+        wview = np.where(traj.viewpoint >= 0, traj.viewpoint, -1)
+    else:
+        wview = np.full(len(traj.positions), -1, np.int64)
+        wview[traj.capture] = capture_views
+    rep = repair_captures(traj.capture, wview, traj.positions, views.vp, views.sp,
+                          views.n_views, points_enu, min_shared_points(spacing_m), window)
+    out = traj
+    if len(rep.added):
+        kind = list(traj.kind)
+        for k in rep.added:
+            kind[k] = "view"
+        out = replace(traj, capture=rep.capture, kind=tuple(kind))
+    a, b = rep.after, rep.before
+    m = {"window": a.window, "min_shared_points": a.min_shared,
+         "min_shared_area_m2": round(a.min_shared * spacing_m ** 2, 2),
+         "max_match_angle_deg": MAX_MATCH_ANGLE_DEG,
+         "components": a.components, "largest_component_fraction": round(a.largest_fraction(), 4),
+         "consecutive_breaks": int(len(a.consecutive_breaks())),
+         "components_before_repair": b.components,
+         "repair_images": int(len(rep.added)),
+         "repair_hold_s": round(float(len(rep.added) * hold_s), 1),
+         "repair_length_m": round(out.length_m - traj.length_m, 3)}
+    if certainty is not None:
+        m["repair_certainty_change"] = (round(certainty(out) - certainty(traj), 6)
+                                      if len(rep.added) else 0.0)
+    return out, m
