@@ -41,6 +41,19 @@ def score_table(record: dict, title: str) -> Table:
     g = 100 * s["gsd_m"]
     rows.append((f"density NN < GSD ({g:.1f} cm)", pct(s["density"]["gsd"])))
     rows.append((f"density NN < 1.5 GSD ({1.5 * g:.1f} cm)", pct(s["density"]["1.5gsd"])))
+    for name, r in (record.get("registration") or {}).items():
+        rows.append((f"registered, {name} matching",
+                     f"{r['registered']} of {r['images']} in {r['models']} model(s), largest "
+                     f"{pct(r['registered_fraction_largest'])}"))
+    d = record.get("dense")
+    if d:
+        rows.append(("dense stereo", f"{d['points']} fused points, "
+                                     f"{pct(d['consistent_fraction'])} of pixels consistent, "
+                                     f"{d['seconds_per_image']:.1f} s per photo"))
+    sp = record.get("sparse_scores")
+    if sp and record["points_kind"] != "sparse":
+        rows.append(("sparse points: completeness @ 10cm",
+                     f"{pct(sp['completeness']['10cm'])} ({sp['num_target_points']} on target)"))
     for k, v in rows:
         t.add_row(k, v)
     return t
@@ -56,14 +69,18 @@ def register(app: typer.Typer) -> None:
             None, "--scene", help="embedded ground-truth scene (house | lshape | random); "
                                   "default: the mission's [scene] ground_truth"),
         seed: int = typer.Option(0, "--seed", help="seed of the embedded scene"),
-        spatial: bool = typer.Option(False, "--spatial",
-                                     help="add GPS-prior spatial matching to temporal matching"),
-        overlap: int = typer.Option(5, "--overlap", min=1,
-                                    help="temporal neighbours matched per image"),
+        spatial: bool = typer.Option(True, "--spatial/--no-spatial",
+                                     help="also map with GPS-prior spatial matches added "
+                                          "(both registrations are reported)"),
+        overlap: int = typer.Option(10, "--overlap", min=1,
+                                    help="temporal neighbours matched per image (window)"),
+        dense: bool = typer.Option(True, "--dense/--sparse",
+                                   help="score dense MVS points (CPU plane sweep) or the "
+                                        "sparse SfM points"),
         gsd_cm: Optional[float] = typer.Option(None, "--gsd-cm",
                                                help="density reference (default: mission's)"),
     ) -> None:
-        """Render the plan's images, reconstruct (pycolmap, CPU, sparse) and score vs the GT."""
+        """Render the plan's images, reconstruct (pycolmap SfM + CPU dense MVS), score vs GT."""
         from planning.errors import PlanningError
         from planning.evaluation import SfmOptions, evaluate_plan_dir, load_plan_input
         from planning.io_util import write_json
@@ -72,11 +89,13 @@ def register(app: typer.Typer) -> None:
             inp = load_plan_input(plan_dir, scene, seed, gsd_cm)
             with console.status(f"evaluating {len(inp.captures)} images ..."):
                 record = evaluate_plan_dir(inp, SfmOptions(spatial=spatial,
-                                                           sequential_overlap=overlap))
+                                                           sequential_overlap=overlap),
+                                           dense=dense)
             write_json(plan_dir / "evaluation.json", record)
         except PlanningError as e:
             raise fail(e)
-        console.print(score_table(record, f"Reconstruction of {plan_dir} ({record['matching']} "
-                                          f"matching, {record['points_kind']} points)"))
+        console.print(score_table(record, f"Reconstruction of {plan_dir} (sequential matching, "
+                                          f"window {record['sequential_overlap']}, "
+                                          f"{record['points_kind']} points)"))
         console.print(f"wrote [bold]{plan_dir / 'evaluation.json'}[/] and "
                       f"[bold]{plan_dir / 'evaluation'}/[/]")

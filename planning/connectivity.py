@@ -207,10 +207,15 @@ def repair_captures(capture: np.ndarray, waypoint_view: np.ndarray, positions_en
             between = [t for t in range(a + 1, b) if wv[t] >= 0 and not cap[t]]
             chain = [a, *between, b]
             # Greedy farthest reach along the chain: fewest photos linking a to b.
+            # A chain that cannot be completed is left alone: photos that do not close the
+            # gap cost hold time and add nothing.
             take, cur = [], 0
             while cur < len(chain) - 1:
                 nxt = next((j for j in range(len(chain) - 1, cur, -1)
-                            if linked(chain[cur], chain[j])), cur + 1)
+                            if linked(chain[cur], chain[j])), None)
+                if nxt is None:
+                    take = []
+                    break
                 if nxt < len(chain) - 1:
                     take.append(chain[nxt])
                 cur = nxt

@@ -307,8 +307,10 @@ def score_points(points_enu: np.ndarray, scene, gt: GroundTruthSurface, gsd_m: f
 class SfmOptions:
     """Knobs of the COLMAP run. Defaults are sized for 150 images of 750×500 px on 2 cores."""
 
-    spatial: bool = False                 # add GPS-prior spatial matching
-    sequential_overlap: int = 5           # temporal neighbours matched per image
+    # After the sequential run, add GPS-prior spatial matches to the same database and map
+    # again: both registrations are reported (issue 15); scores use the sequential one.
+    spatial: bool = True
+    sequential_overlap: int = 10          # temporal neighbours matched per image (window W)
     spatial_max_neighbors: int = 10
     spatial_max_distance_m: float = 20.0
     max_num_features: int = 4096
@@ -343,6 +345,9 @@ class SfmModel:
     alignment_rmse_m: float
     scale: float
     num_observations: int
+    # Poses (camera axes in ENU) and point tracks of the ENU-registered model, as
+    # planning.sfm.SparseModel (the proxy pipeline's converter): what dense stereo needs.
+    sparse: object = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -351,6 +356,7 @@ class SfmResult:
     num_images: int
     unaligned_models: int
     timings_s: dict[str, float] = field(default_factory=dict)
+    spatial: "SfmResult | None" = None    # the same database with spatial matches added
 
     @property
     def registered_names(self) -> set[str]:
@@ -424,8 +430,10 @@ def _register_model(rec, captures: Captures) -> SfmModel | None:
     pts = rec.points3D
     xyz = np.array([p.xyz for p in pts.values()]).reshape(-1, 3)
     err = np.array([p.error for p in pts.values()], float)
+    from .sfm import _to_sparse
+
     return SfmModel(tuple(names), xyz, err, centres, rmse, float(sim.scale),
-                    int(rec.compute_num_observations()))
+                    int(rec.compute_num_observations()), _to_sparse(rec, list(captures.names)))
 
 
 def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, work_dir: Path,
@@ -433,7 +441,9 @@ def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, w
     """COLMAP SfM of ``captures.names`` in ``image_dir``; models registered to ENU.
 
     Writes ``work_dir/database.db`` and ``work_dir/sparse/<k>/`` (the ENU-registered models,
-    COLMAP binary format). Intrinsics are the known camera's (PINHOLE), held fixed.
+    COLMAP binary format) of the sequential matches; with ``options.spatial`` also
+    ``work_dir/sparse_spatial/<k>/`` of the sequential + spatial matches (``result.spatial``).
+    Intrinsics are the known camera's (PINHOLE), held fixed.
     """
     pycolmap = _pycolmap()
     work_dir = Path(work_dir)
@@ -461,15 +471,29 @@ def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, w
                                             quadratic_overlap=False)
     pycolmap.match_sequential(db_path, matching_options=matching, pairing_options=seq,
                               device=pycolmap.Device.cpu)
+    timings["matching"] = time.perf_counter() - t0
+    result = _map(db_path, image_dir, work_dir / "sparse", captures, options, timings, "mapping")
+    spatial = None
     if options.spatial:
+        t0 = time.perf_counter()
         _write_pose_priors(db_path, captures)
-        spatial = pycolmap.SpatialPairingOptions(
+        pairing = pycolmap.SpatialPairingOptions(
             ignore_z=False, max_num_neighbors=options.spatial_max_neighbors,
             max_distance=options.spatial_max_distance_m)
-        pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=spatial,
+        pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=pairing,
                                device=pycolmap.Device.cpu)
-    timings["matching"] = time.perf_counter() - t0
+        timings["matching_spatial"] = time.perf_counter() - t0
+        spatial = _map(db_path, image_dir, work_dir / "sparse_spatial", captures, options,
+                       timings, "mapping_spatial")
+    return SfmResult(result.models, result.num_images, result.unaligned_models, timings,
+                     spatial)
 
+
+def _map(db_path: Path, image_dir: Path, out_dir: Path, captures: Captures,
+         options: SfmOptions, timings: dict, key: str) -> SfmResult:
+    """Incremental mapping of the matches in ``db_path``; models ENU-registered, written to
+    ``out_dir/<k>/`` largest first."""
+    pycolmap = _pycolmap()
     t0 = time.perf_counter()
     mapping = pycolmap.IncrementalPipelineOptions(
         min_model_size=options.min_model_size, num_threads=options.num_threads,
@@ -479,29 +503,29 @@ def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, w
     mapping.mapper.abs_pose_refine_extra_params = False
     mapping.mapper.abs_pose_min_num_inliers = options.abs_pose_min_inliers
     mapping.triangulation.ignore_two_view_tracks = not options.keep_two_view_tracks
-    raw_dir = work_dir / "sparse_raw"
+    raw_dir = out_dir.with_name(out_dir.name + "_raw")
     shutil.rmtree(raw_dir, ignore_errors=True)
-    raw_dir.mkdir()
+    raw_dir.mkdir(parents=True)
     recs = pycolmap.incremental_mapping(db_path, image_dir, raw_dir, mapping)
-    timings["mapping"] = time.perf_counter() - t0
+    timings[key] = time.perf_counter() - t0
 
     models, unaligned = [], 0
-    out_dir = work_dir / "sparse"
     shutil.rmtree(out_dir, ignore_errors=True)
     for k, rec in sorted(recs.items()):
         m = _register_model(rec, captures)
         if m is None:
             unaligned += 1
             continue
-        d = out_dir / str(len(models))
+        models.append((m, rec))
+    models.sort(key=lambda mr: -len(mr[0].image_names))
+    for k, (m, rec) in enumerate(models):
+        d = out_dir / str(k)
         d.mkdir(parents=True)
         rec.write(str(d))
-        models.append(m)
     shutil.rmtree(raw_dir, ignore_errors=True)
-    models.sort(key=lambda m: -len(m.image_names))
-    res = SfmResult(tuple(models), len(captures), unaligned, timings)
-    log.info("SfM: %d/%d images registered in %d model(s), %d points", len(res.registered_names),
-             len(captures), len(models), len(res.points_enu))
+    res = SfmResult(tuple(m for m, _ in models), len(captures), unaligned)
+    log.info("SfM (%s): %d/%d images registered in %d model(s), %d points", out_dir.name,
+             len(res.registered_names), len(captures), len(res.models), len(res.points_enu))
     return res
 
 
@@ -520,13 +544,85 @@ def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_d
             image_dir / name)
 
 
+def dense_points(model: SfmModel, image_dir: Path, camera: CameraIntrinsics,
+                 options=None, names: list[str] | None = None):
+    """Dense MVS (:mod:`planning.dense`) of one ENU-registered model's photos (or of the
+    subset ``names`` of them, neighbours chosen within the subset). Returns a DenseResult."""
+    from PIL import Image
+
+    from . import dense as D
+
+    options = options or D.DenseOptions()
+    sp = model.sparse
+    keep = [i for i, n in enumerate(sp.image_names) if names is None or n in set(names)]
+    remap = -np.ones(len(sp.image_names), np.int64)
+    remap[keep] = np.arange(len(keep))
+    # Tracks restricted to the kept images (CSR rebuilt).
+    lengths = np.diff(sp.track_indptr)
+    pt_of = np.repeat(np.arange(len(sp.points_enu)), lengths)
+    ok = remap[sp.track_images] >= 0
+    imgs_t, pts_t = remap[sp.track_images[ok]], pt_of[ok]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(pts_t, minlength=len(sp.points_enu)))])
+    K = D.scale_K(camera.K, options.scale)
+    images = []
+    for i in keep:
+        Rwc = sp.R_world_from_camera[i]
+        R = Rwc.T
+        t = -R @ sp.centres_enu[i]
+        rgb = np.asarray(Image.open(Path(image_dir) / sp.image_names[i]).convert("RGB"))
+        images.append(D.PosedImage(sp.image_names[i], D.to_grey(rgb, options.scale), K, R, t))
+    centres = sp.centres_enu[keep]
+    nbs = D.select_neighbours(centres, sp.points_enu, indptr, imgs_t, options.neighbours,
+                              options.min_angle_deg, options.max_angle_deg,
+                              options.min_shared_points)
+    ranges = []
+    for k, img in enumerate(images):
+        seen = np.unique(pts_t[imgs_t == k])
+        ranges.append(D.depth_range(sp.points_enu[seen], img.R, img.t, img.K, img.grey.shape))
+    return D.dense_reconstruct(images, nbs, ranges, options)
+
+
+def _dense_all(sfm: SfmResult, image_dir: Path, camera: CameraIntrinsics, options,
+               names: list[str] | None = None) -> tuple[np.ndarray, dict]:
+    """Dense points of every model (each with its own poses), merged; summed statistics."""
+    pts, stats = [], {}
+    for m in sfm.models:
+        if names is not None and len(set(names) & set(m.image_names)) < 2:
+            continue
+        r = dense_points(m, image_dir, camera, options, names)
+        pts.append(r.points_enu)
+        for k, v in r.stats.items():
+            if k in ("images", "seconds", "depth_seconds", "points_before_fusion", "points",
+                     "pixels", "raw_valid_pixels", "consistent_pixels"):
+                stats[k] = stats.get(k, 0) + v
+            elif k not in stats:
+                stats[k] = v
+    if stats.get("images"):
+        stats["seconds_per_image"] = round(stats["seconds"] / stats["images"], 2)
+        stats["raw_valid_fraction"] = round(stats["raw_valid_pixels"] / stats["pixels"], 4)
+        stats["consistent_fraction"] = round(stats["consistent_pixels"] / stats["pixels"], 4)
+    P = np.concatenate(pts) if pts else np.zeros((0, 3))
+    return P, stats
+
+
+def _registration(sfm: SfmResult) -> dict:
+    keys = ("images", "registered", "registered_fraction", "registered_fraction_largest",
+            "models", "points")
+    s = sfm.summary()
+    return {k: s[k] for k in keys}
+
+
 def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_dir: Path,
                       gsd_m: float, options: SfmOptions = SfmOptions(),
-                      gt: GroundTruthSurface | None = None) -> dict:
-    """Render → reconstruct → score one set of captures. Returns the evaluation record.
+                      gt: GroundTruthSurface | None = None, dense=True,
+                      subsets: dict[str, list[str]] | None = None) -> dict:
+    """Render → reconstruct → (dense) → score one set of captures. Returns the record.
 
     ``work_dir`` receives ``images/``, ``database.db``, ``sparse/<k>/`` (ENU-registered COLMAP
-    models) and ``points_enu.ply`` (all registered points).
+    models of the sequential matches), ``sparse_spatial/<k>/`` and ``points_enu.ply`` (the
+    scored points: dense when ``dense``, else sparse). ``dense`` is True (default options), a
+    :class:`planning.dense.DenseOptions`, or False. ``subsets`` name image subsets (e.g. equal
+    image counts) whose dense points are scored too, with the same poses.
     """
     work_dir = Path(work_dir)
     cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -537,24 +633,53 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     t0 = time.perf_counter()
     if gt is None:
         gt = visible_target_surface(scene)
-    points = sfm.points_enu
-    scores = score_points(points, scene, gt, gsd_m)
-    t_score = time.perf_counter() - t0
+    sparse = sfm.points_enu
+    sparse_scores = score_points(sparse, scene, gt, gsd_m, points_kind="sparse")
+    timings = {"render": t_render, **sfm.timings_s, "score_sparse": time.perf_counter() - t0}
+    record_dense, subset_scores = None, {}
+    points, scores = sparse, sparse_scores
+    if dense is not False:
+        from .dense import DenseOptions
+
+        dopt = dense if isinstance(dense, DenseOptions) else DenseOptions()
+        t0 = time.perf_counter()
+        points, record_dense = _dense_all(sfm, work_dir / "images", camera, dopt)
+        timings["dense"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        scores = score_points(points, scene, gt, gsd_m, points_kind="dense")
+        timings["score"] = time.perf_counter() - t0
+        for key, names in (subsets or {}).items():
+            t0 = time.perf_counter()
+            sub, st = _dense_all(sfm, work_dir / "images", camera, dopt, list(names))
+            timings[f"dense_{key}"] = time.perf_counter() - t0
+            subset_scores[key] = {"images": len(names),
+                                  "registered": len(set(names) & sfm.registered_names),
+                                  "scores": score_points(sub, scene, gt, gsd_m,
+                                                         points_kind="dense").to_dict(),
+                                  "dense": st}
     o3d.io.write_point_cloud(str(work_dir / "points_enu.ply"), _cloud(points))
-    timings = {"render": t_render, **sfm.timings_s, "score": t_score}
     # CPU seconds of all threads of this process next to the wall time: on a shared machine
     # the wall time says more about the neighbours than about the evaluation.
     cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
-    return {"scene": {"name": scene.name, "seed": int(scene.seed),
-                      "target_instance": int(scene.target_instance)},
-            "points_kind": POINTS_KIND,
-            "matching": "sequential+spatial" if options.spatial else "sequential",
-            "sequential_overlap": options.sequential_overlap,
-            **sfm.summary(), "scores": scores.to_dict(),
-            "gt": {"spacing_m": gt.spacing_m, "samples": int(gt.candidates),
-                   "visible_samples": len(gt.points_enu)},
-            "timings_s": {k: round(float(v), 2) for k, v in timings.items()},
-            "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
+    registration = {"sequential": _registration(sfm)}
+    if sfm.spatial is not None:
+        registration["sequential+spatial"] = _registration(sfm.spatial)
+    rec = {"scene": {"name": scene.name, "seed": int(scene.seed),
+                     "target_instance": int(scene.target_instance)},
+           "points_kind": scores.points_kind,
+           "matching": "sequential",
+           "sequential_overlap": options.sequential_overlap,
+           **sfm.summary(), "registration": registration,
+           "scores": scores.to_dict(), "sparse_scores": sparse_scores.to_dict(),
+           "gt": {"spacing_m": gt.spacing_m, "samples": int(gt.candidates),
+                  "visible_samples": len(gt.points_enu)},
+           "timings_s": {k: round(float(v), 2) for k, v in timings.items()},
+           "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
+    if record_dense is not None:
+        rec["dense"] = record_dense
+    if subset_scores:
+        rec["subsets"] = subset_scores
+    return rec
 
 
 @dataclass(frozen=True, eq=False)
@@ -625,7 +750,8 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
 
 
 def evaluate_plan_dir(inp: PlanInput, options: SfmOptions = SfmOptions(),
-                      gt: GroundTruthSurface | None = None) -> dict:
+                      gt: GroundTruthSurface | None = None, dense=True,
+                      subsets: dict[str, list[str]] | None = None) -> dict:
     """Evaluate a plan directory; the work products end up in ``plan_dir/evaluation/``.
 
     They are built in a temporary folder beside it and moved into place only on success, so
@@ -637,7 +763,7 @@ def evaluate_plan_dir(inp: PlanInput, options: SfmOptions = SfmOptions(),
     tmp = Path(tempfile.mkdtemp(prefix=".evaluation.", dir=inp.plan_dir))
     try:
         record = evaluate_captures(inp.scene, inp.camera, inp.captures, tmp, inp.gsd_m,
-                                   options, gt)
+                                   options, gt, dense, subsets)
         old = None
         if final.exists():
             old = final.with_name(tmp.name + ".old")

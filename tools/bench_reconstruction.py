@@ -1,7 +1,7 @@
 """Table 3 analogue: reconstruct the House from each planner's images and score the models.
 
-    .venv/bin/python tools/bench_reconstruction.py                    # all methods
-    .venv/bin/python tools/bench_reconstruction.py --methods circle30,global_ns --spatial
+    .venv/bin/python tools/bench_reconstruction.py                    # all methods, dense
+    .venv/bin/python tools/bench_reconstruction.py --methods circle30,global_ns --sparse
 
 Paper §4.1.3: images rendered at the viewpoints of each method's path are reconstructed and the
 point clouds compared with the ground-truth House (precision / completeness / F at 5 and 10 cm,
@@ -13,8 +13,13 @@ density against GSD = 2 cm). Methods:
 - random, nbv, global_ns, global_b, global_bcs: ``gcs plan MISSION --out DIR --planner P`` with
   missions/house.toml (NS), house_b.toml (B) and house_bcs.toml (BCS).
 
-Every method is evaluated by the same ``planning.evaluation`` pipeline (pycolmap on the CPU,
-sparse points; see docs/evaluation.md), so rows compare on the same footing. Plans and
+Every method is evaluated by the same ``planning.evaluation`` pipeline (pycolmap SfM with
+sequential matching, window 10, and again with spatial matches added; CPU plane-sweep dense
+MVS, :mod:`planning.dense`; see docs/evaluation.md), so rows compare on the same footing.
+Equal image counts: each method with more photos than ``--equal`` (default: the Global (NS)
+plan's count) is also scored on a subset of that size with the same poses — the first photos in
+flight order (a flight stopped early) for planned paths, evenly spaced photos for the orbits —
+its dense points recomputed with neighbours chosen inside the subset. Plans and
 evaluations are kept under ``--out`` (``<method>/plan.json``, ``<method>/evaluation.json``) and
 re-used with ``--reuse``. The table is printed and written to ``--out/table.md`` and
 ``--out/table.json``.
@@ -49,13 +54,13 @@ log = logging.getLogger("bench_reconstruction")
 MISSIONS = ROOT / "missions"
 # name: (row label, mission file, planner or circle (altitude_m, radius_m))
 METHODS = {
-    "circle30": ("Circle 30 m", "house.toml", (30.0, 30.0)),
-    "circle20": ("Circle 20 m", "house.toml", (20.0, 37.0)),
-    "random": ("Random", "house.toml", "random"),
-    "nbv": ("Greedy NBV", "house.toml", "nbv"),
     "global_ns": ("Global (NS)", "house.toml", "global"),
     "global_b": ("Global (B)", "house_b.toml", "global"),
     "global_bcs": ("Global (BCS)", "house_bcs.toml", "global"),
+    "circle30": ("Circle 30 m", "house.toml", (30.0, 30.0)),
+    "circle20": ("Circle 20 m", "house.toml", (20.0, 37.0)),
+    "nbv": ("Greedy NBV", "house.toml", "nbv"),
+    "random": ("Random", "house.toml", "random"),
 }
 CIRCLE_IMAGES = 100
 
@@ -126,36 +131,70 @@ def make_plan(method: str, out: Path, reuse: bool) -> Path:
     return plan_dir
 
 
-def row(method: str, rec: dict) -> dict:
-    s = rec["scores"]
-    return {"method": METHODS[method][0], "images": rec["images"],
-            "registered_pct": 100 * rec["registered_fraction"], "models": rec["models"],
+def _scores_row(label: str, images: int, s: dict, d: dict | None) -> dict:
+    return {"method": label, "images": images,
             "density_gsd": 100 * s["density"]["gsd"], "density_15gsd": 100 * s["density"]["1.5gsd"],
             "precision_5": 100 * s["precision"]["5cm"], "precision_10": 100 * s["precision"]["10cm"],
             "completeness_5": 100 * s["completeness"]["5cm"],
             "completeness_10": 100 * s["completeness"]["10cm"],
             "f_5": 100 * s["f_score"]["5cm"], "f_10": 100 * s["f_score"]["10cm"],
             "target_points": s["num_target_points"],
-            "reproj_px": rec["mean_reprojection_error_px"],
-            "minutes": rec.get("wall_s", sum(rec["timings_s"].values())) / 60.0,
-            "cpu_minutes": rec["cpu_s"] / 60.0 if "cpu_s" in rec else None}
+            "s_per_photo": d.get("seconds_per_image") if d else None,
+            "valid_px": 100 * d["consistent_fraction"] if d else None}
+
+
+def row(method: str, rec: dict) -> dict:
+    r = _scores_row(METHODS[method][0], rec["images"], rec["scores"], rec.get("dense"))
+    reg = rec.get("registration") or {}
+    seq, spa = reg.get("sequential", rec), reg.get("sequential+spatial")
+    r.update({"points_kind": rec["points_kind"],
+              "reg_seq": f"{seq['registered']}/{seq['models']}",
+              "reg_spatial": f"{spa['registered']}/{spa['models']}" if spa else None,
+              "sparse_c10": 100 * rec["sparse_scores"]["completeness"]["10cm"]
+              if "sparse_scores" in rec else None,
+              "reproj_px": rec["mean_reprojection_error_px"],
+              "minutes": rec.get("wall_s", sum(rec["timings_s"].values())) / 60.0,
+              "cpu_minutes": rec["cpu_s"] / 60.0 if "cpu_s" in rec else None})
+    return r
+
+
+def subset_rows(method: str, rec: dict) -> list[dict]:
+    return [_scores_row(f"{METHODS[method][0]} @ {v['images']}", v["images"], v["scores"],
+                        v.get("dense")) for v in (rec.get("subsets") or {}).values()]
+
+
+def subset_names(method: str, plan_dir: Path, n: int) -> list[str] | None:
+    """Equal-count subset of a plan's photos (see module docstring); None if it has <= n."""
+    caps = E.load_plan_input(plan_dir).captures
+    if len(caps) <= n:
+        return None
+    if isinstance(METHODS[method][2], tuple):
+        idx = np.unique(np.round(np.linspace(0, len(caps), n, endpoint=False)).astype(int))
+    else:
+        idx = np.arange(n)
+    return [caps.names[i] for i in idx]
 
 
 COLUMNS = [("Method", "method", "{}"), ("Images", "images", "{}"),
-           ("Reg. %", "registered_pct", "{:.0f}"), ("Models", "models", "{}"),
+           ("Seq. reg./models", "reg_seq", "{}"), ("+Spatial reg./models", "reg_spatial", "{}"),
            ("Dens. GSD", "density_gsd", "{:.1f}"), ("Dens. 1.5·GSD", "density_15gsd", "{:.1f}"),
            ("Prec. 5 cm", "precision_5", "{:.1f}"), ("Prec. 10 cm", "precision_10", "{:.1f}"),
            ("Compl. 5 cm", "completeness_5", "{:.1f}"),
            ("Compl. 10 cm", "completeness_10", "{:.1f}"),
            ("F 5 cm", "f_5", "{:.1f}"), ("F 10 cm", "f_10", "{:.1f}"),
-           ("Target pts", "target_points", "{}"), ("Reproj. px", "reproj_px", "{:.2f}"),
+           ("Target pts", "target_points", "{}"), ("Consistent px %", "valid_px", "{:.1f}"),
+           ("Sparse compl. 10 cm", "sparse_c10", "{:.1f}"),
+           ("Dense s/photo", "s_per_photo", "{:.1f}"),
            ("Wall min", "minutes", "{:.1f}"), ("CPU min", "cpu_minutes", "{:.1f}")]
+SUBSET_COLUMNS = [c for c in COLUMNS if c[1] in (
+    "method", "images", "density_gsd", "precision_5", "precision_10", "completeness_5",
+    "completeness_10", "f_5", "f_10", "target_points", "valid_px", "s_per_photo")]
 
 
-def markdown(rows: list[dict]) -> str:
-    head = "| " + " | ".join(c[0] for c in COLUMNS) + " |"
-    sep = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(COLUMNS))) + "|"
-    body = ["| " + " | ".join("-" if r.get(k) is None else f.format(r[k]) for _, k, f in COLUMNS)
+def markdown(rows: list[dict], columns=COLUMNS) -> str:
+    head = "| " + " | ".join(c[0] for c in columns) + " |"
+    sep = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(columns))) + "|"
+    body = ["| " + " | ".join("-" if r.get(k) is None else f.format(r[k]) for _, k, f in columns)
             + " |" for r in rows]
     return "\n".join([head, sep, *body]) + "\n"
 
@@ -165,7 +204,11 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default=",".join(METHODS),
                     help=f"comma-separated subset of {', '.join(METHODS)}")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench_reconstruction")
-    ap.add_argument("--spatial", action="store_true", help="add GPS-prior spatial matching")
+    ap.add_argument("--no-spatial", action="store_true",
+                    help="skip the second mapping with GPS-prior spatial matches")
+    ap.add_argument("--sparse", action="store_true", help="score sparse SfM points (no MVS)")
+    ap.add_argument("--equal", type=int, default=None,
+                    help="equal image count for the subset rows (default: Global (NS)'s)")
     ap.add_argument("--reuse", action="store_true",
                     help="re-use existing plans and evaluations under --out")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -183,9 +226,18 @@ def main(argv=None) -> int:
     from rich.table import Table
 
     console = Console(width=180)  # the table is wide; never wrap it at 80 columns
-    options = E.SfmOptions(spatial=args.spatial)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip() or "unknown"
+    console.print(f"commit {commit}")
+    options = E.SfmOptions(spatial=not args.no_spatial)
     gt_cache: dict[str, E.GroundTruthSurface] = {}
-    rows, failed = [], []
+    rows, sub_rows, failed = [], [], []
+    equal = args.equal
+    if equal is None:
+        try:
+            equal = len(E.load_plan_input(make_plan("global_ns", args.out, args.reuse)).captures)
+        except PlanningError as e:
+            console.print(f"[red]global_ns (for the equal count): {e}[/]")
     for method in methods:
         t0 = time.perf_counter()
         try:
@@ -198,18 +250,24 @@ def main(argv=None) -> int:
                 key = inp.scene_source
                 if key not in gt_cache:
                     gt_cache[key] = E.visible_target_surface(inp.scene)
-                rec = E.evaluate_plan_dir(inp, options, gt_cache[key])
+                names = subset_names(method, plan_dir, equal) if equal and not args.sparse \
+                    else None
+                rec = E.evaluate_plan_dir(inp, options, gt_cache[key], dense=not args.sparse,
+                                          subsets={f"n{equal}": names} if names else None)
+                rec["commit"] = commit
                 write_json(ev_path, rec)
         except PlanningError as e:
             console.print(f"[red]{method}: {e}[/]")
             failed.append(method)
             continue
         rows.append(row(method, rec))
+        sub_rows.extend(subset_rows(method, rec))
         log.info("%s: %d images in %.1f min", method, rec["images"],
                  (time.perf_counter() - t0) / 60)
         console.print(f"{method}: done ({rows[-1]['images']} images, "
                       f"{(time.perf_counter() - t0) / 60:.1f} min)")
-    t = Table(title="Reconstruction of the House (sparse SfM points, %)")
+    kind = "sparse SfM" if args.sparse else "dense MVS"
+    t = Table(title=f"Reconstruction of the House ({kind} points, %), commit {commit}")
     for name, _, _ in COLUMNS:
         t.add_column(name, justify="left" if name == "Method" else "right",
                      no_wrap=name == "Method")
@@ -218,10 +276,14 @@ def main(argv=None) -> int:
     console.print(t)
     machine = f"{platform.machine()}, {platform.system()}, {__import__('os').cpu_count()} cores"
     md = markdown(rows)
-    write_text(args.out / "table.md", md + f"\nMachine: {machine}. Matching: "
-               f"{'sequential+spatial' if args.spatial else 'sequential'}.\n")
-    write_json(args.out / "table.json", {"rows": rows, "machine": machine,
-                                         "spatial": args.spatial, "failed": failed})
+    if sub_rows:
+        md += f"\nEqual image counts ({equal}):\n\n" + markdown(sub_rows, SUBSET_COLUMNS)
+        console.print(md.split("\n\n", 1)[1] if "\n\n" in md else "")
+    write_text(args.out / "table.md", md + f"\nMachine: {machine}. Commit {commit}. Points: "
+               f"{kind}. Registration: sequential (window 10), and with spatial matches.\n")
+    write_json(args.out / "table.json", {"rows": rows, "subset_rows": sub_rows,
+                                         "machine": machine, "commit": commit,
+                                         "points": kind, "equal": equal, "failed": failed})
     console.print(f"wrote {args.out / 'table.md'} and {args.out / 'table.json'}")
     return 1 if failed else 0
 

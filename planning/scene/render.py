@@ -6,7 +6,10 @@ for the pose convention). Per pixel:
 
 - ``labels``: label of the first face hit, 0 (other) where the ray hits nothing;
 - ``depth``: distance **along the optical axis** (camera z, the ``depth`` that
-  :func:`planning.camera.project` returns), float32 metres, ``inf`` where nothing is hit;
+  :func:`planning.camera.project` returns), float32 metres, ``inf`` where nothing is hit (the
+  reference that dense stereo, :mod:`planning.dense`, is validated against);
+- ``face``: index of the triangle hit, int32, -1 where nothing is hit (surface type and
+  instance of every pixel for per-surface statistics);
 - ``rgb``: procedural albedo (:mod:`planning.scene.texture`) × (ambient + sun · max(0, n·s) ·
   unshadowed), gamma-encoded; sky colour where nothing is hit. Shadows come from a second ray
   cast toward the sun, so they are the same in every image, as a real scene's shadows are over
@@ -48,11 +51,12 @@ _SHADOW_BIAS_M = 0.02
 @dataclass(frozen=True, eq=False)
 class RenderResult:
     """rgb (h, w, 3) uint8; labels (h, w) uint8; depth (h, w) float32 metres along the optical
-    axis, inf where no surface is hit."""
+    axis, inf where no surface is hit; face (h, w) int32 triangle hit, -1 where none."""
 
     rgb: np.ndarray
     labels: np.ndarray
     depth: np.ndarray
+    face: np.ndarray | None = None
 
 
 def sun_direction_enu() -> np.ndarray:
@@ -136,7 +140,7 @@ class Renderer:
             code = (np.clip(lin, 0.0, 1.0) * np.float32(_GAMMA_STEPS - 1) + 0.5).astype(np.int32)
             rgb[hit] = _GAMMA_LUT[code]
         return RenderResult(rgb=rgb.reshape(h, w, 3), labels=labels.reshape(h, w),
-                            depth=depth.reshape(h, w))
+                            depth=depth.reshape(h, w), face=face.astype(np.int32).reshape(h, w))
 
 
 # The last few scenes' renderers. (A WeakKeyDictionary would never drop an entry: each
