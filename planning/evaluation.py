@@ -302,6 +302,29 @@ def score_points(points_enu: np.ndarray, scene, gt: GroundTruthSurface, gsd_m: f
                        std_nn_distance_m=float(finite.std()) if len(finite) else None)
 
 
+# Surface orientation classes of the GT samples (unit normal's up component): what dense
+# stereo finds easy (walls facing oblique cameras) and hard (roofs, undersides of eaves).
+SURFACE_CLASSES = {"walls": (-0.3, 0.3), "roofs": (0.3, 1.01), "undersides": (-1.01, -0.3)}
+
+
+def completeness_by_surface(points_enu: np.ndarray, scene, gt: GroundTruthSurface,
+                            d_m: float = 0.10) -> dict[str, dict[str, float]]:
+    """Completeness at ``d_m`` of each orientation class of the visible GT samples, with the
+    class's share of the visible target surface: {class: {"share", "completeness"}}."""
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    _, face = closest_surface(p, scene)
+    tp = p[np.asarray(scene.face_instance)[face] == int(scene.target_instance)] if len(p) else p
+    dist = cloud_to_cloud_distance(gt.points_enu, tp)
+    nz = gt.normals[:, 2]
+    out = {}
+    for name, (lo, hi) in SURFACE_CLASSES.items():
+        m = (nz >= lo) & (nz < hi)
+        out[name] = {"share": float(m.mean()) if len(m) else 0.0,
+                     "completeness": float(np.mean(dist[m] <= d_m)) if m.any() else 0.0}
+    return out
+
+
 # ------------------------------------------------------------------------------- SfM
 @dataclass(frozen=True)
 class SfmOptions:
@@ -636,7 +659,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     sparse = sfm.points_enu
     sparse_scores = score_points(sparse, scene, gt, gsd_m, points_kind="sparse")
     timings = {"render": t_render, **sfm.timings_s, "score_sparse": time.perf_counter() - t0}
-    record_dense, subset_scores = None, {}
+    record_dense, subset_scores, by_surface = None, {}, None
     points, scores = sparse, sparse_scores
     if dense is not False:
         from .dense import DenseOptions
@@ -647,6 +670,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
         timings["dense"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         scores = score_points(points, scene, gt, gsd_m, points_kind="dense")
+        by_surface = completeness_by_surface(points, scene, gt)
         timings["score"] = time.perf_counter() - t0
         for key, names in (subsets or {}).items():
             t0 = time.perf_counter()
@@ -677,6 +701,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
            "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
     if record_dense is not None:
         rec["dense"] = record_dense
+        rec["completeness_by_surface_10cm"] = by_surface
     if subset_scores:
         rec["subsets"] = subset_scores
     return rec

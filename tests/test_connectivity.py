@@ -132,3 +132,13 @@ def test_connect_trajectory_marks_added_photos_as_views_and_costs_no_length():
     assert m["repair_certainty_change"] == pytest.approx(1.0)
     assert out.n_images == 3 and out.kind[4] == "view" and out.capture[4]
     assert np.array_equal(out.positions, traj.positions)
+
+
+def test_report_shows_the_predicted_number_of_models():
+    from gcs.report import metrics_rows
+
+    con = {"window": 10, "min_shared_points": 23, "components": 2, "repair_images": 3}
+    rows = dict(metrics_rows({"metrics": {"connectivity": con}}))
+    assert rows["predicted SfM models (sequential matching)"] == \
+        "2 (window 10, >= 23 shared points, 3 transit photo(s) added)"
+    assert "predicted SfM models (sequential matching)" not in dict(metrics_rows({"metrics": {}}))

@@ -223,11 +223,15 @@ def box_runs(tmp_path_factory):
     nw = (gt.normals[:, 1] > 0.9) | (gt.normals[:, 0] < -0.9)
     gt_nw = E.GroundTruthSurface(gt.points_enu[nw], gt.normals[nw], gt.spacing_m, int(nw.sum()))
     out = {}
+    # Sequential matching only (the spatial second mapping is covered by the House runs of
+    # tools/bench_reconstruction.py); dense MVS on the full orbit, sparse points for the arc.
+    seq = E.SfmOptions(spatial=False, sequential_overlap=5)
     for key, caps in (("all", _orbit(0.0, 360.0)), ("two", _orbit(90.0, 90.0))):
         work = tmp_path_factory.mktemp(key)
-        out[key] = E.evaluate_captures(scene, CAMERA, caps, work, 0.02, gt=gt)
+        out[key] = E.evaluate_captures(scene, CAMERA, caps, work, 0.02, seq, gt=gt,
+                                       dense=key == "all")
         pts = np.asarray(o3d.io.read_point_cloud(str(work / "points_enu.ply")).points)
-        assert len(pts) == out[key]["points"]
+        assert len(pts) == out[key]["scores"]["num_points"]
         out[key]["nw"] = E.score_points(pts, scene, gt_nw, 0.02)
     return out
 
@@ -236,20 +240,31 @@ def box_runs(tmp_path_factory):
 def test_reconstruction_registers_all_images_and_scores_in_range(box_runs):
     for key, rec in box_runs.items():
         assert rec["registered"] == rec["images"] == 20, key
-        assert rec["points_kind"] == "sparse"
+        assert rec["registration"]["sequential"]["models"] == rec["models"], key
+        assert rec["points_kind"] == ("dense" if key == "all" else "sparse")
         assert rec["alignment_rmse_m"] < 0.2
         assert 0 < rec["mean_reprojection_error_px"] < 1.5
         s = rec["scores"]
         for group in ("precision", "completeness", "f_score", "density"):
             assert all(0.0 <= v <= 1.0 for v in s[group].values()), (key, group)
-        # Sparse SIFT points on a textured wall 16 m away: most within 10 cm of the truth.
+        # SIFT / stereo points on a textured wall 16 m away: most within 10 cm of the truth.
         assert s["precision"]["10cm"] > 0.8, key
         assert s["num_target_points"] > 500, key
 
 
 @pytest.mark.slow
+def test_dense_points_are_far_more_complete_than_sparse_ones(box_runs):
+    rec = box_runs["all"]
+    dense, sparse = rec["scores"], rec["sparse_scores"]
+    assert dense["num_target_points"] > 10 * sparse["num_target_points"]
+    assert dense["completeness"]["5cm"] > sparse["completeness"]["5cm"] + 0.2
+    assert dense["precision"]["5cm"] > 0.7
+    assert rec["dense"]["images"] == 20 and rec["dense"]["consistent_fraction"] > 0.1
+
+
+@pytest.mark.slow
 def test_all_facades_plan_is_more_complete_than_two_facade_plan(box_runs):
-    all_, two = box_runs["all"]["scores"], box_runs["two"]["scores"]
+    all_, two = box_runs["all"]["sparse_scores"], box_runs["two"]["sparse_scores"]
     assert all_["completeness"]["10cm"] > two["completeness"]["10cm"] + 0.03
     assert all_["f_score"]["10cm"] > two["f_score"]["10cm"]
     # The quarter arc never sees the north and west façades; the orbit does.

@@ -155,6 +155,8 @@ def row(method: str, rec: dict) -> dict:
               "reproj_px": rec["mean_reprojection_error_px"],
               "minutes": rec.get("wall_s", sum(rec["timings_s"].values())) / 60.0,
               "cpu_minutes": rec["cpu_s"] / 60.0 if "cpu_s" in rec else None})
+    for name, v in (rec.get("completeness_by_surface_10cm") or {}).items():
+        r[f"c10_{name}"] = 100 * v["completeness"]
     return r
 
 
@@ -184,6 +186,8 @@ COLUMNS = [("Method", "method", "{}"), ("Images", "images", "{}"),
            ("F 5 cm", "f_5", "{:.1f}"), ("F 10 cm", "f_10", "{:.1f}"),
            ("Target pts", "target_points", "{}"), ("Consistent px %", "valid_px", "{:.1f}"),
            ("Sparse compl. 10 cm", "sparse_c10", "{:.1f}"),
+           ("Compl. 10 cm walls", "c10_walls", "{:.1f}"), ("roofs", "c10_roofs", "{:.1f}"),
+           ("undersides", "c10_undersides", "{:.1f}"),
            ("Dense s/photo", "s_per_photo", "{:.1f}"),
            ("Wall min", "minutes", "{:.1f}"), ("CPU min", "cpu_minutes", "{:.1f}")]
 SUBSET_COLUMNS = [c for c in COLUMNS if c[1] in (
@@ -260,6 +264,19 @@ def main(argv=None) -> int:
             console.print(f"[red]{method}: {e}[/]")
             failed.append(method)
             continue
+        if rec.get("points_kind") == "dense" and "completeness_by_surface_10cm" not in rec:
+            # Records written before this column existed: computed from the scored cloud.
+            import open3d as o3d
+
+            inp = E.load_plan_input(plan_dir)
+            key = inp.scene_source
+            if key not in gt_cache:
+                gt_cache[key] = E.visible_target_surface(inp.scene)
+            pts = np.asarray(o3d.io.read_point_cloud(
+                str(plan_dir / "evaluation" / "points_enu.ply")).points)
+            rec["completeness_by_surface_10cm"] = E.completeness_by_surface(pts, inp.scene,
+                                                                            gt_cache[key])
+            write_json(ev_path, rec)
         rows.append(row(method, rec))
         sub_rows.extend(subset_rows(method, rec))
         log.info("%s: %d images in %.1f min", method, rec["images"],
