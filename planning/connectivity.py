@@ -14,17 +14,22 @@ linked when
   sequential matching tries; and
 - they share at least ``N`` target surface points that both see (the visibility U of the
   planner, :mod:`planning.viewpoints.visibility`) under view directions at most
-  ``MAX_MATCH_ANGLE_DEG`` apart at the point: SIFT descriptors are invariant to scale and
-  rotation but only to about 40° of out-of-plane viewpoint change (Mikolajczyk et al. 2005's
-  viewpoint tests: matching scores collapse beyond 40-50°), so a façade seen from both sides
-  of a corner is not a match.
+  ``MAX_MATCH_ANGLE_DEG`` (30°) apart at the point: SIFT descriptors are invariant to scale and
+  rotation but not to out-of-plane viewpoint change (Mikolajczyk et al. 2005: matching scores
+  fall steeply beyond 30-40° on textured planes; on our blurrier rendered textures sooner).
 
-N is an area, not a count: ``MIN_SHARED_AREA_M2`` (8 m²) of shared surface at the target's
-sample spacing (N = ceil(8 m² / spacing²): 23 points at the House's 0.6 m). Why 8 m²: on our
-rendered textures SIFT keeps about 15-30 verified matches per square metre of shared façade at
-2 cm GSD (the House's sparse models hold 20-30 target points per m² of visible surface), so 8 m²
-give > 100 matches — comfortably above COLMAP's 15 inliers for a two-view geometry and 30 for
-registering an image by absolute pose, with margin for shadowed and low-contrast surfaces.
+N is an area, not a count: ``MIN_SHARED_AREA_M2`` (14 m²) of shared surface at the target's
+sample spacing (N = ceil(14 m² / spacing²): 39 points at the House's 0.6 m). Both numbers are
+measured, not guessed: on the L-shape's global plan (first six photos, 750 × 500 px, SIFT as in
+``gcs evaluate``, exhaustive matching) the verified inliers per pair were 191, 103, 624, 705,
+1546 for the pairs this rule links (54-155 shared points within 30°) and 0 for the two pairs
+with 16-28 shared points within 30° that a looser rule (40°, 8 m²) had linked; inliers per m²
+of predicted shared area range 3-20 over the linked pairs, so 14 m² keeps ≥ 40 inliers even on
+the weakest texture — above COLMAP's 15 for a two-view geometry and its 30 (ours 15) for
+registering a photo. The rule is conservative: two pairs with 54 and 179 inliers share too
+little within 30° to count, which only makes the repair add a photo it might not have needed.
+The same photos at half resolution (375 × 250 px) gave 40-60 % of those inliers and lost the
+first two photos of the sequence in COLMAP: a resolution effect the rule does not model.
 
 :func:`repair_captures` then makes a broken sequence whole without flying a metre more: where
 two consecutive captures are not linked and lie in different components, it adds photos at the
@@ -53,9 +58,9 @@ log = logging.getLogger(__name__)
 # Matching window in flight order (COLMAP sequential matching with overlap 10).
 MATCH_WINDOW = 10
 # Shared surface a pair needs for a reliable SIFT relative pose (m², see module docstring).
-MIN_SHARED_AREA_M2 = 8.0
+MIN_SHARED_AREA_M2 = 14.0
 # Largest angle between the two view directions at a shared point that SIFT still matches.
-MAX_MATCH_ANGLE_DEG = 40.0
+MAX_MATCH_ANGLE_DEG = 30.0
 
 
 def min_shared_points(spacing_m: float, area_m2: float = MIN_SHARED_AREA_M2) -> int:

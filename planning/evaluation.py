@@ -468,7 +468,10 @@ def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, w
     ``work_dir/sparse_spatial/<k>/`` of the sequential + spatial matches (``result.spatial``).
     Intrinsics are the known camera's (PINHOLE), held fixed.
     """
+    from .sfm import _colmap_quiet
+
     pycolmap = _pycolmap()
+    _colmap_quiet(pycolmap)             # COLMAP's per-image INFO lines only with debug logging
     work_dir = Path(work_dir)
     work_dir.mkdir(parents=True, exist_ok=True)
     db_path = work_dir / "database.db"

@@ -24,8 +24,8 @@ def _above(x: float) -> np.ndarray:
 
 
 def test_min_shared_points_is_an_area():
-    assert C.min_shared_points(0.6) == 23                       # ceil(8 / 0.36)
-    assert C.min_shared_points(0.3) == 89
+    assert C.min_shared_points(0.6) == 39                       # ceil(14 / 0.36)
+    assert C.min_shared_points(0.3) == 156
     assert C.min_shared_points(10.0) == 5                       # never fewer than 5
 
 
@@ -52,7 +52,7 @@ def test_window_link_bridges_a_weak_consecutive_pair():
     # and 1 and 2 share 30.
     sets = [range(0, 60), range(130, 200), range(10, 160)]
     vp, sp = _pairs(sets)
-    cen = np.array([_above(3), _above(14), _above(10)])
+    cen = np.array([_above(3), _above(13), _above(8)])
     g2 = C.capture_overlap_graph(np.arange(3), cen, vp, sp, 3, POINTS, 20, window=2)
     assert g2.components == 1
     g1 = C.capture_overlap_graph(np.arange(3), cen, vp, sp, 3, POINTS, 20, window=1)
@@ -61,7 +61,7 @@ def test_window_link_bridges_a_weak_consecutive_pair():
 
 def test_views_from_opposite_sides_are_not_matchable():
     # Both see points 0-99 (x 0..9.9 m); one camera far left low, one far right low: the two
-    # view directions at every point differ by far more than 40°.
+    # view directions at every point differ by far more than 30°.
     vp, sp = _pairs([range(100), range(100)])
     cen = np.array([[-20.0, 0.0, 3.0], [30.0, 0.0, 3.0]])
     g = C.capture_overlap_graph(np.arange(2), cen, vp, sp, 2, POINTS, 20)
@@ -120,12 +120,13 @@ def test_connect_trajectory_marks_added_photos_as_views_and_costs_no_length():
                       np.array([True, False, False, False, True]), np.arange(5))
     out, m = C.connect_trajectory(traj, views, np.array([0, 4]), POINTS, spacing_m=0.1,
                                   hold_s=1.0, certainty=lambda t: 0.5, window=10)
-    # spacing 0.1 m → N = ceil(8 / 0.01) = 800 > any overlap here: nothing links, nothing
+    # spacing 0.1 m → N = ceil(14 / 0.01) = 1400 > any overlap here: nothing links, nothing
     # can be repaired; the metrics say so.
-    assert m["min_shared_points"] == 800 and m["components"] == 2 and m["repair_images"] == 0
-    out, m = C.connect_trajectory(traj, views, np.array([0, 4]), POINTS, spacing_m=0.6,
+    assert m["min_shared_points"] == 1400 and m["components"] == 2 and m["repair_images"] == 0
+    out, m = C.connect_trajectory(traj, views, np.array([0, 4]), POINTS, spacing_m=0.84,
                                   hold_s=2.0, certainty=lambda t: float(t.n_images))
-    # N = 23 at 0.6 m: T2 (waypoint 4 = climb, climb, then pose 2) becomes a photo.
+    # N = ceil(14 / 0.84²) = 20: T2 (waypoint 4 = climb, climb, then pose 2) becomes a photo.
+    assert m["min_shared_points"] == 20
     assert m["components_before_repair"] == 2 and m["components"] == 1
     assert m["repair_images"] == 1 and m["repair_hold_s"] == 2.0
     assert m["repair_length_m"] == pytest.approx(0.0)

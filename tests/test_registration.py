@@ -5,14 +5,14 @@ as ``gcs evaluate`` does (SIFT, sequential matching of the next 10 photos in fli
 incremental mapping), and every photo must register in a single model; the planner's own
 prediction (``metrics.connectivity``) must say one component too.
 
-Photos are rendered at half the mission camera's resolution (375 × 250 px instead of
-750 × 500, same field of view): a quarter of the SIFT and rendering work, and fewer, coarser
-features make registration harder, not easier, so passing here is the conservative result.
+Photos are rendered at the mission camera's full resolution (750 × 500 px): at half the
+resolution SIFT finds 40-60 % of the inliers (measured on the L-shape plan's first photos,
+see planning/connectivity.py) and COLMAP left the first two photos of the L-shape plan out —
+not a faithful reduction for a registration test. Spatial matching and dense stereo are
+skipped (not what this test is about).
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import pytest
 
@@ -41,9 +41,7 @@ def test_global_plan_registers_every_photo_in_one_model(tmp_path, scene_name, se
     traj = result.trajectory
     cap = traj.capture
     caps = E.Captures.from_arrays(traj.positions[cap], traj.yaw_deg[cap], traj.pitch_deg[cap])
-    c = mission.camera
-    camera = replace(c, image_width_px=c.image_width_px // 2,
-                     image_height_px=c.image_height_px // 2)
+    camera = mission.camera
     scene = SyntheticScene.from_ply(mission.scene.ground_truth)
     E.render_captures(scene, camera, caps, tmp_path / "images")
     sfm = E.reconstruct(tmp_path / "images", caps, camera, tmp_path / "sfm",
