@@ -10,21 +10,20 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import numpy as np
 import typer
 
-from planning import labels as L
-from planning.config import load_mission
 from planning.errors import InputError, PlanningError
-from planning.geodesy import LocalFrame
-from planning.scene.imports import Crop, ImportedProxy, import_proxy
-from planning.scene.proxy import ProxyModel
-from planning.semantics import osm, roads
+
+# numpy, pyproj, shapely, laspy and osmium are imported where they are used, so that `gcs`
+# starts (and rejects a bad command line) without them.
 
 log = logging.getLogger(__name__)
 
 
 def _frame(mission_path: Path) -> LocalFrame:
+    from planning.config import load_mission
+    from planning.geodesy import LocalFrame
+
     m = load_mission(mission_path)
     s = m.scene
     return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
@@ -32,6 +31,8 @@ def _frame(mission_path: Path) -> LocalFrame:
 
 def _class_map(spec: str | None) -> dict[int, int]:
     """"1=tree,26=other,7=drop" -> {1: 4, 26: 0, 7: 255}."""
+    from planning import labels as L
+
     out: dict[int, int] = {}
     for item in (spec or "").split(","):
         if not item.strip():
@@ -66,6 +67,7 @@ def _box(spec: str | None) -> tuple[float, float, float, float] | None:
 def _extra_properties(path: Path, n: int) -> dict[str, np.ndarray]:
     """Per-vertex scalar properties of a proxy PLY beyond the contract (e.g. ``views`` of the
     SfM proxy), so that an overlay keeps them."""
+    import numpy as np
     from plyfile import PlyData
 
     v = PlyData.read(str(path))["vertex"].data
@@ -75,6 +77,10 @@ def _extra_properties(path: Path, n: int) -> dict[str, np.ndarray]:
 
 
 def _summary(proxy: ProxyModel) -> str:
+    import numpy as np
+
+    from planning import labels as L
+
     ids, counts = np.unique(proxy.labels, return_counts=True)
     return ", ".join(f"{L.name_of(i)} {c}" for i, c in zip(ids, counts))
 
@@ -84,6 +90,9 @@ def apply_road_overlays(imp: ImportedProxy, frame: LocalFrame, *, roads_file: Pa
                         osm_file: Path | None, osm_map: Path | None, radius_m: float,
                         eligible: np.ndarray | None = None) -> ProxyModel:
     """Road polygons first, then OSM (OSM wins where both say something)."""
+    from planning.scene.proxy import ProxyModel
+    from planning.semantics import osm, roads
+
     proxy = imp.proxy
     elig = (imp.ground | roads.default_eligible(proxy.labels)) if eligible is None else eligible
     if roads_file is not None:
@@ -137,10 +146,16 @@ def register(app: typer.Typer) -> None:
                                                "[width_m] mapping"),
     ) -> None:
         """Import an existing point cloud / city model as a labelled proxy PLY."""
+        import numpy as np
+
+        from planning.scene.imports import Crop, import_proxy
+
         try:
             if radius <= 0 or voxel < 0 or spacing <= 0:
                 raise InputError("--radius and --spacing must be > 0, --voxel >= 0",
                                  source="options")
+            from planning.io_util import check_output_file
+            check_output_file(out, inputs=[*files, mission])
             frame = _frame(mission)
             crop = Crop(radius_m=radius, box_enu_m=_box(box))
             imp = import_proxy(list(files), epsg, frame, crop, voxel_m=voxel,
@@ -168,7 +183,14 @@ def register(app: typer.Typer) -> None:
                                        "footprints as building"),
     ) -> None:
         """Give street-labelled proxy points OSM road subtypes (ids 16-19)."""
+        import numpy as np
+
+        from planning.scene.proxy import ProxyModel
+        from planning.semantics import osm
+
         try:
+            from planning.io_util import check_output_file
+            check_output_file(out, inputs=(osm_file, mission))   # out may be PROXY itself
             frame = _frame(mission)
             proxy = ProxyModel.from_ply(proxy_file)
             mapping = osm.load_mapping(osm_map) if osm_map else osm.OsmMapping()

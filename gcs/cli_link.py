@@ -6,20 +6,20 @@ A user-fixable problem (bad plan, no vehicle, rejected upload) prints one line a
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.progress import Progress
 from rich.table import Table
 
 from planning.errors import PlanningError
 
-from . import mission_items as M
 from .errors import LinkError
+
+# asyncio, mavsdk, pyproj (mission_items) are imported inside the commands: `gcs` starts, and
+# rejects a bad command line, without them.
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +29,8 @@ GIMBAL_HELP = "gimbal items: manager (MAVLink gimbal v2) or mount (DO_MOUNT_CONT
 
 
 def _run(coro):
+    import asyncio
+
     from .cli import fail
     try:
         return asyncio.run(coro)
@@ -73,6 +75,9 @@ def register(app: typer.Typer) -> None:
                frame: str = typer.Option("relative", help=FRAME_HELP),
                gimbal: str = typer.Option("manager", help=GIMBAL_HELP)):
         """Upload one sortie with its geofence, read it back and compare item by item."""
+        from rich.progress import Progress
+
+        from . import mission_items as M
         from . import upload as U
         from .geofence import fence_items
         from .link import open_link
@@ -157,7 +162,7 @@ def register(app: typer.Typer) -> None:
             photo_scale: float = typer.Option(1.0, help="render photos at this size factor"),
             max_items: int = typer.Option(500, help="mission item limit of the vehicle")):
         """Run the simulated vehicle (MAVSDK server components) until Ctrl-C."""
-        from .sim.__main__ import main as sim_main
+        from .sim.__main__ import main as sim_main, parse_args as sim_args
         argv = ["--connect", connect, "--speed-factor", str(speed_factor), "--photos",
                 str(photos), "--photo-scale", str(photo_scale), "--max-items", str(max_items)]
         if plan is not None:
@@ -166,6 +171,7 @@ def register(app: typer.Typer) -> None:
             argv += ["--scene", scene]
         if home is not None:
             argv += ["--home", home]
+        sim_args(argv)          # bad options: one line, before the banner and the start
         console.print(f"simulated vehicle sending to {connect} (fly it with "
                       f"`gcs fly DIR {URL_DEFAULT}`); Ctrl-C stops it")
         raise typer.Exit(sim_main(argv))

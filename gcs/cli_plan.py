@@ -49,9 +49,13 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
              console=None) -> dict:
     """Plan a mission and write DIR/plan.json (+ data, + report). Raises PlanningError."""
     from planning.config import load_mission
+    from planning.io_util import check_output_dir
+
+    # Bad input first, before the heavy planning stack (open3d) is imported.
+    mission = load_mission(mission_path)
+    check_output_dir(out, inputs=(mission_path,))
     from planning.pipeline import make_plan, write_plan_dir
 
-    mission = load_mission(mission_path)
     if console is not None:
         with console.status("planning") as status:
             result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,

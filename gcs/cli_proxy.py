@@ -29,7 +29,6 @@ from planning import labels as L
 from planning.camera import forward_from_yaw_pitch
 from planning.config import Mission, load_mission
 from planning.errors import InputError, PlanningError
-from planning.geodesy import LocalFrame
 from planning.scene.proxy import ProxyModel
 
 log = logging.getLogger(__name__)
@@ -39,6 +38,8 @@ MAX_SITE_RADIUS_M = 5000.0
 
 
 def _frame(mission: Mission) -> LocalFrame:
+    from planning.geodesy import LocalFrame   # pyproj: imported when a command needs it
+
     s = mission.scene
     return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
 
@@ -355,6 +356,9 @@ def register(app: typer.Typer) -> None:
             if not 0.05 <= cell <= 10.0:
                 raise InputError(f"{cell} out of range; allowed 0.05 .. 10 m", key="--cell")
             mission = load_mission(mission_file)
+            from planning.io_util import check_output_file
+            check_output_file(out, inputs=(mission_file,))
+            check_output_file(Path(out).with_suffix(".views.npz"))
             result = build_proxy(images, mission, labels_from_render, cell)
             side = write_proxy(result, out)
         except PlanningError as e:

@@ -18,6 +18,11 @@ def _os_error(e: OSError) -> str:
     return f"{e.filename}: {e.strerror}" if e.filename else str(e)
 
 
+def _plan_files(plan_dir: Path) -> tuple[Path, ...]:
+    """The files of a plan directory an output must not replace."""
+    return (Path(plan_dir) / "plan.json", Path(plan_dir) / "plan_data.npz")
+
+
 def register(app: typer.Typer) -> None:
     from .cli import console, fail
 
@@ -36,6 +41,9 @@ def register(app: typer.Typer) -> None:
         from .preview import LivePreview, write_static_html
 
         try:
+            if static and out is not None:
+                from planning.io_util import check_output_file
+                check_output_file(out, inputs=_plan_files(plan_dir))
             if static:
                 path = write_static_html(plan_dir, out, color_by)
                 console.print(f"wrote [bold]{path}[/] (opens offline in any browser)")
@@ -85,6 +93,10 @@ def register(app: typer.Typer) -> None:
         if qgc is None and kml is None:
             raise fail(PlanningError("nothing to do: give --qgc FILE and/or --kml FILE"))
         try:
+            from planning.io_util import check_output_file
+            for path in (qgc, kml):
+                if path is not None:
+                    check_output_file(path, inputs=_plan_files(plan_dir))
             if qgc is not None:
                 n = ex.write_qgc_plan(plan_dir, qgc, altitude_frame=altitude_frame,
                                       gimbal=gimbal)
@@ -108,6 +120,8 @@ def register(app: typer.Typer) -> None:
         from .import_plan import import_qgc_plan
 
         try:
+            from planning.io_util import check_output_dir
+            check_output_dir(out, inputs=(plan_file,) + ((mission,) if mission else ()))
             path = import_qgc_plan(plan_file, out, mission_file=mission)
         except PlanningError as e:
             raise fail(e)

@@ -53,9 +53,23 @@ def route_mavsdk_logs() -> None:
     _routed = True
 
 
+_NET_URL_RE = re.compile(r"^(udpin|udpout|udp|tcpin|tcpout|tcp)://([^:/]*):([^:/]*)$")
+
+
 def check_url(url: str) -> str:
+    """``url`` if MAVSDK can open it; else LinkError before anything waits on the network
+    (a URL without a port or with a port out of range would only time out later)."""
     if not URL_RE.match(url):
         raise LinkError(f"unsupported connection URL {url!r}; {URL_HELP}")
+    m = _NET_URL_RE.match(url)
+    if url.startswith(("udp", "tcp")):
+        if m is None:
+            raise LinkError(f"connection URL {url!r} is not SCHEME://HOST:PORT; {URL_HELP}")
+        scheme, host, port = m.groups()
+        if not port.isdigit() or not 1 <= int(port) <= 65535:
+            raise LinkError(f"connection URL {url!r}: port {port!r} is not 1..65535; {URL_HELP}")
+        if not host and scheme not in ("udpin", "udp", "tcpin"):
+            raise LinkError(f"connection URL {url!r}: no host to connect to; {URL_HELP}")
     return url
 
 

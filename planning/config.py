@@ -126,6 +126,16 @@ _SECTIONS = {"scene", "target", "camera", "requirements", "viewpoints", "airspac
              "optimization", "vehicle"}
 
 
+def _allowed(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
+    """The allowed range in words: ">= 0.1 and <= 10", "> 0", "any finite number"."""
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    return " and ".join(parts) or "any finite number"
+
+
 class _Reader:
     """Pops keys from one TOML table, checking types and ranges, naming ``section.key``."""
 
@@ -147,25 +157,25 @@ class _Reader:
                 raise InputError("missing (required number)", source=self.src, key=self._key(k))
             return default
         v = self.t.pop(k)
+        allowed = _allowed(lo, hi, lo_open)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise InputError(f"{v!r} is not a number", source=self.src, key=self._key(k))
+            raise InputError(f"{v!r} is not a number; allowed {allowed}", source=self.src,
+                             key=self._key(k))
         v = float(v)
         if not math.isfinite(v):
-            raise InputError(f"{v} is not finite", source=self.src, key=self._key(k))
-        if lo is not None and (v <= lo if lo_open else v < lo):
-            rng = f"> {lo}" if lo_open else f">= {lo}"
-            raise InputError(f"{v} out of range; allowed {rng}" + (f" and <= {hi}" if hi is not None else ""),
-                             source=self.src, key=self._key(k))
-        if hi is not None and v > hi:
-            raise InputError(f"{v} out of range; allowed <= {hi}", source=self.src,
+            raise InputError(f"{v} is not finite; allowed {allowed}", source=self.src,
+                             key=self._key(k))
+        if ((lo is not None and (v <= lo if lo_open else v < lo))
+                or (hi is not None and v > hi)):
+            raise InputError(f"{v} out of range; allowed {allowed}", source=self.src,
                              key=self._key(k))
         return v
 
     def integer(self, k: str, default: int | None = None, *, lo: int | None = None,
                 hi: int | None = None) -> int:
         if k in self.t and (isinstance(self.t[k], bool) or not isinstance(self.t[k], int)):
-            raise InputError(f"{self.t[k]!r} is not an integer", source=self.src,
-                             key=self._key(k))
+            raise InputError(f"{self.t[k]!r} is not an integer; allowed whole numbers "
+                             f"{_allowed(lo, hi)}", source=self.src, key=self._key(k))
         return int(self.number(k, None if default is None else float(default), lo=lo, hi=hi))
 
     def vec3(self, k: str, default: tuple[float, float, float] | None = None

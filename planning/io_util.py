@@ -60,3 +60,68 @@ def write_text(path: str | Path, text: str) -> None:
 def write_bytes(path: str | Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+# ---------------------------------------------------------------------------------------------
+# Output paths, checked before any work is done (a bad --out found after a five-minute plan
+# wastes the five minutes, and one found half-way leaves a folder half-written).
+
+
+def _writable_ancestor(path: Path, src: str) -> None:
+    """The nearest existing ancestor of ``path`` is a folder we can create files in."""
+    from .errors import InputError
+    anc = path.parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise InputError(f"{anc} is a file, not a folder; give a path in a folder", source=src)
+    try:
+        with tempfile.TemporaryFile(dir=anc):
+            pass
+    except OSError as e:
+        raise InputError(f"cannot create files in {anc} ({e.strerror}); give a writable "
+                         "folder", source=src) from None
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def check_output_dir(path: str | Path, inputs=()) -> None:
+    """InputError unless ``path`` is an existing folder or one that can be created, and is
+    none of ``inputs`` (files the command reads)."""
+    from .errors import InputError
+    path, src = Path(path), str(path)
+    for inp in inputs:
+        if _same(path, inp):
+            raise InputError("the output folder is the input file; give a new folder",
+                             source=src)
+    if path.exists() and not path.is_dir():
+        raise InputError("not a folder (a file is in the way); give a new or existing folder",
+                         source=src)
+    if path.is_dir():
+        try:
+            with tempfile.TemporaryFile(dir=path):
+                pass
+        except OSError as e:
+            raise InputError(f"cannot write here ({e.strerror}); give a writable folder",
+                             source=src) from None
+    else:
+        _writable_ancestor(path, src)
+
+
+def check_output_file(path: str | Path, inputs=()) -> None:
+    """InputError unless ``path`` can be written as a file without replacing one of
+    ``inputs`` (the files the command reads: writing over them would destroy the input)."""
+    from .errors import InputError
+    path, src = Path(path), str(path)
+    for inp in inputs:
+        if _same(path, inp):
+            raise InputError(f"would overwrite the input {Path(inp).name}; give another "
+                             "output file", source=src)
+    if path.is_dir():
+        raise InputError("is a folder; give a file path", source=src)
+    _writable_ancestor(path, src)

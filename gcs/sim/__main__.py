@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import json
 import logging
+import math
 import signal
 import sys
 from dataclasses import replace
@@ -21,7 +21,8 @@ from .server import SimConfig, run_simulator
 def config_from_plan(plan_dir: Path, cfg: SimConfig) -> SimConfig:
     """Home, scene frame, camera and ground-truth scene of a plan directory."""
     from ..mission_items import home_of
-    plan = json.loads((plan_dir / "plan.json").read_text())
+    from ..session import load_plan
+    plan = load_plan(plan_dir)      # InputError naming plan.json and the key at fault
     fr = plan["frame"]
     lat, lon, alt = home_of(plan)
     cfg = replace(cfg, home=(lat, lon, alt),
@@ -37,6 +38,42 @@ def config_from_plan(plan_dir: Path, cfg: SimConfig) -> SimConfig:
             if gt is not None and Path(gt).exists():
                 cfg = replace(cfg, scene=str(gt))
     return cfg
+
+
+def _home(spec: str) -> tuple[float, float, float]:
+    from planning.errors import InputError
+    try:
+        lat, lon, alt = (float(v) for v in spec.split(","))
+    except ValueError:
+        raise InputError(f"{spec!r} is not LAT,LON,ALT_AMSL (three numbers, degrees and metres)",
+                         source="--home") from None
+    if not (math.isfinite(alt) and -90 <= lat <= 90 and -180 <= lon <= 180):
+        raise InputError(f"{spec!r} out of range; allowed latitude -90..90, longitude "
+                         "-180..180, a finite altitude", source="--home")
+    return lat, lon, alt
+
+
+def _check_args(a) -> None:
+    """Refuse bad options before the simulator starts (one line naming the option)."""
+    from planning.errors import InputError
+
+    from ..link import check_url
+    check_url(a.connect)
+    for name, v, lo, hi in (("--speed-factor", a.speed_factor, 0.0, 1000.0),
+                            ("--photo-scale", a.photo_scale, 0.0, 8.0),
+                            ("--telemetry-hz", a.telemetry_hz, 0.0, 1000.0),
+                            ("--battery-endurance", a.battery_endurance, 0.0, 1e6)):
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise InputError(f"{v} out of range; allowed > {lo:g} and <= {hi:g}", source=name)
+    if a.max_items < 1:
+        raise InputError(f"{a.max_items} out of range; allowed >= 1", source="--max-items")
+    if a.scene is not None and a.scene not in ("house", "lshape", "random"):
+        p = Path(a.scene)
+        if p.suffix.lower() != ".ply":
+            raise InputError(f"unknown scene {a.scene!r}; allowed: house, lshape, random or a "
+                             "ground-truth mesh .ply", source="--scene")
+        if not p.is_file():
+            raise InputError("ground-truth mesh not found", source=str(p))
 
 
 def parse_args(argv=None) -> tuple[SimConfig, int]:
@@ -57,6 +94,7 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     p.add_argument("--reject-uploads", action="store_true", help="fault: deny every upload")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args(argv)
+    _check_args(a)
     cfg = SimConfig(connect_url=a.connect, speed_factor=a.speed_factor,
                     max_mission_items=a.max_items, photo_dir=a.photos, scene=a.scene,
                     photo_scale=a.photo_scale, telemetry_hz=a.telemetry_hz,
@@ -66,8 +104,7 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     if a.plan:
         cfg = config_from_plan(a.plan, cfg)
     if a.home:
-        lat, lon, alt = (float(v) for v in a.home.split(","))
-        cfg = replace(cfg, home=(lat, lon, alt))
+        cfg = replace(cfg, home=_home(a.home))
     return cfg, (logging.DEBUG if a.verbose else logging.INFO)
 
 

@@ -390,10 +390,9 @@ def read_xyz(path: str | Path) -> SourceCloud:
 def _labelled_cloud(pts, lab, colors, normals, src) -> SourceCloud:
     if not np.isfinite(pts).all():
         raise InputError("a coordinate is not finite (NaN/inf)", source=src)
-    lab = np.asarray(lab, dtype=np.float64)
-    if (lab < 0).any() or (lab > 255).any() or (lab != np.round(lab)).any():
-        raise InputError("labels must be integer ids 0..255 (see docs/semantics.md)", source=src)
-    lab = lab.astype(np.uint8)
+    from .proxy import check_labels
+
+    lab = check_labels(np.asarray(lab, dtype=np.float64), src)
     ground = np.isin(L.base_label(lab), (L.OTHER, L.STREET))
     return SourceCloud(pts, lab, ground, colors, normals)
 

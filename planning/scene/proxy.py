@@ -14,8 +14,38 @@ from pathlib import Path
 import numpy as np
 from plyfile import PlyData, PlyElement
 
+from .. import labels as L
 from ..errors import InputError
 from ..io_util import atomic_path
+
+
+ALLOWED_LABELS = ("0-6 (other, building, street, low_vegetation, tree, car, water) and 16-19 "
+                  "(street_major, street_side, parking, footway)")
+
+
+def check_labels(labels: np.ndarray, src: str, key: str = "label") -> np.ndarray:
+    """``labels`` as uint8 ids, or InputError naming the file, the value and the allowed ids.
+
+    An id outside :data:`planning.labels.NAMES` is refused rather than guessed: its points
+    would get the default safety buffer and no airspace rule could name them, silently (a
+    label column from another tool's class scheme, e.g. ASPRS codes, is the usual cause)."""
+    lab = np.asarray(labels)
+    if lab.size and lab.dtype.kind == "f":
+        bad = ~np.isfinite(lab) | (lab != np.round(lab))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(f"vertex {i} has label {lab[i]!r}; labels are integer ids "
+                             f"{ALLOWED_LABELS}", source=src, key=key)
+    if lab.size and lab.dtype.kind not in "biuf":
+        raise InputError(f"label column of type {lab.dtype} is not integer ids", source=src,
+                         key=key)
+    known = np.isin(lab, np.fromiter(L.NAMES, dtype=np.int64))
+    if not known.all():
+        values, counts = np.unique(lab[~known], return_counts=True)
+        shown = ", ".join(f"{v:g} ({c} points)" for v, c in zip(values[:5], counts[:5]))
+        raise InputError(f"label value(s) {shown} not a documented id; allowed: "
+                         f"{ALLOWED_LABELS} (README 'Proxy model')", source=src, key=key)
+    return lab.astype(np.uint8)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,9 +105,7 @@ class ProxyModel:
         if not np.isfinite(pts).all():
             bad = int(np.argwhere(~np.isfinite(pts).all(axis=1))[0, 0])
             raise InputError(f"vertex {bad} has a non-finite coordinate (NaN/inf)", source=src)
-        lab = np.asarray(v["label"])
-        if lab.min() < 0 or lab.max() > 255:
-            raise InputError("label values must be 0..255", source=src)
+        lab = check_labels(np.asarray(v["label"]), src)
         colors = (np.stack([v["red"], v["green"], v["blue"]], axis=1).astype(np.uint8)
                   if all(k in names for k in ("red", "green", "blue")) else None)
         normals = (np.stack([v["nx"], v["ny"], v["nz"]], axis=1).astype(np.float64)

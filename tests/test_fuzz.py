@@ -1,0 +1,126 @@
+"""Bad input across every command, as real `gcs` processes (cases: tests/fuzz_cases.py).
+
+For each case: exit code 2, exactly one output line ``error: ...`` naming what the case says
+(file, key, value, what is allowed), no traceback, and the case's folder — its inputs and where
+the output would go — byte-for-byte as before. The valid inputs the cases derive from must not
+change either. Cases run two at a time (a thread pool launching processes, one per core); the
+test prints the number of cases and every failure with its command line.
+
+Cases marked ``xfail`` name the fix they wait for (code being rewritten elsewhere); they are
+run and reported, and fail the test only if they unexpectedly pass (then drop the mark).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from fuzz_cases import ROOT, Case, build_base, build_cases, tree_state
+
+GCS = str(Path(sys.executable).parent / "gcs")
+WORKERS = 2
+
+
+@pytest.fixture(scope="module")
+def fuzz(tmp_path_factory):
+    t0 = time.perf_counter()
+    base = build_base(tmp_path_factory.mktemp("fuzz_base"))
+    cases = build_cases(tmp_path_factory.mktemp("fuzz_cases"), base)
+    print(f"\nfuzz: built {len(cases)} cases in {time.perf_counter() - t0:.1f} s")
+    return base, cases
+
+
+def check(case: Case) -> str | None:
+    """Run one case; None if it failed cleanly as required, else what went wrong."""
+    before = tree_state(case.watch)
+    env = dict(os.environ, COLUMNS="100", NO_COLOR="1", TERM="dumb")
+    try:
+        r = subprocess.run([GCS, *case.argv], capture_output=True, text=True, cwd=ROOT,
+                           timeout=case.timeout_s, env=env, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return f"no answer within {case.timeout_s:.0f} s"
+    out = (r.stdout + r.stderr).strip()
+    lines = [line for line in out.splitlines() if line.strip()]
+    problems = []
+    if r.returncode != 2:
+        problems.append(f"exit code {r.returncode}")
+    if "Traceback" in out:
+        problems.append("traceback")
+    if len(lines) != 1:
+        problems.append(f"{len(lines)} output lines")
+    elif not re.match(r"^error: \S", lines[0]):
+        problems.append("the line does not start with 'error: '")
+    else:
+        missing = [e for e in case.expect if e.lower() not in lines[0].lower()]
+        if missing:
+            problems.append(f"the line does not name {missing}")
+    after = tree_state(case.watch)
+    if after != before:
+        changed = sorted(set(before.items()) ^ set(after.items()))
+        problems.append(f"folder changed: {[c[0] for c in changed][:4]}")
+    if problems:
+        return "; ".join(problems) + " | " + " / ".join(lines[:3])[:400]
+    return None
+
+
+def _run_all(cases: list[Case]) -> tuple[list[tuple[Case, str]], list[Case], float]:
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(WORKERS) as pool:
+        results = list(pool.map(check, cases))
+    wall = time.perf_counter() - t0
+    failures = [(c, why) for c, why in zip(cases, results) if why and not c.xfail]
+    xpassed = [c for c, why in zip(cases, results) if c.xfail and why is None]
+    xfailed = [(c, why) for c, why in zip(cases, results) if c.xfail and why]
+    by_family: dict[str, int] = {}
+    for c in cases:
+        by_family[c.family] = by_family.get(c.family, 0) + 1
+    print(f"\nfuzz: {len(cases)} cases in {wall:.1f} s ({WORKERS} processes at a time): "
+          + ", ".join(f"{k} {v}" for k, v in by_family.items()))
+    for c, why in xfailed:
+        print(f"  xfail {c.id}: {why}\n        waits for: {c.xfail}")
+    for c in xpassed:
+        print(f"  XPASS {c.id}: passes now, drop its xfail mark")
+    for c, why in failures:
+        print(f"  FAIL {c.id}: {why}\n       gcs {' '.join(c.argv)}")
+    print(f"fuzz: {len(failures)} failures, {len(xfailed)} expected failures, "
+          f"{len(xpassed)} unexpected passes")
+    return failures, xpassed, wall
+
+
+def _assert_clean(base_state_before, base, failures, xpassed):
+    assert tree_state(base.root) == base_state_before, "a case changed the valid inputs"
+    assert not failures, f"{len(failures)} case(s) did not fail cleanly (see the output)"
+    assert not xpassed, f"{len(xpassed)} xfail case(s) pass now: drop their marks"
+
+
+def test_fuzz_fast(fuzz):
+    base, cases = fuzz
+    before = tree_state(base.root)
+    fast = [c for c in cases if not c.slow]
+    print(f"\nfuzz: {len(cases)} distinct cases in all, {len(fast)} in the default run")
+    failures, xpassed, _ = _run_all(fast)
+    _assert_clean(before, base, failures, xpassed)
+
+
+@pytest.mark.slow
+def test_fuzz_long_tail(fuzz):
+    base, cases = fuzz
+    before = tree_state(base.root)
+    failures, xpassed, _ = _run_all([c for c in cases if c.slow])
+    _assert_clean(before, base, failures, xpassed)
+
+
+def test_case_count_and_families(fuzz):
+    """At least 300 distinct command lines, every command that reads input among them."""
+    _, cases = fuzz
+    assert len({c.argv for c in cases}) == len(cases) >= 300
+    commands = {c.argv[0] for c in cases}
+    assert commands >= {"plan", "proxy", "import-proxy", "osm-overlay", "import-plan", "export",
+                        "preview", "report", "evaluate", "upload", "fly", "explore", "sim"}
