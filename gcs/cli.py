@@ -53,13 +53,9 @@ class _Gcs(typer.Typer):
             sys.exit(e.exit_code)
         except click.ClickException as e:               # a bad option or argument
             cmd = e.ctx.command_path if getattr(e, "ctx", None) is not None else "gcs"
-            err_console.print(f"[bold red]error:[/] {cmd}: {_one_line(e.format_message())} "
-                              f"(see `{cmd} --help`)", highlight=False, soft_wrap=True,
-                              markup=True)
+            _print_error(f"{cmd}: {e.format_message()}{_given(e, args)} (see `{cmd} --help`)")
             sys.exit(EXIT_BAD_INPUT)
-        except click.exceptions.Abort:
-            sys.exit(EXIT_INTERRUPTED)
-        except KeyboardInterrupt:
+        except (typer.Abort, KeyboardInterrupt):
             sys.exit(EXIT_INTERRUPTED)
         except Exception as e:                          # noqa: BLE001 - the boundary
             sys.exit(exit_code_for(e))
@@ -80,6 +76,20 @@ _COMMAND_MODULES = (
     "gcs.cli_eval",
     "gcs.cli_link",
 )
+
+
+def _given(e, args) -> str:
+    """", given 'abc'" for a bad option value (click's message does not repeat it)."""
+    opts = getattr(getattr(e, "param", None), "opts", None) or []
+    argv = list(args[0]) if args and args[0] is not None else sys.argv[1:]
+    for i, a in enumerate(argv[:-1]):
+        if a in opts:
+            return f", given {argv[i + 1]!r}"
+    for a in argv:
+        for o in opts:
+            if a.startswith(o + "="):
+                return f", given {a[len(o) + 1:]!r}"
+    return ""
 
 
 def _one_line(text: str) -> str:
@@ -134,6 +144,11 @@ def fail(exc: BaseException | str, code: int = 2) -> "typer.Exit":
 def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="debug logging")) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    # Python warnings of the libraries (PIL's "Corrupt EXIF data", ...) are not the
+    # operator's to act on: logged, shown with --verbose only. Our own warnings are log lines.
+    logging.captureWarnings(True)
+    if not verbose:
+        logging.getLogger("py.warnings").setLevel(logging.ERROR)
 
 
 for _name in _COMMAND_MODULES:

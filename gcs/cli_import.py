@@ -151,9 +151,14 @@ def register(app: typer.Typer) -> None:
         from planning.scene.imports import Crop, import_proxy
 
         try:
-            if radius <= 0 or voxel < 0 or spacing <= 0:
-                raise InputError("--radius and --spacing must be > 0, --voxel >= 0",
-                                 source="options")
+            for name, v, lo in (("--radius", radius, 0.0), ("--spacing", spacing, 0.0),
+                                ("--voxel", voxel, None), ("--tall-unclassified-as-tree",
+                                                           tall_tree, None)):
+                if v is not None and not (np.isfinite(v) and (v > lo if lo is not None
+                                                              else v >= 0)):
+                    raise InputError(f"{v} out of range; allowed a finite number "
+                                     f"{'> 0' if lo is not None else '>= 0'} (metres)",
+                                     source=name)
             from planning.io_util import check_output_file
             check_output_file(out, inputs=[*files, mission])
             frame = _frame(mission)

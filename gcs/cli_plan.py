@@ -54,6 +54,8 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
     # Bad input first, before the heavy planning stack (open3d) is imported.
     mission = load_mission(mission_path)
     check_output_dir(out, inputs=(mission_path,))
+    from planning.scene.proxy import ProxyModel
+    ProxyModel.from_ply(mission.scene.proxy)    # a bad proxy is named in a second, not after
     from planning.pipeline import make_plan, write_plan_dir
 
     if console is not None:

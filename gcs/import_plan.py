@@ -109,6 +109,22 @@ def _num(v, src: str, key: str) -> float:
     return float(v)
 
 
+# What a position in a .plan may hold (degrees, metres): beyond these it is a typo or a unit
+# slip (an altitude in millimetres), never a place a multicopter flies to.
+ALT_RANGE_M = (-500.0, 10_000.0)
+MAX_SPEED_M_S = 50.0
+
+
+def _check_position(lat_lon_alt, src: str, key: str) -> None:
+    """InputError unless lat / lon / alt are in range (NaN = "keep the current value")."""
+    lat, lon, alt = (float(v) for v in lat_lon_alt)
+    for name, v, lo, hi in (("latitude", lat, -90.0, 90.0), ("longitude", lon, -180.0, 180.0),
+                            ("altitude", alt, *ALT_RANGE_M)):
+        if math.isinf(v) or (math.isfinite(v) and not lo <= v <= hi):
+            raise InputError(f"{name} {v:g} out of range; allowed {lo:g} .. {hi:g}",
+                             source=src, key=key)
+
+
 def _simple(d: dict, src: str, key: str) -> Item:
     for k in ("command", "frame", "params"):
         if k not in d:
@@ -120,6 +136,8 @@ def _simple(d: dict, src: str, key: str) -> Item:
     params = tuple(_num(v, src, f"{key}.params[{i}]") for i, v in enumerate(p))
     if not isinstance(d["command"], int) or not isinstance(d["frame"], int):
         raise InputError("command and frame must be integers", source=src, key=key)
+    if d["command"] in NAV_POSITION:
+        _check_position(params[4:7], src, f"{key}.params[4:7]")
     return Item(int(d["command"]), int(d["frame"]), params)   # type: ignore[arg-type]
 
 
@@ -221,10 +239,11 @@ def parse_qgc_plan(text: str, src: str = "plan") -> QgcPlan:
                          key="mission.version")
     home = m.get("plannedHomePosition")
     if not (isinstance(home, list) and len(home) == 3
-            and all(isinstance(v, (int, float)) for v in home)):
-        raise InputError("must be [lat, lon, alt AMSL]", source=src,
+            and all(isinstance(v, (int, float)) and math.isfinite(v) for v in home)):
+        raise InputError(f"{home!r} must be [lat, lon, alt AMSL], three finite numbers", source=src,
                          key="mission.plannedHomePosition")
     home_t = (float(home[0]), float(home[1]), float(home[2]))
+    _check_position(home_t, src, "mission.plannedHomePosition")
     if not isinstance(m.get("items"), list):
         raise InputError("missing or not a list", source=src, key="mission.items")
     items: list[Item] = []
@@ -258,9 +277,19 @@ def parse_qgc_plan(text: str, src: str = "plan") -> QgcPlan:
             raise InputError(f"type {d.get('type')!r}; supported: SimpleItem, ComplexItem",
                              source=src, key=f"{key}.type")
     inc, exc = [], []
-    for j, p in enumerate(((doc.get("geoFence") or {}).get("polygons")) or []):
+    polygons = (doc.get("geoFence") or {}).get("polygons") or []
+    if not isinstance(polygons, list) or not all(isinstance(p, dict) for p in polygons):
+        raise InputError("must be a list of polygon objects", source=src,
+                         key="geoFence.polygons")
+    for j, p in enumerate(polygons):
         ring = _polygon_lat_lon(p.get("polygon"), src, f"geoFence.polygons[{j}].polygon")
         (inc if p.get("inclusion", True) else exc).append(ring)
+    for k in ("hoverSpeed", "cruiseSpeed"):
+        v = m.get(k)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not 0.0 < v <= MAX_SPEED_M_S):
+            raise InputError(f"{v!r} out of range; allowed a speed > 0 and <= "
+                             f"{MAX_SPEED_M_S:g} m/s", source=src, key=f"mission.{k}")
     speed = m.get("hoverSpeed") or m.get("cruiseSpeed") or DEFAULT_SPEED_M_S
     return QgcPlan(*home_t, tuple(items), float(speed), tuple(inc), tuple(exc), camera)
 

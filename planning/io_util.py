@@ -43,6 +43,10 @@ def read_toml(path: str | Path, what: str = "file") -> dict:
         raise InputError(f"{what} not found", source=src) from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"not valid TOML ({e})", source=src) from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"not valid TOML (not UTF-8 text: byte {e.start})", source=src) from None
+    except IsADirectoryError:
+        raise InputError(f"is a folder; expected a {what} (TOML)", source=src) from None
     except OSError as e:
         raise InputError(f"cannot read ({e.strerror})", source=src) from None
 

@@ -260,12 +260,14 @@ def _mission_structure(B: _Builder) -> None:
     base_text = HOUSE.read_text()
     proxy = ROOT / "missions" / "scenes" / "house_proxy.ply"
 
-    def case(name, text: str | bytes, expect, slow=False, fname="m.toml", **kw):
+    def case(name, text: str | bytes, expect, slow=False, fname="m.toml", named=True, **kw):
+        """``named``: the line names the mission file itself (else another file it names)."""
         d = B.folder()
         m = d / fname
         (m.write_bytes if isinstance(text, bytes) else m.write_text)(text)
         B.add("mission-file", name, ["plan", m, "--out", d / "out", "--no-baselines",
-                                     "--no-report"], [fname, *expect], d, slow=slow, **kw)
+                                     "--no-report"], [fname, *expect] if named else expect, d,
+              slow=slow, **kw)
 
     standalone = base_text.replace('"scenes/', f'"{ROOT / "missions" / "scenes"}/')
     case("empty", "", ["missing"])
@@ -327,13 +329,15 @@ def _mission_structure(B: _Builder) -> None:
             ("proxy-not-string", '[scene]\nproxy = 5\n', ["scene.proxy"]),
             ("proxy-empty", '[scene]\nproxy = ""\n', ["scene.proxy"]),
             ("proxy-missing", '[scene]\nproxy = "nowhere.ply"\n', ["nowhere.ply", "not found"]),
-            ("proxy-is-folder", f'[scene]\nproxy = "{B.root}"\n', [str(B.root.name)]),
+            ("proxy-is-folder", f'[scene]\nproxy = "{B.root}"\n', [B.root.name]),
             ("ground-truth-missing", '[scene]\nground_truth = "nowhere_gt.ply"\n'
              '[optimization]\nmax_length_m = 1.0\n', ["max_length_m"])]:
         case(name, f'extends = "{B.base.mission}"\n{body}', expect,
+             named=name not in ("proxy-missing", "proxy-is-folder"),
              slow=name not in ("prohibited-unknown", "restricted-negative", "both",
                                "proxy-missing", "restricted-string"))
-    case("extends-missing", 'extends = "nowhere.toml"\n', ["nowhere.toml", "not found"])
+    case("extends-missing", 'extends = "nowhere.toml"\n', ["nowhere.toml", "not found"],
+         named=False)
     case("extends-number", "extends = 3\n", ["extends"])
     d = B.folder()
     (d / "a.toml").write_text('extends = "b.toml"\n')

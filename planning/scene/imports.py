@@ -45,6 +45,7 @@ else (TINRelief, LandUse, Bridge, GenericCityObject, ...) -> other.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -229,6 +230,17 @@ def to_mission_frame(cloud: SourceCloud, epsg: int | str, frame: LocalFrame, cro
 # Readers (source CRS)
 
 
+@contextlib.contextmanager
+def _quiet(logger: str):
+    lg = logging.getLogger(logger)
+    level = lg.level
+    lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        lg.setLevel(level)
+
+
 def read_las(path: str | Path, class_map: dict[int, int] | None = None,
              tall_unclassified_as_tree_m: float | None = None) -> SourceCloud:
     """LAS/LAZ -> SourceCloud with ASPRS classes mapped by :data:`ASPRS_TO_LABEL`.
@@ -242,7 +254,9 @@ def read_las(path: str | Path, class_map: dict[int, int] | None = None,
     src = str(path)
     _check_las_header(src)
     try:
-        las = laspy.read(src)
+        # laspy logs its reader's errors before raising them; the InputError below says it.
+        with _quiet("laspy"):
+            las = laspy.read(src)
     except FileNotFoundError:
         raise InputError("lidar file not found", source=src) from None
     except Exception as e:  # laspy raises LaspyException, OSError, ValueError for bad files
@@ -513,21 +527,49 @@ def _cityjson_chunks(src: str):
     if not docs or not isinstance(docs[0], dict) or docs[0].get("type") != "CityJSON":
         raise InputError("not CityJSON: the first object must have \"type\": \"CityJSON\"",
                          source=src)
-    transform = docs[0].get("transform")
-    for d in docs:
+    transform = _cityjson_transform(docs[0].get("transform"), src)
+    for i, d in enumerate(docs):
         if not isinstance(d, dict) or d.get("type") not in ("CityJSON", "CityJSONFeature"):
             raise InputError("every object must be CityJSON or CityJSONFeature", source=src)
         objects = d.get("CityObjects") or {}
+        if not isinstance(objects, dict):
+            raise InputError(f"{type(objects).__name__} instead of an object of city objects",
+                             source=src, key="CityObjects")
         if not objects:
             continue
+        if not isinstance(d.get("vertices"), list):
+            raise InputError("missing or not a list of [x, y, z]; a CityJSON with city "
+                             "objects needs its vertices", source=src,
+                             key="vertices" if len(docs) == 1 else f"line {i + 1}: vertices")
         try:
-            v = np.asarray(d.get("vertices", []), dtype=np.float64).reshape(-1, 3)
-        except ValueError:
-            raise InputError("vertices must be [x, y, z] triples", source=src) from None
-        if transform:
-            v = v * np.asarray(transform["scale"], float) + np.asarray(transform["translate"],
-                                                                        float)
+            v = np.asarray(d["vertices"], dtype=np.float64).reshape(-1, 3)
+        except (ValueError, TypeError):
+            raise InputError("vertices must be [x, y, z] triples of numbers", source=src,
+                             key="vertices") from None
+        if not np.isfinite(v).all():
+            bad = int(np.argwhere(~np.isfinite(v).all(axis=1))[0, 0])
+            raise InputError(f"vertex {bad} is {v[bad].tolist()}; coordinates must be finite",
+                             source=src, key="vertices")
+        if transform is not None:
+            v = v * transform[0] + transform[1]
         yield objects, v
+
+
+def _cityjson_transform(t, src: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(scale, translate) of a CityJSON ``transform``; InputError unless three finite numbers
+    each, scales non-zero."""
+    if not t:
+        return None
+    try:
+        scale = np.asarray(t["scale"], dtype=np.float64).reshape(3)
+        translate = np.asarray(t["translate"], dtype=np.float64).reshape(3)
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{t!r} must be {{scale: [sx, sy, sz], translate: [tx, ty, tz]}}",
+                         source=src, key="transform") from None
+    if not (np.isfinite(scale).all() and np.isfinite(translate).all() and (scale != 0).all()):
+        raise InputError(f"{t!r}: scale and translate must be finite, scale non-zero",
+                         source=src, key="transform")
+    return scale, translate
 
 
 def _surfaces(geom: dict, vertices: np.ndarray, src: str, oid: str):

@@ -86,9 +86,13 @@ class ProxyModel:
         """Read and validate a proxy PLY; a malformed file raises InputError naming it."""
         src = str(path)
         try:
+            if Path(path).is_file() and Path(path).stat().st_size == 0:
+                raise InputError("empty file (0 bytes); expected a proxy PLY", source=src)
             ply = PlyData.read(str(path))
         except FileNotFoundError:
             raise InputError("proxy file not found", source=src) from None
+        except InputError:
+            raise
         except Exception as e:  # plyfile raises several types for a corrupt file
             raise InputError(f"not a readable PLY file ({e})", source=src) from None
         if "vertex" not in [el.name for el in ply.elements]:
