@@ -48,13 +48,19 @@ def _summary_table(summary: dict) -> Table:
 
 
 def register(app: typer.Typer) -> None:
-    from .cli import console
+    from .cli import console, fail
 
     @app.command()
     def connect(url: str = typer.Argument(URL_DEFAULT, help="MAVLink connection URL"),
                 timeout: float = typer.Option(20.0, help="seconds to wait for the vehicle")):
         """Connect, pass the readiness gates (GPS fix, home, armable), show the vehicle."""
-        from .link import open_link
+        import math
+
+        from .link import check_url, open_link
+
+        if not (math.isfinite(timeout) and 0 < timeout <= 3600):
+            raise fail(f"--timeout: {timeout} out of range; allowed > 0 and <= 3600 s")
+        check_url(url)
 
         async def go():
             async with open_link(url, discover_timeout_s=timeout) as link:

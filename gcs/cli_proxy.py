@@ -73,9 +73,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
                 work_dir: str | Path | None = None, sfm_options=None) -> ProxyResult:
     """Photos in ``image_dir`` → labelled proxy (see module docstring). ``sfm_options``:
     :class:`planning.sfm.SfmOptions` (default: its defaults)."""
-    from planning import sfm
     from planning.scene import images as I
-    from planning.semantics.voting import vote_labels
 
     t0 = time.perf_counter()
     image_dir = Path(image_dir)
@@ -108,6 +106,9 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         seg = labeller or segmentation_labeller()
         label_images = {n: np.asarray(seg(rgb), dtype=np.uint8) for n, rgb in rgbs.items()}
     t_read = time.perf_counter()
+    # pycolmap only now: bad photos are reported without waiting for it to load.
+    from planning import sfm
+    from planning.semantics.voting import vote_labels
 
     names = [p.name for p in paths]
     gps = np.array([p.position_enu for p in poses])

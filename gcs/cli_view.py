@@ -71,6 +71,9 @@ def register(app: typer.Typer) -> None:
         from .report import write_report
 
         try:
+            from planning.io_util import check_output_file
+            for name in ("report.html", "report.png"):     # before minutes of plotting
+                check_output_file(Path(plan_dir) / name)
             html, png = write_report(plan_dir, tuple(compare))
         except PlanningError as e:
             raise fail(e)

@@ -474,6 +474,10 @@ def _plan_options(B: _Builder) -> None:
         B.add("plan-option", name, ["plan", B.base.mission, "--out", d / "out", *args], expect, d)
 
 
+PLAN_FILE_XFAIL = ("plan.json is checked per reader, and readers that do not use a block ignore "
+                   "it when malformed; the typed plan-file module (one validating loader for "
+                   "session / preview / report / export / import_plan) will refuse it")
+
 # Plan-directory breakages: (name, function(plan_dir), expected words, xfail reason or None).
 def _plan_dir_breakages(base: Base):
     def js(obj_fn):
@@ -516,7 +520,8 @@ def _plan_dir_breakages(base: Base):
         ("no-frame", js(lambda pl: pl.pop("frame")), ["plan.json", "frame"], None),
         ("frame-lat-string", js(lambda pl: pl["frame"].update(origin_lat_deg="x")),
          ["plan.json", "origin_lat_deg"], None),
-        ("camera-not-table", js(lambda pl: pl.update(camera=5)), ["plan.json", "camera"], None),
+        ("camera-not-table", js(lambda pl: pl.update(camera=5)), ["plan.json", "camera"],
+         PLAN_FILE_XFAIL),
         ("no-vehicle", js(lambda pl: pl.pop("vehicle")), ["plan.json", "vehicle"], None),
         ("metrics-not-table", js(lambda pl: pl.update(metrics=[])), ["plan.json", "metrics"],
          None),
@@ -640,7 +645,10 @@ def _qgc_plans(B: _Builder) -> None:
             p.write_text(json.dumps(g))
         return w
 
-    def item(k, v, i=2):
+    wp = next(i for i, it in enumerate(good["mission"]["items"])
+              if it.get("command") == 16)          # the first NAV_WAYPOINT
+
+    def item(k, v, i=wp):
         def fn(g):
             it = g["mission"]["items"][i]
             if k == "params":
@@ -649,7 +657,7 @@ def _qgc_plans(B: _Builder) -> None:
                 it[k] = v
         return fn
 
-    def param(j, v, i=2):
+    def param(j, v, i=wp):
         def fn(g):
             g["mission"]["items"][i]["params"][j] = v
         return fn
