@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
@@ -16,6 +17,12 @@ from planning.errors import InputError, PlanningError
 
 # numpy, pyproj, shapely, laspy and osmium are imported where they are used, so that `gcs`
 # starts (and rejects a bad command line) without them.
+if TYPE_CHECKING:
+    import numpy as np
+
+    from planning.geodesy import LocalFrame
+    from planning.scene.imports import ImportedProxy
+    from planning.scene.proxy import ProxyModel
 
 log = logging.getLogger(__name__)
 

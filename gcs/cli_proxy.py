@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
@@ -30,6 +31,9 @@ from planning.camera import forward_from_yaw_pitch
 from planning.config import Mission, load_mission
 from planning.errors import InputError, PlanningError
 from planning.scene.proxy import ProxyModel
+
+if TYPE_CHECKING:
+    from planning.geodesy import LocalFrame
 
 log = logging.getLogger(__name__)
 

@@ -240,7 +240,8 @@ def parse_qgc_plan(text: str, src: str = "plan") -> QgcPlan:
     home = m.get("plannedHomePosition")
     if not (isinstance(home, list) and len(home) == 3
             and all(isinstance(v, (int, float)) and math.isfinite(v) for v in home)):
-        raise InputError(f"{home!r} must be [lat, lon, alt AMSL], three finite numbers", source=src,
+        raise InputError(f"must be [lat, lon, alt AMSL], three finite numbers; given {home!r}",
+                         source=src,
                          key="mission.plannedHomePosition")
     home_t = (float(home[0]), float(home[1]), float(home[2]))
     _check_position(home_t, src, "mission.plannedHomePosition")

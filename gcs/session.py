@@ -79,7 +79,7 @@ def load_plan(plan_dir: Path) -> dict:
                          source=str(path))
     try:
         plan = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"not valid JSON ({exc})", source=str(path)) from None
     with contextlib.suppress(ImportError):
         import jsonschema

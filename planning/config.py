@@ -263,7 +263,8 @@ def _resolve_paths(data: dict, folder: Path) -> dict:
     if isinstance(scene, dict):
         scene = dict(scene)
         for k in ("proxy", "ground_truth"):
-            if isinstance(scene.get(k), str) and not Path(scene[k]).expanduser().is_absolute():
+            v = scene.get(k)
+            if isinstance(v, str) and v and not Path(v).expanduser().is_absolute():
                 scene[k] = str((folder / scene[k]).resolve())
         data = dict(data, scene=scene)
     return data

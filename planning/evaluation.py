@@ -34,6 +34,7 @@ inside solids and must not be asked for).
 from __future__ import annotations
 
 import logging
+import math
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -106,12 +107,17 @@ def captures_from_plan(plan: dict, source: str = "plan.json") -> Captures:
         if not isinstance(wp, dict) or not wp.get("capture"):
             continue
         try:
-            pos.append([float(v) for v in wp["enu_m"]][:3])
-            yaw.append(float(wp["yaw_deg"]))
-            pitch.append(float(wp["gimbal_pitch_deg"]))
+            p = [float(v) for v in wp["enu_m"]]
+            y, t = float(wp["yaw_deg"]), float(wp["gimbal_pitch_deg"])
+            if len(p) != 3 or not all(math.isfinite(v) for v in (*p, y, t)):
+                raise ValueError
         except (KeyError, TypeError, ValueError):
             raise InputError("capture waypoint needs enu_m [x, y, z], yaw_deg and "
-                             "gimbal_pitch_deg", source=source, key=f"waypoints[{i}]") from None
+                             "gimbal_pitch_deg, all finite numbers", source=source,
+                             key=f"waypoints[{i}]") from None
+        pos.append(p)
+        yaw.append(y)
+        pitch.append(t)
     if not pos:
         raise InputError("the plan has no capture waypoints; nothing to reconstruct",
                          source=source, key="waypoints")

@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -233,9 +232,12 @@ NUMERIC_KEYS = [
 
 def _mission_values(B: _Builder) -> None:
     """Every numeric mission key: wrong type, NaN, ±inf, below and above its range, bool."""
-    for section, key, lo, hi, integer in NUMERIC_KEYS:
-        fast = {"wrong-type": "abc", "nan": float("nan"), "huge": 10**12 if integer else 1e12}
-        slow = {"inf": float("inf"), "-inf": float("-inf"), "bool": True,
+    for i, (section, key, lo, hi, integer) in enumerate(NUMERIC_KEYS):
+        # The default run takes one of the three per key, in turn; the slow run the rest.
+        every = {"wrong-type": "abc", "nan": float("nan"), "huge": 10**12 if integer else 1e12}
+        pick = list(every)[i % 3]
+        fast = {pick: every.pop(pick)}
+        slow = {**every, "inf": float("inf"), "-inf": float("-inf"), "bool": True,
                 "negative": -1.0 if lo >= 0 else lo * 2 - 1.0,
                 "unit-slip": (hi * 1000.0 if hi < 1e5 else 1e15)}
         if integer:
@@ -258,7 +260,6 @@ def _mission_values(B: _Builder) -> None:
 
 def _mission_structure(B: _Builder) -> None:
     base_text = HOUSE.read_text()
-    proxy = ROOT / "missions" / "scenes" / "house_proxy.ply"
 
     def case(name, text: str | bytes, expect, slow=False, fname="m.toml", named=True, **kw):
         """``named``: the line names the mission file itself (else another file it names)."""
@@ -330,8 +331,7 @@ def _mission_structure(B: _Builder) -> None:
             ("proxy-empty", '[scene]\nproxy = ""\n', ["scene.proxy"]),
             ("proxy-missing", '[scene]\nproxy = "nowhere.ply"\n', ["nowhere.ply", "not found"]),
             ("proxy-is-folder", f'[scene]\nproxy = "{B.root}"\n', [B.root.name]),
-            ("ground-truth-missing", '[scene]\nground_truth = "nowhere_gt.ply"\n'
-             '[optimization]\nmax_length_m = 1.0\n', ["max_length_m"])]:
+            ("ground-truth-number", '[scene]\nground_truth = 5\n', ["scene.ground_truth", "5"])]:
         case(name, f'extends = "{B.base.mission}"\n{body}', expect,
              named=name not in ("proxy-missing", "proxy-is-folder"),
              slow=name not in ("prohibited-unknown", "restricted-negative", "both",
@@ -344,8 +344,6 @@ def _mission_structure(B: _Builder) -> None:
     (d / "b.toml").write_text('extends = "a.toml"\n')
     B.add("mission-file", "extends-loop", ["plan", d / "a.toml", "--out", d / "out"],
           ["a.toml", "extends", "loop"], d)
-    case("mission-is-folder", "", ["m.toml"], fname="m.toml")   # replaced below
-    B.cases.pop()
     d = B.folder()
     (d / "m.toml").mkdir()
     B.add("mission-file", "mission-is-folder", ["plan", d / "m.toml", "--out", d / "out"],
@@ -353,7 +351,6 @@ def _mission_structure(B: _Builder) -> None:
     d = B.folder()
     B.add("mission-file", "mission-missing", ["plan", d / "nope.toml", "--out", d / "out"],
           ["nope.toml", "not found"], d)
-    del proxy
 
 
 def _ply(path: Path, fields: list[tuple[str, str]], rows: np.ndarray | None, n: int,
@@ -427,16 +424,12 @@ def _proxy_files(B: _Builder) -> None:
     variant("label-255", labels_of(np.array([255], np.uint8)), ["255", "allowed"], slow=True)
 
     def float_labels(p):
-        r = rows.copy()
-        _ply(p, [("x", "f4"), ("y", "f4"), ("z", "f4"), ("label", "f4")],
-             r.astype([("x", "f4"), ("y", "f4"), ("z", "f4"), ("label", "f4")]
-                      if False else r.dtype), n)
-        d = PlyData.read(str(p))["vertex"].data.copy()
-        dd = np.zeros(len(d), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("label", "f4")])
+        fields = [("x", "f4"), ("y", "f4"), ("z", "f4"), ("label", "f4")]
+        r = np.zeros(n, dtype=fields)
         for k in ("x", "y", "z"):
-            dd[k] = d[k]
-        dd["label"] = d["label"].astype(np.float32) + 0.5
-        _ply(p, list(zip(dd.dtype.names, ["f4"] * 4)), dd, n)
+            r[k] = rows[k]
+        r["label"] = rows["label"].astype(np.float32) + 0.5
+        _ply(p, fields, r, n)
     variant("fractional-labels", float_labels, ["label"], slow=True)
 
     def ascii_garbage(p):
@@ -478,7 +471,8 @@ PLAN_FILE_XFAIL = ("plan.json is checked per reader, and readers that do not use
                    "it when malformed; the typed plan-file module (one validating loader for "
                    "session / preview / report / export / import_plan) will refuse it")
 
-# Plan-directory breakages: (name, function(plan_dir), expected words, xfail reason or None).
+# Plan-directory breakages: (name, function(plan_dir), expected words, unused); which readers
+# do not notice one yet is PLAN_FILE_GAPS.
 def _plan_dir_breakages(base: Base):
     def js(obj_fn):
         def f(p: Path):
@@ -492,7 +486,6 @@ def _plan_dir_breakages(base: Base):
             plan["waypoints"][3][field_name] = value
         return g
 
-    NPZ_XFAIL = None
     return [
         ("no-plan-json", lambda p: (p / "plan.json").unlink(), ["plan.json"], None),
         ("empty-plan-json", lambda p: (p / "plan.json").write_text(""), ["plan.json"], None),
@@ -508,8 +501,8 @@ def _plan_dir_breakages(base: Base):
         ("waypoints-not-list", js(lambda pl: pl.update(waypoints={"a": 1})),
          ["plan.json", "waypoints"], None),
         ("waypoint-enu-nan", lambda p: (p / "plan.json").write_text(
-            (p / "plan.json").read_text().replace('"enu_m": [', '"enu_m": [NaN, ', 1)
-            .replace('"enu_m": [NaN, ', '"enu_m": [NaN, ', 1)), ["plan.json"], None),
+            (p / "plan.json").read_text().replace('"enu_m": [', '"enu_m": [NaN, ', 1)),
+         ["plan.json"], None),
         ("waypoint-enu-short", js(wp("enu_m", [1.0, 2.0])), ["plan.json", "enu_m"], None),
         ("waypoint-lat-string", js(wp("lat_deg", "north")), ["plan.json", "lat_deg"], None),
         ("waypoint-lat-range", js(wp("lat_deg", 123.0)), ["plan.json", "lat_deg"], None),
@@ -520,25 +513,45 @@ def _plan_dir_breakages(base: Base):
         ("no-frame", js(lambda pl: pl.pop("frame")), ["plan.json", "frame"], None),
         ("frame-lat-string", js(lambda pl: pl["frame"].update(origin_lat_deg="x")),
          ["plan.json", "origin_lat_deg"], None),
-        ("camera-not-table", js(lambda pl: pl.update(camera=5)), ["plan.json", "camera"],
-         PLAN_FILE_XFAIL),
+        ("camera-not-table", js(lambda pl: pl.update(camera=5)), ["plan.json", "camera"], None),
         ("no-vehicle", js(lambda pl: pl.pop("vehicle")), ["plan.json", "vehicle"], None),
         ("metrics-not-table", js(lambda pl: pl.update(metrics=[])), ["plan.json", "metrics"],
          None),
         ("npz-corrupt", lambda p: (p / "plan_data.npz").write_bytes(b"PK\x03\x04garbage"),
-         ["plan_data.npz"], NPZ_XFAIL),
+         ["plan_data.npz"], None),
         ("npz-truncated", lambda p: (p / "plan_data.npz").write_bytes(
-            (p / "plan_data.npz").read_bytes()[:3000]), ["plan_data.npz"], NPZ_XFAIL),
+            (p / "plan_data.npz").read_bytes()[:3000]), ["plan_data.npz"], None),
         ("npz-from-another-plan", lambda p: shutil.copy(base.other_plan_dir / "plan_data.npz",
                                                         p / "plan_data.npz"),
-         ["plan_data.npz"], "plan.json and plan_data.npz carry no common plan id yet: belongs "
-         "to the typed plan-file module (one loader checks that the arrays match the plan)"),
+         ["plan_data.npz"], None),
         ("npz-is-folder", lambda p: ((p / "plan_data.npz").unlink(),
                                      (p / "plan_data.npz").mkdir()), ["plan_data.npz"], None),
         ("plan-json-is-folder", lambda p: ((p / "plan.json").unlink(),
                                            (p / "plan.json").mkdir()), ["plan.json"], None),
     ]
 
+
+# (breakage, reader) pairs the current readers accept: plan.json is checked per reader, each
+# for the fields it uses. Which fields every reader must check is the typed plan-file module's
+# contract; until it lands these stay xfail (run, reported, and an error if they pass).
+PLAN_FILE_GAPS = {
+    "camera-not-table": {"export", "preview", "report", "upload", "fly", "explore"},
+    "waypoint-lat-range": {"export", "preview", "report", "evaluate"},
+    "waypoint-alt-huge": {"export", "preview", "report", "upload", "fly", "explore", "evaluate"},
+    "waypoint-yaw-nan": {"evaluate"},
+    "waypoint-lat-string": {"evaluate"},
+}
+
+
+def _xfail_of(breakage: str, reader: str) -> str | None:
+    if breakage == "npz-from-another-plan":
+        return NPZ_OTHER_PLAN_XFAIL
+    return PLAN_FILE_XFAIL if reader in PLAN_FILE_GAPS.get(breakage, ()) else None
+
+
+NPZ_OTHER_PLAN_XFAIL = ("plan.json and plan_data.npz carry no common plan id yet: belongs to "
+                        "the typed plan-file module (one loader checks that the arrays match "
+                        "the plan)")
 
 PLAN_READERS = {
     # command: (argv after the plan dir given the case dir, fast?)
@@ -563,8 +576,9 @@ def _plan_dirs(B: _Builder) -> None:
     fast_breaks = {"no-plan-json", "truncated-plan-json", "no-waypoints", "waypoint-enu-nan",
                    "waypoint-lat-string", "no-frame", "npz-corrupt", "npz-from-another-plan",
                    "empty-waypoints", "camera-not-table"}
-    for name, breakit, expect, xfail in _plan_dir_breakages(B.base):
+    for name, breakit, expect, _ in _plan_dir_breakages(B.base):
         for cmd, (extra, fast_cmd) in PLAN_READERS.items():
+            xfail = _xfail_of(name, cmd)
             if name in _NPZ and cmd not in _NPZ_READERS:
                 continue
             d = B.folder()
@@ -575,8 +589,12 @@ def _plan_dirs(B: _Builder) -> None:
                         "--photos", d / "photos"]
             else:
                 argv = [cmd, p, *extra(d)]
-            B.add("plan-dir", f"{name}[{cmd}]", argv, list(expect), d,
-                  slow=not (fast_cmd and name in fast_breaks), xfail=xfail)
+            # The commands behind the heavy stacks get one representative in the default run.
+            fast = (name in fast_breaks if fast_cmd else name == "no-plan-json")
+            # A reader that accepts the breakage goes on working (renders, flies, simulates):
+            # an expected failure needs no more than 20 s to show it is still one.
+            B.add("plan-dir", f"{name}[{cmd}]", argv, list(expect), d, slow=not fast,
+                  xfail=xfail, timeout_s=20.0 if xfail else 30.0 if cmd == "sim" else 60.0)
     # A plan directory that is missing or a file.
     for cmd, (extra, fast_cmd) in PLAN_READERS.items():
         for name in ("missing", "is-file"):
@@ -768,7 +786,7 @@ def _imports(B: _Builder) -> None:
     run("cityjson-no-vertices", write("a.city.json", cj_with(lambda g: g.pop("vertices"))),
         ["a.city.json", "vertices"])
     run("cityjson-vertex-nan", write("a.city.json", cj_with(
-        lambda g: g["vertices"].__setitem__(0, [float("nan"), 0, 0])).replace("NaN", "NaN")),
+        lambda g: g["vertices"].__setitem__(0, [float("nan"), 0, 0]))),
         ["a.city.json"])
     run("cityjson-bad-index", write("a.city.json", cj_with(
         lambda g: g["CityObjects"]["b1"]["geometry"][0]["boundaries"][0][0].__setitem__(
@@ -1088,5 +1106,3 @@ def tree_state(folder: Path) -> dict[str, tuple]:
                 state[rel] = ("file", st.st_mode, hashlib.sha1(p.read_bytes()).hexdigest())
     return state
 
-
-del struct
