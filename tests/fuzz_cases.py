@@ -540,6 +540,12 @@ PLAN_FILE_GAPS = {
     "waypoint-alt-huge": {"export", "preview", "report", "upload", "fly", "explore", "evaluate"},
     "waypoint-yaw-nan": {"evaluate"},
     "waypoint-lat-string": {"evaluate"},
+    "no-frame": {"evaluate"},
+    "frame-lat-string": {"evaluate"},
+    # Readers fall back to default vehicle limits; `fly` / `explore` then also start the flight
+    # log in the plan directory before the vehicle answers (gcs/session.py).
+    "no-vehicle": {"export", "preview", "report", "upload", "fly", "explore", "evaluate", "sim"},
+    "metrics-not-table": {"evaluate", "upload", "fly", "explore", "sim"},
 }
 
 

@@ -28,9 +28,14 @@ def config_from_plan(plan_dir: Path, cfg: SimConfig) -> SimConfig:
     cfg = replace(cfg, home=(lat, lon, alt),
                   scene_origin=(fr["origin_lat_deg"], fr["origin_lon_deg"], fr["origin_alt_m"]))
     if plan.get("camera"):
-        cfg = replace(cfg, camera=CameraIntrinsics(**{k: plan["camera"][k] for k in (
-            "sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px",
-            "image_height_px")}))
+        keys = ("sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px",
+                "image_height_px")
+        c = plan["camera"]
+        if not (isinstance(c, dict) and all(isinstance(c.get(k), (int, float)) for k in keys)):
+            from planning.errors import InputError
+            raise InputError(f"must be an object with numbers {', '.join(keys)}",
+                             source=str(plan_dir / "plan.json"), key="camera")
+        cfg = replace(cfg, camera=CameraIntrinsics(**{k: c[k] for k in keys}))
     if cfg.scene is None and plan.get("mission_file"):
         with contextlib.suppress(Exception):
             from planning.config import load_mission
