@@ -100,6 +100,9 @@ def _assert_clean(base_state_before, base, failures, xpassed):
     assert not xpassed, f"{len(xpassed)} xfail case(s) pass now: drop their marks"
 
 
+# About 1.5 min on two idle cores (206 processes of ~0.5 s CPU each); a loaded machine needs
+# more than the suite's 600 s default.
+@pytest.mark.timeout(1800)
 def test_fuzz_fast(fuzz):
     base, cases = fuzz
     before = tree_state(base.root)
@@ -110,6 +113,7 @@ def test_fuzz_fast(fuzz):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)
 def test_fuzz_long_tail(fuzz):
     base, cases = fuzz
     before = tree_state(base.root)

@@ -145,7 +145,7 @@ def test_xyz_and_ply_with_labels_roundtrip(tmp_path):
     with pytest.raises(InputError, match="p.xyz.*point 2"):
         I.read_xyz(txt)
     txt.write_text(f"{X0} {Y0} 1.0 300\n")
-    with pytest.raises(InputError, match="labels must be integer ids 0..255"):
+    with pytest.raises(InputError, match="p.xyz: label: label value.*300.*allowed: 0-6"):
         I.read_xyz(txt)
 
 
