@@ -29,11 +29,8 @@ log = logging.getLogger(__name__)
 
 def _frame(mission_path: Path) -> LocalFrame:
     from planning.config import load_mission
-    from planning.geodesy import LocalFrame
 
-    m = load_mission(mission_path)
-    s = m.scene
-    return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+    return load_mission(mission_path).frame
 
 
 def _class_map(spec: str | None) -> dict[int, int]:
@@ -114,6 +111,35 @@ def apply_road_overlays(imp: ImportedProxy, frame: LocalFrame, *, roads_file: Pa
         overlay = osm.to_enu(osm.read_osm(osm_file, mapping), frame, mapping,
                              radius_m=radius_m + 50.0)
         proxy = osm.apply_overlay(proxy, overlay, eligible=elig)
+    return proxy
+
+
+def build_proxy(mission) -> ProxyModel:
+    """Build the proxy a mission's ``[scene.import]`` describes and write ``scene.proxy``.
+
+    The same steps as ``gcs import-proxy`` (crop, thin, classes, road overlays); the PLY is
+    written atomically, so a failed build leaves no file behind.
+    """
+    from planning.geodesy import LocalFrame
+    from planning.scene.imports import Crop, import_proxy
+
+    spec = mission.scene.proxy_import
+    if spec is None:
+        raise InputError("the proxy file is missing and the mission has no [scene.import] "
+                         "describing how to build it", source=str(mission.scene.proxy))
+    s = mission.scene
+    frame = LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+    log.warning("%s does not exist yet: building it from %s (once)", s.proxy,
+                ", ".join(str(f) for f in spec.files))
+    imp = import_proxy(list(spec.files), spec.epsg, frame, Crop(radius_m=spec.radius_m),
+                       voxel_m=spec.voxel_m, class_map={},
+                       tall_unclassified_as_tree_m=spec.tall_unclassified_as_tree_m,
+                       spacing_m=spec.spacing_m)
+    proxy = apply_road_overlays(imp, frame, roads_file=spec.roads, roads_attr=spec.roads_attr,
+                                roads_epsg=spec.roads_epsg, roads_map=None, osm_file=spec.osm,
+                                osm_map=None, radius_m=spec.radius_m)
+    s.proxy.parent.mkdir(parents=True, exist_ok=True)
+    proxy.to_ply(s.proxy)
     return proxy
 
 
