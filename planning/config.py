@@ -14,13 +14,15 @@ import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import labels as L
 from .camera import CameraIntrinsics
 from .errors import InputError
-from .geodesy import LocalFrame
 from .io_util import read_toml
+
+if TYPE_CHECKING:
+    from .geodesy import LocalFrame   # pyproj: imported when a frame is first built
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,8 @@ class Mission:
     def frame(self) -> LocalFrame:
         """The mission's local ENU frame (origin from [scene]), built once."""
         s = self.scene
+        from .geodesy import LocalFrame
+
         return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
 
     @property
