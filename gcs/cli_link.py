@@ -98,11 +98,10 @@ def register(app: typer.Typer) -> None:
         """Connect, pass the readiness gates (GPS fix, home, armable), show the vehicle."""
         import math
 
-        from .link import check_url, open_link
+        from .link import open_link
 
         if not (math.isfinite(timeout) and 0 < timeout <= 3600):
             raise fail(f"--timeout: {timeout} out of range; allowed > 0 and <= 3600 s")
-        check_url(url)
 
         async def go():
             async with open_link(url, discover_timeout_s=timeout) as link:
