@@ -55,6 +55,7 @@ class Base:
     mission: Path = None          # house mission (fast optimisation)
     plan_dir: Path = None         # contract-exact plan directory (view_fixtures)
     other_plan_dir: Path = None   # a different plan (6 views)
+    link_plan: Path = None        # a plan safe to fly (link_fixtures)
     qgc: Path = None              # QGroundControl .plan exported from plan_dir
     kml: Path = None
     osm: Path = None              # OSM XML around plan_dir's origin
@@ -86,6 +87,10 @@ def build_base(root: Path) -> Base:
     b.mission.write_text(f'extends = "{HOUSE}"\n[optimization]\ntime_limit_s = 0.5\n')
     b.plan_dir = make_plan_dir(root / "plan")
     b.other_plan_dir = make_plan_dir(root / "plan6", n_views=6, seed=1)
+    # A plan with a passed safety record: the link commands get past the unsafe-plan gate to
+    # the URL and option checks.
+    from link_fixtures import make_plan, write_plan_dir
+    b.link_plan = write_plan_dir(root / "link_plan", make_plan(n_views=4))
     b.proxy = b.plan_dir / "proxy.ply"
     b.plan_mission = b.plan_dir / "mission.toml"
     b.qgc = root / "a.plan"
@@ -535,7 +540,6 @@ def _plan_dir_breakages(base: Base):
 # for the fields it uses. Which fields every reader must check is the typed plan-file module's
 # contract; until it lands these stay xfail (run, reported, and an error if they pass).
 PLAN_FILE_GAPS = {
-    "camera-not-table": {"export", "preview", "report", "upload", "fly", "explore"},
     "waypoint-lat-range": {"export", "preview", "report", "evaluate"},
     "waypoint-alt-huge": {"export", "preview", "report", "upload", "fly", "explore", "evaluate"},
     "waypoint-yaw-nan": {"evaluate"},
@@ -550,14 +554,9 @@ PLAN_FILE_GAPS = {
 
 
 def _xfail_of(breakage: str, reader: str) -> str | None:
-    if breakage == "npz-from-another-plan":
-        return NPZ_OTHER_PLAN_XFAIL
     return PLAN_FILE_XFAIL if reader in PLAN_FILE_GAPS.get(breakage, ()) else None
 
 
-NPZ_OTHER_PLAN_XFAIL = ("plan.json and plan_data.npz carry no common plan id yet: belongs to "
-                        "the typed plan-file module (one loader checks that the arrays match "
-                        "the plan)")
 
 PLAN_READERS = {
     # command: (argv after the plan dir given the case dir, fast?)
@@ -571,10 +570,10 @@ PLAN_READERS = {
     "sim": (None, False),
 }
 
-# Breakages a reader does not need to notice: report/preview/evaluate work without
-# plan_data.npz's optional parts; export/upload/fly never read plan_data.npz.
+# plan_data.npz is read by preview and report only (export, the link commands and evaluate
+# work from plan.json), so only they are held to its breakages.
 _NPZ = {"npz-corrupt", "npz-truncated", "npz-from-another-plan", "npz-is-folder"}
-_NPZ_READERS = {"preview", "report", "evaluate"}
+_NPZ_READERS = {"preview", "report"}
 
 
 def _plan_dirs(B: _Builder) -> None:
@@ -1033,7 +1032,7 @@ def _link(B: _Builder) -> None:
                            ("explore", ["--no-live", "--no-prompt"]), ("connect", None)):
             d = B.folder()
             argv = (["connect", url, "--timeout", "1"] if cmd == "connect"
-                    else [cmd, b.plan_dir, url, *extra])
+                    else [cmd, b.link_plan, url, *extra])
             B.add("link-url", f"{name}[{cmd}]", argv, [url or "URL"], d,
                   slow=cmd != "upload" and name not in ("no-scheme", "port-text"))
     for name, opts, expect in [("sortie-zero", ["--sortie", "0"], ["--sortie"]),
@@ -1041,7 +1040,7 @@ def _link(B: _Builder) -> None:
                                ("frame-unknown", ["--frame", "agl"], ["agl"]),
                                ("gimbal-unknown", ["--gimbal", "servo"], ["servo"])]:
         d = B.folder()
-        B.add("link-option", f"upload-{name}", ["upload", b.plan_dir, "udpin://127.0.0.1:1",
+        B.add("link-option", f"upload-{name}", ["upload", b.link_plan, "udpin://127.0.0.1:1",
                                                 *opts], expect, d)
     d = B.folder()
     B.add("link-option", "connect-timeout-negative", ["connect", "udpin://0.0.0.0:14599",
