@@ -157,13 +157,13 @@ _SECTIONS = {"scene", "target", "camera", "requirements", "viewpoints", "airspac
 
 
 def _allowed(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
-    """The allowed range in words: ">= 0.1 and <= 10", "> 0", "any finite number"."""
+    """The allowed range in words: ">= 0.1 and <= 10", "> 0", "a finite number"."""
     parts = []
     if lo is not None:
         parts.append(f"{'>' if lo_open else '>='} {lo:g}")
     if hi is not None:
         parts.append(f"<= {hi:g}")
-    return " and ".join(parts) or "any finite number"
+    return " and ".join(parts) or "a finite number"
 
 
 class _Reader:
