@@ -161,8 +161,14 @@ def register(app: typer.Typer) -> None:
 
     def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False,
              accept_unsafe=False, yes=False, sitl=False, speed=10.0, px4=None):
+        from .link import check_url
         from .session import FlyOptions, fly as fly_session
         plan, accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
+        if not sitl:
+            try:        # before the flight log is opened in the plan directory
+                check_url(url)
+            except LinkError as e:
+                raise fail(e) from None
         px4_proc = None
         if sitl:
             px4_proc, url = _start_sitl(plan_dir, None, speed, px4, None)
