@@ -9,27 +9,34 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 import typer
 
-from planning import labels as L
-from planning.config import load_mission
 from planning.errors import InputError, PlanningError
-from planning.geodesy import LocalFrame
-from planning.scene.imports import Crop, ImportedProxy, import_proxy
-from planning.scene.proxy import ProxyModel
-from planning.semantics import osm, roads
+
+# numpy, pyproj, shapely, laspy and osmium are imported where they are used, so that `gcs`
+# starts (and rejects a bad command line) without them.
+if TYPE_CHECKING:
+    import numpy as np
+
+    from planning.geodesy import LocalFrame
+    from planning.scene.imports import ImportedProxy
+    from planning.scene.proxy import ProxyModel
 
 log = logging.getLogger(__name__)
 
 
 def _frame(mission_path: Path) -> LocalFrame:
+    from planning.config import load_mission
+
     return load_mission(mission_path).frame
 
 
 def _class_map(spec: str | None) -> dict[int, int]:
     """"1=tree,26=other,7=drop" -> {1: 4, 26: 0, 7: 255}."""
+    from planning import labels as L
+
     out: dict[int, int] = {}
     for item in (spec or "").split(","):
         if not item.strip():
@@ -64,6 +71,7 @@ def _box(spec: str | None) -> tuple[float, float, float, float] | None:
 def _extra_properties(path: Path, n: int) -> dict[str, np.ndarray]:
     """Per-vertex scalar properties of a proxy PLY beyond the contract (e.g. ``views`` of the
     SfM proxy), so that an overlay keeps them."""
+    import numpy as np
     from plyfile import PlyData
 
     v = PlyData.read(str(path))["vertex"].data
@@ -73,6 +81,10 @@ def _extra_properties(path: Path, n: int) -> dict[str, np.ndarray]:
 
 
 def _summary(proxy: ProxyModel) -> str:
+    import numpy as np
+
+    from planning import labels as L
+
     ids, counts = np.unique(proxy.labels, return_counts=True)
     return ", ".join(f"{L.name_of(i)} {c}" for i, c in zip(ids, counts))
 
@@ -82,6 +94,9 @@ def apply_road_overlays(imp: ImportedProxy, frame: LocalFrame, *, roads_file: Pa
                         osm_file: Path | None, osm_map: Path | None, radius_m: float,
                         eligible: np.ndarray | None = None) -> ProxyModel:
     """Road polygons first, then OSM (OSM wins where both say something)."""
+    from planning.scene.proxy import ProxyModel
+    from planning.semantics import osm, roads
+
     proxy = imp.proxy
     elig = (imp.ground | roads.default_eligible(proxy.labels)) if eligible is None else eligible
     if roads_file is not None:
@@ -105,6 +120,9 @@ def build_proxy(mission) -> ProxyModel:
     The same steps as ``gcs import-proxy`` (crop, thin, classes, road overlays); the PLY is
     written atomically, so a failed build leaves no file behind.
     """
+    from planning.geodesy import LocalFrame
+    from planning.scene.imports import Crop, import_proxy
+
     spec = mission.scene.proxy_import
     if spec is None:
         raise InputError("the proxy file is missing and the mission has no [scene.import] "
@@ -161,10 +179,21 @@ def register(app: typer.Typer) -> None:
                                                "[width_m] mapping"),
     ) -> None:
         """Import an existing point cloud / city model as a labelled proxy PLY."""
+        import numpy as np
+
+        from planning.scene.imports import Crop, import_proxy
+
         try:
-            if radius <= 0 or voxel < 0 or spacing <= 0:
-                raise InputError("--radius and --spacing must be > 0, --voxel >= 0",
-                                 source="options")
+            for name, v, lo in (("--radius", radius, 0.0), ("--spacing", spacing, 0.0),
+                                ("--voxel", voxel, None), ("--tall-unclassified-as-tree",
+                                                           tall_tree, None)):
+                if v is not None and not (np.isfinite(v) and (v > lo if lo is not None
+                                                              else v >= 0)):
+                    raise InputError(f"{v} out of range; allowed a finite number "
+                                     f"{'> 0' if lo is not None else '>= 0'} (metres)",
+                                     source=name)
+            from planning.io_util import check_output_file
+            check_output_file(out, inputs=[*files, mission])
             frame = _frame(mission)
             crop = Crop(radius_m=radius, box_enu_m=_box(box))
             imp = import_proxy(list(files), epsg, frame, crop, voxel_m=voxel,
@@ -192,7 +221,14 @@ def register(app: typer.Typer) -> None:
                                        "footprints as building"),
     ) -> None:
         """Give street-labelled proxy points OSM road subtypes (ids 16-19)."""
+        import numpy as np
+
+        from planning.scene.proxy import ProxyModel
+        from planning.semantics import osm
+
         try:
+            from planning.io_util import check_output_file
+            check_output_file(out, inputs=(osm_file, mission))   # out may be PROXY itself
             frame = _frame(mission)
             proxy = ProxyModel.from_ply(proxy_file)
             mapping = osm.load_mapping(osm_map) if osm_map else osm.OsmMapping()

@@ -13,7 +13,6 @@ that someone typed without seeing the reasons.
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import sys
 from pathlib import Path
@@ -21,13 +20,14 @@ from typing import Optional
 
 import typer
 from rich.markup import escape
-from rich.progress import Progress
 from rich.table import Table
 
 from planning.errors import PlanningError
 
-from . import mission_items as M
 from .errors import LinkError
+
+# asyncio, mavsdk, pyproj (mission_items) are imported inside the commands: `gcs` starts, and
+# rejects a bad command line, without them.
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,8 @@ CONFIRM_TEXT = "fly unsafe"
 
 
 def _run(coro):
+    import asyncio
+
     from .cli import fail
     try:
         return asyncio.run(coro)
@@ -90,13 +92,18 @@ def confirm_unsafe(plan_dir: Path, accept_unsafe: bool, yes: bool, console):
 
 
 def register(app: typer.Typer) -> None:
-    from .cli import console
+    from .cli import console, fail
 
     @app.command()
     def connect(url: str = typer.Argument(URL_DEFAULT, help="MAVLink connection URL"),
                 timeout: float = typer.Option(20.0, help="seconds to wait for the vehicle")):
         """Connect, pass the readiness gates (GPS fix, home, armable), show the vehicle."""
+        import math
+
         from .link import open_link
+
+        if not (math.isfinite(timeout) and 0 < timeout <= 3600):
+            raise fail(f"--timeout: {timeout} out of range; allowed > 0 and <= 3600 s")
 
         async def go():
             async with open_link(url, discover_timeout_s=timeout) as link:
@@ -119,6 +126,9 @@ def register(app: typer.Typer) -> None:
                accept_unsafe: bool = typer.Option(False, "--accept-unsafe", help=UNSAFE_HELP),
                yes: bool = typer.Option(False, "--yes", help=YES_HELP)):
         """Upload one sortie with its geofence, read it back and compare item by item."""
+        from rich.progress import Progress
+
+        from . import mission_items as M
         from . import upload as U
         from .geofence import fence_items
         from .link import open_link
@@ -151,8 +161,14 @@ def register(app: typer.Typer) -> None:
 
     def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False,
              accept_unsafe=False, yes=False, sitl=False, speed=10.0, px4=None):
+        from .link import check_url
         from .session import FlyOptions, fly as fly_session
         plan, accepted = confirm_unsafe(plan_dir, accept_unsafe, yes, console)
+        if not sitl:
+            try:        # before the flight log is opened in the plan directory
+                check_url(url)
+            except LinkError as e:
+                raise fail(e) from None
         px4_proc = None
         if sitl:
             px4_proc, url = _start_sitl(plan_dir, None, speed, px4, None)
@@ -280,7 +296,7 @@ def register(app: typer.Typer) -> None:
             photo_scale: float = typer.Option(1.0, help="render photos at this size factor"),
             max_items: int = typer.Option(500, help="mission item limit of the vehicle")):
         """Run the simulated vehicle (MAVSDK server components) until Ctrl-C."""
-        from .sim.__main__ import main as sim_main
+        from .sim.__main__ import main as sim_main, parse_args as sim_args
         argv = ["--connect", connect, "--speed-factor", str(speed_factor), "--photos",
                 str(photos), "--photo-scale", str(photo_scale), "--max-items", str(max_items)]
         if plan is not None:
@@ -289,6 +305,7 @@ def register(app: typer.Typer) -> None:
             argv += ["--scene", scene]
         if home is not None:
             argv += ["--home", home]
+        sim_args(argv)          # bad options: one line, before the banner and the start
         console.print(f"simulated vehicle sending to {connect} (fly it with "
                       f"`gcs fly DIR {URL_DEFAULT}`); Ctrl-C stops it")
         raise typer.Exit(sim_main(argv))

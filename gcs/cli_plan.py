@@ -101,12 +101,18 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
 
     ``progress(stage)`` is called as each pipeline stage starts (``gcs app`` streams it)."""
     from planning.config import load_mission
-    from planning.pipeline import make_plan, write_plan_dir
+    from planning.io_util import check_output_dir
 
+    # Bad input first, before the heavy planning stack (open3d) is imported.
     mission = load_mission(mission_path)
+    check_output_dir(out, inputs=(mission_path,))
     if not mission.scene.proxy.exists() and mission.scene.proxy_import is not None:
         from .cli_import import build_proxy
         build_proxy(mission)
+    from planning.scene.proxy import ProxyModel
+    ProxyModel.from_ply(mission.scene.proxy)    # a bad proxy is named in a second, not after
+    from planning.pipeline import make_plan, write_plan_dir
+
     if console is not None:
         with console.status("planning") as status:
             result = make_plan(mission, planner=planner, lambda_=lambda_, baselines=baselines,

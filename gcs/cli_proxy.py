@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
@@ -29,8 +30,10 @@ from planning import labels as L
 from planning.camera import forward_from_yaw_pitch
 from planning.config import Mission, load_mission
 from planning.errors import InputError, PlanningError
-from planning.geodesy import LocalFrame
 from planning.scene.proxy import ProxyModel
+
+if TYPE_CHECKING:
+    from planning.geodesy import LocalFrame
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +42,8 @@ MAX_SITE_RADIUS_M = 5000.0
 
 
 def _frame(mission: Mission) -> LocalFrame:
+    from planning.geodesy import LocalFrame   # pyproj: imported when a command needs it
+
     s = mission.scene
     return LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
 
@@ -68,9 +73,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
                 work_dir: str | Path | None = None, sfm_options=None) -> ProxyResult:
     """Photos in ``image_dir`` → labelled proxy (see module docstring). ``sfm_options``:
     :class:`planning.sfm.SfmOptions` (default: its defaults)."""
-    from planning import sfm
     from planning.scene import images as I
-    from planning.semantics.voting import vote_labels
 
     t0 = time.perf_counter()
     image_dir = Path(image_dir)
@@ -103,6 +106,9 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         seg = labeller or segmentation_labeller()
         label_images = {n: np.asarray(seg(rgb), dtype=np.uint8) for n, rgb in rgbs.items()}
     t_read = time.perf_counter()
+    # pycolmap only now: bad photos are reported without waiting for it to load.
+    from planning import sfm
+    from planning.semantics.voting import vote_labels
 
     names = [p.name for p in paths]
     gps = np.array([p.position_enu for p in poses])
@@ -392,6 +398,9 @@ def register(app: typer.Typer) -> None:
             if not 0.05 <= cell <= 10.0:
                 raise InputError(f"{cell} out of range; allowed 0.05 .. 10 m", key="--cell")
             mission = load_mission(mission_file)
+            from planning.io_util import check_output_file
+            check_output_file(out, inputs=(mission_file,))
+            check_output_file(Path(out).with_suffix(".views.npz"))
             result = build_proxy(images, mission, labels_from_render, cell)
             side = write_proxy(result, out)
         except PlanningError as e:

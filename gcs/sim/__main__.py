@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import math
 import signal
 import sys
 from dataclasses import replace
@@ -35,6 +36,42 @@ def config_from_plan(plan_dir: Path, cfg: SimConfig) -> SimConfig:
     return cfg
 
 
+def _home(spec: str) -> tuple[float, float, float]:
+    from planning.errors import InputError
+    try:
+        lat, lon, alt = (float(v) for v in spec.split(","))
+    except ValueError:
+        raise InputError(f"{spec!r} is not LAT,LON,ALT_AMSL (three numbers, degrees and metres)",
+                         source="--home") from None
+    if not (math.isfinite(alt) and -90 <= lat <= 90 and -180 <= lon <= 180):
+        raise InputError(f"{spec!r} out of range; allowed latitude -90..90, longitude "
+                         "-180..180, a finite altitude", source="--home")
+    return lat, lon, alt
+
+
+def _check_args(a) -> None:
+    """Refuse bad options before the simulator starts (one line naming the option)."""
+    from planning.errors import InputError
+
+    from ..link import check_url
+    check_url(a.connect)
+    for name, v, lo, hi in (("--speed-factor", a.speed_factor, 0.0, 1000.0),
+                            ("--photo-scale", a.photo_scale, 0.0, 8.0),
+                            ("--telemetry-hz", a.telemetry_hz, 0.0, 1000.0),
+                            ("--battery-endurance", a.battery_endurance, 0.0, 1e6)):
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise InputError(f"{v} out of range; allowed > {lo:g} and <= {hi:g}", source=name)
+    if a.max_items < 1:
+        raise InputError(f"{a.max_items} out of range; allowed >= 1", source="--max-items")
+    if a.scene is not None and a.scene not in ("house", "lshape", "random"):
+        p = Path(a.scene)
+        if p.suffix.lower() != ".ply":
+            raise InputError(f"unknown scene {a.scene!r}; allowed: house, lshape, random or a "
+                             "ground-truth mesh .ply", source="--scene")
+        if not p.is_file():
+            raise InputError("ground-truth mesh not found", source=str(p))
+
+
 def parse_args(argv=None) -> tuple[SimConfig, int]:
     p = argparse.ArgumentParser(prog="gcs sim", description=__doc__)
     p.add_argument("--connect", default="udpout://127.0.0.1:14540")
@@ -53,6 +90,7 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     p.add_argument("--reject-uploads", action="store_true", help="fault: deny every upload")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args(argv)
+    _check_args(a)
     cfg = SimConfig(connect_url=a.connect, speed_factor=a.speed_factor,
                     max_mission_items=a.max_items, photo_dir=a.photos, scene=a.scene,
                     photo_scale=a.photo_scale, telemetry_hz=a.telemetry_hz,
@@ -62,8 +100,7 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     if a.plan:
         cfg = config_from_plan(a.plan, cfg)
     if a.home:
-        lat, lon, alt = (float(v) for v in a.home.split(","))
-        cfg = replace(cfg, home=(lat, lon, alt))
+        cfg = replace(cfg, home=_home(a.home))
     return cfg, (logging.DEBUG if a.verbose else logging.INFO)
 
 
