@@ -17,6 +17,9 @@ from planning.camera import CameraIntrinsics, rotation_world_from_camera, yaw_pi
 from planning.scene.render import render
 from planning.scene.synthetic import build_scene
 
+# The shared fixture renders 9 photos and sweeps them: over a minute of CPU.
+pytestmark = pytest.mark.slow
+
 CAMERA = CameraIntrinsics(22.2, 14.6, 30.0, 375, 250)
 N = 9
 
