@@ -78,6 +78,7 @@ FRAMES_RELATIVE = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOB
 # Terrain-relative altitudes are read as relative to home.
 FRAMES_TERRAIN = {mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
 FRAME_MISSION = mavlink.MAV_FRAME_MISSION
+KNOWN_FRAMES = FRAMES_AMSL | FRAMES_RELATIVE | FRAMES_TERRAIN | {FRAME_MISSION}
 # Understood, and without effect on where the vehicle flies or where photos are taken: gimbal
 # manager configure, camera mode / zoom / focus.
 NO_EFFECT = frozenset({mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_SET_CAMERA_MODE,
@@ -158,6 +159,11 @@ def _simple(d: dict, src: str, key: str) -> Item:
     params = tuple(_num(v, src, f"{key}.params[{i}]") for i, v in enumerate(p))
     if not isinstance(d["command"], int) or not isinstance(d["frame"], int):
         raise InputError("command and frame must be integers", source=src, key=key)
+    if d["command"] in NAV_POSITION and d["frame"] not in KNOWN_FRAMES:
+        raise InputError(f"frame {d['frame']} is not a position frame this importer reads; "
+                         f"allowed: {', '.join(str(f) for f in sorted(KNOWN_FRAMES))} (MAV_FRAME "
+                         "global, relative, terrain, their _INT twins, or mission)", source=src,
+                         key=f"{key}.frame")
     if d["command"] in NAV_POSITION:
         _check_position(params[4:7], src, f"{key}.params[4:7]")
     return Item(int(d["command"]), int(d["frame"]), params)   # type: ignore[arg-type]
@@ -269,6 +275,9 @@ def parse_qgc_plan(text: str, src: str = "plan") -> QgcPlan:
     _check_position(home_t, src, "mission.plannedHomePosition")
     if not isinstance(m.get("items"), list):
         raise InputError("missing or not a list", source=src, key="mission.items")
+    if not m["items"]:
+        raise InputError("empty: the .plan has no mission items to fly (allowed: one or more "
+                         "SimpleItem / ComplexItem)", source=src, key="mission.items")
     items: list[Item] = []
     camera = None
     for i, d in enumerate(m["items"]):

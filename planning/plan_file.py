@@ -337,6 +337,12 @@ _KNOWN = {"frame", "waypoints", "metrics", "vehicle", "camera", "geofence", "zon
           "planner", "mission_file"}
 
 
+# Plausible waypoint values: geodetic ranges, and altitudes AMSL from the Dead Sea shore to well
+# above any multicopter's service ceiling (a plan at 1e9 m is a broken file, not a mission).
+_WAYPOINT_RANGES = {"lat_deg": (-90.0, 90.0), "lon_deg": (-180.0, 180.0),
+                    "alt_m": (-1000.0, 20000.0)}
+
+
 def _number(v, key: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise InputError(f"{v!r} is not a finite number", key=key)
@@ -351,6 +357,10 @@ def _build(doc: Mapping) -> Plan:
     for i, w in enumerate(doc["waypoints"]):
         vals = {k: _number(w[k], f"waypoints[{i}].{k}") for k in
                 ("lat_deg", "lon_deg", "alt_m", "yaw_deg", "gimbal_pitch_deg")}
+        for k, (lo, hi) in _WAYPOINT_RANGES.items():
+            if not lo <= vals[k] <= hi:
+                raise InputError(f"{vals[k]!r} out of range; allowed {lo:g} to {hi:g}",
+                                 key=f"waypoints[{i}].{k}")
         vp = w.get("viewpoint")
         if vp is not None and (isinstance(vp, bool) or not isinstance(vp, int)):
             raise InputError(f"{vp!r} is not a graph node (integer) or null",

@@ -111,9 +111,10 @@ class SparseModel:
 
 
 def _colmap_quiet(pycolmap) -> None:
-    # COLMAP (glog) writes INFO lines per image to stderr; keep them out of the operator's
-    # terminal unless debug logging is on (gcs -v).
-    pycolmap.logging.minloglevel = 0 if log.isEnabledFor(logging.DEBUG) else 2
+    # COLMAP (glog) writes INFO lines per image to stderr, and an ERROR line ("Failed to create
+    # any sparse model") where our own InputError then says what failed and why; keep both out
+    # of the operator's terminal unless debug logging is on (gcs -v).
+    pycolmap.logging.minloglevel = 0 if log.isEnabledFor(logging.DEBUG) else 3
 
 
 def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,

@@ -421,9 +421,7 @@ def _proxy_files(B: _Builder) -> None:
         return w
     variant("nan-x", nan_at("x", np.nan), ["non-finite"])
     variant("inf-z", nan_at("z", np.inf), ["non-finite"], slow=True)
-    variant("huge-coordinate", nan_at("y", 3e38), ["3"], slow=True,
-            xfail="a coordinate 1e38 m away is finite; the proxy contract has no extent "
-                  "limit yet (planning/scene/proxy.py could bound it to the frame)")
+    variant("huge-coordinate", nan_at("y", 3e38), ["3e+38", "allowed"], slow=True)
     variant("label-200", labels_of(np.full(100, 200, np.uint8)), ["200", "allowed", "0-6"])
     variant("label-7", labels_of(np.array([7], np.uint8)), ["7", "allowed"], slow=True)
     variant("label-255", labels_of(np.array([255], np.uint8)), ["255", "allowed"], slow=True)
@@ -472,9 +470,9 @@ def _plan_options(B: _Builder) -> None:
         B.add("plan-option", name, ["plan", B.base.mission, "--out", d / "out", *args], expect, d)
 
 
-PLAN_FILE_XFAIL = ("plan.json is checked per reader, and readers that do not use a block ignore "
-                   "it when malformed; the typed plan-file module (one validating loader for "
-                   "session / preview / report / export / import_plan) will refuse it")
+PLAN_FILE_XFAIL = ("a plan.json without a vehicle block is read with the default vehicle limits "
+                   "(VehicleConfig); refusing it needs a contract decision (the schema makes "
+                   "the block optional)")
 
 # Plan-directory breakages: (name, function(plan_dir), expected words, unused); which readers
 # do not notice one yet is PLAN_FILE_GAPS.
@@ -536,20 +534,14 @@ def _plan_dir_breakages(base: Base):
     ]
 
 
-# (breakage, reader) pairs the current readers accept: plan.json is checked per reader, each
-# for the fields it uses. Which fields every reader must check is the typed plan-file module's
-# contract; until it lands these stay xfail (run, reported, and an error if they pass).
+# (breakage, reader) pairs the current readers accept. The typed plan-file module
+# (planning/plan_file.py) now refuses every other breakage for every reader; a plan without a
+# vehicle block is still read with the default vehicle limits (VehicleConfig), which the
+# contract allows, so these stay xfail (run, reported, and an error if they pass).
 PLAN_FILE_GAPS = {
-    "waypoint-lat-range": {"export", "preview", "report", "evaluate"},
-    "waypoint-alt-huge": {"export", "preview", "report", "upload", "fly", "explore", "evaluate"},
-    "waypoint-yaw-nan": {"evaluate"},
-    "waypoint-lat-string": {"evaluate"},
-    "no-frame": {"evaluate"},
-    "frame-lat-string": {"evaluate"},
     # Readers fall back to default vehicle limits; `fly` / `explore` then also start the flight
     # log in the plan directory before the vehicle answers (gcs/session.py).
     "no-vehicle": {"export", "preview", "report", "upload", "fly", "explore", "evaluate", "sim"},
-    "metrics-not-table": {"evaluate", "upload", "fly", "explore", "sim"},
 }
 
 
@@ -882,7 +874,7 @@ def _osm(B: _Builder) -> None:
     run("las-instead", lambda p: shutil.copy(b.las, p), ["x.osm"], slow=True)
     run("missing", None, ["x.osm", "not found"])
     run("no-roads", lambda p: p.write_text('<?xml version="1.0"?><osm version="0.6"></osm>'),
-        ["x.osm", "another area"], slow=True)
+        ["x.osm", "no nodes"], slow=True)
     run("bad-coordinates", lambda p: p.write_text(xml.replace('lat="', 'lat="9', 1)),
         ["x.osm"], slow=True)
     pbf = SHARED_DATA / "osm" / "test.osm.pbf"

@@ -70,6 +70,8 @@ def _check_args(a) -> None:
                              "ground-truth mesh .ply", source="--scene")
         if not p.is_file():
             raise InputError("ground-truth mesh not found", source=str(p))
+        from planning.scene.synthetic import SyntheticScene
+        SyntheticScene.from_ply(p)      # a corrupt mesh: one line now, not after the banner
 
 
 def parse_args(argv=None) -> tuple[SimConfig, int]:

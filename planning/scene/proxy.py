@@ -50,6 +50,11 @@ def check_labels(labels: np.ndarray, src: str, key: str = "label") -> np.ndarray
     return lab.astype(np.uint8)
 
 
+# A proxy lives in the mission's local ENU frame: a site of a few hundred metres. A point farther
+# than this from the origin is a unit or CRS slip (e.g. RD / UTM coordinates written as ENU).
+MAX_EXTENT_M = 100_000.0
+
+
 @dataclass(frozen=True, eq=False)
 class ProxyModel:
     """points_enu (n, 3) float64 m; labels (n,) uint8; colors (n, 3) uint8 | None;
@@ -124,6 +129,13 @@ class ProxyModel:
         if not np.isfinite(pts).all():
             bad = int(np.argwhere(~np.isfinite(pts).all(axis=1))[0, 0])
             raise InputError(f"vertex {bad} has a non-finite coordinate (NaN/inf)", source=src)
+        far = np.abs(pts).max(axis=1) > MAX_EXTENT_M
+        if far.any():
+            bad = int(np.argmax(far))
+            raise InputError(f"vertex {bad} lies {np.abs(pts[bad]).max():.3g} m from the mission "
+                             f"origin; allowed within {MAX_EXTENT_M:g} m (ENU metres around "
+                             "the origin; a georeferenced file needs `gcs import-proxy`)",
+                             source=src)
         lab = check_labels(np.asarray(v["label"]), src)
         colors = (np.stack([v["red"], v["green"], v["blue"]], axis=1).astype(np.uint8)
                   if all(k in names for k in ("red", "green", "blue")) else None)

@@ -154,7 +154,8 @@ def read_osm(path: str | Path, mapping: OsmMapping | None = None) -> OsmFeatures
                         continue
                     poly = shapely.Polygon(shell, [h for h in holes if len(h) >= 4])
                     (buildings if kind == "building" else parking).append(poly)
-    except RuntimeError as e:  # libosmium: "PBF error", "XML parsing error", ...
+    except (RuntimeError, osmium.InvalidLocationError) as e:  # "PBF error", "XML parsing
+        # error", ... and a coordinate out of range ("wrong format for coordinate")
         raise InputError(f"not a readable OSM file ({e}); allowed: .osm (XML), .osm.pbf, "
                          ".osm.bz2", source=src) from None
     if n_nodes == 0:
