@@ -116,7 +116,11 @@ def test_other_host_requires_the_printed_token(site_dir):
         assert _get(url + "static/%2e%2e/server.py", {"X-GCS-Token": token})[0] in (403, 404)
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(20)
+        try:
+            proc.wait(60)               # a loaded machine takes a while to stop meshcat too
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
 
 
 def test_missing_mission_is_one_line_and_exit_2(tmp_path):
