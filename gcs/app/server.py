@@ -122,7 +122,15 @@ class App:
                         await asyncio.gather(task, return_exceptions=True)
         await self.view.close()
         if self.pool is not None:
+            # Ctrl-C must stop the app now, not when a worker finishes its job: interpreter exit
+            # joins the pool, so its workers are killed (Python 3.11's ProcessPoolExecutor has
+            # no terminate_workers(); CPU jobs write nothing that a kill could leave half-done —
+            # plans run in their own process and are written atomically).
+            workers = list(getattr(self.pool, "_processes", {}).values())
             self.pool.shutdown(wait=False, cancel_futures=True)
+            for proc in workers:
+                with contextlib.suppress(Exception):
+                    proc.kill()
 
     def state(self) -> dict:
         return {"site": str(self.site.root), "mission": str(self.site.mission_path),
