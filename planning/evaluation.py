@@ -586,10 +586,16 @@ def _dense_all(sfm: SfmResult, image_dir: Path, camera: CameraIntrinsics, option
                names: list[str] | None = None) -> tuple[np.ndarray, dict]:
     """Dense points of every model (each with its own poses), merged; summed statistics."""
     pts, stats = [], {}
-    for m in sfm.models:
-        if names is not None and len(set(names) & set(m.image_names)) < 2:
+    done: set[str] = set()
+    # COLMAP may place an image in more than one model; each photo gets one depth map, in the
+    # largest model that holds it (the best-constrained poses).
+    for m in sorted(sfm.models, key=lambda m: -len(m.image_names)):
+        todo = [n for n in m.image_names
+                if n not in done and (names is None or n in set(names))]
+        if len(todo) < 2:
             continue
-        r = dense_points(m, image_dir, camera, options, names)
+        done.update(todo)
+        r = dense_points(m, image_dir, camera, options, todo)
         pts.append(r.points_enu)
         for k, v in r.stats.items():
             if k in ("images", "seconds", "depth_seconds", "points_before_fusion", "points",
