@@ -517,7 +517,6 @@ def _plan_dir_breakages(base: Base):
         ("frame-lat-string", js(lambda pl: pl["frame"].update(origin_lat_deg="x")),
          ["plan.json", "origin_lat_deg"], None),
         ("camera-not-table", js(lambda pl: pl.update(camera=5)), ["plan.json", "camera"], None),
-        ("no-vehicle", js(lambda pl: pl.pop("vehicle")), ["plan.json", "vehicle"], None),
         ("metrics-not-table", js(lambda pl: pl.update(metrics=[])), ["plan.json", "metrics"],
          None),
         ("npz-corrupt", lambda p: (p / "plan_data.npz").write_bytes(b"PK\x03\x04garbage"),
@@ -534,15 +533,11 @@ def _plan_dir_breakages(base: Base):
     ]
 
 
-# (breakage, reader) pairs the current readers accept. The typed plan-file module
-# (planning/plan_file.py) now refuses every other breakage for every reader; a plan without a
-# vehicle block is still read with the default vehicle limits (VehicleConfig), which the
-# contract allows, so these stay xfail (run, reported, and an error if they pass).
-PLAN_FILE_GAPS = {
-    # Readers fall back to default vehicle limits; `fly` / `explore` then also start the flight
-    # log in the plan directory before the vehicle answers (gcs/session.py).
-    "no-vehicle": {"export", "preview", "report", "upload", "fly", "explore", "evaluate", "sim"},
-}
+# (breakage, reader) pairs a reader still accepts (xfail: run, reported, an error if they pass).
+# None today: the typed plan-file loader (planning/plan_file.py) refuses every breakage above for
+# every reader. A plan.json without a `vehicle` block is not among them: the contract makes the
+# block optional and readers use the default vehicle limits (planning.config.VehicleConfig).
+PLAN_FILE_GAPS: dict[str, set[str]] = {}
 
 
 def _xfail_of(breakage: str, reader: str) -> str | None:
