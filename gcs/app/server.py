@@ -61,6 +61,7 @@ class App:
         self.clients: set[asyncio.Queue] = set()
         self.events: list[dict] = []
         self.job: PlanJob | None = None
+        self._launching = False          # start_plan between its check and the spawn
         self.target: dict | None = None
         self.raster: dict | None = None
         self.pool: ProcessPoolExecutor | None = None
@@ -155,13 +156,27 @@ class App:
 
     # -- plans ---------------------------------------------------------------------------------
     async def start_plan(self, form: dict, planner: str) -> str:
-        if self.job is not None:
-            raise LinkError(f"plan {self.job.name!r} is running ({self.job.stage}); wait for it "
-                            "or cancel it")
+        if self.job is not None or self._launching:
+            what = f"plan {self.job.name!r} is running ({self.job.stage})" if self.job \
+                else "a plan is starting"
+            raise LinkError(f"{what}; wait for it or cancel it")
         from planning.pipeline import PLANNERS
         if planner not in PLANNERS:
             raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
                              key="planner")
+        # Writing the mission files and spawning the planner take a while on a busy machine
+        # (0.8 s seen at the page): off the loop, so telemetry keeps flowing.
+        self._launching = True
+        try:
+            name, out, p, q = await asyncio.to_thread(self._launch_plan, form, planner)
+        finally:
+            self._launching = False
+        self.job = PlanJob(name, p, q)
+        self.publish({"type": "plan_started", "name": name, "planner": planner})
+        asyncio.create_task(self._watch(self.job, out))
+        return name
+
+    def _launch_plan(self, form: dict, planner: str):
         self.site.save(form)
         name = self.site.new_plan_name(planner, self.site.mission.optimization.lambda_)
         out = self.site.plan_dir(name)
@@ -176,10 +191,7 @@ class App:
         p = ctx.Process(target=jobs.plan_in_worker, daemon=True,
                         args=(str(out / "mission.toml"), str(out), planner, None, True, q))
         p.start()
-        self.job = PlanJob(name, p, q)
-        self.publish({"type": "plan_started", "name": name, "planner": planner})
-        asyncio.create_task(self._watch(self.job, out))
-        return name
+        return name, out, p, q
 
     async def _watch(self, job: PlanJob, out: Path) -> None:
         loop = asyncio.get_running_loop()
