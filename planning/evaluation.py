@@ -589,9 +589,10 @@ def _dense_all(sfm: SfmResult, image_dir: Path, camera: CameraIntrinsics, option
     done: set[str] = set()
     # COLMAP may place an image in more than one model; each photo gets one depth map, in the
     # largest model that holds it (the best-constrained poses).
+    wanted = None if names is None else set(names)
     for m in sorted(sfm.models, key=lambda m: -len(m.image_names)):
         todo = [n for n in m.image_names
-                if n not in done and (names is None or n in set(names))]
+                if n not in done and (wanted is None or n in wanted)]
         if len(todo) < 2:
             continue
         done.update(todo)

@@ -125,8 +125,9 @@ def build_base(root: Path) -> Base:
     las.classification = rng.choice([2, 6], 400).astype(np.uint8)
     b.las = root / "site.las"
     las.write(str(b.las))
+    from test_imports import cube_cityjson       # the import tests' valid CityJSON building
     b.cityjson = root / "cube.city.json"
-    b.cityjson.write_text(json.dumps(_cube_cityjson(x0, y0)))
+    b.cityjson.write_text(json.dumps(cube_cityjson(x0, y0)))
 
     # Exploration photos: the house mission's camera, around its origin.
     hm = load_mission(b.mission)
@@ -139,18 +140,6 @@ def build_base(root: Path) -> Base:
         write_image(b.photos, f"img_{i:04d}.jpg", rgb, (i * 5.0, 0.0, 60.0), 0.0, -90.0, cam,
                     hframe, labels=np.zeros(rgb.shape[:2], np.uint8))
     return b
-
-
-def _cube_cityjson(x0: float, y0: float, size: float = 4.0) -> dict:
-    s = int(size * 1000)
-    v = [[0, 0, 0], [s, 0, 0], [s, s, 0], [0, s, 0], [0, 0, s], [s, 0, s], [s, s, s], [0, s, s]]
-    shell = [[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]],
-             [[3, 0, 4, 7]]]
-    return {"type": "CityJSON", "version": "2.0",
-            "transform": {"scale": [0.001, 0.001, 0.001], "translate": [x0, y0, 0.33]},
-            "CityObjects": {"b1": {"type": "Building", "geometry": [
-                {"type": "Solid", "lod": "1", "boundaries": [shell]}]}},
-            "vertices": v}
 
 
 # ----------------------------------------------------------------------------- helpers
