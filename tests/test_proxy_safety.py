@@ -117,6 +117,52 @@ def test_split_votes_keep_the_larger_buffer_through_the_proxy_file(tmp_path):
     assert _at(sure, sure.clearance(_buffers(), 3.0), (20.0 + 2.0 + 8.0, 20.0)) < 4.0
 
 
+def test_height_overrules_a_street_label_on_a_roof():
+    """Random layout seed 3's failure, by hand: every photo calls a flat roof 6 m up "street"
+    (from above, dark roofs and asphalt look alike). The vote makes it building -- tree where
+    more photos saw tree -- and keeps street as the runner-up with its share; the ground stays
+    street; raised lawn is left to the occupancy. The seed on that roof is then accepted and
+    the roof keeps a building's buffer."""
+    from test_voting import CAM, cams
+
+    from planning.semantics.target import extract_target
+    from planning.semantics.voting import vote_labels
+    from planning.sfm import visibility
+
+    g = np.arange(-9.75, 10.0, 0.5)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    pts = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
+    roof = (np.abs(pts[:, 0]) < 2) & (np.abs(pts[:, 1]) < 2)
+    pts[roof, 2] = 6.0
+    c, R = cams([-1.0, 0.0, 1.0], z=14.0)
+    ip, cm = visibility(pts, c, R, CAM)
+    assert (np.diff(ip) == 3).all()
+    full = lambda v: np.full((30, 40), v, np.uint8)      # noqa: E731
+    v = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET)] * 3)
+    assert (v.labels[roof] == L.BUILDING).all() and (v.labels[~roof] == L.STREET).all()
+    assert v.overruled[roof].all() and not v.overruled[~roof].any()
+    assert (v.runner_up[roof] == L.STREET).all() and np.allclose(v.runner_up_support[roof], 1)
+    assert (v.support[roof] == 0).all()
+    old = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET)] * 3, height_overrules=False)
+    assert (old.labels == L.STREET).all()
+    # One photo of three saw tree: tree (its larger buffer), street runner-up.
+    t = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET), full(L.TREE), full(L.STREET)])
+    assert (t.labels[roof] == L.TREE).all() and (t.runner_up[roof] == L.STREET).all()
+    lawn = vote_labels(pts, ip, cm, c, R, CAM, [full(L.LOW_VEGETATION)] * 3)
+    assert (lawn.labels == L.LOW_VEGETATION).all()
+    # The operator's seed on that roof is on a building now (it was "not on a building").
+    proxy = ProxyModel(pts, v.labels, runner_up=v.runner_up,
+                       runner_up_support=v.runner_up_support)
+    assert len(extract_target(proxy, (0.0, 0.0, 6.0)).point_index) == roof.sum()
+    with pytest.raises(InputError, match="no building-labelled points"):
+        extract_target(ProxyModel(pts, old.labels), (0.0, 0.0, 6.0))
+    f = HeightField.from_proxy(proxy, (-10, -10), (10, 10))
+    assert f.label_z[L.BUILDING].max() == 6.0
+    clear = f.clearance(_buffers(), 3.0)          # building 3 m, tree 10 m, ground 3 m
+    assert _at(f, clear, (2.0 + 2.0, 0.0)) > 6.0
+    assert _at(f, clear, (2.0 + 4.0, 0.0)) == pytest.approx(3.0)
+
+
 def test_a_small_crown_seen_by_few_features_survives_the_outlier_filter():
     """The House's lost tree: 4 crown points 6.5 m above a lawn of well-spread ground points.
     The statistical filter alone cuts them (their nearest neighbours are ground); the cluster

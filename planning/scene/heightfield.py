@@ -106,13 +106,20 @@ class HeightField:
         # Layers (cell, z, class): every point under its label, plus the doubtful ones again
         # under the class they might be (module docstring).
         layer_flat, layer_z, layer_lab = [flat], [p[:, 2]], [lab.astype(np.int64)]
-        low = np.full(nx * ny, np.inf)
-        np.minimum.at(low, flat, p[:, 2])
-        w = max(1, int(round(GROUND_WINDOW_M / cell_m)))
-        local_ground = ndimage.grey_erosion(low.reshape(nx, ny), size=(2 * w + 1, 2 * w + 1),
-                                            mode="nearest").ravel()
-        raised = np.isin(lab, list(GROUND_LABELS)) & (
-            p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M)
+        # Over ALL proxy points (not only the box's): the same height above the ground as the
+        # label vote used (planning.semantics.voting), one function.
+        up = raised_above_ground(proxy.points_enu)[inside]
+        ru_all = proxy.runner_up[inside] if proxy.runner_up is not None else None
+        ru_doubt = (np.zeros(len(p), bool) if ru_all is None else
+                    (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru_all != 255))
+        # Ground doubt: a raised point the photos called ground -- by its label, or by a
+        # runner-up ground label with a doubt share (the vote overruled by height keeps the
+        # ground label the photos gave as runner-up). It counts as what it may be.
+        ground_label = np.where(np.isin(lab, list(GROUND_LABELS)), lab, 255).astype(np.int64)
+        if ru_all is not None:
+            from_ru = (ground_label == 255) & ru_doubt & np.isin(ru_all, list(GROUND_LABELS))
+            ground_label[from_ru] = ru_all[from_ru]
+        raised = (ground_label != 255) & up
         # ... unless it is the fringe of a roof: a height-field node just beyond a wall takes
         # the roof's height and the lawn's label (the photo shows the lawn there). Within
         # HOLE_FILL_RADIUS_M of building points at least as high (less 0.5 m) it is building.
@@ -126,21 +133,21 @@ class HeightField:
         layer_lab.append(np.full(int(fringe.sum()), L.BUILDING, np.int64))
         raised &= ~fringe
         for was, may_be in RAISED_GROUND_MAY_BE.items():
-            m = raised & ((lab == was) if was is not None else
-                          ~np.isin(lab, [k for k in RAISED_GROUND_MAY_BE if k is not None]))
+            m = raised & ((ground_label == was) if was is not None else
+                          ~np.isin(ground_label, [k for k in RAISED_GROUND_MAY_BE
+                                                  if k is not None]))
             for l in may_be:
                 layer_flat.append(flat[m])
                 layer_z.append(p[m, 2])
                 layer_lab.append(np.full(int(m.sum()), l, np.int64))
-        if proxy.runner_up is not None:
-            ru = proxy.runner_up[inside]
+        if ru_all is not None:
             # Only where the surface stands up: a point on the ground is ground whatever the
             # photos called it (lawn with a crown's shadow), so its class does not move it.
-            up = p[:, 2] > local_ground[flat] + GROUND_LABEL_MAX_RISE_M
-            split = (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru != 255) & up
+            # A ground runner-up was handled above (ground doubt).
+            split = ru_doubt & up & ~np.isin(ru_all, list(GROUND_LABELS))
             layer_flat.append(flat[split])
             layer_z.append(p[split, 2])
-            layer_lab.append(ru[split].astype(np.int64))
+            layer_lab.append(ru_all[split].astype(np.int64))
         lf, lz, ll = (np.concatenate(a) for a in (layer_flat, layer_z, layer_lab))
         label_z = {}
         for l in np.unique(ll):
@@ -379,6 +386,34 @@ class HeightField:
                       np.stack([x1, y, hi], 1), np.stack([x0, y, hi], 1))
         return (np.concatenate(verts).astype(np.float32),
                 np.concatenate(tris).astype(np.uint32))
+
+
+def local_ground_z(points_enu: np.ndarray, cell_m: float = RASTER_CELL_M) -> np.ndarray:
+    """(n,) the local ground under each point: the lowest point within
+    :data:`GROUND_WINDOW_M` (a square window on a ``cell_m`` raster of the points' lowest z).
+
+    Wider than a tree crown or a house, so the ground around them is in the window. Limit: the
+    middle of a roof wider than 2 · GROUND_WINDOW_M is its own ground."""
+    p = np.asarray(points_enu, float).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros(0)
+    lo = p[:, :2].min(axis=0)
+    ij = np.floor((p[:, :2] - lo) / cell_m).astype(np.int64)
+    nx, ny = ij.max(axis=0) + 1
+    flat = ij[:, 0] * ny + ij[:, 1]
+    low = np.full(nx * ny, np.inf)
+    np.minimum.at(low, flat, p[:, 2])
+    w = max(1, int(round(GROUND_WINDOW_M / cell_m)))
+    # Empty cells (+inf) never win a minimum; the window always holds the point's own cell.
+    return ndimage.minimum_filter(low.reshape(nx, ny), size=(2 * w + 1, 2 * w + 1),
+                                  mode="nearest").ravel()[flat]
+
+
+def raised_above_ground(points_enu: np.ndarray, cell_m: float = RASTER_CELL_M) -> np.ndarray:
+    """(n,) bool: the point stands more than :data:`GROUND_LABEL_MAX_RISE_M` above its
+    :func:`local_ground_z` -- no lawn, street or water does, whatever the photos called it."""
+    p = np.asarray(points_enu, float).reshape(-1, 3)
+    return p[:, 2] > local_ground_z(p, cell_m) + GROUND_LABEL_MAX_RISE_M
 
 
 def dilate_half_ball(z: np.ndarray, radius_m: float, cell_m: float) -> np.ndarray:

@@ -18,6 +18,19 @@ as tree by three photos and as lawn by five is lawn by the majority, but the pla
 fly by it with the lawn's clearance (:data:`planning.tolerances.VOTE_DOUBT_SHARE`): the proxy
 PLY carries ``runner_up`` / ``runner_up_support`` so :mod:`planning.scene.heightfield` keeps the
 larger of both buffers.
+
+**Height overrules a flat-ground label** (issue 16). From straight above, a dark flat roof and
+asphalt look alike: the network called most of a random layout's target roof (9 m up) street,
+so the seed was "not on a building" and the plan refused, and a street-labelled roof counts as
+street for the restricted metres. A point standing more than
+:data:`planning.tolerances.GROUND_LABEL_MAX_RISE_M` above its local ground
+(:func:`planning.scene.heightfield.raised_above_ground`, the same test the occupancy uses) is
+not street, water or parking whatever the photos say: its label becomes building, or tree when
+more of its photos saw tree than building (the conservative buffer). The ground label the photos
+gave stays the runner-up with its share, so the occupancy still knows the photos doubted
+(heightfield's ground-doubt rule keeps what it may be). Raised *lawn* is not overruled: green and
+standing up may be a crown, a hedge, a green roof or a roof's fringe node, which the occupancy
+resolves (tree buffer unless beside a roof); geometry alone cannot tell them apart.
 """
 
 from __future__ import annotations
@@ -39,19 +52,23 @@ class Votes:
     """labels (n,) uint8 winner; votes (n,) int total votes cast; support (n,) float share of
     the winner among the votes (nan where no votes); runner_up (n,) uint8 the label with the
     second most votes (:data:`NO_LABEL` where only one label was seen); runner_up_support (n,)
-    float its share (0 where none)."""
+    float its share (0 where none); overruled (n,) bool the photos' majority label was a flat-ground
+    class the point stands too high for (module docstring)."""
 
     labels: np.ndarray
     votes: np.ndarray
     support: np.ndarray
     runner_up: np.ndarray
     runner_up_support: np.ndarray
+    overruled: np.ndarray | None = None   # (n,) bool: ground label overruled by height
 
 
 def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.ndarray,
                 centres_enu: np.ndarray, R_world_from_camera: np.ndarray,
-                camera: CameraIntrinsics, label_images: Sequence[np.ndarray]) -> Votes:
-    """Majority label per point over the cameras that see it (see module docstring)."""
+                camera: CameraIntrinsics, label_images: Sequence[np.ndarray],
+                height_overrules: bool = True) -> Votes:
+    """Majority label per point over the cameras that see it (see module docstring);
+    ``height_overrules``: raised points are not street / water / parking (module docstring)."""
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
     indptr = np.asarray(vis_indptr, dtype=np.int64)
     cams = np.asarray(vis_cams, dtype=np.int64)
@@ -80,9 +97,21 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
         np.add.at(counts, (sel[ok][cast], lab[cast].astype(np.int64)), 1)
     votes = counts.sum(axis=1)
     winner = np.argmax(counts, axis=1)          # first maximum = lowest id on ties
+    overruled = np.zeros(n, bool)
+    if height_overrules and n:
+        from ..scene.heightfield import GROUND_LABELS, raised_above_ground
+
+        flat_ground = [l for l in GROUND_LABELS if l != L.LOW_VEGETATION]
+        overruled = (votes > 0) & np.isin(winner, flat_ground) & raised_above_ground(pts)
+        if overruled.any():
+            if n_labels <= L.TREE:                 # columns for the classes it may become
+                counts = np.pad(counts, ((0, 0), (0, L.TREE + 1 - n_labels)))
+                n_labels = L.TREE + 1
+            may_be = np.where(counts[:, L.TREE] > counts[:, L.BUILDING], L.TREE, L.BUILDING)
+            winner = np.where(overruled, may_be, winner)
     labels = np.where(votes > 0, winner, L.OTHER).astype(np.uint8)
     with np.errstate(invalid="ignore", divide="ignore"):
-        support = np.where(votes > 0, counts.max(axis=1) / votes, np.nan)
+        support = np.where(votes > 0, counts[np.arange(n), winner] / votes, np.nan)
     # Runner-up: the best label once the winner is taken out (ties again to the lower id).
     rest = counts.copy()
     rest[np.arange(n), winner] = -1
@@ -93,7 +122,7 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
     with np.errstate(invalid="ignore", divide="ignore"):
         runner_share = np.where(has2, second_n / np.maximum(votes, 1), 0.0)
     return Votes(labels=labels, votes=votes, support=support, runner_up=runner_up,
-                 runner_up_support=runner_share)
+                 runner_up_support=runner_share, overruled=overruled)
 
 
 def agreement(labels: np.ndarray, truth: np.ndarray) -> float:
