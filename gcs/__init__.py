@@ -1,0 +1,11 @@
+"""The ground-control side: everything that talks to the operator or to a vehicle.
+
+:mod:`.cli` and ``cli_*`` (the ``gcs`` commands; one error boundary), :mod:`.app` (the operator
+app: one local window), :mod:`.link` (MAVSDK connection and readiness), :mod:`.mission_items`
+(plan → MAVLink mission items and sorties), :mod:`.geofence`, :mod:`.upload` (upload with
+read-back comparison), :mod:`.session` and :mod:`.monitor` (flying and watching a plan),
+:mod:`.flightlog`, :mod:`.sitl` (PX4 SITL), :mod:`.sim` (our simulated vehicle),
+:mod:`.preview` (meshcat), :mod:`.report`, :mod:`.export` and :mod:`.import_plan` (other
+tools' formats). Planning itself is :mod:`planning`; the true synthetic world is
+:mod:`simworld`.
+"""

@@ -120,7 +120,6 @@ def build_proxy(mission) -> ProxyModel:
     The same steps as ``gcs import-proxy`` (crop, thin, classes, road overlays); the PLY is
     written atomically, so a failed build leaves no file behind.
     """
-    from planning.geodesy import LocalFrame
     from planning.scene.imports import Crop, import_proxy
 
     spec = mission.scene.proxy_import
@@ -128,7 +127,7 @@ def build_proxy(mission) -> ProxyModel:
         raise InputError("the proxy file is missing and the mission has no [scene.import] "
                          "describing how to build it", source=str(mission.scene.proxy))
     s = mission.scene
-    frame = LocalFrame.from_origin(s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
+    frame = mission.frame
     log.warning("%s does not exist yet: building it from %s (once)", s.proxy,
                 ", ".join(str(f) for f in spec.files))
     imp = import_proxy(list(spec.files), spec.epsg, frame, Crop(radius_m=spec.radius_m),

@@ -163,8 +163,8 @@ def register(app: typer.Typer) -> None:
               out: Path = typer.Option(ROOT / "missions" / "scenes", "--out"),
               seed: int = typer.Option(0, help="layout seed (0 = the canonical scene)")) -> None:
         """Write a synthetic scene's ground-truth mesh and its exploration proxy (PLY)."""
-        from planning.scene.raycast_proxy import proxy_from_nadir_rays
-        from planning.scene.synthetic import build_scene
+        from simworld.raycast_proxy import proxy_from_nadir_rays
+        from simworld.synthetic import build_scene
 
         try:
             s = build_scene(name, seed)

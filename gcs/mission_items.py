@@ -115,6 +115,21 @@ def _e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
+def transit_altitude_m(plan: Plan) -> float:
+    """Transit height (m above home) the sorties fly to and from their first / last photo and
+    that RTL uses (``RTL_RETURN_ALT``): the highest waypoint + TRANSIT_MARGIN_M, within the
+    vehicle's ceiling and the geofence's, never below the highest waypoint or the vehicle's
+    minimum altitude."""
+    alt = plan.home_geodetic[2]
+    v = plan.vehicle
+    top_rel = max(w.alt_m for w in plan.waypoints) - alt
+    ceiling_rel = float(v.max_altitude_m)
+    if plan.geofence is not None and plan.geofence.max_altitude_m is not None:
+        ceiling_rel = min(ceiling_rel, plan.geofence.max_altitude_m - alt)
+    transit = min(top_rel + TRANSIT_MARGIN_M, ceiling_rel)
+    return max(transit, top_rel, float(v.min_altitude_m))
+
+
 def _setup(plan: Plan, altitude_frame: str, gimbal: str) -> _Setup:
     if altitude_frame not in ALTITUDE_FRAMES:
         raise InputError(f"altitude frame {altitude_frame!r}; allowed: "
@@ -123,15 +138,8 @@ def _setup(plan: Plan, altitude_frame: str, gimbal: str) -> _Setup:
         raise InputError(f"gimbal mode {gimbal!r}; allowed: {', '.join(GIMBAL_MODES)}",
                          key="gimbal")
     lat, lon, alt = plan.home_geodetic
-    v = plan.vehicle
-    top_rel = max(w.alt_m for w in plan.waypoints) - alt
-    ceiling_rel = float(v.max_altitude_m)
-    if plan.geofence is not None and plan.geofence.max_altitude_m is not None:
-        ceiling_rel = min(ceiling_rel, plan.geofence.max_altitude_m - alt)
-    transit = min(top_rel + TRANSIT_MARGIN_M, ceiling_rel)
-    transit = max(transit, top_rel, float(v.min_altitude_m))
-    return _Setup(lat, lon, alt, ALTITUDE_FRAMES[altitude_frame], gimbal, v, transit,
-                  plan.frame, plan.home_enu)
+    return _Setup(lat, lon, alt, ALTITUDE_FRAMES[altitude_frame], gimbal, plan.vehicle,
+                  transit_altitude_m(plan), plan.frame, plan.home_enu)
 
 
 def _z(s: _Setup, alt_amsl_m: float) -> float:

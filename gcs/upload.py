@@ -241,7 +241,7 @@ def plan_params(plan) -> list[Param]:
     if fence_max is not None:
         ceiling = min(ceiling, float(fence_max) - alt)
     # The transit altitude as the mission items use it (one definition, in mission_items).
-    transit = M._setup(plan, "relative", "manager").transit_rel_m
+    transit = M.transit_altitude_m(plan)
     return [Param("GF_MAX_VER_DIST", round(ceiling, 2), "float", "altitude ceiling above home"),
             Param("RTL_RETURN_ALT", round(math.ceil(transit * 10) / 10, 1), "float",
                   "RTL climbs to the transit altitude before returning"),

@@ -120,21 +120,29 @@ def rotation_world_from_camera(yaw_deg, pitch_deg) -> np.ndarray:
     return np.stack([right, down, fwd], axis=-1)
 
 
-def project(points_enu: np.ndarray, position_enu: np.ndarray, yaw_deg: float, pitch_deg: float,
-            camera: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Project world points into one camera.
+def project_with_rotation(points_enu: np.ndarray, centre_enu: np.ndarray,
+                          R_world_from_camera: np.ndarray, camera: CameraIntrinsics
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Project world points into one pinhole camera of any orientation (SfM poses carry small
+    roll; planned ones are :func:`rotation_world_from_camera` of a yaw and pitch).
 
     Returns ``uv`` (n, 2) pixel coordinates and ``depth`` (n,) metres along the optical axis
     (negative or zero = behind the camera).
     """
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
-    R = rotation_world_from_camera(yaw_deg, pitch_deg)
-    cam = (pts - np.asarray(position_enu, dtype=np.float64)) @ R  # world -> camera coordinates
+    cam = (pts - np.asarray(centre_enu, dtype=np.float64)) @ np.asarray(R_world_from_camera)
     depth = cam[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         u = camera.focal_px * cam[:, 0] / depth + camera.image_width_px / 2.0
         v = camera.focal_px * cam[:, 1] / depth + camera.image_height_px / 2.0
     return np.stack([u, v], axis=1), depth
+
+
+def project(points_enu: np.ndarray, position_enu: np.ndarray, yaw_deg: float, pitch_deg: float,
+            camera: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`project_with_rotation` for a camera given by yaw and pitch (no roll)."""
+    return project_with_rotation(points_enu, position_enu,
+                                 rotation_world_from_camera(yaw_deg, pitch_deg), camera)
 
 
 def in_frustum(points_enu: np.ndarray, position_enu: np.ndarray, yaw_deg: float,

@@ -5,7 +5,7 @@ photogrammetry software and the resulting point cloud is compared with the groun
 Here the photogrammetry is COLMAP through pycolmap, on the CPU:
 
 1. :func:`render_captures` renders every capture viewpoint with the scene renderer
-   (:mod:`planning.scene.render`, textured and lit; no GT depth or labels go further);
+   (:mod:`simworld.render`, textured and lit; no GT depth or labels go further);
 2. :func:`reconstruct` — SIFT features, matching of temporal neighbours only (sequential
    matching: consecutive images must really match, as in the paper), optionally plus spatial
    matching of images whose known positions are close (GPS prior), incremental mapping with the
@@ -534,7 +534,7 @@ def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_d
     """Render every capture to ``image_dir/<name>`` (PNG, lossless): the only images SfM sees."""
     from PIL import Image
 
-    from .scene.render import render
+    from simworld.render import render
 
     image_dir = Path(image_dir)
     image_dir.mkdir(parents=True, exist_ok=True)
@@ -714,7 +714,7 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
     """
     from .config import load_mission
     from .plan_file import PLAN_JSON, read_plan
-    from .scene.synthetic import SyntheticScene, build_scene
+    from simworld.synthetic import SyntheticScene, build_scene
 
     plan_dir = Path(plan_dir)
     plan_path = plan_dir / PLAN_JSON

@@ -186,14 +186,14 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
 def needed_half_size(mission: Mission, target_half_size_m: float = DEFAULT_TARGET_HALF_SIZE_M
                      ) -> float:
     """Half side (m) of the square around the target seed that the planner will fly near: the
-    planning box (target ± d_max + box margin, :mod:`planning.viewpoints.sampling`) plus the
+    planning box (target ± d_max + box margin, :mod:`planning.scene.airspace`) plus the
     mission's largest buffer, for a target reaching ``target_half_size_m`` from its seed.
 
     What the survey does not cover is unknown, and the planner keeps the largest buffer from
     unknown ground; objects at the border of a survey are seen from few photos (the House's
     south-east tree, issue 16). Covering box + buffer puts everything the plan flies near well
     inside the block."""
-    from .viewpoints.sampling import largest_buffer
+    from .scene.airspace import largest_buffer
 
     return (target_half_size_m + mission.d_max_m + mission.viewpoints.box_margin_m
             + largest_buffer(mission))

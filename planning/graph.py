@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .viewpoints.sampling import Airspace, Viewpoints
+from .scene.airspace import Airspace
+from .viewpoints.sampling import Viewpoints
 from .viewpoints.visibility import Views
 
 log = logging.getLogger(__name__)

@@ -44,7 +44,8 @@ from .flight_time import flight_time_s as _flight_time
 from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
 from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
-from .viewpoints.sampling import Airspace, Viewpoints, build_airspace, sample_viewpoints
+from .scene.airspace import Airspace, build_airspace
+from .viewpoints.sampling import Viewpoints, sample_viewpoints
 from .viewpoints.visibility import Views, compute_views, make_occluder, views_for_poses
 
 log = logging.getLogger(__name__)
@@ -91,8 +92,7 @@ def prepare(mission: Mission, progress: Progress | None = None,
     timings: dict = {}
     stage = _Timer(timings, progress)
     with stage("load"):
-        frame = LocalFrame.from_origin(mission.scene.origin_lat_deg, mission.scene.origin_lon_deg,
-                                       mission.scene.origin_alt_m)
+        frame = mission.frame
         proxy = proxy if proxy is not None else ProxyModel.from_ply(mission.scene.proxy)
     with stage("target"):
         target = extract_target(proxy, mission.target.seed_enu_m,

@@ -47,7 +47,7 @@ def mission_airspace(mission: Mission):
     """The planner's airspace of the mission (proxy → target → occupancy and restrictions)."""
     from .scene.proxy import ProxyModel
     from .semantics.target import extract_target
-    from .viewpoints.sampling import build_airspace
+    from .scene.airspace import build_airspace
 
     proxy = ProxyModel.from_ply(mission.scene.proxy)
     target = extract_target(proxy, mission.target.seed_enu_m,

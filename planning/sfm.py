@@ -43,7 +43,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from .camera import CameraIntrinsics
+from .camera import CameraIntrinsics, project_with_rotation
 from .errors import InputError
 
 log = logging.getLogger(__name__)
@@ -419,19 +419,6 @@ def densify_height_field(points_enu: np.ndarray, colors: np.ndarray, cell_m: flo
 # 4. Visibility
 
 
-def project_points(points_enu: np.ndarray, centre_enu: np.ndarray,
-                   R_world_from_camera: np.ndarray, camera: CameraIntrinsics
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel ``uv`` (n, 2) and depth along the optical axis (n,) of points in one camera with a
-    general rotation (SfM poses carry small roll, unlike :func:`planning.camera.project`)."""
-    cam = (np.asarray(points_enu, float) - centre_enu) @ np.asarray(R_world_from_camera)
-    z = cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.focal_px * cam[:, 0] / z + camera.image_width_px / 2.0
-        v = camera.focal_px * cam[:, 1] / z + camera.image_height_px / 2.0
-    return np.stack([u, v], axis=1), z
-
-
 def visibility(points_enu: np.ndarray, centres_enu: np.ndarray, R_world_from_camera: np.ndarray,
                camera: CameraIntrinsics, occluder: tuple[np.ndarray, np.ndarray] | None = None,
                margin_px: float = 1.0, bias_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
@@ -449,7 +436,7 @@ def visibility(points_enu: np.ndarray, centres_enu: np.ndarray, R_world_from_cam
                          o3d.core.Tensor(occluder[1].astype(np.uint32)))
     rows, cams = [], []
     for j, (c, R) in enumerate(zip(centres_enu, R_world_from_camera)):
-        uv, z = project_points(pts, c, R, camera)
+        uv, z = project_with_rotation(pts, c, R, camera)
         inside = ((z > 0) & (uv[:, 0] >= margin_px)
                   & (uv[:, 0] <= camera.image_width_px - margin_px)
                   & (uv[:, 1] >= margin_px) & (uv[:, 1] <= camera.image_height_px - margin_px))

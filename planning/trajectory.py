@@ -23,7 +23,7 @@ from . import labels as L
 from .config import Mission
 from .errors import InfeasiblePlan
 from .graph import leg_ok
-from .viewpoints.sampling import Airspace
+from .scene.airspace import Airspace
 
 
 @dataclass(frozen=True, eq=False)

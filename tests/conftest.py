@@ -21,8 +21,8 @@ def write_mission(folder: Path, scene: str = "house", seed: int = 0, *, base: st
     """A mission for ``scene``/``seed`` in ``folder``, extending missions/<base>.toml.
 
     Seed 0 reuses the committed scene files; other seeds are built and ray-cast here."""
-    from planning.scene.raycast_proxy import proxy_from_nadir_rays
-    from planning.scene.synthetic import build_scene
+    from simworld.raycast_proxy import proxy_from_nadir_rays
+    from simworld.synthetic import build_scene
 
     folder.mkdir(parents=True, exist_ok=True)
     base = base or scene
@@ -45,7 +45,7 @@ def write_mission(folder: Path, scene: str = "house", seed: int = 0, *, base: st
         from planning.pipeline import suggest_home
         from planning.scene.proxy import ProxyModel
         from planning.semantics.target import extract_target
-        from planning.viewpoints.sampling import build_airspace
+        from planning.scene.airspace import build_airspace
         m = load_mission(path)
         p = ProxyModel.from_ply(proxy)
         air = build_airspace(m, p, extract_target(p, m.target.seed_enu_m))

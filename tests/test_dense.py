@@ -14,8 +14,8 @@ import pytest
 from planning import dense as D
 from planning import labels as L
 from planning.camera import CameraIntrinsics, rotation_world_from_camera, yaw_pitch_from_forward
-from planning.scene.render import render
-from planning.scene.synthetic import build_scene
+from simworld.render import render
+from simworld.synthetic import build_scene
 
 # The shared fixture renders 9 photos and sweeps them: over a minute of CPU.
 pytestmark = pytest.mark.slow

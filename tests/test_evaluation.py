@@ -17,7 +17,7 @@ from planning import evaluation as E
 from planning import labels as L
 from planning.camera import CameraIntrinsics, yaw_pitch_from_forward
 from planning.errors import InputError
-from planning.scene.synthetic import SyntheticScene
+from simworld.synthetic import SyntheticScene
 
 WALL = (225, 215, 190)
 LAWN = (95, 150, 60)

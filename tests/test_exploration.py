@@ -116,7 +116,7 @@ def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
     # The default survey spans what the planner will fly near: box + largest buffer (issue 16),
     # and the command says so.
     from planning.exploration import needed_half_size
-    from planning.viewpoints.sampling import largest_buffer
+    from planning.scene.airspace import largest_buffer
 
     mm = load_mission(m)
     need = needed_half_size(mm)

@@ -102,7 +102,7 @@ def test_bad_sidecar_is_named(tmp_path):
 
 
 def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
-    from gcs import cli_proxy
+    from simworld import exploration_photos
     from planning.config import load_mission
     from planning.exploration import exploration_plan
 
@@ -112,7 +112,7 @@ def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
     mission = load_mission(m)
     plan = exploration_plan(mission, (-10, -10), (10, 10), 40.0)
     out = tmp_path / "photos"
-    n = cli_proxy.render_exploration(mission, plan, out, "house")
+    n = exploration_photos.render_exploration(mission, plan, out, "house")
     assert n == plan["metrics"]["images"]
     assert len(list(out.glob("*.jpg"))) == n == len(list((out / "labels").glob("*.png")))
     before = sorted(p.name for p in out.rglob("*"))
@@ -128,6 +128,6 @@ def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
 
     monkeypatch.setattr(I, "write_image", flaky)
     with pytest.raises(OSError):
-        cli_proxy.render_exploration(mission, plan, out, "house")
+        exploration_photos.render_exploration(mission, plan, out, "house")
     assert sorted(p.name for p in out.rglob("*")) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "photos"]

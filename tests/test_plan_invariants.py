@@ -14,7 +14,7 @@ from planning import labels as L
 from planning.config import load_mission
 from planning.errors import InfeasiblePlan
 from planning.pipeline import make_plan, plan_global, write_plan_dir
-from planning.scene.synthetic import SyntheticScene
+from simworld.synthetic import SyntheticScene
 from planning.trajectory import check_safety
 
 from conftest import SCHEMA

@@ -173,7 +173,7 @@ def test_plan_warns_when_its_box_leaves_the_survey():
     once a plan is made (`make_plan` logs the airspace's note after the safety check)."""
     from conftest import ROOT
     from planning.semantics.target import extract_target
-    from planning.viewpoints.sampling import build_airspace
+    from planning.scene.airspace import build_airspace
 
     mission = load_mission(ROOT / "missions" / "house.toml")
     proxy = ProxyModel.from_ply(mission.scene.proxy)
@@ -204,13 +204,8 @@ SCENES = {"house": ("house", 0, "house", ""), "house_seed3": ("house", 3, "house
 def photo_proxies(tmp_path_factory):
     """scene key -> dict(mission, photos, result): photos rendered from the truth and turned
     into a proxy by `gcs proxy`'s code with the segmentation network; built on first use."""
-    from gcs.cli_proxy import (
-        _scene_for,
-        build_proxy,
-        render_exploration,
-        segmentation_labeller,
-        write_proxy,
-    )
+    from planning.scene.from_images import build_proxy, segmentation_labeller, write_proxy
+    from simworld.exploration_photos import render_exploration, scene_for
     from planning.exploration import default_area, exploration_plan
 
     cache = {}
@@ -220,7 +215,7 @@ def photo_proxies(tmp_path_factory):
             scene, seed, base, extra = SCENES[key]
             d = tmp_path_factory.mktemp(key)
             m = load_mission(write_mission(d / "m", scene, seed, base=base, extra=extra))
-            s = _scene_for(m, None)
+            s = scene_for(m, None)
             plan = exploration_plan(m, *default_area(m, (s.extent_min, s.extent_max)))
             render_exploration(m, plan, d / "photos", None)
             res = build_proxy(d / "photos", m, labeller=segmentation_labeller())
@@ -308,7 +303,7 @@ def test_a_proxy_from_one_flight_line_is_refused_with_the_reason(photo_proxies, 
     the target. `gcs plan` refuses and says why; nothing is flown."""
     import shutil
 
-    from gcs.cli_proxy import build_proxy, segmentation_labeller, write_proxy
+    from planning.scene.from_images import build_proxy, segmentation_labeller, write_proxy
     from planning.pipeline import make_plan
 
     entry = photo_proxies("house")

@@ -114,7 +114,7 @@ def test_pause_resume_then_rtl_mid_mission(px4, tmp_path):
     assert last < len(items) - 1                    # RTL cut the mission short ...
     assert _dist_m(end.latitude_deg, end.longitude_deg, home[0], home[1]) < 2.0  # ... at home
     # PX4's RTL climbs to the RTL_RETURN_ALT pushed from the plan (transit altitude) first
-    assert top >= M._setup(as_plan(plan), "relative", "manager").transit_rel_m - 1.0
+    assert top >= M.transit_altitude_m(as_plan(plan)) - 1.0
     acts = [r["name"] for r in read_log(tmp_path / "log.jsonl") if r["kind"] == "action"]
     assert acts == ["hold", "resume", "rtl"]
 

@@ -21,7 +21,7 @@ import pytest
 from planning import evaluation as E
 from planning.config import load_mission
 from planning.pipeline import make_plan
-from planning.scene.synthetic import SyntheticScene
+from simworld.synthetic import SyntheticScene
 
 from conftest import write_mission
 

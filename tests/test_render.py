@@ -7,8 +7,8 @@ import pytest
 
 from planning import labels as L
 from planning.camera import CameraIntrinsics, project
-from planning.scene.render import SKY_RGB, Renderer, render, renderer_for
-from planning.scene.synthetic import build_scene
+from simworld.render import SKY_RGB, Renderer, render, renderer_for
+from simworld.synthetic import build_scene
 
 CAM = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)
 SMALL = CameraIntrinsics(22.2, 16.65, 24.0, 160, 120)
@@ -124,7 +124,7 @@ def test_texture_is_fixed_to_the_surface_and_has_contrast(house):
 
 
 def test_renderer_cache_keeps_only_recent_scenes():
-    from planning.scene import render as R
+    from simworld import render as R
 
     scenes = [build_scene("random", seed=s) for s in range(6)]
     first = [R.renderer_for(s) for s in scenes]

@@ -28,8 +28,8 @@ from planning.orienteering import expand, metric_closure, reward_nodes, solve
 from planning.pipeline import make_plan, zones
 from planning.scene.heightfield import HeightField
 from planning.scene.proxy import ProxyModel
-from planning.scene.raycast_proxy import proxy_from_nadir_rays
-from planning.scene.synthetic import SyntheticScene, build_scene
+from simworld.raycast_proxy import proxy_from_nadir_rays
+from simworld.synthetic import SyntheticScene, build_scene
 from planning.trajectory import check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
 

@@ -9,8 +9,8 @@ from planning.camera import (CameraIntrinsics, forward_from_yaw_pitch, project,
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
 from planning.scene.proxy import ProxyModel
-from planning.scene.raycast_proxy import proxy_from_nadir_rays
-from planning.scene.synthetic import SyntheticScene, build_scene
+from simworld.raycast_proxy import proxy_from_nadir_rays
+from simworld.synthetic import SyntheticScene, build_scene
 
 CAM = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)
 

@@ -14,8 +14,8 @@ import torch
 from planning import labels as L
 from planning.camera import CameraIntrinsics
 from planning.errors import InputError
-from planning.scene.render import render
-from planning.scene.synthetic import build_scene
+from simworld.render import render
+from simworld.synthetic import build_scene
 from planning.semantics import segmentation as S
 
 ROOT = Path(__file__).resolve().parents[1]

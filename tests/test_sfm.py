@@ -20,8 +20,8 @@ from planning.exploration import default_area, exploration_plan
 from planning.geodesy import LocalFrame
 from planning.scene.images import write_image
 from planning.scene.proxy import ProxyModel
-from planning.scene.render import renderer_for
-from planning.scene.synthetic import build_scene
+from simworld.render import renderer_for
+from simworld.synthetic import build_scene
 from planning.semantics.voting import agreement
 
 from mission_text import mission_toml
@@ -32,7 +32,8 @@ MISSION = mission_toml(vehicle=VEHICLE)
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    from gcs.cli_proxy import build_proxy, render_exploration, write_proxy
+    from planning.scene.from_images import build_proxy, write_proxy
+    from simworld.exploration_photos import render_exploration
 
     d = tmp_path_factory.mktemp("sfm")
     (d / "m.toml").write_text(MISSION)

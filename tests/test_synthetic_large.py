@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planning import labels as L
-from planning.scene.synthetic import build_scene
+from simworld.synthetic import build_scene
 
 
 def _target_box(s):

@@ -7,8 +7,8 @@ import pytest
 
 from planning import labels as L
 from planning.camera import CameraIntrinsics, project, rotation_world_from_camera
-from planning.scene.render import renderer_for
-from planning.scene.synthetic import build_scene
+from simworld.render import renderer_for
+from simworld.synthetic import build_scene
 from planning.semantics.voting import agreement, vote_labels
 from planning.sfm import visibility
 

@@ -36,7 +36,7 @@ D_MAX_M = CAMERA.distance_for_gsd(0.02)
 def _proxy(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Ground grid (lawn / street / car / tree / other building) plus the house roof."""
     # 0.5 m: a proxy sparser than the planner's 0.5 m airspace cells leaves holes in its
-    # exclusion of the target roof from prohibited cells (planning/viewpoints/sampling.py).
+    # exclusion of the target roof from prohibited cells (planning/scene/airspace.py).
     g = np.arange(-25.0, 25.01, 0.5)
     xx, yy = np.meshgrid(g, g)
     pts = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)

@@ -31,14 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-from gcs.cli_proxy import (
-    _scene_for,
-    build_proxy,
-    ground_truth_figures,
-    render_exploration,
-    segmentation_labeller,
-    write_proxy,
-)
+from planning.scene.completeness import completeness_lines, ground_truth_figures
+from planning.scene.from_images import build_proxy, segmentation_labeller, write_proxy
+from simworld.exploration_photos import render_exploration, scene_for
 from planning.config import load_mission
 from planning.exploration import default_area, exploration_plan
 from planning.sfm import SfmOptions
@@ -55,7 +50,7 @@ def plan_against_truth(mission, proxy_path, proxy, scene) -> dict:
     from planning.errors import InputError, PlanningError
     from planning.pipeline import make_plan, suggest_home
     from planning.semantics.target import extract_target
-    from planning.viewpoints.sampling import build_airspace
+    from planning.scene.airspace import build_airspace
 
     m = replace(mission, scene=replace(mission.scene, proxy=Path(proxy_path)))
     out: dict = {}
@@ -129,7 +124,7 @@ def main() -> None:
     mission = load_mission(args.mission)
     if args.ceiling is not None:
         mission = replace(mission, vehicle=replace(mission.vehicle, max_altitude_m=args.ceiling))
-    scene = _scene_for(mission, args.scene)
+    scene = scene_for(mission, args.scene)
     area = default_area(mission, (scene.extent_min, scene.extent_max), args.half_size)
     plan = exploration_plan(mission, *area, args.altitude)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
@@ -184,7 +179,6 @@ def main() -> None:
 def _report(out: dict, args, commit: str, keys) -> None:
     text = json.dumps(out, indent=1, default=float)
     if args.summary:
-        from gcs.cli_proxy import completeness_lines
 
         for k in keys:
             if "completeness" in out.get(k, {}):

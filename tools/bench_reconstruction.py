@@ -49,7 +49,7 @@ from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
 from planning.plan_file import write_plan_dir
 from planning.plan_safety import checked
-from planning.scene.synthetic import SyntheticScene
+from simworld.synthetic import SyntheticScene
 
 log = logging.getLogger("bench_reconstruction")
 

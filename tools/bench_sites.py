@@ -25,10 +25,10 @@ def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
     from planning.config import load_mission
     from planning.pipeline import suggest_home
     from planning.scene.proxy import ProxyModel
-    from planning.scene.raycast_proxy import proxy_from_nadir_rays
-    from planning.scene.synthetic import build_scene
+    from simworld.raycast_proxy import proxy_from_nadir_rays
+    from simworld.synthetic import build_scene
     from planning.semantics.target import extract_target
-    from planning.viewpoints.sampling import build_airspace
+    from planning.scene.airspace import build_airspace
 
     gsd, length = CASES[scene]
     gsd = gsd_cm or gsd

@@ -3,7 +3,7 @@
     .venv/bin/python tools/train_segmentation.py            # ~15 min on 2 cores
     .venv/bin/python tools/train_segmentation.py --eval-only  # evaluate the shipped weights
 
-Training data: labelled renders (planning.scene.render) of ``--scenes`` randomised layouts
+Training data: labelled renders (simworld.render) of ``--scenes`` randomised layouts
 (build_scene("random", seed): roof shapes and colours, roads, trees, cars, lawn / paved ground)
 from nadir (50 %) and oblique poses at random altitudes, headings and focal lengths (GSD ~3-80
 cm, which covers exploration photos after segment()'s down-sampling and 0.5 m orthophotos;
@@ -107,7 +107,7 @@ def with_woodland(scene, rng: np.random.Generator):
     free-standing trees; real sites have woods and hedgerows). Public SyntheticScene fields only."""
     import open3d as o3d
 
-    from planning.scene.synthetic import SyntheticScene
+    from simworld.synthetic import SyntheticScene
 
     centre = rng.uniform(-22, 22, 2)
     spread = rng.uniform(4, 14)
@@ -143,8 +143,8 @@ def with_woodland(scene, rng: np.random.Generator):
 def render_scene(args) -> list[tuple[np.ndarray, np.ndarray]]:
     """Renders of one scene: [(rgb (h, w, 3) uint8, target (h, w) uint8)]."""
     name, seed, n_views = args
-    from planning.scene.render import render
-    from planning.scene.synthetic import build_scene
+    from simworld.render import render
+    from simworld.synthetic import build_scene
 
     torch.set_num_threads(1)
     scene = build_scene(name, seed)
@@ -196,8 +196,8 @@ def scores(conf: np.ndarray) -> dict:
 
 
 def evaluate_scene(model: UNet, scene_name: str) -> dict:
-    from planning.scene.render import render
-    from planning.scene.synthetic import build_scene
+    from simworld.render import render
+    from simworld.synthetic import build_scene
 
     scene = build_scene(scene_name, 0)
     conf = np.zeros((N_CLASSES, N_CLASSES), np.int64)

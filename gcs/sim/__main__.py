@@ -70,7 +70,7 @@ def _check_args(a) -> None:
                              "ground-truth mesh .ply", source="--scene")
         if not p.is_file():
             raise InputError("ground-truth mesh not found", source=str(p))
-        from planning.scene.synthetic import SyntheticScene
+        from simworld.synthetic import SyntheticScene
         SyntheticScene.from_ply(p)      # a corrupt mesh: one line now, not after the banner
 
 

@@ -1,6 +1,6 @@
 """The simulated vehicle's camera: render the scene from the current pose, save a geotagged JPEG.
 
-Photos are rendered with ``planning.scene.render.render`` from the ground-truth scene and
+Photos are rendered with ``simworld.render.render`` from the ground-truth scene and
 written by ``planning.scene.images.write_image`` — the same format as every other photo in the
 project: JPEG with GPS EXIF (what ``gcs proxy`` reads), a JSON pose sidecar, and the rendered
 label image in ``labels/`` (ground truth only a simulator has; ``gcs proxy --labels-from-render``
@@ -20,9 +20,9 @@ from PIL import Image, ImageDraw
 
 from planning.camera import CameraIntrinsics
 from planning.geodesy import LocalFrame
-from planning.scene import synthetic
+from simworld import synthetic
 from planning.scene.images import write_image
-from planning.scene.render import render
+from simworld.render import render
 
 log = logging.getLogger(__name__)
 

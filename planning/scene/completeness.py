@@ -20,10 +20,15 @@ is pure over the rasters.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import ndimage
 
 from .. import labels as L
+
+if TYPE_CHECKING:
+    from .proxy import ProxyModel
 
 # Tolerances of "has the true height" (m) and the rise above the ground from which a true cell
 # is an obstacle (m): more than a kerb or a lawn's relief, less than a car (1.5 m).
@@ -135,3 +140,69 @@ def raw_top(points_enu: np.ndarray, lo_xy, shape: tuple[int, int], cell_m: float
     top = np.full(shape[0] * shape[1], -np.inf)
     np.maximum.at(top, ij[ok, 0] * shape[1] + ij[ok, 1], p[ok, 2])
     return np.where(np.isfinite(top), top, np.nan).reshape(shape)
+
+
+# ---------------------------------------------------------------------------------------------
+# The figures `gcs proxy --truth` and tools/bench_proxy.py print
+
+
+def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
+    """How the proxy compares with a ground truth ``scene`` (a labelled mesh with
+    ``vertices``, ``triangles``, ``face_labels``: a synthetic scene, or a surveyed model):
+    distance of its points to the surface, median height of the ground points, label agreement
+    (overall and per true class: the share of points of that class labelled correctly) — all of
+    which only judge the points the proxy has — and its completeness (:func:`proxy_completeness`: what it lacks)."""
+    import open3d as o3d
+
+    from ..semantics.voting import agreement
+
+    pts = proxy.points_enu
+    rs = o3d.t.geometry.RaycastingScene()
+    rs.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)),
+                     o3d.core.Tensor(scene.triangles.astype(np.uint32)))
+    ans = rs.compute_closest_points(o3d.core.Tensor(np.ascontiguousarray(pts, np.float32)))
+    dist = np.linalg.norm(ans["points"].numpy().astype(np.float64) - pts, axis=1)
+    face = ans["primitive_ids"].numpy().astype(np.int64)
+    truth = scene.face_labels[face]
+    ground = np.isin(truth, (L.LOW_VEGETATION, L.STREET))
+    return {"distance_to_gt_m": {"median": float(np.median(dist)),
+                                 "p90": float(np.percentile(dist, 90)),
+                                 "p95": float(np.percentile(dist, 95))},
+            "ground_bias_m": float(np.median(pts[ground, 2])) if ground.any() else float("nan"),
+            "label_agreement": agreement(proxy.labels, truth),
+            "recall_per_class": {L.name_of(k): round(float(np.mean(proxy.labels[truth == k] == k)),
+                                                     3) for k in np.unique(truth)},
+            "completeness": proxy_completeness(proxy, scene)}
+
+
+def proxy_completeness(proxy: ProxyModel, scene, cell_m: float = 0.5) -> dict:
+    """:func:`completeness` of the raw proxy (highest point per cell) and of the occupancy the planner flies by, over the proxy's extent within the scene."""
+    from .heightfield import HeightField
+
+    lo = np.maximum(proxy.points_enu.min(axis=0)[:2], scene.extent_min[:2])
+    hi = np.minimum(proxy.points_enu.max(axis=0)[:2], scene.extent_max[:2])
+    lo = np.floor(lo / cell_m) * cell_m
+    tz, tl, tg = true_top_surface(scene, lo, hi, cell_m)
+    raw = raw_top(proxy.points_enu, lo, tz.shape, cell_m)
+    hf = HeightField.from_proxy(proxy, lo, hi, cell_m)
+    known = hf.mapped & (~hf.unknown if hf.unknown is not None else True)
+    return {"proxy": completeness(tz, tl, tg, raw, cell_m=cell_m),
+            "occupancy": completeness(tz, tl, tg, hf.top_z, known, cell_m=cell_m)}
+
+
+def completeness_lines(c: dict) -> list[str]:
+    """Operator-readable lines of :func:`proxy_completeness`."""
+    lines = []
+    for name, what in (("proxy", "proxy points"), ("occupancy", "planner occupancy")):
+        g = c[name]
+        per = ", ".join(f"{k} {v['within_0.5m']:.0%}/{v['within_2m']:.0%}"
+                        f" (missed {v['missed_2m']:.1%})"
+                        for k, v in g["per_class"].items() if v["area_m2"] > 0)
+        lines.append(f"completeness of the {what} (share of the true top surface within 0.5 m / "
+                     f"2 m, and > 2 m above it): {per}; obstacles missed "
+                     f"{g['obstacle_missed_m2']:.1f} of {g['obstacle_area_m2']:.0f} m² "
+                     f"({g['obstacle_missed_beyond_edges_m2']:.1f} m² farther than 1 m from "
+                     f"what the proxy has of them), unknown {g['unknown_m2']:.1f} m²")
+    return lines
+
+

@@ -35,7 +35,7 @@ and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.toler
 
 Beyond the proxy's extent nothing is free either (clearance +inf there); the viewpoint box
 stays the general buffer inside the extent and `gcs plan` warns when the box plus the largest
-buffer leaves it (:mod:`planning.viewpoints.sampling`, which says why not the largest).
+buffer leaves it (:mod:`planning.scene.airspace`, which says why not the largest).
 """
 
 from __future__ import annotations

@@ -378,12 +378,7 @@ def read_ply_points(path: str | Path) -> SourceCloud:
 def read_xyz(path: str | Path) -> SourceCloud:
     """Text points, one per line: ``x y z label [r g b]`` (spaces or commas; ``#`` comments)."""
     src = str(path)
-    try:
-        text = Path(src).read_text()
-    except FileNotFoundError:
-        raise InputError("point file not found", source=src) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read as text ({e})", source=src) from None
+    text = _read_text(src, "point file")
     rows = [ln.split("#", 1)[0].replace(",", " ").split() for ln in text.splitlines()]
     rows = [r for r in rows if r]
     if not rows:
@@ -504,14 +499,19 @@ def _sample_triangles(tri: np.ndarray, spacing_m: float
     return pts[keep], normal[idx][keep], idx[keep]
 
 
-def _cityjson_chunks(src: str):
-    """Yield (CityObjects, vertices (n, 3) float in the CRS) per CityJSON file / Seq feature."""
+def _read_text(src: str, what: str) -> str:
+    """The text of ``src``; a missing or unreadable file is one input-error line naming it."""
     try:
-        text = Path(src).read_text()
+        return Path(src).read_text()
     except FileNotFoundError:
-        raise InputError("city model file not found", source=src) from None
+        raise InputError(f"{what} not found", source=src) from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read as text ({e})", source=src) from None
+
+
+def _cityjson_chunks(src: str):
+    """Yield (CityObjects, vertices (n, 3) float in the CRS) per CityJSON file / Seq feature."""
+    text = _read_text(src, "city model file")
     docs = []
     try:
         stripped = text.lstrip()

@@ -1,0 +1,3 @@
+"""Labels and the target: :mod:`.segmentation` (the small CNN on photos), :mod:`.voting`
+(per-photo labels back-projected to proxy points), :mod:`.osm` and :mod:`.roads` (OpenStreetMap
+road types onto street points), :mod:`.target` (one click → the target building, completed)."""

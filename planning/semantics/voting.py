@@ -28,8 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import labels as L
-from ..camera import CameraIntrinsics
-from ..sfm import project_points
+from ..camera import CameraIntrinsics, project_with_rotation
 
 NO_LABEL = 255
 
@@ -71,7 +70,7 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
             continue
         if lab_img.shape != (h, w):
             raise ValueError(f"label image {j} is {lab_img.shape}, camera is {(h, w)}")
-        uv, z = project_points(pts[sel], centres_enu[j], R_world_from_camera[j], camera)
+        uv, z = project_with_rotation(pts[sel], centres_enu[j], R_world_from_camera[j], camera)
         u = np.floor(uv[:, 0]).astype(np.int64)
         v = np.floor(uv[:, 1]).astype(np.int64)
         ok = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)

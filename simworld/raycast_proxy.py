@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from ..camera import CameraIntrinsics, ray_directions
-from .proxy import ProxyModel
+from planning.camera import CameraIntrinsics, ray_directions
+from planning.scene.proxy import ProxyModel
 from .synthetic import SyntheticScene
 
 EXPLORATION_CAMERA = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)

@@ -10,7 +10,7 @@ for the pose convention). Per pixel:
   reference that dense stereo, :mod:`planning.dense`, is validated against);
 - ``face``: index of the triangle hit, int32, -1 where nothing is hit (surface type and
   instance of every pixel for per-surface statistics);
-- ``rgb``: procedural albedo (:mod:`planning.scene.texture`) × (ambient + sun · max(0, n·s) ·
+- ``rgb``: procedural albedo (:mod:`simworld.texture`) × (ambient + sun · max(0, n·s) ·
   unshadowed), gamma-encoded; sky colour where nothing is hit. Shadows come from a second ray
   cast toward the sun, so they are the same in every image, as a real scene's shadows are over
   the minutes of a flight.
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from ..camera import CameraIntrinsics, ray_directions, rotation_world_from_camera
+from planning.camera import CameraIntrinsics, ray_directions, rotation_world_from_camera
 from .synthetic import SyntheticScene
 from .texture import albedo
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import labels as L
+from planning import labels as L
 
 # Lattice spacings of the noise octaves, metres. From 8 cm (visible below ~20 m altitude with the
 # exploration camera) to 4 m (large patches visible from 70 m, GSD ~7 cm).

@@ -32,9 +32,9 @@ import numpy as np
 import open3d as o3d
 from plyfile import PlyData, PlyElement
 
-from .. import labels as L
-from ..errors import InputError
-from ..io_util import atomic_path
+from planning import labels as L
+from planning.errors import InputError
+from planning.io_util import atomic_path
 
 SCENE_NAMES = ("house", "lshape", "random", "farm", "random_large")
 
@@ -448,7 +448,7 @@ def _long_building_site(b: _Builder, rng, name: str, seed: int, length: float, w
     trees scattered along the north side and the ends. ``ridge_h`` None: flat roof with a
     cornice of ``overhang``."""
     hx = 0.5 * (length + 50.0)
-    # 33 m: the exploration proxy's two rows of nadir images (planning.scene.raycast_proxy)
+    # 33 m: the exploration proxy's two rows of nadir images (simworld.raycast_proxy)
     # still overlap along the middle of the scene, so the roof is mapped everywhere.
     hy = 33.0
     road_y1 = -width / 2 - road_gap
