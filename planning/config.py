@@ -83,6 +83,10 @@ class ViewpointConfig:
     box_margin_m: float = 0.0
     # Clearance above the ground surface (proxy ground points) for every viewpoint.
     min_ground_clearance_m: float = 3.0
+    # What viewpoints, legs and the take-off column keep from the edge of the surveyed area
+    # (the proxy's extent), beyond which nothing is known. None: the largest buffer (any class
+    # could stand just beyond). A smaller value accepts the risk (planning.scene.airspace).
+    survey_edge_buffer_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -414,7 +418,9 @@ def load_mission(path: str | Path) -> Mission:
         look_at_k=r.number("look_at_k", d.look_at_k, lo=0.1, hi=20.0),
         box_margin_m=r.number("box_margin_m", d.box_margin_m, lo=0.0, hi=200.0),
         min_ground_clearance_m=r.number("min_ground_clearance_m", d.min_ground_clearance_m,
-                                        lo=0.5, hi=100.0))
+                                        lo=0.5, hi=100.0),
+        survey_edge_buffer_m=(r.number("survey_edge_buffer_m", lo=0.5, hi=100.0)
+                              if r.has("survey_edge_buffer_m") else None))
     r.done()
 
     r = _Reader(src, "airspace", data.get("airspace", {}))

@@ -234,5 +234,6 @@ def coverage_note(mission: Mission, area_min_xy, area_max_xy,
     if not gaps:
         return head + ": covered"
     return head + ": short by " + ", ".join(f"{v:.1f} m {k}" for k, v in gaps.items()) + (
-        " — objects there are unknown or seen by few photos; `gcs plan` keeps viewpoints "
-        "inside the survey and warns")
+        " — objects there are unknown or seen by few photos; `gcs plan` keeps viewpoints, "
+        "legs and the take-off the largest buffer inside the survey (unless the mission's "
+        "[viewpoints] survey_edge_buffer_m accepts less) and warns")

@@ -166,6 +166,14 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
                          f"({L.name_of(airspace.field.top_label[i[0], j[0]])} up to {top:.1f} m); "
                          f"choose open ground{hint}", key="vehicle.home_enu_m")
     column = airspace.obstacle_clearance[i[0], j[0]]
+    f = airspace.field
+    if np.isposinf(column) and f.near_survey_edge(airspace.survey_edge_m)[i[0], j[0]]:
+        raise InputError(f"{home.round(1).tolist()}: the take-off column is within "
+                         f"{airspace.survey_edge_m:g} m of the surveyed area's edge (proxy x "
+                         f"{f.survey_lo[0]:.1f}..{f.survey_hi[0]:.1f}, y {f.survey_lo[1]:.1f}.."
+                         f"{f.survey_hi[1]:.1f} m; nothing is known beyond it, [viewpoints] "
+                         "survey_edge_buffer_m, default the largest buffer); choose mapped open "
+                         f"ground farther inside{hint}", key="vehicle.home_enu_m")
     if np.isposinf(column):
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within the "
                          "largest buffer of ground the proxy does not show (a gap in the "

@@ -81,8 +81,8 @@ strict = False
 HOLE_FILL_RADIUS_M = 1.0
 # Farther from support the cell stays unknown: a column of unlimited height that every
 # viewpoint and leg keeps the LARGEST buffer of the mission from (any class could stand there).
-# (Beyond the proxy's extent: clearance +inf, viewpoints a general buffer inside, and a warning
-# when the planning box + the largest buffer leaves the survey; scene/airspace.py.)
+# (Beyond the proxy's extent: clearance +inf, and within the survey-edge buffer of it -- the
+# largest buffer unless [viewpoints] survey_edge_buffer_m accepts less; scene/airspace.py.)
 
 # A point labelled as ground (street, lawn, water, ...) that stands more than this (m) above
 # the local ground (the lowest observed surface within GROUND_WINDOW_M) is not ground: the

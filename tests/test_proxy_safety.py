@@ -213,28 +213,46 @@ def test_completeness_counts_what_the_proxy_lacks():
     assert c["obstacle_missed_m2"] == 0.0 and c["unknown_m2"] == 0.25
 
 
-def test_plan_warns_when_its_box_leaves_the_survey():
-    """The House's box (target ± 22 m) + the tree buffer reaches 18 m beyond its 50 m scene:
-    `gcs plan` warns (the plan stays safe, views from there are lost), naming the survey —
-    once a plan is made (`make_plan` logs the airspace's note after the safety check)."""
-    from conftest import ROOT
-    from planning.semantics.target import extract_target
-    from planning.scene.airspace import build_airspace
+def test_beyond_the_survey_edge_is_unknown_unless_the_mission_accepts_less():
+    """The House's box (target ± 22 m) + the tree buffer reaches 18 m beyond its 50 m survey.
+    By default what lies beyond keeps the largest buffer (10 m): no viewpoint, leg or take-off
+    within 10 m of the edge, and the House's home (9 m from it) is refused, naming the edge.
+    house.toml accepts 3 m ([viewpoints] survey_edge_buffer_m: its synthetic world ends
+    there) and `gcs plan` warns with that (`make_plan` logs the note after the safety check).
+    A survey spanning box + buffer gives no note."""
+    from dataclasses import replace
 
-    mission = load_mission(ROOT / "missions" / "house.toml")
-    proxy = ProxyModel.from_ply(mission.scene.proxy)
-    air = build_airspace(mission, proxy, extract_target(proxy, mission.target.seed_enu_m))
-    assert re.search(r"largest buffer \(10 m\) reaches up to 18\.\d m beyond the surveyed",
-                     air.survey_note)
-    # A survey spanning box + buffer gives no note: the House proxy grown by 20 m of lawn.
+    from conftest import ROOT
+    from planning.pipeline import prepare
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+
+    accepted = load_mission(ROOT / "missions" / "house.toml")
+    assert accepted.viewpoints.survey_edge_buffer_m == 3.0
+    default = replace(accepted, viewpoints=replace(accepted.viewpoints,
+                                                   survey_edge_buffer_m=None))
+    proxy = ProxyModel.from_ply(accepted.scene.proxy)
+    target = extract_target(proxy, accepted.target.seed_enu_m)
+    near_edge = np.array([[20.0, 0.0, 30.0], [0.0, -17.0, 30.0]])   # 5 / 8 m from it
+    air = build_airspace(default, proxy, target)
+    assert re.search(r"largest buffer \(10 m\) reaches up to 18\.\d m beyond the surveyed.*"
+                     r"keep 10 m from its edge", air.survey_note)
+    p_hi = proxy.points_enu.max(axis=0)
+    assert not air.is_clear(near_edge).any() and air.box_hi[0] <= p_hi[0] - 10.0 + 1e-9
+    with pytest.raises(InputError, match=r"within 10 m of the surveyed area's edge") as e:
+        prepare(default)
+    assert e.value.key == "vehicle.home_enu_m"
+    air = build_airspace(accepted, proxy, target)
+    assert re.search(r"accepts \[viewpoints\] survey_edge_buffer_m = 3 m", air.survey_note)
+    assert air.is_clear(near_edge).all()
     g = np.arange(-50.0, 50.0, 0.5)
     xx, yy = np.meshgrid(g, g, indexing="ij")
     far = (np.abs(xx) > 26) | (np.abs(yy) > 26)
     lawn = np.column_stack([xx[far], yy[far], np.zeros(far.sum())])
     big = ProxyModel(np.vstack([proxy.points_enu, lawn]),
                      np.concatenate([proxy.labels, np.full(len(lawn), L.LOW_VEGETATION)]))
-    assert build_airspace(mission, big, extract_target(big, mission.target.seed_enu_m)
-                          ).survey_note is None
+    air = build_airspace(default, big, extract_target(big, accepted.target.seed_enu_m))
+    assert air.survey_note is None and air.is_clear(near_edge).all()
 
 
 # --------------------------------------------------------------------------- real photo path

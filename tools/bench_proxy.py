@@ -12,6 +12,12 @@ most 2 minutes on 2 cores.
     .venv/bin/python tools/bench_proxy.py --altitude 70 --ceiling 120 --segmentation
     .venv/bin/python tools/bench_proxy.py --gps-noise 1.5       # consumer GNSS error
     .venv/bin/python tools/bench_proxy.py --segmentation --summary   # the completeness lines
+    .venv/bin/python tools/bench_proxy.py --scene random --seeds 1,2,3,6   # layouts, one line each
+
+``--seeds`` runs the operator's path on randomised layouts (network labels only): per seed a
+mission extending ``--mission`` with the layout's ground truth, its target (the roof top at the
+layout's target seed) and a home on open ground, then render -> ``gcs proxy`` -> ``gcs plan`` ->
+the plan's smallest true distance per class against its buffer, or the refusal with its reason.
 """
 
 from __future__ import annotations
@@ -94,6 +100,68 @@ def plan_against_truth(mission, proxy_path, proxy, scene) -> dict:
     return out
 
 
+def layout_mission(base: Path, scene_name: str, seed: int, folder: Path):
+    """(mission, scene) for the layout ``scene_name`` / ``seed``: ``base``'s settings, the
+    layout's ground truth, its target seed on the roof top (the ray-cast top surface at the
+    layout's target xy) and the take-off spot the ray-cast proxy's occupancy suggests near
+    ``base``'s home (layouts move trees and buildings)."""
+    import numpy as np
+
+    from planning.pipeline import suggest_home
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+    from simworld.raycast_proxy import proxy_from_nadir_rays
+    from simworld.synthetic import build_scene
+
+    folder.mkdir(parents=True, exist_ok=True)
+    scene = build_scene(scene_name, seed)
+    gt, ray_ply = folder / "gt.ply", folder / "raycast_proxy.ply"
+    scene.to_ply(gt)
+    ray = proxy_from_nadir_rays(scene, seed=seed)
+    ray.to_ply(ray_ply)
+    xy = scene.target_seed_enu[:2]
+    z = float(ray.points_enu[np.hypot(*(ray.points_enu[:, :2] - xy).T) < 0.5, 2].max())
+    head = (f'extends = "{Path(base).resolve()}"\n[scene]\nproxy = "{ray_ply}"\n'
+            f'ground_truth = "{gt}"\n[target]\nseed_enu_m = [{xy[0]:.2f}, {xy[1]:.2f}, {z:.2f}]\n')
+    path = folder / "mission.toml"
+    path.write_text(head)
+    m = load_mission(path)
+    home = suggest_home(build_airspace(m, ray, extract_target(ray, m.target.seed_enu_m)),
+                        m.vehicle.home_enu_m)
+    path.write_text(head + f"[vehicle]\nhome_enu_m = {home.tolist()}\n")
+    return load_mission(path), scene
+
+
+def run_layouts(args, commit: str) -> None:
+    """``--seeds``: one JSON line per layout (module docstring)."""
+    seg = segmentation_labeller()
+    for seed in (int(v) for v in args.seeds.split(",")):
+        line: dict = {"commit": commit, "scene": args.scene, "seed": seed}
+        with tempfile.TemporaryDirectory(prefix="bench-proxy-") as tmp:
+            t0 = time.perf_counter()
+            try:
+                mission, scene = layout_mission(Path(args.mission), args.scene, seed, Path(tmp))
+            except Exception as e:     # a layout whose target touches the world's border
+                print(json.dumps({**line, "skipped": str(e)}), flush=True)
+                continue
+            area = default_area(mission, (scene.extent_min, scene.extent_max))
+            n = render_exploration(mission, exploration_plan(mission, *area), Path(tmp) / "imgs",
+                                   None)
+            res = build_proxy(Path(tmp) / "imgs", mission, labeller=seg)
+            write_proxy(res, Path(tmp) / "seg.ply")
+            g = ground_truth_figures(res.proxy, scene)
+            occ = g["completeness"]["occupancy"]
+            line.update(photos=n, registered=res.figures["registered"],
+                        overruled_by_height=res.figures["overruled_by_height"],
+                        label_agreement=round(g["label_agreement"], 3),
+                        building_recall=g["recall_per_class"].get("building"),
+                        obstacle_missed_beyond_edges_m2=occ["obstacle_missed_beyond_edges_m2"],
+                        plan=plan_against_truth(mission, Path(tmp) / "seg.ply", res.proxy,
+                                                scene),
+                        seconds=round(time.perf_counter() - t0))
+        print(json.dumps(line, default=float), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(ROOT / "missions" / "house.toml"))
@@ -119,7 +187,15 @@ def main() -> None:
                          "against the TRUE surfaces: smallest distance per class vs its buffer")
     ap.add_argument("--summary", action="store_true",
                     help="print the completeness lines instead of the JSON")
+    ap.add_argument("--seeds", default=None,
+                    help="comma-separated layout seeds of --scene (e.g. random): photos -> proxy "
+                         "(network labels) -> plan -> true distances, one JSON line per seed")
     args = ap.parse_args()
+    if args.seeds:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                                capture_output=True, text=True).stdout.strip()
+        run_layouts(args, commit)
+        return
 
     mission = load_mission(args.mission)
     if args.ceiling is not None:

@@ -47,8 +47,10 @@ class Airspace:
     restricted_limits_m: tuple[float, ...]
     obstacle_clearance: np.ndarray   # like clearance, without ground labels (take-off column)
     # Set when the planning box + the largest buffer leaves the surveyed area: `gcs plan` warns
-    # with it once a plan is made (not before an input error, whose one line it would muddle).
+    # with it (views lost there, or the smaller margin the mission accepts) once a plan is made (not before an input error, whose one line it would muddle).
     survey_note: str | None = None
+    # What viewpoints, legs and home keep from the survey's edge (m; survey_edge_buffer).
+    survey_edge_m: float = 0.0
 
     def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
         i, j, inside = self.field.cell_index(xy)
@@ -67,6 +69,8 @@ class _Buffers:
         self.explicit = set(mission.viewpoints.buffers)
         # What an unknown cell or a surface of doubtful class keeps (heightfield.ANY_CLASS).
         self.largest = largest_buffer(mission)
+        # What cells near the surveyed area's edge keep (HeightField.near_survey_edge).
+        self.survey_edge = survey_edge_buffer(mission)
 
     def __call__(self, label: int) -> float:
         return self.mission.buffer_for(label)
@@ -79,6 +83,13 @@ def largest_buffer(mission: Mission) -> float:
     return float(max([v.safety_buffer_m, v.min_ground_clearance_m, *v.buffers.values()]))
 
 
+def survey_edge_buffer(mission: Mission) -> float:
+    """What the plan keeps from the edge of the surveyed area (m): the mission's
+    ``[viewpoints] survey_edge_buffer_m``, by default the largest buffer."""
+    v = mission.viewpoints.survey_edge_buffer_m
+    return largest_buffer(mission) if v is None else float(v)
+
+
 def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airspace:
     d_max = mission.d_max_m
     t_lo, t_hi = target.bbox
@@ -87,15 +98,14 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
                        max(mission.vehicle.min_altitude_m, target.ground_z)])
     box_hi = np.array([t_hi[0] + margin_xy, t_hi[1] + margin_xy,
                        min(mission.vehicle.max_altitude_m, target.top_z + d_max)])
-    # The box stays a safety buffer inside the mapped area: unknown airspace is not free
-    # airspace (clearance +inf beyond the map), and whatever stands just outside the map is at
-    # least the general buffer away. Not the largest one (a tree's): on the embedded 50 m
-    # scenes that cut the House's certainty from 0.63 to 0.49. Instead `gcs plan` warns when
-    # the box comes closer to the survey's edge than the largest buffer (issue 16): the
-    # survey was too small for what the plan flies near, and `gcs explore-plan` now covers
-    # box + largest buffer by default.
+    # Beyond the surveyed area (the proxy's extent) nothing is known, so viewpoints, legs and
+    # the take-off column keep the largest buffer from its edge, as from unknown cells inside
+    # it (issue 16): any class could stand just beyond. The mission may accept less, naming
+    # it ([viewpoints] survey_edge_buffer_m; the embedded synthetic worlds end at their
+    # survey's edge). The box stays that far inside, and the occupancy makes those cells +inf
+    # (HeightField.near_survey_edge), so legs and home are held to it too.
     p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
-    edge = mission.viewpoints.safety_buffer_m
+    edge = survey_edge_buffer(mission)
     largest = largest_buffer(mission)
     want_lo, want_hi = box_lo[:2].copy(), box_hi[:2].copy()
     box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2] + edge)
@@ -104,16 +114,24 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
                       np.max(want_hi + largest - p_hi[:2])))
     note = None
     if short > 0.5:
-        note = (
-            "the planning box (x %.1f..%.1f, y %.1f..%.1f m: target +- d_max + margin) plus the "
-            "largest buffer (%.0f m) reaches up to %.1f m beyond the surveyed area (proxy x "
-            "%.1f..%.1f, y %.1f..%.1f m): viewpoints stay %.0f m inside it, so whatever stands "
-            "just beyond the survey's edge keeps only the general buffer, and views from "
-            "outside it are lost. Survey the box + buffer (`gcs explore-plan` does by default)"
-            % (want_lo[0], want_hi[0], want_lo[1], want_hi[1], largest, short, p_lo[0], p_hi[0],
-               p_lo[1], p_hi[1], edge))
+        where = ("the planning box (x %.1f..%.1f, y %.1f..%.1f m: target +- d_max + margin) plus "
+                 "the largest buffer (%.0f m) reaches up to %.1f m beyond the surveyed area "
+                 "(proxy x %.1f..%.1f, y %.1f..%.1f m)"
+                 % (want_lo[0], want_hi[0], want_lo[1], want_hi[1], largest, short, p_lo[0],
+                    p_hi[0], p_lo[1], p_hi[1]))
+        if edge >= largest:
+            note = (f"{where}: viewpoints, legs and the take-off keep {edge:g} m from its edge "
+                    "(nothing is known beyond it), so views from there are lost. Survey the box "
+                    "+ buffer (`gcs explore-plan` does by default), or accept a smaller margin "
+                    "with [viewpoints] survey_edge_buffer_m")
+        else:
+            note = (f"{where}: the mission accepts [viewpoints] survey_edge_buffer_m = {edge:g} m "
+                    f"from its edge, less than the largest buffer {largest:g} m: whatever stands "
+                    f"just beyond the survey keeps only {edge:g} m")
         log.info("%s", note)
-    # Room for at least one ring of viewpoints outside the buffer.
+    # Room for at least one ring of viewpoints outside the buffer. (Not also the survey-edge
+    # buffer: a target near the edge is still seen from above and from its other sides; the
+    # note above says what is lost.)
     need = mission.viewpoints.safety_buffer_m + mission.viewpoints.grid_spacing_m
     if (t_lo[0] - p_lo[0] < need or t_lo[1] - p_lo[1] < need or p_hi[0] - t_hi[0] < need
             or p_hi[1] - t_hi[1] < need):
@@ -152,4 +170,4 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
         prohibited = grow_cells(pro, PROHIBITED_MARGIN_M, field.cell_m)
     restricted = tuple(sorted(air.restricted))
     return Airspace(field, clearance, box_lo, box_hi, prohibited, restricted,
-                    tuple(air.restricted[l] for l in restricted), obstacles, note)
+                    tuple(air.restricted[l] for l in restricted), obstacles, note, edge)

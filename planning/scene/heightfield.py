@@ -26,16 +26,20 @@ and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.toler
   the mission's largest buffer from. Never the nearest column's height, which at a crown
   whose points were lost is the lawn around it.
 - *Ground labels out of place.* A point labelled as ground (lawn, street, water, ...) standing
-  more than :data:`GROUND_LABEL_MAX_RISE_M` above the local ground is something the
-  segmentation mistook (:data:`RAISED_GROUND_MAY_BE`): raised lawn keeps the tree buffer,
-  raised street the building's / car's, never the ground clearance.
+  more than :data:`GROUND_LABEL_MAX_RISE_M` above the local ground (:func:`local_ground_z`) is
+  something the segmentation mistook (:data:`RAISED_GROUND_MAY_BE`): raised lawn keeps the tree
+  buffer, raised street the building's / car's, never the ground clearance. The same holds for
+  a raised point whose *runner-up* is a ground label with a doubt share: the label vote of a
+  photo proxy overrules a raised "street" by height (:mod:`planning.semantics.voting`) and keeps
+  the photos' ground label as the runner-up.
 - *Split votes.* A point standing above the local ground whose runner-up label (proxy PLY
   ``runner_up``) got at least :data:`VOTE_DOUBT_SHARE` of its votes counts for both labels:
   the larger buffer holds. (On the ground the class does not move the surface.)
 
-Beyond the proxy's extent nothing is free either (clearance +inf there); the viewpoint box
-stays the general buffer inside the extent and `gcs plan` warns when the box plus the largest
-buffer leaves it (:mod:`planning.scene.airspace`, which says why not the largest).
+Beyond the proxy's extent nothing is known: clearance +inf there, and within the survey-edge
+buffer of it (:meth:`HeightField.near_survey_edge`; the largest buffer unless the mission
+accepts less, :func:`planning.scene.airspace.survey_edge_buffer`), so viewpoints, legs and the
+take-off column keep it from whatever may stand just beyond the survey.
 """
 
 from __future__ import annotations
@@ -84,6 +88,8 @@ class HeightField:
     mapped: np.ndarray       # (nx, ny) bool, inside the proxy's extent (outside is unknown)
     under_label: np.ndarray  # (nx, ny) uint8 ground label beneath (street under a car), 0 if none
     unknown: np.ndarray | None = None  # (nx, ny) bool, no support within HOLE_FILL_RADIUS_M
+    survey_lo: np.ndarray | None = None  # (2,) xy the surveyed area (the proxy's extent) spans
+    survey_hi: np.ndarray | None = None
 
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
@@ -194,7 +200,7 @@ class HeightField:
         mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
                   & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
-                   ground, mapped, under, unknown)
+                   ground, mapped, under, unknown, p_lo[:2].copy(), p_hi[:2].copy())
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -231,7 +237,8 @@ class HeightField:
         Unknown cells are columns of unlimited height that keep the largest buffer
         (``buffer_of.largest`` if given, else the largest over the labels present and the
         ground clearance): any class could stand there.
-        Cells outside the proxy's extent get +inf: unknown is not free.
+        Cells outside the proxy's extent get +inf: unknown is not free; so do the cells within
+        ``buffer_of.survey_edge`` (m, if given) of its edge (:meth:`near_survey_edge`).
         """
         out = np.full(self.shape, -np.inf)
         by_buffer: dict[float, np.ndarray] = {}
@@ -253,7 +260,24 @@ class HeightField:
             if hole.any():
                 out[ndimage.binary_dilation(hole, structure=_gap_disc(largest, self.cell_m))] = np.inf
         out[~self.mapped] = np.inf          # beyond the map nothing is known to be free
+        edge = getattr(buffer_of, "survey_edge", None)
+        if edge is not None:
+            out[self.near_survey_edge(edge)] = np.inf
         return out
+
+    def near_survey_edge(self, edge_m: float) -> np.ndarray:
+        """(nx, ny) bool: cells whose square comes closer than ``edge_m`` to the outside of the
+        surveyed area (the proxy's extent; cells reaching beyond it included). Beyond the
+        survey nothing is known: a point anywhere in such a cell may be within ``edge_m`` of
+        whatever stands there."""
+        if self.survey_lo is None:
+            return ~self.mapped
+        c = self.cell_m
+        x0 = self.x0 + np.arange(self.shape[0]) * c
+        y0 = self.y0 + np.arange(self.shape[1]) * c
+        dx = np.minimum(x0 - self.survey_lo[0], self.survey_hi[0] - (x0 + c))
+        dy = np.minimum(y0 - self.survey_lo[1], self.survey_hi[1] - (y0 + c))
+        return np.minimum(dx[:, None], dy[None, :]) < edge_m - 1e-9
 
     def clearance_at(self, clearance: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Clearance altitude under each xy; +inf outside the raster (unknown airspace)."""
