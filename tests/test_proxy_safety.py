@@ -154,6 +154,11 @@ def test_height_overrules_a_street_label_on_a_roof():
     proxy = ProxyModel(pts, v.labels, runner_up=v.runner_up,
                        runner_up_support=v.runner_up_support)
     assert len(extract_target(proxy, (0.0, 0.0, 6.0)).point_index) == roof.sum()
+    # One cell under the click labelled "other" (random layout seed 1's ridge) does not refuse.
+    under = np.argmin(np.linalg.norm(pts - [0.0, 0.0, 6.0], axis=1))
+    lab = v.labels.copy()
+    lab[under] = L.OTHER
+    assert len(extract_target(ProxyModel(pts, lab), (0.0, 0.0, 6.0)).point_index) == roof.sum() - 1
     with pytest.raises(InputError, match="no building-labelled points"):
         extract_target(ProxyModel(pts, old.labels), (0.0, 0.0, 6.0))
     f = HeightField.from_proxy(proxy, (-10, -10), (10, 10))

@@ -4,7 +4,10 @@
    components of the radius graph, the radius set from the median point spacing. Adjacency is
    horizontal (2.5D): a nadir proxy leaves a vertical gap between a roof and a lower attached
    roof (the garage under the house's eaves), which 3D growing would not bridge; separate
-   buildings stand apart on the ground, so they stay separate.
+   buildings stand apart on the ground, so they stay separate. The seed is on a building when
+   most proxy points around the one nearest to it are (:data:`SEED_LABEL_RADIUS_M`): a photo
+   proxy's labels err cell by cell (a random layout's ridge line labelled "other" under the
+   click refused the plan), a click on a tree still fails.
 2. Completion: a nadir proxy misses most façades. We rasterise the target's footprint, take its
    outline (shapely), and sample the outline vertically from the ground up to the local eave
    height, so hidden façades get surface points with outward horizontal normals. Observed
@@ -42,6 +45,10 @@ log = logging.getLogger(__name__)
 # the rim of a small roof box or dormer still gets its plate's normal, while a 0.15 m proxy
 # keeps a ~1 m radius that does not smear the two planes of a gable ridge.
 NORMAL_RADIUS_SPACINGS = 6.0
+# The seed is on a building when most proxy points within this distance (m) of the point
+# nearest to it are building-labelled: two 0.5 m cells, so a one-cell label error under the
+# click does not decide.
+SEED_LABEL_RADIUS_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,11 +106,17 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
     if len(bidx) == 0:
         raise InputError("the proxy has no building-labelled points", source=source)
     db, nb = cKDTree(proxy.points_enu[bidx]).query(seed)
-    if base[nearest] != L.BUILDING:
+    # On a building when most proxy points around the clicked one are: one mislabelled cell
+    # under the click (a ridge line the network called "other") does not refuse the target,
+    # a click on a tree beside the wall still does.
+    around = np.asarray(tree.query_ball_point(proxy.points_enu[nearest], r=SEED_LABEL_RADIUS_M))
+    share = float(np.mean(base[around] == L.BUILDING))
+    if share <= 0.5 or db > seed_radius_m:
         raise InputError(f"seed {seed.round(2).tolist()} is not on a building: the nearest "
-                         f"point is {L.name_of(proxy.labels[nearest])} at {d:.1f} m, the nearest "
-                         f"building point {db:.1f} m away (allowed: {seed_radius_m} m)",
-                         key="target.seed_enu_m")
+                         f"point is {L.name_of(proxy.labels[nearest])} at {d:.1f} m, "
+                         f"{share:.0%} of the points within {SEED_LABEL_RADIUS_M:g} m of it are "
+                         f"building, the nearest building point {db:.1f} m away (allowed: "
+                         f"{seed_radius_m} m)", key="target.seed_enu_m")
     bpts = proxy.points_enu[bidx]
     spacing = point_spacing(bpts)
     radius = float(np.clip(2.5 * spacing, 0.3, 3.0))
