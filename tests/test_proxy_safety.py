@@ -168,6 +168,25 @@ def test_height_overrules_a_street_label_on_a_roof():
     assert _at(f, clear, (2.0 + 4.0, 0.0)) == pytest.approx(3.0)
 
 
+def test_a_yard_labelled_building_does_not_join_the_target():
+    """Random layout seed 2's failure: the network called the paved yard beside the target
+    building, and on to the next building, "building" at ground level; the 2.5D region growing
+    took it all and the target "touched the border". The roof is what stands above the
+    ground: the target is the roof plus its wall foot (within 1 m), not the yard."""
+    from planning.semantics.target import extract_target
+
+    pts = _lawn()
+    roof = (pts[:, 0] > 10) & (pts[:, 0] < 18) & (pts[:, 1] > 10) & (pts[:, 1] < 18)
+    other = (pts[:, 0] > 26) & (pts[:, 0] < 32) & (pts[:, 1] > 10) & (pts[:, 1] < 18)
+    yard = (pts[:, 0] >= 18) & (pts[:, 0] <= 26) & (pts[:, 1] > 10) & (pts[:, 1] < 18)
+    pts[roof | other, 2] = 6.0
+    lab = np.where(roof | other | yard, L.BUILDING, L.LOW_VEGETATION).astype(np.uint8)
+    t = extract_target(ProxyModel(pts, lab), (14.0, 14.0, 6.0))
+    x = pts[t.point_index, 0]
+    assert roof[t.point_index].sum() == roof.sum() and x.max() < 18.0 + 1.0
+    assert not other[t.point_index].any()
+
+
 def test_a_small_crown_seen_by_few_features_survives_the_outlier_filter():
     """The House's lost tree: 4 crown points 6.5 m above a lawn of well-spread ground points.
     The statistical filter alone cuts them (their nearest neighbours are ground); the cluster

@@ -7,7 +7,10 @@
    buildings stand apart on the ground, so they stay separate. The seed is on a building when
    most proxy points around the one nearest to it are (:data:`SEED_LABEL_RADIUS_M`): a photo
    proxy's labels err cell by cell (a random layout's ridge line labelled "other" under the
-   click refused the plan), a click on a tree still fails.
+   click refused the plan), a click on a tree still fails. The roof is what stands more than
+   GROUND_LABEL_MAX_RISE_M above the ground around it: the growing runs over those points,
+   and building points lower down count only within :data:`WALL_FOOT_M` of that roof (façades,
+   wall feet), so a yard the network called building does not join (random layout seed 2).
 2. Completion: a nadir proxy misses most façades. We rasterise the target's footprint, take its
    outline (shapely), and sample the outline vertically from the ground up to the local eave
    height, so hidden façades get surface points with outward horizontal normals. Observed
@@ -37,6 +40,7 @@ from shapely.geometry import MultiPolygon, Polygon, box
 from .. import labels as L
 from ..errors import InputError
 from ..scene.heightfield import GROUND_LABELS
+from ..tolerances import GROUND_LABEL_MAX_RISE_M
 from ..scene.proxy import ProxyModel
 
 log = logging.getLogger(__name__)
@@ -49,6 +53,10 @@ NORMAL_RADIUS_SPACINGS = 6.0
 # nearest to it are building-labelled: two 0.5 m cells, so a one-cell label error under the
 # click does not decide.
 SEED_LABEL_RADIUS_M = 1.0
+# Building points below the roof's ground-clearance level count for the target only within this
+# distance (m, horizontally) of its roof: facade and wall-foot points under eaves (overhangs of
+# up to 0.8 m), not a yard the segmentation called building.
+WALL_FOOT_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +128,25 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
     bpts = proxy.points_enu[bidx]
     spacing = point_spacing(bpts)
     radius = float(np.clip(2.5 * spacing, 0.3, 3.0))
-    comp = bidx[grow_region(bpts[:, :2], int(nb), radius)]
+    cb = grow_region(bpts[:, :2], int(nb), radius)
+    ground_z = _ground_level(proxy, base, tree, bpts[cb])
+    # Building-labelled ground (a photo proxy's paved yard the network called building) joins
+    # the roof horizontally and drags the target over the yard, up to the next building. The
+    # roof is what stands above the ground: grow over those points, then take back the
+    # building points below them within WALL_FOOT_M (facade and wall foot under the eaves).
+    up = bpts[:, 2] > ground_z + GROUND_LABEL_MAX_RISE_M
+    if up[nb] and not up[cb].all():
+        ui = np.flatnonzero(up)
+        roof = ui[grow_region(bpts[ui, :2], int(np.searchsorted(ui, nb)), radius)]
+        low = cb[~up[cb]]
+        gap, _ = cKDTree(bpts[roof, :2]).query(bpts[low, :2], distance_upper_bound=WALL_FOOT_M)
+        kept = np.union1d(roof, low[gap <= WALL_FOOT_M])
+        if len(kept) < len(cb):
+            log.info("target: %d building-labelled points at ground level away from the roof "
+                     "left out", len(cb) - len(kept))
+            cb = kept
+            ground_z = _ground_level(proxy, base, tree, bpts[cb])
+    comp = bidx[cb]
     # Canonical (lexicographic) point order: every later step -- neighbourhoods, thinning --
     # then gives the same target whatever order the proxy file lists its points in.
     comp = comp[np.lexsort(proxy.points_enu[comp].T[::-1])]
@@ -130,13 +156,7 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
                          "too few to plan for", key="target.seed_enu_m")
     log.info("target: %d points (spacing %.2f m, growing radius %.2f m)", len(comp), spacing,
              radius)
-
-    # Ground level: median of ground-labelled points in a ring around the target.
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    ring = tree.query_ball_point(0.5 * (lo + hi), r=float(np.linalg.norm(hi[:2] - lo[:2])) / 2 + 8)
-    ring = np.asarray(ring, dtype=np.int64)
-    ground_pts = proxy.points_enu[ring][np.isin(base[ring], list(GROUND_LABELS))]
-    ground_z = float(np.median(ground_pts[:, 2])) if len(ground_pts) >= 5 else float(lo[2])
+    hi = pts.max(axis=0)
 
     footprint = _footprint(pts[:, :2], cell=max(0.25, 1.5 * spacing))
     wall_pts, wall_n = _sample_outline(footprint, pts, ground_z, surface_spacing_m)
@@ -157,6 +177,17 @@ def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.
     return Target(point_index=comp, points=pts_all[sel], normals=n_all[sel],
                   completed=completed[sel], footprint=footprint, ground_z=ground_z,
                   top_z=float(hi[2]))
+
+
+def _ground_level(proxy: ProxyModel, base: np.ndarray, tree: cKDTree, pts: np.ndarray
+                  ) -> float:
+    """Ground level (m) around ``pts``: the median of ground-labelled proxy points in a ring of
+    8 m around their box, else their lowest z."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ring = tree.query_ball_point(0.5 * (lo + hi), r=float(np.linalg.norm(hi[:2] - lo[:2])) / 2 + 8)
+    ring = np.asarray(ring, dtype=np.int64)
+    ground_pts = proxy.points_enu[ring][np.isin(base[ring], list(GROUND_LABELS))]
+    return float(np.median(ground_pts[:, 2])) if len(ground_pts) >= 5 else float(lo[2])
 
 
 def _footprint(xy: np.ndarray, cell: float) -> Polygon | MultiPolygon:
