@@ -146,8 +146,9 @@ def register(app: typer.Typer) -> None:
             f"{f['registration_rms_m']:.3f} m, {f['mean_views']:.1f} views per point, "
             f"{f['timings_s']['total']:.1f} s")
         console.print("labels: " + ", ".join(f"{k} {v}" for k, v in f["labels"].items())
-                      + (f" ({f['overruled_by_height']} points the photos called street, water "
-                         "or parking stand > 2 m above the ground: relabelled building or tree)"
+                      + (f" ({f['overruled_by_height']} points the photos called street, water, "
+                         "parking or other stand > 2 m above the ground: relabelled building or "
+                         "tree)"
                          if f.get("overruled_by_height") else ""))
         if mission.scene.ground_truth is not None and mission.scene.ground_truth.exists():
             try:

@@ -2,10 +2,11 @@
 
 The other safety tests plan on proxies ray-cast from the true scene, which never miss an
 object. Here the operator's path runs for real: rendered exploration photos (the default
-`gcs explore-plan` block, 18 photos at 70 m) → `gcs proxy` (pycolmap SfM, height field,
-labels voted from the SEGMENTATION NETWORK) → `gcs plan`; every airborne sample is then
-measured against the true surfaces. The House case of the issue — the tree south-east of the
-garage that the proxy lost — is a named regression test.
+`gcs explore-plan` block, 18 photos at 70 m for the House, 28 for a 60 m random layout) →
+`gcs proxy` (pycolmap SfM, height field, labels voted from the SEGMENTATION NETWORK) →
+`gcs plan`; every airborne sample is then measured against the true surfaces. The House case
+of the issue — the tree south-east of the garage that the proxy lost — is a named regression
+test; the random layout is one the network mislabels (its roof "street").
 
 The SfM runs and the plans on them are cached per module (one per scene: render, segment,
 reconstruct, plan — ~2 min each on 2 idle cores, 4-5 min under a load of 12); the occupancy
@@ -148,6 +149,9 @@ def test_height_overrules_a_street_label_on_a_roof():
     # One photo of three saw tree: tree (its larger buffer), street runner-up.
     t = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET), full(L.TREE), full(L.STREET)])
     assert (t.labels[roof] == L.TREE).all() and (t.runner_up[roof] == L.STREET).all()
+    # "other", the network's paved ground, likewise (random layout seed 1's ridge line).
+    assert (vote_labels(pts, ip, cm, c, R, CAM, [full(L.OTHER)] * 3).labels[roof]
+            == L.BUILDING).all()
     lawn = vote_labels(pts, ip, cm, c, R, CAM, [full(L.LOW_VEGETATION)] * 3)
     assert (lawn.labels == L.LOW_VEGETATION).all()
     # The operator's seed on that roof is on a building now (it was "not on a building").
@@ -281,11 +285,13 @@ def test_beyond_the_survey_edge_is_unknown_unless_the_mission_accepts_less():
 
 # --------------------------------------------------------------------------- real photo path
 
-# The House and a randomised House layout (trees, cars, the road and the neighbours moved; its
-# own home). The random training layouts ("random") are 60 m wide (more photos) and on seed 3
-# the network labels the target's roof next to the seed street, so the plan is refused at
-# the target ("seed ... is not on a building") — a refusal with its reason, but no flight.
-SCENES = {"house": ("house", 0, "house", ""), "house_seed3": ("house", 3, "house", "")}
+# The House, and a random training layout (60 m wide, 28 photos) on which the network called
+# most of the target's flat roof street (the seed was "not on a building" and the plan refused)
+# until height overruled the label (voting) -- the layout the network fails on, so the
+# invariants are checked on a proxy whose labels are poor. Other layouts and seeds:
+# `tools/bench_proxy.py --scene random --seeds ...` (docs/proxy.md), too slow for the suite.
+SCENES = {"house": ("house", 0, "house", ""),
+          "random_seed3": ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 9.18]\n")}
 
 
 @pytest.fixture(scope="module")

@@ -124,7 +124,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         "labels": {L.name_of(k): int(c) for k, c in
                    zip(*np.unique(votes.labels, return_counts=True))},
         "labels_from": "render" if labels_from_render else "segmentation",
-        # Raised points the photos called street / water / parking, relabelled by height.
+        # Raised points the photos called street / water / parking / other, relabelled.
         "overruled_by_height": int(votes.overruled.sum()),
         "timings_s": {"read_and_label": t_read - t0, "sfm": t_sfm - t_read,
                       "densify": t_dense - t_sfm, "labels": t_vote - t_dense,

@@ -25,7 +25,9 @@ so the seed was "not on a building" and the plan refused, and a street-labelled 
 street for the restricted metres. A point standing more than
 :data:`planning.tolerances.GROUND_LABEL_MAX_RISE_M` above its local ground
 (:func:`planning.scene.heightfield.raised_above_ground`, the same test the occupancy uses) is
-not street, water or parking whatever the photos say: its label becomes building, or tree when
+not street, water or parking whatever the photos say -- nor "other", the network's class for
+paved ground (a random layout's ridge line was "other" under the operator's click): its label
+becomes building, or tree when
 more of its photos saw tree than building (the conservative buffer). The ground label the photos
 gave stays the runner-up with its share, so the occupancy still knows the photos doubted
 (heightfield's ground-doubt rule keeps what it may be). Raised *lawn* is not overruled: green and
@@ -67,7 +69,8 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
                 camera: CameraIntrinsics, label_images: Sequence[np.ndarray],
                 height_overrules: bool = True) -> Votes:
     """Majority label per point over the cameras that see it (see module docstring);
-    ``height_overrules``: raised points are not street / water / parking (module docstring)."""
+    ``height_overrules``: raised points are not street / water / parking / other (module
+    docstring)."""
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
     indptr = np.asarray(vis_indptr, dtype=np.int64)
     cams = np.asarray(vis_cams, dtype=np.int64)
@@ -100,7 +103,9 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
     if height_overrules and n:
         from ..scene.heightfield import GROUND_LABELS, raised_above_ground
 
-        flat_ground = [l for l in GROUND_LABELS if l != L.LOW_VEGETATION]
+        # Street, water, parking, footway -- and "other", which the network learned from
+        # paved ground (tools/train_segmentation.py: random layouts pave with it).
+        flat_ground = [l for l in GROUND_LABELS if l != L.LOW_VEGETATION] + [L.OTHER]
         overruled = (votes > 0) & np.isin(winner, flat_ground) & raised_above_ground(pts)
         if overruled.any():
             if n_labels <= L.TREE:                 # columns for the classes it may become
