@@ -13,11 +13,16 @@ most 2 minutes on 2 cores.
     .venv/bin/python tools/bench_proxy.py --gps-noise 1.5       # consumer GNSS error
     .venv/bin/python tools/bench_proxy.py --segmentation --summary   # the completeness lines
     .venv/bin/python tools/bench_proxy.py --scene random --seeds 1,2,3,6   # layouts, one line each
+    .venv/bin/python tools/bench_proxy.py --survey-edge 3,6,8,default   # what the edge buffer costs
 
 ``--seeds`` runs the operator's path on randomised layouts (network labels only): per seed a
 mission extending ``--mission`` with the layout's ground truth, its target (the roof top at the
 layout's target seed) and a home on open ground, then render -> ``gcs proxy`` -> ``gcs plan`` ->
 the plan's smallest true distance per class against its buffer, or the refusal with its reason.
+
+``--survey-edge`` plans on ``--mission``'s own proxy with each ``[viewpoints]
+survey_edge_buffer_m`` (``default``: the largest buffer) and prints certainty, images and
+length, or the refusal; a refused home is replaced by the suggested one when there is one.
 """
 
 from __future__ import annotations
@@ -162,6 +167,44 @@ def run_layouts(args, commit: str) -> None:
         print(json.dumps(line, default=float), flush=True)
 
 
+def run_survey_edge(args, commit: str) -> None:
+    """``--survey-edge``: one JSON line per edge buffer (module docstring)."""
+    from planning.errors import InputError
+    from planning.pipeline import make_plan, suggest_home
+    from planning.scene.airspace import build_airspace
+    from planning.scene.proxy import ProxyModel
+    from planning.semantics.target import extract_target
+
+    base = load_mission(args.mission)
+    proxy = ProxyModel.from_ply(base.scene.proxy)
+    for v in args.survey_edge.split(","):
+        edge = None if v == "default" else float(v)
+        m = replace(base, viewpoints=replace(base.viewpoints, survey_edge_buffer_m=edge))
+        line: dict = {"commit": commit, "mission": Path(args.mission).name,
+                      "survey_edge_buffer_m": v}
+        try:
+            try:
+                res = make_plan(m, baselines=False)
+            except InputError as e:
+                if e.key != "vehicle.home_enu_m":
+                    raise
+                line["home_refused"] = str(e)
+                air = build_airspace(m, proxy, extract_target(proxy, m.target.seed_enu_m))
+                home = suggest_home(air, m.vehicle.home_enu_m)
+                if home is None:
+                    raise
+                line["home_enu_m"] = home.tolist()
+                res = make_plan(replace(m, vehicle=replace(m.vehicle,
+                                                           home_enu_m=tuple(home.tolist()))),
+                                baselines=False)
+            mt = res.plan["metrics"]
+            line.update(certainty=round(mt["predicted"]["certainty"], 3), images=mt["images"],
+                        path_length_m=round(mt["path_length_m"], 1))
+        except InputError as e:
+            line["refused"] = str(e)
+        print(json.dumps(line), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(ROOT / "missions" / "house.toml"))
@@ -190,11 +233,14 @@ def main() -> None:
     ap.add_argument("--seeds", default=None,
                     help="comma-separated layout seeds of --scene (e.g. random): photos -> proxy "
                          "(network labels) -> plan -> true distances, one JSON line per seed")
+    ap.add_argument("--survey-edge", default=None,
+                    help="comma-separated [viewpoints] survey_edge_buffer_m values (or "
+                         "'default'): plan on the mission's proxy with each")
     args = ap.parse_args()
-    if args.seeds:
+    if args.seeds or args.survey_edge:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                                 capture_output=True, text=True).stdout.strip()
-        run_layouts(args, commit)
+        (run_layouts if args.seeds else run_survey_edge)(args, commit)
         return
 
     mission = load_mission(args.mission)
