@@ -106,7 +106,10 @@ def mission_values(m: Mission) -> dict:
         "viewpoints": {"grid_spacing_m": v.grid_spacing_m, "safety_buffer_m": v.safety_buffer_m,
                        "buffers": table(v.buffers), "look_at_k": v.look_at_k,
                        "box_margin_m": v.box_margin_m,
-                       "min_ground_clearance_m": v.min_ground_clearance_m},
+                       "min_ground_clearance_m": v.min_ground_clearance_m,
+                       # Optional: absent means the largest buffer (planning.scene.airspace).
+                       **({} if v.survey_edge_buffer_m is None else
+                          {"survey_edge_buffer_m": v.survey_edge_buffer_m})},
         "airspace": {"prohibited": names(a.prohibited), "restricted": table(a.restricted)},
         "optimization": {"lambda": o.lambda_, "max_length_m": o.max_length_m,
                          "time_limit_s": o.time_limit_s, "seed": o.seed},
