@@ -150,7 +150,9 @@ def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
 def _check_home(mission: Mission, airspace: Airspace) -> None:
     home = np.asarray(mission.vehicle.home_enu_m, float)
     alt = suggest_home(airspace, home[:2])
-    hint = f", e.g. {alt.tolist()}" if alt is not None else ""
+    hint = (f", e.g. {alt.tolist()}" if alt is not None else
+            " (the planning area has none: no ground-labelled cell -- lawn, street, water, "
+            "parking, footway -- whose column keeps every buffer)")
     i, j, inside = airspace.field.cell_index(home[None, :2])
     if not inside[0]:
         raise InputError(f"{home.round(1).tolist()} is outside the mapped planning area "
