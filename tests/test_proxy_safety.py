@@ -355,6 +355,7 @@ def _true_clearances(mission, traj, scene):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)    # render + segment + SfM + plan on first use: 10 min at a load of 19
 @pytest.mark.parametrize("key", list(SCENES))
 def test_plans_on_proxies_from_photos_are_safe_against_the_true_scene(photo_proxies, key):
     entry = photo_proxies(key)
