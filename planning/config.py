@@ -3,6 +3,10 @@
 The mission file is a contract (README "Mission file"). Rules:
 - unknown sections or keys, wrong types and out-of-range values raise :class:`InputError`
   naming the file and the key (``camera.focal_length_mm``) and what is allowed;
+- each range is written once, on its dataclass field (:func:`_range`); the dataclasses check
+  themselves in ``__post_init__`` (with the cross-field rules: alpha_min < alpha_max, min
+  altitude < max altitude, a label not both prohibited and restricted), so a config built
+  anywhere — a plan.json's vehicle block, the app's form, a test — obeys the same rules;
 - relative paths are resolved against the mission file's folder;
 - ``extends = "other.toml"`` at top level loads that file first and overrides it table by table
   (used for the NS / B / BS / BCS variants of one site).
@@ -11,7 +15,7 @@ The mission file is a contract (README "Mission file"). Rules:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -42,47 +46,111 @@ class ProxyImport:
     osm: Path | None = None
 
 
+def _range(lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+           integer: bool = False) -> dict:
+    """Field metadata: the allowed range of a mission value, read by the dataclass's own check
+    (:func:`_check_fields`, so a config built anywhere is checked) and by the TOML loader (so
+    its messages name the file and state the same range)."""
+    return {"range": (lo, hi, lo_open, integer)}
+
+
+def _allowed(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
+    """The allowed range in words: ">= 0.1 and <= 10", "> 0", "a finite number"."""
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    return " and ".join(parts) or "a finite number"
+
+
+def _check_value(v: Any, lo: float | None, hi: float | None, lo_open: bool, integer: bool,
+                 key: str) -> None:
+    allowed = _allowed(lo, hi, lo_open)
+    if integer:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise InputError(f"{v!r} is not an integer; allowed whole numbers {allowed}",
+                             key=key)
+    elif isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"{v!r} is not a number; allowed {allowed}", key=key)
+    if not math.isfinite(v):
+        raise InputError(f"{v} is not finite; allowed {allowed}", key=key)
+    if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
+        raise InputError(f"{float(v) if not integer else v} out of range; allowed {allowed}",
+                         key=key)
+
+
+def _check_fields(obj: Any, section: str) -> None:
+    """Every field with :func:`_range` metadata of ``obj`` within its range (``section.key``
+    names it); numpy scalars are plain numbers here."""
+    for f in fields(obj):
+        r = f.metadata.get("range")
+        if r is not None:
+            v = getattr(obj, f.name)
+            if hasattr(v, "item") and not isinstance(v, (bool, int, float)):
+                v = v.item()
+            _check_value(v, *r, key=f"{section}.{f.metadata.get('key', f.name)}")
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     proxy: Path
-    origin_lat_deg: float
-    origin_lon_deg: float
-    origin_alt_m: float
+    origin_lat_deg: float = field(metadata=_range(-90, 90))
+    origin_lon_deg: float = field(metadata=_range(-180, 180))
+    origin_alt_m: float = field(metadata=_range(-500, 9000))
     # Optional ground-truth mesh (synthetic scenes): renderer, simulator camera, evaluation.
     ground_truth: Path | None = None
     proxy_import: ProxyImport | None = None
+
+    def __post_init__(self) -> None:
+        _check_fields(self, "scene")
 
 
 @dataclass(frozen=True)
 class TargetConfig:
     seed_enu_m: tuple[float, float, float]
     # Spacing of the target's surface points S (m): resolution of the quality model.
-    surface_spacing_m: float = 0.6
+    surface_spacing_m: float = field(default=0.6, metadata=_range(0.1, 10.0))
     # The seed must lie within this distance (m) of a building point of the proxy.
-    seed_radius_m: float = 2.0
+    seed_radius_m: float = field(default=2.0, metadata=_range(0.1, 50.0))
+
+    def __post_init__(self) -> None:
+        _check_vec3(self.seed_enu_m, "target.seed_enu_m")
+        _check_fields(self, "target")
 
 
 @dataclass(frozen=True)
 class Requirements:
-    gsd_cm: float = 2.0
-    views_per_point: int = 3
-    alpha_min_deg: float = 15.0
-    alpha_max_deg: float = 75.0
-    min_overlap: float = 0.75
+    gsd_cm: float = field(default=2.0, metadata=_range(0.0, 100.0, lo_open=True))
+    views_per_point: int = field(default=3, metadata=_range(1, 50, integer=True))
+    alpha_min_deg: float = field(default=15.0, metadata=_range(0.0, 89.0))
+    alpha_max_deg: float = field(default=75.0, metadata=_range(1.0, 90.0))
+    min_overlap: float = field(default=0.75, metadata=_range(0.0, 0.99))
+
+    def __post_init__(self) -> None:
+        _check_fields(self, "requirements")
+        if self.alpha_min_deg >= self.alpha_max_deg:
+            raise InputError(f"{self.alpha_max_deg} must be greater than alpha_min_deg "
+                             f"{self.alpha_min_deg}", key="requirements.alpha_max_deg")
 
 
 @dataclass(frozen=True)
 class ViewpointConfig:
-    grid_spacing_m: float = 3.0
-    safety_buffer_m: float = 3.0
+    grid_spacing_m: float = field(default=3.0, metadata=_range(0.5, 50.0))
+    safety_buffer_m: float = field(default=3.0, metadata=_range(0.5, 100.0))
     # label id -> buffer (m); labels not listed use safety_buffer_m.
     buffers: dict[int, float] = field(default_factory=dict)
     # Eq. 2 exponent k: larger favours close surface points more strongly.
-    look_at_k: float = 2.0
+    look_at_k: float = field(default=2.0, metadata=_range(0.1, 20.0))
     # Extra margin of the planning box around the target, beyond 2·d_max horizontally.
-    box_margin_m: float = 0.0
+    box_margin_m: float = field(default=0.0, metadata=_range(0.0, 200.0))
     # Clearance above the ground surface (proxy ground points) for every viewpoint.
-    min_ground_clearance_m: float = 3.0
+    min_ground_clearance_m: float = field(default=3.0, metadata=_range(0.5, 100.0))
+
+    def __post_init__(self) -> None:
+        _check_fields(self, "viewpoints")
+        for label, metres in self.buffers.items():
+            _check_value(metres, *BUFFER_RANGE, key=f"viewpoints.buffers.{L.name_of(label)}")
 
 
 @dataclass(frozen=True)
@@ -91,26 +159,60 @@ class AirspaceConfig:
     # label id -> maximum metres flown above it (L_sem).
     restricted: dict[int, float] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        for label, metres in self.restricted.items():
+            _check_value(metres, *RESTRICTED_RANGE,
+                         key=f"airspace.restricted.{L.name_of(label)}")
+        both = set(self.prohibited) & set(self.restricted)
+        if both:
+            raise InputError(f"label {L.name_of(min(both))} is both prohibited and restricted",
+                             key="airspace.restricted")
+        if L.BUILDING in self.restricted:
+            raise InputError("the building class cannot be restricted: the target stands on "
+                             "it; prohibit other buildings instead", key="airspace.restricted")
+
 
 @dataclass(frozen=True)
 class OptimizationConfig:
-    lambda_: float = 1.0
-    max_length_m: float = 1000.0
-    time_limit_s: float = 10.0
-    seed: int = 0
+    lambda_: float = field(default=1.0, metadata={**_range(0.0, 1000.0), "key": "lambda"})
+    max_length_m: float = field(default=1000.0, metadata=_range(0.0, 100_000.0, lo_open=True))
+    time_limit_s: float = field(default=10.0, metadata=_range(0.1, 3600.0))
+    seed: int = field(default=0, metadata=_range(0, 2**31 - 1, integer=True))
+
+    def __post_init__(self) -> None:
+        _check_fields(self, "optimization")
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
     home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    speed_m_s: float = 3.0
-    min_altitude_m: float = 2.0
-    max_altitude_m: float = 120.0
+    speed_m_s: float = field(default=3.0, metadata=_range(0.1, 30.0))
+    min_altitude_m: float = field(default=2.0, metadata=_range(0.0, 500.0))
+    max_altitude_m: float = field(default=120.0, metadata=_range(1.0, 1000.0))
     # Usable flight time of one battery (s), after the reserve; sorties are split to fit.
-    usable_flight_time_s: float = 1200.0
-    acceptance_radius_m: float = 1.0
-    hold_s: float = 1.0
-    max_mission_items: int = 500
+    usable_flight_time_s: float = field(default=1200.0, metadata=_range(30.0, 36_000.0))
+    acceptance_radius_m: float = field(default=1.0, metadata=_range(0.1, 20.0))
+    hold_s: float = field(default=1.0, metadata=_range(0.0, 60.0))
+    max_mission_items: int = field(default=500, metadata=_range(16, 100_000, integer=True))
+
+    def __post_init__(self) -> None:
+        _check_vec3(self.home_enu_m, "vehicle.home_enu_m")
+        _check_fields(self, "vehicle")
+        if self.min_altitude_m >= self.max_altitude_m:
+            raise InputError(f"{self.max_altitude_m} must be above min_altitude_m "
+                             f"{self.min_altitude_m}", key="vehicle.max_altitude_m")
+
+
+# Per-label buffers and restricted limits (m): no upper bound a mission could need.
+BUFFER_RANGE = (0.5, None, False, False)
+RESTRICTED_RANGE = (0.0, None, False, False)
+
+
+def _check_vec3(v: Any, key: str) -> None:
+    if (not isinstance(v, (tuple, list)) or len(v) != 3
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                       and math.isfinite(x) for x in v)):
+        raise InputError(f"{v!r} is not [x, y, z] of three finite numbers", key=key)
 
 
 @dataclass(frozen=True)
@@ -156,16 +258,6 @@ _SECTIONS = {"scene", "target", "camera", "requirements", "viewpoints", "airspac
              "optimization", "vehicle"}
 
 
-def _allowed(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
-    """The allowed range in words: ">= 0.1 and <= 10", "> 0", "a finite number"."""
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        parts.append(f"<= {hi:g}")
-    return " and ".join(parts) or "a finite number"
-
-
 class _Reader:
     """Pops keys from one TOML table, checking types and ranges, naming ``section.key``."""
 
@@ -207,6 +299,17 @@ class _Reader:
             raise InputError(f"{self.t[k]!r} is not an integer; allowed whole numbers "
                              f"{_allowed(lo, hi)}", source=self.src, key=self._key(k))
         return int(self.number(k, None if default is None else float(default), lo=lo, hi=hi))
+
+    def field(self, cls: type, k: str, key: str | None = None):
+        """Field ``k`` of config class ``cls``, typed and ranged by the field's own metadata
+        (``key``: its TOML name where it differs); absent: the class's default."""
+        f = next(f for f in fields(cls) if f.name == k)
+        lo, hi, lo_open, integer = f.metadata["range"]
+        name = key or k
+        default = f.default if f.default is not MISSING else None
+        if integer:
+            return self.integer(name, default, lo=lo, hi=hi)
+        return self.number(name, default, lo=lo, hi=hi, lo_open=lo_open)
 
     def vec3(self, k: str, default: tuple[float, float, float] | None = None
              ) -> tuple[float, float, float]:
@@ -359,102 +462,74 @@ def load_mission(path: str | Path) -> Mission:
                          f"{', '.join(sorted(_SECTIONS))}", source=src, key=sorted(unknown)[0])
     base = path.parent
 
+    def build(cls, section: str, **kw):
+        # Cross-field rules live in the dataclasses (a config built anywhere obeys them): their
+        # errors get the file name here.
+        try:
+            return cls(**kw)
+        except InputError as e:
+            raise e.at(src) from None
+
     r = _Reader(src, "scene", data.get("scene", {}))
     imp_table = r.t.pop("import", None)
-    scene = SceneConfig(proxy=r.path("proxy", base),
-                        origin_lat_deg=r.number("origin_lat_deg", lo=-90, hi=90),
-                        origin_lon_deg=r.number("origin_lon_deg", lo=-180, hi=180),
-                        origin_alt_m=r.number("origin_alt_m", lo=-500, hi=9000),
-                        ground_truth=r.path("ground_truth", base, required=False),
-                        proxy_import=None if imp_table is None
-                        else _proxy_import(src, imp_table, base))
+    scene = build(SceneConfig, "scene", proxy=r.path("proxy", base),
+                  origin_lat_deg=r.field(SceneConfig, "origin_lat_deg"),
+                  origin_lon_deg=r.field(SceneConfig, "origin_lon_deg"),
+                  origin_alt_m=r.field(SceneConfig, "origin_alt_m"),
+                  ground_truth=r.path("ground_truth", base, required=False),
+                  proxy_import=None if imp_table is None
+                  else _proxy_import(src, imp_table, base))
     r.done()
 
     r = _Reader(src, "target", data.get("target", {}))
-    d = TargetConfig((0.0, 0.0, 0.0))
-    target = TargetConfig(seed_enu_m=r.vec3("seed_enu_m"),
-                          surface_spacing_m=r.number("surface_spacing_m", d.surface_spacing_m,
-                                                     lo=0.1, hi=10.0),
-                          seed_radius_m=r.number("seed_radius_m", d.seed_radius_m, lo=0.1,
-                                                 hi=50.0))
+    target = build(TargetConfig, "target", seed_enu_m=r.vec3("seed_enu_m"),
+                   surface_spacing_m=r.field(TargetConfig, "surface_spacing_m"),
+                   seed_radius_m=r.field(TargetConfig, "seed_radius_m"))
     r.done()
 
     r = _Reader(src, "camera", data.get("camera", {}))
     # Types here; the allowed ranges are the camera's own (CameraIntrinsics.__post_init__).
-    try:
-        camera = CameraIntrinsics(
-            sensor_width_mm=r.number("sensor_width_mm"),
-            sensor_height_mm=r.number("sensor_height_mm"),
-            focal_length_mm=r.number("focal_length_mm"),
-            image_width_px=r.integer("image_width_px"),
-            image_height_px=r.integer("image_height_px"))
-    except InputError as e:
-        raise e.at(src) from None
+    camera = build(CameraIntrinsics, "camera",
+                   sensor_width_mm=r.number("sensor_width_mm"),
+                   sensor_height_mm=r.number("sensor_height_mm"),
+                   focal_length_mm=r.number("focal_length_mm"),
+                   image_width_px=r.integer("image_width_px"),
+                   image_height_px=r.integer("image_height_px"))
     r.done()
 
     r = _Reader(src, "requirements", data.get("requirements", {}))
-    d = Requirements()
-    req = Requirements(
-        gsd_cm=r.number("gsd_cm", d.gsd_cm, lo=0.0, lo_open=True, hi=100.0),
-        views_per_point=r.integer("views_per_point", d.views_per_point, lo=1, hi=50),
-        alpha_min_deg=r.number("alpha_min_deg", d.alpha_min_deg, lo=0.0, hi=89.0),
-        alpha_max_deg=r.number("alpha_max_deg", d.alpha_max_deg, lo=1.0, hi=90.0),
-        min_overlap=r.number("min_overlap", d.min_overlap, lo=0.0, hi=0.99))
-    if req.alpha_min_deg >= req.alpha_max_deg:
-        raise InputError(f"{req.alpha_max_deg} must be greater than alpha_min_deg "
-                         f"{req.alpha_min_deg}", source=src, key="requirements.alpha_max_deg")
+    req = build(Requirements, "requirements",
+                **{k: r.field(Requirements, k) for k in
+                   ("gsd_cm", "views_per_point", "alpha_min_deg", "alpha_max_deg",
+                    "min_overlap")})
     r.done()
 
     r = _Reader(src, "viewpoints", data.get("viewpoints", {}))
-    d = ViewpointConfig()
-    vp = ViewpointConfig(
-        grid_spacing_m=r.number("grid_spacing_m", d.grid_spacing_m, lo=0.5, hi=50.0),
-        safety_buffer_m=r.number("safety_buffer_m", d.safety_buffer_m, lo=0.5, hi=100.0),
-        buffers=r.label_table("buffers", lo=0.5),
-        look_at_k=r.number("look_at_k", d.look_at_k, lo=0.1, hi=20.0),
-        box_margin_m=r.number("box_margin_m", d.box_margin_m, lo=0.0, hi=200.0),
-        min_ground_clearance_m=r.number("min_ground_clearance_m", d.min_ground_clearance_m,
-                                        lo=0.5, hi=100.0))
+    vp = build(ViewpointConfig, "viewpoints",
+               buffers=r.label_table("buffers", lo=BUFFER_RANGE[0]),
+               **{k: r.field(ViewpointConfig, k) for k in
+                  ("grid_spacing_m", "safety_buffer_m", "look_at_k", "box_margin_m",
+                   "min_ground_clearance_m")})
     r.done()
 
     r = _Reader(src, "airspace", data.get("airspace", {}))
-    air = AirspaceConfig(prohibited=r.label_list("prohibited"),
-                         restricted=r.label_table("restricted"))
-    both = set(air.prohibited) & set(air.restricted)
-    if both:
-        raise InputError(f"label {L.name_of(min(both))} is both prohibited and restricted",
-                         source=src, key="airspace.restricted")
-    if L.BUILDING in air.restricted:
-        raise InputError("the building class cannot be restricted: the target stands on it; "
-                         "prohibit other buildings instead", source=src, key="airspace.restricted")
+    air = build(AirspaceConfig, "airspace", prohibited=r.label_list("prohibited"),
+                restricted=r.label_table("restricted", lo=RESTRICTED_RANGE[0]))
     r.done()
 
     r = _Reader(src, "optimization", data.get("optimization", {}))
-    d = OptimizationConfig()
-    opt = OptimizationConfig(
-        lambda_=r.number("lambda", d.lambda_, lo=0.0, hi=1000.0),
-        max_length_m=r.number("max_length_m", d.max_length_m, lo=0.0, lo_open=True, hi=100_000.0),
-        time_limit_s=r.number("time_limit_s", d.time_limit_s, lo=0.1, hi=3600.0),
-        seed=r.integer("seed", d.seed, lo=0, hi=2**31 - 1))
+    opt = build(OptimizationConfig, "optimization",
+                lambda_=r.field(OptimizationConfig, "lambda_", key="lambda"),
+                **{k: r.field(OptimizationConfig, k) for k in
+                   ("max_length_m", "time_limit_s", "seed")})
     r.done()
 
     r = _Reader(src, "vehicle", data.get("vehicle", {}))
-    d = VehicleConfig()
-    veh = VehicleConfig(
-        home_enu_m=r.vec3("home_enu_m", d.home_enu_m),
-        speed_m_s=r.number("speed_m_s", d.speed_m_s, lo=0.1, lo_open=False, hi=30.0),
-        min_altitude_m=r.number("min_altitude_m", d.min_altitude_m, lo=0.0, hi=500.0),
-        max_altitude_m=r.number("max_altitude_m", d.max_altitude_m, lo=1.0, hi=1000.0),
-        usable_flight_time_s=r.number("usable_flight_time_s", d.usable_flight_time_s, lo=30.0,
-                                      hi=36_000.0),
-        acceptance_radius_m=r.number("acceptance_radius_m", d.acceptance_radius_m, lo=0.1,
-                                     hi=20.0),
-        hold_s=r.number("hold_s", d.hold_s, lo=0.0, hi=60.0),
-        max_mission_items=r.integer("max_mission_items", d.max_mission_items, lo=16,
-                                    hi=100_000))
-    if veh.min_altitude_m >= veh.max_altitude_m:
-        raise InputError(f"{veh.max_altitude_m} must be above min_altitude_m "
-                         f"{veh.min_altitude_m}", source=src, key="vehicle.max_altitude_m")
+    veh = build(VehicleConfig, "vehicle",
+                home_enu_m=r.vec3("home_enu_m", VehicleConfig().home_enu_m),
+                **{k: r.field(VehicleConfig, k) for k in
+                   ("speed_m_s", "min_altitude_m", "max_altitude_m", "usable_flight_time_s",
+                    "acceptance_radius_m", "hold_s", "max_mission_items")})
     r.done()
 
     return Mission(path=path, scene=scene, target=target, camera=camera, requirements=req,

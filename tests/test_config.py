@@ -1,11 +1,19 @@
 """Mission file contract: defaults, extends, relative paths, and one clear error per bad key."""
 
+import json
 from pathlib import Path
 
 import pytest
 
 from planning import labels as L
-from planning.config import load_mission
+from planning.config import (
+    AirspaceConfig,
+    OptimizationConfig,
+    Requirements,
+    VehicleConfig,
+    ViewpointConfig,
+    load_mission,
+)
 from planning.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,3 +78,32 @@ def test_unreadable_files(tmp_path):
     bad.write_text("[scene\n")
     with pytest.raises(InputError, match="not valid TOML"):
         load_mission(bad)
+
+
+@pytest.mark.parametrize("build, key", [
+    (lambda: VehicleConfig(speed_m_s=50.0), "vehicle.speed_m_s"),
+    (lambda: VehicleConfig(min_altitude_m=50.0, max_altitude_m=40.0), "vehicle.max_altitude_m"),
+    (lambda: VehicleConfig(max_mission_items=8.5), "vehicle.max_mission_items"),
+    (lambda: VehicleConfig(home_enu_m=(0.0, float("nan"), 0.0)), "vehicle.home_enu_m"),
+    (lambda: Requirements(alpha_min_deg=60.0, alpha_max_deg=30.0), "requirements.alpha_max_deg"),
+    (lambda: ViewpointConfig(buffers={L.TREE: 0.1}), "viewpoints.buffers.tree"),
+    (lambda: OptimizationConfig(lambda_=-1.0), "optimization.lambda"),
+    (lambda: AirspaceConfig(prohibited=(L.STREET,), restricted={L.STREET: 10.0}),
+     "airspace.restricted"),
+])
+def test_configs_built_anywhere_are_checked(build, key):
+    # Not only the TOML loader: a config made in code (a plan's vehicle block, the app's form)
+    # obeys the same ranges and cross-field rules, and the error names the key.
+    with pytest.raises(InputError) as e:
+        build()
+    assert e.value.key == key
+
+
+def test_a_plans_vehicle_block_is_checked(tmp_path):
+    from planning.plan_file import read_plan
+    from link_fixtures import make_plan
+
+    plan = make_plan(vehicle={"speed_m_s": 80.0})
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    with pytest.raises(InputError, match=r"80\.0 out of range; allowed >= 0\.1 and <= 30"):
+        read_plan(tmp_path)

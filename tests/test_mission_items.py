@@ -118,7 +118,8 @@ def test_time_estimate_hand_solved():
 
 
 def test_infeasible_when_one_waypoint_exceeds_the_battery():
-    plan = make_plan(n_views=4, vehicle={"usable_flight_time_s": 5.0})
+    # 80 m out and back at 3 m/s is over a minute: no sortie fits the shortest battery allowed.
+    plan = make_plan(n_views=4, radius_m=80.0, vehicle={"usable_flight_time_s": 30.0})
     with pytest.raises(InfeasiblePlan, match="usable_flight_time_s"):
         M.build_sorties(plan)
 
