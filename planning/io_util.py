@@ -51,6 +51,18 @@ def read_toml(path: str | Path, what: str = "file") -> dict:
         raise InputError(f"cannot read ({e.strerror})", source=src) from None
 
 
+def read_text(path: str | Path, what: str = "file") -> str:
+    """The text of a file; InputError naming it (missing, unreadable, not UTF-8 text)."""
+    from .errors import InputError
+    src = str(path)
+    try:
+        return Path(src).read_text()
+    except FileNotFoundError:
+        raise InputError(f"{what} not found", source=src) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read as text ({e})", source=src) from None
+
+
 def write_json(path: str | Path, obj) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=1, allow_nan=False) + "\n")

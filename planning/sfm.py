@@ -346,9 +346,12 @@ def clean_sparse(model: SparseModel, min_track: int = 3, max_error_px: float = 2
 
 
 @dataclass(frozen=True, eq=False)
-class HeightField:
-    """Regular grid ``z_m`` (nx, ny), NaN = no data; node (i, j) at ``origin_xy + (i, j)·cell_m``;
-    ``colors`` (nx, ny, 3) uint8."""
+class SurfaceGrid:
+    """The densified surface: regular grid ``z_m`` (nx, ny), NaN = no data; node (i, j) at
+    ``origin_xy + (i, j)·cell_m``; ``colors`` (nx, ny, 3) uint8. Its nodes become the proxy's
+    points. Not the planner's occupancy (:class:`planning.scene.heightfield.HeightField`, built
+    from any proxy, with labels, buffers and unknown cells): this one only interpolates the
+    sparse SfM points into a surface to label and to occlude with."""
 
     origin_xy: np.ndarray
     cell_m: float
@@ -381,7 +384,7 @@ class HeightField:
 
 def densify_height_field(points_enu: np.ndarray, colors: np.ndarray, cell_m: float = 0.5,
                          radius_m: float = 1.0, band_m: float = 0.4, k: int = 12,
-                         area_min_xy=None, area_max_xy=None) -> HeightField:
+                         area_min_xy=None, area_max_xy=None) -> SurfaceGrid:
     """2.5D height field from sparse points (n, 3) ENU (see module docstring, step 3)."""
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
     cols = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
@@ -411,7 +414,7 @@ def densify_height_field(points_enu: np.ndarray, colors: np.ndarray, cell_m: flo
     zs[has] = (w[has] * np.nan_to_num(z[has])).sum(axis=1) / wsum[has]
     col = np.zeros((len(nodes), 3), np.uint8)
     col[has] = cols[safe[has, 0]]
-    return HeightField(origin_xy=lo, cell_m=float(cell_m), z_m=zs.reshape(nx, ny),
+    return SurfaceGrid(origin_xy=lo, cell_m=float(cell_m), z_m=zs.reshape(nx, ny),
                        colors=col.reshape(nx, ny, 3))
 
 

@@ -17,6 +17,7 @@ from planning import labels as L
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
 from planning.scene import imports as I
+from planning.scene.cityjson import read_cityjson
 from planning.scene.proxy import ProxyModel
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -168,7 +169,7 @@ def cube_cityjson(x0: float, y0: float, size: float = 4.0) -> dict:
 def test_cityjson_cube_sampled_on_visible_faces_with_outward_normals(tmp_path):
     f = tmp_path / "cube.city.json"
     f.write_text(json.dumps(cube_cityjson(X0, Y0)))
-    c = I.read_cityjson(f, spacing_m=0.5)
+    c = read_cityjson(f, spacing_m=0.5)
     assert len(c) == 5 * 64                    # bottom skipped; 8 x 8 samples per 4 x 4 face
     assert (c.labels == L.BUILDING).all()
     centre = c.points.mean(axis=0) * 0 + (X0 + 2, Y0 + 2, 0.33 + 2)
@@ -183,18 +184,18 @@ def test_cityjson_bad_input(tmp_path):
     f = tmp_path / "bad.city.json"
     f.write_text("{\"type\": \"CityJSON\", \"CityObjects\": ")
     with pytest.raises(InputError, match="bad.city.json.*not valid CityJSON"):
-        I.read_cityjson(f)
+        read_cityjson(f)
     f.write_text(json.dumps({"type": "FeatureCollection", "features": []}))
     with pytest.raises(InputError, match="not CityJSON"):
-        I.read_cityjson(f)
+        read_cityjson(f)
     d = cube_cityjson(X0, Y0)
     d["CityObjects"]["b1"]["geometry"][0]["boundaries"][0][0][0] = [0, 3, 2, 99]
     f.write_text(json.dumps(d))
     with pytest.raises(InputError, match="b1: a boundary refers to a vertex"):
-        I.read_cityjson(f)
+        read_cityjson(f)
     f.write_text("")
     with pytest.raises(InputError, match="empty file"):
-        I.read_cityjson(f)
+        read_cityjson(f)
 
 
 # -------------------------------------------------------------------------- real data
@@ -235,7 +236,7 @@ def test_delft_lidar_target_roof_at_seed_and_3dbag_roofs_on_lidar(delft_lidar):
 @needs_data
 @pytest.mark.data
 def test_cjio_cityjson_v2_delft_has_buildings_roads_and_vegetation():
-    c = I.read_cityjson(DATA / "cjio_delft_v2.city.json", spacing_m=2.0)
+    c = read_cityjson(DATA / "cjio_delft_v2.city.json", spacing_m=2.0)
     ids = set(np.unique(c.labels))
     assert {L.BUILDING, L.STREET, L.LOW_VEGETATION, L.WATER} <= ids
     imp = I.to_mission_frame(c, 7415, FRAME, I.Crop(60.0), "cjio")    # compound RD + NAP
