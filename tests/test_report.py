@@ -15,6 +15,8 @@ from typer.testing import CliRunner
 from view_fixtures import make_plan_dir
 
 from gcs import report as R
+from gcs.report import figures as RF
+from gcs.report import metrics as RM
 from gcs.preview import PATH_RGB
 from planning import labels as L
 from planning.errors import InputError
@@ -45,7 +47,7 @@ def test_traversed_lengths_hand_solved():
     car = (pts[:, 0] > 4) & (pts[:, 0] < 6)
     pts[car, 2], lab[car] = 2.0, L.CAR
     path = np.array([[-10.0, 0, 5], [10.0, 0, 5], [10.0, 0, 15], [30.0, 0, 15]])
-    got = R.traversed_label_lengths(path, pts, lab)
+    got = RM.traversed_label_lengths(path, pts, lab)
     # The planner's accounting (HeightField.label_lengths): 3D metres over each label's area
     # grown by the restricted margin (1.5 m, reaching up to one 0.5 m cell farther).
     assert got[L.STREET] == pytest.approx(12.0, abs=0.3)          # x -10 .. 0, + 2 m
@@ -53,7 +55,7 @@ def test_traversed_lengths_hand_solved():
     # The lawn (also under the car) from x = -2 to the proxy's end at x = 20: the level legs
     # and the whole 10 m vertical climb at x = 10.
     assert got[L.LOW_VEGETATION] == pytest.approx(12.0 + 10.0 + 10.0, abs=0.3)
-    assert got[R.NO_LABEL] == pytest.approx(10.0, abs=0.3)      # beyond x = 20: no proxy
+    assert got[RM.NO_LABEL] == pytest.approx(10.0, abs=0.3)      # beyond x = 20: no proxy
 
 
 def test_warnings_flag_prohibited_viewpoints_and_exceeded_limits(plan_dir):
@@ -166,7 +168,7 @@ def test_report_compares_plans_side_by_side(tmp_path, runner_app):
     moved = replace(pa.plan, frame=LocalFrame.from_origin(f.origin_lat_deg + 1e-4,
                                                           f.origin_lon_deg, f.origin_alt_m))
     other = PlanDir(pa.path, moved, {"path_enu": np.zeros((2, 3))})
-    got = R._in_frame_of(pa, other)
+    got = RF._in_frame_of(pa, other)
     want = f.to_enu(f.origin_lat_deg + 1e-4, f.origin_lon_deg, f.origin_alt_m)
     np.testing.assert_allclose(got, np.repeat(want, 2, axis=0), atol=1e-6)
     assert got[0, 1] == pytest.approx(11.1, abs=0.1)           # 1e-4 deg of latitude north

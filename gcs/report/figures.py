@@ -1,25 +1,9 @@
-"""Quality report of a plan directory: DIR/report.html (self-contained) and DIR/report.png.
-
-What the operator reads before flying (plots after the paper, §4.1):
-
-- the metrics table: path length, images, flight time, metres flown above each restricted label
-  (against its limit L_sem), prohibited viewpoints (must be 0), predicted certainty R/R_max, and
-  the baselines when they were computed;
-- certainty vs path length along each flown path, planner and baselines (Fig. 7);
-- the share of the path flown above each label (Fig. 9; the planner's accounting: 3D metres over
-  each label's area grown by the restricted margin, so shares overlap at label borders);
-- per surface point: distinct observation segments, minimum observation angle and minimum
-  observation distance with the d_max line (Fig. 10), and the achieved GSD;
-- a top-down map of the proxy labels, zones, camera graph, path and viewpoints.
-
-Every panel copes with missing optional keys (no baselines, no graph, no surface data) by
-saying so in the panel. The HTML embeds the plots as inline SVG (the map as PNG): no network.
-"""
+"""The report's plots (matplotlib, no display): one function per panel, each drawing into an
+axes and coping with missing optional data by saying so; the summary PNG, the HTML's single
+panels, and the frontier figure of ``gcs plan --frontier``."""
 
 from __future__ import annotations
 
-import base64
-import html
 import io
 import logging
 from pathlib import Path
@@ -27,140 +11,25 @@ from pathlib import Path
 import numpy as np
 
 from planning import labels as L
-from planning.io_util import write_bytes, write_text
-from planning.scene.heightfield import HeightField
-from planning.scene.proxy import ProxyModel
-from planning.tolerances import RESTRICTED_MARGIN_M
+from planning.io_util import write_bytes
+from planning.plan_file import PlanDir, Zones
 
-from planning.plan_file import PlanDir, Zones, read_plan_dir
+from ..preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB
 
-from .preview import PATH_RGB, PROHIBITED_RGB, RESTRICTED_RGB, SEGMENT_RGB
+from .metrics import (
+    NO_LABEL,
+    baseline_rows,
+    metrics_rows,
+    path_length_m,
+    traversed_label_lengths,
+    warnings,
+)
 
 log = logging.getLogger(__name__)
 
-NO_LABEL = -1                # "no data": path over cells outside the proxy's extent
 MAP_MAX_POINTS = 150_000     # proxy points drawn on the map at most (every k-th beyond)
 
 
-# ------------------------------------------------------------------------ computations
-def path_length_m(path_enu: np.ndarray) -> float:
-    """3D length of a polyline (P, 3)."""
-    p = np.asarray(path_enu, dtype=np.float64).reshape(-1, 3)
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
-
-
-def traversed_label_lengths(path_enu: np.ndarray, proxy_points: np.ndarray,
-                            proxy_labels: np.ndarray) -> dict[int, float]:
-    """Label -> metres of path above it (paper Fig. 9), for plans whose plan.json lacks the
-    planner's own ``metrics.traversed_length_m``; NO_LABEL = metres outside the proxy.
-
-    Not a second accounting: a height field of the proxy around the path and
-    :meth:`planning.scene.heightfield.HeightField.label_lengths`, the planner's own function
-    (3D length over each label's area grown by the restricted margin). Grown areas overlap at
-    label borders, so the figures may sum to more than the path length."""
-    path = np.asarray(path_enu, dtype=np.float64).reshape(-1, 3)
-    pts = np.asarray(proxy_points, dtype=np.float64).reshape(-1, 3)
-    if len(path) < 2 or len(pts) == 0:
-        return {NO_LABEL: path_length_m(path)} if len(path) >= 2 else {}
-    pad = RESTRICTED_MARGIN_M + 2.0
-    field = HeightField.from_proxy(ProxyModel(pts, np.asarray(proxy_labels, np.uint8)),
-                                   path[:, :2].min(axis=0) - pad, path[:, :2].max(axis=0) + pad)
-    labels = [int(k) for k in np.unique(proxy_labels)]
-    masks = [field.restricted_area(k) & field.mapped for k in labels] + [~field.mapped]
-    metres = field.mask_lengths(path[:-1], path[1:], masks).sum(axis=0)
-    return {k: float(v) for k, v in zip(labels + [NO_LABEL], metres) if v > 0}
-
-
-def restricted_limits(plan: dict) -> dict[str, float]:
-    """Label name -> L_sem (m): from the zones, else from an imported plan's "airspace"."""
-    limits = {z.get("label"): z.get("limit_m")
-              for z in ((plan.get("zones") or {}).get("restricted") or [])
-              if isinstance(z.get("limit_m"), (int, float))}
-    for name, lim in ((plan.get("airspace") or {}).get("restricted") or {}).items():
-        if isinstance(lim, (int, float)):
-            limits.setdefault(name, float(lim))
-    return limits
-
-
-def metrics_rows(plan: dict) -> list[tuple[str, str]]:
-    """(name, value) rows of the metrics table; absent optional keys are left out."""
-    m = plan.get("metrics", {})
-    pred = m.get("predicted") or {}
-    rows: list[tuple[str, str]] = []
-
-    def add(name: str, value, fmt: str = "{:.1f}", unit: str = "") -> None:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            rows.append((name, fmt.format(value) + (f" {unit}" if unit else "")))
-        elif isinstance(value, str):
-            rows.append((name, value))
-
-    add("planner", plan.get("planner"))
-    add("lambda", plan.get("lambda"), "{:g}")
-    add("path length", m.get("path_length_m"), unit="m")
-    add("images", m.get("images"), "{:d}")
-    ft = m.get("flight_time_s")
-    if isinstance(ft, (int, float)):
-        rows.append(("flight time (estimate)", f"{ft:.0f} s ({ft / 60:.1f} min)"))
-    limits = restricted_limits(plan)
-    for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
-        lim = limits.get(label)
-        extra = f" (limit {lim:.1f} m)" if isinstance(lim, (int, float)) else ""
-        rows.append((f"flown above {label}", f"{metres:.1f} m{extra}"))
-    add("prohibited viewpoints", m.get("prohibited_viewpoints"), "{:d}")
-    add("predicted certainty R/R_max", pred.get("certainty"), "{:.3f}")
-    if isinstance(pred.get("R"), (int, float)) and isinstance(pred.get("R_max"), (int, float)):
-        rows.append(("reconstructability R", f"{pred['R']:.1f} of {pred['R_max']:.0f}"))
-    for key, name in (("fraction_segments_ge_3", "surface points seen from >= 3 segments"),
-                      ("fraction_angle_le_15", "min. observation angle <= 15 deg"),
-                      ("fraction_angle_le_30", "min. observation angle <= 30 deg"),
-                      ("fraction_distance_le_dmax", "min. distance <= d_max")):
-        v = pred.get(key)
-        if isinstance(v, (int, float)):
-            rows.append((name, f"{100 * v:.1f} %"))
-    add("d_max (required GSD)", pred.get("d_max_m"), unit="m")
-    con = m.get("connectivity") or {}
-    if isinstance(con.get("components"), int):
-        extra = (f", {con['repair_images']} transit photo(s) added"
-                 if con.get("repair_images") else "")
-        rows.append(("predicted SfM models (sequential matching)",
-                     f"{con['components']} (window {con.get('window')}, >= "
-                     f"{con.get('min_shared_points')} shared points{extra})"))
-    t = m.get("timings_s") or {}
-    if t:
-        top = sorted(t.items(), key=lambda kv: -kv[1])[:3]
-        rows.append(("planning time", f"{sum(t.values()):.1f} s (" + ", ".join(
-            f"{k} {v:.1f}" for k, v in top) + (", ..." if len(t) > 3 else "") + ")"))
-    return rows
-
-
-def warnings(plan: dict) -> list[str]:
-    """Safety findings an operator must see first: prohibited viewpoints, L_sem exceeded."""
-    m = plan.get("metrics", {})
-    out = []
-    n = m.get("prohibited_viewpoints")
-    if isinstance(n, int) and n > 0:
-        out.append(f"{n} viewpoint(s) in prohibited airspace")
-    limits = restricted_limits(plan)
-    for label, metres in sorted((m.get("restricted_length_m") or {}).items()):
-        lim = limits.get(label)
-        if isinstance(lim, (int, float)) and metres > lim + 1e-6:
-            out.append(f"{metres:.1f} m flown above {label}, over its limit of {lim:.1f} m")
-    return out
-
-
-def baseline_rows(plan: dict) -> list[tuple[str, float, int, float]]:
-    """(name, path length m, images, certainty) of the plan itself and each baseline."""
-    m = plan.get("metrics", {})
-    rows = [(f"{plan.get('planner', 'plan')} (this plan)", m.get("path_length_m", np.nan),
-             m.get("images", 0), (m.get("predicted") or {}).get("certainty", np.nan))]
-    for name, b in sorted((m.get("baselines") or {}).items()):
-        if isinstance(b, dict):
-            rows.append((name, b.get("path_length_m", np.nan), b.get("images", 0),
-                         b.get("certainty", np.nan)))
-    return rows
-
-
-# ------------------------------------------------------------------------------- plots
 def _rgb(c: tuple[int, int, int]) -> tuple[float, float, float]:
     return (c[0] / 255, c[1] / 255, c[2] / 255)
 
@@ -412,7 +281,7 @@ def plot_distances(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
 
 def plot_gsd(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Achieved GSD per surface point (at the closest observation)."""
-    from .preview import _required_gsd_cm
+    from ..preview import _required_gsd_cm
 
     g = pd.array("surface_gsd_cm")
     if g is None:
@@ -548,7 +417,7 @@ def summary_png(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> bytes:
 _MARGINS = {plot_ground_labels: (0.24, 0.97), plot_map: (0.09, 0.78)}
 
 
-def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2), others: tuple[PlanDir, ...] = ()
+def panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2), others: tuple[PlanDir, ...] = ()
            ) -> bytes:
     from matplotlib.figure import Figure
 
@@ -561,110 +430,6 @@ def _panel(fn, pd: PlanDir, fmt: str, size=(6.4, 4.2), others: tuple[PlanDir, ..
     meta = {"Creator": None, "Date": None, "Format": None, "Type": None} if fmt == "svg" else {}
     fig.savefig(buf, format=fmt, metadata=meta)
     return buf.getvalue()
-
-
-def _fmt(v, fmt: str) -> str:
-    return fmt.format(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else "–"
-
-
-def _pct(v) -> str:
-    return _fmt(100 * v, "{:.0f} %") if isinstance(v, (int, float)) else "–"
-
-
-def comparison_rows(plans: list[PlanDir]) -> list[list[str]]:
-    """Header and one row per plan of the side-by-side table (the report's plan first)."""
-    head = ["plan", "length [m]", "images", "flight time [s]", "certainty", ">= 3 segments",
-            "angle <= 15°", "distance <= d_max", "prohibited viewpoints", "flown above"]
-    rows = [head]
-    for p in plans:
-        m = p.plan.metrics
-        pr = m.get("predicted") or {}
-        above = ", ".join(f"{k} {v:.0f} m" for k, v in
-                          sorted((m.get("restricted_length_m") or {}).items())) or "–"
-        rows.append([plan_name(p), _fmt(m.get("path_length_m"), "{:.0f}"),
-                     _fmt(m.get("images"), "{:.0f}"), _fmt(m.get("flight_time_s"), "{:.0f}"),
-                     _fmt(pr.get("certainty"), "{:.3f}"), _pct(pr.get("fraction_segments_ge_3")),
-                     _pct(pr.get("fraction_angle_le_15")),
-                     _pct(pr.get("fraction_distance_le_dmax")),
-                     _fmt(m.get("prohibited_viewpoints"), "{:d}"), above])
-    return rows
-
-
-def report_html(pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> str:
-    """report.html text: metrics and baseline tables, inline SVG plots, the map as PNG."""
-    esc = html.escape
-    rows = "".join(f"<tr><th>{esc(a)}</th><td>{esc(b)}</td></tr>" for a, b in
-                   metrics_rows(pd.doc))
-    baselines = (pd.plan.metrics.get("baselines") or {})
-
-    def safety(name: str) -> str:
-        b = baselines.get(name)
-        if not isinstance(b, dict) or "safe" not in b:
-            return ""
-        return "yes" if b["safe"] else f'<span class="warn">no</span> {esc(b.get("unsafe_reason", ""))}'
-
-    base = "".join(
-        f"<tr><th>{esc(n)}</th><td>{l:.1f}</td><td>{i:.0f}</td><td>{c:.3f}</td>"
-        f"<td>{safety(n)}</td></tr>" for n, l, i, c in baseline_rows(pd.doc))
-    compare = ""
-    if others:
-        head, *body = comparison_rows([pd, *others])
-        compare = ('<table id="comparison"><caption>Compared plans</caption><tr>'
-                   + "".join(f"<th>{esc(h)}</th>" for h in head) + "</tr>"
-                   + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>"
-                             for r in body) + "</table>")
-        for o in others:
-            compare += "".join(f'<p class="warn">warning ({esc(plan_name(o))}): {esc(w)}</p>'
-                               for w in warnings(o.doc))
-    parts = []
-    for name, fn in _PANELS[2:]:
-        svg = _panel(fn, pd, "svg", others=others).decode("utf-8")
-        svg = svg[svg.find("<svg"):]           # drop the XML prolog / doctype
-        parts.append(f'<figure id="{name}">{svg}<figcaption>{esc(fn.__doc__ or "")}'
-                     "</figcaption></figure>")
-    png = base64.b64encode(_panel(plot_map, pd, "png", size=(10, 8), others=others)
-                           ).decode("ascii")
-    warn = "".join(f'<p class="warn">warning: {esc(w)}</p>' for w in warnings(pd.doc))
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>Plan report {esc(pd.path.name)}</title>
-<style>
-body {{ font-family: sans-serif; margin: 1.5em; color: #222; }}
-table {{ border-collapse: collapse; margin: 0 2em 1em 0; display: inline-table;
-         vertical-align: top; }}
-th, td {{ border: 1px solid #bbb; padding: 3px 8px; text-align: left; }}
-figure {{ display: inline-block; margin: 0.5em; vertical-align: top; }}
-figcaption {{ font-size: 0.85em; color: #555; max-width: 36em; }}
-.warn {{ color: #b00; font-weight: bold; }}
-</style></head><body>
-<h1>Plan report: {esc(str(pd.path.resolve()))}</h1>
-{warn}
-<table id="metrics"><caption>Plan metrics</caption>{rows}</table>
-<table id="baselines"><caption>Plan and baselines</caption>
-<tr><th>path</th><th>length [m]</th><th>images</th><th>certainty</th><th>safe</th></tr>{base}
-</table>
-{compare}
-<figure id="map"><img alt="top-down map" src="data:image/png;base64,{png}">
-<figcaption>{esc(plot_map.__doc__ or "")}</figcaption></figure>
-{"".join(parts)}
-</body></html>
-"""
-
-
-def write_report(plan_dir: Path, compare: tuple[Path, ...] = ()) -> tuple[Path, Path]:
-    """Write DIR/report.html and DIR/report.png (atomically); returns both paths.
-
-    ``compare``: other plan directories (e.g. an imported Structure Scan, a semantic variant)
-    drawn into the same plots and a side-by-side table (paper Figs. 7, 9, 10 compare paths).
-    """
-    pd = read_plan_dir(plan_dir)
-    others = tuple(read_plan_dir(c) for c in compare)
-    html_path, png_path = pd.path / "report.html", pd.path / "report.png"
-    text = report_html(pd, others)
-    png = summary_png(pd, others)
-    write_text(html_path, text)
-    write_bytes(png_path, png)
-    log.info("wrote %s and %s", html_path, png_path)
-    return html_path, png_path
 
 
 def frontier_png(data: dict) -> bytes:
