@@ -191,7 +191,7 @@ def register(app: typer.Typer) -> None:
         if not fly:
             return
         from .errors import LinkError
-        from .session import demo_flight
+        from .simulator import demo_flight
 
         try:
             summary = demo_flight(out, speed_factor=speed_factor)

@@ -11,13 +11,8 @@ vehicle flies ends in RTL, logged (``action``), and the error is raised. ``resum
 the flight log and continues the interrupted sortie at its first item not reached (after a
 battery swap), entering it from the transit altitude.
 
-Photos are fetched over MAVLink FTP (:func:`download_photos`): files already here with the
-vehicle's CRC are skipped, a file whose CRC differs (corrupt, torn) is fetched again, and each
-download lands in ``.partial/`` first and is renamed only once its CRC matches, so an
-interrupted download resumes with the files still missing.
-
-:func:`demo_flight` starts the simulator as a subprocess on a free UDP port and flies a plan
-through all of the above; ``gcs demo`` calls it.
+After landing the photos are fetched over MAVLink FTP (:func:`gcs.photos.download_photos`).
+:func:`gcs.simulator.demo_flight` flies a plan this way on our simulator (``gcs demo``).
 """
 
 from __future__ import annotations
@@ -27,10 +22,6 @@ import contextlib
 import logging
 import math
 import os
-import shutil
-import signal
-import socket
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -47,11 +38,11 @@ from .flightlog import LOG_NAME, FlightLog, read_log, resume_point
 from .geofence import Fence, fence_items
 from .link import open_link
 from .monitor import FlightState, progress_handler, render_view, watch_sortie
+from .photos import PHOTO_DIR, download_photos
 from .upload import StatusTexts, plan_params, push_params, upload
 
 log = logging.getLogger(__name__)
 
-PHOTO_DIR = "photos"
 # Margin on the battery: a sortie starts only with this much more charge than it is estimated
 # to use (the usable flight time already excludes the reserve).
 BATTERY_MARGIN = 1.1
@@ -455,144 +446,4 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
             raise
         finally:
             flog.write("summary", **summary)
-    return summary
-
-
-PHOTO_SUFFIXES = (".jpg", ".jpeg", ".json")     # photos and their pose sidecars
-LABEL_DIR = "labels"                            # simulator only: rendered label images
-
-
-async def _listing(link, remote_dir: str) -> tuple[list[tuple[str, int]], list[str]]:
-    from mavsdk.asyncio.plugins.ftp import FilesystemEntry, FtpError
-    for attempt in range(5):    # right after discovery the vehicle's FTP may not answer yet
-        try:
-            listing = await link.ftp.list_directory(remote_dir)
-            break
-        except FtpError as exc:
-            if attempt == 4:
-                raise LinkError(f"cannot list {remote_dir} on the vehicle over MAVLink FTP "
-                                f"({exc.result.name}); does it serve its photos over FTP?"
-                                ) from None
-            await asyncio.sleep(0.5)
-    files = [(e.name, e.size_bytes) for e in listing.entries
-             if e.entry_type == FilesystemEntry.EntryType.FILE]
-    dirs = [e.name for e in listing.entries
-            if e.entry_type == FilesystemEntry.EntryType.DIRECTORY]
-    return files, dirs
-
-
-async def _fetch(link, remote: str, local: Path, size: int) -> str | None:
-    """Fetch one file unless an intact copy is here; returns new | refetched | None (skipped)."""
-    from mavsdk.asyncio.plugins.ftp import FtpError
-    status = "new"
-    if local.exists():
-        if local.stat().st_size == size and await link.ftp.are_files_identical(
-                str(local), remote):
-            return None
-        status = "refetched"
-    part = local.parent / ".partial"
-    part.mkdir(parents=True, exist_ok=True)
-    tmp = part / local.name
-    for attempt in range(3):
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        try:
-            # Burst mode measured 6x slower than plain reads against the MAVSDK FTP server.
-            async for _ in link.ftp.download(remote, str(part), False):
-                pass
-            if await link.ftp.are_files_identical(str(tmp), remote):
-                os.replace(tmp, local)
-                return status
-            log.warning("%s: CRC differs after download, fetching again", remote)
-        except FtpError as exc:
-            log.warning("%s: download failed (%s), attempt %d", remote, exc, attempt + 1)
-    raise LinkError(f"could not download {remote} intact after 3 attempts; check the link")
-
-
-async def download_photos(link, dest: Path, flog: FlightLog | None = None,
-                          remote_dir: str = "/", labels: bool = True) -> dict:
-    """Fetch the vehicle's photos (+ sidecars, + ``labels/`` where the simulator has them) over
-    MAVLink FTP into ``dest``. Returns counts: listed, new, refetched, skipped, present (JPEGs
-    now in ``dest``)."""
-    dest = Path(dest)
-    dest.mkdir(parents=True, exist_ok=True)
-    files, dirs = await _listing(link, remote_dir)
-    jobs = [(remote_dir.rstrip("/") + "/" + n, dest / n, sz) for n, sz in sorted(files)
-            if n.lower().endswith(PHOTO_SUFFIXES)]
-    if labels and LABEL_DIR in dirs:
-        lfiles, _ = await _listing(link, remote_dir.rstrip("/") + "/" + LABEL_DIR)
-        (dest / LABEL_DIR).mkdir(exist_ok=True)
-        jobs += [(f"{remote_dir.rstrip('/')}/{LABEL_DIR}/{n}", dest / LABEL_DIR / n, sz)
-                 for n, sz in sorted(lfiles) if n.endswith(".png")]
-    counts = {"listed": sum(n.lower().endswith((".jpg", ".jpeg")) for n, _ in files),
-              "new": 0, "skipped": 0, "refetched": 0, "present": 0}
-    for remote, local, size in jobs:
-        status = await _fetch(link, remote, local, size)
-        is_photo = local.suffix.lower() in (".jpg", ".jpeg")
-        if is_photo:
-            counts["skipped" if status is None else status] += 1
-            counts["present"] += 1
-        if status is not None and flog is not None:
-            flog.write("download", file=str(local.relative_to(dest)), bytes=size, status=status)
-    for d in (dest / ".partial", dest / LABEL_DIR / ".partial"):
-        shutil.rmtree(d, ignore_errors=True)
-    return counts
-
-
-# ------------------------------------------------------------------------- simulator demo
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_simulator(port: int, log_path: Path, *args: str) -> subprocess.Popen:
-    """``python -m gcs.sim`` sending to 127.0.0.1:port; its output goes to ``log_path``."""
-    cmd = [sys.executable, "-m", "gcs.sim", "--connect", f"udpout://127.0.0.1:{port}", *args]
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    out = open(log_path, "ab")
-    try:
-        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
-                                cwd=Path(__file__).resolve().parents[1])
-    finally:
-        out.close()
-
-
-def stop_simulator(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
-def demo_flight(plan_dir: Path, speed_factor: float = 10.0, timeout_s: float = 600, *,
-                photo_scale: float = 1.0, labels: bool = True) -> dict:
-    """Fly plan_dir/plan.json on the simulator (subprocess, free UDP port) at ``speed_factor``,
-    download the photos to plan_dir/photos; returns the :func:`fly` summary plus wall time."""
-    plan_dir = Path(plan_dir)
-    require_safe(load_plan(plan_dir))
-    port = free_udp_port()
-    vehicle_dir = plan_dir / "sim_vehicle"
-    shutil.rmtree(vehicle_dir, ignore_errors=True)
-    proc = start_simulator(port, plan_dir / "sim.log", "--plan", str(plan_dir.resolve()),
-                           "--speed-factor", str(speed_factor), "--photos",
-                           str(vehicle_dir.resolve()), "--photo-scale", str(photo_scale))
-    t0 = time.time()
-    try:
-        opts = FlyOptions(download=True, speed_factor=speed_factor, download_labels=labels)
-
-        async def run() -> dict:
-            async with asyncio.timeout(timeout_s):
-                return await fly(plan_dir, f"udpin://127.0.0.1:{port}", opts)
-        try:
-            summary = asyncio.run(run())
-        except TimeoutError:
-            raise LinkError(f"demo flight not done within {timeout_s:.0f} s") from None
-    finally:
-        stop_simulator(proc)
-    summary["wall_s"] = round(time.time() - t0, 2)
-    summary["speed_factor"] = speed_factor
     return summary

@@ -105,7 +105,7 @@ class Simulator:
 
     def __init__(self, workdir: Path, *args: str, plan_dir: Path | None = None,
                  speed_factor: float = 20.0):
-        from gcs.session import free_udp_port
+        from gcs.simulator import free_udp_port
         self.port = free_udp_port()
         self.url = f"udpin://127.0.0.1:{self.port}"
         self.photos = Path(workdir) / "vehicle_sd"
@@ -115,12 +115,12 @@ class Simulator:
             self.args += ["--plan", str(plan_dir)]
 
     def __enter__(self) -> "Simulator":
-        from gcs.session import start_simulator
+        from gcs.simulator import start_simulator
         self.proc = start_simulator(self.port, self.log, *self.args)
         return self
 
     def __exit__(self, *exc) -> None:
-        from gcs.session import stop_simulator
+        from gcs.simulator import stop_simulator
         stop_simulator(self.proc)
 
 

@@ -12,7 +12,7 @@ from gcs import mission_items as M
 from gcs.flightlog import FlightLog
 from gcs.link import open_link
 from gcs.monitor import FlightState, position_handler
-from gcs.session import stop_simulator
+from gcs.simulator import stop_simulator
 from gcs.upload import upload
 from link_fixtures import Simulator, make_plan, run
 

@@ -6,7 +6,7 @@ import pytest
 
 from gcs.errors import LinkError
 from gcs.link import check_url, open_link
-from gcs.session import free_udp_port
+from gcs.simulator import free_udp_port
 from link_fixtures import Simulator, run
 
 

@@ -61,7 +61,7 @@ def test_fly_every_item_every_capture_downloaded_log_complete(tmp_path):
     bad.write_bytes(bad.read_bytes()[:-500])
     with Simulator(tmp_path, "--scene", "house", plan_dir=d) as sim:
         from gcs.link import open_link
-        from gcs.session import download_photos
+        from gcs.photos import download_photos
 
         async def again():
             async with open_link(sim.url) as link:

@@ -7,7 +7,7 @@ import pytest
 
 from gcs import mission_items as M
 from gcs.flightlog import read_log
-from gcs.session import demo_flight
+from gcs.simulator import demo_flight
 from planning.config import load_mission
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]

@@ -41,8 +41,8 @@ sys.path.insert(0, str(ROOT))
 
 from gcs import mission_items as M  # noqa: E402
 from gcs.flightlog import read_log  # noqa: E402
-from gcs.session import (FlyOptions, fly, free_udp_port, start_simulator,  # noqa: E402
-                         stop_simulator)
+from gcs.session import FlyOptions, fly  # noqa: E402
+from gcs.simulator import free_udp_port, start_simulator, stop_simulator  # noqa: E402
 from planning.geodesy import LocalFrame  # noqa: E402
 from planning.plan_file import as_plan  # noqa: E402
 
