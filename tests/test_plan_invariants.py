@@ -53,7 +53,10 @@ def test_global_plan_is_safe_against_the_true_scene(site_factory, scene_name, se
 # tight street limit.
 VARIATIONS = [
     ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n"),
-    ("house", 7, "house_bs", "[requirements]\ngsd_cm = 1.5\n[viewpoints]\nsafety_buffer_m = 5.0\n"),
+    # (Its only open ground off the street lies 2.3 m from the world's edge: the variation
+    # accepts that edge, [viewpoints] survey_edge_buffer_m, as house.toml accepts 3 m.)
+    ("house", 7, "house_bs", "[requirements]\ngsd_cm = 1.5\n[viewpoints]\nsafety_buffer_m = 5.0\n"
+     "survey_edge_buffer_m = 2.0\n"),
     ("lshape", 11, "lshape", "[viewpoints]\ngrid_spacing_m = 2.0\n[requirements]\n"
      "views_per_point = 4\n[airspace]\nrestricted = { street = 3.0 }\n"),
 ]

@@ -108,8 +108,10 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
     edge = survey_edge_buffer(mission)
     largest = largest_buffer(mission)
     want_lo, want_hi = box_lo[:2].copy(), box_hi[:2].copy()
-    box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2] + edge)
-    box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2] - edge)
+    # Viewpoints (hovers with photos) never closer than the general buffer, whatever is accepted.
+    inset = max(edge, mission.viewpoints.safety_buffer_m)
+    box_lo[:2] = np.maximum(box_lo[:2], p_lo[:2] + inset)
+    box_hi[:2] = np.minimum(box_hi[:2], p_hi[:2] - inset)
     short = float(max(np.max(want_lo - largest - p_lo[:2]) * -1,
                       np.max(want_hi + largest - p_hi[:2])))
     note = None
