@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import resource
 import subprocess
 import sys
@@ -42,7 +43,37 @@ from planning.trajectory import check_safety  # noqa: E402
 
 def row(name, traj, pred, extra=""):
     print(f"| {name:<22} | {traj.length_m:8.1f} | {traj.n_images:6d} | {pred['certainty']:.3f} "
-          f"| {pred['certainty_eq7']:.3f} | {extra}")
+          f"| {pred['certainty_eq7']:.3f} | {' '.join(x for x in (extra, cap_note()) if x)}")
+
+
+class _CapWatch(logging.Handler):
+    """Counts the planner's "reached its time cap" warnings: a search cut by its cap may give
+    another plan on another run or machine, so every figure it touched says so."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.hits: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if "time cap" in record.getMessage():
+            self.hits.append(record.name.rsplit(".", 1)[-1])
+
+
+_CAPS = _CapWatch()
+logging.getLogger("planning").addHandler(_CAPS)
+
+
+def cap_note() -> str:
+    """"TIME CAP HIT (...)" when a search stopped at its time cap since the last call, else ""."""
+    hits, _CAPS.hits[:] = list(_CAPS.hits), []
+    return f"TIME CAP HIT ({', '.join(sorted(set(hits)))})" if hits else ""
+
+
+def mission_for_bench(path, time_limit_s: float | None):
+    """The mission at ``path``, its tour-search cap raised to ``time_limit_s`` when given (so
+    work limits, not the clock, end the search on a loaded machine: deterministic plans)."""
+    m = load_mission(path)
+    return m.with_overrides(time_limit_s=time_limit_s) if time_limit_s else m
 
 
 def load_site(spec: str, time_limit_s: float | None = None):
@@ -202,7 +233,7 @@ def main() -> None:
     ap.add_argument("--scale-one", metavar="SITE", help=argparse.SUPPRESS)
     ap.add_argument("--step", type=float, default=25.0, help="--curves: budget ladder step, m")
     ap.add_argument("--time-limit", type=float, default=None,
-                    help="override optimization.time_limit_s (--curves, --ablation)")
+                    help="override optimization.time_limit_s (every run)")
     args = ap.parse_args()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()
@@ -222,13 +253,16 @@ def main() -> None:
         for s in args.ablation or ():
             ablation(s, time_limit_s=args.time_limit)
         return
-    m = load_mission(args.mission)
+    m = mission_for_bench(args.mission, args.time_limit)
+    print(f"mission {args.mission}, tour-search time cap {m.optimization.time_limit_s:g} s; "
+          "a search cut by its cap is marked TIME CAP HIT")
 
     t0 = time.perf_counter()
     result = make_plan(m, baselines=False)
     wall = time.perf_counter() - t0
     print(f"proxy -> plan.json (global, λ={m.optimization.lambda_}): {wall:.1f} s wall; stages: "
-          + ", ".join(f"{k} {v:.2f}" for k, v in result.plan["metrics"]["timings_s"].items()))
+          + ", ".join(f"{k} {v:.2f}" for k, v in result.plan["metrics"]["timings_s"].items())
+          + f" {cap_note()}")
     site = result.site
 
     print("\n| planner                | length m | images | certainty | eq7 | note")
@@ -294,23 +328,26 @@ def main() -> None:
         t0 = time.perf_counter()
         a = solve(cl, rw, 1.0, m.optimization.max_length_m, lim, tl)
         t1 = time.perf_counter()
+        cap_a = cap_note()
         b = solve(cl, rw, 1.0, m.optimization.max_length_m, lim, 10 * tl, effort=10.0)
         t2 = time.perf_counter()
+        cap_b = cap_note()
         print(f"\nsolver (additive rewards, λ=1): objective {objective(a, 1.0):.1f} at effort 1 "
               f"({t1 - t0:.1f} s) vs {objective(b, 1.0):.1f} at effort 10 ({t2 - t1:.1f} s): "
-              f"{100 * (objective(a, 1.0) / objective(b, 1.0) - 1):+.2f} % (target within 1 %)")
+              f"{100 * (objective(a, 1.0) / objective(b, 1.0) - 1):+.2f} % (target within 1 %)"
+              + (f" effort 1: {cap_a}" if cap_a else "") + (f" effort 10: {cap_b}" if cap_b else ""))
 
         print("\n| variant | nodes | restricted nodes | edges | restricted edges | length m | "
-              "images | certainty |")
-        print("|---|---|---|---|---|---|---|---|")
+              "images | certainty | note |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for v in ("house", "house_b", "house_bs", "house_bcs"):
-            mv = load_mission(ROOT / f"missions/{v}.toml")
+            mv = mission_for_bench(ROOT / f"missions/{v}.toml", args.time_limit)
             r = make_plan(mv, baselines=False)
             g = r.plan["metrics"]["graph"]
             mt = r.plan["metrics"]
             print(f"| {v} | {g['nodes']} | {g['restricted_nodes']} | {g['edges']} | "
                   f"{g['restricted_edges']} | {mt['path_length_m']:.0f} | {mt['images']} | "
-                  f"{mt['predicted']['certainty']:.3f} |")
+                  f"{mt['predicted']['certainty']:.3f} | {cap_note()} |")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak memory {peak:.0f} MB")
 
