@@ -1,13 +1,10 @@
 """Metres above restricted labels, as flown: the planner's figure (3D length over the label's
-area grown by RESTRICTED_MARGIN_M) against an independent accounting on the TRUE scene.
-
-The independent accounting samples the flown path every 0.1 m, casts a ray straight down onto
-the ground-truth mesh and takes the true label below: the first surface hit, and, where that is
-a car or a tree crown, also the terrain under it (the street under a parked car is street; a
-building standing over a road is a roof, as the planner sees it). It sums the 3D lengths of the
-sample pieces whose label is restricted. It must never exceed the planner's figure by more
-than one grid spacing; the planner's figure, in turn, is the one the orienteering kept within
-the limit and ``check_safety`` re-checked.
+area grown by RESTRICTED_MARGIN_M) against an independent accounting on the TRUE scene
+(:func:`simworld.path_truth.true_label_metres`: the path sampled every 0.1 m, the true label
+below each sample by a ray cast straight down onto the ground-truth mesh; the same accounting
+prints its figures in ``tools/bench_plan.py --restricted-audit``). It must never exceed the
+planner's figure by more than one grid spacing; the planner's figure, in turn, is the one the
+orienteering kept within the limit and ``check_safety`` re-checked.
 """
 
 from __future__ import annotations
@@ -28,6 +25,7 @@ from planning.orienteering import expand, metric_closure, reward_nodes, solve
 from planning.pipeline import make_plan, zones
 from planning.scene.heightfield import HeightField
 from planning.scene.proxy import ProxyModel
+from simworld.path_truth import STEP_M, true_label_metres as true_restricted_m
 from simworld.raycast_proxy import proxy_from_nadir_rays
 from simworld.synthetic import SyntheticScene, build_scene
 from planning.trajectory import check_safety, from_poses, restricted_lengths, \
@@ -35,41 +33,10 @@ from planning.trajectory import check_safety, from_poses, restricted_lengths, \
 
 from conftest import ROOT, write_mission
 
-STEP_M = 0.1
 # Random layouts whose target has a street 7-8 m away and lies well inside the map (picked with
 # build_scene("random", s) over seeds 1-24: many put the target at the map's border, a road
 # through it or 18-25 m away; a street area in the planning box is asserted below).
 RANDOM_SEEDS = (3, 6, 16)
-
-
-def true_restricted_m(path_enu: np.ndarray, gt: SyntheticScene, labels) -> np.ndarray:
-    """(len(labels),) 3D metres of ``path_enu`` whose true label below is restricted."""
-    p = np.asarray(path_enu, float)
-    mids, lens = [], []
-    for a, b in zip(p[:-1], p[1:]):
-        seg = float(np.linalg.norm(b - a))
-        if seg > 0:
-            n = int(np.ceil(seg / STEP_M))
-            mids.append(a + ((np.arange(n) + 0.5) / n)[:, None] * (b - a))
-            lens.append(np.full(n, seg / n))
-    mids, lens = np.concatenate(mids), np.concatenate(lens)
-    rays = o3d.core.Tensor(np.hstack([mids + [0, 0, 0.01], np.tile([0, 0, -1.0], (len(mids), 1))])
-                           .astype(np.float32))
-    terrain = gt.face_instance == 0
-    below = []
-    for faces in (np.ones(len(gt.triangles), bool), terrain):
-        rs = o3d.t.geometry.RaycastingScene()
-        rs.add_triangles(o3d.core.Tensor(gt.vertices.astype(np.float32)),
-                         o3d.core.Tensor(gt.triangles[faces].astype(np.uint32)))
-        hit = rs.cast_rays(rays)["primitive_ids"].numpy()
-        lab = np.full(len(mids), 255, np.uint8)
-        ok = hit != rs.INVALID_ID
-        lab[ok] = gt.face_labels[faces][hit[ok]]
-        below.append(lab)
-    first, ground = below
-    ground = np.where(np.isin(first, [L.CAR, L.TREE]), ground, 255)
-    return np.array([lens[(L.base_label(first) == l) | (first == l) | (L.base_label(ground) == l)
-                          | (ground == l)].sum() for l in labels])
 
 
 def _scene_of(lo, hi, faces_xy, labels) -> SyntheticScene:

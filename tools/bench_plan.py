@@ -180,6 +180,113 @@ def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> 
               f"{tr.length_m:.0f} | {dt:.1f} |")
 
 
+# --restricted-audit: the cases of tests/test_restricted_length.py. On the random layouts the
+# street is wider or lies between home and target: 25 m let the plans cross it (as in the test).
+AUDIT_CASES = (("house", 0, "missions/house_bs.toml", None),
+               ("lshape", 0, "missions/lshape.toml", None),
+               *(("random", s, "missions/house_bs.toml", 25.0) for s in (3, 6, 16)))
+
+
+def audit_mission(scene: str, seed: int, base: str, street_m: float | None) -> Path:
+    """The mission of one audit case: ``base`` itself for the embedded scenes; for a random
+    layout its scene files (tools/bench_sites.py) with ``base``'s airspace, the street limit
+    ``street_m``, the target seed on the roof and a take-off spot off the street."""
+    if seed == 0:
+        return ROOT / base
+    sys.path.insert(0, str(ROOT / "tools"))
+    import open3d as o3d
+    from bench_sites import CACHE, site_mission
+    from planning.pipeline import suggest_home
+    from planning.scene.airspace import build_airspace
+    from planning.scene.proxy import ProxyModel
+    from planning.semantics.target import extract_target
+    from simworld.synthetic import build_scene
+    scene_toml = site_mission(scene, seed, 3.0)
+    path = CACHE / f"audit_{scene}_{seed}.toml"
+    if path.exists():
+        return path
+    s = build_scene(scene, seed)
+    x, y = (float(c) for c in s.target_seed_enu[:2])      # a gable roof rises above the seed
+    ray = o3d.core.Tensor(np.array([[x, y, 60.0, 0, 0, -1]], np.float32))
+    z = 60.0 - float(s.raycasting_scene().cast_rays(ray)["t_hit"].numpy()[0])
+    head = (f'extends = "{scene_toml}"\n\n[airspace]\nprohibited = ["building"]\n'
+            f'restricted = {{ street = {street_m} }}\n\n'
+            f'[target]\nseed_enu_m = {[round(x, 2), round(y, 2), round(z, 2)]}\n')
+    path.write_text(head)
+    m = load_mission(path)
+    p = ProxyModel.from_ply(m.scene.proxy)
+    air = build_airspace(m, p, extract_target(p, m.target.seed_enu_m))
+    home = suggest_home(air, m.vehicle.home_enu_m)
+    path.write_text(head + f"\n[vehicle]\nhome_enu_m = {home.tolist()}\n")
+    return path
+
+
+def restricted_audit(time_limit_s: float | None) -> None:
+    """Metres above each restricted label per plan: as the planner reports them, as the
+    independent ray cast on the TRUE scene counts them (simworld.path_truth), and by the old
+    rule (horizontal ground track over the label's own cells: no climbs, no margin), so the
+    under-count that rule had can be re-measured on today's plans."""
+    from planning import labels as L
+    from planning.trajectory import restricted_lengths
+    from simworld.path_truth import true_label_metres
+    from simworld.synthetic import SyntheticScene
+    print("\n## restricted audit: metres above restricted labels, reported vs true")
+    print("| case | label | limit m | reported m | true (ray-cast) m | true − reported m | "
+          "old rule (2D, raw label) m | grid m | true ≤ reported + grid | note |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for scene, seed, base, street_m in AUDIT_CASES:
+        m = mission_for_bench(audit_mission(scene, seed, base, street_m), time_limit_s)
+        result = make_plan(m, baselines=False)
+        site, traj = result.site, result.trajectory
+        note = cap_note()
+        labels = site.airspace.restricted_labels
+        gt = SyntheticScene.from_ply(m.scene.ground_truth)
+        reported = restricted_lengths(site.airspace, traj, labels)
+        true = true_label_metres(traj.positions, gt, labels)
+        f = site.airspace.field
+        flat = traj.positions.copy()
+        flat[:, 2] = 0.0
+        old = f.mask_lengths(flat[:-1], flat[1:], [f.over(lab) for lab in labels]).sum(axis=0)
+        grid = m.viewpoints.grid_spacing_m
+        for lab, lim, r, t, o in zip(labels, site.airspace.restricted_limits_m, reported, true,
+                                     old):
+            name = L.name_of(lab)
+            assert abs(result.plan["metrics"]["restricted_length_m"][name] - r) < 0.01
+            print(f"| {scene} {seed} ({Path(base).stem}) | {name} | {lim:g} | {r:.1f} | "
+                  f"{t:.1f} | {t - r:+.1f} | {o:.1f} | {grid:g} | "
+                  f"{'yes' if t <= r + grid else 'NO'} | {note} |")
+
+
+def plan_summary(path: str, time_limit_s: float | None) -> None:
+    """``gcs plan``'s run on one mission, with its baselines: the figures of its plan.json
+    (length, images, certainty, restricted metres, baselines, stage timings), wall time and
+    this process's peak memory. Run it alone in its process for a site's memory figure."""
+    m = mission_for_bench(path, time_limit_s)
+    t0 = time.perf_counter()
+    r = make_plan(m, baselines=True)
+    wall = time.perf_counter() - t0
+    mt = r.plan["metrics"]
+    pr = mt["predicted"]
+    print(f"\n## {path}: proxy -> plan.json {wall:.1f} s wall (baselines included), peak memory "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB {cap_note()}")
+    print("stages s: " + ", ".join(f"{k} {v:.1f}" for k, v in mt["timings_s"].items()))
+    print(f"graph: {mt['graph']}; surface points {pr['surface_points']}")
+    print(f"plan: {mt['path_length_m']:.0f} m, {mt['images']} images, certainty "
+          f"{pr['certainty']:.3f} (Eq. 7 {pr['certainty_eq7']:.3f}), seen "
+          f"{pr['fraction_seen']:.2f}, from >= 3 segments {pr['fraction_segments_ge_3']:.2f}, "
+          f"prohibited viewpoints {mt['prohibited_viewpoints']}, flight time "
+          f"{mt['flight_time_s']:.0f} s")
+    from planning import labels as L
+    air = r.site.airspace
+    limit = {L.name_of(lab): lim for lab, lim in zip(air.restricted_labels,
+                                                     air.restricted_limits_m)}
+    print("restricted m: " + (", ".join(f"{k} {v:.1f} (limit {limit[k]:g})" for k, v in
+                                        mt["restricted_length_m"].items()) or "none"))
+    print("baselines: " + "; ".join(
+        f"{k} {b['path_length_m']:.0f} m / {b['images']} images / {b['certainty']:.3f}"
+        f"{'' if b['safe'] else ' (unsafe)'}" for k, b in mt["baselines"].items()))
+
+
 def scale_one(spec: str) -> dict:
     """Plan one site from scratch in this process; figures as a dict (one JSON line)."""
     t0 = time.perf_counter()
@@ -231,6 +338,10 @@ def main() -> None:
     ap.add_argument("--ablation", nargs="+", metavar="SITE", help="solver stages switched off")
     ap.add_argument("--scale", nargs="+", metavar="SITE", help="time and memory vs size")
     ap.add_argument("--scale-one", metavar="SITE", help=argparse.SUPPRESS)
+    ap.add_argument("--summary", nargs="+", metavar="MISSION",
+                    help="gcs plan's figures (plan, baselines, timings, memory) per mission")
+    ap.add_argument("--restricted-audit", action="store_true",
+                    help="metres above restricted labels: reported vs ray-cast on the truth")
     ap.add_argument("--step", type=float, default=25.0, help="--curves: budget ladder step, m")
     ap.add_argument("--time-limit", type=float, default=None,
                     help="override optimization.time_limit_s (every run)")
@@ -244,6 +355,13 @@ def main() -> None:
     print(f"commit {commit}")
     if args.scale:
         scale(args.scale)
+        return
+    if args.restricted_audit:
+        restricted_audit(args.time_limit)
+        return
+    if args.summary:
+        for path in args.summary:
+            plan_summary(path, args.time_limit)
         return
     if args.curves or args.ablation:
         worst = [curves(s, step_m=args.step, time_limit_s=args.time_limit)

@@ -39,6 +39,7 @@ import argparse
 import json
 import logging
 import multiprocessing as mp
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -599,7 +600,10 @@ def main(argv=None) -> int:
         save_weights(model, a.out, meta={k: v for k, v in train_info.items()})
         log.info("saved %s (%.2f MB)", a.out, a.out.stat().st_size / 1e6)
 
-    report = {"weights": str(a.out.relative_to(ROOT) if a.out.is_relative_to(ROOT) else a.out),
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip()
+    report = {"commit": commit,
+              "weights": str(a.out.relative_to(ROOT) if a.out.is_relative_to(ROOT) else a.out),
               "train": train_info,
               "house": evaluate_scene(model, "house"),
               "lshape": evaluate_scene(model, "lshape"),
