@@ -18,7 +18,8 @@ upload and `gcs.session.fly` at the same speed factor; the figures come from eac
 
     .venv/bin/python tools/bench_link.py [--plan DIR] [--speed 10] [--only sim|px4]
 
-Without --plan the House is planned first (missions/house.toml). Prints the git commit.
+Without --plan the House is planned first (missions/house.toml, tour-search cap 60 s so work
+limits end it: the deterministic plan). Prints the git commit.
 """
 
 from __future__ import annotations
@@ -181,8 +182,10 @@ def main() -> None:
         from planning.config import load_mission
         from planning.pipeline import make_plan, write_plan_dir
         src = work / "house"
-        write_plan_dir(src, make_plan(load_mission(ROOT / "missions/house.toml"),
-                                      baselines=False))
+        # The tour search's cap raised so that work limits end it on a loaded machine: the
+        # House plan of the README (deterministic), not one cut by the clock.
+        mission = load_mission(ROOT / "missions/house.toml").with_overrides(time_limit_s=60.0)
+        write_plan_dir(src, make_plan(mission, baselines=False))
     else:
         src = a.plan
     plan = json.loads((src / "plan.json").read_text())
