@@ -428,7 +428,7 @@ def main() -> None:
 
     g1, g01 = res[1.0], res[0.1]
     nbv = res["nbv"]
-    print(f"\nλ=1 vs λ=0.1: certainty {100 * (g1[1]['certainty'] / g01[1]['certainty'] - 1):+.1f} %"
+    print(f"\nλ=1 vs λ=0.1: certainty {100 * (g1[1]['certainty'] / g01[1]['certainty'] - 1):+.2f} %"
           f", length ×{g1[0].length_m / g01[0].length_m:.2f}  (targets: ≥ −5 %, ≤ ×0.55)")
     print(f"global λ=1 vs NBV: certainty {g1[1]['certainty']:.3f} vs {nbv[1]['certainty']:.3f}, "
           f"length ×{g1[0].length_m / nbv[0].length_m:.2f}; vs random: {res['random'][1]:.3f}, "
