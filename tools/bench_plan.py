@@ -177,7 +177,7 @@ def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> 
         dt = time.perf_counter() - t0
         p = evaluate(site, tr)[0]
         print(f"| {name} | {patch * p['R'] - lam * tr.length_m:.1f} | {p['certainty']:.3f} | "
-              f"{tr.length_m:.0f} | {dt:.1f} |")
+              f"{tr.length_m:.0f} | {dt:.1f} | {cap_note()}")
 
 
 # --restricted-audit: the cases of tests/test_restricted_length.py. On the random layouts the
@@ -188,37 +188,25 @@ AUDIT_CASES = (("house", 0, "missions/house_bs.toml", None),
 
 
 def audit_mission(scene: str, seed: int, base: str, street_m: float | None) -> Path:
-    """The mission of one audit case: ``base`` itself for the embedded scenes; for a random
-    layout its scene files (tools/bench_sites.py) with ``base``'s airspace, the street limit
-    ``street_m``, the target seed on the roof and a take-off spot off the street."""
+    """The mission of one audit case, as tests/test_restricted_length.py builds it: ``base``
+    itself for the embedded scenes; for a random layout its scene files and a mission extending
+    ``base`` (tests/conftest.write_mission, which also picks the take-off spot) with the street
+    limit ``street_m`` and the target seed on the roof below the layout's seed."""
     if seed == 0:
         return ROOT / base
-    sys.path.insert(0, str(ROOT / "tools"))
     import open3d as o3d
-    from bench_sites import CACHE, site_mission
-    from planning.pipeline import suggest_home
-    from planning.scene.airspace import build_airspace
-    from planning.scene.proxy import ProxyModel
-    from planning.semantics.target import extract_target
+    sys.path[:0] = [str(ROOT / "tools"), str(ROOT / "tests")]
+    from bench_sites import CACHE
+    from conftest import write_mission
     from simworld.synthetic import build_scene
-    scene_toml = site_mission(scene, seed, 3.0)
-    path = CACHE / f"audit_{scene}_{seed}.toml"
-    if path.exists():
-        return path
     s = build_scene(scene, seed)
     x, y = (float(c) for c in s.target_seed_enu[:2])      # a gable roof rises above the seed
     ray = o3d.core.Tensor(np.array([[x, y, 60.0, 0, 0, -1]], np.float32))
     z = 60.0 - float(s.raycasting_scene().cast_rays(ray)["t_hit"].numpy()[0])
-    head = (f'extends = "{scene_toml}"\n\n[airspace]\nprohibited = ["building"]\n'
-            f'restricted = {{ street = {street_m} }}\n\n'
-            f'[target]\nseed_enu_m = {[round(x, 2), round(y, 2), round(z, 2)]}\n')
-    path.write_text(head)
-    m = load_mission(path)
-    p = ProxyModel.from_ply(m.scene.proxy)
-    air = build_airspace(m, p, extract_target(p, m.target.seed_enu_m))
-    home = suggest_home(air, m.vehicle.home_enu_m)
-    path.write_text(head + f"\n[vehicle]\nhome_enu_m = {home.tolist()}\n")
-    return path
+    extra = (f"\n[target]\nseed_enu_m = {[round(x, 2), round(y, 2), round(z, 2)]}\n"
+             f'[airspace]\nprohibited = ["building"]\nrestricted = {{ street = {street_m} }}\n')
+    return write_mission(CACHE / f"audit_{scene}{seed}", scene, seed, base=Path(base).stem,
+                         extra=extra)
 
 
 def restricted_audit(time_limit_s: float | None) -> None:
