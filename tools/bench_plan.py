@@ -250,6 +250,11 @@ def plan_summary(path: str, time_limit_s: float | None) -> None:
     (length, images, certainty, restricted metres, baselines, stage timings), wall time and
     this process's peak memory. Run it alone in its process for a site's memory figure."""
     m = mission_for_bench(path, time_limit_s)
+    if not m.scene.proxy.exists() and m.scene.proxy_import is not None:
+        from gcs.cli_import import build_proxy        # what `gcs plan` does on a first run
+        t0 = time.perf_counter()
+        build_proxy(m)
+        print(f"\n{path}: proxy built from [scene.import] in {time.perf_counter() - t0:.0f} s")
     t0 = time.perf_counter()
     r = make_plan(m, baselines=True)
     wall = time.perf_counter() - t0
