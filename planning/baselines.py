@@ -67,7 +67,8 @@ class _Walker:
             if p >= 0:
                 k = self._edge[(p, int(v))]
                 self.home_dist[v] = self.home_dist[p] + graph.w_eucl[k]
-                self.home_sem[v] = self.home_sem[p] + graph.w_sem[k]
+                if len(self.limits):     # the random walk keeps no limits: w_sem has columns
+                    self.home_sem[v] = self.home_sem[p] + graph.w_sem[k]   # that home_sem lacks
 
     def _sem_of(self, path: list[int]) -> np.ndarray:
         out = np.zeros(len(self.limits))
