@@ -16,6 +16,14 @@ closed (each prefix plus the way home, a plan that could be flown).
 ``--scale SITE ...``: each site planned (λ plan) in a fresh process: viewpoints (candidates),
 surface points, visibility pairs, wall time per stage and peak memory, and the growth of time
 and memory against candidates × surface points between consecutive sites.
+``--restricted-audit``: metres above restricted labels on the cases of
+tests/test_restricted_length.py, as the planner reports them, as a downward ray cast on the TRUE
+scene counts them (simworld/path_truth.py) and by the old rule (2D track over the raw label).
+``--summary MISSION ...``: ``gcs plan``'s figures per mission (plan, baselines, stage timings,
+peak memory; a missing proxy is built from ``[scene.import]`` first, as ``gcs plan`` does).
+``--time-limit S`` raises the tour search's time cap for every run, so that work limits, not
+the clock, end each search on a loaded machine; any row whose search still stopped at its cap
+says ``TIME CAP HIT`` (its plan may differ between runs).
 Every run prints the git commit.
 """
 
