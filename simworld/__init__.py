@@ -12,5 +12,7 @@ renders, and evaluation reconstructs rendered photos of a plan and scores them a
 - :mod:`.raycast_proxy` — a proxy made by casting nadir rays into the truth (what a perfect
   exploration would give: the reference the real photo path is compared with);
 - :mod:`.exploration_photos` — an exploration plan's photos rendered into the vehicle's photo
-  format, so photos → proxy runs without a vehicle.
+  format, so photos → proxy runs without a vehicle;
+- :mod:`.path_truth` — what a flown path was really above (metres per true label, by a
+  downward ray cast), the independent check of the planner's restricted metres.
 """
