@@ -38,7 +38,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check planning gcs tests tools
+	$(VENV)/bin/ruff check planning simworld gcs tests tools
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
