@@ -82,15 +82,16 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Render the plan's images, reconstruct (pycolmap SfM + CPU dense MVS), score vs GT."""
         from planning.errors import PlanningError
-        from planning.evaluation import SfmOptions, evaluate_plan_dir, load_plan_input
+        from planning.evaluation import evaluate_plan_dir, load_plan_input
+        from planning.reconstruction import ReconstructionOptions
         from planning.io_util import write_json
 
         try:
             inp = load_plan_input(plan_dir, scene, seed, gsd_cm)
             with console.status(f"evaluating {len(inp.captures)} images ..."):
-                record = evaluate_plan_dir(inp, SfmOptions(spatial=spatial,
-                                                           sequential_overlap=overlap),
-                                           dense=dense)
+                record = evaluate_plan_dir(
+                    inp, ReconstructionOptions(spatial=spatial, sequential_overlap=overlap),
+                    dense=dense)
             write_json(plan_dir / "evaluation.json", record)
         except PlanningError as e:
             raise fail(e)

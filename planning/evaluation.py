@@ -1,27 +1,21 @@
-"""Reconstruction evaluation: render a plan's images, run SfM, score the points against the GT.
+"""Reconstruction evaluation in the synthetic world: render a plan's photos, reconstruct, score.
 
 Paper §4.1.3 / Table 3: images rendered at the planned viewpoints are processed by
 photogrammetry software and the resulting point cloud is compared with the ground-truth model.
-Here the photogrammetry is COLMAP through pycolmap, on the CPU:
+This module is the synthetic world's half of that experiment; the photogrammetry itself is the
+planning side's (:mod:`planning.reconstruction`: the shared COLMAP pipeline, sequential and
+spatial matching, CPU dense stereo), which sees only the rendered RGB photos:
 
-1. :func:`render_captures` renders every capture viewpoint with the scene renderer
-   (:mod:`planning.scene.render`, textured and lit; no GT depth or labels go further);
-2. :func:`reconstruct` — SIFT features, matching of temporal neighbours only (sequential
-   matching: consecutive images must really match, as in the paper), optionally plus spatial
-   matching of images whose known positions are close (GPS prior), incremental mapping with the
-   known, fixed intrinsics; every model is then registered to ENU by a similarity transform
-   estimated from its image centres and the planned camera positions
-   (``pycolmap.align_reconstruction_to_locations``);
+1. :func:`render_captures` renders every capture viewpoint with the scene renderer (textured
+   and lit; no GT depth or labels go further);
+2. :func:`planning.reconstruction.reconstruct` and :func:`planning.reconstruction.dense_all`
+   turn the photos into ENU-registered models and dense points;
 3. :func:`score_points` — the protocol of the paper and of Tanks and Temples:
    precision(d) = share of reconstructed target points within d of the GT surface,
    completeness(d) = share of visible GT surface samples within d of a reconstructed target
    point, F = 2PC / (P + C), for d = 5 and 10 cm; density = share of reconstructed target points
-   whose nearest neighbour is closer than GSD and 1.5·GSD.
-
-Points are the **sparse** SfM points: COLMAP's dense step (patch-match stereo) needs CUDA and
-pycolmap's CPU build has none, so every plan is compared on the same sparse footing. Sparse
-completeness and density are therefore far below the paper's dense figures; the ordering of
-plans is what the comparison is for. ``points_kind`` in every result says so.
+   whose nearest neighbour is closer than GSD and 1.5·GSD. ``points_kind`` says whether the
+   dense points or the sparse SfM points were scored.
 
 Which reconstructed points are "target points": those whose closest surface in the whole GT
 scene belongs to the target instance (points on the ground, trees, cars and neighbours are not
@@ -36,7 +30,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +38,8 @@ import open3d as o3d
 
 from .camera import CameraIntrinsics
 from .errors import InputError
+from .reconstruction import (Captures, ReconstructionOptions, captures_from_plan, dense_all,
+                             reconstruct)
 
 log = logging.getLogger(__name__)
 
@@ -61,51 +57,7 @@ GT_VISIBILITY_DIRECTIONS = 96
 GT_MIN_COS = 0.087
 # Ray origins start this far off the surface so a ray does not hit its own face (float32 rays).
 RAY_OFFSET_M = 2e-3
-# Similarity registration to ENU: RANSAC inlier threshold on camera centres (metres). The
-# positions are exact in simulation; 0.5 m leaves room for a poorly conditioned SfM model.
-ALIGN_MAX_ERROR_M = 0.5
 POINTS_KIND = "sparse"
-
-
-# ------------------------------------------------------------------------------- plan input
-@dataclass(frozen=True, eq=False)
-class Captures:
-    """Capture viewpoints of a plan, in flight order.
-
-    ``names`` image file names (sorted order = flight order, which sequential matching relies
-    on); ``positions_enu`` (n, 3) metres; ``yaw_deg`` (n,) clockwise from north;
-    ``pitch_deg`` (n,) 0 horizontal, -90 nadir.
-    """
-
-    names: tuple[str, ...]
-    positions_enu: np.ndarray
-    yaw_deg: np.ndarray
-    pitch_deg: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.names)
-
-    @classmethod
-    def from_arrays(cls, positions_enu, yaw_deg, pitch_deg) -> Captures:
-        p = np.asarray(positions_enu, dtype=np.float64).reshape(-1, 3)
-        yaw = np.asarray(yaw_deg, dtype=np.float64).reshape(-1)
-        pitch = np.asarray(pitch_deg, dtype=np.float64).reshape(-1)
-        if not (len(p) == len(yaw) == len(pitch)):
-            raise ValueError("positions, yaw and pitch differ in length")
-        names = tuple(f"img_{i:04d}.png" for i in range(len(p)))
-        return cls(names, p, yaw, pitch)
-
-
-def captures_from_plan(plan, source: str = "plan.json") -> Captures:
-    """The ``capture: true`` waypoints of a plan (a :class:`planning.plan_file.Plan` or a
-    plan.json mapping), in order."""
-    from .plan_file import as_plan
-
-    pos, yaw, pitch = as_plan(plan, source).captures()
-    if not len(pos):
-        raise InputError("the plan has no capture waypoints; nothing to reconstruct",
-                         source=source, key="waypoints")
-    return Captures.from_arrays(pos, yaw, pitch)
 
 
 # ------------------------------------------------------------------------------- ground truth
@@ -299,236 +251,6 @@ def completeness_by_surface(points_enu: np.ndarray, scene, gt: GroundTruthSurfac
     return out
 
 
-# ------------------------------------------------------------------------------- SfM
-@dataclass(frozen=True)
-class SfmOptions:
-    """Knobs of the COLMAP run. Defaults are sized for 150 images of 750×500 px on 2 cores."""
-
-    # After the sequential run, add GPS-prior spatial matches to the same database and map
-    # again: both registrations are reported (issue 15); scores use the sequential one.
-    spatial: bool = True
-    sequential_overlap: int = 10          # temporal neighbours matched per image (window W)
-    spatial_max_neighbors: int = 10
-    spatial_max_distance_m: float = 20.0
-    max_num_features: int = 4096
-    # Below COLMAP's 0.0067: rendered façades are low-contrast; 0.004 gives ~2-3x the features
-    # (and sparse points) at ~1.5x the extraction and matching time.
-    sift_peak_threshold: float = 0.004
-    min_model_size: int = 3               # smaller fragments are not reported as models
-    # With only temporal neighbours matched, a new image often shares few 3-view tracks with the
-    # model (orbits turning round a corner): keeping two-view tracks and accepting 15 2D-3D
-    # inliers (COLMAP: 30) keeps such sequences in one piece; intrinsics are fixed, so a
-    # 15-inlier P3P pose is still well determined, and the ENU registration RMSE checks it.
-    keep_two_view_tracks: bool = True
-    abs_pose_min_inliers: int = 15
-    num_threads: int = -1
-    seed: int = 0
-
-
-@dataclass(frozen=True, eq=False)
-class SfmModel:
-    """One reconstructed model, registered to ENU.
-
-    ``image_names`` registered images; ``points_enu`` (p, 3) metres; ``point_errors_px`` (p,)
-    mean reprojection error per point; ``centres_enu`` (r, 3) registered camera centres;
-    ``alignment_rmse_m`` RMS distance of those centres to the planned positions;
-    ``scale`` of the similarity (model units → metres).
-    """
-
-    image_names: tuple[str, ...]
-    points_enu: np.ndarray
-    point_errors_px: np.ndarray
-    centres_enu: np.ndarray
-    alignment_rmse_m: float
-    scale: float
-    num_observations: int
-    # Poses (camera axes in ENU) and point tracks of the ENU-registered model, as
-    # planning.sfm.SparseModel (the proxy pipeline's converter): what dense stereo needs.
-    sparse: object = None
-
-
-@dataclass(frozen=True, eq=False)
-class SfmResult:
-    models: tuple[SfmModel, ...]
-    num_images: int
-    unaligned_models: int
-    timings_s: dict[str, float] = field(default_factory=dict)
-    spatial: "SfmResult | None" = None    # the same database with spatial matches added
-
-    @property
-    def registered_names(self) -> set[str]:
-        return {n for m in self.models for n in m.image_names}
-
-    @property
-    def points_enu(self) -> np.ndarray:
-        if not self.models:
-            return np.zeros((0, 3))
-        return np.concatenate([m.points_enu for m in self.models])
-
-    @property
-    def mean_reprojection_error_px(self) -> float | None:
-        """Observation-weighted over all models (as COLMAP weighs it within one)."""
-        w = np.array([m.num_observations for m in self.models], float)
-        e = [float(np.mean(m.point_errors_px)) if len(m.point_errors_px) else 0.0
-             for m in self.models]
-        return float(np.average(e, weights=w)) if w.sum() > 0 else None
-
-    def summary(self) -> dict:
-        largest = max((len(m.image_names) for m in self.models), default=0)
-        rmse = [m.alignment_rmse_m for m in self.models]
-        return {"images": self.num_images, "registered": len(self.registered_names),
-                "registered_fraction": len(self.registered_names) / max(self.num_images, 1),
-                "registered_fraction_largest": largest / max(self.num_images, 1),
-                "models": len(self.models), "unaligned_models": self.unaligned_models,
-                "mean_reprojection_error_px": self.mean_reprojection_error_px,
-                "alignment_rmse_m": max(rmse) if rmse else None,
-                "points": int(sum(len(m.points_enu) for m in self.models))}
-
-
-def _pycolmap():
-    import pycolmap  # heavy import; only the SfM step needs it
-    return pycolmap
-
-
-def _write_pose_priors(database_path: Path, captures: Captures) -> None:
-    """Store the planned positions as Cartesian pose priors (what spatial matching reads)."""
-    pycolmap = _pycolmap()
-    pos = dict(zip(captures.names, captures.positions_enu))
-    db = pycolmap.Database.open(str(database_path))
-    try:
-        for img in db.read_all_images():
-            if img.name in pos:
-                db.write_pose_prior(pycolmap.PosePrior(
-                    corr_data_id=img.data_id, position=np.asarray(pos[img.name], float),
-                    position_covariance=np.eye(3) * 0.25,
-                    coordinate_system=pycolmap.PosePriorCoordinateSystem.CARTESIAN))
-    finally:
-        db.close()
-
-
-def _register_model(rec, captures: Captures) -> SfmModel | None:
-    """Similarity-register one pycolmap Reconstruction to ENU; None when it cannot be."""
-    pycolmap = _pycolmap()
-    index = {n: i for i, n in enumerate(captures.names)}
-    names = sorted(rec.images[i].name for i in rec.reg_image_ids())
-    names = [n for n in names if n in index]
-    if len(names) < 3:
-        return None
-    ransac = pycolmap.RANSACOptions(max_error=ALIGN_MAX_ERROR_M)
-    sim = pycolmap.align_reconstruction_to_locations(
-        rec, names, captures.positions_enu[[index[n] for n in names]], 3, ransac)
-    if sim is None:
-        return None
-    rec.transform(sim)
-    by_name = {rec.images[i].name: rec.images[i] for i in rec.reg_image_ids()}
-    centres = np.array([by_name[n].projection_center() for n in names])
-    planned = captures.positions_enu[[index[n] for n in names]]
-    rmse = float(np.sqrt(np.mean(np.sum((centres - planned) ** 2, axis=1))))
-    pts = rec.points3D
-    xyz = np.array([p.xyz for p in pts.values()]).reshape(-1, 3)
-    err = np.array([p.error for p in pts.values()], float)
-    from .sfm import _to_sparse
-
-    return SfmModel(tuple(names), xyz, err, centres, rmse, float(sim.scale),
-                    int(rec.compute_num_observations()), _to_sparse(rec, list(captures.names)))
-
-
-def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, work_dir: Path,
-                options: SfmOptions = SfmOptions()) -> SfmResult:
-    """COLMAP SfM of ``captures.names`` in ``image_dir``; models registered to ENU.
-
-    Writes ``work_dir/database.db`` and ``work_dir/sparse/<k>/`` (the ENU-registered models,
-    COLMAP binary format) of the sequential matches; with ``options.spatial`` also
-    ``work_dir/sparse_spatial/<k>/`` of the sequential + spatial matches (``result.spatial``).
-    Intrinsics are the known camera's (PINHOLE), held fixed.
-    """
-    from .sfm import _colmap_quiet
-
-    pycolmap = _pycolmap()
-    _colmap_quiet(pycolmap)             # COLMAP's per-image INFO lines only with debug logging
-    work_dir = Path(work_dir)
-    work_dir.mkdir(parents=True, exist_ok=True)
-    db_path = work_dir / "database.db"
-    if db_path.exists():
-        db_path.unlink()
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-
-    K = camera.K
-    reader = pycolmap.ImageReaderOptions(
-        camera_model="PINHOLE", camera_params=f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}")
-    extraction = pycolmap.FeatureExtractionOptions(num_threads=options.num_threads)
-    extraction.sift.max_num_features = options.max_num_features
-    extraction.sift.peak_threshold = options.sift_peak_threshold
-    pycolmap.extract_features(db_path, image_dir, image_names=list(captures.names),
-                              camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
-                              extraction_options=extraction, device=pycolmap.Device.cpu)
-    timings["features"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    matching = pycolmap.FeatureMatchingOptions(num_threads=options.num_threads)
-    seq = pycolmap.SequentialPairingOptions(overlap=options.sequential_overlap,
-                                            quadratic_overlap=False)
-    pycolmap.match_sequential(db_path, matching_options=matching, pairing_options=seq,
-                              device=pycolmap.Device.cpu)
-    timings["matching"] = time.perf_counter() - t0
-    result = _map(db_path, image_dir, work_dir / "sparse", captures, options, timings, "mapping")
-    spatial = None
-    if options.spatial:
-        t0 = time.perf_counter()
-        _write_pose_priors(db_path, captures)
-        pairing = pycolmap.SpatialPairingOptions(
-            ignore_z=False, max_num_neighbors=options.spatial_max_neighbors,
-            max_distance=options.spatial_max_distance_m)
-        pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=pairing,
-                               device=pycolmap.Device.cpu)
-        timings["matching_spatial"] = time.perf_counter() - t0
-        spatial = _map(db_path, image_dir, work_dir / "sparse_spatial", captures, options,
-                       timings, "mapping_spatial")
-    return SfmResult(result.models, result.num_images, result.unaligned_models, timings,
-                     spatial)
-
-
-def _map(db_path: Path, image_dir: Path, out_dir: Path, captures: Captures,
-         options: SfmOptions, timings: dict, key: str) -> SfmResult:
-    """Incremental mapping of the matches in ``db_path``; models ENU-registered, written to
-    ``out_dir/<k>/`` largest first."""
-    pycolmap = _pycolmap()
-    t0 = time.perf_counter()
-    mapping = pycolmap.IncrementalPipelineOptions(
-        min_model_size=options.min_model_size, num_threads=options.num_threads,
-        random_seed=options.seed, ba_refine_focal_length=False,
-        ba_refine_principal_point=False, ba_refine_extra_params=False)
-    mapping.mapper.abs_pose_refine_focal_length = False
-    mapping.mapper.abs_pose_refine_extra_params = False
-    mapping.mapper.abs_pose_min_num_inliers = options.abs_pose_min_inliers
-    mapping.triangulation.ignore_two_view_tracks = not options.keep_two_view_tracks
-    raw_dir = out_dir.with_name(out_dir.name + "_raw")
-    shutil.rmtree(raw_dir, ignore_errors=True)
-    raw_dir.mkdir(parents=True)
-    recs = pycolmap.incremental_mapping(db_path, image_dir, raw_dir, mapping)
-    timings[key] = time.perf_counter() - t0
-
-    models, unaligned = [], 0
-    shutil.rmtree(out_dir, ignore_errors=True)
-    for k, rec in sorted(recs.items()):
-        m = _register_model(rec, captures)
-        if m is None:
-            unaligned += 1
-            continue
-        models.append((m, rec))
-    models.sort(key=lambda mr: -len(mr[0].image_names))
-    for k, (m, rec) in enumerate(models):
-        d = out_dir / str(k)
-        d.mkdir(parents=True)
-        rec.write(str(d))
-    shutil.rmtree(raw_dir, ignore_errors=True)
-    res = SfmResult(tuple(m for m, _ in models), len(captures), unaligned)
-    log.info("SfM (%s): %d/%d images registered in %d model(s), %d points", out_dir.name,
-             len(res.registered_names), len(captures), len(res.models), len(res.points_enu))
-    return res
-
-
 # ------------------------------------------------------------------------------- end to end
 def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_dir: Path) -> None:
     """Render every capture to ``image_dir/<name>`` (PNG, lossless): the only images SfM sees."""
@@ -544,83 +266,8 @@ def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_d
             image_dir / name)
 
 
-def dense_points(model: SfmModel, image_dir: Path, camera: CameraIntrinsics,
-                 options=None, names: list[str] | None = None):
-    """Dense MVS (:mod:`planning.dense`) of one ENU-registered model's photos (or of the
-    subset ``names`` of them, neighbours chosen within the subset). Returns a DenseResult."""
-    from PIL import Image
-
-    from . import dense as D
-
-    options = options or D.DenseOptions()
-    sp = model.sparse
-    keep = [i for i, n in enumerate(sp.image_names) if names is None or n in set(names)]
-    remap = -np.ones(len(sp.image_names), np.int64)
-    remap[keep] = np.arange(len(keep))
-    # Tracks restricted to the kept images (CSR rebuilt).
-    lengths = np.diff(sp.track_indptr)
-    pt_of = np.repeat(np.arange(len(sp.points_enu)), lengths)
-    ok = remap[sp.track_images] >= 0
-    imgs_t, pts_t = remap[sp.track_images[ok]], pt_of[ok]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(pts_t, minlength=len(sp.points_enu)))])
-    K = D.scale_K(camera.K, options.scale)
-    images = []
-    for i in keep:
-        Rwc = sp.R_world_from_camera[i]
-        R = Rwc.T
-        t = -R @ sp.centres_enu[i]
-        rgb = np.asarray(Image.open(Path(image_dir) / sp.image_names[i]).convert("RGB"))
-        images.append(D.PosedImage(sp.image_names[i], D.to_grey(rgb, options.scale), K, R, t))
-    centres = sp.centres_enu[keep]
-    nbs = D.select_neighbours(centres, sp.points_enu, indptr, imgs_t, options.neighbours,
-                              options.min_angle_deg, options.max_angle_deg,
-                              options.min_shared_points)
-    ranges = []
-    for k, img in enumerate(images):
-        seen = np.unique(pts_t[imgs_t == k])
-        ranges.append(D.depth_range(sp.points_enu[seen], img.R, img.t, img.K, img.grey.shape))
-    return D.dense_reconstruct(images, nbs, ranges, options)
-
-
-def _dense_all(sfm: SfmResult, image_dir: Path, camera: CameraIntrinsics, options,
-               names: list[str] | None = None) -> tuple[np.ndarray, dict]:
-    """Dense points of every model (each with its own poses), merged; summed statistics."""
-    pts, stats = [], {}
-    done: set[str] = set()
-    # COLMAP may place an image in more than one model; each photo gets one depth map, in the
-    # largest model that holds it (the best-constrained poses).
-    wanted = None if names is None else set(names)
-    for m in sorted(sfm.models, key=lambda m: -len(m.image_names)):
-        todo = [n for n in m.image_names
-                if n not in done and (wanted is None or n in wanted)]
-        if len(todo) < 2:
-            continue
-        done.update(todo)
-        r = dense_points(m, image_dir, camera, options, todo)
-        pts.append(r.points_enu)
-        for k, v in r.stats.items():
-            if k in ("images", "seconds", "depth_seconds", "points_before_fusion", "points",
-                     "pixels", "raw_valid_pixels", "consistent_pixels"):
-                stats[k] = stats.get(k, 0) + v
-            elif k not in stats:
-                stats[k] = v
-    if stats.get("images"):
-        stats["seconds_per_image"] = round(stats["seconds"] / stats["images"], 2)
-        stats["raw_valid_fraction"] = round(stats["raw_valid_pixels"] / stats["pixels"], 4)
-        stats["consistent_fraction"] = round(stats["consistent_pixels"] / stats["pixels"], 4)
-    P = np.concatenate(pts) if pts else np.zeros((0, 3))
-    return P, stats
-
-
-def _registration(sfm: SfmResult) -> dict:
-    keys = ("images", "registered", "registered_fraction", "registered_fraction_largest",
-            "models", "points")
-    s = sfm.summary()
-    return {k: s[k] for k in keys}
-
-
 def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_dir: Path,
-                      gsd_m: float, options: SfmOptions = SfmOptions(),
+                      gsd_m: float, options: ReconstructionOptions = ReconstructionOptions(),
                       gt: GroundTruthSurface | None = None, dense=True,
                       subsets: dict[str, list[str]] | None = None) -> dict:
     """Render → reconstruct → (dense) → score one set of captures. Returns the record.
@@ -650,7 +297,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
 
         dopt = dense if isinstance(dense, DenseOptions) else DenseOptions()
         t0 = time.perf_counter()
-        points, record_dense = _dense_all(sfm, work_dir / "images", camera, dopt)
+        points, record_dense = dense_all(sfm, work_dir / "images", camera, dopt)
         timings["dense"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         scores = score_points(points, scene, gt, gsd_m, points_kind="dense")
@@ -658,7 +305,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
         timings["score"] = time.perf_counter() - t0
         for key, names in (subsets or {}).items():
             t0 = time.perf_counter()
-            sub, st = _dense_all(sfm, work_dir / "images", camera, dopt, list(names))
+            sub, st = dense_all(sfm, work_dir / "images", camera, dopt, list(names))
             timings[f"dense_{key}"] = time.perf_counter() - t0
             subset_scores[key] = {"images": len(names),
                                   "registered": len(set(names) & sfm.registered_names),
@@ -669,9 +316,9 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     # CPU seconds of all threads of this process next to the wall time: on a shared machine
     # the wall time says more about the neighbours than about the evaluation.
     cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
-    registration = {"sequential": _registration(sfm)}
+    registration = {"sequential": sfm.registration()}
     if sfm.spatial is not None:
-        registration["sequential+spatial"] = _registration(sfm.spatial)
+        registration["sequential+spatial"] = sfm.spatial.registration()
     rec = {"scene": {"name": scene.name, "seed": int(scene.seed),
                      "target_instance": int(scene.target_instance)},
            "points_kind": scores.points_kind,
@@ -748,7 +395,7 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
     return PlanInput(plan_dir, captures, camera, scene, float(gsd_cm) / 100.0, source)
 
 
-def evaluate_plan_dir(inp: PlanInput, options: SfmOptions = SfmOptions(),
+def evaluate_plan_dir(inp: PlanInput, options: ReconstructionOptions = ReconstructionOptions(),
                       gt: GroundTruthSurface | None = None, dense=True,
                       subsets: dict[str, list[str]] | None = None) -> dict:
     """Evaluate a plan directory; the work products end up in ``plan_dir/evaluation/``.

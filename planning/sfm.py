@@ -3,12 +3,13 @@
 Paper §3.2: the coarse proxy comes from SfM/MVS on the exploration images, put into the flight's
 frame with the UAV's GNSS positions. Here:
 
-1. **SfM** (:func:`run_sfm`, COLMAP through pycolmap): SIFT features (first octave 0, at most
+1. **SfM** (:func:`run_sfm`, COLMAP through the pipeline of :mod:`planning.colmap`, which the
+   plan evaluation shares; :class:`SfmOptions` says what the proxy changes): SIFT features (first octave 0, at most
    :attr:`SfmOptions.max_features` per image), matching of the image pairs whose GPS positions
    lie within one footprint of each other (``match_spatial``; the GPS positions are the pose
    priors, written in the mission ENU frame), incremental mapping with the known intrinsics held
    fixed and the GPS positions as priors in bundle adjustment.
-2. **Registration into ENU** (:func:`register_to_enu`): a robust similarity (LO-RANSAC Sim3,
+2. **Registration into ENU** (:func:`planning.colmap.register_to_enu`): a robust similarity (LO-RANSAC Sim3,
    ``pycolmap.estimate_sim3d_robust``) from the registered camera centres to the images'
    GPS positions; its residual (RMS, metres) is reported. With the priors in bundle adjustment
    the model is already close to ENU; the Sim3 makes the frame explicit and checked. Where the
@@ -31,6 +32,7 @@ frame with the UAV's GNSS positions. Here:
    voting (:mod:`planning.semantics.voting`) can back-project it into every one of them.
 
 Only :func:`run_sfm` touches files (COLMAP's database in a work folder); everything else is pure.
+``SparseModel`` and ``register_to_enu`` live in :mod:`planning.colmap` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -43,7 +45,9 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from . import colmap
 from .camera import CameraIntrinsics
+from .colmap import ColmapOptions, SparseModel, register_to_enu, to_sparse
 from .errors import InputError
 
 log = logging.getLogger(__name__)
@@ -51,6 +55,9 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class SfmOptions:
+    """The proxy's COLMAP run (:mod:`planning.colmap`, the pipeline shared with the plan
+    evaluation); :meth:`colmap` says what it changes from COLMAP's defaults and why."""
+
     max_features: int = 4000
     # SIFT first octave 0 (no 2x upsampling): 4x faster extraction, plenty of features at
     # exploration GSD.
@@ -78,43 +85,20 @@ class SfmOptions:
     num_threads: int = 2
     seed: int = 0
 
-
-@dataclass(frozen=True, eq=False)
-class SparseModel:
-    """A registered SfM model in the mission ENU frame.
-
-    ``image_names`` (k,) registered images; ``centres_enu`` (k, 3) and
-    ``R_world_from_camera`` (k, 3, 3) their poses (OpenCV camera axes, columns in ENU);
-    ``points_enu`` (n, 3), ``colors`` (n, 3) uint8, ``errors_px`` (n,) mean reprojection error;
-    ``track_indptr`` (n+1,), ``track_images`` (m,) CSR of the images (indices into
-    ``image_names``) observing each point; ``input_names`` every image given to SfM;
-    ``registration_rms_m`` RMS distance of the registered centres to the GPS positions.
-    """
-
-    image_names: tuple[str, ...]
-    centres_enu: np.ndarray
-    R_world_from_camera: np.ndarray
-    points_enu: np.ndarray
-    colors: np.ndarray
-    errors_px: np.ndarray
-    track_indptr: np.ndarray
-    track_images: np.ndarray
-    input_names: tuple[str, ...]
-    registration_rms_m: float
-
-    def track_lengths(self) -> np.ndarray:
-        return np.diff(self.track_indptr)
+    def colmap(self) -> ColmapOptions:
+        """The shared pipeline's options for the proxy: one model (the proxy is one surface;
+        a fragment is useless without the GPS registration of the main block), GPS priors in
+        BA, the SIFT and initial-pair settings above."""
+        return ColmapOptions(
+            max_features=self.max_features, first_octave=self.first_octave,
+            peak_threshold=self.peak_threshold, min_model_size=self.min_registered,
+            multiple_models=False, init_min_tri_angle_deg=self.init_min_tri_angle_deg,
+            prior_position_in_ba=self.gps_in_ba, prior_sigma_m=self.gps_sigma_m,
+            num_threads=self.num_threads, seed=self.seed)
 
 
 # ---------------------------------------------------------------------------------------------
-# 1-2. SfM with pycolmap, registration
-
-
-def _colmap_quiet(pycolmap) -> None:
-    # COLMAP (glog) writes INFO lines per image to stderr, and an ERROR line ("Failed to create
-    # any sparse model") where our own InputError then says what failed and why; keep both out
-    # of the operator's terminal unless debug logging is on (gcs -v).
-    pycolmap.logging.minloglevel = 0 if log.isEnabledFor(logging.DEBUG) else 3
+# 1-2. SfM with pycolmap (planning.colmap), registration
 
 
 def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
@@ -125,95 +109,20 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
     optionally, the recorded optical axes ``axes_enu`` (k, 3) (gimbal yaw / pitch; NaN rows =
     unknown) that level the model (:func:`register_to_enu`).
 
-    COLMAP's database and model go to ``work_dir`` (a scratch folder). Raises
-    :class:`InputError` naming the folder when too few images register.
+    COLMAP's database goes to ``work_dir`` (a scratch folder). Raises :class:`InputError`
+    naming the folder when too few images register.
     """
-    import pycolmap
-
-    _colmap_quiet(pycolmap)
-
-    image_dir, work = Path(image_dir), Path(work_dir)
-    work.mkdir(parents=True, exist_ok=True)
     gps_enu = np.asarray(gps_enu, dtype=np.float64).reshape(-1, 3)
     by_name = dict(zip(names, gps_enu))
-    db_path = work / "database.db"
-    if db_path.exists():
-        db_path.unlink()
-    pycolmap.set_random_seed(options.seed)
-
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "SIMPLE_PINHOLE"
-    K = camera.K
-    reader.camera_params = f"{K[0, 0]:.6f},{K[0, 2]:.6f},{K[1, 2]:.6f}"
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = options.num_threads
-    extraction.sift.max_num_features = options.max_features
-    extraction.sift.first_octave = options.first_octave
-    extraction.sift.peak_threshold = options.peak_threshold
-    pycolmap.extract_features(db_path, image_dir, image_names=list(names),
-                              camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
-                              extraction_options=extraction, device=pycolmap.Device.cpu)
-
-    # Pose priors in the mission ENU frame (COLMAP read WGS84 ones from EXIF, if any; ours are
-    # the same positions, metric, so matching distances and the BA prior are in metres).
-    db = pycolmap.Database.open(db_path)
-    try:
-        images = {im.image_id: im.name for im in db.read_all_images()}
-        priors = {p.corr_data_id.id: p for p in db.read_all_pose_priors()}
-        for image_id, name in images.items():
-            prior = priors.get(image_id)
-            new = prior is None
-            if new:
-                prior = pycolmap.PosePrior()
-                prior.corr_data_id = pycolmap.data_t(
-                    pycolmap.sensor_t(pycolmap.SensorType.CAMERA,
-                                      db.read_image(image_id).camera_id), image_id)
-            prior.position = by_name[name]
-            prior.coordinate_system = pycolmap.PosePriorCoordinateSystem.CARTESIAN
-            prior.position_covariance = np.eye(3) * options.gps_sigma_m**2
-            if new:
-                db.write_pose_prior(prior)
-            else:
-                db.update_pose_prior(prior)
-        n_keypoints = db.num_keypoints()
-    finally:
-        db.close()
-    log.info("SIFT: %d images, %.0f keypoints per image", len(images),
-             n_keypoints / max(len(images), 1))
-    if len(images) < len(names):
-        missing = sorted(set(names) - set(images.values()))
-        raise InputError(f"COLMAP could not read {len(missing)} image(s): "
-                         f"{', '.join(missing[:5])}", source=str(image_dir))
-
+    opts = options.colmap()
+    db_path = colmap.new_database(work_dir, opts)
+    colmap.extract_features(db_path, image_dir, names, camera, opts)
+    colmap.write_pose_priors(db_path, by_name, options.gps_sigma_m)
     footprint = float(np.median(gps_enu[:, 2])) * camera.sensor_width_mm / camera.focal_length_mm
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = options.num_threads
-    pairing = pycolmap.SpatialPairingOptions()
-    pairing.ignore_z = False
-    pairing.max_num_neighbors = options.max_neighbors
-    pairing.max_distance = max(5.0, options.max_pair_distance_footprints * footprint)
-    pairing.num_threads = options.num_threads
-    verification = pycolmap.TwoViewGeometryOptions()
-    verification.ransac.random_seed = options.seed
-    pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=pairing,
-                           verification_options=verification, device=pycolmap.Device.cpu)
-
-    mapping = pycolmap.IncrementalPipelineOptions()
-    mapping.num_threads = options.num_threads
-    mapping.random_seed = options.seed
-    mapping.multiple_models = False
-    mapping.min_model_size = options.min_registered
-    mapping.ba_refine_focal_length = False
-    mapping.ba_refine_principal_point = False
-    mapping.ba_refine_extra_params = False
-    mapping.use_prior_position = options.gps_in_ba
-    mapping.mapper.init_min_tri_angle = options.init_min_tri_angle_deg
-    mapping.mapper.abs_pose_refine_focal_length = False
-    mapping.mapper.abs_pose_refine_extra_params = False
-    out = work / "sparse"
-    out.mkdir(exist_ok=True)
-    recs = pycolmap.incremental_mapping(db_path, image_dir, out, options=mapping)
-    rec = max(recs.values(), key=lambda r: r.num_reg_images()) if recs else None
+    colmap.match_spatial(db_path, options.max_neighbors,
+                         max(5.0, options.max_pair_distance_footprints * footprint), opts)
+    recs = colmap.incremental_mapping(db_path, image_dir, Path(work_dir) / "sparse", opts)
+    rec = recs[0] if recs else None
     n_reg = 0 if rec is None else rec.num_reg_images()
     need = max(options.min_registered, int(np.ceil(options.min_registered_fraction * len(names))))
     if n_reg < need:
@@ -225,92 +134,7 @@ def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
             ". The photos need texture and >= 70 % overlap (use `gcs explore-plan`)",
             source=str(image_dir))
     axes = None if axes_enu is None else dict(zip(names, np.asarray(axes_enu, float)))
-    return register_to_enu(_to_sparse(rec, names), by_name, axes, options.gps_inlier_m)
-
-
-def _to_sparse(rec, input_names: list[str]) -> SparseModel:
-    """pycolmap Reconstruction -> SparseModel (in the reconstruction's own frame)."""
-    reg = sorted((im for im in rec.images.values() if im.has_pose), key=lambda im: im.name)
-    index = {im.image_id: i for i, im in enumerate(reg)}
-    centres = np.array([im.projection_center() for im in reg]).reshape(-1, 3)
-    R = np.array([im.cam_from_world().rotation.matrix().T for im in reg]).reshape(-1, 3, 3)
-    pts, cols, errs, indptr, tracks = [], [], [], [0], []
-    for p in rec.points3D.values():
-        ids = sorted({index[e.image_id] for e in p.track.elements if e.image_id in index})
-        if not ids:
-            continue
-        pts.append(p.xyz)
-        cols.append(p.color)
-        errs.append(p.error)
-        tracks.extend(ids)
-        indptr.append(len(tracks))
-    return SparseModel(image_names=tuple(im.name for im in reg), centres_enu=centres,
-                       R_world_from_camera=R, points_enu=np.array(pts, float).reshape(-1, 3),
-                       colors=np.array(cols, np.uint8).reshape(-1, 3),
-                       errors_px=np.array(errs, float), track_indptr=np.array(indptr, np.int64),
-                       track_images=np.array(tracks, np.int64),
-                       input_names=tuple(input_names), registration_rms_m=float("nan"))
-
-
-def register_to_enu(model: SparseModel, gps_enu_by_name: dict[str, np.ndarray],
-                    axes_enu_by_name: dict[str, np.ndarray] | None = None,
-                    inlier_m: float = 5.0) -> SparseModel:
-    """Move the model into ENU with the similarity mapping its camera centres onto the images'
-    GPS positions: pycolmap's LO-RANSAC Sim3 (``estimate_sim3d_robust``), inlier threshold
-    ``inlier_m``, so one bad GPS fix cannot tilt the model. RMS over the inliers is recorded.
-
-    GPS noise tilts a narrow block (two flight lines 10 m apart, 1 m of height noise: a few
-    degrees). When the photos' optical axes are known (a stabilised gimbal records pitch and
-    yaw to a fraction of a degree), the model is then levelled: rotated about the centroid of
-    its cameras so that their mean optical axis matches the recorded mean axis.
-    """
-    import pycolmap
-
-    gps = np.array([gps_enu_by_name[n] for n in model.image_names], float).reshape(-1, 3)
-    ransac = pycolmap.RANSACOptions()
-    ransac.max_error = inlier_m
-    ransac.random_seed = 0
-    est = pycolmap.estimate_sim3d_robust(model.centres_enu, gps, ransac)
-    if est is None or int(est["num_inliers"]) < 3:
-        raise InputError(f"cannot register the SfM model to the GPS positions: fewer than 3 of "
-                         f"{len(gps)} registered cameras agree with their GPS fix within "
-                         f"{inlier_m} m; check the photos' GPS positions")
-    sim = est["tgt_from_src"]
-    M = np.asarray(sim.matrix())
-    s = float(sim.scale)
-    R, t = M[:, :3] / s, M[:, 3]
-    keep = np.asarray(est["inlier_mask"], bool)
-    if axes_enu_by_name is not None:
-        rec = np.array([axes_enu_by_name.get(n, np.full(3, np.nan)) for n in model.image_names])
-        known = np.isfinite(rec).all(axis=1)
-        if known.sum() >= 3:
-            axes = (R @ model.R_world_from_camera[known])[:, :, 2]
-            Q = _rotation_between(axes.mean(axis=0), rec[known].mean(axis=0))
-            c = (s * model.centres_enu[keep] @ R.T + t).mean(axis=0)
-            # x -> Q (x - c) + c after the similarity.
-            R, t = Q @ R, Q @ (t - c) + c
-            log.info("levelled the model by %.2f deg with the recorded camera axes",
-                     np.degrees(np.arccos(np.clip((np.trace(Q) - 1) / 2, -1, 1))))
-    centres = s * model.centres_enu @ R.T + t
-    rms = float(np.sqrt(np.mean(np.sum((centres - gps)**2, axis=1)[keep])))
-    log.info("registration to GPS: scale %.4f, RMS %.3f m over %d of %d images", s, rms,
-             keep.sum(), len(keep))
-    return SparseModel(image_names=model.image_names, centres_enu=centres,
-                       R_world_from_camera=R @ model.R_world_from_camera,
-                       points_enu=s * model.points_enu @ R.T + t, colors=model.colors,
-                       errors_px=model.errors_px, track_indptr=model.track_indptr,
-                       track_images=model.track_images, input_names=model.input_names,
-                       registration_rms_m=rms)
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation (3, 3) taking direction ``a`` to direction ``b`` (Rodrigues)."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(a @ b)
-    if np.linalg.norm(v) < 1e-12:
-        return np.eye(3)      # parallel (anti-parallel cannot come from a small tilt)
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    return register_to_enu(to_sparse(rec, names), by_name, axes, options.gps_inlier_m)
 
 
 # ---------------------------------------------------------------------------------------------

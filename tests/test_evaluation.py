@@ -1,4 +1,4 @@
-"""Reconstruction evaluation (planning/evaluation.py, gcs evaluate).
+"""Reconstruction evaluation (planning/reconstruction.py + planning/evaluation.py, gcs evaluate).
 
 Scoring is checked on hand-made point sets and meshes with known answers; the pipeline end to
 end on a textured box house: 20 rendered images of an orbit (all four façades) and 20 of a
@@ -13,7 +13,9 @@ import numpy as np
 import open3d as o3d
 import pytest
 
+from planning import colmap
 from planning import evaluation as E
+from planning import reconstruction as R
 from planning import labels as L
 from planning.camera import CameraIntrinsics, yaw_pitch_from_forward
 from planning.errors import InputError
@@ -165,7 +167,7 @@ def _plan(positions, yaw, pitch, **extra) -> dict:
 
 def test_captures_from_plan_keeps_capture_waypoints_in_order():
     plan = _plan([(1, 2, 3), (4, 5, 6)], [10, 20], [-30, -40])
-    c = E.captures_from_plan(plan)
+    c = R.captures_from_plan(plan)
     assert c.names == ("img_0000.png", "img_0001.png")
     assert np.array_equal(c.positions_enu, [[1, 2, 3], [4, 5, 6]])
     assert list(c.yaw_deg) == [10, 20] and list(c.pitch_deg) == [-30, -40]
@@ -173,7 +175,7 @@ def test_captures_from_plan_keeps_capture_waypoints_in_order():
 
 def test_plan_without_captures_is_an_input_error():
     with pytest.raises(InputError, match="no capture waypoints"):
-        E.captures_from_plan(_plan([], [], []))
+        R.captures_from_plan(_plan([], [], []))
 
 
 def test_missing_plan_dir_and_missing_ground_truth(tmp_path):
@@ -210,12 +212,12 @@ CAMERA = CameraIntrinsics(22.2, 14.8, 30.0, 600, 400)
 
 
 def _orbit(start_az_deg: float, arc_deg: float, n: int = 20, radius_m: float = 16.0,
-           height_m: float = 7.0) -> E.Captures:
+           height_m: float = 7.0) -> R.Captures:
     az = np.radians(start_az_deg + np.arange(n) * arc_deg / n)
     centre = np.array([0.0, 0.0, 2.5])
     pos = np.column_stack([radius_m * np.sin(az), radius_m * np.cos(az), np.full(n, height_m)])
     yaw, pitch = yaw_pitch_from_forward(centre - pos)
-    return E.Captures.from_arrays(pos, yaw, pitch)
+    return R.Captures.from_arrays(pos, yaw, pitch)
 
 
 @pytest.fixture(scope="module")
@@ -228,7 +230,7 @@ def box_runs(tmp_path_factory):
     out = {}
     # Sequential matching only (the spatial second mapping is covered by the House runs of
     # tools/bench_reconstruction.py); dense MVS on the full orbit, sparse points for the arc.
-    seq = E.SfmOptions(spatial=False, sequential_overlap=5)
+    seq = R.ReconstructionOptions(spatial=False, sequential_overlap=5)
     for key, caps in (("all", _orbit(0.0, 360.0)), ("two", _orbit(90.0, 90.0))):
         work = tmp_path_factory.mktemp(key)
         out[key] = E.evaluate_captures(scene, CAMERA, caps, work, 0.02, seq, gt=gt,
@@ -282,14 +284,14 @@ def test_pose_priors_for_spatial_matching_are_the_planned_positions(tmp_path):
     pycolmap = pytest.importorskip("pycolmap")
     from PIL import Image
 
-    caps = E.Captures.from_arrays([(1, 2, 3), (4, 5, 6), (-7, 8, 9)], [0, 90, 180], [0, -45, -90])
+    caps = R.Captures.from_arrays([(1, 2, 3), (4, 5, 6), (-7, 8, 9)], [0, 90, 180], [0, -45, -90])
     for name in caps.names:
         Image.new("RGB", (64, 48), (120, 120, 120)).save(tmp_path / name)
     db_path = tmp_path / "database.db"
     pycolmap.Database.open(str(db_path)).close()          # import_images wants it to exist
     pycolmap.import_images(db_path, tmp_path, camera_mode=pycolmap.CameraMode.SINGLE,
                            image_names=list(caps.names))
-    E._write_pose_priors(db_path, caps)
+    colmap.write_pose_priors(db_path, dict(zip(caps.names, caps.positions_enu)), 0.5)
     db = pycolmap.Database.open(str(db_path))
     try:
         by_data = {img.data_id.id: img.name for img in db.read_all_images()}

@@ -19,6 +19,7 @@ import os
 import pytest
 
 from planning import evaluation as E
+from planning import reconstruction as R
 from planning.config import load_mission
 from planning.pipeline import make_plan
 from planning.scene.synthetic import SyntheticScene
@@ -49,12 +50,12 @@ def test_global_plan_registers_every_photo_in_one_model(tmp_path, scene_name, se
     assert con["components"] == 1, con
     traj = result.trajectory
     cap = traj.capture
-    caps = E.Captures.from_arrays(traj.positions[cap], traj.yaw_deg[cap], traj.pitch_deg[cap])
+    caps = R.Captures.from_arrays(traj.positions[cap], traj.yaw_deg[cap], traj.pitch_deg[cap])
     camera = mission.camera
     scene = SyntheticScene.from_ply(mission.scene.ground_truth)
     E.render_captures(scene, camera, caps, tmp_path / "images")
-    sfm = E.reconstruct(tmp_path / "images", caps, camera, tmp_path / "sfm",
-                        E.SfmOptions(spatial=False, sequential_overlap=con["window"]))
+    sfm = R.reconstruct(tmp_path / "images", caps, camera, tmp_path / "sfm",
+                        R.ReconstructionOptions(spatial=False, sequential_overlap=con["window"]))
     s = sfm.summary()
     print(f"{scene_name}:{seed} {s['registered']}/{s['images']} registered, {s['models']} "
           f"model(s), {con['repair_images']} repair photos")

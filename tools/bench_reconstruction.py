@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planning import evaluation as E
+from planning import reconstruction as R
 from planning.camera import yaw_pitch_from_forward
 from planning.config import load_mission
 from planning.errors import PlanningError
@@ -111,11 +112,15 @@ def circle_plan(mission, scene: SyntheticScene, altitude_m: float, radius_m: flo
                         "circle": {"altitude_m": altitude_m, "radius_m": radius_m}}}
 
 
+_MADE: set[str] = set()     # plans made by this run (the equal count needs Global (NS)'s first)
+
+
 def make_plan(method: str, out: Path, reuse: bool) -> Path:
     _, mission_file, how = METHODS[method]
     plan_dir = out / method
-    if reuse and (plan_dir / "plan.json").exists():
+    if (reuse or method in _MADE) and (plan_dir / "plan.json").exists():
         return plan_dir
+    _MADE.add(method)
     mission_path = MISSIONS / mission_file
     if isinstance(how, tuple):
         mission = load_mission(mission_path)
@@ -236,7 +241,7 @@ def main(argv=None) -> int:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip() or "unknown"
     console.print(f"commit {commit}")
-    options = E.SfmOptions(spatial=not args.no_spatial)
+    options = R.ReconstructionOptions(spatial=not args.no_spatial)
     gt_cache: dict[str, E.GroundTruthSurface] = {}
     rows, sub_rows, failed = [], [], []
     equal = args.equal
