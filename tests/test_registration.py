@@ -18,11 +18,11 @@ import os
 
 import pytest
 
-from planning import evaluation as E
+from simworld import evaluation as E
 from planning import reconstruction as R
 from planning.config import load_mission
 from planning.pipeline import make_plan
-from planning.scene.synthetic import SyntheticScene
+from simworld.synthetic import SyntheticScene
 
 from conftest import write_mission
 

@@ -13,7 +13,7 @@ density against GSD = 2 cm). Methods:
 - random, nbv, global_ns, global_b, global_bcs: ``gcs plan MISSION --out DIR --planner P`` with
   missions/house.toml (NS), house_b.toml (B) and house_bcs.toml (BCS).
 
-Every method is evaluated by the same ``planning.evaluation`` pipeline (pycolmap SfM with
+Every method is evaluated by the same ``simworld.evaluation`` pipeline (pycolmap SfM with
 sequential matching, window 10, and again with spatial matches added; CPU plane-sweep dense
 MVS, :mod:`planning.dense`; see docs/evaluation.md), so rows compare on the same footing.
 Equal image counts: each method with more photos than ``--equal`` (default: the Global (NS)
@@ -41,7 +41,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planning import evaluation as E
+from simworld import evaluation as E
 from planning import reconstruction as R
 from planning.camera import yaw_pitch_from_forward
 from planning.config import load_mission
@@ -50,7 +50,7 @@ from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
 from planning.plan_file import write_plan_dir
 from planning.plan_safety import checked
-from planning.scene.synthetic import SyntheticScene
+from simworld.synthetic import SyntheticScene
 
 log = logging.getLogger("bench_reconstruction")
 

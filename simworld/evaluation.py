@@ -36,10 +36,10 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from .camera import CameraIntrinsics
-from .errors import InputError
-from .reconstruction import (Captures, ReconstructionOptions, captures_from_plan, dense_all,
-                             reconstruct)
+from planning.camera import CameraIntrinsics
+from planning.errors import InputError
+from planning.reconstruction import (Captures, ReconstructionOptions, captures_from_plan,
+                                     dense_all, reconstruct)
 
 log = logging.getLogger(__name__)
 
@@ -256,7 +256,7 @@ def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_d
     """Render every capture to ``image_dir/<name>`` (PNG, lossless): the only images SfM sees."""
     from PIL import Image
 
-    from .scene.render import render
+    from .render import render
 
     image_dir = Path(image_dir)
     image_dir.mkdir(parents=True, exist_ok=True)
@@ -293,7 +293,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     record_dense, subset_scores, by_surface = None, {}, None
     points, scores = sparse, sparse_scores
     if dense is not False:
-        from .dense import DenseOptions
+        from planning.dense import DenseOptions
 
         dopt = dense if isinstance(dense, DenseOptions) else DenseOptions()
         t0 = time.perf_counter()
@@ -359,9 +359,9 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
     scene ``scene_name`` when given, else the mission's ``[scene] ground_truth`` PLY. Raises
     :class:`InputError` (one line, naming the file) when any of it is missing.
     """
-    from .config import load_mission
-    from .plan_file import PLAN_JSON, read_plan
-    from .scene.synthetic import SyntheticScene, build_scene
+    from planning.config import load_mission
+    from planning.plan_file import PLAN_JSON, read_plan
+    from .synthetic import SyntheticScene, build_scene
 
     plan_dir = Path(plan_dir)
     plan_path = plan_dir / PLAN_JSON
