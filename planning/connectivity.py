@@ -31,6 +31,21 @@ little within 30° to count, which only makes the repair add a photo it might no
 The same photos at half resolution (375 × 250 px) gave 40-60 % of those inliers and lost the
 first two photos of the sequence in COLMAP: a resolution effect the rule does not model.
 
+**One component is not enough: every photo needs a triangle.** COLMAP's incremental mapper
+registers a photo from 2D-3D matches (at least 15 inliers here) to points already triangulated,
+i.e. seen by two *other* registered photos that matched each other. A photo linked to one other
+photo only (a leaf of the graph) has such points only where that neighbour's own matches happen
+to overlap its view. Measured on the L-shape global plan at ee6ee5c (42 photos, 750 × 500 px,
+sequential window 10): photo 0, the first after the climb, had 191 verified inliers with
+photo 1 and none with photos 2-10 (28 and 20 predicted shared points with photos 2 and 3, below
+N); of its 191 features matched to photo 1, 15 were also matched from photo 1 to another photo
+of the window — COLMAP left it out (41 of 42 in one model). The last photo, also a leaf, had 72
+such candidates and registered: how many is a matter of texture the plan cannot see. So the
+rule: a capture is **anchored** when it lies on a triangle of links (it and two linked photos,
+all pairwise linked), which guarantees shared, matchable points seen by three photos;
+``metrics.connectivity.unanchored_captures`` counts the others (conservative: the L-shape's
+last photo counted as unanchored and registered).
+
 :func:`repair_captures` then makes a broken sequence whole without flying a metre more: where
 two consecutive captures are not linked and lie in different components, it adds photos at the
 transit waypoints between them (graph nodes the path passes anyway, whose neighbours along the
@@ -40,13 +55,22 @@ the sequence is one component or no transit is left to use. The repair costs hol
 ``hold_s`` per added photo) and images; it adds no length and changes no predicted certainty
 (a transit node was photographed before, so its view adds nothing new to Eq. 7) — both are
 reported in ``metrics.connectivity`` so the operator sees the price.
+
+The repair then anchors every capture (:func:`_anchor`): a photo at a transit waypoint next to
+it in flight order that overlaps both it and one of its linked photos (no length, one hold);
+where there is none — the first and last photos of a tour, between the climb and the next
+stop, have no transit beside them — a leaf's photo is dropped: it would not register, and a
+leaf's removal cannot split the rest. The dropped photos' views are lost to the predicted
+certainty, which ``repair_certainty_change`` reports (L-shape: 2 of 42 photos dropped, certainty
+0.2939 → 0.2905, -0.0034; the House, the jittered House (BCS) and the random layout of
+tests/test_registration.py needed no repair).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -91,6 +115,21 @@ class OverlapGraph:
         if self.n == 0:
             return 0.0
         return float(np.bincount(self.labels).max() / self.n)
+
+    def degree(self) -> np.ndarray:
+        """(n,) number of links of each capture."""
+        e = self.pairs[self.linked]
+        return np.bincount(e.ravel(), minlength=self.n) if self.n else np.zeros(0, np.int64)
+
+    def unanchored(self) -> np.ndarray:
+        """Indices of the captures on no triangle of links (module docstring: a photo COLMAP
+        can only register through points that two other photos have triangulated)."""
+        adj = [set() for _ in range(self.n)]
+        for a, b in self.pairs[self.linked]:
+            adj[a].add(int(b))
+            adj[b].add(int(a))
+        return np.array([i for i in range(self.n)
+                         if not any(adj[j] & adj[i] for j in adj[i])], np.int64)
 
     def consecutive_breaks(self) -> np.ndarray:
         """Indices k where captures k and k+1 are not linked (window or not)."""
@@ -165,20 +204,24 @@ def capture_overlap_graph(view_of_capture: np.ndarray, centres_enu: np.ndarray, 
 class Repair:
     """Result of :func:`repair_captures`: ``capture`` (w,) the new capture flags of the
     trajectory's waypoints; ``added`` (a,) waypoint indices that became captures;
+    ``dropped`` (d,) waypoint indices whose photo was dropped (unanchorable leaves);
     ``before`` / ``after`` the overlap graphs."""
 
     capture: np.ndarray
     added: np.ndarray
     before: OverlapGraph
     after: OverlapGraph
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 def repair_captures(capture: np.ndarray, waypoint_view: np.ndarray, positions_enu: np.ndarray,
                     vp: np.ndarray, sp: np.ndarray, n_views: int, points_enu: np.ndarray,
                     min_shared: int, window: int = MATCH_WINDOW,
                     max_angle_deg: float = MAX_MATCH_ANGLE_DEG,
-                    max_rounds: int = 20) -> Repair:
-    """Add photos at transit waypoints until the capture sequence is one component.
+                    max_rounds: int = 20, anchor: bool = True) -> Repair:
+    """Add photos at transit waypoints until the capture sequence is one component and (with
+    ``anchor``) every capture lies on a triangle of links; drop the photos of leaves that no
+    transit photo can anchor (module docstring).
 
     ``capture`` (w,) bool per waypoint; ``waypoint_view`` (w,) view index of each waypoint
     (-1 where the waypoint has no view: home, climb); ``positions_enu`` (w, 3). Only waypoints
@@ -230,12 +273,54 @@ def repair_captures(capture: np.ndarray, waypoint_view: np.ndarray, positions_en
         if not changed:
             break
         g = graph(cap)
+    if anchor:
+        g = _anchor(cap, wv, g, linked, graph, window, max_rounds)
     added = np.flatnonzero(cap & ~np.asarray(capture, bool))
+    dropped = np.flatnonzero(~cap & np.asarray(capture, bool))
+    if len(g.unanchored()):
+        log.warning("%d capture(s) lie on no triangle of overlapping photos: COLMAP may leave "
+                    "them unregistered", len(g.unanchored()))
     if g.components > 1:
         log.warning("capture sequence still falls into %d components after adding %d transit "
                     "photos: sequential matching may give several models", g.components,
                     len(added))
-    return Repair(cap, added, before, g)
+    return Repair(cap, added, before, g, dropped)
+
+
+def _anchor(cap: np.ndarray, wv: np.ndarray, g: OverlapGraph, linked, graph, window: int,
+            max_rounds: int) -> OverlapGraph:
+    """Anchor every capture on a triangle of links (in place on ``cap``): first with a photo
+    at a transit waypoint next to it in flight order that overlaps both it and one of its
+    linked photos; failing that, a leaf (at most one link) loses its photo — it would not
+    register, and dropping a leaf cannot split the rest. Never below 3 photos."""
+    for _ in range(max_rounds):
+        weak = g.unanchored()
+        if len(weak) == 0:
+            break
+        idx = np.flatnonzero(cap)
+        changed = False
+        for k in weak:
+            a = int(idx[k])
+            lo = int(idx[k - 1]) if k > 0 else -1
+            hi = int(idx[k + 1]) if k + 1 < len(idx) else len(cap)
+            partners = [int(idx[j]) for j in range(max(0, k - window), min(len(idx),
+                                                                           k + window + 1))
+                        if j != k and linked(a, int(idx[j]))]
+            cand = [t for t in range(lo + 1, hi) if t != a and wv[t] >= 0 and not cap[t]
+                    and linked(a, t) and any(linked(t, b) for b in partners)]
+            if cand:
+                cap[min(cand, key=lambda t: abs(t - a))] = True
+                changed = True
+        if changed:
+            g = graph(cap)
+            continue
+        deg = g.degree()
+        leaves = [int(idx[k]) for k in weak if deg[k] <= 1]
+        if not leaves or int(cap.sum()) - len(leaves) < 3:
+            break
+        cap[leaves] = False
+        g = graph(cap)
+    return g
 
 
 def connect_trajectory(traj, views, capture_views: np.ndarray, points_enu: np.ndarray,
@@ -261,10 +346,12 @@ def connect_trajectory(traj, views, capture_views: np.ndarray, points_enu: np.nd
     rep = repair_captures(traj.capture, wview, traj.positions, views.vp, views.sp,
                           views.n_views, points_enu, min_shared_points(spacing_m), window)
     out = traj
-    if len(rep.added):
+    if len(rep.added) or len(rep.dropped):
         kind = list(traj.kind)
         for k in rep.added:
             kind[k] = "view"
+        for k in rep.dropped:
+            kind[k] = "transit"
         out = replace(traj, capture=rep.capture, kind=tuple(kind))
     a, b = rep.after, rep.before
     m = {"window": a.window, "min_shared_points": a.min_shared,
@@ -273,10 +360,12 @@ def connect_trajectory(traj, views, capture_views: np.ndarray, points_enu: np.nd
          "components": a.components, "largest_component_fraction": round(a.largest_fraction(), 4),
          "consecutive_breaks": int(len(a.consecutive_breaks())),
          "components_before_repair": b.components,
+         "unanchored_captures": int(len(a.unanchored())),
          "repair_images": int(len(rep.added)),
+         "repair_dropped_images": int(len(rep.dropped)),
          "repair_hold_s": round(float(len(rep.added) * hold_s), 1),
          "repair_length_m": round(out.length_m - traj.length_m, 3)}
     if certainty is not None:
         m["repair_certainty_change"] = (round(certainty(out) - certainty(traj), 6)
-                                      if len(rep.added) else 0.0)
+                                      if len(rep.added) or len(rep.dropped) else 0.0)
     return out, m

@@ -84,7 +84,9 @@ def test_repair_takes_the_fewest_transit_photos_that_chain_the_break():
     view = np.array([-1, 0, 1, 2, 3, 4, -1])
     pos = np.array([[0, 0, 0], _above(2.5), _above(4.5), _above(6), _above(9), _above(10),
                     [0, 0, 0]], float)
-    rep = C.repair_captures(capture, view, pos, vp, sp, 5, POINTS, min_shared=20)
+    # Components only (anchor=False): the anchoring is the next test's.
+    rep = C.repair_captures(capture, view, pos, vp, sp, 5, POINTS, min_shared=20,
+                            anchor=False)
     assert rep.before.components == 2
     assert rep.after.components == 1
     assert rep.added.tolist() == [3]                              # T2 only
@@ -102,6 +104,39 @@ def test_repair_leaves_a_connected_sequence_alone_and_reports_what_it_cannot_fix
     broken = C.repair_captures(np.array([True, False, True]), np.array([0, -1, 2]), pos, vp,
                                sp, 3, POINTS, 20)
     assert broken.added.size == 0 and broken.after.components == 2
+
+
+def test_a_photo_linked_to_one_other_only_is_unanchored():
+    # Links 0-1, 1-2, 2-3, 1-3: 1, 2, 3 form a triangle; 0 hangs on 1 alone (the L-shape's
+    # first photo: 191 inliers with its one neighbour, 15 2D-3D candidates, not registered).
+    sets = [range(0, 40), range(10, 90), range(50, 120), range(60, 130)]
+    vp, sp = _pairs(sets)
+    cen = np.array([_above(2), _above(5), _above(8.5), _above(9.5)])
+    g = C.capture_overlap_graph(np.arange(4), cen, vp, sp, 4, POINTS, 20)
+    assert g.components == 1
+    assert g.degree().tolist() == [1, 3, 2, 2]
+    assert g.unanchored().tolist() == [0]
+
+
+def test_anchoring_adds_a_transit_photo_and_drops_a_leaf_it_cannot_anchor():
+    # Waypoints: home, A, T (transit), B, C, home. Links A-B, B-C, A-T, T-B; C meets only B
+    # and there is no transit after it.
+    sets = [range(0, 60), range(20, 80), range(30, 100), range(75, 140)]   # A, T, B, C
+    vp, sp = _pairs(sets)
+    capture = np.array([False, True, False, True, True, False])
+    view = np.array([-1, 0, 1, 2, 3, -1])
+    pos = np.array([[0, 0, 0], _above(3), _above(5), _above(6.5), _above(10.75), [0, 0, 0]],
+                   float)
+    rep = C.repair_captures(capture, view, pos, vp, sp, 4, POINTS, min_shared=20)
+    assert rep.before.components == 1 and rep.before.unanchored().tolist() == [0, 1, 2]
+    assert rep.added.tolist() == [2]                              # T: triangle A-T-B
+    assert rep.dropped.tolist() == [4]                            # C: a leaf on B
+    assert rep.after.components == 1 and rep.after.unanchored().size == 0
+    # Never below three photos: with T unavailable nothing is dropped, the risk is reported.
+    rep = C.repair_captures(capture, np.array([-1, 0, -1, 2, 3, -1]), pos, vp, sp, 4, POINTS,
+                            min_shared=20)
+    assert rep.added.size == 0 and rep.dropped.size == 0
+    assert rep.after.unanchored().tolist() == [0, 1, 2]
 
 
 def test_connect_trajectory_marks_added_photos_as_views_and_costs_no_length():
@@ -125,13 +160,15 @@ def test_connect_trajectory_marks_added_photos_as_views_and_costs_no_length():
     assert m["min_shared_points"] == 1400 and m["components"] == 2 and m["repair_images"] == 0
     out, m = C.connect_trajectory(traj, views, np.array([0, 4]), POINTS, spacing_m=0.84,
                                   hold_s=2.0, certainty=lambda t: float(t.n_images))
-    # N = ceil(14 / 0.84²) = 20: T2 (waypoint 4 = climb, climb, then pose 2) becomes a photo.
+    # N = ceil(14 / 0.84²) = 20: T2 (waypoint 4 = home, climb, then pose 2) joins A and B;
+    # A-T2-B has no triangle, so T1 (linked with A and T2) and T3 (with T2 and B) anchor it.
     assert m["min_shared_points"] == 20
     assert m["components_before_repair"] == 2 and m["components"] == 1
-    assert m["repair_images"] == 1 and m["repair_hold_s"] == 2.0
+    assert m["unanchored_captures"] == 0 and m["repair_dropped_images"] == 0
+    assert m["repair_images"] == 3 and m["repair_hold_s"] == 6.0
     assert m["repair_length_m"] == pytest.approx(0.0)
-    assert m["repair_certainty_change"] == pytest.approx(1.0)
-    assert out.n_images == 3 and out.kind[4] == "view" and out.capture[4]
+    assert m["repair_certainty_change"] == pytest.approx(3.0)
+    assert out.n_images == 5 and out.kind[4] == "view" and out.capture[3:6].all()
     assert np.array_equal(out.positions, traj.positions)
 
 
