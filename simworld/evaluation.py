@@ -251,6 +251,46 @@ def completeness_by_surface(points_enu: np.ndarray, scene, gt: GroundTruthSurfac
     return out
 
 
+def photos_seeing(gt: GroundTruthSurface, scene, camera: CameraIntrinsics, captures: Captures,
+                  max_angle_deg: float = 80.0) -> np.ndarray:
+    """(k,) number of photos that see each visible GT sample: inside the frame, in front of
+    the face (viewing angle to the normal at most ``max_angle_deg``) and unoccluded (a ray from
+    the sample toward the camera reaches it). A sample seen by fewer than two photos cannot be
+    triangulated by any stereo, so the share seen by ≥ 2 is the ceiling of completeness for
+    the plan's photos (at the GT's own resolution: a sample 2 px wide counts as seen)."""
+    from planning.camera import in_frustum
+
+    pts, nrm = gt.points_enu, gt.normals
+    counts = np.zeros(len(pts), np.int32)
+    origins = pts + RAY_OFFSET_M * nrm
+    rc = scene.raycasting_scene()
+    cos_min = np.cos(np.radians(max_angle_deg))
+    for p, yaw, pitch in zip(captures.positions_enu, captures.yaw_deg, captures.pitch_deg):
+        d = p - origins
+        dist = np.linalg.norm(d, axis=1)
+        d /= np.maximum(dist, 1e-9)[:, None]
+        sel = np.flatnonzero(in_frustum(pts, p, float(yaw), float(pitch), camera)
+                             & (np.einsum("ij,ij->i", d, nrm) >= cos_min))
+        if len(sel) == 0:
+            continue
+        rays = np.hstack([origins[sel], d[sel]]).astype(np.float32)
+        t = rc.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        counts[sel[~(t < dist[sel] - 0.05)]] += 1
+    return counts
+
+
+def coverage_ceiling(counts: np.ndarray, gt: GroundTruthSurface) -> dict:
+    """Share of the visible GT samples (all, and per orientation class) seen by ≥ 1 and ≥ 2
+    photos (:func:`photos_seeing`)."""
+    nz = gt.normals[:, 2]
+    out = {"all": {"seen_1": float(np.mean(counts >= 1)), "seen_2": float(np.mean(counts >= 2))}}
+    for name, (lo, hi) in SURFACE_CLASSES.items():
+        m = (nz >= lo) & (nz < hi)
+        out[name] = {"seen_1": float(np.mean(counts[m] >= 1)) if m.any() else 0.0,
+                     "seen_2": float(np.mean(counts[m] >= 2)) if m.any() else 0.0}
+    return out
+
+
 # ------------------------------------------------------------------------------- end to end
 def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_dir: Path) -> None:
     """Render every capture to ``image_dir/<name>`` (PNG, lossless): the only images SfM sees."""
@@ -290,7 +330,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     sparse = sfm.points_enu
     sparse_scores = score_points(sparse, scene, gt, gsd_m, points_kind="sparse")
     timings = {"render": t_render, **sfm.timings_s, "score_sparse": time.perf_counter() - t0}
-    record_dense, subset_scores, by_surface = None, {}, None
+    record_dense, subset_scores, by_surface, ceiling = None, {}, None, None
     points, scores = sparse, sparse_scores
     if dense is not False:
         from planning.dense import DenseOptions
@@ -302,6 +342,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
         t0 = time.perf_counter()
         scores = score_points(points, scene, gt, gsd_m, points_kind="dense")
         by_surface = completeness_by_surface(points, scene, gt)
+        ceiling = coverage_ceiling(photos_seeing(gt, scene, camera, captures), gt)
         timings["score"] = time.perf_counter() - t0
         for key, names in (subsets or {}).items():
             t0 = time.perf_counter()
@@ -333,6 +374,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     if record_dense is not None:
         rec["dense"] = record_dense
         rec["completeness_by_surface_10cm"] = by_surface
+        rec["coverage_ceiling"] = ceiling
     if subset_scores:
         rec["subsets"] = subset_scores
     return rec

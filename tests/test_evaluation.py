@@ -151,6 +151,24 @@ def test_no_points_scores_zero(stacked, stacked_gt):
     assert s.precision["5cm"] == s.completeness["5cm"] == s.f_score["5cm"] == 0.0
 
 
+def test_coverage_ceiling_counts_the_photos_that_see_each_sample(stacked, stacked_gt):
+    # Two photos 10 m south of the stacked boxes looking north: the south face (a quarter of
+    # the wall area) is seen by both, the other walls and the top by none; one photo of the
+    # pair sees the south face once.
+    cam = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)
+    caps = R.Captures.from_arrays([(0, -10, 1.5), (0.5, -10, 1.5)], [0, 0], [0, 0])
+    counts = E.photos_seeing(stacked_gt, stacked, cam, caps)
+    south = stacked_gt.normals[:, 1] < -0.9
+    assert (counts[south] == 2).all() and (counts[~south] == 0).all()
+    c = E.coverage_ceiling(counts, stacked_gt)
+    assert c["walls"]["seen_2"] == pytest.approx(0.25, abs=0.02)
+    assert c["roofs"]["seen_1"] == 0.0
+    one = E.coverage_ceiling(E.photos_seeing(stacked_gt, stacked, cam,
+                                             R.Captures.from_arrays([(0, -10, 1.5)], [0], [0])),
+                             stacked_gt)
+    assert one["walls"]["seen_1"] == pytest.approx(0.25, abs=0.02) and one["all"]["seen_2"] == 0
+
+
 # ------------------------------------------------------------------------------- plan input
 def _plan(positions, yaw, pitch, **extra) -> dict:
     wps = [{"enu_m": [0.0, 0.0, 0.0], "lat_deg": 0, "lon_deg": 0, "alt_m": 0, "yaw_deg": 0,

@@ -18,27 +18,30 @@ import os
 
 import pytest
 
-from simworld import evaluation as E
 from planning import reconstruction as R
 from planning.config import load_mission
 from planning.pipeline import make_plan
+from simworld import evaluation as E
 from simworld.synthetic import SyntheticScene
 
 from conftest import write_mission
 
-# (scene, seed, base mission, extra TOML): both embedded scenes, a jittered House, and a
-# randomised layout the planner's missions never use (its target picked as in
-# test_plan_invariants).
+# (scene, seed, base mission, extra TOML): both embedded scenes, a jittered House, and two
+# randomised layouts the planner's missions never use (seed 3's target as in
+# test_plan_invariants; seed 8's seed point on its target's roof).
 CASES = [("house", 0, "house", ""), ("lshape", 0, "lshape", ""), ("house", 3, "house_bcs", ""),
-         ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n")]
+         ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n"),
+         ("random", 8, "house", "[target]\nseed_enu_m = [0.89, -14.06, 5.0]\n")]
 
 
-# Opt-in: about 100 s of CPU per case (idle 2-core VM), and not yet green — the L-shape plan at
-# 9b32ff7 registered 41 of 42 photos in one model (issue 15 stays open on it). Run with
-# GCS_REGISTRATION_TESTS=1; tools/bench_reconstruction.py reports the same registrations.
+# Opt-in: about 100 s of CPU per case on an idle 2-core VM (15 min on the loaded one). The
+# L-shape plan at ee6ee5c registered 41 of 42 photos (its first photo hung on one neighbour);
+# since the anchoring repair (planning/connectivity.py) its plan drops that photo and the last
+# one. Run with GCS_REGISTRATION_TESTS=1; tools/bench_reconstruction.py reports the same
+# registrations for the House plans.
 @pytest.mark.skipif(not os.environ.get("GCS_REGISTRATION_TESTS"),
                     reason="registration of rendered plans: opt-in (GCS_REGISTRATION_TESTS=1), "
-                           "~100 s per case and the L-shape case fails (issue 15)")
+                           "~100 s per case")
 @pytest.mark.slow
 @pytest.mark.timeout(1800)      # plan + 50-90 renders + SIFT + mapping: minutes of CPU per case
 @pytest.mark.parametrize("scene_name, seed, base, extra", CASES)
@@ -47,7 +50,7 @@ def test_global_plan_registers_every_photo_in_one_model(tmp_path, scene_name, se
                                          extra="\n" + extra if extra else ""))
     result = make_plan(mission, baselines=False)
     con = result.plan["metrics"]["connectivity"]
-    assert con["components"] == 1, con
+    assert con["components"] == 1 and con["unanchored_captures"] == 0, con
     traj = result.trajectory
     cap = traj.capture
     caps = R.Captures.from_arrays(traj.positions[cap], traj.yaw_deg[cap], traj.pitch_deg[cap])
@@ -58,7 +61,7 @@ def test_global_plan_registers_every_photo_in_one_model(tmp_path, scene_name, se
                         R.ReconstructionOptions(spatial=False, sequential_overlap=con["window"]))
     s = sfm.summary()
     print(f"{scene_name}:{seed} {s['registered']}/{s['images']} registered, {s['models']} "
-          f"model(s), {con['repair_images']} repair photos")
+          f"model(s), {con['repair_images']} repair photos, {con['repair_dropped_images']} dropped")
     assert s["registered"] == s["images"] == len(caps)
     assert s["models"] == 1
     assert s["alignment_rmse_m"] < 0.5

@@ -165,6 +165,11 @@ def row(method: str, rec: dict) -> dict:
               "cpu_minutes": rec["cpu_s"] / 60.0 if "cpu_s" in rec else None})
     for name, v in (rec.get("completeness_by_surface_10cm") or {}).items():
         r[f"c10_{name}"] = 100 * v["completeness"]
+        r[f"share_{name}"] = 100 * v["share"]
+    for name, v in (rec.get("coverage_ceiling") or {}).items():
+        r[f"seen2_{name}"] = 100 * v["seen_2"]
+    d = rec.get("dense") or {}
+    r["raw_valid_px"] = 100 * d["raw_valid_fraction"] if "raw_valid_fraction" in d else None
     return r
 
 
@@ -198,6 +203,20 @@ COLUMNS = [("Method", "method", "{}"), ("Images", "images", "{}"),
            ("undersides", "c10_undersides", "{:.1f}"),
            ("Dense s/photo", "s_per_photo", "{:.1f}"),
            ("Wall min", "minutes", "{:.1f}"), ("CPU min", "cpu_minutes", "{:.1f}")]
+# Where the completeness goes (dense rows): per orientation class, its share of the visible
+# target, the share of it that >= 2 photos see (the ceiling for any stereo) and the completeness
+# at 10 cm; the plane sweep's valid and consistent pixel shares.
+GAP_COLUMNS = [("Method", "method", "{}"),
+               ("Seen by ≥2 photos", "seen2_all", "{:.1f}"), ("Compl. 10 cm", "completeness_10",
+                                                             "{:.1f}"),
+               ("Walls: share", "share_walls", "{:.1f}"), ("seen ≥2", "seen2_walls", "{:.1f}"),
+               ("compl.", "c10_walls", "{:.1f}"),
+               ("Roofs: share", "share_roofs", "{:.1f}"), ("seen ≥2", "seen2_roofs", "{:.1f}"),
+               ("compl.", "c10_roofs", "{:.1f}"),
+               ("Undersides: share", "share_undersides", "{:.1f}"),
+               ("seen ≥2", "seen2_undersides", "{:.1f}"), ("compl.", "c10_undersides", "{:.1f}"),
+               ("Sweep valid px", "raw_valid_px", "{:.1f}"),
+               ("Consistent px", "valid_px", "{:.1f}")]
 SUBSET_COLUMNS = [c for c in COLUMNS if c[1] in (
     "method", "images", "density_gsd", "precision_5", "precision_10", "completeness_5",
     "completeness_10", "f_5", "f_10", "target_points", "valid_px", "s_per_photo")]
@@ -285,6 +304,16 @@ def main(argv=None) -> int:
             rec["completeness_by_surface_10cm"] = E.completeness_by_surface(pts, inp.scene,
                                                                             gt_cache[key])
             write_json(ev_path, rec)
+        if rec.get("points_kind") == "dense" and "coverage_ceiling" not in rec:
+            # Records written before the ceiling existed: computed from the plan's captures.
+            inp = E.load_plan_input(plan_dir)
+            key = inp.scene_source
+            if key not in gt_cache:
+                gt_cache[key] = E.visible_target_surface(inp.scene)
+            rec["coverage_ceiling"] = E.coverage_ceiling(
+                E.photos_seeing(gt_cache[key], inp.scene, inp.camera, inp.captures),
+                gt_cache[key])
+            write_json(ev_path, rec)
         rows.append(row(method, rec))
         sub_rows.extend(subset_rows(method, rec))
         log.info("%s: %d images in %.1f min", method, rec["images"],
@@ -301,9 +330,15 @@ def main(argv=None) -> int:
     console.print(t)
     machine = f"{platform.machine()}, {platform.system()}, {__import__('os').cpu_count()} cores"
     md = markdown(rows)
+    dense_rows = [r for r in rows if r.get("points_kind") == "dense"]
+    if dense_rows:
+        gap = markdown(dense_rows, GAP_COLUMNS)
+        md += "\nWhere the completeness goes (per cent of the visible target):\n\n" + gap
+        console.print(gap)
     if sub_rows:
-        md += f"\nEqual image counts ({equal}):\n\n" + markdown(sub_rows, SUBSET_COLUMNS)
-        console.print(md.split("\n\n", 1)[1] if "\n\n" in md else "")
+        sub = markdown(sub_rows, SUBSET_COLUMNS)
+        md += f"\nEqual image counts ({equal}):\n\n" + sub
+        console.print(f"Equal image counts ({equal}):\n{sub}")
     write_text(args.out / "table.md", md + f"\nMachine: {machine}. Commit {commit}. Points: "
                f"{kind}. Registration: sequential (window 10), and with spatial matches.\n")
     write_json(args.out / "table.json", {"rows": rows, "subset_rows": sub_rows,
