@@ -4,14 +4,15 @@ Paper §3.2: the coarse proxy comes from SfM/MVS on the exploration images, put 
 frame with the UAV's GNSS positions. Here:
 
 1. **SfM** (:func:`run_sfm`, COLMAP through the pipeline of :mod:`planning.colmap`, which the
-   plan evaluation shares; :class:`SfmOptions` says what the proxy changes): SIFT features (first octave 0, at most
-   :attr:`SfmOptions.max_features` per image), matching of the image pairs whose GPS positions
-   lie within one footprint of each other (``match_spatial``; the GPS positions are the pose
-   priors, written in the mission ENU frame), incremental mapping with the known intrinsics held
-   fixed and the GPS positions as priors in bundle adjustment.
-2. **Registration into ENU** (:func:`planning.colmap.register_to_enu`): a robust similarity (LO-RANSAC Sim3,
-   ``pycolmap.estimate_sim3d_robust``) from the registered camera centres to the images'
-   GPS positions; its residual (RMS, metres) is reported. With the priors in bundle adjustment
+   plan evaluation shares; :class:`SfmOptions` says what the proxy changes): SIFT features
+   (first octave 0, at most :attr:`SfmOptions.max_features` per image), matching of the
+   image pairs whose GPS positions lie within one footprint of each other (``match_spatial``;
+   the GPS positions are the pose priors, written in the mission ENU frame), incremental
+   mapping with the known intrinsics held fixed and the GPS positions as priors in bundle
+   adjustment.
+2. **Registration into ENU** (:func:`planning.colmap.register_to_enu`): a robust similarity
+   (LO-RANSAC Sim3, ``pycolmap.estimate_sim3d_robust``) from the registered camera centres to
+   the images' GPS positions; its residual (RMS, metres) is reported. With the priors in bundle adjustment
    the model is already close to ENU; the Sim3 makes the frame explicit and checked. Where the
    photos record their gimbal orientation (sidecar yaw / pitch), the model is also levelled
    with it, which GPS height noise over a narrow block cannot do.
