@@ -43,7 +43,7 @@ CASES = [("house", 0, "house", ""), ("lshape", 0, "lshape", ""), ("house", 3, "h
                     reason="registration of rendered plans: opt-in (GCS_REGISTRATION_TESTS=1), "
                            "~100 s per case")
 @pytest.mark.slow
-@pytest.mark.timeout(1800)      # plan + 50-90 renders + SIFT + mapping: minutes of CPU per case
+@pytest.mark.timeout(3600)      # plan + 30-90 renders + SIFT + mapping: 35 min on the loaded VM
 @pytest.mark.parametrize("scene_name, seed, base, extra", CASES)
 def test_global_plan_registers_every_photo_in_one_model(tmp_path, scene_name, seed, base, extra):
     mission = load_mission(write_mission(tmp_path / "m", scene_name, seed, base=base,
