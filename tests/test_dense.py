@@ -95,7 +95,7 @@ def test_geometric_consistency_keeps_accurate_points_only(house_stereo):
     assert np.mean(kept <= 0.05) > 0.9
     assert np.mean(kept <= 0.05) > np.mean(raw <= 0.05) + 0.05
     # The fused cloud lies on the true surface.
-    dist, _ = __import__("planning.evaluation", fromlist=["closest_surface"]).closest_surface(
+    dist, _ = __import__("simworld.evaluation", fromlist=["closest_surface"]).closest_surface(
         res.points_enu, scene)
     assert len(res.points_enu) > 10_000
     assert np.mean(dist <= 0.05) > 0.9

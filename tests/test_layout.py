@@ -7,9 +7,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# planning/evaluation.py scores rendered photos against the synthetic truth: it moves to
-# simworld (issue 12); until then it is the one planning module allowed to import simworld.
-ALLOWED = {("planning/evaluation.py", "simworld")}
+# No exceptions (planning/evaluation.py, the last one, moved to simworld/evaluation.py).
+ALLOWED: set[tuple[str, str]] = set()
 
 
 def _imports(path: Path) -> set[str]:
