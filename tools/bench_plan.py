@@ -10,7 +10,8 @@ solver against a 10× longer search (effort 10), and peak memory. Figures, not a
 ``--curves SITE ...``: global (the frontier of budget-driven plans and λ plans) against
 next-best-view at every length, side by side, and the worst ratio. A SITE is a mission TOML or
 ``scene:seed:grid_m`` (scenes built on the fly by tools/bench_sites.py, e.g. ``farm:0:2``, the
-long farm building). NBV's curve is taken two ways: its prefixes as flown (no way home) and
+long farm building) or ``MISSION.toml@grid_m`` (that mission with its viewpoint grid at
+grid_m, e.g. ``missions/delft.toml@2``). NBV's curve is taken two ways: its prefixes as flown (no way home) and
 closed (each prefix plus the way home, a plan that could be flown).
 ``--ablation SITE ...``: each solver stage switched off in turn (objective F, certainty, time).
 ``--scale SITE ...``: each site planned (λ plan) in a fresh process: viewpoints (candidates),
@@ -48,11 +49,14 @@ def row(name, traj, pred, extra=""):
 def load_site(spec: str, time_limit_s: float | None = None):
     """A prepared Site from a mission path or ``scene:seed:grid_m``, and its prepare time;
     ``time_limit_s`` overrides the search's time cap (so work limits bind on a loaded box)."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from bench_sites import grid_variant, site_mission
     if spec.endswith(".toml"):
         path = Path(spec)
+    elif ".toml@" in spec:
+        base, grid = spec.rsplit("@", 1)
+        path = grid_variant(Path(base), float(grid))
     else:
-        sys.path.insert(0, str(ROOT / "tools"))
-        from bench_sites import site_mission
         scene, seed, grid = spec.split(":")
         path = site_mission(scene, int(seed), float(grid))
     t0 = time.perf_counter()

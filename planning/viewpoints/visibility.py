@@ -2,9 +2,9 @@
 
 1. Candidate pairs (viewpoint i, surface point j) within 2·d_max (no reward beyond) and in
    front of the surface (incidence below 90°).
-2. Occlusion against the whole scene, not only the target: one batched open3d ray cast per
-   pair against the proxy's skyline mesh (:meth:`HeightField.skyline_mesh`). A pair is
-   visible when the first hit is no nearer than ``VISIBILITY_TOLERANCE_M`` before the point.
+2. Occlusion against the whole scene, not only the target: one batched open3d occlusion query
+   per pair against the proxy's skyline mesh (:meth:`HeightField.skyline_mesh`). A pair is
+   visible when no surface lies nearer than ``VISIBILITY_TOLERANCE_M`` before the point.
    (Paper: hidden point removal [52]; a batched ray cast does the same test exactly, and for
    all cameras at once.)
 3. Look-at vector n_i (Eq. 2–3): distance-weighted mean direction to the visible points,
@@ -131,11 +131,19 @@ def _visible_pairs(cams: np.ndarray, points: np.ndarray, normals: np.ndarray, oc
 
     def cast(blocks):
         ci, pi, d, to_cam = (np.concatenate(x) for x in zip(*blocks))
-        rays = np.empty((len(ci), 6), np.float32)
-        rays[:, :3] = cams[ci]
-        np.negative(to_cam, out=rays[:, 3:], casting="same_kind")
-        t_hit = occluder.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        vis = np.flatnonzero(t_hit >= d - VISIBILITY_TOLERANCE_M)
+        # Visible: no surface within the reach d − tolerance from the camera. The ray's
+        # direction is scaled to that reach, so an occlusion query over t ∈ [0, 1] answers it:
+        # Embree stops at the first hit and never looks beyond the point (a closest-hit cast
+        # of the unit ray, compared with the reach after, traced 1.7× longer on a city block).
+        reach = d - VISIBILITY_TOLERANCE_M
+        far = np.flatnonzero(reach > 0.0)          # nearer than the tolerance: visible
+        rays = np.empty((len(far), 6), np.float32)
+        rays[:, :3] = cams[ci[far]]
+        np.multiply(to_cam[far], -reach[far, None], out=rays[:, 3:], casting="same_kind")
+        hidden = np.zeros(len(ci), bool)
+        hidden[far] = occluder.test_occlusions(o3d.core.Tensor(rays), tnear=0.0,
+                                               tfar=1.0).numpy()
+        vis = np.flatnonzero(~hidden)
         parts.append((ci[vis], pi[vis], d[vis], to_cam[vis]))
 
     if len(cams) and len(points):
@@ -184,24 +192,85 @@ def look_at(n_views: int, vp: np.ndarray, dist: np.ndarray, to_cam: np.ndarray,
 def compute_views(cams: np.ndarray, points: np.ndarray, normals: np.ndarray, occluder,
                   camera: CameraIntrinsics, d_max_m: float, alpha_min_deg: float,
                   alpha_max_deg: float, look_at_k: float) -> Views:
+    """U, look-at and heuristics of every (viewpoint, surface point) pair (module docstring).
+
+    Viewpoints are processed in chunks of about ``_CHUNK_PAIRS`` candidate pairs, each chunk
+    through all four steps, so that only the pairs in some frustum are ever held for the
+    whole site: the candidates and visible pairs before the frustum (5–7 times as many on a
+    city block) live one chunk at a time. Every step is per pair or per viewpoint, so the
+    result is the same as processing all viewpoints at once, to the bit."""
     cams = np.asarray(cams, float)
     points = np.asarray(points, float)
     normals = np.asarray(normals, float)
-    vp, sp, dist, to_cam = _visible_pairs(cams, points, normals, occluder, 2.0 * d_max_m)
-    n_look = look_at(len(cams), vp, dist, to_cam, look_at_k)
-    yaw, pitch = yaw_pitch_from_forward(np.where(np.isnan(n_look), [0.0, 1.0, 0.0], n_look))
-    yaw = np.where(np.isnan(n_look[:, 0]), 0.0, yaw)
-    pitch = np.clip(np.where(np.isnan(n_look[:, 0]), -90.0, pitch), *GIMBAL_PITCH_RANGE_DEG)
-    views = orient_and_score(cams, points, normals, vp, sp, dist, to_cam, yaw, pitch, camera,
-                             d_max_m, alpha_min_deg, alpha_max_deg)
+    frames = tangent_frames(normals)
+    parts = []
+    for a, b in _viewpoint_chunks(cams, points, 2.0 * d_max_m):
+        c = cams[a:b]
+        vp, sp, dist, to_cam = _visible_pairs(c, points, normals, occluder, 2.0 * d_max_m)
+        n_look = look_at(len(c), vp, dist, to_cam, look_at_k)
+        yaw, pitch = yaw_pitch_from_forward(np.where(np.isnan(n_look), [0.0, 1.0, 0.0], n_look))
+        yaw = np.where(np.isnan(n_look[:, 0]), 0.0, yaw)
+        pitch = np.clip(np.where(np.isnan(n_look[:, 0]), -90.0, pitch), *GIMBAL_PITCH_RANGE_DEG)
+        v = orient_and_score(c, points, normals, vp, sp, dist, to_cam, yaw, pitch, camera,
+                             d_max_m, alpha_min_deg, alpha_max_deg, frames)
+        parts.append((a, v))
+        del vp, sp, dist, to_cam
+    views = _concat_views(parts, len(cams), len(points))
     log.info("visibility: %d viewpoints x %d points, %d visible pairs in frustum",
              len(cams), len(points), len(views.vp))
     return views
 
 
+# Viewpoints per chunk of compute_views: about this many candidate pairs (in range, facing).
+_CHUNK_PAIRS = 4_000_000
+
+
+def _viewpoint_chunks(cams: np.ndarray, points: np.ndarray, max_range_m: float):
+    """(start, stop) ranges of viewpoints with about ``_CHUNK_PAIRS`` pairs within range each
+    (counted on a 2 m raster of the points' positions, an estimate that only sizes chunks)."""
+    n = len(cams)
+    if n == 0 or len(points) == 0:
+        yield 0, n
+        return
+    # Points within range of each camera, estimated from a coarse count per camera: the
+    # number of points in the range's bounding box (an upper bound of those in the sphere).
+    est = np.full(n, len(points), float)
+    if len(points) * n > _CHUNK_PAIRS:
+        order = np.argsort(points[:, 0], kind="stable")
+        px = points[order, 0]
+        lo = np.searchsorted(px, cams[:, 0] - max_range_m)
+        hi = np.searchsorted(px, cams[:, 0] + max_range_m)
+        est = (hi - lo).astype(float)
+    a, acc = 0, 0.0
+    for i in range(n):
+        acc += est[i]
+        if acc >= _CHUNK_PAIRS:
+            yield a, i + 1
+            a, acc = i + 1, 0.0
+    if a < n:
+        yield a, n
+
+
+def _concat_views(parts, n_views: int, n_points: int) -> Views:
+    """One Views from per-chunk Views whose viewpoints start at the given offsets."""
+    if not parts:
+        e = np.zeros(0, np.int32)
+        return Views(e, e, np.zeros(0, np.float32), np.zeros(0, np.float32),
+                     np.zeros(0, np.int8), np.zeros(0), np.zeros(n_views), np.zeros(n_views),
+                     n_views, n_points)
+    cat = lambda f: np.concatenate([f(v) for _, v in parts])
+    return Views(np.concatenate([v.vp + np.int32(a) for a, v in parts]).astype(np.int32),
+                 cat(lambda v: v.sp), cat(lambda v: v.dist_m), cat(lambda v: v.alpha_deg),
+                 cat(lambda v: v.seg), cat(lambda v: v.reward), cat(lambda v: v.yaw_deg),
+                 cat(lambda v: v.pitch_deg), n_views, n_points)
+
+
 def orient_and_score(cams, points, normals, vp, sp, dist, to_cam, yaw_deg, pitch_deg,
-                     camera: CameraIntrinsics, d_max_m, alpha_min_deg, alpha_max_deg) -> Views:
-    """Restrict visible pairs to each camera's frustum and score them (Eq. 4–6, segments)."""
+                     camera: CameraIntrinsics, d_max_m, alpha_min_deg, alpha_max_deg,
+                     frames: tuple[np.ndarray, np.ndarray] | None = None) -> Views:
+    """Restrict visible pairs to each camera's frustum and score them (Eq. 4–6, segments).
+
+    ``frames``: :func:`tangent_frames` of ``normals`` if already computed."""
     R = rotation_world_from_camera(yaw_deg, pitch_deg)              # (I, 3, 3)
     inside = np.empty(len(vp), bool)
     for a in range(0, len(vp), _BLOCK_PAIRS):
@@ -217,7 +286,7 @@ def orient_and_score(cams, points, normals, vp, sp, dist, to_cam, yaw_deg, pitch
     vp, sp, dist, to_cam = vp[inside], sp[inside], dist[inside], to_cam[inside]
     cosang = np.clip(np.einsum("ij,ij->i", to_cam, normals[sp]), -1.0, 1.0)
     alpha = np.degrees(np.arccos(cosang))
-    t1, t2 = tangent_frames(normals)
+    t1, t2 = frames if frames is not None else tangent_frames(normals)
     seg = observation_segments(to_cam, normals[sp], alpha, alpha_min_deg, alpha_max_deg,
                                t1[sp], t2[sp])
     reward = distance_reward(dist, d_max_m) * angle_reward(alpha, alpha_min_deg, alpha_max_deg)
