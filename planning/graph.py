@@ -71,10 +71,21 @@ class CameraGraph:
                           shape=(self.n_vertices, self.n_vertices))
 
 
+# Pairs per chunk of image_overlap: the gathered rows of U hold about this many times the mean
+# row's entries (a city block's 1.7 M candidate edges at once would gather ~0.6 G entries).
+_OVERLAP_CHUNK_PAIRS = 100_000
+
+
 def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|S_a ∩ S_b| / min(|S_a|, |S_b|) for each pair; 0 where either sees nothing."""
+    """|S_a ∩ S_b| / min(|S_a|, |S_b|) for each pair; 0 where either sees nothing.
+
+    In chunks of pairs: the shared counts are integers, so the result does not depend on them.
+    """
     counts = np.asarray(U.sum(axis=1)).ravel()
-    inter = np.asarray(U[a].multiply(U[b]).sum(axis=1)).ravel()
+    inter = np.zeros(len(a))
+    for k in range(0, len(a), _OVERLAP_CHUNK_PAIRS):
+        s = slice(k, k + _OVERLAP_CHUNK_PAIRS)
+        inter[s] = np.asarray(U[a[s]].multiply(U[b[s]]).sum(axis=1)).ravel()
     denom = np.minimum(counts[a], counts[b])
     return np.where(denom > 0, inter / np.maximum(denom, 1), 0.0)
 

@@ -9,10 +9,11 @@ solver against a 10× longer search (effort 10), and peak memory. Figures, not a
 
 ``--curves SITE ...``: global (the frontier of budget-driven plans and λ plans) against
 next-best-view at every length, side by side, and the worst ratio. A SITE is a mission TOML or
-``scene:seed:grid_m`` (scenes built on the fly by tools/bench_sites.py, e.g. ``farm:0:2``, the
-long farm building) or ``MISSION.toml@grid_m`` (that mission with its viewpoint grid at
+``scene:seed:grid_m[:surface_spacing_m]`` (scenes built on the fly by tools/bench_sites.py,
+e.g. ``farm:0:2``, the long farm building, or ``block_140:0:2:1.2``, a 140 m city block) or ``MISSION.toml@grid_m`` (that mission with its viewpoint grid at
 grid_m, e.g. ``missions/delft.toml@2``). NBV's curve is taken two ways: its prefixes as flown (no way home) and
-closed (each prefix plus the way home, a plan that could be flown).
+closed (each prefix plus the way home, a plan that could be flown). ``--refine N``: N rounds
+of budgets added at the closed NBV prefixes where the frontier is behind (see :func:`curves`).
 ``--ablation SITE ...``: each solver stage switched off in turn (objective F, certainty, time).
 ``--scale SITE ...``: each site planned (λ plan) in a fresh process: viewpoints (candidates),
 surface points, visibility pairs, wall time per stage and peak memory, and the growth of time
@@ -57,8 +58,9 @@ def load_site(spec: str, time_limit_s: float | None = None):
         base, grid = spec.rsplit("@", 1)
         path = grid_variant(Path(base), float(grid))
     else:
-        scene, seed, grid = spec.split(":")
-        path = site_mission(scene, int(seed), float(grid))
+        scene, seed, grid, *spacing = spec.split(":")
+        path = site_mission(scene, int(seed), float(grid),
+                            surface_spacing_m=float(spacing[0]) if spacing else None)
     t0 = time.perf_counter()
     m = load_mission(path)
     if time_limit_s:
@@ -84,8 +86,25 @@ def at_length(lengths, certs, ell):
     return float(np.max(np.asarray(certs)[ok])) if ok.any() else 0.0
 
 
+def _shortfalls(ls, cs, ell, certs, lo):
+    """Per NBV prefix of length ≥ ``lo``: the ratio (best global plan no longer) / NBV, and
+    the prefixes' lengths; plans are (lengths ``ls``, certainties ``cs``)."""
+    ok = np.asarray(ell) >= lo
+    r = np.array([at_length(ls, cs, x) / max(y, 1e-9) for x, y in zip(ell[ok], certs[ok])])
+    return r, np.asarray(ell)[ok]
+
+
 def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
-           time_limit_s: float | None = None) -> float:
+           time_limit_s: float | None = None, refine: int = 0) -> float:
+    """Global against NBV on one site; returns the worst ratio over NBV's closed prefixes.
+
+    ``refine`` rounds: a uniform ladder is a step function of length, and NBV's curve rises
+    between two budgets, so a prefix just short of a budget is compared with the plan of the
+    budget below (the worst ratios sit there). Each round plans a frontier at the lengths of
+    the (at most 8) closed NBV prefixes where the best global plan no longer than them is
+    behind, worst first; the plans of all rounds together are the frontier the ratio is
+    taken over. With enough rounds the strict claim reads: for every flyable NBV prefix
+    there is a global plan no longer with at least its certainty."""
     site, t_prep = load_site(spec, time_limit_s)
     n_rw = int((site.greedy.reward > 1e-3).sum())
     from planning.tolerances import MAX_REWARD_NODES
@@ -119,17 +138,49 @@ def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
               f"{time.perf_counter() - t0:.0f} s")
     # Every length of NBV's curve from the smallest budget on: the best global plan no longer.
     lo = front[0][0] if front else 0.0
-    ls, cs = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
-    worst = {}
-    for name, ell in (("closed", closed), ("flown", flown)):
-        ok = ell >= lo
-        r = [at_length(ls, cs, x) / max(y, 1e-9) for x, y in zip(ell[ok], nbv_c[ok])]
-        k = int(np.argmin(r)) if r else 0
-        worst[name] = (min(r), ell[ok][k]) if r else (np.nan, np.nan)
-    print(f"worst ratio global / NBV over NBV's curve from {lo:.0f} m: closed "
-          f"{worst['closed'][0]:.3f} (at {worst['closed'][1]:.0f} m), flown "
-          f"{worst['flown'][0]:.3f} (at {worst['flown'][1]:.0f} m)")
-    return worst["closed"][0]
+
+    def worst_of(pts):
+        ls, cs = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        out = {}
+        for name, ell in (("closed", closed), ("flown", flown)):
+            r, at = _shortfalls(ls, cs, ell, nbv_c, lo)
+            k = int(np.argmin(r)) if len(r) else 0
+            out[name] = ((float(r[k]), float(at[k]), int((r < 1.0).sum()), len(r)) if len(r)
+                         else (np.nan, np.nan, 0, 0))
+        return out
+
+    def report(tag, w):
+        print(f"worst ratio global / NBV over NBV's curve from {lo:.0f} m ({tag}): closed "
+              f"{w['closed'][0]:.3f} (at {w['closed'][1]:.0f} m; {w['closed'][2]} of "
+              f"{w['closed'][3]} prefixes behind), flown {w['flown'][0]:.3f} (at "
+              f"{w['flown'][1]:.0f} m; {w['flown'][2]} of {w['flown'][3]} behind)")
+
+    w = worst_of(pts)
+    report(f"ladder of {len(front)}", w)
+    n_budgets = len(front)
+    for rnd in range(refine):
+        ls, cs = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        r, at = _shortfalls(ls, cs, closed, nbv_c, lo)
+        behind = np.argsort(r, kind="stable")
+        new: list[float] = []
+        for k in behind:
+            if r[k] >= 1.0 or len(new) == 8:
+                break
+            b = float(np.floor(at[k] * 10) / 10)        # the prefix's length, to 0.1 m
+            if all(abs(b - x) > 1.0 for x in new):
+                new.append(b)
+        if not new:
+            break
+        t0 = time.perf_counter()
+        more = [(b, tr, evaluate(site, tr)[0]["certainty"])
+                for b, tr in plan_frontier(site, tuple(sorted(new)))]
+        pts += [(tr.length_m, c) for _, tr, c in more]
+        n_budgets += len(more)
+        print(f"refine {rnd + 1}: budgets " + ", ".join(
+            f"{b:.0f} m → {c:.3f}" for b, _, c in more) + f" ({time.perf_counter() - t0:.0f} s)")
+        w = worst_of(pts)
+        report(f"{n_budgets} budgets after refine {rnd + 1}", w)
+    return w["closed"][0]
 
 
 def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> None:
@@ -205,6 +256,8 @@ def main() -> None:
     ap.add_argument("--scale", nargs="+", metavar="SITE", help="time and memory vs size")
     ap.add_argument("--scale-one", metavar="SITE", help=argparse.SUPPRESS)
     ap.add_argument("--step", type=float, default=25.0, help="--curves: budget ladder step, m")
+    ap.add_argument("--refine", type=int, default=0,
+                    help="--curves: rounds of budgets added where NBV's closed curve is ahead")
     ap.add_argument("--time-limit", type=float, default=None,
                     help="override optimization.time_limit_s (--curves, --ablation)")
     args = ap.parse_args()
@@ -219,7 +272,7 @@ def main() -> None:
         scale(args.scale)
         return
     if args.curves or args.ablation:
-        worst = [curves(s, step_m=args.step, time_limit_s=args.time_limit)
+        worst = [curves(s, step_m=args.step, time_limit_s=args.time_limit, refine=args.refine)
                  for s in args.curves or ()]
         if worst:
             print(f"\nworst ratio over all sites (closed NBV prefixes): {min(worst):.3f}")

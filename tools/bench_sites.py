@@ -39,7 +39,7 @@ def _case(scene: str) -> tuple[float, float]:
 def city_block_scene(side_m: float, seed: int):
     """The perimeter block ``block_<side_m>`` (module docstring): a SyntheticScene."""
     from planning import labels as L
-    from planning.scene.synthetic import _Builder, _gable_house
+    from planning.scene.synthetic import _Builder
 
     rng = np.random.default_rng(seed + 7000)
     b = _Builder(rng=np.random.default_rng(seed + 7100))
@@ -115,8 +115,10 @@ def _build(scene: str, seed: int):
 
 
 def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
-                 gsd_cm: float | None = None, max_length_m: float | None = None) -> Path:
-    """Write (once) scene + proxy + mission for ``scene``/``seed`` at ``grid_m``; its path."""
+                 gsd_cm: float | None = None, max_length_m: float | None = None,
+                 surface_spacing_m: float | None = None) -> Path:
+    """Write (once) scene + proxy + mission for ``scene``/``seed`` at ``grid_m``; its path.
+    ``surface_spacing_m``: the target's surface sampling if not the base mission's 0.6 m."""
     from planning.config import load_mission
     from planning.pipeline import suggest_home
     from planning.scene.proxy import ProxyModel
@@ -146,7 +148,12 @@ def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
             f'[target]\nseed_enu_m = {[round(float(x), 3) for x in s.target_seed_enu]}\n\n'
             f'[requirements]\ngsd_cm = {gsd}\n\n[viewpoints]\ngrid_spacing_m = {grid_m}\n\n'
             f'[optimization]\nmax_length_m = {length}\n')
-    path = folder / f"{stem}_g{grid_m:g}_gsd{gsd:g}_L{length:g}.toml"
+    tag = ""
+    if surface_spacing_m:
+        head = head.replace("\n\n[requirements]",
+                            f"\nsurface_spacing_m = {surface_spacing_m}\n\n[requirements]")
+        tag = f"_s{surface_spacing_m:g}"
+    path = folder / f"{stem}_g{grid_m:g}_gsd{gsd:g}_L{length:g}{tag}.toml"
     if path.exists():
         return path
     path.write_text(head)
@@ -159,18 +166,6 @@ def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
         if home is None:
             raise RuntimeError(f"{stem}: no open ground to take off from")
         path.write_text(head + f"\n[vehicle]\nhome_enu_m = {home.tolist()}\n")
-    return path
-
-
-def grid_variant(base: Path, grid_m: float, folder: Path = CACHE) -> Path:
-    """A mission that ``extends`` ``base`` with the viewpoint grid at ``grid_m`` (e.g. Delft
-    at 2 m): written once into ``folder``; its path."""
-    base = Path(base).resolve()
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{base.stem}_g{grid_m:g}.toml"
-    text = f'extends = "{base}"\n\n[viewpoints]\ngrid_spacing_m = {grid_m}\n'
-    if not path.exists() or path.read_text() != text:
-        path.write_text(text)
     return path
 
 
