@@ -90,15 +90,23 @@ def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(denom > 0, inter / np.maximum(denom, 1), 0.0)
 
 
+# Segments per chunk of leg_ok: sampled every 0.1 m, 100k grid edges are ~3 M samples.
+_LEG_CHUNK = 100_000
+
+
 def leg_ok(airspace: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Segments that keep every buffer and never pass over prohibited ground."""
+    """Segments that keep every buffer and never pass over prohibited ground (in chunks of
+    segments, so a city block's million edges are never sampled all at once)."""
     a, b = np.atleast_2d(a), np.atleast_2d(b)
-    ok = airspace.field.segments_clear(airspace.clearance, a, b)
-    if airspace.prohibited_cells.any():
-        pts, seg = airspace.field.sample_segments(a, b)
-        bad = np.zeros(len(a), bool)
-        np.logical_or.at(bad, seg, airspace.is_prohibited(pts[:, :2]))
-        ok &= ~bad
+    ok = np.ones(len(a), bool)
+    for k in range(0, len(a), _LEG_CHUNK):
+        s = slice(k, k + _LEG_CHUNK)
+        ok[s] = airspace.field.segments_clear(airspace.clearance, a[s], b[s])
+        if airspace.prohibited_cells.any():
+            pts, seg = airspace.field.sample_segments(a[s], b[s])
+            bad = np.zeros(len(a[s]), bool)
+            np.logical_or.at(bad, seg, airspace.is_prohibited(pts[:, :2]))
+            ok[s] &= ~bad
     return ok
 
 
