@@ -39,7 +39,7 @@ def _case(scene: str) -> tuple[float, float]:
 def city_block_scene(side_m: float, seed: int):
     """The perimeter block ``block_<side_m>`` (module docstring): a SyntheticScene."""
     from planning import labels as L
-    from planning.scene.synthetic import _Builder
+    from simworld.synthetic import _Builder
 
     rng = np.random.default_rng(seed + 7000)
     b = _Builder(rng=np.random.default_rng(seed + 7100))
@@ -110,7 +110,7 @@ def city_block_scene(side_m: float, seed: int):
 def _build(scene: str, seed: int):
     if scene.startswith("block_"):
         return city_block_scene(float(scene.split("_", 1)[1]), seed)
-    from planning.scene.synthetic import build_scene
+    from simworld.synthetic import build_scene
     return build_scene(scene, seed)
 
 
@@ -122,9 +122,9 @@ def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
     from planning.config import load_mission
     from planning.pipeline import suggest_home
     from planning.scene.proxy import ProxyModel
-    from planning.scene.raycast_proxy import proxy_from_nadir_rays
+    from simworld.raycast_proxy import proxy_from_nadir_rays
     from planning.semantics.target import extract_target
-    from planning.viewpoints.sampling import build_airspace
+    from planning.scene.airspace import build_airspace
 
     gsd, length = _case(scene)
     gsd = gsd_cm or gsd
@@ -139,7 +139,7 @@ def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
     if not proxy.exists():
         s.to_ply(gt)
         # Two rows of nadir images cover the scene when the altitude is about its width
-        # (planning.scene.raycast_proxy.nadir_grid); 70 m as for the other scenes otherwise.
+        # (simworld.raycast_proxy.nadir_grid); 70 m as for the other scenes otherwise.
         width = float(s.extent_max[1] - s.extent_min[1])
         proxy_from_nadir_rays(s, altitude_m=max(70.0, 1.1 * width), seed=seed).to_ply(proxy)
     base = ROOT / "missions" / ("lshape.toml" if scene == "lshape" else "house.toml")
