@@ -29,7 +29,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from shapely.geometry import MultiPolygon, Polygon, box
+from shapely.geometry import MultiPolygon, Polygon
 
 from .. import labels as L
 from ..errors import InputError
@@ -160,8 +160,11 @@ def _footprint(xy: np.ndarray, cell: float) -> Polygon | MultiPolygon:
         sizes = ndimage.sum(occ, lab, range(1, n + 1))
         occ = np.isin(lab, 1 + np.flatnonzero(sizes >= 0.05 * sizes.max()))
     ii, jj = np.nonzero(occ)
-    cells = [box(lo[0] + i * cell, lo[1] + j * cell, lo[0] + (i + 1) * cell,
-                 lo[1] + (j + 1) * cell) for i, j in zip(ii, jj)]
+    # One vectorised call (the same boxes; one Python box per cell took 30 s on a city block).
+    # Not coverage_union_all: faster still, but it dissolved cells touching at a corner
+    # differently on Delft (76 more surface points).
+    cells = shapely.box(lo[0] + ii * cell, lo[1] + jj * cell, lo[0] + (ii + 1) * cell,
+                        lo[1] + (jj + 1) * cell)
     poly = shapely.union_all(cells).simplify(cell * 0.75)
     if isinstance(poly, Polygon):
         poly = Polygon(poly.exterior)          # no holes: courtyards are rare and unseen
