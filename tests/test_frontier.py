@@ -71,3 +71,24 @@ def test_cli_frontier_writes_the_plans_side_by_side(house, tmp_path):
         plan = json.loads(open(row["plan"]).read())
         assert plan["metrics"]["path_length_m"] <= row["budget_m"] + 1e-6
         assert plan["frontier_budget_m"] == row["budget_m"]
+
+
+def test_budgets_at_nbvs_own_lengths_beat_its_flyable_prefixes(house):
+    """The strict claim, made honest: at the length of an NBV prefix plus its way home (a
+    plan NBV could fly), the budget-driven plan of exactly that length is at least as
+    certain. Checked at NBV's prefixes just short of 100, 150 and 200 m, where a uniform
+    ladder compares them with the plan of the budget below."""
+    from scipy.sparse.csgraph import dijkstra
+    _, site = house
+    nbv = plan_nbv(site)
+    _, _, curve = evaluate(site, nbv)
+    home = dijkstra(site.graph.adjacency(site.graph.w_eucl), directed=False,
+                    indices=site.graph.home)
+    closed = curve[:, 0] + home[nbv.viewpoint[np.flatnonzero(nbv.capture)]]
+    picks = [int(np.flatnonzero(closed < mark)[-1]) for mark in (100.0, 150.0, 200.0)]
+    budgets = tuple(float(np.floor(closed[k] * 10) / 10) for k in picks)
+    plans = plan_frontier(site, budgets)
+    assert [b for b, _ in plans] == list(budgets)
+    for k, (b, traj) in zip(picks, plans):
+        assert traj.length_m <= b + 1e-6
+        assert evaluate(site, traj)[0]["certainty"] >= curve[k, 1]
