@@ -16,8 +16,9 @@ closed (each prefix plus the way home, a plan that could be flown). ``--refine N
 of budgets added at the closed NBV prefixes where the frontier is behind (see :func:`curves`).
 ``--ablation SITE ...``: each solver stage switched off in turn (objective F, certainty, time).
 ``--scale SITE ...``: each site planned (λ plan) in a fresh process: viewpoints (candidates),
-surface points, visibility pairs, wall time per stage and peak memory, and the growth of time
-and memory against candidates × surface points between consecutive sites.
+surface points, visibility pairs, wall time per stage, CPU time (all threads) and peak memory,
+and the growth of time and memory against candidates × surface points between consecutive
+sites.
 Every run prints the git commit.
 """
 
@@ -206,17 +207,21 @@ def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> 
 
 def scale_one(spec: str) -> dict:
     """Plan one site from scratch in this process; figures as a dict (one JSON line)."""
-    t0 = time.perf_counter()
+    # CPU seconds (all threads of this process) beside wall seconds: on a shared machine the
+    # wall time grows with the other jobs' load, the CPU time much less.
+    t0, c0 = time.perf_counter(), time.process_time()
     site, _ = load_site(spec)
+    c_prep = time.process_time() - c0
     traj = plan_global(site)
-    t_plan = time.perf_counter() - t0
+    t_plan, c_plan = time.perf_counter() - t0, time.process_time() - c0
     t1 = time.perf_counter()
     plan_frontier(site)
     t_front = time.perf_counter() - t1
     return {"site": spec, "candidates": len(site.viewpoints.positions_enu),
             "surface_points": site.views.n_points, "pairs": int(len(site.views.vp)),
             "reward_nodes": int((site.greedy.reward > 1e-3).sum()),
-            "wall_s": round(t_plan, 1), "frontier_s": round(t_front, 1),
+            "wall_s": round(t_plan, 1), "cpu_s": round(c_plan, 1),
+            "cpu_prepare_s": round(c_prep, 1), "frontier_s": round(t_front, 1),
             "stages_s": {k: round(v, 1) for k, v in site.timings.items()},
             "peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
             "length_m": round(traj.length_m)}
@@ -226,8 +231,8 @@ def scale(specs) -> None:
     import json
     rows = []
     print("| site | candidates | surface points | pairs | reward nodes | proxy → λ plan s | "
-          "frontier s | peak MB | stages s |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "CPU s (prepare) | frontier s | peak MB | stages s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for spec in specs:
         out = subprocess.run([sys.executable, __file__, "--scale-one", spec], cwd=ROOT,
                              capture_output=True, text=True)
@@ -238,12 +243,14 @@ def scale(specs) -> None:
         r = json.loads(line[-1])
         rows.append(r)
         print(f"| {spec} | {r['candidates']} | {r['surface_points']} | {r['pairs']} | "
-              f"{r['reward_nodes']} | {r['wall_s']} | {r['frontier_s']} | {r['peak_mb']} | "
+              f"{r['reward_nodes']} | {r['wall_s']} | {r['cpu_s']} ({r['cpu_prepare_s']}) | "
+              f"{r['frontier_s']} | {r['peak_mb']} | "
               + ", ".join(f"{k} {v}" for k, v in r["stages_s"].items()) + " |")
     for a, b in zip(rows[:-1], rows[1:]):
         size = (b["candidates"] * b["surface_points"]) / (a["candidates"] * a["surface_points"])
         print(f"{a['site']} → {b['site']}: candidates × points ×{size:.2f}, time "
-              f"×{b['wall_s'] / a['wall_s']:.2f}, memory ×{b['peak_mb'] / a['peak_mb']:.2f}")
+              f"×{b['wall_s'] / a['wall_s']:.2f} (CPU ×{b['cpu_s'] / a['cpu_s']:.2f}), memory "
+              f"×{b['peak_mb'] / a['peak_mb']:.2f}")
 
 
 def main() -> None:
