@@ -226,14 +226,13 @@ _CHUNK_PAIRS = 4_000_000
 
 
 def _viewpoint_chunks(cams: np.ndarray, points: np.ndarray, max_range_m: float):
-    """(start, stop) ranges of viewpoints with about ``_CHUNK_PAIRS`` pairs within range each
-    (counted on a 2 m raster of the points' positions, an estimate that only sizes chunks)."""
+    """(start, stop) ranges of viewpoints with at most about ``_CHUNK_PAIRS`` pairs within
+    range each. Per camera the points whose x lies within the range (an upper bound of those
+    in the sphere, and an estimate that only sizes the chunks) are counted."""
     n = len(cams)
     if n == 0 or len(points) == 0:
         yield 0, n
         return
-    # Points within range of each camera, estimated from a coarse count per camera: the
-    # number of points in the range's bounding box (an upper bound of those in the sphere).
     est = np.full(n, len(points), float)
     if len(points) * n > _CHUNK_PAIRS:
         order = np.argsort(points[:, 0], kind="stable")
