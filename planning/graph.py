@@ -163,10 +163,20 @@ def build_graph(viewpoints: Viewpoints, views: Views, airspace: Airspace, min_ov
 def _graph(view_edges, pos, home_enu, airspace, overlap, max_home_arcs=40) -> CameraGraph:
     n = len(pos)
     home = np.asarray(home_enu, float)
-    # Home arcs to the nearest nodes (by leg length) whose climb-and-fly leg is safe.
-    ok, length = home_legs(airspace, home, pos) if n else (np.zeros(0, bool), np.zeros(0))
-    cand = np.flatnonzero(ok)
-    cand = cand[np.argsort(length[cand], kind="stable")][:max_home_arcs]
+    # Home arcs to the nearest nodes (by leg length) whose climb-and-fly leg is safe. Legs are
+    # checked nearest first, in batches, until enough are safe: the same arcs as checking every
+    # node, without sampling a leg to each of a city block's 133 k nodes (9 GB of samples).
+    above = np.column_stack([np.full(n, home[0]), np.full(n, home[1]), pos[:, 2]])
+    length = np.abs(pos[:, 2] - home[2]) + np.linalg.norm(pos - above, axis=1)
+    by_length = np.argsort(length, kind="stable")
+    cand = np.zeros(0, np.int64)
+    for k in range(0, n, 4 * max_home_arcs):
+        batch = by_length[k:k + 4 * max_home_arcs]
+        ok, _ = home_legs(airspace, home, pos[batch])
+        cand = np.concatenate([cand, batch[ok]])
+        if len(cand) >= max_home_arcs:
+            break
+    cand = cand[:max_home_arcs]
     home_edges = np.column_stack([cand, np.full(len(cand), n)])
     edges = np.concatenate([view_edges.reshape(-1, 2), home_edges]).astype(np.int64)
     positions = np.vstack([pos, home[None]])
