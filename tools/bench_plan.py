@@ -159,6 +159,7 @@ def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
     w = worst_of(pts)
     report(f"ladder of {len(front)}", w)
     n_budgets = len(front)
+    planned = [b for b, _, _ in front]        # budgets tried (a refined one is not retried)
     for rnd in range(refine):
         ls, cs = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
         r, at = _shortfalls(ls, cs, closed, nbv_c, lo)
@@ -168,10 +169,11 @@ def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
             if r[k] >= 1.0 or len(new) == 8:
                 break
             b = float(np.floor(at[k] * 10) / 10)        # the prefix's length, to 0.1 m
-            if all(abs(b - x) > 1.0 for x in new):
+            if all(abs(b - x) > 1.0 for x in new + planned):
                 new.append(b)
         if not new:
             break
+        planned += new
         t0 = time.perf_counter()
         more = [(b, tr, evaluate(site, tr)[0]["certainty"])
                 for b, tr in plan_frontier(site, tuple(sorted(new)))]
