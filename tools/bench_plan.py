@@ -10,8 +10,9 @@ solver against a 10× longer search (effort 10), and peak memory. Figures, not a
 ``--curves SITE ...``: global (the frontier of budget-driven plans and λ plans) against
 next-best-view at every length, side by side, and the worst ratio. A SITE is a mission TOML or
 ``scene:seed:grid_m[:surface_spacing_m]`` (scenes built on the fly by tools/bench_sites.py,
-e.g. ``farm:0:2``, the long farm building, or ``block_140:0:2:1.2``, a 140 m city block) or ``MISSION.toml@grid_m`` (that mission with its viewpoint grid at
-grid_m, e.g. ``missions/delft.toml@2``). NBV's curve is taken two ways: its prefixes as flown (no way home) and
+e.g. ``farm:0:2``, the long farm building, or ``block_140:0:2:1.2``, a 140 m city block) or
+``MISSION.toml@grid_m`` (that mission with its viewpoint grid at grid_m, e.g.
+``missions/delft.toml@2``). NBV's curve is taken two ways: its prefixes as flown (no way home) and
 closed (each prefix plus the way home, a plan that could be flown). ``--refine N``: N rounds
 of budgets added at the closed NBV prefixes where the frontier is behind (see :func:`curves`).
 ``--ablation SITE ...``: each solver stage switched off in turn (objective F, certainty, time).
@@ -19,6 +20,14 @@ of budgets added at the closed NBV prefixes where the frontier is behind (see :f
 surface points, visibility pairs, wall time per stage, CPU time (all threads) and peak memory,
 and the growth of time and memory against candidates × surface points between consecutive
 sites.
+``--restricted-audit``: metres above restricted labels on the cases of
+tests/test_restricted_length.py, as the planner reports them, as a downward ray cast on the TRUE
+scene counts them (simworld/path_truth.py) and by the old rule (2D track over the raw label).
+``--summary MISSION ...``: ``gcs plan``'s figures per mission (plan, baselines, stage timings,
+peak memory; a missing proxy is built from ``[scene.import]`` first, as ``gcs plan`` does).
+``--time-limit S`` raises the tour search's time cap for every run, so that work limits, not
+the clock, end each search on a loaded machine; any row whose search still stopped at its cap
+says ``TIME CAP HIT`` (its plan may differ between runs).
 Every run prints the git commit.
 """
 
@@ -26,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import resource
 import subprocess
 import sys
@@ -45,7 +55,37 @@ from planning.trajectory import check_safety  # noqa: E402
 
 def row(name, traj, pred, extra=""):
     print(f"| {name:<22} | {traj.length_m:8.1f} | {traj.n_images:6d} | {pred['certainty']:.3f} "
-          f"| {pred['certainty_eq7']:.3f} | {extra}")
+          f"| {pred['certainty_eq7']:.3f} | {' '.join(x for x in (extra, cap_note()) if x)}")
+
+
+class _CapWatch(logging.Handler):
+    """Counts the planner's "reached its time cap" warnings: a search cut by its cap may give
+    another plan on another run or machine, so every figure it touched says so."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.hits: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if "time cap" in record.getMessage():
+            self.hits.append(record.name.rsplit(".", 1)[-1])
+
+
+_CAPS = _CapWatch()
+logging.getLogger("planning").addHandler(_CAPS)
+
+
+def cap_note() -> str:
+    """"TIME CAP HIT (...)" when a search stopped at its time cap since the last call, else ""."""
+    hits, _CAPS.hits[:] = list(_CAPS.hits), []
+    return f"TIME CAP HIT ({', '.join(sorted(set(hits)))})" if hits else ""
+
+
+def mission_for_bench(path, time_limit_s: float | None):
+    """The mission at ``path``, its tour-search cap raised to ``time_limit_s`` when given (so
+    work limits, not the clock, end the search on a loaded machine: deterministic plans)."""
+    m = load_mission(path)
+    return m.with_overrides(time_limit_s=time_limit_s) if time_limit_s else m
 
 
 def load_site(spec: str, time_limit_s: float | None = None):
@@ -204,7 +244,107 @@ def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> 
         dt = time.perf_counter() - t0
         p = evaluate(site, tr)[0]
         print(f"| {name} | {patch * p['R'] - lam * tr.length_m:.1f} | {p['certainty']:.3f} | "
-              f"{tr.length_m:.0f} | {dt:.1f} |")
+              f"{tr.length_m:.0f} | {dt:.1f} | {cap_note()}")
+
+
+# --restricted-audit: the cases of tests/test_restricted_length.py. On the random layouts the
+# street is wider or lies between home and target: 25 m let the plans cross it (as in the test).
+AUDIT_CASES = (("house", 0, "missions/house_bs.toml", None),
+               ("lshape", 0, "missions/lshape.toml", None),
+               *(("random", s, "missions/house_bs.toml", 25.0) for s in (3, 6, 16)))
+
+
+def audit_mission(scene: str, seed: int, base: str, street_m: float | None) -> Path:
+    """The mission of one audit case, as tests/test_restricted_length.py builds it: ``base``
+    itself for the embedded scenes; for a random layout its scene files and a mission extending
+    ``base`` (tests/conftest.write_mission, which also picks the take-off spot) with the street
+    limit ``street_m`` and the target seed on the roof below the layout's seed."""
+    if seed == 0:
+        return ROOT / base
+    import open3d as o3d
+    sys.path[:0] = [str(ROOT / "tools"), str(ROOT / "tests")]
+    from bench_sites import CACHE
+    from conftest import write_mission
+    from simworld.synthetic import build_scene
+    s = build_scene(scene, seed)
+    x, y = (float(c) for c in s.target_seed_enu[:2])      # a gable roof rises above the seed
+    ray = o3d.core.Tensor(np.array([[x, y, 60.0, 0, 0, -1]], np.float32))
+    z = 60.0 - float(s.raycasting_scene().cast_rays(ray)["t_hit"].numpy()[0])
+    extra = (f"\n[target]\nseed_enu_m = {[round(x, 2), round(y, 2), round(z, 2)]}\n"
+             f'[airspace]\nprohibited = ["building"]\nrestricted = {{ street = {street_m} }}\n')
+    return write_mission(CACHE / f"audit_{scene}{seed}", scene, seed, base=Path(base).stem,
+                         extra=extra)
+
+
+def restricted_audit(time_limit_s: float | None) -> None:
+    """Metres above each restricted label per plan: as the planner reports them, as the
+    independent ray cast on the TRUE scene counts them (simworld.path_truth), and by the old
+    rule (horizontal ground track over the label's own cells: no climbs, no margin), so the
+    under-count that rule had can be re-measured on today's plans."""
+    from planning import labels as L
+    from planning.trajectory import restricted_lengths
+    from simworld.path_truth import true_label_metres
+    from simworld.synthetic import SyntheticScene
+    print("\n## restricted audit: metres above restricted labels, reported vs true")
+    print("| case | label | limit m | reported m | true (ray-cast) m | true − reported m | "
+          "old rule (2D, raw label) m | grid m | true ≤ reported + grid | note |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for scene, seed, base, street_m in AUDIT_CASES:
+        m = mission_for_bench(audit_mission(scene, seed, base, street_m), time_limit_s)
+        result = make_plan(m, baselines=False)
+        site, traj = result.site, result.trajectory
+        note = cap_note()
+        labels = site.airspace.restricted_labels
+        gt = SyntheticScene.from_ply(m.scene.ground_truth)
+        reported = restricted_lengths(site.airspace, traj, labels)
+        true = true_label_metres(traj.positions, gt, labels)
+        f = site.airspace.field
+        flat = traj.positions.copy()
+        flat[:, 2] = 0.0
+        old = f.mask_lengths(flat[:-1], flat[1:], [f.over(lab) for lab in labels]).sum(axis=0)
+        grid = m.viewpoints.grid_spacing_m
+        for lab, lim, r, t, o in zip(labels, site.airspace.restricted_limits_m, reported, true,
+                                     old):
+            name = L.name_of(lab)
+            assert abs(result.plan["metrics"]["restricted_length_m"][name] - r) < 0.01
+            print(f"| {scene} {seed} ({Path(base).stem}) | {name} | {lim:g} | {r:.1f} | "
+                  f"{t:.1f} | {t - r:+.1f} | {o:.1f} | {grid:g} | "
+                  f"{'yes' if t <= r + grid else 'NO'} | {note} |")
+
+
+def plan_summary(path: str, time_limit_s: float | None) -> None:
+    """``gcs plan``'s run on one mission, with its baselines: the figures of its plan.json
+    (length, images, certainty, restricted metres, baselines, stage timings), wall time and
+    this process's peak memory. Run it alone in its process for a site's memory figure."""
+    m = mission_for_bench(path, time_limit_s)
+    if not m.scene.proxy.exists() and m.scene.proxy_import is not None:
+        from gcs.cli_import import build_proxy        # what `gcs plan` does on a first run
+        t0 = time.perf_counter()
+        build_proxy(m)
+        print(f"\n{path}: proxy built from [scene.import] in {time.perf_counter() - t0:.0f} s")
+    t0 = time.perf_counter()
+    r = make_plan(m, baselines=True)
+    wall = time.perf_counter() - t0
+    mt = r.plan["metrics"]
+    pr = mt["predicted"]
+    print(f"\n## {path}: proxy -> plan.json {wall:.1f} s wall (baselines included), peak memory "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB {cap_note()}")
+    print("stages s: " + ", ".join(f"{k} {v:.1f}" for k, v in mt["timings_s"].items()))
+    print(f"graph: {mt['graph']}; surface points {pr['surface_points']}")
+    print(f"plan: {mt['path_length_m']:.0f} m, {mt['images']} images, certainty "
+          f"{pr['certainty']:.3f} (Eq. 7 {pr['certainty_eq7']:.3f}), seen "
+          f"{pr['fraction_seen']:.2f}, from >= 3 segments {pr['fraction_segments_ge_3']:.2f}, "
+          f"prohibited viewpoints {mt['prohibited_viewpoints']}, flight time "
+          f"{mt['flight_time_s']:.0f} s")
+    from planning import labels as L
+    air = r.site.airspace
+    limit = {L.name_of(lab): lim for lab, lim in zip(air.restricted_labels,
+                                                     air.restricted_limits_m)}
+    print("restricted m: " + (", ".join(f"{k} {v:.1f} (limit {limit[k]:g})" for k, v in
+                                        mt["restricted_length_m"].items()) or "none"))
+    print("baselines: " + "; ".join(
+        f"{k} {b['path_length_m']:.0f} m / {b['images']} images / {b['certainty']:.3f}"
+        f"{'' if b['safe'] else ' (unsafe)'}" for k, b in mt["baselines"].items()))
 
 
 def scale_one(spec: str) -> dict:
@@ -264,11 +404,15 @@ def main() -> None:
     ap.add_argument("--ablation", nargs="+", metavar="SITE", help="solver stages switched off")
     ap.add_argument("--scale", nargs="+", metavar="SITE", help="time and memory vs size")
     ap.add_argument("--scale-one", metavar="SITE", help=argparse.SUPPRESS)
+    ap.add_argument("--summary", nargs="+", metavar="MISSION",
+                    help="gcs plan's figures (plan, baselines, timings, memory) per mission")
+    ap.add_argument("--restricted-audit", action="store_true",
+                    help="metres above restricted labels: reported vs ray-cast on the truth")
     ap.add_argument("--step", type=float, default=25.0, help="--curves: budget ladder step, m")
     ap.add_argument("--refine", type=int, default=0,
                     help="--curves: rounds of budgets added where NBV's closed curve is ahead")
     ap.add_argument("--time-limit", type=float, default=None,
-                    help="override optimization.time_limit_s (--curves, --ablation)")
+                    help="override optimization.time_limit_s (every run)")
     args = ap.parse_args()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()
@@ -280,6 +424,13 @@ def main() -> None:
     if args.scale:
         scale(args.scale)
         return
+    if args.restricted_audit:
+        restricted_audit(args.time_limit)
+        return
+    if args.summary:
+        for path in args.summary:
+            plan_summary(path, args.time_limit)
+        return
     if args.curves or args.ablation:
         worst = [curves(s, step_m=args.step, time_limit_s=args.time_limit, refine=args.refine)
                  for s in args.curves or ()]
@@ -288,13 +439,16 @@ def main() -> None:
         for s in args.ablation or ():
             ablation(s, time_limit_s=args.time_limit)
         return
-    m = load_mission(args.mission)
+    m = mission_for_bench(args.mission, args.time_limit)
+    print(f"mission {args.mission}, tour-search time cap {m.optimization.time_limit_s:g} s; "
+          "a search cut by its cap is marked TIME CAP HIT")
 
     t0 = time.perf_counter()
     result = make_plan(m, baselines=False)
     wall = time.perf_counter() - t0
     print(f"proxy -> plan.json (global, λ={m.optimization.lambda_}): {wall:.1f} s wall; stages: "
-          + ", ".join(f"{k} {v:.2f}" for k, v in result.plan["metrics"]["timings_s"].items()))
+          + ", ".join(f"{k} {v:.2f}" for k, v in result.plan["metrics"]["timings_s"].items())
+          + f" {cap_note()}")
     site = result.site
 
     print("\n| planner                | length m | images | certainty | eq7 | note")
@@ -342,7 +496,7 @@ def main() -> None:
 
     g1, g01 = res[1.0], res[0.1]
     nbv = res["nbv"]
-    print(f"\nλ=1 vs λ=0.1: certainty {100 * (g1[1]['certainty'] / g01[1]['certainty'] - 1):+.1f} %"
+    print(f"\nλ=1 vs λ=0.1: certainty {100 * (g1[1]['certainty'] / g01[1]['certainty'] - 1):+.2f} %"
           f", length ×{g1[0].length_m / g01[0].length_m:.2f}  (targets: ≥ −5 %, ≤ ×0.55)")
     print(f"global λ=1 vs NBV: certainty {g1[1]['certainty']:.3f} vs {nbv[1]['certainty']:.3f}, "
           f"length ×{g1[0].length_m / nbv[0].length_m:.2f}; vs random: {res['random'][1]:.3f}, "
@@ -360,23 +514,26 @@ def main() -> None:
         t0 = time.perf_counter()
         a = solve(cl, rw, 1.0, m.optimization.max_length_m, lim, tl)
         t1 = time.perf_counter()
+        cap_a = cap_note()
         b = solve(cl, rw, 1.0, m.optimization.max_length_m, lim, 10 * tl, effort=10.0)
         t2 = time.perf_counter()
+        cap_b = cap_note()
         print(f"\nsolver (additive rewards, λ=1): objective {objective(a, 1.0):.1f} at effort 1 "
               f"({t1 - t0:.1f} s) vs {objective(b, 1.0):.1f} at effort 10 ({t2 - t1:.1f} s): "
-              f"{100 * (objective(a, 1.0) / objective(b, 1.0) - 1):+.2f} % (target within 1 %)")
+              f"{100 * (objective(a, 1.0) / objective(b, 1.0) - 1):+.2f} % (target within 1 %)"
+              + (f" effort 1: {cap_a}" if cap_a else "") + (f" effort 10: {cap_b}" if cap_b else ""))
 
         print("\n| variant | nodes | restricted nodes | edges | restricted edges | length m | "
-              "images | certainty |")
-        print("|---|---|---|---|---|---|---|---|")
+              "images | certainty | note |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for v in ("house", "house_b", "house_bs", "house_bcs"):
-            mv = load_mission(ROOT / f"missions/{v}.toml")
+            mv = mission_for_bench(ROOT / f"missions/{v}.toml", args.time_limit)
             r = make_plan(mv, baselines=False)
             g = r.plan["metrics"]["graph"]
             mt = r.plan["metrics"]
             print(f"| {v} | {g['nodes']} | {g['restricted_nodes']} | {g['edges']} | "
                   f"{g['restricted_edges']} | {mt['path_length_m']:.0f} | {mt['images']} | "
-                  f"{mt['predicted']['certainty']:.3f} |")
+                  f"{mt['predicted']['certainty']:.3f} | {cap_note()} |")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak memory {peak:.0f} MB")
 
