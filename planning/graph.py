@@ -72,23 +72,42 @@ class CameraGraph:
                           shape=(self.n_vertices, self.n_vertices))
 
 
+# Pairs per chunk of image_overlap: the gathered rows of U hold about this many times the mean
+# row's entries (a city block's 1.7 M candidate edges at once would gather ~0.6 G entries).
+_OVERLAP_CHUNK_PAIRS = 100_000
+
+
 def image_overlap(U: csr_matrix, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|S_a ∩ S_b| / min(|S_a|, |S_b|) for each pair; 0 where either sees nothing."""
+    """|S_a ∩ S_b| / min(|S_a|, |S_b|) for each pair; 0 where either sees nothing.
+
+    In chunks of pairs: the shared counts are integers, so the result does not depend on them.
+    """
     counts = np.asarray(U.sum(axis=1)).ravel()
-    inter = np.asarray(U[a].multiply(U[b]).sum(axis=1)).ravel()
+    inter = np.zeros(len(a))
+    for k in range(0, len(a), _OVERLAP_CHUNK_PAIRS):
+        s = slice(k, k + _OVERLAP_CHUNK_PAIRS)
+        inter[s] = np.asarray(U[a[s]].multiply(U[b[s]]).sum(axis=1)).ravel()
     denom = np.minimum(counts[a], counts[b])
     return np.where(denom > 0, inter / np.maximum(denom, 1), 0.0)
 
 
+# Segments per chunk of leg_ok: sampled every 0.1 m, 100k grid edges are ~3 M samples.
+_LEG_CHUNK = 100_000
+
+
 def leg_ok(airspace: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Segments that keep every buffer and never pass over prohibited ground."""
+    """Segments that keep every buffer and never pass over prohibited ground (in chunks of
+    segments, so a city block's million edges are never sampled all at once)."""
     a, b = np.atleast_2d(a), np.atleast_2d(b)
-    ok = airspace.field.segments_clear(airspace.clearance, a, b)
-    if airspace.prohibited_cells.any():
-        pts, seg = airspace.field.sample_segments(a, b)
-        bad = np.zeros(len(a), bool)
-        np.logical_or.at(bad, seg, airspace.is_prohibited(pts[:, :2]))
-        ok &= ~bad
+    ok = np.ones(len(a), bool)
+    for k in range(0, len(a), _LEG_CHUNK):
+        s = slice(k, k + _LEG_CHUNK)
+        ok[s] = airspace.field.segments_clear(airspace.clearance, a[s], b[s])
+        if airspace.prohibited_cells.any():
+            pts, seg = airspace.field.sample_segments(a[s], b[s])
+            bad = np.zeros(len(a[s]), bool)
+            np.logical_or.at(bad, seg, airspace.is_prohibited(pts[:, :2]))
+            ok[s] &= ~bad
     return ok
 
 
@@ -144,10 +163,20 @@ def build_graph(viewpoints: Viewpoints, views: Views, airspace: Airspace, min_ov
 def _graph(view_edges, pos, home_enu, airspace, overlap, max_home_arcs=40) -> CameraGraph:
     n = len(pos)
     home = np.asarray(home_enu, float)
-    # Home arcs to the nearest nodes (by leg length) whose climb-and-fly leg is safe.
-    ok, length = home_legs(airspace, home, pos) if n else (np.zeros(0, bool), np.zeros(0))
-    cand = np.flatnonzero(ok)
-    cand = cand[np.argsort(length[cand], kind="stable")][:max_home_arcs]
+    # Home arcs to the nearest nodes (by leg length) whose climb-and-fly leg is safe. Legs are
+    # checked nearest first, in batches, until enough are safe: the same arcs as checking every
+    # node, without sampling a leg to each of a city block's 133 k nodes (9 GB of samples).
+    above = np.column_stack([np.full(n, home[0]), np.full(n, home[1]), pos[:, 2]])
+    length = np.abs(pos[:, 2] - home[2]) + np.linalg.norm(pos - above, axis=1)
+    by_length = np.argsort(length, kind="stable")
+    cand = np.zeros(0, np.int64)
+    for k in range(0, n, 4 * max_home_arcs):
+        batch = by_length[k:k + 4 * max_home_arcs]
+        ok, _ = home_legs(airspace, home, pos[batch])
+        cand = np.concatenate([cand, batch[ok]])
+        if len(cand) >= max_home_arcs:
+            break
+    cand = cand[:max_home_arcs]
     home_edges = np.column_stack([cand, np.full(len(cand), n)])
     edges = np.concatenate([view_edges.reshape(-1, 2), home_edges]).astype(np.int64)
     positions = np.vstack([pos, home[None]])
