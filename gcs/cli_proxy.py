@@ -70,16 +70,21 @@ def segmentation_labeller() -> Callable[[np.ndarray], np.ndarray]:
 
 def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: bool = False,
                 cell_m: float = 0.5, labeller: Callable[[np.ndarray], np.ndarray] | None = None,
-                work_dir: str | Path | None = None, sfm_options=None) -> ProxyResult:
+                work_dir: str | Path | None = None, sfm_options=None,
+                progress: Callable[[str], None] | None = None) -> ProxyResult:
     """Photos in ``image_dir`` → labelled proxy (see module docstring). ``sfm_options``:
-    :class:`planning.sfm.SfmOptions` (default: its defaults)."""
+    :class:`planning.sfm.SfmOptions` (default: its defaults). ``progress(stage)`` is called as
+    each stage starts (``gcs app`` streams it to the page)."""
     from planning.scene import images as I
+
+    progress = progress or (lambda stage: None)
 
     t0 = time.perf_counter()
     image_dir = Path(image_dir)
     frame = _frame(mission)
     cam = mission.camera
     paths = I.list_images(image_dir)
+    progress(f"reading {len(paths)} photos")
     if len(paths) < 3:
         raise InputError(f"{len(paths)} photo(s); structure from motion needs at least 3 "
                          "overlapping photos (an exploration flight gives 10-30)",
@@ -100,6 +105,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         poses.append(pose)
         rgbs[p.name] = rgb
     # Label images first: a missing network or label file fails before the expensive SfM.
+    progress("labels from the rendered label images" if labels_from_render
+             else "segmenting the photos")
     if labels_from_render:
         label_images = {n: I.read_label_image(image_dir, n, rgbs[n].shape[:2]) for n in rgbs}
     else:
@@ -115,6 +122,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     axes = np.array([forward_from_yaw_pitch(p.yaw_deg, p.pitch_deg)
                      if p.yaw_deg is not None and p.pitch_deg is not None else np.full(3, np.nan)
                      for p in poses])
+    progress("structure from motion (pycolmap)")
     with (contextlib.nullcontext(work_dir) if work_dir is not None
           else tempfile.TemporaryDirectory(prefix="gcs-sfm-")) as work:
         model = sfm.run_sfm(image_dir, names, gps, cam, work, sfm_options or sfm.SfmOptions(),
@@ -125,12 +133,14 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     if keep.sum() < 20:
         raise InputError(f"structure from motion triangulated only {int(keep.sum())} reliable "
                          "points; the photos need texture and overlap", source=str(image_dir))
+    progress("height field and visibility")
     hf = sfm.densify_height_field(model.points_enu[keep], model.colors[keep], cell_m=cell_m)
     points, colors = hf.nodes()
     indptr, cams = sfm.visibility(points, model.centres_enu, model.R_world_from_camera, cam,
                                   hf.mesh())
     t_dense = time.perf_counter()
 
+    progress("label voting")
     votes = vote_labels(points, indptr, cams, model.centres_enu, model.R_world_from_camera, cam,
                         [label_images[n] for n in model.image_names])
     t_vote = time.perf_counter()
@@ -295,6 +305,29 @@ def render_exploration(mission: Mission, plan, out: str | Path, scene_name: str 
     return len(pos)
 
 
+def write_exploration_plan(mission: Mission, out: Path, altitude_m: float | None = None,
+                           front_overlap: float = 0.8, side_overlap: float = 0.7,
+                           half_size_m: float | None = None):
+    """What ``gcs explore-plan`` does (also ``gcs app``'s): the survey grid over the default
+    area (clipped to the ground-truth scene where there is one), checked against the mission's
+    proxy, written to ``out``. Returns (plan dict, typed plan, coverage note)."""
+    from planning.exploration import coverage_note, default_area, exploration_plan
+    from planning.plan_file import write_plan_dir
+    from planning.plan_safety import checked
+
+    t0 = time.perf_counter()
+    extent = None
+    if half_size_m is None and mission.scene.ground_truth is not None:
+        s = _scene_for(mission, None)
+        extent = (s.extent_min, s.extent_max)
+    lo, hi = default_area(mission, extent, half_size_m)
+    plan = exploration_plan(mission, lo, hi, altitude_m, front_overlap, side_overlap)
+    plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
+    typed = checked(plan, mission, source="exploration plan")
+    write_plan_dir(out, typed)
+    return plan, typed, coverage_note(mission, lo, hi)
+
+
 # ---------------------------------------------------------------------------------------------
 # Commands
 
@@ -319,22 +352,9 @@ def register(app: typer.Typer) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
         from rich.markup import escape
 
-        from planning.exploration import coverage_note, default_area, exploration_plan
-        from planning.plan_file import write_plan_dir
-        from planning.plan_safety import checked
-
         try:
-            t0 = time.perf_counter()
-            mission = load_mission(mission_file)
-            extent = None
-            if half_size is None and mission.scene.ground_truth is not None:
-                s = _scene_for(mission, None)
-                extent = (s.extent_min, s.extent_max)
-            lo, hi = default_area(mission, extent, half_size)
-            plan = exploration_plan(mission, lo, hi, altitude, front_overlap, side_overlap)
-            plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
-            typed = checked(plan, mission, source="exploration plan")
-            write_plan_dir(out, typed)
+            plan, typed, note = write_exploration_plan(load_mission(mission_file), out, altitude,
+                                                       front_overlap, side_overlap, half_size)
             safety = typed.safety
         except PlanningError as e:
             raise fail(e)
@@ -348,7 +368,7 @@ def register(app: typer.Typer) -> None:
                       f"{ex['altitude_m']:.0f} m (GSD {pr['gsd_cm']:.1f} cm, overlap front "
                       f"{pr['front_overlap']:.0%} / side {pr['side_overlap']:.0%}), path "
                       f"{m['path_length_m']:.0f} m, ~{m['flight_time_s'] / 60:.1f} min")
-        console.print(coverage_note(mission, lo, hi))
+        console.print(note)
 
     @app.command("render-exploration")
     def render_exploration_cmd(

@@ -8,6 +8,7 @@ flight tests fly that plan. Screenshots are kept under the pytest tmp dir (``app
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -15,13 +16,17 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
+
+import tomllib
+import urllib.request
 
 import numpy as np
 import pytest
 
-from link_fixtures import Simulator
+from link_fixtures import Simulator, skip_without_px4, start_px4
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -39,15 +44,13 @@ def shots(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("app-shots")
 
 
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    """The app process on a copy of missions/; yields (url, site folder)."""
-    site = tmp_path_factory.mktemp("site") / "missions"
-    shutil.copytree(ROOT / "missions", site)
+@contextlib.contextmanager
+def app_process(arg: Path):
+    """``gcs app ARG --port 0`` as a real process; yields its URL."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "app", str(site / "house.toml"),
-                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "app", str(arg), "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            cwd=ROOT)
     url = None
     t0 = time.time()
     while time.time() - t0 < 120:
@@ -58,29 +61,58 @@ def app(tmp_path_factory):
             break
         if proc.poll() is not None:
             break
-    assert url, "the app did not print its URL"
-    yield url, site
-    proc.send_signal(signal.SIGINT)         # lets the app stop its meshcat server
+    # Keep reading what the app prints (its log, the workers' pycolmap output): a pipe nobody
+    # reads fills up at 64 KiB and then blocks the app's event loop in a write.
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     try:
-        proc.wait(20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        assert url, "the app did not print its URL"
+        yield url
+    except BaseException:
+        print("app output (last 40 lines):", *lines[-40:], sep="\n")
+        raise
+    finally:
+        proc.send_signal(signal.SIGINT)         # lets the app stop its meshcat server
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
-@pytest.fixture(scope="module")
-def page(app):
+@contextlib.contextmanager
+def browser_page(url: str):
+    """Headless Chromium on the app's page, once the map is drawn; dialogs are accepted."""
     with playwright_sync.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         pg = browser.new_page(viewport={"width": 1400, "height": 1000})
         pg.on("dialog", lambda d: d.accept())       # the confirmations of fly / hold / RTL
+        pg.on("console", lambda m: m.type == "error" and print("page:", m.text))
+        pg.on("pageerror", lambda e: print("page error:", e))
         # Chromium renders the meshcat iframe's WebGL in software (SwiftShader) on a loaded
         # 2-core machine: a frame took up to 8 s in flight, and clicks wait for frames.
         pg.set_default_timeout(120_000)
-        pg.goto(app[0])
+        pg.goto(url)
         pg.wait_for_selector("#map[data-ready='1']", timeout=120_000)
+        try:
+            yield pg
+        finally:
+            browser.close()
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    """The app process on a copy of missions/; yields (url, site folder)."""
+    site = tmp_path_factory.mktemp("site") / "missions"
+    shutil.copytree(ROOT / "missions", site)
+    with app_process(site / "house.toml") as url:
+        yield url, site
+
+
+@pytest.fixture(scope="module")
+def page(app):
+    with browser_page(app[0]) as pg:
         yield pg
-        browser.close()
 
 
 def _iframe_rgb(page, path: Path) -> np.ndarray:
@@ -95,6 +127,8 @@ def _count(img: np.ndarray, rgb, tol: int = 30) -> int:
 
 def _click_world(page, x: float, y: float, **kw) -> None:
     """Click the map at ENU (x, y) using the page's own transform."""
+    # Clicks are in viewport pixels: the whole map in view, not just a part of it.
+    page.evaluate("document.getElementById('map').scrollIntoView({block: 'center'})")
     cx, cy = page.evaluate("""([x, y]) => {
         const c = document.getElementById('map'), b = c.getBoundingClientRect();
         const r = window.gcsMap.raster, s = window.gcsMap.scale;
@@ -190,6 +224,40 @@ def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
     assert "sortie_end" in kinds and "download" in kinds
 
 
+@pytest.mark.px4
+@skip_without_px4()
+def test_click_plan_fly_on_px4_sitl(page, app, planned, tmp_path, shots):
+    """The same flow against the real autopilot (PX4 SITL, SIH quad, ×10) at the plan's home:
+    gates, upload verified (PX4 reads the mission back), fly to the last item. Photos aside:
+    PX4 without a simulated camera passes over the capture items (../shared/px4-sitl)."""
+    name, plan_dir, _, _ = planned
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    with start_px4(plan, tmp_path, speed=10.0) as px4:
+        page.fill("#url", px4.url)
+        page.click("#connect-btn")
+        for gate in ("link", "gps", "home", "armable", "home_distance"):
+            page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=120_000)
+        page.click("#upload-btn")
+        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=120_000)
+        page.click("#fly-btn")
+        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
+                               timeout=120_000)
+        page.screenshot(path=str(shots / "flying_px4.png"), full_page=True)
+        page.wait_for_selector("#tel-item[data-complete='1']", timeout=500_000)
+        cur = int(page.get_attribute("#tel-item", "data-current"))
+        total = int(page.get_attribute("#tel-item", "data-total"))
+        assert cur >= total - 1
+        page.click("#disconnect-btn")
+        page.wait_for_function("!document.querySelector(\"#gates li[data-gate='link'].ok\")")
+    recs = [json.loads(line) for line in (plan_dir / "flight_log.jsonl").open()]
+    last = max(i for i, r in enumerate(recs) if r["kind"] == "session")
+    flight = recs[last:]
+    assert [r["kind"] for r in flight if r["kind"] in ("params", "upload")] == ["params",
+                                                                                 "upload"]
+    end = next(r for r in flight if r["kind"] == "sortie_end")
+    assert not end["interrupted"] and end["reached"] == total
+
+
 def _mode(page) -> str:
     return page.text_content("#tel-mode")
 
@@ -251,3 +319,100 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
     actions = [r.get("name") for r in map(json.loads, (plan_dir / "flight_log.jsonl").open())
                if r["kind"] == "action"]
     assert actions[-3:] == ["hold", "resume", "rtl"], actions
+
+
+def _fly_and_download(page, sim, captures: int) -> None:
+    """Connect, pass the gates, upload (verified), fly to the end, download every photo."""
+    page.fill("#url", sim.url)
+    page.click("#connect-btn")
+    for gate in ("link", "gps", "home", "armable", "home_distance"):
+        page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=60_000)
+    page.click("#upload-btn")
+    page.wait_for_selector("#upload-msg[data-verified='1']", timeout=60_000)
+    page.click("#fly-btn")
+    page.wait_for_selector("#tel-item[data-complete='1']", timeout=400_000)
+    assert int(page.get_attribute("#tel-photos", "data-captures")) == captures
+    page.click("#download-btn")
+    page.wait_for_selector("#download-msg[data-count]", timeout=300_000)
+    assert int(page.get_attribute("#download-msg", "data-count")) == captures
+    page.click("#disconnect-btn")
+    page.wait_for_function("!document.querySelector(\"#gates li[data-gate='link'].ok\")")
+
+
+def test_exploration_from_nothing_but_a_mission_and_a_vehicle(tmp_path, shots):
+    """A site whose proxy does not exist yet: click the survey centre, plan the exploration
+    (gcs explore-plan's code), fly it on the simulator (the unchecked survey confirmed), download
+    the photos, build the proxy (gcs proxy's code, stages on the page); the proxy lies on the
+    true surface, mission.toml points at it, the house can be clicked; reopening the folder
+    restores it."""
+    from planning.scene.proxy import ProxyModel
+    from planning.scene.render import renderer_for
+    from planning.scene.synthetic import SyntheticScene
+
+    site = tmp_path / "missions"
+    shutil.copytree(ROOT / "missions", site)
+    text = (site / "house.toml").read_text()
+    assert 'proxy = "scenes/house_proxy.ply"' in text
+    (site / "explore.toml").write_text(text.replace('proxy = "scenes/house_proxy.ply"',
+                                                    'proxy = "explored.ply"'))
+    with app_process(site / "explore.toml") as url, browser_page(url) as page:
+        assert page.get_attribute("#map", "data-blank") == "1"
+        page.wait_for_function("document.getElementById('target-info').textContent"
+                               ".includes('no proxy yet')")
+        _click_world(page, 0.4, -0.3)               # the survey centre
+        centre = [float(v) for v in page.input_value("#f-target\\.seed_enu_m").split(",")]
+        assert np.allclose(centre, [0.4, -0.3, 0.0], atol=0.15), centre   # a pixel: 0.13 m
+        # A small block (8 photos, as tests/test_sfm.py's) keeps the test lean.
+        page.fill("#x-altitude_m", "60")
+        page.fill("#x-half_size_m", "15")
+        page.click("#explore-btn")
+        page.wait_for_selector("#explore-msg[data-name]", timeout=120_000)
+        name = page.get_attribute("#explore-msg", "data-name")
+        plan_dir = site / "plans" / name
+        plan = json.loads((plan_dir / "plan.json").read_text())
+        n = plan["metrics"]["images"]
+        assert plan["planner"] == "exploration" and n == int(page.get_attribute(
+            "#explore-msg", "data-images")) and 6 <= n <= 12
+        assert not plan["safety"]["safe"] and plan["safety"]["reasons"][0].startswith(
+            "not checked")
+        assert plan["exploration"]["altitude_m"] == 60.0
+        ex = plan["exploration"]                    # centred on the click
+        assert np.allclose(np.add(ex["area_min_xy"], ex["area_max_xy"]) / 2, centre[:2])
+        with Simulator(tmp_path, plan_dir=plan_dir, speed_factor=20.0) as sim:
+            _fly_and_download(page, sim, n)
+        assert len(list((plan_dir / "photos").glob("*.jpg"))) == n
+        assert len(list((plan_dir / "photos" / "labels").glob("*.png"))) == n
+        log = [json.loads(line) for line in (plan_dir / "flight_log.jsonl").open()]
+        assert any(r["kind"] == "unsafe_accepted" for r in log)
+
+        page.select_option("#proxy-labels", "render")
+        page.evaluate("""window.gcsStages = []; new MutationObserver(() => window.gcsStages.push(
+            document.getElementById('proxy-progress').dataset.stage)).observe(
+            document.getElementById('proxy-progress'), {attributes: true})""")
+        page.click("#proxy-btn")
+        page.wait_for_selector("#proxy-progress[data-done]", timeout=400_000)
+        stages = set(page.evaluate("window.gcsStages"))
+        assert {"structure from motion (pycolmap)", "label voting"} <= stages, stages
+        page.wait_for_selector("#map[data-blank='0']", timeout=120_000)
+        page.screenshot(path=str(shots / "explored.png"), full_page=True)
+        out = plan_dir / "proxy.ply"
+        assert out.exists() and out.with_suffix(".views.npz").exists()
+        mission = tomllib.loads((site / "mission.toml").read_text())
+        assert (site / mission["scene"]["proxy"]).resolve() == out.resolve()
+        proxy = ProxyModel.from_ply(out)
+        assert len(proxy.labels) == int(page.get_attribute("#proxy-progress", "data-points"))
+        gt = SyntheticScene.from_ply(site / "scenes" / "house_gt.ply")
+        dist, _ = renderer_for(gt).closest(proxy.points_enu)
+        assert np.median(dist) < 0.3, np.median(dist)
+        _click_world(page, 1.0, 1.0)                # the house, on the new proxy
+        page.wait_for_function("document.getElementById('target-info').dataset.ok || "
+                               "document.getElementById('target-error')", timeout=60_000)
+        assert page.get_attribute("#target-info", "data-ok") == "1", \
+            page.text_content("#target-info")
+
+    # Reopening the folder restores the state: the proxy, the exploration plan and its photos.
+    with app_process(site) as url:
+        state = json.loads(urllib.request.urlopen(url + "api/state", timeout=60).read())
+    assert state["proxy"] == {"path": str(out), "exists": True}
+    assert state["selected"] == name
+    assert [p["photos"] for p in state["plans"] if p["name"] == name] == [n]

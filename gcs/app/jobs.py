@@ -10,6 +10,11 @@ call of a site loads the PLY, later clicks reuse it.
   target (planning.semantics.target.extract_target, the CLI's own code and messages).
 * :func:`plan_in_worker` — ``gcs plan``'s own :func:`gcs.cli_plan.run_plan` with its stage
   progress sent to a queue; the app starts it in its own process so that Cancel can stop it.
+* :func:`explore_plan` — ``gcs explore-plan``: the nadir survey grid as a plan directory.
+* :func:`proxy_in_worker` — ``gcs proxy``: the exploration photos → the labelled proxy PLY and
+  its ``.views.npz``, stages on a queue, in its own process (SfM takes a minute; Cancel stops it).
+* :func:`blank_raster` — the map of a site with no proxy yet: the survey area, all unmapped, so
+  the operator sees the exploration plan and the vehicle before anything is mapped.
 """
 
 from __future__ import annotations
@@ -131,3 +136,75 @@ def proxy_arrays(proxy_path: str, max_points: int = 400_000):
     p = load_proxy(proxy_path)
     k = max(1, int(np.ceil(len(p.labels) / max_points)))
     return p.points_enu[::k].astype(np.float32), p.labels[::k].copy()
+
+
+def blank_raster(mission_path: str, cell_m: float = 1.0) -> dict:
+    """The map before any proxy exists: the default survey area (``gcs explore-plan``'s) grown
+    by a quarter on each side, every cell unmapped."""
+    from planning.config import load_mission
+    from planning.exploration import default_area
+
+    m = load_mission(mission_path)
+    lo, hi = default_area(m, _scene_extent(m), None)
+    pad = 0.25 * float(np.max(hi - lo))
+    lo = np.floor((lo - pad) / cell_m) * cell_m
+    nx, ny = (np.ceil((hi + pad - lo) / cell_m).astype(int)).tolist()
+    return {"x0": float(lo[0]), "y0": float(lo[1]), "cell_m": cell_m, "nx": nx, "ny": ny,
+            "labels": [-1] * (nx * ny), "heights": [None] * (nx * ny), "names": {},
+            "colors": {}, "points": 0, "blank": True}
+
+
+def _scene_extent(mission):
+    """The ground-truth scene's extent where the mission has one (a synthetic world ends there:
+    the CLI clips the default survey to it), else None."""
+    if mission.scene.ground_truth is None or not mission.scene.ground_truth.exists():
+        return None
+    from gcs.cli_proxy import _scene_for
+    s = _scene_for(mission, None)
+    return s.extent_min, s.extent_max
+
+
+def explore_plan(mission_path: str, out_dir: str, altitude_m: float | None,
+                 front_overlap: float, side_overlap: float, half_size_m: float | None) -> dict:
+    """``gcs explore-plan MISSION --out DIR`` (same options); returns the summary the page
+    shows: photos, altitude, GSD, overlaps, length, time, safety and the coverage note."""
+    from gcs.cli_proxy import write_exploration_plan
+    from planning.config import load_mission
+
+    plan, typed, note = write_exploration_plan(load_mission(mission_path), Path(out_dir),
+                                               altitude_m, front_overlap, side_overlap,
+                                               half_size_m)
+    m, ex = plan["metrics"], plan["exploration"]
+    pr = m["predicted"]
+    return {"images": m["images"], "altitude_m": ex["altitude_m"], "gsd_cm": pr["gsd_cm"],
+            "front_overlap": pr["front_overlap"], "side_overlap": pr["side_overlap"],
+            "path_length_m": m["path_length_m"], "flight_time_s": m["flight_time_s"],
+            "safe": typed.safety.safe, "safety": list(typed.safety.reasons), "coverage": note}
+
+
+def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render: bool,
+                    cell_m: float, queue) -> None:
+    """``gcs proxy IMAGES --mission MISSION --out OUT [--labels-from-render] --cell CELL`` in
+    this process; ("stage", name) as it goes, then ("done", figures) or ("error", message)."""
+    from gcs.cli_proxy import build_proxy, write_proxy
+    from planning.config import load_mission
+    from planning.errors import PlanningError
+    from planning.io_util import check_output_file
+
+    try:
+        mission = load_mission(mission_path)
+        check_output_file(out, inputs=(mission_path,))
+        check_output_file(Path(out).with_suffix(".views.npz"))
+        queue.put(("stage", "photos, structure from motion, height field, label voting"))
+        result = build_proxy(images, mission, labels_from_render, cell_m,
+                             progress=lambda stage: queue.put(("stage", stage)))
+        queue.put(("stage", "writing the proxy"))
+        write_proxy(result, out)
+    except PlanningError as exc:
+        queue.put(("error", str(exc)))
+        return
+    except Exception as exc:                 # noqa: BLE001 - shown on the page, logged here
+        log.exception("building the proxy failed")
+        queue.put(("error", f"building the proxy failed: {type(exc).__name__}: {exc}"))
+        return
+    queue.put(("done", result.figures))

@@ -6,6 +6,15 @@ warm, proxy cached), planning in a spawned process of its own per plan so that C
 it (a ProcessPoolExecutor task cannot be stopped once it runs). One plan at a time: a second
 request while one runs is refused with a message naming the running plan.
 
+Exploration (paper §3.2, the CLI's ``explore-plan`` → ``explore`` → ``proxy``): the survey grid
+is planned in the pool into ``SITE/plans/explore[-N]/`` and selected; the vehicle panel uploads,
+flies and downloads it like any plan (the photos land in that plan's ``photos/``, as ``gcs
+explore`` puts them); Build proxy runs ``gcs proxy``'s code in a spawned process of its own
+(the same one-job-at-a-time slot as planning, Cancel included) and writes
+``plans/explore/proxy.ply`` + ``proxy.views.npz`` beside the photos they came from, then points
+``SITE/mission.toml``'s ``[scene] proxy`` at it and reloads the site. A site folder can thus start
+from a mission with no proxy file at all: the map then shows the survey area, unmapped.
+
 Security: binds 127.0.0.1 unless ``--host`` is given; then every request must carry the token
 printed at start (``?token=`` once, which sets a cookie, or the ``X-GCS-Token`` header). Files
 are served only from the app's static folder and from inside the site folder
@@ -18,7 +27,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hmac
+import json
 import logging
+import math
 import multiprocessing as mp
 import queue as queue_mod
 import secrets
@@ -47,9 +58,11 @@ LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 @dataclass
 class PlanJob:
+    """A CPU job in its own process: a plan (``kind`` "plan") or a proxy build ("proxy")."""
     name: str
     process: object
     queue: object
+    kind: str = "plan"
     started: float = field(default_factory=time.time)
     stage: str = "starting"
     cancelled: bool = False
@@ -97,6 +110,23 @@ class App:
 
     async def _load_site(self) -> None:
         proxy = str(self.site.proxy_path)
+        if not self.site.proxy_path.exists():
+            # Nothing mapped yet: the exploration flight makes the proxy (Exploration panel).
+            mission = (self.site.mission_path if self.site.mission_path.exists()
+                       else self.site.opened_from)
+            try:
+                self.raster = await self.run_cpu(jobs.blank_raster, str(mission))
+            except PlanningError as exc:
+                self.publish({"type": "error", "where": "site", "message": str(exc)})
+                return
+            self.target = None
+            name = self.site.selected
+            if name:
+                await self._select(name)
+            self.publish({"type": "site_ready", "proxy": False,
+                          "message": f"no proxy yet ({proxy} does not exist): plan and fly the "
+                                     "exploration, then build the proxy"})
+            return
         try:
             self.raster = await self.run_cpu(jobs.site_raster, proxy)
             pts, lab = await self.run_cpu(jobs.proxy_arrays, proxy)
@@ -109,7 +139,7 @@ class App:
         except PlanningError as exc:
             self.publish({"type": "error", "where": "site", "message": str(exc)})
             return
-        self.publish({"type": "site_ready"})
+        self.publish({"type": "site_ready", "proxy": True})
 
     async def cleanup(self, app: web.Application) -> None:
         if self.job is not None:
@@ -138,10 +168,13 @@ class App:
                 "fields": [f.__dict__ for f in FIELDS], "form": form_text(self.site.values),
                 "plans": self.site.plans(), "selected": self.site.selected,
                 "job": None if self.job is None else {"name": self.job.name,
+                                                      "kind": self.job.kind,
                                                       "stage": self.job.stage},
                 "vehicle": self.vehicle.snapshot(), "vehicle_url": self.vehicle_url,
                 "view_url": self.view.url, "target": self.target,
-                "site_ready": self.raster is not None, "actions": ACTIONS}
+                "site_ready": self.raster is not None, "actions": ACTIONS,
+                "proxy": {"path": str(self.site.proxy_path),
+                          "exists": self.site.proxy_path.exists()}}
 
     # -- target --------------------------------------------------------------------------------
     async def _target(self, seed: list[float]) -> dict:
@@ -155,11 +188,14 @@ class App:
         return res
 
     # -- plans ---------------------------------------------------------------------------------
-    async def start_plan(self, form: dict, planner: str) -> str:
+    def _refuse_if_busy(self) -> None:
         if self.job is not None or self._launching:
-            what = f"plan {self.job.name!r} is running ({self.job.stage})" if self.job \
-                else "a plan is starting"
+            what = (f"{self.job.kind} {self.job.name!r} is running ({self.job.stage})"
+                    if self.job else "a job is starting")
             raise LinkError(f"{what}; wait for it or cancel it")
+
+    async def start_plan(self, form: dict, planner: str) -> str:
+        self._refuse_if_busy()
         from planning.pipeline import PLANNERS
         if planner not in PLANNERS:
             raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
@@ -193,6 +229,62 @@ class App:
         p.start()
         return name, out, p, q
 
+    # -- exploration ---------------------------------------------------------------------------
+    async def explore_plan(self, form: dict, options: dict) -> dict:
+        """``gcs explore-plan`` over the form's mission into plans/explore[-N]/, selected."""
+        self._refuse_if_busy()
+        if self.vehicle.op is not None and not self.vehicle.op.done():
+            raise LinkError(f"{self.vehicle.op_name} in progress; plan the exploration after it")
+        opts = _explore_options(options)
+        self._launching = True
+        try:
+            await asyncio.to_thread(self.site.save, form)
+            name = self.site.new_plan_name("explore", 0.0)
+            out = self.site.plan_dir(name)
+            try:
+                summary = await self.run_cpu(jobs.explore_plan, str(self.site.mission_path),
+                                             str(out), *opts)
+            except BaseException:
+                shutil.rmtree(out, ignore_errors=True)
+                raise
+        finally:
+            self._launching = False
+        self.site.select(name)
+        await self._select(name)
+        msg = {"type": "explore_planned", "name": name, **summary, "plans": self.site.plans()}
+        self.publish(msg)
+        return msg
+
+    def start_proxy(self, name: str, labels_from_render: bool, cell_m: float) -> str:
+        """``gcs proxy plans/NAME/photos --out plans/NAME/proxy.ply`` in its own process."""
+        self._refuse_if_busy()
+        d = self.site.plan_dir(name)
+        photos = d / "photos"
+        if not photos.is_dir():
+            raise InputError("no photos downloaded for this plan yet; fly it, then Download",
+                             source=str(photos))
+        if not 0.05 <= cell_m <= 10.0:
+            raise InputError(f"{cell_m} out of range; allowed 0.05 .. 10 m", key="cell")
+        ctx = mp.get_context("spawn")
+        q = ctx.Queue()
+        out = d / "proxy.ply"
+        p = ctx.Process(target=jobs.proxy_in_worker, daemon=True,
+                        args=(str(self.site.mission_path), str(photos), str(out),
+                              labels_from_render, cell_m, q))
+        p.start()
+        self.job = PlanJob(name, p, q, kind="proxy")
+        self.publish({"type": "proxy_started", "name": name,
+                      "labels": "render" if labels_from_render else "segmentation"})
+        asyncio.create_task(self._watch(self.job, out))
+        return name
+
+    async def _proxy_done(self, job: PlanJob, out: Path, figures: dict, wall: float) -> None:
+        await asyncio.to_thread(self.site.set_proxy, out)
+        self.raster = None
+        self.publish({"type": "proxy_done", "name": job.name, "path": str(out), "wall_s": wall,
+                      "figures": figures})
+        await self._load_site()
+
     async def _watch(self, job: PlanJob, out: Path) -> None:
         loop = asyncio.get_running_loop()
         result = None
@@ -208,7 +300,7 @@ class App:
                 continue
             if kind == "stage":
                 job.stage = value
-                self.publish({"type": "plan_stage", "name": job.name, "stage": value,
+                self.publish({"type": job.kind + "_stage", "name": job.name, "stage": value,
                               "elapsed_s": round(time.time() - job.started, 1)})
             else:
                 result = (kind, value)
@@ -217,9 +309,16 @@ class App:
         kind, value = result
         wall = round(time.time() - job.started, 2)
         if kind != "done":
-            shutil.rmtree(out, ignore_errors=True)      # nothing half-written stays
-            self.publish({"type": "plan_" + ("cancelled" if kind == "cancelled" else "error"),
+            if job.kind == "plan":
+                shutil.rmtree(out, ignore_errors=True)      # nothing half-written stays
+            # (a proxy is written atomically, PLY and npz together: a killed build left none)
+            self.publish({"type": job.kind + "_" + ("cancelled" if kind == "cancelled"
+                                                    else "error"),
                           "name": job.name, "message": value, "wall_s": wall})
+            return
+        if job.kind == "proxy":
+            log.info("proxy of %s built in %.1f s", job.name, wall)
+            await self._proxy_done(job, out, value, wall)
             return
         log.info("plan %s done in %.1f s", job.name, wall)
         self.site.select(job.name)
@@ -247,16 +346,55 @@ class App:
              "kind": w["kind"]} for w in plan["waypoints"]],
             "zones": plan.get("zones", {}), "home": plan.get("vehicle", {}).get("home_enu_m"),
             "metrics": plan["metrics"], "planner": plan.get("planner"),
-            "lambda": plan.get("lambda")}
+            "lambda": plan.get("lambda"), "safety": plan.get("safety"),
+            "exploration": plan.get("exploration"),
+            "photos": (self.site.plan_dir(name) / "photos").is_dir(),
+            "proxy": (self.site.plan_dir(name) / "proxy.ply").exists()}
+
+
+def _explore_options(o: dict) -> tuple:
+    """(altitude_m, front_overlap, side_overlap, half_size_m) from the page's text; blank is
+    the CLI's default. Ranges are the planner's own (exploration_plan raises naming them)."""
+    def num(key, default):
+        text = str(o.get(key, "") or "").strip()
+        if not text:
+            return default
+        try:
+            return float(text)
+        except ValueError:
+            raise InputError(f"{text!r} is not a number", key=key) from None
+    return (num("altitude_m", None), num("front_overlap", 0.8), num("side_overlap", 0.7),
+            num("half_size_m", None))
 
 
 # ------------------------------------------------------------------------------------ routes
+def jsonable(obj):
+    """``obj`` with every non-finite float as None: JSON has no NaN, and the page's JSON.parse
+    refuses a whole message with one in it (telemetry before the first battery or heading
+    report, a plan metric that is NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    return obj
+
+
+def dumps(obj) -> str:
+    return json.dumps(jsonable(obj), allow_nan=False)
+
+
+def _json(body, status: int = 200) -> web.Response:
+    return web.json_response(body, status=status, dumps=dumps)
+
+
 def _json_error(exc: Exception, status: int = 400) -> web.Response:
     body = {"error": str(exc)}
     key = getattr(exc, "key", None)
     if key:
         body["field"] = field_of(key)
-    return web.json_response(body, status=status)
+    return _json(body, status=status)
 
 
 def make_app(core: App) -> web.Application:
@@ -283,44 +421,59 @@ def make_app(core: App) -> web.Application:
 
     @routes.get("/api/state")
     async def state(request):
-        return web.json_response(core.state())
+        return _json(core.state())
 
     @routes.get("/api/map")
     async def map_(request):
         if core.raster is None:
-            return web.json_response({"error": "the site is still loading"}, status=503)
-        return web.json_response(core.raster)
+            return _json({"error": "the site is still loading"}, status=503)
+        return _json(core.raster)
 
     @routes.post("/api/target")
     async def target(request):
         body = await request.json()
         x, y = float(body["x"]), float(body["y"])
         seed = await core.run_cpu(jobs.seed_at, str(core.site.proxy_path), x, y)
-        return web.json_response(await core._target(seed))
+        return _json(await core._target(seed))
 
     @routes.post("/api/mission")
     async def mission(request):
         body = await request.json()
         core.site.save(body["form"])
-        return web.json_response({"ok": True, "path": str(core.site.mission_path),
+        return _json({"ok": True, "path": str(core.site.mission_path),
                                   "form": form_text(core.site.values)})
 
     @routes.post("/api/plan")
     async def plan(request):
         body = await request.json()
         name = await core.start_plan(body["form"], body.get("planner", "global"))
-        return web.json_response({"ok": True, "name": name})
+        return _json({"ok": True, "name": name})
 
     @routes.post("/api/plan/cancel")
     async def cancel(request):
         if core.job is None:
             raise LinkError("no plan is running")
         core._kill_job()
-        return web.json_response({"ok": True})
+        return _json({"ok": True})
+
+    @routes.post("/api/explore/plan")
+    async def explore_plan(request):
+        body = await request.json()
+        return _json(await core.explore_plan(body["form"], body.get("options", {})))
+
+    @routes.post("/api/explore/proxy")
+    async def explore_proxy(request):
+        body = await request.json()
+        try:
+            cell = float(body.get("cell_m", 0.5))
+        except (TypeError, ValueError):
+            raise InputError(f"{body.get('cell_m')!r} is not a number", key="cell") from None
+        name = core.start_proxy(str(body["name"]), bool(body.get("labels_from_render")), cell)
+        return _json({"ok": True, "name": name})
 
     @routes.get("/api/plans/{name}")
     async def plan_geometry(request):
-        return web.json_response(core.plan_geometry(request.match_info["name"]))
+        return _json(core.plan_geometry(request.match_info["name"]))
 
     @routes.post("/api/select")
     async def select(request):
@@ -329,33 +482,35 @@ def make_app(core: App) -> web.Application:
             raise LinkError(f"{core.vehicle.op_name} in progress; select after it")
         core.site.select(name)
         await core._select(name)
-        return web.json_response({"ok": True, "selected": name})
+        return _json({"ok": True, "selected": name})
 
     @routes.post("/api/vehicle/connect")
     async def connect(request):
         core.vehicle.connect((await request.json()).get("url") or core.vehicle_url)
-        return web.json_response({"ok": True})
+        return _json({"ok": True})
 
     @routes.post("/api/vehicle/disconnect")
     async def disconnect(request):
         await core.vehicle.disconnect()
-        return web.json_response({"ok": True})
+        return _json({"ok": True})
 
     @routes.post("/api/vehicle/{op}")
     async def vehicle_op(request):
         op = request.match_info["op"]
         v = core.vehicle
+        body = await request.json() if request.can_read_body else {}
+        unchecked = bool(body.get("accept_unchecked"))
         if op == "upload":
-            v.start_upload()
+            v.start_upload(unchecked)
         elif op == "fly":
-            v.start_fly()
+            v.start_fly(unchecked)
         elif op == "download":
             v.start_download()
         elif op in ACTIONS:
-            return web.json_response({"ok": await v.action(op)})
+            return _json({"ok": await v.action(op)})
         else:
             raise web.HTTPNotFound()
-        return web.json_response({"ok": True})
+        return _json({"ok": True})
 
     @routes.get("/site/{path:.*}")
     async def site_file(request):
@@ -373,7 +528,7 @@ def make_app(core: App) -> web.Application:
 
         async def sender():
             while True:
-                await sock.send_json(await q.get())
+                await sock.send_str(dumps(await q.get()))
         task = asyncio.create_task(sender())
         try:
             async for msg in sock:

@@ -291,6 +291,15 @@ class Site:
             self.mission, self.values = m, mission_values(m)
         return m
 
+    def set_proxy(self, path: Path) -> Mission:
+        """Point ``[scene] proxy`` of SITE/mission.toml at ``path`` (a proxy the app built),
+        validated and written as :meth:`save` writes the form."""
+        values = {sec: dict(t) for sec, t in self.values.items()}
+        values["scene"]["proxy"] = str(path)
+        m = write_mission(values, self.mission_path)
+        self.mission, self.values = m, mission_values(m)
+        return m
+
     def set_value(self, key: str, value) -> None:
         sec, k = key.split(".")
         self.values[sec][k] = value

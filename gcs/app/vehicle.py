@@ -12,6 +12,12 @@ its read-back verification) after :func:`gcs.session.check_plan` / ``check_home`
 FlightState to the page); Pause / Resume / RTL / Land are :func:`gcs.session.vehicle_action`,
 logged in the plan's flight log; Download is :func:`gcs.session.download_photos`, whose
 ``download`` log records drive the progress on the page.
+
+Unsafe plans are never flown from the app; the one exception is what the exploration flight
+is for: an exploration survey whose only reason is "not checked" (the site has no proxy yet, so
+there is nothing to check it against) is uploaded and flown when the operator confirms it on the
+page (``accept_unchecked``; the flight log records ``unsafe_accepted`` as for ``gcs explore
+--accept-unsafe``). A plan whose check failed is refused whatever the page sends.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from .. import mission_items as M
+from planning.errors import PlanningError
+
 from ..errors import LinkError
 from ..flightlog import LOG_NAME, FlightLog
 from ..geofence import fence_items
@@ -52,6 +60,25 @@ class _CountingLog:
         if kind == "download":
             self.on_download(fields)
         return rec
+
+
+def accepted_reasons(plan, accept_unchecked: bool) -> list[str]:
+    """The unsafe reasons the operator may accept for ``plan`` (empty: it is safe); raises the
+    CLI's refusal (InfeasiblePlan) for anything but an unchecked exploration survey, or for one
+    that the operator has not confirmed."""
+    from ..session import require_safe, unsafe_reasons
+    reasons = unsafe_reasons(plan)
+    unchecked = (plan.planner == "exploration" and plan.safety is not None
+                 and all(r.startswith("not checked") for r in reasons))
+    if reasons and not (accept_unchecked and unchecked):
+        try:
+            require_safe(plan)
+        except PlanningError as exc:
+            hint = ("confirm the unchecked exploration flight on the page" if unchecked else
+                    "the app flies no unsafe plan")
+            exc.args = (str(exc).split(" (--accept-unsafe")[0] + f" ({hint})",)
+            raise
+    return reasons
 
 
 class VehicleSession:
@@ -256,13 +283,13 @@ class VehicleSession:
                 self.publish({"type": "vehicle", **self.snapshot()})
         self.op = asyncio.create_task(run())
 
-    def start_upload(self) -> None:
-        self._start_op("upload", self._upload(self.plan_dir))
+    def start_upload(self, accept_unchecked: bool = False) -> None:
+        self._start_op("upload", self._upload(self.plan_dir, accept_unchecked))
 
-    async def _upload(self, plan_dir: Path) -> None:
-        from ..session import check_home, check_plan, load_plan, require_safe
+    async def _upload(self, plan_dir: Path, accept_unchecked: bool = False) -> None:
+        from ..session import check_home, check_plan, load_plan
         plan = load_plan(plan_dir)
-        require_safe(plan)          # the app has no "accept unsafe": such a plan is not flown
+        accepted_reasons(plan, accept_unchecked)      # an unsafe plan is not flown
         sorties = M.build_sorties(plan)
         fence = fence_items(plan)
         check_plan(plan, sorties, fence)
@@ -276,17 +303,19 @@ class VehicleSession:
                       "mission_items": rep.mission_items, "fence_items": rep.fence_items,
                       "upload_s": round(rep.upload_s, 2), "verify_s": round(rep.verify_s, 2)})
 
-    def start_fly(self) -> None:
-        self._start_op("fly", self._fly(self.plan_dir))
+    def start_fly(self, accept_unchecked: bool = False) -> None:
+        self._start_op("fly", self._fly(self.plan_dir, accept_unchecked))
 
-    async def _fly(self, plan_dir: Path) -> None:
-        from ..session import FlyOptions, fly
+    async def _fly(self, plan_dir: Path, accept_unchecked: bool = False) -> None:
+        from ..session import FlyOptions, fly, load_plan
 
         def on_tick(state) -> None:
             self.flight = state
-        opts = FlyOptions(observer=on_tick)
+        plan = load_plan(plan_dir)
+        accepted = accepted_reasons(plan, accept_unchecked)
+        opts = FlyOptions(observer=on_tick, accept_unsafe=bool(accepted))
         self.flight = None
-        summary = await fly(plan_dir, self.url, opts, link=self.link)
+        summary = await fly(plan_dir, self.url, opts, plan=plan, link=self.link)
         self.publish({"type": "flown", "summary": summary})
 
     async def action(self, name: str) -> bool:

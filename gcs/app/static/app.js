@@ -98,6 +98,13 @@ function showTarget(t) {
 $("map").addEventListener("click", async (e) => {
   if (!map.raster) return;
   const [x, y] = map.eventWorld(e);
+  if (map.raster.blank && !e.shiftKey) {
+    // No proxy yet: nothing to extract; the click places the survey's centre (the seed).
+    setField("target.seed_enu_m", `${x.toFixed(1)}, ${y.toFixed(1)}, 0.0`);
+    map.target = { seed: [x, y, 0] }; map.draw();
+    logLine(`survey centre set to ${x.toFixed(1)}, ${y.toFixed(1)} (Plan exploration applies it)`);
+    return;
+  }
   if (e.shiftKey) {
     setField("vehicle.home_enu_m", `${x.toFixed(1)}, ${y.toFixed(1)}, 0.0`);
     readHome(); map.draw();
@@ -140,6 +147,7 @@ async function showPlan(name) {
   if (!name) return;
   const g = await api(`/api/plans/${encodeURIComponent(name)}`);
   if (g.error) { logLine(g.error, "bad"); return; }
+  state.plan = g;
   map.plan = g; map.track = [];
   map.draw();
   const m = g.metrics, p = m.predicted || {};
@@ -168,6 +176,27 @@ $("plan-btn").onclick = async () => {
   $("plan-progress").className = ""; $("plan-progress").textContent = `planning ${r.name}…`;
 };
 $("cancel-btn").onclick = async () => { const r = await api("/api/plan/cancel", {}); if (r.error) logLine(r.error, "bad"); };
+
+// ------------------------------------------------------------------ exploration
+$("explore-btn").onclick = async () => {
+  clearErrors();
+  const options = {};
+  for (const k of ["altitude_m", "half_size_m", "front_overlap", "side_overlap"]) options[k] = $(`x-${k}`).value;
+  $("explore-msg").className = ""; $("explore-msg").textContent = "planning the survey…";
+  delete $("explore-msg").dataset.name;
+  const r = await api("/api/explore/plan", { form: formValues(), options });
+  if (r.error) {
+    if (r.field && $(`err-${r.field}`)) showFormError(r);
+    $("explore-msg").className = "bad"; $("explore-msg").textContent = r.error; logLine(r.error, "bad");
+  }
+};
+$("proxy-btn").onclick = async () => {
+  $("proxy-progress").className = "";
+  for (const k of ["done", "stage", "cancelled", "error"]) delete $("proxy-progress").dataset[k];
+  const r = await api("/api/explore/proxy", { name: state.selected, labels_from_render: $("proxy-labels").value === "render", cell_m: $("proxy-cell").value });
+  if (r.error) { $("proxy-progress").className = "bad"; $("proxy-progress").textContent = r.error; $("proxy-progress").dataset.error = "1"; logLine(r.error, "bad"); }
+};
+$("proxy-cancel-btn").onclick = $("cancel-btn").onclick;
 $("save-btn").onclick = async () => {
   clearErrors();
   const r = await api("/api/mission", { form: formValues() });
@@ -194,6 +223,14 @@ $("connect-btn").onclick = async () => {
   if (r.error) logLine(r.error, "bad"); else logLine(`connecting to ${$("url").value}`);
 };
 $("disconnect-btn").onclick = async () => { const r = await api("/api/vehicle/disconnect", {}); if (r.error) logLine(r.error, "bad"); };
+// An exploration survey planned before the site has a proxy is "not checked": the app flies it
+// only when the operator confirms that the airspace over the survey is clear at its altitude.
+function uncheckedExploration() {
+  const g = state.plan;
+  if (!g || g.planner !== "exploration" || !g.safety || g.safety.safe) return null;
+  const r = g.safety.reasons || [];
+  return r.length && r.every((x) => x.startsWith("not checked")) ? r.join("; ") : null;
+}
 const ops = { "upload-btn": ["upload", null], "fly-btn": ["fly", "Arm and fly the selected plan?"],
   "hold-btn": ["hold", "Pause (hold position)?"], "resume-btn": ["resume", "Resume the mission?"],
   "rtl-btn": ["rtl", "Return to launch?"], "land-btn": ["land", "Land here, now?"],
@@ -201,7 +238,15 @@ const ops = { "upload-btn": ["upload", null], "fly-btn": ["fly", "Arm and fly th
 for (const [id, [op, ask]] of Object.entries(ops)) {
   $(id).onclick = async () => {
     if (ask && !confirmed(ask)) return;
-    const r = await api(`/api/vehicle/${op}`, {});
+    const body = {};
+    const why = (op === "upload" || op === "fly") && uncheckedExploration();
+    if (why) {
+      const alt = state.plan.exploration ? `${state.plan.exploration.altitude_m.toFixed(0)} m` : "its altitude";
+      if (!confirmed(`This exploration survey is ${why}.\n${op === "fly" ? "Fly" : "Upload"} it only if the airspace over the survey is clear at ${alt}. Continue?`)) return;
+      body.accept_unchecked = true;
+    }
+    if (op === "fly") delete $("tel-item").dataset.complete;   // a new flight, not the last one's end
+    const r = await api(`/api/vehicle/${op}`, body);
     if (r.error) logLine(`${op}: ${r.error}`, "bad"); else logLine(`${op} sent${r.ok === false ? " (refused)" : ""}`);
   };
 }
@@ -266,13 +311,34 @@ const handlers = {
   },
   plan_error: (m) => { $("cancel-btn").disabled = true; $("plan-progress").textContent = m.message; $("plan-progress").className = "bad"; logLine(m.message, "bad"); },
   plan_cancelled: (m) => { $("cancel-btn").disabled = true; $("plan-progress").textContent = `${m.name}: cancelled`; $("plan-progress").dataset.cancelled = m.name; logLine(`plan ${m.name} cancelled`); },
-  site_ready: () => loadMap(),
+  site_ready: (m) => { if (m.message) logLine(m.message); loadMap(); },
+  explore_planned: async (m) => {
+    state.plans = m.plans; state.selected = m.name;
+    const el = $("explore-msg");
+    el.className = m.safe ? "good" : "";
+    el.textContent = `plans/${m.name}: ${m.images} nadir photos at ${m.altitude_m.toFixed(0)} m (GSD ${m.gsd_cm.toFixed(1)} cm, overlap ${(100 * m.front_overlap).toFixed(0)} / ${(100 * m.side_overlap).toFixed(0)} %), ${m.path_length_m.toFixed(0)} m, ~${(m.flight_time_s / 60).toFixed(1)} min; ${m.safe ? "safe against the proxy" : m.safety.join("; ")}. ${m.coverage}`;
+    el.dataset.name = m.name; el.dataset.images = m.images;
+    logLine(`exploration ${m.name} planned: ${m.images} photos`); renderPlans(); await showPlan(m.name);
+  },
+  proxy_started: (m) => { $("proxy-cancel-btn").disabled = false; $("cancel-btn").disabled = false; $("proxy-progress").textContent = `proxy from plans/${m.name}/photos (labels: ${m.labels}): starting`; logLine(`building the proxy from plans/${m.name}/photos`); },
+  proxy_stage: (m) => { $("proxy-progress").textContent = `proxy: ${m.stage} (${m.elapsed_s} s)`; $("proxy-progress").dataset.stage = m.stage; },
+  proxy_done: (m) => {
+    $("proxy-cancel-btn").disabled = true; $("cancel-btn").disabled = true;
+    const f = m.figures;
+    $("proxy-progress").className = "good";
+    $("proxy-progress").textContent = `wrote ${m.path}: ${f.proxy_points} points, ${f.registered}/${f.images} photos registered, GPS RMS ${f.registration_rms_m.toFixed(3)} m, ${f.mean_views.toFixed(1)} views per point (${m.wall_s} s); mission.toml now uses it — click the target`;
+    $("proxy-progress").dataset.done = m.name; $("proxy-progress").dataset.points = f.proxy_points;
+    logLine($("proxy-progress").textContent);
+  },
+  proxy_error: (m) => { $("proxy-cancel-btn").disabled = true; $("cancel-btn").disabled = true; $("proxy-progress").className = "bad"; $("proxy-progress").textContent = m.message; $("proxy-progress").dataset.error = "1"; logLine(m.message, "bad"); },
+  proxy_cancelled: (m) => { $("proxy-cancel-btn").disabled = true; $("cancel-btn").disabled = true; $("proxy-progress").textContent = "proxy: cancelled"; $("proxy-progress").dataset.cancelled = m.name; logLine("proxy build cancelled"); },
 };
 
 async function loadMap() {
   const r = await api("/api/map");
   if (r.error) return;
   map.setRaster(r);
+  $("map").dataset.blank = r.blank ? "1" : "0";
   const lg = $("legend"); lg.innerHTML = "";
   for (const [id, name] of Object.entries(r.names)) {
     const s = document.createElement("span"); const i = document.createElement("i");
@@ -280,7 +346,8 @@ async function loadMap() {
   }
   $("map").dataset.ready = "1";
   const st = await api("/api/state");
-  if (st.target) showTarget(st.target);
+  showTarget(st.target);
+  if (!st.proxy.exists) $("target-info").textContent = `no proxy yet (${st.proxy.path}): click the survey centre, Plan exploration, fly it, Download, Build proxy`;
 }
 
 function connectWs() {
