@@ -43,7 +43,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from .camera import CameraIntrinsics
+from .camera import CameraIntrinsics, project_with_rotation
 from .errors import InputError
 
 log = logging.getLogger(__name__)
@@ -346,9 +346,12 @@ def clean_sparse(model: SparseModel, min_track: int = 3, max_error_px: float = 2
 
 
 @dataclass(frozen=True, eq=False)
-class HeightField:
-    """Regular grid ``z_m`` (nx, ny), NaN = no data; node (i, j) at ``origin_xy + (i, j)·cell_m``;
-    ``colors`` (nx, ny, 3) uint8."""
+class SurfaceGrid:
+    """The densified surface: regular grid ``z_m`` (nx, ny), NaN = no data; node (i, j) at
+    ``origin_xy + (i, j)·cell_m``; ``colors`` (nx, ny, 3) uint8. Its nodes become the proxy's
+    points. Not the planner's occupancy (:class:`planning.scene.heightfield.HeightField`, built
+    from any proxy, with labels, buffers and unknown cells): this one only interpolates the
+    sparse SfM points into a surface to label and to occlude with."""
 
     origin_xy: np.ndarray
     cell_m: float
@@ -381,7 +384,7 @@ class HeightField:
 
 def densify_height_field(points_enu: np.ndarray, colors: np.ndarray, cell_m: float = 0.5,
                          radius_m: float = 1.0, band_m: float = 0.4, k: int = 12,
-                         area_min_xy=None, area_max_xy=None) -> HeightField:
+                         area_min_xy=None, area_max_xy=None) -> SurfaceGrid:
     """2.5D height field from sparse points (n, 3) ENU (see module docstring, step 3)."""
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
     cols = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
@@ -411,25 +414,12 @@ def densify_height_field(points_enu: np.ndarray, colors: np.ndarray, cell_m: flo
     zs[has] = (w[has] * np.nan_to_num(z[has])).sum(axis=1) / wsum[has]
     col = np.zeros((len(nodes), 3), np.uint8)
     col[has] = cols[safe[has, 0]]
-    return HeightField(origin_xy=lo, cell_m=float(cell_m), z_m=zs.reshape(nx, ny),
+    return SurfaceGrid(origin_xy=lo, cell_m=float(cell_m), z_m=zs.reshape(nx, ny),
                        colors=col.reshape(nx, ny, 3))
 
 
 # ---------------------------------------------------------------------------------------------
 # 4. Visibility
-
-
-def project_points(points_enu: np.ndarray, centre_enu: np.ndarray,
-                   R_world_from_camera: np.ndarray, camera: CameraIntrinsics
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel ``uv`` (n, 2) and depth along the optical axis (n,) of points in one camera with a
-    general rotation (SfM poses carry small roll, unlike :func:`planning.camera.project`)."""
-    cam = (np.asarray(points_enu, float) - centre_enu) @ np.asarray(R_world_from_camera)
-    z = cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.focal_px * cam[:, 0] / z + camera.image_width_px / 2.0
-        v = camera.focal_px * cam[:, 1] / z + camera.image_height_px / 2.0
-    return np.stack([u, v], axis=1), z
 
 
 def visibility(points_enu: np.ndarray, centres_enu: np.ndarray, R_world_from_camera: np.ndarray,
@@ -449,7 +439,7 @@ def visibility(points_enu: np.ndarray, centres_enu: np.ndarray, R_world_from_cam
                          o3d.core.Tensor(occluder[1].astype(np.uint32)))
     rows, cams = [], []
     for j, (c, R) in enumerate(zip(centres_enu, R_world_from_camera)):
-        uv, z = project_points(pts, c, R, camera)
+        uv, z = project_with_rotation(pts, c, R, camera)
         inside = ((z > 0) & (uv[:, 0] >= margin_px)
                   & (uv[:, 0] <= camera.image_width_px - margin_px)
                   & (uv[:, 1] >= margin_px) & (uv[:, 1] <= camera.image_height_px - margin_px))

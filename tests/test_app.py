@@ -346,8 +346,8 @@ def test_exploration_from_nothing_but_a_mission_and_a_vehicle(tmp_path, shots):
     true surface, mission.toml points at it, the house can be clicked; reopening the folder
     restores it."""
     from planning.scene.proxy import ProxyModel
-    from planning.scene.render import renderer_for
-    from planning.scene.synthetic import SyntheticScene
+    from simworld.render import renderer_for
+    from simworld.synthetic import SyntheticScene
 
     site = tmp_path / "missions"
     shutil.copytree(ROOT / "missions", site)

@@ -159,8 +159,8 @@ def _scene_extent(mission):
     the CLI clips the default survey to it), else None."""
     if mission.scene.ground_truth is None or not mission.scene.ground_truth.exists():
         return None
-    from gcs.cli_proxy import _scene_for
-    s = _scene_for(mission, None)
+    from simworld.exploration_photos import scene_for
+    s = scene_for(mission, None)
     return s.extent_min, s.extent_max
 
 
@@ -186,7 +186,7 @@ def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render
                     cell_m: float, queue) -> None:
     """``gcs proxy IMAGES --mission MISSION --out OUT [--labels-from-render] --cell CELL`` in
     this process; ("stage", name) as it goes, then ("done", figures) or ("error", message)."""
-    from gcs.cli_proxy import build_proxy, write_proxy
+    from planning.scene.from_images import build_proxy, write_proxy
     from planning.config import load_mission
     from planning.errors import PlanningError
     from planning.io_util import check_output_file
