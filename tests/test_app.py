@@ -224,6 +224,26 @@ def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
     assert "sortie_end" in kinds and "download" in kinds
 
 
+def test_target_by_double_click_in_the_3d_view(page, planned, shots):
+    """A double-click on the house in the meshcat view (a ray from its camera through the pixel,
+    the first proxy point within 0.5 m) becomes the target seed, as a click on the map does."""
+    view = next(f for f in page.frames if "view3d.html" in f.url)
+    view.wait_for_function("window.viewer && window.viewer.scene_tree.find(['meshcat', "
+                           "'proxy']).object.children.length > 0", timeout=60_000)
+    roof = [0.0, 0.0, 11.9]                         # the ridge, where house.toml's seed is
+    u, v = view.evaluate("(p) => window.gcsProject(p)", roof)
+    page.evaluate("document.getElementById('view').scrollIntoView({block: 'center'}); "
+                  "delete document.getElementById('target-info').dataset.ok")
+    box = page.locator("#view").bounding_box()
+    page.mouse.dblclick(box["x"] + u, box["y"] + v)
+    page.wait_for_selector("#target-info[data-ok='1']", timeout=60_000)
+    seed = [float(c) for c in page.input_value("#f-target\\.seed_enu_m").split(",")]
+    # The picked point: on the house near the ridge, its own height (a map click takes the
+    # highest point within 0.75 m instead).
+    assert np.hypot(seed[0], seed[1]) < 3.0 and 6.0 < seed[2] < 12.5, seed
+    page.screenshot(path=str(shots / "picked_3d.png"))
+
+
 @pytest.mark.px4
 @skip_without_px4()
 def test_click_plan_fly_on_px4_sitl(page, app, planned, tmp_path, shots):

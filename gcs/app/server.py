@@ -52,6 +52,7 @@ from .view3d import View3D
 log = logging.getLogger(__name__)
 
 STATIC = Path(__file__).resolve().parent / "static"
+MESHCAT_VIEWER = Path(__import__("meshcat").__file__).resolve().parent / "viewer" / "dist"
 CLIENT_QUEUE = 500
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
@@ -433,7 +434,13 @@ def make_app(core: App) -> web.Application:
     async def target(request):
         body = await request.json()
         x, y = float(body["x"]), float(body["y"])
-        seed = await core.run_cpu(jobs.seed_at, str(core.site.proxy_path), x, y)
+        if body.get("z") is not None:               # a pick in 3D: the point itself
+            z = float(body["z"])
+            if not all(map(math.isfinite, (x, y, z))):
+                raise InputError(f"[{x}, {y}, {z}] is not a point", key="target.seed_enu_m")
+            seed = [round(x, 2), round(y, 2), round(z, 2)]
+        else:                                       # a click on the map: the top there
+            seed = await core.run_cpu(jobs.seed_at, str(core.site.proxy_path), x, y)
         return _json(await core._target(seed))
 
     @routes.post("/api/mission")
@@ -519,6 +526,32 @@ def make_app(core: App) -> web.Application:
             raise web.HTTPNotFound()
         return web.FileResponse(p)
 
+    @routes.get("/view3d/ws")
+    async def view_ws(request):
+        """The 3D view's websocket, bridged to the meshcat server (which refuses pages of
+        another origin): meshcat's binary scene commands down, its replies up."""
+        import aiohttp
+        sock = web.WebSocketResponse(max_msg_size=0)
+        await sock.prepare(request)
+        async with aiohttp.ClientSession() as http, http.ws_connect(
+                core.view.ws_url, max_msg_size=0) as up:
+            async def down():
+                async for m in up:
+                    if m.type == WSMsgType.BINARY:
+                        await sock.send_bytes(m.data)
+                    elif m.type == WSMsgType.TEXT:
+                        await sock.send_str(m.data)
+                await sock.close()
+            task = asyncio.create_task(down())
+            try:
+                async for m in sock:
+                    if m.type == WSMsgType.TEXT:
+                        await up.send_str(m.data)
+            finally:
+                task.cancel()
+                await asyncio.gather(task, return_exceptions=True)
+        return sock
+
     @routes.get("/ws")
     async def ws(request):
         sock = web.WebSocketResponse(heartbeat=20)
@@ -543,6 +576,7 @@ def make_app(core: App) -> web.Application:
     app = web.Application(middlewares=[security], client_max_size=1 << 20)
     app.add_routes(routes)
     app.router.add_static("/static", STATIC, follow_symlinks=False)
+    app.router.add_static("/meshcat", MESHCAT_VIEWER, follow_symlinks=False)
     app.on_startup.append(core.startup)
     app.on_cleanup.append(core.cleanup)
     return app

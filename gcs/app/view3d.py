@@ -28,7 +28,8 @@ class View3D:
         self._exec = ThreadPoolExecutor(max_workers=1, thread_name_prefix="meshcat")
         self._viewer = None
         self.live = None            # LivePreview of the selected plan
-        self.url: str | None = None
+        self.url: str | None = None     # meshcat's own viewer page
+        self.ws_url: str | None = None  # its websocket, which the app bridges to the page
         self._target = None
 
     async def _run(self, fn, *args):
@@ -41,6 +42,8 @@ class View3D:
             self._viewer = _Viewer()
             return self._viewer.url
         self.url = await self._run(make)
+        from urllib.parse import urlsplit
+        self.ws_url = f"ws://{urlsplit(self.url).netloc}/"
         return self.url
 
     async def show_site(self, proxy_points: np.ndarray, proxy_labels: np.ndarray) -> None:

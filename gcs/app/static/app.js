@@ -111,11 +111,24 @@ $("map").addEventListener("click", async (e) => {
     logLine(`home set to ${x.toFixed(1)}, ${y.toFixed(1)} (save or plan to apply)`);
     return;
   }
+  await pickTarget({ x, y });
+});
+
+async function pickTarget(where) {
   $("target-info").textContent = "extracting the target…";
   delete $("target-info").dataset.ok;
-  const t = await api("/api/target", { x, y });
+  const t = await api("/api/target", where);
   showTarget(t);
   logLine(t.error ? `target: ${t.error}` : `target at [${t.seed.join(", ")}]`, t.error ? "bad" : "");
+}
+
+// A double-click in the 3D view (static/view3d.js) sends the ENU point it hit.
+window.addEventListener("message", async (e) => {
+  const m = e.data;
+  if (e.source !== $("view").contentWindow || !m || m.type !== "gcs-pick") return;
+  if (!m.enu) { logLine("3D view: no proxy point there; double-click on a building", "bad"); return; }
+  if (!m.enu.every(Number.isFinite) || !map.raster || map.raster.blank) return;
+  await pickTarget({ x: m.enu[0], y: m.enu[1], z: m.enu[2] });
 });
 
 // ------------------------------------------------------------------ plans
@@ -377,7 +390,7 @@ async function init() {
   buildForm(st.fields, st.form);
   readHome();
   $("url").value = st.vehicle_url;
-  $("view").src = viewUrl(st.view_url);
+  $("view").src = viewUrl(`${location.origin}/static/view3d.html${token ? `?token=${encodeURIComponent(token)}` : ""}`);
   renderPlans(); renderGates(st.vehicle.gates);
   connectWs();
   if (st.site_ready) await loadMap();
