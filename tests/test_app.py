@@ -80,12 +80,20 @@ def app_process(arg: Path):
             proc.wait()
 
 
-@contextlib.contextmanager
-def browser_page(url: str):
-    """Headless Chromium on the app's page, once the map is drawn; dialogs are accepted."""
+@pytest.fixture(scope="module")
+def browser():
+    """One headless Chromium for the module (Playwright's sync API runs one at a time)."""
     with playwright_sync.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        pg = browser.new_page(viewport={"width": 1400, "height": 1000})
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+@contextlib.contextmanager
+def browser_page(browser, url: str):
+    """A page of ``browser`` on the app, once the map is drawn; dialogs are accepted."""
+    pg = browser.new_page(viewport={"width": 1400, "height": 1000})
+    try:
         pg.on("dialog", lambda d: d.accept())       # the confirmations of fly / hold / RTL
         pg.on("console", lambda m: m.type == "error" and print("page:", m.text))
         pg.on("pageerror", lambda e: print("page error:", e))
@@ -94,10 +102,9 @@ def browser_page(url: str):
         pg.set_default_timeout(120_000)
         pg.goto(url)
         pg.wait_for_selector("#map[data-ready='1']", timeout=120_000)
-        try:
-            yield pg
-        finally:
-            browser.close()
+        yield pg
+    finally:
+        pg.close()
 
 
 @pytest.fixture(scope="module")
@@ -110,8 +117,8 @@ def app(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(app):
-    with browser_page(app[0]) as pg:
+def page(browser, app):
+    with browser_page(browser, app[0]) as pg:
         yield pg
 
 
@@ -244,40 +251,6 @@ def test_target_by_double_click_in_the_3d_view(page, planned, shots):
     page.screenshot(path=str(shots / "picked_3d.png"))
 
 
-@pytest.mark.px4
-@skip_without_px4()
-def test_click_plan_fly_on_px4_sitl(page, app, planned, tmp_path, shots):
-    """The same flow against the real autopilot (PX4 SITL, SIH quad, ×10) at the plan's home:
-    gates, upload verified (PX4 reads the mission back), fly to the last item. Photos aside:
-    PX4 without a simulated camera passes over the capture items (../shared/px4-sitl)."""
-    name, plan_dir, _, _ = planned
-    plan = json.loads((plan_dir / "plan.json").read_text())
-    with start_px4(plan, tmp_path, speed=10.0) as px4:
-        page.fill("#url", px4.url)
-        page.click("#connect-btn")
-        for gate in ("link", "gps", "home", "armable", "home_distance"):
-            page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=120_000)
-        page.click("#upload-btn")
-        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=120_000)
-        page.click("#fly-btn")
-        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
-                               timeout=120_000)
-        page.screenshot(path=str(shots / "flying_px4.png"), full_page=True)
-        page.wait_for_selector("#tel-item[data-complete='1']", timeout=500_000)
-        cur = int(page.get_attribute("#tel-item", "data-current"))
-        total = int(page.get_attribute("#tel-item", "data-total"))
-        assert cur >= total - 1
-        page.click("#disconnect-btn")
-        page.wait_for_function("!document.querySelector(\"#gates li[data-gate='link'].ok\")")
-    recs = [json.loads(line) for line in (plan_dir / "flight_log.jsonl").open()]
-    last = max(i for i, r in enumerate(recs) if r["kind"] == "session")
-    flight = recs[last:]
-    assert [r["kind"] for r in flight if r["kind"] in ("params", "upload")] == ["params",
-                                                                                 "upload"]
-    end = next(r for r in flight if r["kind"] == "sortie_end")
-    assert not end["interrupted"] and end["reached"] == total
-
-
 def _mode(page) -> str:
     return page.text_content("#tel-mode")
 
@@ -311,11 +284,28 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
         assert cancelled != name and not (plan_dir.parent / cancelled).exists(), \
             "a cancelled plan left files"
         gaps = np.diff(times) / 1000.0
+        stalls = [r for r in page.evaluate("fetch('/api/state').then((r) => r.json())")[
+            "loop_stalls"] if r["t"] * 1000 >= sent[0]]
         print(f"telemetry while planning ({stage}) and flying: {len(times)} messages in "
               f"{(times[-1] - times[0]) / 1000:.1f} s, max gap at the page {gaps.max():.3f} s "
               f"(p99 {np.percentile(gaps, 99):.3f} s), between sends "
-              f"{np.diff(sent).max() / 1000:.3f} s")
-        assert len(times) > 20 and gaps.max() < 0.5
+              f"{np.diff(sent).max() / 1000:.3f} s; event-loop stalls meanwhile: {stalls}")
+        assert len(times) > 20
+        # The app's own code never holds the loop: no stall of the loop watch that is not the
+        # machine's load (the loop's thread waiting for a CPU) reaches 0.4 s ...
+        from gcs.app.server import MACHINE_LOAD, WATCH_S
+        own = [r for r in stalls if r["why"] != MACHINE_LOAD and r["late_s"] >= 0.4]
+        assert not own, own
+        # ... and every gap of 0.5 s or more at the page is one where the server could not
+        # send because the machine did not run it (on a 2-core VM shared with other jobs at a
+        # load average near 20: seen 0.52 s; on an idle laptop the gaps stay ~0.1 s).
+        load = [(r["t"] - r["late_s"] - WATCH_S, r["t"]) for r in stalls
+                if r["why"] == MACHINE_LOAD]
+        for i in np.flatnonzero(gaps >= 0.5):
+            a, b = sent[i] / 1000, sent[i + 1] / 1000
+            assert b - a >= 0.4 and any(lo < b and hi > a for lo, hi in load), \
+                (f"telemetry gap {gaps[i]:.2f} s at the page not explained by machine load "
+                 f"(sends {b - a:.2f} s apart)")
 
         page.click("#hold-btn")
         page.wait_for_function("document.getElementById('tel-mode').textContent"
@@ -359,7 +349,7 @@ def _fly_and_download(page, sim, captures: int) -> None:
     page.wait_for_function("!document.querySelector(\"#gates li[data-gate='link'].ok\")")
 
 
-def test_exploration_from_nothing_but_a_mission_and_a_vehicle(tmp_path, shots):
+def test_exploration_from_nothing_but_a_mission_and_a_vehicle(browser, tmp_path, shots):
     """A site whose proxy does not exist yet: click the survey centre, plan the exploration
     (gcs explore-plan's code), fly it on the simulator (the unchecked survey confirmed), download
     the photos, build the proxy (gcs proxy's code, stages on the page); the proxy lies on the
@@ -375,7 +365,7 @@ def test_exploration_from_nothing_but_a_mission_and_a_vehicle(tmp_path, shots):
     assert 'proxy = "scenes/house_proxy.ply"' in text
     (site / "explore.toml").write_text(text.replace('proxy = "scenes/house_proxy.ply"',
                                                     'proxy = "explored.ply"'))
-    with app_process(site / "explore.toml") as url, browser_page(url) as page:
+    with app_process(site / "explore.toml") as url, browser_page(browser, url) as page:
         assert page.get_attribute("#map", "data-blank") == "1"
         page.wait_for_function("document.getElementById('target-info').textContent"
                                ".includes('no proxy yet')")
@@ -436,3 +426,53 @@ def test_exploration_from_nothing_but_a_mission_and_a_vehicle(tmp_path, shots):
     assert state["proxy"] == {"path": str(out), "exists": True}
     assert state["selected"] == name
     assert [p["photos"] for p in state["plans"] if p["name"] == name] == [n]
+
+
+@contextlib.contextmanager
+def _disconnected_after(page):
+    """Disconnect the app's vehicle link at the end, also when the test failed (the next test
+    connects to another vehicle); a flight still running is landed first."""
+    try:
+        yield
+    finally:
+        page.evaluate("""async () => {
+            const post = (p) => fetch(p, {method: 'POST', body: '{}',
+                                          headers: {'Content-Type': 'application/json'}});
+            for (let k = 0; k < 30; k++) {
+                const r = await (await post('/api/vehicle/disconnect')).json();
+                if (!r.error) return;
+                if (r.error.includes('in progress')) await post('/api/vehicle/land');
+                await new Promise((ok) => setTimeout(ok, 2000));
+            } }""")
+
+
+@pytest.mark.px4
+@skip_without_px4()
+def test_click_plan_fly_on_px4_sitl(page, app, planned, tmp_path, shots):
+    """The same flow against the real autopilot (PX4 SITL, SIH quad, ×10) at the plan's home:
+    gates, upload verified (PX4 reads the mission back), fly to the last item. Photos aside:
+    PX4 without a simulated camera passes over the capture items (../shared/px4-sitl)."""
+    name, plan_dir, _, _ = planned
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    with start_px4(plan, tmp_path, speed=10.0) as px4, _disconnected_after(page):
+        page.fill("#url", px4.url)
+        page.click("#connect-btn")
+        for gate in ("link", "gps", "home", "armable", "home_distance"):
+            page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=120_000)
+        page.click("#upload-btn")
+        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=120_000)
+        page.click("#fly-btn")
+        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
+                               timeout=120_000)
+        page.screenshot(path=str(shots / "flying_px4.png"), full_page=True)
+        page.wait_for_selector("#tel-item[data-complete='1']", timeout=500_000)
+        cur = int(page.get_attribute("#tel-item", "data-current"))
+        total = int(page.get_attribute("#tel-item", "data-total"))
+        assert cur >= total - 1
+    recs = [json.loads(line) for line in (plan_dir / "flight_log.jsonl").open()]
+    last = max(i for i, r in enumerate(recs) if r["kind"] == "session")
+    flight = recs[last:]
+    assert [r["kind"] for r in flight if r["kind"] in ("params", "upload")] == ["params",
+                                                                                 "upload"]
+    end = next(r for r in flight if r["kind"] == "sortie_end")
+    assert not end["interrupted"] and end["reached"] == total

@@ -130,3 +130,31 @@ def test_missing_mission_is_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().startswith("error:") and "none.toml" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("planner, reasons, accept, flown", [
+    ("exploration", ["not checked: the mission's proxy p.ply does not exist"], True, True),
+    ("exploration", ["not checked: the mission's proxy p.ply does not exist"], False, False),
+    ("exploration", ["waypoint 3 is 1.2 m from an obstacle"], True, False),
+    ("global", ["not checked: the mission's proxy p.ply does not exist"], True, False),
+    ("global", [], False, True),
+])
+def test_only_a_confirmed_unchecked_exploration_survey_is_flown_unsafe(planner, reasons,
+                                                                      accept, flown):
+    """The app's one exception to "an unsafe plan is never flown": an exploration survey that
+    could not be checked (no proxy yet), after the operator's confirmation."""
+    from gcs.app.vehicle import accepted_reasons
+    from link_fixtures import make_plan
+    from planning.errors import InfeasiblePlan
+    from planning.plan_file import as_plan
+
+    raw = make_plan(safe=not reasons)
+    raw["planner"] = planner
+    raw["safety"]["reasons"] = reasons
+    plan = as_plan(raw)
+    if flown:
+        assert accepted_reasons(plan, accept) == reasons
+    else:
+        with pytest.raises(InfeasiblePlan) as exc:
+            accepted_reasons(plan, accept)
+        assert reasons[0] in str(exc.value) and "--accept-unsafe" not in str(exc.value)

@@ -54,6 +54,9 @@ log = logging.getLogger(__name__)
 STATIC = Path(__file__).resolve().parent / "static"
 MESHCAT_VIEWER = Path(__import__("meshcat").__file__).resolve().parent / "viewer" / "dist"
 CLIENT_QUEUE = 500
+# The loop watch: wakes every WATCH_S and records a stall when it wakes more than STALL_S late.
+WATCH_S, STALL_S = 0.05, 0.25
+MACHINE_LOAD = "waiting for a CPU (machine load)"
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
@@ -82,6 +85,7 @@ class App:
         self.view = View3D()
         self.vehicle = VehicleSession(self.publish, self.frame, self.view)
         self._frame = None
+        self.stalls: list[dict] = []     # the loop watch's records, newest last
 
     # -- plumbing ------------------------------------------------------------------------------
     def frame(self):
@@ -108,6 +112,42 @@ class App:
         self.pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
         await self.view.start()
         asyncio.create_task(self._load_site())
+        self._watch_task = asyncio.create_task(self._loop_watch())
+
+    async def _loop_watch(self) -> None:
+        """Record when the event loop wakes late, and why, from what the loop's own thread did
+        meanwhile (Linux ``/proc/thread-self/schedstat``: CPU time, time waiting for a CPU):
+        running (busy on the loop: our code), runnable but not run (waiting for a CPU: the
+        machine's load, nothing the app can change), or neither (blocked: a blocking call on the
+        loop, or the GIL held by another thread of the app); and whether the app's other
+        threads (meshcat, MAVSDK's callbacks) had the CPU meanwhile."""
+        def sched() -> tuple[float, float | None]:
+            try:
+                cpu_ns, wait_ns, _ = open("/proc/thread-self/schedstat").read().split()
+                return int(cpu_ns) / 1e9, int(wait_ns) / 1e9
+            except (OSError, ValueError):
+                return time.thread_time(), None
+        while True:
+            t0, (cpu0, wait0), proc0 = time.perf_counter(), sched(), time.process_time()
+            await asyncio.sleep(WATCH_S)
+            late = time.perf_counter() - t0 - WATCH_S
+            if late <= STALL_S:
+                continue
+            cpu1, wait1 = sched()
+            cpu, wait = cpu1 - cpu0, None if wait0 is None else wait1 - wait0
+            others = time.process_time() - proc0 - cpu     # the app's other threads' CPU
+            why = ("busy on the event loop" if cpu > 0.5 * late else
+                   "other threads of the app ran" if others > 0.5 * late else
+                   "unknown (no schedstat)" if wait is None else
+                   MACHINE_LOAD if wait > 0.5 * late else
+                   "blocked (a blocking call on the loop, or the GIL held by another thread)")
+            rec = {"t": time.time(), "late_s": round(late, 3), "loop_cpu_s": round(cpu, 3),
+                   "other_threads_cpu_s": round(others, 3),
+                   "cpu_wait_s": None if wait is None else round(wait, 3), "why": why,
+                   "job": None if self.job is None else f"{self.job.kind} {self.job.stage}"}
+            self.stalls = (self.stalls + [rec])[-50:]
+            log.warning("event loop woke %.2f s late: %s (its thread ran %.2f s, waited for a "
+                        "CPU %s s)", late, why, cpu, "?" if wait is None else f"{wait:.2f}")
 
     async def _load_site(self) -> None:
         proxy = str(self.site.proxy_path)
@@ -143,6 +183,8 @@ class App:
         self.publish({"type": "site_ready", "proxy": True})
 
     async def cleanup(self, app: web.Application) -> None:
+        if getattr(self, "_watch_task", None) is not None:
+            self._watch_task.cancel()
         if self.job is not None:
             self._kill_job()
         v = self.vehicle
@@ -174,6 +216,7 @@ class App:
                 "vehicle": self.vehicle.snapshot(), "vehicle_url": self.vehicle_url,
                 "view_url": self.view.url, "target": self.target,
                 "site_ready": self.raster is not None, "actions": ACTIONS,
+                "loop_stalls": self.stalls,
                 "proxy": {"path": str(self.site.proxy_path),
                           "exists": self.site.proxy_path.exists()}}
 
@@ -280,7 +323,11 @@ class App:
         return name
 
     async def _proxy_done(self, job: PlanJob, out: Path, figures: dict, wall: float) -> None:
-        await asyncio.to_thread(self.site.set_proxy, out)
+        try:
+            await asyncio.to_thread(self.site.set_proxy, out)
+        except PlanningError as exc:     # the proxy is written; mission.toml is left as it was
+            self.publish({"type": "proxy_error", "name": job.name, "message": str(exc)})
+            return
         self.raster = None
         self.publish({"type": "proxy_done", "name": job.name, "path": str(out), "wall_s": wall,
                       "figures": figures})

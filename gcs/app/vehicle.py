@@ -46,6 +46,10 @@ DEFAULT_URL = "udpin://0.0.0.0:14540"
 TELEMETRY_HZ = 10.0
 VIEW_HZ = 5.0
 GATES = ("link", "gps", "home", "armable", "battery", "home_distance")
+# How long Connect waits to hear the vehicle: the operator may press Connect and then power the
+# vehicle on (and a simulator loading its scene on a busy laptop took over 20 s, the CLI's
+# default); Disconnect stops the wait.
+DISCOVER_S = 120.0
 ACTIONS = ("hold", "resume", "rtl", "land")
 
 
@@ -145,7 +149,7 @@ class VehicleSession:
 
     async def _run(self, url: str) -> None:
         try:
-            async with open_link(url) as link:
+            async with open_link(url, discover_timeout_s=DISCOVER_S) as link:
                 self.link = link
                 self.last_heard = time.time()
                 self._gate("link", "ok")

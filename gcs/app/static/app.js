@@ -258,7 +258,9 @@ for (const [id, [op, ask]] of Object.entries(ops)) {
       if (!confirmed(`This exploration survey is ${why}.\n${op === "fly" ? "Fly" : "Upload"} it only if the airspace over the survey is clear at ${alt}. Continue?`)) return;
       body.accept_unchecked = true;
     }
-    if (op === "fly") delete $("tel-item").dataset.complete;   // a new flight, not the last one's end
+    // A new upload or flight: nothing on the page may still show the last one's end.
+    if (op === "upload") { delete $("upload-msg").dataset.verified; $("upload-msg").textContent = ""; $("upload-progress").value = 0; }
+    if (op === "fly") { for (const k of ["complete", "current", "total"]) delete $("tel-item").dataset[k]; }
     const r = await api(`/api/vehicle/${op}`, body);
     if (r.error) logLine(`${op}: ${r.error}`, "bad"); else logLine(`${op} sent${r.ok === false ? " (refused)" : ""}`);
   };

@@ -21,13 +21,19 @@ function ndc(clientX, clientY) {
                            -((clientY - b.top) / b.height) * 2 + 1);
 }
 
-// The ENU point under a pixel: the nearest hit on a point cloud (the proxy, the target) or on a
-// mesh that is not part of the plan's overlay (path, frusta, vehicle), else null.
+// What can be picked: the clouds of the site itself (the proxy, the target, the plan's target
+// surface), not the plan's overlay (photo positions, path, frusta, vehicle) in the air.
+const PICKABLE = ["proxy", "target", "surface"];
+
+// The ENU point under a pixel: the nearest point of a pickable cloud the ray passes within
+// POINT_PICK_M of, else null.
 function pick(clientX, clientY) {
   const rc = new THREE.Raycaster();
   rc.params.Points.threshold = POINT_PICK_M;
   rc.setFromCamera(ndc(clientX, clientY), viewer.camera);
-  const hits = rc.intersectObject(root(), true).filter((h) => h.object.isPoints && h.object.visible);
+  const nodes = PICKABLE.map((n) => viewer.scene_tree.find(["meshcat", n]).object)
+    .filter((o) => o.visible);
+  const hits = rc.intersectObjects(nodes, true).filter((h) => h.object.isPoints && h.object.visible);
   if (!hits.length) return null;
   // The proxy point itself, not where the ray passes it (up to 0.5 m off).
   const h = hits[0];
