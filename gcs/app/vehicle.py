@@ -50,6 +50,11 @@ GATES = ("link", "gps", "home", "armable", "battery", "home_distance")
 # vehicle on (and a simulator loading its scene on a busy laptop took over 20 s, the CLI's
 # default); Disconnect stops the wait.
 DISCOVER_S = 120.0
+# Message rates asked of the vehicle (Hz of its clock), as a GCS does: PX4 sends position at
+# up to 50 Hz on the API link, ×10 in SITL at ×10, and the app and the flight monitor each
+# subscribe to it; on a 2-core laptop MAVSDK then dropped thousands of callbacks ("a subscriber
+# is not keeping up") and the PX4 upload took 47 s. 10 Hz is what the page shows.
+STREAM_RATES_HZ = {"position": 10.0, "velocity_ned": 10.0, "battery": 1.0, "in_air": 2.0}
 ACTIONS = ("hold", "resume", "rtl", "land")
 
 
@@ -155,6 +160,7 @@ class VehicleSession:
                 self._gate("link", "ok")
                 self.publish({"type": "vehicle", **self.snapshot()})
                 async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._rates(link))
                     tg.create_task(self._streams(link))
                     tg.create_task(self._publisher())
                     tg.create_task(self._gates(link))
@@ -168,6 +174,17 @@ class VehicleSession:
             if self.task is asyncio.current_task():
                 self.task = None
             self.publish({"type": "vehicle", **self.snapshot()})
+
+    async def _rates(self, link) -> None:
+        """Ask for STREAM_RATES_HZ; a vehicle that refuses keeps its own rates (logged)."""
+        for name, hz in STREAM_RATES_HZ.items():
+            try:
+                async with asyncio.timeout(5):
+                    await getattr(link.telemetry, f"set_rate_{name}")(hz)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:         # noqa: BLE001 - the simulator may not support it
+                log.info("vehicle kept its %s rate (%s)", name, exc)
 
     async def _gates(self, link) -> None:
         for gate in ("gps", "home", "armable"):
