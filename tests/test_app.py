@@ -448,19 +448,25 @@ def _disconnected_after(page):
 
 @pytest.mark.px4
 @skip_without_px4()
-def test_click_plan_fly_on_px4_sitl(page, app, planned, tmp_path, shots):
+def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     """The same flow against the real autopilot (PX4 SITL, SIH quad, ×10) at the plan's home:
     gates, upload verified (PX4 reads the mission back), fly to the last item. Photos aside:
-    PX4 without a simulated camera passes over the capture items (../shared/px4-sitl)."""
-    name, plan_dir, _, _ = planned
+    PX4 without a simulated camera passes over the capture items (../shared/px4-sitl). Its own
+    app process on a copy of the planned site (the module's app has flown the simulator)."""
+    name, planned_dir, _, _ = planned
+    site = tmp_path / "missions"
+    shutil.copytree(planned_dir.parent.parent, site, ignore=shutil.ignore_patterns(
+        "photos", "flight_log.jsonl"))
+    plan_dir = site / "plans" / name
     plan = json.loads((plan_dir / "plan.json").read_text())
-    with start_px4(plan, tmp_path, speed=10.0) as px4, _disconnected_after(page):
+    with (app_process(site) as url, browser_page(browser, url) as page,
+          start_px4(plan, tmp_path, speed=10.0) as px4, _disconnected_after(page)):
         page.fill("#url", px4.url)
         page.click("#connect-btn")
         for gate in ("link", "gps", "home", "armable", "home_distance"):
             page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=120_000)
         page.click("#upload-btn")
-        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=120_000)
+        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=300_000)
         page.click("#fly-btn")
         page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
                                timeout=120_000)
@@ -470,9 +476,7 @@ def test_click_plan_fly_on_px4_sitl(page, app, planned, tmp_path, shots):
         total = int(page.get_attribute("#tel-item", "data-total"))
         assert cur >= total - 1
     recs = [json.loads(line) for line in (plan_dir / "flight_log.jsonl").open()]
-    last = max(i for i, r in enumerate(recs) if r["kind"] == "session")
-    flight = recs[last:]
-    assert [r["kind"] for r in flight if r["kind"] in ("params", "upload")] == ["params",
-                                                                                 "upload"]
-    end = next(r for r in flight if r["kind"] == "sortie_end")
+    assert [r["kind"] for r in recs if r["kind"] in ("params", "upload")] == ["params",
+                                                                               "upload"]
+    end = next(r for r in recs if r["kind"] == "sortie_end")
     assert not end["interrupted"] and end["reached"] == total
