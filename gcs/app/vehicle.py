@@ -10,7 +10,7 @@ Flight logic is :mod:`gcs.session`'s, not a copy: Upload is :func:`gcs.upload.up
 its read-back verification) after :func:`gcs.session.check_plan` / ``check_home``; Fly is
 :func:`gcs.session.fly` on the app's open link (its ``observer`` hands the monitor's
 FlightState to the page); Pause / Resume / RTL / Land are :func:`gcs.session.vehicle_action`,
-logged in the plan's flight log; Download is :func:`gcs.session.download_photos`, whose
+logged in the plan's flight log; Download is :func:`gcs.photos.download_photos`, whose
 ``download`` log records drive the progress on the page.
 
 Unsafe plans are never flown from the app; the one exception is what the exploration flight
@@ -355,7 +355,7 @@ class VehicleSession:
         self._start_op("download", self._download(self.plan_dir))
 
     async def _download(self, plan_dir: Path) -> None:
-        from ..session import PHOTO_DIR, download_photos
+        from ..photos import PHOTO_DIR, download_photos
         n = [0]
 
         def on_file(rec: dict) -> None:
