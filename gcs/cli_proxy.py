@@ -27,6 +27,30 @@ from planning.errors import InputError, PlanningError
 # Commands
 
 
+def write_exploration_plan(mission, out: Path, altitude_m: float | None = None,
+                           front_overlap: float = 0.8, side_overlap: float = 0.7,
+                           half_size_m: float | None = None):
+    """What ``gcs explore-plan`` does (also ``gcs app``'s): the survey grid over the default
+    area (clipped to the ground-truth scene where there is one), checked against the mission's
+    proxy, written to ``out``. Returns (plan dict, typed plan, coverage note)."""
+    from planning.exploration import coverage_note, default_area, exploration_plan
+    from planning.plan_file import write_plan_dir
+    from planning.plan_safety import checked
+    from simworld.exploration_photos import scene_for
+
+    t0 = time.perf_counter()
+    extent = None
+    if half_size_m is None and mission.scene.ground_truth is not None:
+        s = scene_for(mission, None)
+        extent = (s.extent_min, s.extent_max)
+    lo, hi = default_area(mission, extent, half_size_m)
+    plan = exploration_plan(mission, lo, hi, altitude_m, front_overlap, side_overlap)
+    plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
+    typed = checked(plan, mission, source="exploration plan")
+    write_plan_dir(out, typed)
+    return plan, typed, coverage_note(mission, lo, hi)
+
+
 def register(app: typer.Typer) -> None:
     from .cli import console, fail
 
@@ -47,23 +71,9 @@ def register(app: typer.Typer) -> None:
         """Nadir survey grid (exploration flight, paper §3.2) as DIR/plan.json."""
         from rich.markup import escape
 
-        from planning.exploration import coverage_note, default_area, exploration_plan
-        from planning.plan_file import write_plan_dir
-        from planning.plan_safety import checked
-        from simworld.exploration_photos import scene_for
-
         try:
-            t0 = time.perf_counter()
-            mission = load_mission(mission_file)
-            extent = None
-            if half_size is None and mission.scene.ground_truth is not None:
-                s = scene_for(mission, None)
-                extent = (s.extent_min, s.extent_max)
-            lo, hi = default_area(mission, extent, half_size)
-            plan = exploration_plan(mission, lo, hi, altitude, front_overlap, side_overlap)
-            plan["metrics"]["timings_s"]["explore_plan"] = time.perf_counter() - t0
-            typed = checked(plan, mission, source="exploration plan")
-            write_plan_dir(out, typed)
+            plan, typed, note = write_exploration_plan(load_mission(mission_file), out, altitude,
+                                                       front_overlap, side_overlap, half_size)
             safety = typed.safety
         except PlanningError as e:
             raise fail(e)
@@ -77,7 +87,7 @@ def register(app: typer.Typer) -> None:
                       f"{ex['altitude_m']:.0f} m (GSD {pr['gsd_cm']:.1f} cm, overlap front "
                       f"{pr['front_overlap']:.0%} / side {pr['side_overlap']:.0%}), path "
                       f"{m['path_length_m']:.0f} m, ~{m['flight_time_s'] / 60:.1f} min")
-        console.print(coverage_note(mission, lo, hi))
+        console.print(note)
 
     @app.command("render-exploration")
     def render_exploration_cmd(

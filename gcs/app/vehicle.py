@@ -10,8 +10,14 @@ Flight logic is :mod:`gcs.session`'s, not a copy: Upload is :func:`gcs.upload.up
 its read-back verification) after :func:`gcs.session.check_plan` / ``check_home``; Fly is
 :func:`gcs.session.fly` on the app's open link (its ``observer`` hands the monitor's
 FlightState to the page); Pause / Resume / RTL / Land are :func:`gcs.session.vehicle_action`,
-logged in the plan's flight log; Download is :func:`gcs.session.download_photos`, whose
+logged in the plan's flight log; Download is :func:`gcs.photos.download_photos`, whose
 ``download`` log records drive the progress on the page.
+
+Unsafe plans are never flown from the app; the one exception is what the exploration flight
+is for: an exploration survey whose only reason is "not checked" (the site has no proxy yet, so
+there is nothing to check it against) is uploaded and flown when the operator confirms it on the
+page (``accept_unchecked``; the flight log records ``unsafe_accepted`` as for ``gcs explore
+--accept-unsafe``). A plan whose check failed is refused whatever the page sends.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from .. import mission_items as M
+from planning.errors import PlanningError
+
 from ..errors import LinkError
 from ..flightlog import LOG_NAME, FlightLog
 from ..geofence import fence_items
@@ -38,6 +46,15 @@ DEFAULT_URL = "udpin://0.0.0.0:14540"
 TELEMETRY_HZ = 10.0
 VIEW_HZ = 5.0
 GATES = ("link", "gps", "home", "armable", "battery", "home_distance")
+# How long Connect waits to hear the vehicle: the operator may press Connect and then power the
+# vehicle on (and a simulator loading its scene on a busy laptop took over 20 s, the CLI's
+# default); Disconnect stops the wait.
+DISCOVER_S = 120.0
+# Message rates asked of the vehicle (Hz of its clock), as a GCS does: PX4 sends position at
+# up to 50 Hz on the API link, ×10 in SITL at ×10, and the app and the flight monitor each
+# subscribe to it; on a 2-core laptop MAVSDK then dropped thousands of callbacks ("a subscriber
+# is not keeping up") and the PX4 upload took 47 s. 10 Hz is what the page shows.
+STREAM_RATES_HZ = {"position": 10.0, "velocity_ned": 10.0, "battery": 1.0, "in_air": 2.0}
 ACTIONS = ("hold", "resume", "rtl", "land")
 
 
@@ -52,6 +69,25 @@ class _CountingLog:
         if kind == "download":
             self.on_download(fields)
         return rec
+
+
+def accepted_reasons(plan, accept_unchecked: bool) -> list[str]:
+    """The unsafe reasons the operator may accept for ``plan`` (empty: it is safe); raises the
+    CLI's refusal (InfeasiblePlan) for anything but an unchecked exploration survey, or for one
+    that the operator has not confirmed."""
+    from ..session import require_safe, unsafe_reasons
+    reasons = unsafe_reasons(plan)
+    unchecked = (plan.planner == "exploration" and plan.safety is not None
+                 and all(r.startswith("not checked") for r in reasons))
+    if reasons and not (accept_unchecked and unchecked):
+        try:
+            require_safe(plan)
+        except PlanningError as exc:
+            hint = ("confirm the unchecked exploration flight on the page" if unchecked else
+                    "the app flies no unsafe plan")
+            exc.args = (str(exc).split(" (--accept-unsafe")[0] + f" ({hint})",)
+            raise
+    return reasons
 
 
 class VehicleSession:
@@ -118,12 +154,13 @@ class VehicleSession:
 
     async def _run(self, url: str) -> None:
         try:
-            async with open_link(url) as link:
+            async with open_link(url, discover_timeout_s=DISCOVER_S) as link:
                 self.link = link
                 self.last_heard = time.time()
                 self._gate("link", "ok")
                 self.publish({"type": "vehicle", **self.snapshot()})
                 async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._rates(link))
                     tg.create_task(self._streams(link))
                     tg.create_task(self._publisher())
                     tg.create_task(self._gates(link))
@@ -137,6 +174,17 @@ class VehicleSession:
             if self.task is asyncio.current_task():
                 self.task = None
             self.publish({"type": "vehicle", **self.snapshot()})
+
+    async def _rates(self, link) -> None:
+        """Ask for STREAM_RATES_HZ; a vehicle that refuses keeps its own rates (logged)."""
+        for name, hz in STREAM_RATES_HZ.items():
+            try:
+                async with asyncio.timeout(5):
+                    await getattr(link.telemetry, f"set_rate_{name}")(hz)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:         # noqa: BLE001 - the simulator may not support it
+                log.info("vehicle kept its %s rate (%s)", name, exc)
 
     async def _gates(self, link) -> None:
         for gate in ("gps", "home", "armable"):
@@ -256,13 +304,13 @@ class VehicleSession:
                 self.publish({"type": "vehicle", **self.snapshot()})
         self.op = asyncio.create_task(run())
 
-    def start_upload(self) -> None:
-        self._start_op("upload", self._upload(self.plan_dir))
+    def start_upload(self, accept_unchecked: bool = False) -> None:
+        self._start_op("upload", self._upload(self.plan_dir, accept_unchecked))
 
-    async def _upload(self, plan_dir: Path) -> None:
-        from ..session import check_home, check_plan, load_plan, require_safe
+    async def _upload(self, plan_dir: Path, accept_unchecked: bool = False) -> None:
+        from ..session import check_home, check_plan, load_plan
         plan = load_plan(plan_dir)
-        require_safe(plan)          # the app has no "accept unsafe": such a plan is not flown
+        accepted_reasons(plan, accept_unchecked)      # an unsafe plan is not flown
         sorties = M.build_sorties(plan)
         fence = fence_items(plan)
         check_plan(plan, sorties, fence)
@@ -276,17 +324,19 @@ class VehicleSession:
                       "mission_items": rep.mission_items, "fence_items": rep.fence_items,
                       "upload_s": round(rep.upload_s, 2), "verify_s": round(rep.verify_s, 2)})
 
-    def start_fly(self) -> None:
-        self._start_op("fly", self._fly(self.plan_dir))
+    def start_fly(self, accept_unchecked: bool = False) -> None:
+        self._start_op("fly", self._fly(self.plan_dir, accept_unchecked))
 
-    async def _fly(self, plan_dir: Path) -> None:
-        from ..session import FlyOptions, fly
+    async def _fly(self, plan_dir: Path, accept_unchecked: bool = False) -> None:
+        from ..session import FlyOptions, fly, load_plan
 
         def on_tick(state) -> None:
             self.flight = state
-        opts = FlyOptions(observer=on_tick)
+        plan = load_plan(plan_dir)
+        accepted = accepted_reasons(plan, accept_unchecked)
+        opts = FlyOptions(observer=on_tick, accept_unsafe=bool(accepted))
         self.flight = None
-        summary = await fly(plan_dir, self.url, opts, link=self.link)
+        summary = await fly(plan_dir, self.url, opts, plan=plan, link=self.link)
         self.publish({"type": "flown", "summary": summary})
 
     async def action(self, name: str) -> bool:
@@ -305,7 +355,7 @@ class VehicleSession:
         self._start_op("download", self._download(self.plan_dir))
 
     async def _download(self, plan_dir: Path) -> None:
-        from ..session import PHOTO_DIR, download_photos
+        from ..photos import PHOTO_DIR, download_photos
         n = [0]
 
         def on_file(rec: dict) -> None:

@@ -51,16 +51,21 @@ def segmentation_labeller() -> Callable[[np.ndarray], np.ndarray]:
 
 def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: bool = False,
                 cell_m: float = 0.5, labeller: Callable[[np.ndarray], np.ndarray] | None = None,
-                work_dir: str | Path | None = None, sfm_options=None) -> ProxyResult:
+                work_dir: str | Path | None = None, sfm_options=None,
+                progress: Callable[[str], None] | None = None) -> ProxyResult:
     """Photos in ``image_dir`` → labelled proxy (see module docstring). ``sfm_options``:
-    :class:`planning.sfm.SfmOptions` (default: its defaults)."""
+    :class:`planning.sfm.SfmOptions` (default: its defaults). ``progress(stage)`` is called as
+    each stage starts (``gcs app`` streams it to the page)."""
     from . import images as I
+
+    progress = progress or (lambda stage: None)
 
     t0 = time.perf_counter()
     image_dir = Path(image_dir)
     frame = mission.frame
     cam = mission.camera
     paths = I.list_images(image_dir)
+    progress(f"reading {len(paths)} photos")
     if len(paths) < 3:
         raise InputError(f"{len(paths)} photo(s); structure from motion needs at least 3 "
                          "overlapping photos (an exploration flight gives 10-30)",
@@ -81,6 +86,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         poses.append(pose)
         rgbs[p.name] = rgb
     # Label images first: a missing network or label file fails before the expensive SfM.
+    progress("labels from the rendered label images" if labels_from_render
+             else "segmenting the photos")
     if labels_from_render:
         label_images = {n: I.read_label_image(image_dir, n, rgbs[n].shape[:2]) for n in rgbs}
     else:
@@ -96,6 +103,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     axes = np.array([forward_from_yaw_pitch(p.yaw_deg, p.pitch_deg)
                      if p.yaw_deg is not None and p.pitch_deg is not None else np.full(3, np.nan)
                      for p in poses])
+    progress("structure from motion (pycolmap)")
     with (contextlib.nullcontext(work_dir) if work_dir is not None
           else tempfile.TemporaryDirectory(prefix="gcs-sfm-")) as work:
         model = sfm.run_sfm(image_dir, names, gps, cam, work, sfm_options or sfm.SfmOptions(),
@@ -106,12 +114,14 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     if keep.sum() < 20:
         raise InputError(f"structure from motion triangulated only {int(keep.sum())} reliable "
                          "points; the photos need texture and overlap", source=str(image_dir))
+    progress("height field and visibility")
     hf = sfm.densify_height_field(model.points_enu[keep], model.colors[keep], cell_m=cell_m)
     points, colors = hf.nodes()
     indptr, cams = sfm.visibility(points, model.centres_enu, model.R_world_from_camera, cam,
                                   hf.mesh())
     t_dense = time.perf_counter()
 
+    progress("label voting")
     votes = vote_labels(points, indptr, cams, model.centres_enu, model.R_world_from_camera, cam,
                         [label_images[n] for n in model.image_names])
     t_vote = time.perf_counter()
