@@ -515,7 +515,8 @@ SHORTEN_PASSES = 300         # 2-opt moves per shorten() call (work limit: deter
 
 def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
                  limits: tuple[float, ...], score: Callable[[tuple[int, ...]], float],
-                 prices: tuple[float, ...] = BUDGET_PRICES, rounds: int = 2
+                 prices: tuple[float, ...] = BUDGET_PRICES, rounds: int = 2,
+                 near_home: set[int] | None = None, near_home_budget_m: float = 0.0
                  ) -> list[tuple[int, ...]]:
     """Budget-driven tours: for each length budget in ``budgets_m`` (ascending), the most
     reconstructability within it (Eq. 8 with L_eucl as the lever instead of λ). For each price
@@ -524,30 +525,40 @@ def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
     frees length, and insertion into what was freed — once from scratch and once from the
     previous budget's tour (and its gains). Each budget gets the best-``score`` tour of all
     found that fit it, so more length never gives less. ``marginal`` makes a fresh
-    :class:`Marginal` (nothing taken). Deterministic (no random choices)."""
+    :class:`Marginal` (nothing taken). Deterministic (no random choices).
+
+    ``near_home`` (closure node indices, :func:`near_home_nodes`) are left out of the
+    chains above and used in a second set of chains over the budgets up to
+    ``near_home_budget_m`` only: with them the short budgets reach what lies near home, and
+    without them a longer budget's fill is not drawn to small stops (on the House the same
+    chains with them took 0.215 instead of 0.228 at 84 m); each budget keeps the best of both."""
     zero = np.zeros(len(closure.nodes))
     d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
 
-    def fill(tour, b, mu, gains):
+    def fill(tour, b, mu, gains, banned):
         tour = insertion_tour(closure, zero, mu, b, limits, start=tour, marginal=gains,
-                              fill=True)
+                              fill=True, banned=banned or None)
         for _ in range(rounds):
             short = shorten(tour, closure, b, limits)
             if short == tour:
                 break
             tour = insertion_tour(closure, zero, mu, b, limits, start=short, marginal=gains,
-                                  fill=True)
+                                  fill=True, banned=banned or None)
         return tour
 
     found: dict[tuple[int, ...], float] = {(0, 0): score((0, 0))}
-    for mu in prices:
-        chained: tuple[int, ...] = (0, 0)
-        gains = marginal()              # the stop set only grows along the chain of budgets
-        for b in budgets_m:
-            chained = fill(chained, b, mu, gains)
-            for t in (chained, fill((0, 0), b, mu, marginal())):
-                if t not in found:
-                    found[t] = score(t)
+    passes = [(set(near_home or ()), list(budgets_m))]
+    if near_home:
+        passes.append((set(), [b for b in budgets_m if b <= near_home_budget_m]))
+    for banned, chain in passes:
+        for mu in prices:
+            chained: tuple[int, ...] = (0, 0)
+            gains = marginal()          # the stop set only grows along the chain of budgets
+            for b in chain:
+                chained = fill(chained, b, mu, gains, banned)
+                for t in (chained, fill((0, 0), b, mu, marginal(), banned)):
+                    if t not in found:
+                        found[t] = score(t)
     length = {t: float(d[np.array(t[:-1]), np.array(t[1:])].sum()) for t in found}
     out = []
     for b in budgets_m:
@@ -644,23 +655,27 @@ def reward_nodes(graph: CameraGraph, node_reward: np.ndarray) -> np.ndarray:
     return np.concatenate([[graph.home], cand])
 
 
-def candidate_nodes(graph: CameraGraph, node_reward: np.ndarray, bounds: np.ndarray,
-                    max_nodes: int) -> np.ndarray:
-    """Home first, then the reward nodes of :func:`reward_nodes` and, up to ``max_nodes`` in
-    all, the connected viewpoints with the largest gain on their own (``bounds``, f of the
-    view alone). For length budgets: the greedy's additive reward is 0 for every view the
-    complete greedy set makes redundant, yet on a short tour those views are what there is
-    to take (next-best-view takes them too)."""
+def near_home_nodes(graph: CameraGraph, bounds: np.ndarray, taken: np.ndarray,
+                    count: int, max_round_trip_m: float) -> np.ndarray:
+    """Up to ``count`` viewpoints beside ``taken`` for short length budgets: those whose view
+    alone gains something (``bounds``, f of the view on its own) ranked by that gain per metre
+    of the round trip from home, among those a tour of ``max_round_trip_m`` can reach.
+
+    :func:`reward_nodes` keeps the largest greedy rewards, and the greedy credits 0 to every
+    view the complete greedy set makes redundant: right for a tour that may fly L_eucl, but a
+    tour of 60 m from a home on a street can only take what lies near home, which
+    next-best-view takes and the largest rewards miss (measured on Delft at 2 m: 2,854 reward
+    nodes, the 700 largest left the 59 m budget 0.006 certain against NBV's 0.015)."""
     from scipy.sparse.csgraph import connected_components
-    base = reward_nodes(graph, node_reward)
+    n = len(bounds)
     _, comp = connected_components(graph.adjacency(graph.w_eucl), directed=False)
-    n = len(node_reward)
-    ok = (bounds[:n] > MIN_REWARD) & (comp[:n] == comp[graph.home])
-    ok[base[1:]] = False
-    extra = np.flatnonzero(ok)
-    room = max(0, max_nodes - (len(base) - 1))
-    extra = extra[np.argsort(-bounds[extra], kind="stable")[:room]]
-    return np.concatenate([[graph.home], np.sort(np.concatenate([base[1:], extra]))])
+    d_home = dijkstra(graph.adjacency(graph.w_eucl), directed=False, indices=graph.home)[:n]
+    ok = (bounds > MIN_REWARD) & (comp[:n] == comp[graph.home]) & (2 * d_home <= max_round_trip_m)
+    taken = np.asarray(taken)
+    ok[taken[taken < n]] = False
+    cand = np.flatnonzero(ok)
+    ratio = bounds[cand] / np.maximum(2 * d_home[cand], 1.0)
+    return np.sort(cand[np.argsort(-ratio, kind="stable")[:count]])
 
 
 def expand(closure: Closure, order: tuple[int, ...]) -> list[int]:

@@ -32,12 +32,12 @@ from .connectivity import connect_trajectory
 from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
 from .graph import CameraGraph, build_graph
-from .orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure, reward_nodes,
-                           solve)
+from .orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure, near_home_nodes,
+                           reward_nodes, solve)
 from .plan_file import Safety
 from .polish import StopGains, TourObjective, polish_tour
 from .quality import assess, certainty_curve
-from .rewards import GreedyResult, greedy_rewards
+from .rewards import Coverage, GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
 from .semantics.target import Target, extract_target
 from .flight_time import flight_time_s as _flight_time
@@ -192,11 +192,14 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
 # ---------------------------------------------------------------------------------------------
 # Planners: each returns a Trajectory.
 
-def _global_problem(site: Site, lambda_: float):
-    """Closure over the reward nodes, their additive rewards (× patch), the true objective
-    F(T) of Eq. 8 at ``lambda_`` and a factory of true marginal gains."""
+def _global_problem(site: Site, lambda_: float, extra_nodes: np.ndarray | None = None):
+    """Closure over the reward nodes (and ``extra_nodes``, graph vertices), their additive
+    rewards (× patch), the true objective F(T) of Eq. 8 at ``lambda_`` and a factory of true
+    marginal gains."""
     m = site.mission
     nodes = reward_nodes(site.graph, site.greedy.reward)
+    if extra_nodes is not None and len(extra_nodes):
+        nodes = np.concatenate([nodes[:1], np.sort(np.concatenate([nodes[1:], extra_nodes]))])
     if len(nodes) < 2:
         raise InfeasiblePlan("no rewarding viewpoint is connected to home: check the home "
                              "position and the restrictions around it")
@@ -235,6 +238,12 @@ def plan_global(site: Site, lambda_: float | None = None,
     return _walk_to_trajectory(site, expand(closure, order))
 
 
+# Short budgets (below this fraction of L_eucl) can only take what lies near home: the frontier
+# adds up to NEAR_HOME_NODES viewpoints they can reach, ranked by their own gain per metre of
+# the round trip (planning.orienteering.near_home_nodes), to the largest rewards.
+NEAR_HOME_BUDGET_FRACTION = 0.25
+NEAR_HOME_NODES = 300
+
 # Length budgets of the frontier, as fractions of L_eucl.
 FRONTIER_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 
@@ -249,9 +258,18 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     L = m.optimization.max_length_m
     budgets = tuple(sorted(budgets_m)) if budgets_m else tuple(f * L for f in FRONTIER_FRACTIONS)
     # λ tiny: F ranks by f, and between equal f the shorter tour.
-    closure, _, true_f, gains = _global_problem(site, 1e-6)
+    short = max((b for b in budgets if b < NEAR_HOME_BUDGET_FRACTION * L), default=0.0)
+    near = np.zeros(0, np.int64)
+    if short and NEAR_HOME_NODES:
+        bounds = Coverage(site.views, m.requirements.views_per_point).upper_bounds()
+        near = near_home_nodes(site.graph, bounds,
+                               reward_nodes(site.graph, site.greedy.reward), NEAR_HOME_NODES,
+                               short)
+    closure, _, true_f, gains = _global_problem(site, 1e-6, near)
     lim = site.airspace.restricted_limits_m
-    orders = budget_tours(closure, gains.fresh, [min(b, L) for b in budgets], lim, true_f)
+    orders = budget_tours(closure, gains.fresh, [min(b, L) for b in budgets], lim, true_f,
+                          near_home=set(np.flatnonzero(np.isin(closure.nodes, near)).tolist()),
+                          near_home_budget_m=short)
     return [(b, _walk_to_trajectory(site, expand(closure, o)))
             for b, o in zip(budgets, orders) if len(o) > 2]
 

@@ -92,3 +92,35 @@ def test_budgets_at_nbvs_own_lengths_beat_its_flyable_prefixes(house):
     for k, (b, traj) in zip(picks, plans):
         assert traj.length_m <= b + 1e-6
         assert evaluate(site, traj)[0]["certainty"] >= curve[k, 1]
+
+
+def test_short_budgets_reach_the_small_stops_near_home():
+    # Home at x = 0; small views at 5 and 10 m (1 point each), one large view at 100 m
+    # (10 points). The reward-node cap keeps only the large one (what reward_nodes does on a
+    # big site); a 25 m budget can reach only the small ones, so without the near-home nodes
+    # it flies nothing, with them both (f = 2, hand-solved). A 250 m budget takes all three
+    # (the way out passes the small views: a tour's score counts what it flies through).
+    from planning.orienteering import near_home_nodes
+    from planning.rewards import Coverage
+
+    pos = [[5.0, 0, 0], [10.0, 0, 0], [100.0, 0, 0], [0, 0, 0]]
+    g = graph_from(pos, [(3, 0), (0, 1), (1, 2)], home=3)
+    pairs = [(0, 0, 1, 1.0), (1, 1, 1, 1.0)] + [(2, 2 + j, 1, 1.0) for j in range(10)]
+    v = views_of(pairs, 4, 12)
+    bounds = Coverage(v, 1).upper_bounds()[:3]
+    taken = np.array([3, 2])                       # home, then the capped reward nodes
+    near = near_home_nodes(g, bounds, taken, count=5, max_round_trip_m=25.0)
+    assert near.tolist() == [0, 1]                 # 100 m away is out of a 25 m round trip
+    assert near_home_nodes(g, bounds, taken, count=1, max_round_trip_m=25.0).tolist() == [0]
+
+    budgets = [25.0, 250.0]
+    for nodes, extra, want in ((np.array([3, 2]), None, (0, 12)),
+                               (np.array([3, 0, 1, 2]), {1, 2}, (2, 12))):
+        cl = metric_closure(g, nodes)
+        F = TourObjective(cl, v, 1, patch=1.0, lambda_=1e-6, home_vertex=g.home)
+        gains = StopGains(cl, v, 1, patch=1.0)
+        tours = budget_tours(cl, gains.fresh, budgets, (), F, near_home=extra,
+                             near_home_budget_m=25.0)
+        for b, t, f in zip(budgets, tours, want):
+            assert F.length(t) <= b + 1e-9
+            assert F(t) + 1e-6 * F.length(t) == pytest.approx(f)
