@@ -656,26 +656,32 @@ def reward_nodes(graph: CameraGraph, node_reward: np.ndarray) -> np.ndarray:
 
 
 def near_home_nodes(graph: CameraGraph, bounds: np.ndarray, taken: np.ndarray,
-                    count: int, max_round_trip_m: float) -> np.ndarray:
+                    count: int, budgets_m) -> np.ndarray:
     """Up to ``count`` viewpoints beside ``taken`` for short length budgets: those whose view
     alone gains something (``bounds``, f of the view on its own) ranked by that gain per metre
-    of the round trip from home, among those a tour of ``max_round_trip_m`` can reach.
+    of the round trip from home. Each budget of ``budgets_m`` draws an equal share, from the
+    shortest up, among the viewpoints its round trip can reach (so the shortest budget is not
+    left with what a longer one prefers farther out).
 
     :func:`reward_nodes` keeps the largest greedy rewards, and the greedy credits 0 to every
     view the complete greedy set makes redundant: right for a tour that may fly L_eucl, but a
     tour of 60 m from a home on a street can only take what lies near home, which
     next-best-view takes and the largest rewards miss (measured on Delft at 2 m: 2,854 reward
-    nodes, the 700 largest left the 59 m budget 0.006 certain against NBV's 0.015)."""
-    from scipy.sparse.csgraph import connected_components
+    nodes, the 700 largest left the 59 m budget 0.006 certain against NBV's 0.014)."""
     n = len(bounds)
-    _, comp = connected_components(graph.adjacency(graph.w_eucl), directed=False)
     d_home = dijkstra(graph.adjacency(graph.w_eucl), directed=False, indices=graph.home)[:n]
-    ok = (bounds > MIN_REWARD) & (comp[:n] == comp[graph.home]) & (2 * d_home <= max_round_trip_m)
+    free = bounds > MIN_REWARD
     taken = np.asarray(taken)
-    ok[taken[taken < n]] = False
-    cand = np.flatnonzero(ok)
-    ratio = bounds[cand] / np.maximum(2 * d_home[cand], 1.0)
-    return np.sort(cand[np.argsort(-ratio, kind="stable")[:count]])
+    free[taken[taken < n]] = False
+    order = np.argsort(-bounds / np.maximum(2 * d_home, 1.0), kind="stable")
+    budgets = sorted(budgets_m)
+    out: list[int] = []
+    for i, b in enumerate(budgets):
+        share = (count - len(out)) // (len(budgets) - i)
+        pick = order[free[order] & (2 * d_home[order] <= b)][:share]
+        free[pick] = False
+        out.extend(pick.tolist())
+    return np.sort(np.array(out, np.int64))
 
 
 def expand(closure: Closure, order: tuple[int, ...]) -> list[int]:

@@ -240,9 +240,12 @@ def plan_global(site: Site, lambda_: float | None = None,
 
 # Short budgets (below this fraction of L_eucl) can only take what lies near home: the frontier
 # adds up to NEAR_HOME_NODES viewpoints they can reach, ranked by their own gain per metre of
-# the round trip (planning.orienteering.near_home_nodes), to the largest rewards.
+# the round trip (planning.orienteering.near_home_nodes), to the largest rewards. Measured on
+# Delft at 2 m (budgets 53-200 m): 300 nodes lifted the 59 m plan from 0.006 to 0.012 certainty
+# (NBV's flyable prefix: 0.014), 800 to 0.017 and the 53 m plan from 0.006 to 0.011, for 16 s
+# of frontier instead of 13 s; the House's plans are the same or better (2 s -> 3 s).
 NEAR_HOME_BUDGET_FRACTION = 0.25
-NEAR_HOME_NODES = 300
+NEAR_HOME_NODES = 800
 
 # Length budgets of the frontier, as fractions of L_eucl.
 FRONTIER_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
@@ -258,7 +261,7 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     L = m.optimization.max_length_m
     budgets = tuple(sorted(budgets_m)) if budgets_m else tuple(f * L for f in FRONTIER_FRACTIONS)
     # λ tiny: F ranks by f, and between equal f the shorter tour.
-    short = max((b for b in budgets if b < NEAR_HOME_BUDGET_FRACTION * L), default=0.0)
+    short = [b for b in budgets if b < NEAR_HOME_BUDGET_FRACTION * L]
     near = np.zeros(0, np.int64)
     if short and NEAR_HOME_NODES:
         bounds = Coverage(site.views, m.requirements.views_per_point).upper_bounds()
@@ -269,7 +272,7 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     lim = site.airspace.restricted_limits_m
     orders = budget_tours(closure, gains.fresh, [min(b, L) for b in budgets], lim, true_f,
                           near_home=set(np.flatnonzero(np.isin(closure.nodes, near)).tolist()),
-                          near_home_budget_m=short)
+                          near_home_budget_m=max(short, default=0.0))
     return [(b, _walk_to_trajectory(site, expand(closure, o)))
             for b, o in zip(budgets, orders) if len(o) > 2]
 

@@ -109,9 +109,11 @@ def test_short_budgets_reach_the_small_stops_near_home():
     v = views_of(pairs, 4, 12)
     bounds = Coverage(v, 1).upper_bounds()[:3]
     taken = np.array([3, 2])                       # home, then the capped reward nodes
-    near = near_home_nodes(g, bounds, taken, count=5, max_round_trip_m=25.0)
+    near = near_home_nodes(g, bounds, taken, count=5, budgets_m=[25.0])
     assert near.tolist() == [0, 1]                 # 100 m away is out of a 25 m round trip
-    assert near_home_nodes(g, bounds, taken, count=1, max_round_trip_m=25.0).tolist() == [0]
+    assert near_home_nodes(g, bounds, taken, count=1, budgets_m=[25.0]).tolist() == [0]
+    # Shares from the shortest budget up: a 12 m trip reaches only the view at 5 m.
+    assert near_home_nodes(g, bounds, taken, count=2, budgets_m=[12.0, 25.0]).tolist() == [0, 1]
 
     budgets = [25.0, 250.0]
     for nodes, extra, want in ((np.array([3, 2]), None, (0, 12)),
