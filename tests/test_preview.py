@@ -205,8 +205,10 @@ def _screenshot(html: Path, png: Path, profile: Path) -> np.ndarray:
 @pytest.mark.browser
 @pytest.mark.skipif(not shutil.which(CHROMIUM), reason="Debian package chromium not installed")
 def test_browser_draws_path_and_labels(plan_dir, tmp_path):
+    from gcs.preview.viewer import _Viewer
+
     empty_html = tmp_path / "empty.html"
-    viewer = P._Viewer()                      # meshcat's own background, grid and axes only
+    viewer = _Viewer()                        # meshcat's own background, grid and axes only
     try:
         empty_html.write_text(viewer.static_html())
     finally:

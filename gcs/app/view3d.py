@@ -36,7 +36,7 @@ class View3D:
         return await asyncio.get_running_loop().run_in_executor(self._exec, fn, *args)
 
     async def start(self) -> str:
-        from gcs.preview import _Viewer
+        from gcs.preview.viewer import _Viewer
 
         def make():
             self._viewer = _Viewer()

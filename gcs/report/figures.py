@@ -281,7 +281,7 @@ def plot_distances(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
 
 def plot_gsd(ax, pd: PlanDir, others: tuple[PlanDir, ...] = ()) -> None:
     """Achieved GSD per surface point (at the closest observation)."""
-    from ..preview import _required_gsd_cm
+    from ..preview.scene import _required_gsd_cm
 
     g = pd.array("surface_gsd_cm")
     if g is None:
