@@ -50,6 +50,31 @@ from planning.exploration import default_area, exploration_plan
 from planning.sfm import SfmOptions
 
 
+def plan_with_suggested_home(m, proxy, out: dict):
+    """``make_plan`` on mission ``m``; a home the occupancy of ``proxy`` refuses is replaced
+    by the spot the refusal suggests (as the operator would), noted in ``out``
+    (``home_refused``, ``home_enu_m``). Returns (result, the mission planned); raises the
+    refusal when there is nothing to suggest."""
+    from planning.errors import InputError
+    from planning.pipeline import make_plan, suggest_home
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+
+    try:
+        return make_plan(m, baselines=False), m
+    except InputError as e:
+        if e.key != "vehicle.home_enu_m":
+            raise
+        out["home_refused"] = str(e)
+        air = build_airspace(m, proxy, extract_target(proxy, m.target.seed_enu_m))
+        home = suggest_home(air, m.vehicle.home_enu_m)
+        if home is None:
+            raise
+        out["home_enu_m"] = home.tolist()
+        m = replace(m, vehicle=replace(m.vehicle, home_enu_m=tuple(home.tolist())))
+        return make_plan(m, baselines=False), m
+
+
 def plan_against_truth(mission, proxy_path, proxy, scene) -> dict:
     """Plan on the proxy (``proxy_path``, read as ``proxy``) with the mission's settings (a home the occupancy refuses is
     replaced by the spot the refusal suggests) and measure every airborne sample (0.25 m, the
@@ -58,27 +83,12 @@ def plan_against_truth(mission, proxy_path, proxy, scene) -> dict:
     import open3d as o3d
 
     from planning import labels as L
-    from planning.errors import InputError, PlanningError
-    from planning.pipeline import make_plan, suggest_home
-    from planning.semantics.target import extract_target
-    from planning.scene.airspace import build_airspace
+    from planning.errors import PlanningError
 
     m = replace(mission, scene=replace(mission.scene, proxy=Path(proxy_path)))
     out: dict = {}
     try:
-        try:
-            res = make_plan(m, baselines=False)
-        except InputError as e:
-            if e.key != "vehicle.home_enu_m":
-                raise
-            out["home_refused"] = str(e)
-            air = build_airspace(m, proxy, extract_target(proxy, m.target.seed_enu_m))
-            home = suggest_home(air, m.vehicle.home_enu_m)
-            if home is None:
-                raise
-            m = replace(m, vehicle=replace(m.vehicle, home_enu_m=tuple(home.tolist())))
-            out["home_enu_m"] = home.tolist()
-            res = make_plan(m, baselines=False)
+        res, m = plan_with_suggested_home(m, proxy, out)
     except PlanningError as e:
         return {**out, "refused": str(e)}
     t = res.trajectory
@@ -170,10 +180,7 @@ def run_layouts(args, commit: str) -> None:
 def run_survey_edge(args, commit: str) -> None:
     """``--survey-edge``: one JSON line per edge buffer (module docstring)."""
     from planning.errors import InputError
-    from planning.pipeline import make_plan, suggest_home
-    from planning.scene.airspace import build_airspace
     from planning.scene.proxy import ProxyModel
-    from planning.semantics.target import extract_target
 
     base = load_mission(args.mission)
     proxy = ProxyModel.from_ply(base.scene.proxy)
@@ -183,20 +190,7 @@ def run_survey_edge(args, commit: str) -> None:
         line: dict = {"commit": commit, "mission": Path(args.mission).name,
                       "survey_edge_buffer_m": v}
         try:
-            try:
-                res = make_plan(m, baselines=False)
-            except InputError as e:
-                if e.key != "vehicle.home_enu_m":
-                    raise
-                line["home_refused"] = str(e)
-                air = build_airspace(m, proxy, extract_target(proxy, m.target.seed_enu_m))
-                home = suggest_home(air, m.vehicle.home_enu_m)
-                if home is None:
-                    raise
-                line["home_enu_m"] = home.tolist()
-                res = make_plan(replace(m, vehicle=replace(m.vehicle,
-                                                           home_enu_m=tuple(home.tolist()))),
-                                baselines=False)
+            res, _ = plan_with_suggested_home(m, proxy, line)
             mt = res.plan["metrics"]
             line.update(certainty=round(mt["predicted"]["certainty"], 3), images=mt["images"],
                         path_length_m=round(mt["path_length_m"], 1))
