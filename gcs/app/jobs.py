@@ -109,19 +109,29 @@ def plan_in_worker(mission_path: str, out_dir: str, planner: str, lambda_: float
     """``gcs plan MISSION --out DIR`` in this process; ("stage", name) per pipeline stage, then
     ("done", None) or ("error", message) on ``queue``."""
     from gcs.cli_plan import run_plan
+
+    def job():
+        run_plan(Path(mission_path), Path(out_dir), planner, lambda_, baselines, True,
+                 progress=lambda stage: queue.put(("stage", stage)))
+
+    _run_reporting(job, "planning", queue)
+
+
+def _run_reporting(job, what: str, queue) -> None:
+    """Run ``job()`` in a worker; ("done", its result) on ``queue``, or ("error", message):
+    a PlanningError's own line, anything else named and logged with its traceback."""
     from planning.errors import PlanningError
 
     try:
-        run_plan(Path(mission_path), Path(out_dir), planner, lambda_, baselines, True,
-                 progress=lambda stage: queue.put(("stage", stage)))
+        result = job()
     except PlanningError as exc:
         queue.put(("error", str(exc)))
         return
     except Exception as exc:                 # noqa: BLE001 - shown on the page, logged here
-        log.exception("planning failed")
-        queue.put(("error", f"planning failed: {type(exc).__name__}: {exc}"))
+        log.exception("%s failed", what)
+        queue.put(("error", f"{what} failed: {type(exc).__name__}: {exc}"))
         return
-    queue.put(("done", None))
+    queue.put(("done", result))
 
 
 def warm() -> bool:
@@ -188,10 +198,9 @@ def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render
     this process; ("stage", name) as it goes, then ("done", figures) or ("error", message)."""
     from planning.scene.from_images import build_proxy, write_proxy
     from planning.config import load_mission
-    from planning.errors import PlanningError
     from planning.io_util import check_output_file
 
-    try:
+    def job():
         mission = load_mission(mission_path)
         check_output_file(out, inputs=(mission_path,))
         check_output_file(Path(out).with_suffix(".views.npz"))
@@ -200,11 +209,6 @@ def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render
                              progress=lambda stage: queue.put(("stage", stage)))
         queue.put(("stage", "writing the proxy"))
         write_proxy(result, out)
-    except PlanningError as exc:
-        queue.put(("error", str(exc)))
-        return
-    except Exception as exc:                 # noqa: BLE001 - shown on the page, logged here
-        log.exception("building the proxy failed")
-        queue.put(("error", f"building the proxy failed: {type(exc).__name__}: {exc}"))
-        return
-    queue.put(("done", result.figures))
+        return result.figures
+
+    _run_reporting(job, "building the proxy", queue)
