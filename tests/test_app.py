@@ -190,6 +190,28 @@ def test_bad_form_value_shows_the_loaders_message_and_writes_nothing(page, app, 
     page.fill("#f-requirements\\.gsd_cm", "2.0")
 
 
+def _connect_upload_fly_to_the_end(page, url: str, shot: Path, gates_s: float,
+                                   upload_s: float, start_s: float, flight_s: float) -> int:
+    """Connect to ``url`` (every readiness gate passes), upload (verified), fly; a screenshot
+    once past item 3, then wait until the flight's last item is reached. Returns the item
+    count."""
+    page.fill("#url", url)
+    page.click("#connect-btn")
+    for gate in ("link", "gps", "home", "armable", "home_distance"):
+        page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=gates_s * 1000)
+    page.click("#upload-btn")
+    page.wait_for_selector("#upload-msg[data-verified='1']", timeout=upload_s * 1000)
+    page.click("#fly-btn")
+    page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
+                           timeout=start_s * 1000)
+    page.screenshot(path=str(shot), full_page=True)
+    page.wait_for_selector("#tel-item[data-complete='1']", timeout=flight_s * 1000)
+    cur = int(page.get_attribute("#tel-item", "data-current"))
+    total = int(page.get_attribute("#tel-item", "data-total"))
+    assert cur >= total - 1
+    return total
+
+
 def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
     name, plan_dir, before, after = planned
     plan = json.loads((plan_dir / "plan.json").read_text())
@@ -204,21 +226,8 @@ def test_click_plan_fly_download(page, app, planned, shots, tmp_path):
 
     captures = sum(w["capture"] for w in plan["waypoints"])
     with Simulator(tmp_path, "--photo-scale", "0.25", plan_dir=plan_dir, speed_factor=20.0) as sim:
-        page.fill("#url", sim.url)
-        page.click("#connect-btn")
-        for gate in ("link", "gps", "home", "armable"):
-            page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=60_000)
-        page.wait_for_selector("#gates li[data-gate='home_distance'].ok", timeout=30_000)
-        page.click("#upload-btn")
-        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=60_000)
-        page.click("#fly-btn")
-        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
-                               timeout=60_000)
-        page.screenshot(path=str(shots / "flying.png"), full_page=True)
-        page.wait_for_selector("#tel-item[data-complete='1']", timeout=400_000)
-        cur = int(page.get_attribute("#tel-item", "data-current"))
-        total = int(page.get_attribute("#tel-item", "data-total"))
-        assert cur >= total - 1
+        _connect_upload_fly_to_the_end(page, sim.url, shots / "flying.png", gates_s=60,
+                                       upload_s=60, start_s=60, flight_s=400)
         assert int(page.get_attribute("#tel-photos", "data-captures")) == captures
         page.click("#download-btn")
         page.wait_for_selector("#download-msg[data-count]", timeout=300_000)
@@ -461,20 +470,9 @@ def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     plan = json.loads((plan_dir / "plan.json").read_text())
     with (app_process(site) as url, browser_page(browser, url) as page,
           start_px4(plan, tmp_path, speed=10.0) as px4, _disconnected_after(page)):
-        page.fill("#url", px4.url)
-        page.click("#connect-btn")
-        for gate in ("link", "gps", "home", "armable", "home_distance"):
-            page.wait_for_selector(f"#gates li[data-gate='{gate}'].ok", timeout=120_000)
-        page.click("#upload-btn")
-        page.wait_for_selector("#upload-msg[data-verified='1']", timeout=300_000)
-        page.click("#fly-btn")
-        page.wait_for_function("+document.getElementById('tel-item').dataset.current > 3",
-                               timeout=120_000)
-        page.screenshot(path=str(shots / "flying_px4.png"), full_page=True)
-        page.wait_for_selector("#tel-item[data-complete='1']", timeout=500_000)
-        cur = int(page.get_attribute("#tel-item", "data-current"))
-        total = int(page.get_attribute("#tel-item", "data-total"))
-        assert cur >= total - 1
+        total = _connect_upload_fly_to_the_end(page, px4.url, shots / "flying_px4.png",
+                                               gates_s=120, upload_s=300, start_s=120,
+                                               flight_s=500)
     recs = [json.loads(line) for line in (plan_dir / "flight_log.jsonl").open()]
     assert [r["kind"] for r in recs if r["kind"] in ("params", "upload")] == ["params",
                                                                                "upload"]
