@@ -516,8 +516,8 @@ SHORTEN_PASSES = 300         # 2-opt moves per shorten() call (work limit: deter
 def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
                  limits: tuple[float, ...], score: Callable[[tuple[int, ...]], float],
                  prices: tuple[float, ...] = BUDGET_PRICES, rounds: int = 2,
-                 near_home: set[int] | None = None, near_home_budget_m: float = 0.0
-                 ) -> list[tuple[int, ...]]:
+                 near_home: set[int] | None = None, near_home_budget_m: float = 0.0,
+                 seed: tuple[int, ...] = ()) -> list[tuple[int, ...]]:
     """Budget-driven tours: for each length budget in ``budgets_m`` (ascending), the most
     reconstructability within it (Eq. 8 with L_eucl as the lever instead of λ). For each price
     μ in ``prices`` and budget: fill the budget by true-gain insertion ranked by
@@ -531,7 +531,14 @@ def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
     chains above and used in a second set of chains over the budgets up to
     ``near_home_budget_m`` only: with them the short budgets reach what lies near home, and
     without them a longer budget's fill is not drawn to small stops (on the House the same
-    chains with them took 0.215 instead of 0.228 at 84 m); each budget keeps the best of both."""
+    chains with them took 0.215 instead of 0.228 at 84 m); each budget keeps the best of both.
+
+    ``seed`` (closure node indices in visiting order, e.g. next-best-view's stops) is a third
+    start: per budget, its longest prefix that fits (length and limits, home at both ends) is
+    filled like the others at every price. A greedy walk spends a restricted label's metres
+    differently from insertion (on the L-shape, street ≤ 15 m, insertion stalled at 539 m /
+    0.373 while next-best-view's 1,000 m walk reached 0.382), and a multi-start keeps the
+    better of both."""
     zero = np.zeros(len(closure.nodes))
     d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
 
@@ -557,6 +564,30 @@ def budget_tours(closure: Closure, marginal: Callable[[], Marginal], budgets_m,
             for b in chain:
                 chained = fill(chained, b, mu, gains, banned)
                 for t in (chained, fill((0, 0), b, mu, marginal(), banned)):
+                    if t not in found:
+                        found[t] = score(t)
+    if seed:
+        stops = np.asarray(seed, np.int64)
+        out_legs = np.concatenate([[d[0, stops[0]]], d[stops[:-1], stops[1:]]])
+        run = np.cumsum(out_legs) + d[stops, 0]
+        lim = np.asarray(limits, float)
+        if len(lim):
+            sem_legs = np.concatenate([closure.sem[:, :1, stops[0]],
+                                       closure.sem[:, stops[:-1], stops[1:]]], axis=1)
+            sem_run = np.cumsum(sem_legs, axis=1) + closure.sem[:, stops, 0]
+            keeps = np.all(sem_run <= lim[:, None] + 1e-6, axis=0)
+        else:
+            keeps = np.ones(len(stops), bool)
+        for b in budgets_m:
+            ok = np.flatnonzero((run <= b + 1e-6) & keeps)
+            if not len(ok):
+                continue
+            start = (0, *(int(x) for x in stops[:ok[-1] + 1]), 0)
+            for mu in prices:
+                gains = marginal()
+                for x in set(start[1:-1]):
+                    gains.add(x)
+                for t in (start, fill(start, b, mu, gains, set())):
                     if t not in found:
                         found[t] = score(t)
     length = {t: float(d[np.array(t[:-1]), np.array(t[1:])].sum()) for t in found}

@@ -199,7 +199,8 @@ def _global_problem(site: Site, lambda_: float, extra_nodes: np.ndarray | None =
     m = site.mission
     nodes = reward_nodes(site.graph, site.greedy.reward)
     if extra_nodes is not None and len(extra_nodes):
-        nodes = np.concatenate([nodes[:1], np.sort(np.concatenate([nodes[1:], extra_nodes]))])
+        extra = np.asarray(extra_nodes, np.int64)
+        nodes = np.concatenate([nodes[:1], np.union1d(nodes[1:], extra[extra != nodes[0]])])
     if len(nodes) < 2:
         raise InfeasiblePlan("no rewarding viewpoint is connected to home: check the home "
                              "position and the restrictions around it")
@@ -268,11 +269,18 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
         near = near_home_nodes(site.graph, bounds,
                                reward_nodes(site.graph, site.greedy.reward), NEAR_HOME_NODES,
                                short)
-    closure, _, true_f, gains = _global_problem(site, 1e-6, near)
     lim = site.airspace.restricted_limits_m
+    # Next-best-view's walk as a third start (budget_tours' ``seed``): its stops join the
+    # closure, in the order it visits them (first visits only).
+    walk = nbv_walk(site.graph, site.views, m.requirements.views_per_point, L, lim)
+    stops = list(dict.fromkeys(v for v in walk[1:-1] if v != site.graph.home))
+    closure, _, true_f, gains = _global_problem(
+        site, 1e-6, np.union1d(near, np.asarray(stops, np.int64)))
+    index = {int(v): i for i, v in enumerate(closure.nodes)}
     orders = budget_tours(closure, gains.fresh, [min(b, L) for b in budgets], lim, true_f,
                           near_home=set(np.flatnonzero(np.isin(closure.nodes, near)).tolist()),
-                          near_home_budget_m=max(short, default=0.0))
+                          near_home_budget_m=max(short, default=0.0),
+                          seed=tuple(index[int(v)] for v in stops))
     return [(b, _walk_to_trajectory(site, expand(closure, o)))
             for b, o in zip(budgets, orders) if len(o) > 2]
 

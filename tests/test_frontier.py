@@ -126,3 +126,27 @@ def test_short_budgets_reach_the_small_stops_near_home():
         for b, t, f in zip(budgets, tours, want):
             assert F.length(t) <= b + 1e-9
             assert F(t) + 1e-6 * F.length(t) == pytest.approx(f)
+
+
+def test_long_budgets_under_a_street_limit_beat_nbvs_flyable_prefixes():
+    """The L-shape (street ≤ 15 m): insertion alone stalled at 539 m / 0.373 from 550 m on,
+    while next-best-view's walk, spending the street's metres differently, reached 0.382;
+    its walk is a third start of the budget tours, and every budget plan is at least as
+    certain as NBV's longest flyable prefix no longer than the budget."""
+    from scipy.sparse.csgraph import dijkstra
+    from planning.config import load_mission
+    from planning.pipeline import prepare
+
+    site = prepare(load_mission("missions/lshape.toml").with_overrides(time_limit_s=1.5))
+    nbv = plan_nbv(site)
+    _, _, curve = evaluate(site, nbv)
+    home = dijkstra(site.graph.adjacency(site.graph.w_eucl), directed=False,
+                    indices=site.graph.home)
+    closed = curve[:, 0] + home[nbv.viewpoint[np.flatnonzero(nbv.capture)]]
+    budgets = (550.0, 1000.0)
+    plans = plan_frontier(site, budgets)
+    assert [b for b, _ in plans] == list(budgets)
+    for b, traj in plans:
+        assert traj.length_m <= b + 1e-6
+        nbv_best = float(curve[closed <= b, 1].max())
+        assert evaluate(site, traj)[0]["certainty"] >= nbv_best
