@@ -81,38 +81,36 @@ def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
     # Paths between viewpoints must not pass through home (that would mean landing and
     # taking off again); only the legs that start or end the tour use the home arcs.
     adj = graph.adjacency(route_w)
-    is_home = nodes == graph.home
-    dist = np.empty((len(nodes), graph.n_vertices))
-    pred = np.empty((len(nodes), graph.n_vertices), np.int32)
-    if is_home.any():
-        dist[is_home], pred[is_home] = dijkstra(adj, directed=False, indices=nodes[is_home],
-                                                return_predecessors=True)
-    if (~is_home).any():
-        keep = np.ones(graph.n_vertices)
-        keep[graph.home] = 0.0
-        no_home = diags(keep) @ adj @ diags(keep)
-        no_home.eliminate_zeros()
-        dist[~is_home], pred[~is_home] = dijkstra(no_home.tocsr(), directed=False,
-                                                  indices=nodes[~is_home],
-                                                  return_predecessors=True)
+    keep = np.ones(graph.n_vertices)
+    keep[graph.home] = 0.0
+    no_home = (diags(keep) @ adj @ diags(keep)).tocsr()
+    no_home.eliminate_zeros()
     V = graph.n_vertices
     k = len(nodes)
-    R = graph.w_sem.shape[1]
     # Length of each vertex's tree edge (parent -> vertex), found by a sorted edge-key lookup.
     e = graph.edges
     key = np.minimum(e[:, 0], e[:, 1]) * V + np.maximum(e[:, 0], e[:, 1])
     order_e = np.argsort(key)
+    pred = np.empty((k, V), np.int32)
     eucl = np.empty((k, k))
     sem = np.zeros((R, k, k))
-    # Rows in chunks: the pointer doubling holds a few (rows, V) arrays at a time, so memory
-    # stays near the (k, V) predecessor table even for thousands of nodes.
+    # Rows in chunks, Dijkstra included: only the (k, V) predecessor table is held whole (the
+    # distances and the pointer doubling's arrays are a chunk's), so memory stays near it even
+    # for thousands of nodes on a city block's graph.
     for lo in range(0, k, CLOSURE_CHUNK_ROWS):
         hi = min(k, lo + CLOSURE_CHUNK_ROWS)
-        eucl[lo:hi], s_rows = _tree_lengths(graph, nodes, dist[lo:hi], pred[lo:hi], key,
-                                            order_e)
+        rows = nodes[lo:hi]
+        is_home = rows == graph.home
+        dist = np.empty((hi - lo, V))
+        p = pred[lo:hi]
+        for mask, a in ((is_home, adj), (~is_home, no_home)):
+            if mask.any():
+                dist[mask], p[mask] = dijkstra(a, directed=False, indices=rows[mask],
+                                               return_predecessors=True)
+        eucl[lo:hi], s_rows = _tree_lengths(graph, nodes, dist, p, key, order_e)
         if R:
             sem[:, lo:hi] = s_rows
-    del dist
+        del dist
     # Legs back home: the reverse of the home row's paths (home is node 0).
     eucl[1:, 0] = eucl[0, 1:]
     if R:

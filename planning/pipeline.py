@@ -247,6 +247,10 @@ def plan_global(site: Site, lambda_: float | None = None,
 # of frontier instead of 13 s; the House's plans are the same or better (2 s -> 3 s).
 NEAR_HOME_BUDGET_FRACTION = 0.25
 NEAR_HOME_NODES = 800
+# At most this many of next-best-view's first stops join the frontier's closure as its third
+# start (budget_tours' seed): the closure's predecessor table holds 4 bytes per node and graph
+# vertex (a city block: 133 k vertices, so 700 + 800 + 700 nodes take 1.2 GB).
+FRONTIER_SEED_STOPS = 700
 
 # Length budgets of the frontier, as fractions of L_eucl.
 FRONTIER_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
@@ -274,6 +278,7 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     # closure, in the order it visits them (first visits only).
     walk = nbv_walk(site.graph, site.views, m.requirements.views_per_point, L, lim)
     stops = list(dict.fromkeys(v for v in walk[1:-1] if v != site.graph.home))
+    stops = stops[:FRONTIER_SEED_STOPS]
     closure, _, true_f, gains = _global_problem(
         site, 1e-6, np.union1d(near, np.asarray(stops, np.int64)))
     index = {int(v): i for i, v in enumerate(closure.nodes)}
