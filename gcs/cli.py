@@ -24,7 +24,9 @@ from __future__ import annotations
 import errno
 import importlib
 import logging
+import signal
 import sys
+import threading
 
 import typer
 from typer import _click as click   # typer 0.29 vendors click; its exceptions are these
@@ -47,6 +49,13 @@ class _Gcs(typer.Typer):
 
     def __call__(self, *args, **kwargs):
         kwargs.setdefault("standalone_mode", False)   # click errors come to us, not to rich
+        # Ctrl-C stops every command (gcs sitl stops PX4, gcs app its servers) even where the
+        # parent ignored SIGINT, as a non-interactive shell does for a job started with `&`:
+        # an ignored disposition is inherited, and Python then installs no handler of its own
+        # (measured: `gcs sitl` under a background CI job did not stop on SIGINT and left PX4
+        # running on the next test's port).
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             rv = typer.main.get_command(self)(*args, **kwargs)
         except click.exceptions.NoArgsIsHelpError as e:   # `gcs` alone: the help was shown

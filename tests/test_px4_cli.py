@@ -40,11 +40,15 @@ def test_gcs_sitl_then_gcs_fly_flies_the_plan_and_ctrl_c_stops_px4(tmp_path):
             " ".join(r.output.split())
         assert re.search(r"items_reached +18\b", r.output)
         sitl.send_signal(signal.SIGINT)
-        out, _ = sitl.communicate(timeout=30)
+        out, _ = sitl.communicate(timeout=60)     # PX4 gets 15 s for SIGTERM, then SIGKILL
     finally:
-        if sitl.poll() is None:
-            sitl.kill()
-            sitl.wait()
+        if sitl.poll() is None:         # a failure above: SIGTERM still stops PX4 with it
+            sitl.terminate()
+            try:
+                sitl.wait(30)
+            except subprocess.TimeoutExpired:
+                sitl.kill()
+                sitl.wait()
     assert "PX4 SITL stopped" in out
     port = int(url.rsplit(":", 1)[1])
     from gcs.sitl import _port_free
