@@ -147,11 +147,27 @@ def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
     return np.array([round(float(c[k, 0]), 1), round(float(c[k, 1]), 1), round(z, 1)])
 
 
+def _restricted_home_note(airspace: Airspace, spot: np.ndarray) -> str:
+    """Where the suggested take-off spot lies over a restricted label (suggest_home takes one
+    only when no other open ground is left), what that costs: the climb and the descent over
+    home count against the label's limit (measured on the L-shape's photo proxy: a street
+    spot's column took 14.6 of the street's 15 m, and the plan had 2 photos)."""
+    f = airspace.field
+    i, j, inside = f.cell_index(np.asarray(spot, float)[None, :2])
+    if not inside[0]:
+        return ""
+    for label, limit in zip(airspace.restricted_labels, airspace.restricted_limits_m):
+        if f.restricted_area(label)[i[0], j[0]]:
+            return (f" (over {L.name_of(label)}, restricted to {limit:g} m: the climb and the "
+                    "descent there count against it; no unrestricted open ground is left)")
+    return ""
+
+
 def _check_home(mission: Mission, airspace: Airspace) -> None:
     home = np.asarray(mission.vehicle.home_enu_m, float)
     alt = suggest_home(airspace, home[:2])
-    hint = (f", e.g. {alt.tolist()}" if alt is not None else
-            " (the planning area has none: no ground-labelled cell -- lawn, street, water, "
+    hint = (f", e.g. {alt.tolist()}{_restricted_home_note(airspace, alt)}" if alt is not None
+            else " (the planning area has none: no ground-labelled cell -- lawn, street, water, "
             "parking, footway -- whose column keeps every buffer)")
     i, j, inside = airspace.field.cell_index(home[None, :2])
     if not inside[0]:

@@ -417,3 +417,30 @@ def test_a_proxy_from_one_flight_line_is_refused_with_the_reason(photo_proxies, 
     with pytest.raises(InputError, match="touches the border of the proxy") as e:
         make_plan(load_mission(path), baselines=False)
     assert e.value.key == "scene.proxy"
+
+
+def test_a_suggested_home_over_a_restricted_street_says_what_it_costs():
+    """`suggest_home` takes a restricted street spot only when no other open ground is left
+    (the L-shape's photo proxy: the lawn lay within 10 m of unknown gaps, the street spot's
+    climb and descent took 14.6 of the street's 15 m and the plan had 2 photos); the refusal
+    then says so. On the L-shape's own proxy the suggestion is lawn and says nothing more."""
+    from conftest import ROOT
+    from planning.pipeline import _restricted_home_note, suggest_home
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+
+    m = load_mission(ROOT / "missions" / "lshape.toml")
+    proxy = ProxyModel.from_ply(m.scene.proxy)
+    target = extract_target(proxy, m.target.seed_enu_m)
+    air = build_airspace(m, proxy, target)
+    spot = suggest_home(air, m.vehicle.home_enu_m[:2])
+    assert spot is not None and _restricted_home_note(air, spot) == ""
+
+    lab = proxy.labels.copy()
+    lab[lab == L.LOW_VEGETATION] = L.STREET          # no unrestricted open ground is left
+    paved = ProxyModel(proxy.points_enu, lab)
+    air = build_airspace(m, paved, extract_target(paved, m.target.seed_enu_m))
+    spot = suggest_home(air, m.vehicle.home_enu_m[:2])
+    assert spot is not None
+    assert "over street, restricted to 15 m: the climb and the descent there count against" \
+        in _restricted_home_note(air, spot)
