@@ -208,12 +208,14 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
 # ---------------------------------------------------------------------------------------------
 # Planners: each returns a Trajectory.
 
-def _global_problem(site: Site, lambda_: float, extra_nodes: np.ndarray | None = None):
-    """Closure over the reward nodes (and ``extra_nodes``, graph vertices), their additive
-    rewards (× patch), the true objective F(T) of Eq. 8 at ``lambda_`` and a factory of true
-    marginal gains."""
+def _global_problem(site: Site, lambda_: float, extra_nodes: np.ndarray | None = None,
+                    nodes: np.ndarray | None = None):
+    """Closure over the reward nodes (``nodes``, :func:`reward_nodes` unless given) and
+    ``extra_nodes`` (graph vertices), their additive rewards (× patch), the true objective
+    F(T) of Eq. 8 at ``lambda_`` and a factory of true marginal gains."""
     m = site.mission
-    nodes = reward_nodes(site.graph, site.greedy.reward)
+    if nodes is None:
+        nodes = reward_nodes(site.graph, site.greedy.reward)
     if extra_nodes is not None and len(extra_nodes):
         extra = np.asarray(extra_nodes, np.int64)
         nodes = np.concatenate([nodes[:1], np.union1d(nodes[1:], extra[extra != nodes[0]])])
@@ -257,10 +259,11 @@ def plan_global(site: Site, lambda_: float | None = None,
 
 # Short budgets (below this fraction of L_eucl) can only take what lies near home: the frontier
 # adds up to NEAR_HOME_NODES viewpoints they can reach, ranked by their own gain per metre of
-# the round trip (planning.orienteering.near_home_nodes), to the largest rewards. Measured on
-# Delft at 2 m (budgets 53-200 m): 300 nodes lifted the 59 m plan from 0.006 to 0.012 certainty
-# (NBV's flyable prefix: 0.014), 800 to 0.017 and the 53 m plan from 0.006 to 0.011, for 16 s
-# of frontier instead of 13 s; the House's plans are the same or better (2 s -> 3 s).
+# the round trip (planning.orienteering.near_home_nodes), to the largest rewards. Chosen by
+# one-off runs of plan_frontier on Delft at 2 m, budgets 53-200 m (not a benchmark option):
+# 300 nodes lifted the 59 m plan from 0.006 to 0.012 certainty (NBV's flyable prefix 0.014),
+# 800 to 0.017, for 16 s of frontier instead of 13 s; House plans the same or better. The
+# benchmark's figures with the NBV seed as well: README, `tools/bench_plan.py --curves`.
 NEAR_HOME_BUDGET_FRACTION = 0.25
 NEAR_HOME_NODES = 800
 # At most this many of next-best-view's first stops join the frontier's closure as its third
@@ -283,12 +286,11 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     budgets = tuple(sorted(budgets_m)) if budgets_m else tuple(f * L for f in FRONTIER_FRACTIONS)
     # λ tiny: F ranks by f, and between equal f the shorter tour.
     short = [b for b in budgets if b < NEAR_HOME_BUDGET_FRACTION * L]
+    base = reward_nodes(site.graph, site.greedy.reward)
     near = np.zeros(0, np.int64)
     if short and NEAR_HOME_NODES:
         bounds = Coverage(site.views, m.requirements.views_per_point).upper_bounds()
-        near = near_home_nodes(site.graph, bounds,
-                               reward_nodes(site.graph, site.greedy.reward), NEAR_HOME_NODES,
-                               short)
+        near = near_home_nodes(site.graph, bounds, base, NEAR_HOME_NODES, short)
     lim = site.airspace.restricted_limits_m
     # Next-best-view's walk as a third start (budget_tours' ``seed``): its stops join the
     # closure, in the order it visits them (first visits only).
@@ -296,7 +298,7 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     stops = list(dict.fromkeys(v for v in walk[1:-1] if v != site.graph.home))
     stops = stops[:FRONTIER_SEED_STOPS]
     closure, _, true_f, gains = _global_problem(
-        site, 1e-6, np.union1d(near, np.asarray(stops, np.int64)))
+        site, 1e-6, np.union1d(near, np.asarray(stops, np.int64)), nodes=base)
     index = {int(v): i for i, v in enumerate(closure.nodes)}
     orders = budget_tours(closure, gains.fresh, [min(b, L) for b in budgets], lim, true_f,
                           near_home=set(np.flatnonzero(np.isin(closure.nodes, near)).tolist()),
