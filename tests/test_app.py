@@ -273,6 +273,9 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
         page.fill("#url", sim.url)
         page.click("#connect-btn")
         page.wait_for_selector("#gates li[data-gate='armable'].ok", timeout=60_000)
+        # A plan that outlasts the checks below on any machine: the House on a 2 m grid takes
+        # ~27 s on an idle 2-core VM (3 m: ~5 s, shorter than reaching item 3 plus 8 s).
+        page.fill("#f-viewpoints\\.grid_spacing_m", "2.0")
         page.click("#plan-btn")
         page.wait_for_selector("#plan-progress[data-stage]", timeout=120_000)
         page.click("#fly-btn")
@@ -292,6 +295,7 @@ def test_pause_resume_rtl_and_telemetry_while_planning(page, app, planned, shots
         cancelled = page.get_attribute("#plan-progress", "data-cancelled")
         assert cancelled != name and not (plan_dir.parent / cancelled).exists(), \
             "a cancelled plan left files"
+        page.fill("#f-viewpoints\\.grid_spacing_m", "3.0")
         gaps = np.diff(times) / 1000.0
         stalls = [r for r in page.evaluate("fetch('/api/state').then((r) => r.json())")[
             "loop_stalls"] if r["t"] * 1000 >= sent[0]]
@@ -466,6 +470,9 @@ def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     site = tmp_path / "missions"
     shutil.copytree(planned_dir.parent.parent, site, ignore=shutil.ignore_patterns(
         "photos", "flight_log.jsonl"))
+    from gcs.app.site import STATE_NAME
+    # The app reopens on this plan, whatever the module's app selected last.
+    (site / STATE_NAME).write_text(json.dumps({"selected_plan": name}))
     plan_dir = site / "plans" / name
     plan = json.loads((plan_dir / "plan.json").read_text())
     with (app_process(site) as url, browser_page(browser, url) as page,
