@@ -100,6 +100,13 @@ class _Walker:
         return self.walk
 
 
+def way_home_m(graph: CameraGraph) -> np.ndarray:
+    """Metres of the way home from every graph vertex (inf where none), as the walks fly it:
+    along the global planner's route (around restricted airspace where a short detour does),
+    so a walk's prefix closed by it is the plan the walk would fly if stopped there."""
+    return _Walker(graph, np.inf).home_dist
+
+
 def random_walk(graph: CameraGraph, max_length_m: float, seed: int) -> list[int]:
     rng = np.random.default_rng(seed)
     w = _Walker(graph, max_length_m)

@@ -111,13 +111,17 @@ def load_site(spec: str, time_limit_s: float | None = None):
 
 
 def nbv_curves(site):
-    """NBV's certainty after each capture: (lengths as flown, lengths + way home, certainty)."""
-    from scipy.sparse.csgraph import dijkstra
+    """NBV's certainty after each capture: (lengths as flown, lengths + way home, certainty).
+
+    The way home is NBV's own (:func:`planning.baselines.way_home_m`, the route its walk
+    closes with and budgets by), so a closed prefix is the plan NBV would fly if stopped
+    there. (Before 2026-12-22 the shortest Euclidean way home was used, which may cross
+    restricted airspace NBV's own return avoids, and so made NBV's prefixes a few metres
+    shorter than it could fly.)"""
+    from planning.baselines import way_home_m
     traj = plan_nbv(site)
     _, _, curve = evaluate(site, traj)
-    home = dijkstra(site.graph.adjacency(site.graph.w_eucl), directed=False,
-                    indices=site.graph.home)
-    back = home[traj.viewpoint[np.flatnonzero(traj.capture)]]
+    back = way_home_m(site.graph)[traj.viewpoint[np.flatnonzero(traj.capture)]]
     return curve[:, 0], curve[:, 0] + back, curve[:, 1]
 
 
@@ -208,8 +212,11 @@ def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
         for k in behind:
             if r[k] >= 1.0 or len(new) == 8:
                 break
-            b = float(np.floor(at[k] * 10) / 10)        # the prefix's length, to 0.1 m
-            if all(abs(b - x) > 1.0 for x in new + planned):
+            # The prefix's exact length: a budget rounded down (as before 2026-12-22, to
+            # 0.1 m) can leave out the prefix's own stops, and one rounded up would let the
+            # plan be longer than the prefix it is compared with.
+            b = float(at[k])
+            if all(abs(b - x) > 1e-3 for x in new + planned):
                 new.append(b)
         if not new:
             break
