@@ -67,6 +67,9 @@ class Site:
     graph: CameraGraph
     greedy: GreedyResult
     timings: dict = field(default_factory=dict)
+    # Results that depend on the site alone, computed once (next-best-view's walk: the NBV
+    # baseline and the frontier's third start are the same walk).
+    memo: dict = field(default_factory=dict, repr=False)
 
 
 class _Timer:
@@ -294,7 +297,7 @@ def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
     lim = site.airspace.restricted_limits_m
     # Next-best-view's walk as a third start (budget_tours' ``seed``): its stops join the
     # closure, in the order it visits them (first visits only).
-    walk = nbv_walk(site.graph, site.views, m.requirements.views_per_point, L, lim)
+    walk = site_nbv_walk(site)
     stops = list(dict.fromkeys(v for v in walk[1:-1] if v != site.graph.home))
     stops = stops[:FRONTIER_SEED_STOPS]
     closure, _, true_f, gains = _global_problem(
@@ -337,10 +340,22 @@ def _walk_to_trajectory(site: Site, walk: list[int]) -> Trajectory:
                                    np.asarray(site.mission.vehicle.home_enu_m, float))
 
 
+def site_nbv_walk(site: Site) -> list[int]:
+    """Next-best-view's walk on the site (deterministic; computed once per site and inputs:
+    the entry names them all, so a site copied by ``dataclasses.replace`` with another mission
+    or graph, which shares the memo, gets its own walk)."""
+    m = site.mission
+    args = (site.graph, site.views, m.requirements.views_per_point,
+            m.optimization.max_length_m, tuple(site.airspace.restricted_limits_m))
+    key = ("nbv_walk", *args[2:])
+    hit = site.memo.get(key)
+    if hit is None or hit[0] is not site.graph or hit[1] is not site.views:
+        hit = site.memo[key] = (site.graph, site.views, nbv_walk(*args))
+    return list(hit[2])
+
+
 def plan_nbv(site: Site) -> Trajectory:
-    walk = nbv_walk(site.graph, site.views, site.mission.requirements.views_per_point,
-                    site.mission.optimization.max_length_m, site.airspace.restricted_limits_m)
-    return _walk_to_trajectory(site, walk)
+    return _walk_to_trajectory(site, site_nbv_walk(site))
 
 
 def plan_random(site: Site, seed: int | None = None) -> Trajectory:

@@ -73,20 +73,43 @@ def test_cli_frontier_writes_the_plans_side_by_side(house, tmp_path):
         assert plan["frontier_budget_m"] == row["budget_m"]
 
 
+def _nbv_closed(site):
+    """NBV's curve (length, certainty per capture) and each prefix's length with NBV's own
+    way home (a plan NBV could fly if stopped there)."""
+    from planning.baselines import way_home_m
+    nbv = plan_nbv(site)
+    _, _, curve = evaluate(site, nbv)
+    return curve, curve[:, 0] + way_home_m(site.graph)[nbv.viewpoint[np.flatnonzero(nbv.capture)]]
+
+
+def test_nbv_walk_once_per_site_and_inputs(house):
+    """The NBV baseline and the frontier's third start share one walk per site; a copy of the
+    site with another L_eucl (``dataclasses.replace`` shares the memo) gets its own."""
+    import dataclasses
+    from planning.pipeline import site_nbv_walk
+    _, site = house
+    walk = site_nbv_walk(site)
+    n = len(site.memo)
+    assert site_nbv_walk(site) == walk and len(site.memo) == n
+    m = site.mission
+    half = dataclasses.replace(site, mission=dataclasses.replace(m, optimization=dataclasses.replace(
+        m.optimization, max_length_m=0.5 * m.optimization.max_length_m)))
+    assert half.memo is site.memo
+    short = site_nbv_walk(half)
+    assert short != walk and len(site.memo) == n + 1
+    assert plan_nbv(half).length_m <= 0.5 * m.optimization.max_length_m + 1e-6
+    assert site_nbv_walk(site) == walk
+
+
 def test_budgets_at_nbvs_own_lengths_beat_its_flyable_prefixes(house):
     """The strict claim, made honest: at the length of an NBV prefix plus its way home (a
     plan NBV could fly), the budget-driven plan of exactly that length is at least as
     certain. Checked at NBV's prefixes just short of 100, 150 and 200 m, where a uniform
     ladder compares them with the plan of the budget below."""
-    from scipy.sparse.csgraph import dijkstra
     _, site = house
-    nbv = plan_nbv(site)
-    _, _, curve = evaluate(site, nbv)
-    home = dijkstra(site.graph.adjacency(site.graph.w_eucl), directed=False,
-                    indices=site.graph.home)
-    closed = curve[:, 0] + home[nbv.viewpoint[np.flatnonzero(nbv.capture)]]
+    curve, closed = _nbv_closed(site)
     picks = [int(np.flatnonzero(closed < mark)[-1]) for mark in (100.0, 150.0, 200.0)]
-    budgets = tuple(float(np.floor(closed[k] * 10) / 10) for k in picks)
+    budgets = tuple(float(closed[k]) for k in picks)
     plans = plan_frontier(site, budgets)
     assert [b for b, _ in plans] == list(budgets)
     for k, (b, traj) in zip(picks, plans):
@@ -133,17 +156,15 @@ def test_long_budgets_under_a_street_limit_beat_nbvs_flyable_prefixes():
     while next-best-view's walk, spending the street's metres differently, reached 0.382;
     its walk is a third start of the budget tours, and every budget plan is at least as
     certain as NBV's longest flyable prefix no longer than the budget."""
-    from scipy.sparse.csgraph import dijkstra
     from planning.config import load_mission
     from planning.pipeline import prepare
 
     site = prepare(load_mission("missions/lshape.toml").with_overrides(time_limit_s=1.5))
-    nbv = plan_nbv(site)
-    _, _, curve = evaluate(site, nbv)
-    home = dijkstra(site.graph.adjacency(site.graph.w_eucl), directed=False,
-                    indices=site.graph.home)
-    closed = curve[:, 0] + home[nbv.viewpoint[np.flatnonzero(nbv.capture)]]
-    budgets = (550.0, 1000.0)
+    curve, closed = _nbv_closed(site)
+    # Also NBV's best prefix of at most 175 m, at its exact length: the last one behind
+    # (0.999) while the benchmark rounded its budget down to 0.1 m (tools/bench_plan.py).
+    k = int(np.flatnonzero(closed <= 175.0)[np.argmax(curve[closed <= 175.0, 1])])
+    budgets = (float(closed[k]), 550.0, 1000.0)
     plans = plan_frontier(site, budgets)
     assert [b for b, _ in plans] == list(budgets)
     for b, traj in plans:
