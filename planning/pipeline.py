@@ -41,7 +41,7 @@ from .rewards import Coverage, GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
 from .semantics.target import Target, extract_target
 from .flight_time import flight_time_s as _flight_time
-from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
+from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2, TAKEOFF_GROUND_RISE_M
 from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
 from .scene.airspace import Airspace, build_airspace
@@ -127,14 +127,16 @@ def prepare(mission: Mission, progress: Progress | None = None,
 
 
 def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
-    """The open-ground take-off spot nearest to ``near_xy``: mapped, on a ground label, no
-    obstacle buffer over its column, and outside every restricted area where there is such
-    ground (the climb and the descent over home count against L_sem). None if there is none."""
+    """The open-ground take-off spot nearest to ``near_xy``: mapped take-off ground (flat at
+    the local ground, reconstructed, a ground label or paved `other`:
+    :data:`planning.tolerances.TAKEOFF_GROUND_RISE_M`) no more than that above the box's
+    ground level, no obstacle buffer over its column, and outside every restricted area where
+    there is such ground (the climb and the descent over home count against L_sem). None if
+    there is none."""
     f = airspace.field
-    from .scene.heightfield import GROUND_LABELS
     # -inf: no obstacle buffer over the column (+inf: within the largest buffer of unknown).
-    ok = (f.mapped & np.isneginf(airspace.obstacle_clearance)
-          & np.isin(f.top_label, list(GROUND_LABELS)) & (f.top_z <= f.ground_z + 0.5))
+    ok = (f.mapped & np.isneginf(airspace.obstacle_clearance) & f.takeoff_ground
+          & (f.top_z <= f.ground_z + TAKEOFF_GROUND_RISE_M))
     if not ok.any():
         return None
     unrestricted = ok.copy()
@@ -167,8 +169,9 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
     home = np.asarray(mission.vehicle.home_enu_m, float)
     alt = suggest_home(airspace, home[:2])
     hint = (f", e.g. {alt.tolist()}{_restricted_home_note(airspace, alt)}" if alt is not None
-            else " (the planning area has none: no ground-labelled cell -- lawn, street, water, "
-            "parking, footway -- whose column keeps every buffer)")
+            else " (the planning area has none: no reconstructed flat cell at the ground -- "
+            "lawn, street, water, parking, footway or paved `other` -- whose column keeps "
+            "every buffer)")
     i, j, inside = airspace.field.cell_index(home[None, :2])
     if not inside[0]:
         raise InputError(f"{home.round(1).tolist()} is outside the mapped planning area "

@@ -97,6 +97,30 @@ GROUND_LABEL_MAX_RISE_M = 2.0
 # enough that 10 % terrain slopes stay within GROUND_LABEL_MAX_RISE_M over the half window.
 GROUND_WINDOW_M = 8.0
 
+# Take-off ground (planning.pipeline.suggest_home, the take-off column of
+# planning.scene.airspace's obstacle clearance). A drone takes off from a paved yard as readily
+# as from a lawn: what matters is a flat, reconstructed surface at the ground with nothing
+# standing near the column, not the class name. So a cell counts as take-off ground when every
+# proxy point in it lies within TAKEOFF_GROUND_RISE_M of the local ground and its label is a
+# ground label or `other` -- the segmentation network's class for paved open ground (yards,
+# aprons; random layouts pave 30 % of their ground with it). An `other` point there is then
+# ground for the take-off column, not an obstacle with the general buffer. Building, tree and
+# car labels never count, nor does an `other` point whose runner-up label (label doubt,
+# VOTE_DOUBT_SHARE) is such an obstacle class; cells without proxy points (filled holes,
+# unknown) never count: unknown is not free. Restricted labels stay last resorts
+# (suggest_home). Airborne clearance is unchanged: `other` keeps the general buffer there.
+# 0.5 m: a kerb (0.15 m) plus the height noise of a photo proxy at 70 m (measured on the
+# L-shape's SfM proxy: 95 % of its street / `other` points within 0.24 / 0.17 m of the local
+# ground below), well under a car (1.5 m) or a low wall; the site-wide guard of 0.5 m above
+# the box's ground level (suggest_home) keeps the middle of a roof wider than the ground window
+# from being its own local ground.
+TAKEOFF_GROUND_RISE_M = 0.5
+# The local ground for that test is the lowest surface within GROUND_WINDOW_M after a median over
+# squares of this side (m): SfM leaves isolated low outliers (the L-shape's photo proxy has points
+# 0.7 m below its ground), which the plain minimum of local_ground_z takes as the ground; a
+# median over 5 x 5 cells ignores fewer than 13 such cells in any 2.5 m square.
+TAKEOFF_GROUND_MEDIAN_M = 2.5
+
 # Label doubt: a point whose runner-up label got at least this share of its votes (the proxy
 # PLY's optional `runner_up` / `runner_up_support`) counts for both labels, so the planner keeps
 # the larger of their buffers. A quarter: with 8-10 views per point, two or more photos that

@@ -444,3 +444,50 @@ def test_a_suggested_home_over_a_restricted_street_says_what_it_costs():
     assert spot is not None
     assert "over street, restricted to 15 m: the climb and the descent there count against" \
         in _restricted_home_note(air, spot)
+
+
+def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
+    """Random layout seed 2's refusal: its ground is paved, which the network labels `other`,
+    and no ground-labelled cell was left to take off from. A flat `other` cell at the local
+    ground is take-off ground (tolerances.TAKEOFF_GROUND_RISE_M): the L-shape's own proxy with
+    all its lawn and street relabelled `other` accepts the lawn home (-16, 2) and suggests
+    paved ground beside it. A 1 m crate labelled `other` there, or paved points whose runner-up
+    (a third of the votes) is tree, still keep the take-off column away."""
+    from conftest import ROOT
+    from planning.pipeline import _check_home, suggest_home
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+
+    m = load_mission(ROOT / "missions" / "lshape.toml")
+    proxy = ProxyModel.from_ply(m.scene.proxy)
+    pts, lab = proxy.points_enu.copy(), proxy.labels.copy()
+    lab[np.isin(lab, [L.LOW_VEGETATION, L.STREET])] = L.OTHER
+
+    def airspace(p, labels, **kw):
+        paved = ProxyModel(p, labels, **kw)
+        return build_airspace(m, paved, extract_target(paved, m.target.seed_enu_m))
+
+    home = np.asarray(m.vehicle.home_enu_m, float)
+    air = airspace(pts, lab)
+    _check_home(m, air)                                     # accepted (was: obstacle buffer)
+    spot = suggest_home(air, home[:2])
+    assert spot is not None and np.hypot(*(spot[:2] - home[:2])) < 1.0
+    i, j, _ = air.field.cell_index(spot[None, :2])
+    assert air.field.top_label[i[0], j[0]] == L.OTHER
+    assert np.isneginf(air.obstacle_clearance[i[0], j[0]])
+    # Airborne clearance is unchanged: `other` keeps the general buffer there.
+    assert air.clearance[i[0], j[0]] >= m.viewpoints.safety_buffer_m - 0.5
+
+    near = np.hypot(pts[:, 0] - home[0], pts[:, 1] - home[1]) < 1.0
+    crate = pts.copy()
+    crate[near, 2] += 1.0
+    with pytest.raises(InputError, match="obstacle's safety buffer") as e:
+        _check_home(m, airspace(crate, lab))
+    assert e.value.key == "vehicle.home_enu_m"
+
+    ru = np.where(near, L.TREE, 255).astype(np.uint8)
+    doubt = airspace(pts, lab, runner_up=ru, runner_up_support=np.where(near, 1 / 3, 0.0))
+    with pytest.raises(InputError, match="obstacle's safety buffer"):
+        _check_home(m, doubt)
+    spot = suggest_home(doubt, home[:2])
+    assert spot is not None and np.hypot(*(spot[:2] - home[:2])) > 1.0

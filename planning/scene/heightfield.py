@@ -58,6 +58,8 @@ from ..tolerances import (
     LEG_STEP_M,
     RASTER_CELL_M,
     RESTRICTED_MARGIN_M,
+    TAKEOFF_GROUND_MEDIAN_M,
+    TAKEOFF_GROUND_RISE_M,
     VOTE_DOUBT_SHARE,
 )
 from .proxy import ProxyModel
@@ -90,6 +92,12 @@ class HeightField:
     unknown: np.ndarray | None = None  # (nx, ny) bool, no support within HOLE_FILL_RADIUS_M
     survey_lo: np.ndarray | None = None  # (2,) xy the surveyed area (the proxy's extent) spans
     survey_hi: np.ndarray | None = None
+    # (nx, ny) bool: take-off ground (tolerances.TAKEOFF_GROUND_RISE_M): proxy points there, all
+    # flat at the local ground, labelled ground or `other` without obstacle doubt.
+    takeoff_ground: np.ndarray | None = None
+    # (nx, ny) highest `other` point that is NOT take-off ground (-inf where none): what the
+    # take-off column keeps the general buffer from (clearance(ground=False)).
+    other_standing_z: np.ndarray | None = None
 
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
@@ -126,6 +134,16 @@ class HeightField:
             from_ru = (ground_label == 255) & ru_doubt & np.isin(ru_all, list(GROUND_LABELS))
             ground_label[from_ru] = ru_all[from_ru]
         raised = (ground_label != 255) & up
+        # Take-off ground per point (tolerances.TAKEOFF_GROUND_RISE_M): level with the local
+        # ground, a ground label or `other` (paved) unless a runner-up obstacle class doubts it.
+        level = p[:, 2] <= (local_ground_z(proxy.points_enu, cell_m, TAKEOFF_GROUND_MEDIAN_M)
+                            [inside] + TAKEOFF_GROUND_RISE_M)
+        obstacle_doubt = (ru_doubt & ~np.isin(ru_all, [*GROUND_LABELS, L.OTHER])
+                          if ru_all is not None else np.zeros(len(p), bool))
+        paved = (lab == L.OTHER) & level & ~obstacle_doubt
+        not_takeoff = np.zeros(nx * ny, bool)
+        np.logical_or.at(not_takeoff, flat, ~(level & (np.isin(lab, list(GROUND_LABELS))
+                                                       | paved)))
         # ... unless it is the fringe of a roof: a height-field node just beyond a wall takes
         # the roof's height and the lawn's label (the photo shows the lawn there). Within
         # HOLE_FILL_RADIUS_M of building points at least as high (less 0.5 m) it is building.
@@ -161,6 +179,13 @@ class HeightField:
             z = np.full(nx * ny, -np.inf)
             np.maximum.at(z, lf[m], lz[m])
             label_z[int(l)] = z.reshape(nx, ny)
+        # `other` as an obstacle of the take-off column: all but the paved points (the first
+        # layer is every point under its own label; the doubt layers stand above the ground).
+        standing = ll == L.OTHER
+        standing[:len(p)] &= ~paved
+        other_standing = np.full(nx * ny, -np.inf)
+        np.maximum.at(other_standing, lf[standing], lz[standing])
+        other_standing = other_standing.reshape(nx, ny)
         top, top_lab, observed = top.reshape(nx, ny), top_lab.reshape(nx, ny), observed.reshape(nx, ny)
         under = _ground_beneath(p, lab, flat, top_lab, nx, ny, cell_m)
         if not observed.any():
@@ -181,7 +206,7 @@ class HeightField:
             # not an object 1 m away behind observed ground (LiDAR's random one-cell gaps).
             nearest_top = top[ii, jj]
             top_lab = top_lab[ii, jj]
-            layers = [*label_z.values(), top]
+            layers = [*label_z.values(), other_standing, top]
             known = observed.copy()
             ring = np.ones((3, 3), bool)
             while (fill & ~known).any():
@@ -199,8 +224,10 @@ class HeightField:
         p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
         mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
                   & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
+        takeoff = observed & ~not_takeoff.reshape(nx, ny)
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
-                   ground, mapped, under, unknown, p_lo[:2].copy(), p_hi[:2].copy())
+                   ground, mapped, under, unknown, p_lo[:2].copy(), p_hi[:2].copy(), takeoff,
+                   other_standing)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -233,7 +260,8 @@ class HeightField:
         ``buffer_of(label) -> m`` gives each label's buffer; ground labels use
         ``ground_clearance_m`` (unless the mission lists them explicitly, which ``buffer_of``
         reports as a non-None override via ``buffer_of.explicit``). ``ground=False`` leaves
-        the ground labels out: obstacles only (the take-off column over home is checked so).
+        the ground labels out: obstacles only (the take-off column over home is checked so),
+        and the paved `other` of :attr:`takeoff_ground` with them.
         Unknown cells are columns of unlimited height that keep the largest buffer
         (``buffer_of.largest`` if given, else the largest over the labels present and the
         ground clearance): any class could stand there.
@@ -249,6 +277,8 @@ class HeightField:
         for l, z in self.label_z.items():
             if not ground and l in GROUND_LABELS:
                 continue
+            if not ground and l == L.OTHER and self.other_standing_z is not None:
+                z = self.other_standing_z          # paved `other` is take-off ground
             b = (ground_clearance_m if (l in GROUND_LABELS and l not in explicit)
                  else float(buffer_of(l)))
             cur = by_buffer.get(b)
@@ -412,9 +442,13 @@ class HeightField:
                 np.concatenate(tris).astype(np.uint32))
 
 
-def local_ground_z(points_enu: np.ndarray, cell_m: float = RASTER_CELL_M) -> np.ndarray:
+def local_ground_z(points_enu: np.ndarray, cell_m: float = RASTER_CELL_M,
+                   median_m: float = 0.0) -> np.ndarray:
     """(n,) the local ground under each point: the lowest point within
     :data:`GROUND_WINDOW_M` (a square window on a ``cell_m`` raster of the points' lowest z).
+    ``median_m`` > 0: the lowest of the medians of that raster over squares of that side
+    (a cell without points counts as high, so a median of mostly empty cells is none), so isolated low outliers do not set the
+    ground (the take-off test, :data:`TAKEOFF_GROUND_MEDIAN_M`).
 
     Wider than a tree crown or a house, so the ground around them is in the window. Limit: the
     middle of a roof wider than 2 · GROUND_WINDOW_M is its own ground."""
@@ -427,6 +461,9 @@ def local_ground_z(points_enu: np.ndarray, cell_m: float = RASTER_CELL_M) -> np.
     flat = ij[:, 0] * ny + ij[:, 1]
     low = np.full(nx * ny, np.inf)
     np.minimum.at(low, flat, p[:, 2])
+    if median_m > 0:
+        k = max(1, int(round(median_m / cell_m)))
+        low = ndimage.median_filter(low.reshape(nx, ny), size=k, mode="nearest").ravel()
     w = max(1, int(round(GROUND_WINDOW_M / cell_m)))
     # Empty cells (+inf) never win a minimum; the window always holds the point's own cell.
     return ndimage.minimum_filter(low.reshape(nx, ny), size=(2 * w + 1, 2 * w + 1),
