@@ -165,6 +165,28 @@ def _restricted_home_note(airspace: Airspace, spot: np.ndarray) -> str:
     return ""
 
 
+def _gap_advice(airspace: Airspace, home: np.ndarray) -> str:
+    """For the refusal of a home within the largest buffer of unknown ground: where the gap
+    nearest to ``home`` lies and what removes it -- photos of it from more positions (the
+    survey over the planning box + the largest buffer, where it fell short) or a home farther
+    away."""
+    f = airspace.field
+    gap = f.unknown & f.mapped if f.unknown is not None else np.zeros(f.shape, bool)
+    if not gap.any():
+        return "choose mapped open ground"
+    c = f.cell_centres()[gap]
+    d = np.linalg.norm(c - home[:2], axis=1)
+    k = int(np.argmin(d))
+    short = ("" if airspace.survey_short_m <= 0.5 else
+             f" (the survey falls up to {airspace.survey_short_m:.1f} m short of the planning "
+             "box + largest buffer, so ground near its border was photographed from few "
+             "positions: fly `gcs explore-plan`'s default area)")
+    return (f"{gap.sum() * f.cell_m ** 2:.1f} m² of such gaps, the nearest at "
+            f"({c[k, 0]:.1f}, {c[k, 1]:.1f}), {d[k]:.1f} m from home. Photograph them from more "
+            f"positions and rebuild the proxy{short}, or choose mapped open ground farther "
+            "from them")
+
+
 def _check_home(mission: Mission, airspace: Airspace) -> None:
     home = np.asarray(mission.vehicle.home_enu_m, float)
     alt = suggest_home(airspace, home[:2])
@@ -198,8 +220,8 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
     if np.isposinf(column):
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within the "
                          "largest buffer of ground the proxy does not show (a gap in the "
-                         f"reconstruction: unknown, not free); choose mapped open ground{hint}",
-                         key="vehicle.home_enu_m")
+                         f"reconstruction: unknown, not free): {_gap_advice(airspace, home)}"
+                         f"{hint}", key="vehicle.home_enu_m")
     if column > home[2]:
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within an "
                          f"obstacle's safety buffer up to {column:.1f} m (trees keep "

@@ -288,10 +288,21 @@ def test_beyond_the_survey_edge_is_unknown_unless_the_mission_accepts_less():
 # The House, and a random training layout (60 m wide, 28 photos) on which the network called
 # most of the target's flat roof street (the seed was "not on a building" and the plan refused)
 # until height overruled the label (voting) -- the layout the network fails on, so the
-# invariants are checked on a proxy whose labels are poor. Other layouts and seeds:
-# `tools/bench_proxy.py --scene random --seeds ...` (docs/proxy.md), too slow for the suite.
-SCENES = {"house": ("house", 0, "house", ""),
-          "random_seed3": ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 9.18]\n")}
+# invariants are checked on a proxy whose labels are poor. Random layout 2 has paved ground the
+# network labels `other` (no ground-labelled take-off spot: refused until paved open ground
+# counted as take-off ground, tolerances.TAKEOFF_GROUND_RISE_M). The L-shape's world (40 m) is
+# smaller than the survey its mission needs (seed +- 43 m: box + tree buffer); clipped to the
+# world, its 12 photos see the world's borders from one side only and leave gaps whose 10 m
+# buffers take its lawn (home refused; docs/proxy.md), so it flies the survey the operator
+# would (`gcs explore-plan`'s area, not clipped: 66 photos, those beyond the world see nothing).
+# Other layouts and seeds: `tools/bench_proxy.py --scene random --seeds ...` (docs/proxy.md).
+# Key -> (scene, seed, base mission, extra TOML, survey clipped to the synthetic world).
+SCENES = {"house": ("house", 0, "house", "", True),
+          "random_seed3": ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 9.18]\n",
+                           True),
+          "random_seed2": ("random", 2, "house", "[target]\nseed_enu_m = [5.09, 14.74, 8.67]\n",
+                           True),
+          "lshape": ("lshape", 0, "lshape", "", False)}
 
 
 @pytest.fixture(scope="module")
@@ -306,11 +317,12 @@ def photo_proxies(tmp_path_factory):
 
     def get(key):
         if key not in cache:
-            scene, seed, base, extra = SCENES[key]
+            scene, seed, base, extra, clip = SCENES[key]
             d = tmp_path_factory.mktemp(key)
             m = load_mission(write_mission(d / "m", scene, seed, base=base, extra=extra))
             s = scene_for(m, None)
-            plan = exploration_plan(m, *default_area(m, (s.extent_min, s.extent_max)))
+            plan = exploration_plan(m, *default_area(m, (s.extent_min, s.extent_max) if clip
+                                                     else None))
             render_exploration(m, plan, d / "photos", None)
             res = build_proxy(d / "photos", m, labeller=segmentation_labeller())
             write_proxy(res, d / "proxy.ply")
@@ -371,6 +383,20 @@ def test_plans_on_proxies_from_photos_are_safe_against_the_true_scene(photo_prox
     assert air[:, 2].min() >= v.min_altitude_m and air[:, 2].max() <= v.max_altitude_m
     assert np.allclose(traj.positions[0], v.home_enu_m)
     assert result.plan["metrics"]["images"] >= 20
+    # The take-off and landing columns over home keep the obstacles' buffers too (the ground
+    # they stand on excepted: lawn, street or paved yard).
+    column = np.concatenate([traj.positions[0] + (traj.positions[1] - traj.positions[0])
+                             * np.linspace(0, 1, 200)[:, None],
+                             traj.positions[-1] + (traj.positions[-2] - traj.positions[-1])
+                             * np.linspace(0, 1, 200)[:, None]])
+    assert traj.kind[0] == traj.kind[-1] == "home"
+    from test_plan_invariants import _true_distance
+
+    scene = entry["scene"]
+    solid = np.isin(scene.face_labels, [L.BUILDING, L.CAR, L.OTHER]) & (scene.face_instance > 0)
+    assert _true_distance(scene, column, scene.face_labels == L.TREE).min() >= \
+        mission.buffer_for(L.TREE) - tol
+    assert _true_distance(scene, column, solid).min() >= mission.viewpoints.safety_buffer_m - tol
 
 
 @pytest.mark.slow
@@ -491,3 +517,30 @@ def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
         _check_home(m, doubt)
     spot = suggest_home(doubt, home[:2])
     assert spot is not None and np.hypot(*(spot[:2] - home[:2])) > 1.0
+
+
+def test_a_home_near_a_gap_is_refused_naming_the_gap_and_the_remedy():
+    """The L-shape's photo path, by hand: a 3 x 3 m gap in its proxy 4 m from the lawn home
+    (ground the 12 photos of a survey clipped to its 40 m world saw from too few positions).
+    The refusal says where the nearest gap lies, how far, and what removes it: photos from more
+    positions over the box + largest buffer, which this survey falls short of."""
+    from conftest import ROOT
+    from planning.pipeline import _check_home
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+
+    m = load_mission(ROOT / "missions" / "lshape.toml")
+    proxy = ProxyModel.from_ply(m.scene.proxy)
+    p = proxy.points_enu
+    keep = ~((np.abs(p[:, 0] + 13.5) < 1.5) & (np.abs(p[:, 1] + 1.0) < 1.5))
+    holed = ProxyModel(p[keep], proxy.labels[keep])
+    air = build_airspace(m, holed, extract_target(holed, m.target.seed_enu_m))
+    with pytest.raises(InputError) as e:
+        _check_home(m, air)
+    msg = str(e.value)
+    assert e.value.key == "vehicle.home_enu_m"
+    assert re.search(r"m² of such gaps, the nearest at \(-1[2-4]\.\d, -?[0-2]\.\d\), [2-4]\.\d m "
+                     r"from home\. Photograph them from more positions", msg), msg
+    assert re.search(r"the survey falls up to \d+\.\d m short of the planning box \+ largest "
+                     r"buffer.*fly `gcs explore-plan`'s default area\), or choose mapped open "
+                     r"ground farther from them, e\.g\. \[", msg), msg

@@ -14,6 +14,8 @@ most 2 minutes on 2 cores.
     .venv/bin/python tools/bench_proxy.py --segmentation --summary   # the completeness lines
     .venv/bin/python tools/bench_proxy.py --scene random --seeds 1,2,3,6   # layouts, one line each
     .venv/bin/python tools/bench_proxy.py --survey-edge 3,6,8,default   # what the edge buffer costs
+    .venv/bin/python tools/bench_proxy.py --mission missions/lshape.toml --scene lshape \
+        --full-survey --segmentation --plan --summary   # the survey the mission needs
 
 ``--seeds`` runs the operator's path on randomised layouts (network labels only): per seed a
 mission extending ``--mission`` with the layout's ground truth, its target (the roof top at the
@@ -147,6 +149,13 @@ def layout_mission(base: Path, scene_name: str, seed: int, folder: Path):
     return load_mission(path), scene
 
 
+def _world(args, scene):
+    """The extent the default survey is clipped to: the synthetic world's, unless
+    ``--full-survey`` (then None: the area the mission needs, box + largest buffer, as
+    `gcs explore-plan` flies it on a real site; photos beyond the world see nothing)."""
+    return None if args.full_survey else (scene.extent_min, scene.extent_max)
+
+
 def run_layouts(args, commit: str) -> None:
     """``--seeds``: one JSON line per layout (module docstring)."""
     seg = segmentation_labeller()
@@ -159,7 +168,7 @@ def run_layouts(args, commit: str) -> None:
             except Exception as e:     # a layout whose target touches the world's border
                 print(json.dumps({**line, "skipped": str(e)}), flush=True)
                 continue
-            area = default_area(mission, (scene.extent_min, scene.extent_max))
+            area = default_area(mission, _world(args, scene))
             n = render_exploration(mission, exploration_plan(mission, *area), Path(tmp) / "imgs",
                                    None)
             res = build_proxy(Path(tmp) / "imgs", mission, labeller=seg)
@@ -205,6 +214,10 @@ def main() -> None:
     ap.add_argument("--scene", default="house")
     ap.add_argument("--altitude", type=float, default=None)
     ap.add_argument("--half-size", type=float, default=None)
+    ap.add_argument("--full-survey", action="store_true",
+                    help="survey the planning box + largest buffer even where the synthetic "
+                         "world ends sooner (the L-shape's 40 m world: 66 photos instead of 12; "
+                         "photos beyond the world see nothing)")
     ap.add_argument("--gps-noise", type=float, default=0.0)
     ap.add_argument("--gps-sigma", type=float, default=None,
                     help="GPS prior standard deviation in bundle adjustment (m)")
@@ -241,7 +254,7 @@ def main() -> None:
     if args.ceiling is not None:
         mission = replace(mission, vehicle=replace(mission.vehicle, max_altitude_m=args.ceiling))
     scene = scene_for(mission, args.scene)
-    area = default_area(mission, (scene.extent_min, scene.extent_max), args.half_size)
+    area = default_area(mission, _world(args, scene), args.half_size)
     plan = exploration_plan(mission, *area, args.altitude)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()

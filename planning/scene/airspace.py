@@ -51,6 +51,10 @@ class Airspace:
     survey_note: str | None = None
     # What viewpoints, legs and home keep from the survey's edge (m; survey_edge_buffer).
     survey_edge_m: float = 0.0
+    # How far (m) the planning box + the largest buffer reaches beyond the surveyed area (0 if
+    # it does not): a refused home names it (objects near a survey's border are seen from few
+    # photos and one side; the gaps they leave keep the largest buffer).
+    survey_short_m: float = 0.0
 
     def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
         i, j, inside = self.field.cell_index(xy)
@@ -172,4 +176,5 @@ def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airsp
         prohibited = grow_cells(pro, PROHIBITED_MARGIN_M, field.cell_m)
     restricted = tuple(sorted(air.restricted))
     return Airspace(field, clearance, box_lo, box_hi, prohibited, restricted,
-                    tuple(air.restricted[l] for l in restricted), obstacles, note, edge)
+                    tuple(air.restricted[l] for l in restricted), obstacles, note, edge,
+                    max(short, 0.0))
