@@ -165,7 +165,7 @@ def _restricted_home_note(airspace: Airspace, spot: np.ndarray) -> str:
     return ""
 
 
-def _gap_advice(airspace: Airspace, home: np.ndarray) -> str:
+def _gap_advice(mission: Mission, airspace: Airspace, home: np.ndarray) -> str:
     """For the refusal of a home within the largest buffer of unknown ground: where the gap
     nearest to ``home`` lies and what removes it -- photos of it from more positions (the
     survey over the planning box + the largest buffer, where it fell short) or a home farther
@@ -177,10 +177,13 @@ def _gap_advice(airspace: Airspace, home: np.ndarray) -> str:
     c = f.cell_centres()[gap]
     d = np.linalg.norm(c - home[:2], axis=1)
     k = int(np.argmin(d))
+    from .exploration import needed_half_size
+
     short = ("" if airspace.survey_short_m <= 0.5 else
              f" (the survey falls up to {airspace.survey_short_m:.1f} m short of the planning "
              "box + largest buffer, so ground near its border was photographed from few "
-             "positions: fly `gcs explore-plan`'s default area)")
+             "positions: fly the exploration over that area, `gcs explore-plan --half-size "
+             f"{np.ceil(needed_half_size(mission)):.0f}`)")
     return (f"{gap.sum() * f.cell_m ** 2:.1f} m² of such gaps, the nearest at "
             f"({c[k, 0]:.1f}, {c[k, 1]:.1f}), {d[k]:.1f} m from home. Photograph them from more "
             f"positions and rebuild the proxy{short}, or choose mapped open ground farther "
@@ -220,7 +223,7 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
     if np.isposinf(column):
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within the "
                          "largest buffer of ground the proxy does not show (a gap in the "
-                         f"reconstruction: unknown, not free): {_gap_advice(airspace, home)}"
+                         f"reconstruction: unknown, not free): {_gap_advice(mission, airspace, home)}"
                          f"{hint}", key="vehicle.home_enu_m")
     if column > home[2]:
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within an "

@@ -542,5 +542,5 @@ def test_a_home_near_a_gap_is_refused_naming_the_gap_and_the_remedy():
     assert re.search(r"m² of such gaps, the nearest at \(-1[2-4]\.\d, -?[0-2]\.\d\), [2-4]\.\d m "
                      r"from home\. Photograph them from more positions", msg), msg
     assert re.search(r"the survey falls up to \d+\.\d m short of the planning box \+ largest "
-                     r"buffer.*fly `gcs explore-plan`'s default area\), or choose mapped open "
+                     r"buffer.*`gcs explore-plan --half-size 44`\), or choose mapped open "
                      r"ground farther from them, e\.g\. \[", msg), msg
