@@ -36,6 +36,12 @@ and the plan flew 3.3 m from it). Three rules, constants in :mod:`planning.toler
   ``runner_up``) got at least :data:`VOTE_DOUBT_SHARE` of its votes counts for both labels:
   the larger buffer holds. (On the ground the class does not move the surface.)
 
+*Take-off ground* (:attr:`HeightField.takeoff_ground`, :data:`TAKEOFF_GROUND_RISE_M`): a
+reconstructed cell whose points all lie level with the local ground, labelled a ground label or
+`other` (paved: a drone takes off from a yard as from a lawn) without obstacle doubt. Its
+`other` points are ground for the take-off column (``clearance(ground=False)``), not obstacles;
+airborne clearance keeps the general buffer from them as before.
+
 Beyond the proxy's extent nothing is known: clearance +inf there, and within the survey-edge
 buffer of it (:meth:`HeightField.near_survey_edge`; the largest buffer unless the mission
 accepts less, :func:`planning.scene.airspace.survey_edge_buffer`), so viewpoints, legs and the
