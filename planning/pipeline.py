@@ -41,7 +41,7 @@ from .rewards import Coverage, GreedyResult, greedy_rewards
 from .scene.proxy import ProxyModel
 from .semantics.target import Target, extract_target
 from .flight_time import flight_time_s as _flight_time
-from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
+from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2, TAKEOFF_GROUND_RISE_M
 from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
 from .scene.airspace import Airspace, build_airspace
@@ -130,14 +130,16 @@ def prepare(mission: Mission, progress: Progress | None = None,
 
 
 def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
-    """The open-ground take-off spot nearest to ``near_xy``: mapped, on a ground label, no
-    obstacle buffer over its column, and outside every restricted area where there is such
-    ground (the climb and the descent over home count against L_sem). None if there is none."""
+    """The open-ground take-off spot nearest to ``near_xy``: mapped take-off ground (flat at
+    the local ground, reconstructed, a ground label or paved `other`:
+    :data:`planning.tolerances.TAKEOFF_GROUND_RISE_M`) no more than that above the box's
+    ground level, no obstacle buffer over its column, and outside every restricted area where
+    there is such ground (the climb and the descent over home count against L_sem). None if
+    there is none."""
     f = airspace.field
-    from .scene.heightfield import GROUND_LABELS
     # -inf: no obstacle buffer over the column (+inf: within the largest buffer of unknown).
-    ok = (f.mapped & np.isneginf(airspace.obstacle_clearance)
-          & np.isin(f.top_label, list(GROUND_LABELS)) & (f.top_z <= f.ground_z + 0.5))
+    ok = (f.mapped & np.isneginf(airspace.obstacle_clearance) & f.takeoff_ground
+          & (f.top_z <= f.ground_z + TAKEOFF_GROUND_RISE_M))
     if not ok.any():
         return None
     unrestricted = ok.copy()
@@ -166,12 +168,38 @@ def _restricted_home_note(airspace: Airspace, spot: np.ndarray) -> str:
     return ""
 
 
+def _gap_advice(mission: Mission, airspace: Airspace, home: np.ndarray) -> str:
+    """For the refusal of a home within the largest buffer of unknown ground: where the gap
+    nearest to ``home`` lies and what removes it -- photos of it from more positions (the
+    survey over the planning box + the largest buffer, where it fell short) or a home farther
+    away."""
+    f = airspace.field
+    gap = f.unknown & f.mapped if f.unknown is not None else np.zeros(f.shape, bool)
+    if not gap.any():
+        return "choose mapped open ground"
+    c = f.cell_centres()[gap]
+    d = np.linalg.norm(c - home[:2], axis=1)
+    k = int(np.argmin(d))
+    from .exploration import needed_half_size
+
+    short = ("" if airspace.survey_short_m <= 0.5 else
+             f" (the survey falls up to {airspace.survey_short_m:.1f} m short of the planning "
+             "box + largest buffer, so ground near its border was photographed from few "
+             "positions: fly the exploration over that area, `gcs explore-plan --half-size "
+             f"{np.ceil(needed_half_size(mission)):.0f}`)")
+    return (f"{gap.sum() * f.cell_m ** 2:.1f} m² of such gaps, the nearest at "
+            f"({c[k, 0]:.1f}, {c[k, 1]:.1f}), {d[k]:.1f} m from home. Photograph them from more "
+            f"positions and rebuild the proxy{short}, or choose mapped open ground farther "
+            "from them")
+
+
 def _check_home(mission: Mission, airspace: Airspace) -> None:
     home = np.asarray(mission.vehicle.home_enu_m, float)
     alt = suggest_home(airspace, home[:2])
     hint = (f", e.g. {alt.tolist()}{_restricted_home_note(airspace, alt)}" if alt is not None
-            else " (the planning area has none: no ground-labelled cell -- lawn, street, water, "
-            "parking, footway -- whose column keeps every buffer)")
+            else " (the planning area has none: no reconstructed flat cell at the ground -- "
+            "lawn, street, water, parking, footway or paved `other` -- whose column keeps "
+            "every buffer)")
     i, j, inside = airspace.field.cell_index(home[None, :2])
     if not inside[0]:
         raise InputError(f"{home.round(1).tolist()} is outside the mapped planning area "
@@ -198,8 +226,8 @@ def _check_home(mission: Mission, airspace: Airspace) -> None:
     if np.isposinf(column):
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within the "
                          "largest buffer of ground the proxy does not show (a gap in the "
-                         f"reconstruction: unknown, not free); choose mapped open ground{hint}",
-                         key="vehicle.home_enu_m")
+                         f"reconstruction: unknown, not free): {_gap_advice(mission, airspace, home)}"
+                         f"{hint}", key="vehicle.home_enu_m")
     if column > home[2]:
         raise InputError(f"{home.round(1).tolist()}: the take-off column passes within an "
                          f"obstacle's safety buffer up to {column:.1f} m (trees keep "
