@@ -85,7 +85,13 @@ def test_pause_resume_then_rtl_mid_mission(px4, tmp_path):
                 await _until_item(link, caps[1])
                 assert await vehicle_action(link, flog, "hold", "test")
                 assert await wait_mode(link, "HOLD", 10)
-                await asyncio.sleep(0.5)
+                # Braking from cruise takes a few seconds of PX4's time; on a loaded machine
+                # PX4 runs slower than ×10, so wait for it to stand still (≤ 0.3 m/s) rather
+                # than a fixed wall time (0.5 s gave 1.3 m of braking at load 4).
+                async with asyncio.timeout(15):
+                    async for v in link.telemetry.subscribe_velocity_ned():
+                        if math.hypot(v.north_m_s, v.east_m_s) <= 0.3:
+                            break
                 p0 = await link.telemetry.position()
                 c0 = (await link.mission_raw.mission_progress()).current
                 await asyncio.sleep(1.5)                    # ~15 s of PX4's time
