@@ -39,6 +39,9 @@ def score_table(record: dict, title: str) -> Table:
     for name in ("precision", "completeness", "f_score"):
         for k, v in s[name].items():
             rows.append((f"{name.replace('_', '-')} @ {k}", pct(v)))
+        if name == "completeness":
+            for k, v in s.get("completeness_normal", {}).items():
+                rows.append((f"completeness @ {k}, normals within 45°", pct(v)))
     g = 100 * s["gsd_m"]
     rows.append((f"density NN < GSD ({g:.1f} cm)", pct(s["density"]["gsd"])))
     rows.append((f"density NN < 1.5 GSD ({1.5 * g:.1f} cm)", pct(s["density"]["1.5gsd"])))

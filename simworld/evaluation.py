@@ -15,7 +15,12 @@ spatial matching, CPU dense stereo), which sees only the rendered RGB photos:
    completeness(d) = share of visible GT surface samples within d of a reconstructed target
    point, F = 2PC / (P + C), for d = 5 and 10 cm; density = share of reconstructed target points
    whose nearest neighbour is closer than GSD and 1.5·GSD. ``points_kind`` says whether the
-   dense points or the sparse SfM points were scored.
+   dense points or the sparse SfM points were scored. Beside it, the **normal-aware
+   completeness** (issue 15, :func:`normal_aware_completeness`): a GT sample counts only if a
+   reconstructed target point within d lies on a surface whose normal (estimated on the
+   reconstructed cloud) is within 45° of the sample's. Plain completeness lets wall points near
+   the eaves "complete" the eaves' undersides and roof edges a few centimetres away, which
+   favours dense wall-heavy clouds (the orbit baselines); the normal-aware figure does not.
 
 Which reconstructed points are "target points": those whose closest surface in the whole GT
 scene belongs to the target instance (points on the ground, trees, cars and neighbours are not
@@ -58,6 +63,18 @@ GT_MIN_COS = 0.087
 # Ray origins start this far off the surface so a ray does not hit its own face (float32 rays).
 RAY_OFFSET_M = 2e-3
 POINTS_KIND = "sparse"
+# Normal-aware completeness: largest angle between a GT sample's normal and the estimated normal
+# of the reconstructed point that completes it (unsigned: PCA normals have no side), and the
+# neighbourhood of the normal estimate (open3d's hybrid search: within the radius, at most
+# max_nn neighbours). 10 cm is the coarser threshold: a plane's points are 1-2 cm apart in the
+# dense clouds, so ~30 neighbours span a few centimetres and the normal bends only that close
+# to an edge.
+NORMAL_MAX_ANGLE_DEG = 45.0
+NORMAL_RADIUS_M = 0.10
+NORMAL_MAX_NN = 30
+# GT sample normals are grouped by direction (rounded to this) so each group is matched against
+# the reconstructed points whose normals agree with it in one nearest-neighbour query.
+_NORMAL_GROUP_DECIMALS = 2
 
 
 # ------------------------------------------------------------------------------- ground truth
@@ -169,6 +186,51 @@ def cloud_to_cloud_distance(src_enu: np.ndarray, dst_enu: np.ndarray) -> np.ndar
     return np.asarray(_cloud(src).compute_point_cloud_distance(_cloud(dst)))
 
 
+def estimate_normals(points_enu: np.ndarray, radius_m: float = NORMAL_RADIUS_M,
+                     max_nn: int = NORMAL_MAX_NN) -> np.ndarray:
+    """(k, 3) unit normals of a point cloud (open3d's PCA of each point's neighbourhood;
+    sign arbitrary); zeros where a point has fewer than 3 neighbours."""
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    if len(p) < 3:
+        return np.zeros_like(p)
+    cloud = _cloud(p)
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius_m, max_nn=max_nn))
+    return np.asarray(cloud.normals)
+
+
+def normal_aware_completeness(points_enu: np.ndarray, normals: np.ndarray,
+                              gt: GroundTruthSurface,
+                              thresholds_m: tuple[float, ...] = THRESHOLDS_M,
+                              max_angle_deg: float = NORMAL_MAX_ANGLE_DEG) -> dict[str, float]:
+    """Share of the GT samples with a reconstructed point within d whose normal agrees with the
+    sample's within ``max_angle_deg`` (either sign), per threshold ("5cm", "10cm").
+
+    ``points_enu`` (k, 3) the reconstructed target points, ``normals`` (k, 3) their estimated
+    unit normals (:func:`estimate_normals`). Exact for each group of GT samples sharing a normal
+    direction (rounded to ``_NORMAL_GROUP_DECIMALS``): the distance to the nearest agreeing point.
+    """
+    p = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    k = len(gt.points_enu)
+    dist = np.full(k, np.inf)
+    if len(p) and k:
+        g = np.asarray(gt.normals, dtype=np.float64)
+        # One sign per direction (n and -n agree with the same points).
+        flip = (g[:, 2] < 0) | ((g[:, 2] == 0) & ((g[:, 1] < 0) | ((g[:, 1] == 0) & (g[:, 0] < 0))))
+        g = np.where(flip[:, None], -g, g)
+        keys, group = np.unique(np.round(g, _NORMAL_GROUP_DECIMALS), axis=0, return_inverse=True)
+        group = group.reshape(-1)
+        cos_min = np.cos(np.radians(max_angle_deg))
+        for j in range(len(keys)):
+            members = np.flatnonzero(group == j)
+            direction = g[members].mean(axis=0)
+            direction /= np.linalg.norm(direction)
+            agree = np.abs(n @ direction) >= cos_min
+            if agree.any():
+                dist[members] = cloud_to_cloud_distance(gt.points_enu[members], p[agree])
+    return {_cm(d): float(np.mean(dist <= d)) if k else 0.0 for d in thresholds_m}
+
+
 def _cm(d_m: float) -> str:
     return f"{round(d_m * 100):d}cm"
 
@@ -186,6 +248,7 @@ class PointScores:
     gt_samples: int
     precision: dict[str, float]
     completeness: dict[str, float]
+    completeness_normal: dict[str, float]
     f_score: dict[str, float]
     density: dict[str, float]
     gsd_m: float
@@ -210,6 +273,7 @@ def score_points(points_enu: np.ndarray, scene, gt: GroundTruthSurface, gsd_m: f
         if len(p) else np.zeros(0, bool)
     tp, tdist = p[on_target], dist[on_target]
     gt_dist = cloud_to_cloud_distance(gt.points_enu, tp)
+    comp_normal = normal_aware_completeness(tp, estimate_normals(tp), gt, thresholds_m)
     prec, comp, fs = {}, {}, {}
     for d in thresholds_m:
         P = float(np.mean(tdist <= d)) if len(tp) else 0.0
@@ -223,7 +287,7 @@ def score_points(points_enu: np.ndarray, scene, gt: GroundTruthSurface, gsd_m: f
                "1.5gsd": float(np.mean(nn < 1.5 * gsd_m)) if len(tp) else 0.0}
     return PointScores(points_kind=points_kind, num_points=len(p), num_target_points=len(tp),
                        gt_samples=len(gt.points_enu), precision=prec, completeness=comp,
-                       f_score=fs, density=density, gsd_m=float(gsd_m),
+                       completeness_normal=comp_normal, f_score=fs, density=density, gsd_m=float(gsd_m),
                        mean_nn_distance_m=float(finite.mean()) if len(finite) else None,
                        std_nn_distance_m=float(finite.std()) if len(finite) else None)
 

@@ -320,3 +320,54 @@ def test_pose_priors_for_spatial_matching_are_the_planned_positions(tmp_path):
     assert sorted(priors) == list(caps.names)
     for name, pos in zip(caps.names, caps.positions_enu):
         assert np.allclose(priors[name], pos)
+
+
+def _plane_grid(u: np.ndarray, v: np.ndarray, axes: str) -> np.ndarray:
+    """Points of a grid: ``axes`` "yz" -> the wall x = 0, "xy" -> the eave z = 1."""
+    uu, vv = (a.ravel() for a in np.meshgrid(u, v))
+    zero, one = np.zeros(uu.size), np.ones(uu.size)
+    return (np.column_stack([zero, uu, vv]) if axes == "yz"
+            else np.column_stack([vv, uu, one]))
+
+
+def test_normal_aware_completeness_at_an_edge():
+    """A wall (x = 0, 0 <= z <= 1) and an eave (z = 1, 0.01 <= x <= 1) meeting at the edge
+    x = 0, z = 1; GT samples every 2 cm. Only the wall reconstructed (1 cm grid): plain
+    completeness counts the eave's samples within d of the wall's top as complete, the
+    normal-aware one does not; with both planes reconstructed both are 1."""
+    s = np.arange(0.0, 1.0 + 1e-9, 0.02)
+    wall_gt = _plane_grid(s, s, "yz")
+    eave_gt = _plane_grid(s, s[1:], "xy")           # x from 0.02: no sample on the edge
+    gt = E.GroundTruthSurface(np.concatenate([wall_gt, eave_gt]),
+                              np.concatenate([np.tile([1.0, 0, 0], (len(wall_gt), 1)),
+                                              np.tile([0, 0, 1.0], (len(eave_gt), 1))]),
+                              0.02, len(wall_gt) + len(eave_gt))
+    fine = np.arange(0.0, 1.0 + 1e-9, 0.01)
+    wall = _plane_grid(fine, fine, "yz")
+    wall_share = len(wall_gt) / len(gt.points_enu)
+    normals = E.estimate_normals(wall)
+    assert np.abs(normals[:, 0]) == pytest.approx(1.0, abs=1e-6)     # the wall's normal
+    aware = E.normal_aware_completeness(wall, normals, gt)
+    plain = {k: float(np.mean(E.cloud_to_cloud_distance(gt.points_enu, wall) <= d))
+             for k, d in (("5cm", 0.05), ("10cm", 0.10))}
+    # Eave samples at x = 0.02..d are within d of the wall's top edge: 2 and 5 of 50 columns.
+    for key, columns in (("5cm", 2), ("10cm", 5)):
+        assert plain[key] == pytest.approx(wall_share + (1 - wall_share) * columns / 50)
+        assert aware[key] == pytest.approx(wall_share)
+    # Both planes reconstructed: the normals bend near the edge, but an agreeing point lies
+    # within d of every sample.
+    both = np.concatenate([wall, _plane_grid(fine, fine[1:], "xy")])
+    assert E.normal_aware_completeness(both, E.estimate_normals(both), gt) == {"5cm": 1.0,
+                                                                               "10cm": 1.0}
+    # No points, or no agreeing normals: nothing is complete.
+    assert E.normal_aware_completeness(np.zeros((0, 3)), np.zeros((0, 3)), gt)["10cm"] == 0.0
+    tilted = np.tile([0.0, 1.0, 0.0], (len(wall), 1))               # normals along the wall
+    assert E.normal_aware_completeness(wall, tilted, gt)["10cm"] == 0.0
+
+
+def test_perfect_points_are_normal_aware_complete(stacked, stacked_gt):
+    # Normals estimated on the 3 cm GT samples bend within a few cm of the boxes' edges, where
+    # a face's own samples are near too: 99.4 % / 99.9 % (measured), not exactly 1.
+    s = E.score_points(stacked_gt.points_enu, stacked, stacked_gt, gsd_m=0.02)
+    assert s.completeness_normal["5cm"] > 0.99 and s.completeness_normal["10cm"] > 0.998
+    assert all(s.completeness_normal[k] <= s.completeness[k] for k in s.completeness)

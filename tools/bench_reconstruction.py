@@ -145,6 +145,10 @@ def _scores_row(label: str, images: int, s: dict, d: dict | None) -> dict:
             "precision_5": 100 * s["precision"]["5cm"], "precision_10": 100 * s["precision"]["10cm"],
             "completeness_5": 100 * s["completeness"]["5cm"],
             "completeness_10": 100 * s["completeness"]["10cm"],
+            "completeness_normal_5": 100 * s["completeness_normal"]["5cm"]
+            if "completeness_normal" in s else None,
+            "completeness_normal_10": 100 * s["completeness_normal"]["10cm"]
+            if "completeness_normal" in s else None,
             "f_5": 100 * s["f_score"]["5cm"], "f_10": 100 * s["f_score"]["10cm"],
             "target_points": s["num_target_points"],
             "s_per_photo": d.get("seconds_per_image") if d else None,
@@ -196,6 +200,8 @@ COLUMNS = [("Method", "method", "{}"), ("Images", "images", "{}"),
            ("Prec. 5 cm", "precision_5", "{:.1f}"), ("Prec. 10 cm", "precision_10", "{:.1f}"),
            ("Compl. 5 cm", "completeness_5", "{:.1f}"),
            ("Compl. 10 cm", "completeness_10", "{:.1f}"),
+           ("Compl. 5 cm, normals", "completeness_normal_5", "{:.1f}"),
+           ("Compl. 10 cm, normals", "completeness_normal_10", "{:.1f}"),
            ("F 5 cm", "f_5", "{:.1f}"), ("F 10 cm", "f_10", "{:.1f}"),
            ("Target pts", "target_points", "{}"), ("Consistent px %", "valid_px", "{:.1f}"),
            ("Sparse compl. 10 cm", "sparse_c10", "{:.1f}"),
@@ -219,7 +225,8 @@ GAP_COLUMNS = [("Method", "method", "{}"),
                ("Consistent px", "valid_px", "{:.1f}")]
 SUBSET_COLUMNS = [c for c in COLUMNS if c[1] in (
     "method", "images", "density_gsd", "precision_5", "precision_10", "completeness_5",
-    "completeness_10", "f_5", "f_10", "target_points", "valid_px", "s_per_photo")]
+    "completeness_10", "completeness_normal_5", "completeness_normal_10", "f_5", "f_10",
+    "target_points", "valid_px", "s_per_photo")]
 
 
 def markdown(rows: list[dict], columns=COLUMNS) -> str:
@@ -303,6 +310,20 @@ def main(argv=None) -> int:
                 str(plan_dir / "evaluation" / "points_enu.ply")).points)
             rec["completeness_by_surface_10cm"] = E.completeness_by_surface(pts, inp.scene,
                                                                             gt_cache[key])
+            write_json(ev_path, rec)
+        if "completeness_normal" not in rec["scores"]:
+            # Records written before the normal-aware completeness: computed from the cloud.
+            import open3d as o3d
+
+            inp = E.load_plan_input(plan_dir)
+            key = inp.scene_source
+            if key not in gt_cache:
+                gt_cache[key] = E.visible_target_surface(inp.scene)
+            pts = np.asarray(o3d.io.read_point_cloud(
+                str(plan_dir / "evaluation" / "points_enu.ply")).points)
+            rec["scores"]["completeness_normal"] = E.score_points(
+                pts, inp.scene, gt_cache[key], rec["scores"]["gsd_m"],
+                points_kind=rec["points_kind"]).completeness_normal
             write_json(ev_path, rec)
         if rec.get("points_kind") == "dense" and "coverage_ceiling" not in rec:
             # Records written before the ceiling existed: computed from the plan's captures.
