@@ -34,7 +34,9 @@ class Case:
 
     ``expect``: substrings the error line must contain (case-insensitive), e.g. the file name,
     the key and the offending value. ``watch``: folder that must be unchanged afterwards.
-    ``xfail``: reason, where the fix belongs to code being rewritten elsewhere."""
+    ``xfail``: reason, where the fix belongs to code being rewritten elsewhere.
+    ``in_process``: run by calling the CLI app in the test process (tests/test_fuzz.py) rather
+    than as a `gcs` process; set for mission-loader cases (see ``IN_PROCESS_FAMILIES``)."""
     family: str
     name: str
     argv: tuple[str, ...]
@@ -43,6 +45,7 @@ class Case:
     slow: bool = False
     xfail: str | None = None
     timeout_s: float = 60.0
+    in_process: bool = False
 
     @property
     def id(self) -> str:
@@ -144,6 +147,20 @@ def build_base(root: Path) -> Base:
 
 # ----------------------------------------------------------------------------- helpers
 
+# Families whose cases stop in the mission loader (planning.config.load_mission, called by
+# `gcs plan` before anything heavy is imported): as processes they cost ~0.5 s CPU each, nearly
+# all of it Python start-up and imports, for a check that takes milliseconds. They run in the
+# test process through the same CLI app (same argv, exit code, one line, unchanged folder);
+# the cases in ``KEEP_AS_PROCESS`` stay real `gcs` processes, so the loader's errors are still
+# seen end to end (console script, stderr, exit status) for each kind of failure.
+IN_PROCESS_FAMILIES = ("mission-value", "mission-file")
+KEEP_AS_PROCESS = {
+    "mission-value": {"scene.origin_lat_deg=wrong-type", "scene.origin_lon_deg=nan",
+                      "scene.origin_alt_m=huge", "scene.origin_lat_deg=inf"},
+    "mission-file": {"empty", "binary", "truncated-50", "unknown-section", "missing-scene.proxy",
+                     "proxy-missing", "extends-loop", "mission-is-folder", "mission-missing"},
+}
+
 
 class _Builder:
     """Collects cases; ``folder()`` gives each case its own directory."""
@@ -158,6 +175,8 @@ class _Builder:
         return d
 
     def add(self, family: str, name: str, argv, expect, watch: Path, **kw) -> None:
+        kw.setdefault("in_process", family in IN_PROCESS_FAMILIES
+                      and name not in KEEP_AS_PROCESS.get(family, ()))
         self.cases.append(Case(family, name, tuple(str(a) for a in argv),
                                tuple(str(e) for e in expect), watch, **kw))
 

@@ -1,4 +1,4 @@
-"""Bad input across every command, as real `gcs` processes (cases: tests/fuzz_cases.py).
+"""Bad input across every command, as `gcs` processes (cases: tests/fuzz_cases.py).
 
 For each case: exit code 2, exactly one output line ``error: ...`` naming what the case says
 (file, key, value, what is allowed), no traceback, and the case's folder — its inputs and where
@@ -8,19 +8,32 @@ test prints the number of cases and every failure with its command line.
 
 Cases marked ``xfail`` name the fix they wait for (code being rewritten elsewhere); they are
 run and reported, and fail the test only if they unexpectedly pass (then drop the mark).
+
+Cases that stop in the mission loader (``Case.in_process``, see ``fuzz_cases.IN_PROCESS_FAMILIES``)
+call the same CLI app in this process, one after another, with the same argv and working
+folder: the same checks apply to its exit status, to what it printed on stdout and stderr and
+to the log records a process would have printed (WARNING and above), and an exception escaping
+the app counts as a traceback. A few of them stay real processes (``KEEP_AS_PROCESS``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
+import logging
 import os
 import re
 import subprocess
 import sys
 import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from unittest import mock
 
 import pytest
+from typer.main import get_command as _typer_get_command
 
 from fuzz_cases import ROOT, Case, build_base, build_cases, tree_state
 
@@ -37,20 +50,70 @@ def fuzz(tmp_path_factory):
     return base, cases
 
 
-def check(case: Case) -> str | None:
-    """Run one case; None if it failed cleanly as required, else what went wrong."""
-    before = tree_state(case.watch)
+def _run_process(case: Case) -> tuple[int | None, str]:
+    """`gcs ARGV` as a process: exit code (None: no answer in time) and stdout + stderr."""
     env = dict(os.environ, COLUMNS="100", NO_COLOR="1", TERM="dumb")
     try:
         r = subprocess.run([GCS, *case.argv], capture_output=True, text=True, cwd=ROOT,
                            timeout=case.timeout_s, env=env, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
+        return None, ""
+    return r.returncode, r.stdout + r.stderr
+
+
+@functools.cache
+def _click_command(app):
+    return _typer_get_command(app)
+
+
+def _run_in_process(case: Case) -> tuple[int | None, str]:
+    """The CLI app the `gcs` script calls, here (main thread only: it redirects sys.stdout,
+    sys.stderr and the working folder). Returns the exit status and everything printed,
+    including log records of WARNING and above (a process prints them on stderr, see
+    gcs.cli._main) and the traceback of anything escaping the app."""
+    import typer
+
+    from gcs.cli import app
+
+    buf = io.StringIO()
+    handler = logging.StreamHandler(buf)
+    handler.setLevel(logging.WARNING)
+    root, py_warnings = logging.getLogger(), logging.getLogger("py.warnings")
+    py_warnings_level = py_warnings.level
+    root.addHandler(handler)
+    code: int | None = 1
+    try:
+        # typer rebuilds the click command tree from the signatures on every call (~80 % of
+        # an in-process case's time, profiled); a process builds it once too.
+        with contextlib.chdir(ROOT), contextlib.redirect_stdout(buf), \
+                contextlib.redirect_stderr(buf), \
+                mock.patch.object(typer.main, "get_command", _click_command):
+            try:
+                app(list(case.argv), prog_name="gcs")
+            except SystemExit as e:
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+            except BaseException:           # noqa: BLE001 - a process would print it and die
+                buf.write(traceback.format_exc())
+    finally:
+        # gcs.cli._main routes Python warnings into logging for the process's lifetime; this
+        # process goes on running other tests.
+        root.removeHandler(handler)
+        logging.captureWarnings(False)
+        py_warnings.setLevel(py_warnings_level)
+    return code, buf.getvalue()
+
+
+def check(case: Case) -> str | None:
+    """Run one case; None if it failed cleanly as required, else what went wrong."""
+    before = tree_state(case.watch)
+    code, out = (_run_in_process if case.in_process else _run_process)(case)
+    if code is None:
         return f"no answer within {case.timeout_s:.0f} s"
-    out = (r.stdout + r.stderr).strip()
+    out = out.strip()
     lines = [line for line in out.splitlines() if line.strip()]
     problems = []
-    if r.returncode != 2:
-        problems.append(f"exit code {r.returncode}")
+    if code != 2:
+        problems.append(f"exit code {code}")
     if "Traceback" in out:
         problems.append("traceback")
     if len(lines) != 1:
@@ -72,8 +135,12 @@ def check(case: Case) -> str | None:
 
 def _run_all(cases: list[Case]) -> tuple[list[tuple[Case, str]], list[Case], float]:
     t0 = time.perf_counter()
+    here = {i: check(c) for i, c in enumerate(cases) if c.in_process}
+    wall_here = time.perf_counter() - t0
     with ThreadPoolExecutor(WORKERS) as pool:
-        results = list(pool.map(check, cases))
+        apart = dict(zip((i for i, c in enumerate(cases) if not c.in_process),
+                         pool.map(check, [c for c in cases if not c.in_process])))
+    results = [here[i] if i in here else apart[i] for i in range(len(cases))]
     wall = time.perf_counter() - t0
     failures = [(c, why) for c, why in zip(cases, results) if why and not c.xfail]
     xpassed = [c for c, why in zip(cases, results) if c.xfail and why is None]
@@ -81,7 +148,9 @@ def _run_all(cases: list[Case]) -> tuple[list[tuple[Case, str]], list[Case], flo
     by_family: dict[str, int] = {}
     for c in cases:
         by_family[c.family] = by_family.get(c.family, 0) + 1
-    print(f"\nfuzz: {len(cases)} cases in {wall:.1f} s ({WORKERS} processes at a time): "
+    print(f"\nfuzz: {len(here)} loader cases in this process in {wall_here:.1f} s, "
+          f"{len(apart)} as processes in {wall - wall_here:.1f} s")
+    print(f"fuzz: {len(cases)} cases in {wall:.1f} s ({WORKERS} processes at a time): "
           + ", ".join(f"{k} {v}" for k, v in by_family.items()))
     for c, why in xfailed:
         print(f"  xfail {c.id}: {why}\n        waits for: {c.xfail}")
@@ -100,8 +169,9 @@ def _assert_clean(base_state_before, base, failures, xpassed):
     assert not xpassed, f"{len(xpassed)} xfail case(s) pass now: drop their marks"
 
 
-# About 1.5 min on two idle cores (206 processes of ~0.5 s CPU each); a loaded machine needs
-# more than the suite's 600 s default.
+# About 1.5 min on two cores (164 processes of ~0.5 s CPU each, 42 loader cases in this process
+# in 0.3 s); a loaded machine needs more than the suite's 600 s default. The long tail: 107 s
+# (234 processes, 262 loader cases here in 0.6 s; they cost 72 s as processes), load ~2.
 @pytest.mark.timeout(1800)
 def test_fuzz_fast(fuzz):
     base, cases = fuzz
