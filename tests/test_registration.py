@@ -15,6 +15,7 @@ skipped (not what this test is about).
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
@@ -26,22 +27,29 @@ from simworld.synthetic import SyntheticScene
 
 from conftest import write_mission
 
+# Opt-in cases: about 100 s of CPU each on an idle 2-core VM (15 min on the loaded one), more
+# than `make test` (kept under 20 min on 2 cores) can pay for all five. Run them with
+# GCS_REGISTRATION_TESTS=1; tools/bench_reconstruction.py reports the same registrations for the
+# House plans. The L-shape plan at ee6ee5c registered 41 of 42 photos (its first photo hung on
+# one neighbour); since the anchoring repair (planning/connectivity.py) its plan drops that
+# photo and the last one.
+OPT_IN = pytest.mark.skipif(not os.environ.get("GCS_REGISTRATION_TESTS"),
+                            reason="registration of rendered plans: opt-in "
+                                   "(GCS_REGISTRATION_TESTS=1), ~100 s per case")
+
 # (scene, seed, base mission, extra TOML): both embedded scenes, a jittered House, and two
 # randomised layouts the planner's missions never use (seed 3's target as in
-# test_plan_invariants; seed 8's seed point on its target's roof).
-CASES = [("house", 0, "house", ""), ("lshape", 0, "lshape", ""), ("house", 3, "house_bcs", ""),
-         ("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n"),
-         ("random", 8, "house", "[target]\nseed_enu_m = [0.89, -14.06, 5.0]\n")]
+# test_plan_invariants; seed 8's seed point on its target's roof). The House (~80 photos) and
+# random layout 8 (~31 photos, the cheapest case) run by default; the other three are opt-in.
+CASES = [pytest.param("house", 0, "house", "", id="house-0"),
+         pytest.param("lshape", 0, "lshape", "", id="lshape-0", marks=OPT_IN),
+         pytest.param("house", 3, "house_bcs", "", id="house-3-bcs", marks=OPT_IN),
+         pytest.param("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n",
+                      id="random-3", marks=OPT_IN),
+         pytest.param("random", 8, "house", "[target]\nseed_enu_m = [0.89, -14.06, 5.0]\n",
+                      id="random-8")]
 
 
-# Opt-in: about 100 s of CPU per case on an idle 2-core VM (15 min on the loaded one). The
-# L-shape plan at ee6ee5c registered 41 of 42 photos (its first photo hung on one neighbour);
-# since the anchoring repair (planning/connectivity.py) its plan drops that photo and the last
-# one. Run with GCS_REGISTRATION_TESTS=1; tools/bench_reconstruction.py reports the same
-# registrations for the House plans.
-@pytest.mark.skipif(not os.environ.get("GCS_REGISTRATION_TESTS"),
-                    reason="registration of rendered plans: opt-in (GCS_REGISTRATION_TESTS=1), "
-                           "~100 s per case")
 @pytest.mark.slow
 @pytest.mark.timeout(3600)      # plan + 30-90 renders + SIFT + mapping: 35 min on the loaded VM
 @pytest.mark.parametrize("scene_name, seed, base, extra", CASES)
@@ -56,12 +64,15 @@ def test_global_plan_registers_every_photo_in_one_model(tmp_path, scene_name, se
     caps = R.Captures.from_arrays(traj.positions[cap], traj.yaw_deg[cap], traj.pitch_deg[cap])
     camera = mission.camera
     scene = SyntheticScene.from_ply(mission.scene.ground_truth)
+    t0 = time.perf_counter()
     E.render_captures(scene, camera, caps, tmp_path / "images")
+    t_render = time.perf_counter() - t0
     sfm = R.reconstruct(tmp_path / "images", caps, camera, tmp_path / "sfm",
                         R.ReconstructionOptions(spatial=False, sequential_overlap=con["window"]))
     s = sfm.summary()
     print(f"{scene_name}:{seed} {s['registered']}/{s['images']} registered, {s['models']} "
-          f"model(s), {con['repair_images']} repair photos, {con['repair_dropped_images']} dropped")
+          f"model(s), {con['repair_images']} repair photos, {con['repair_dropped_images']} dropped; "
+          f"render {t_render:.0f} s, " + ", ".join(f"{k} {v:.0f} s" for k, v in sfm.timings_s.items()))
     assert s["registered"] == s["images"] == len(caps)
     assert s["models"] == 1
     assert s["alignment_rmse_m"] < 0.5
