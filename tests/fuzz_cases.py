@@ -36,7 +36,7 @@ class Case:
     the key and the offending value. ``watch``: folder that must be unchanged afterwards.
     ``xfail``: reason, where the fix belongs to code being rewritten elsewhere.
     ``in_process``: run by calling the CLI app in the test process (tests/test_fuzz.py) rather
-    than as a `gcs` process; set for mission-loader cases (see ``IN_PROCESS_FAMILIES``)."""
+    than as a `gcs` process; set for input-reader cases (see ``IN_PROCESS_FAMILIES``)."""
     family: str
     name: str
     argv: tuple[str, ...]
@@ -147,18 +147,28 @@ def build_base(root: Path) -> Base:
 
 # ----------------------------------------------------------------------------- helpers
 
-# Families whose cases stop in the mission loader (planning.config.load_mission, called by
-# `gcs plan` before anything heavy is imported): as processes they cost ~0.5 s CPU each, nearly
-# all of it Python start-up and imports, for a check that takes milliseconds. They run in the
-# test process through the same CLI app (same argv, exit code, one line, unchanged folder);
-# the cases in ``KEEP_AS_PROCESS`` stay real `gcs` processes, so the loader's errors are still
-# seen end to end (console script, stderr, exit status) for each kind of failure.
-IN_PROCESS_FAMILIES = ("mission-value", "mission-file")
+# Families whose cases stop in an input reader before any work: the mission loader
+# (planning.config.load_mission, called by `gcs plan` before anything heavy is imported), the
+# proxy PLY reader (`gcs plan`, `gcs osm-overlay`), the QGroundControl .plan reader (`gcs
+# import-plan`), the LAS / CityJSON / XYZ readers (`gcs import-proxy`) and the OSM readers (`gcs
+# osm-overlay`). As processes they cost 0.5-1.5 s CPU each, nearly all of it Python start-up and
+# imports, for a check that takes milliseconds. They run in the test process through the same
+# CLI app (same argv, exit code, one line, unchanged folder; tests/test_fuzz.py); the cases in
+# ``KEEP_AS_PROCESS`` stay real `gcs` processes, so each reader's errors are still seen end to
+# end (console script, stderr, exit status), and so do xfail cases (a reader that accepts the
+# breakage goes on working, and only a process can be stopped at its timeout).
+IN_PROCESS_FAMILIES = ("mission-value", "mission-file", "proxy-ply", "qgc-plan", "import-proxy",
+                       "osm")
 KEEP_AS_PROCESS = {
     "mission-value": {"scene.origin_lat_deg=wrong-type", "scene.origin_lon_deg=nan",
                       "scene.origin_alt_m=huge", "scene.origin_lat_deg=inf"},
     "mission-file": {"empty", "binary", "truncated-50", "unknown-section", "missing-scene.proxy",
                      "proxy-missing", "extends-loop", "mission-is-folder", "mission-missing"},
+    "proxy-ply": {"empty[plan]", "truncated[plan]", "nan-x[plan]", "no-label[osm-overlay]"},
+    "qgc-plan": {"empty", "truncated", "home-nan", "missing"},
+    "import-proxy": {"las-empty", "laz-real-truncated", "wrong-crs-4326", "cityjson-truncated",
+                     "xyz-text-column", "missing-file"},
+    "osm": {"empty", "truncated-xml", "pbf-real-truncated", "map-unknown-label"},
 }
 
 
@@ -175,7 +185,7 @@ class _Builder:
         return d
 
     def add(self, family: str, name: str, argv, expect, watch: Path, **kw) -> None:
-        kw.setdefault("in_process", family in IN_PROCESS_FAMILIES
+        kw.setdefault("in_process", family in IN_PROCESS_FAMILIES and not kw.get("xfail")
                       and name not in KEEP_AS_PROCESS.get(family, ()))
         self.cases.append(Case(family, name, tuple(str(a) for a in argv),
                                tuple(str(e) for e in expect), watch, **kw))

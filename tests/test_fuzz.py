@@ -9,16 +9,20 @@ test prints the number of cases and every failure with its command line.
 Cases marked ``xfail`` name the fix they wait for (code being rewritten elsewhere); they are
 run and reported, and fail the test only if they unexpectedly pass (then drop the mark).
 
-Cases that stop in the mission loader (``Case.in_process``, see ``fuzz_cases.IN_PROCESS_FAMILIES``)
+Cases whose command stops in an input reader (``Case.in_process``: the mission loader, the
+proxy, QGroundControl, LAS / CityJSON and OSM readers, see ``fuzz_cases.IN_PROCESS_FAMILIES``)
 call the same CLI app in this process, one after another, with the same argv and working
-folder: the same checks apply to its exit status, to what it printed on stdout and stderr and
-to the log records a process would have printed (WARNING and above), and an exception escaping
-the app counts as a traceback. A few of them stay real processes (``KEEP_AS_PROCESS``).
+folder: the same checks apply to its exit status, to what it printed (Python's sys.stdout and
+sys.stderr, C code's file descriptors 1 and 2, and the log records a process would have
+printed, WARNING and above), and an exception escaping the app counts as a traceback. A few of
+each family stay real processes (``KEEP_AS_PROCESS``), and so do the xfail cases (a reader that
+accepts the breakage goes on working, under the process's timeout).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import io
 import logging
@@ -26,6 +30,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
@@ -39,6 +44,7 @@ from fuzz_cases import ROOT, Case, build_base, build_cases, tree_state
 
 GCS = str(Path(sys.executable).parent / "gcs")
 WORKERS = 2
+_LIBC = ctypes.CDLL(None)
 
 
 @pytest.fixture(scope="module")
@@ -68,14 +74,21 @@ def _click_command(app):
 
 def _run_in_process(case: Case) -> tuple[int | None, str]:
     """The CLI app the `gcs` script calls, here (main thread only: it redirects sys.stdout,
-    sys.stderr and the working folder). Returns the exit status and everything printed,
-    including log records of WARNING and above (a process prints them on stderr, see
-    gcs.cli._main) and the traceback of anything escaping the app."""
+    sys.stderr, file descriptors 1 and 2 and the working folder). Returns the exit status and
+    everything printed: Python's and C libraries' output, log records of WARNING and above (a
+    process prints them on stderr, see gcs.cli._main) and the traceback of anything escaping
+    the app."""
     import typer
 
     from gcs.cli import app
 
     buf = io.StringIO()
+    fd_out = tempfile.TemporaryFile()           # what C code writes on file descriptors 1, 2
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved_fds = os.dup(1), os.dup(2)
+    os.dup2(fd_out.fileno(), 1)
+    os.dup2(fd_out.fileno(), 2)
     handler = logging.StreamHandler(buf)
     handler.setLevel(logging.WARNING)
     root, py_warnings = logging.getLogger(), logging.getLogger("py.warnings")
@@ -95,12 +108,20 @@ def _run_in_process(case: Case) -> tuple[int | None, str]:
             except BaseException:           # noqa: BLE001 - a process would print it and die
                 buf.write(traceback.format_exc())
     finally:
+        _LIBC.fflush(None)                      # C stdio buffers, before the fds go back
+        os.dup2(saved_fds[0], 1)
+        os.dup2(saved_fds[1], 2)
+        for fd in saved_fds:
+            os.close(fd)
         # gcs.cli._main routes Python warnings into logging for the process's lifetime; this
         # process goes on running other tests.
         root.removeHandler(handler)
         logging.captureWarnings(False)
         py_warnings.setLevel(py_warnings_level)
-    return code, buf.getvalue()
+    fd_out.seek(0)
+    c_text = fd_out.read().decode("utf-8", "replace")
+    fd_out.close()
+    return code, buf.getvalue() + c_text
 
 
 def check(case: Case) -> str | None:
@@ -148,7 +169,7 @@ def _run_all(cases: list[Case]) -> tuple[list[tuple[Case, str]], list[Case], flo
     by_family: dict[str, int] = {}
     for c in cases:
         by_family[c.family] = by_family.get(c.family, 0) + 1
-    print(f"\nfuzz: {len(here)} loader cases in this process in {wall_here:.1f} s, "
+    print(f"\nfuzz: {len(here)} input-reader cases in this process in {wall_here:.1f} s, "
           f"{len(apart)} as processes in {wall - wall_here:.1f} s")
     print(f"fuzz: {len(cases)} cases in {wall:.1f} s ({WORKERS} processes at a time): "
           + ", ".join(f"{k} {v}" for k, v in by_family.items()))
@@ -169,9 +190,10 @@ def _assert_clean(base_state_before, base, failures, xpassed):
     assert not xpassed, f"{len(xpassed)} xfail case(s) pass now: drop their marks"
 
 
-# About 1.5 min on two cores (164 processes of ~0.5 s CPU each, 42 loader cases in this process
-# in 0.3 s); a loaded machine needs more than the suite's 600 s default. The long tail: 107 s
-# (234 processes, 262 loader cases here in 0.6 s; they cost 72 s as processes), load ~2.
+# About 1 min on two cores at load ~3 (135 processes of ~0.5-1.5 s CPU each; 71 input-reader
+# cases in this process in 0.4 s, 44 s as processes); a loaded machine needs more than the
+# suite's 600 s default. The long tail: 143 s (166 processes; 330 input-reader cases here in
+# 2-3 s, 144 s as processes), same load.
 @pytest.mark.timeout(1800)
 def test_fuzz_fast(fuzz):
     base, cases = fuzz
