@@ -1,4 +1,4 @@
-"""Bad input across every command, as `gcs` processes (cases: tests/fuzz_cases.py).
+"""Bad input across every command, through the `gcs` command line (cases: tests/fuzz_cases.py).
 
 For each case: exit code 2, exactly one output line ``error: ...`` naming what the case says
 (file, key, value, what is allowed), no traceback, and the case's folder — its inputs and where
