@@ -157,8 +157,13 @@ def build_base(root: Path) -> Base:
 # ``KEEP_AS_PROCESS`` stay real `gcs` processes, so each reader's errors are still seen end to
 # end (console script, stderr, exit status), and so do xfail cases (a reader that accepts the
 # breakage goes on working, and only a process can be stopped at its timeout).
-IN_PROCESS_FAMILIES = ("mission-value", "mission-file", "proxy-ply", "qgc-plan", "import-proxy",
-                       "osm")
+#
+# Broken plan directories too, for the commands that only read and write files (the plan
+# reader, planning.plan_file.read_plan): the link and simulator commands stay processes.
+# family: the commands run in process (None: all).
+IN_PROCESS_FAMILIES = {"mission-value": None, "mission-file": None, "proxy-ply": None,
+                       "qgc-plan": None, "import-proxy": None, "osm": None,
+                       "plan-dir": ("export", "report", "preview", "evaluate")}
 KEEP_AS_PROCESS = {
     "mission-value": {"scene.origin_lat_deg=wrong-type", "scene.origin_lon_deg=nan",
                       "scene.origin_alt_m=huge", "scene.origin_lat_deg=inf"},
@@ -169,6 +174,8 @@ KEEP_AS_PROCESS = {
     "import-proxy": {"las-empty", "laz-real-truncated", "wrong-crs-4326", "cityjson-truncated",
                      "xyz-text-column", "missing-file"},
     "osm": {"empty", "truncated-xml", "pbf-real-truncated", "map-unknown-label"},
+    "plan-dir": {"no-plan-json[export]", "truncated-plan-json[report]",
+                 "waypoint-enu-nan[preview]", "no-plan-json[evaluate]", "dir-missing[report]"},
 }
 
 
@@ -185,8 +192,9 @@ class _Builder:
         return d
 
     def add(self, family: str, name: str, argv, expect, watch: Path, **kw) -> None:
-        kw.setdefault("in_process", family in IN_PROCESS_FAMILIES and not kw.get("xfail")
-                      and name not in KEEP_AS_PROCESS.get(family, ()))
+        commands = IN_PROCESS_FAMILIES.get(family, ())
+        kw.setdefault("in_process", (commands is None or str(argv[0]) in commands)
+                      and not kw.get("xfail") and name not in KEEP_AS_PROCESS.get(family, ()))
         self.cases.append(Case(family, name, tuple(str(a) for a in argv),
                                tuple(str(e) for e in expect), watch, **kw))
 

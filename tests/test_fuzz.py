@@ -10,7 +10,8 @@ Cases marked ``xfail`` name the fix they wait for (code being rewritten elsewher
 run and reported, and fail the test only if they unexpectedly pass (then drop the mark).
 
 Cases whose command stops in an input reader (``Case.in_process``: the mission loader, the
-proxy, QGroundControl, LAS / CityJSON and OSM readers, see ``fuzz_cases.IN_PROCESS_FAMILIES``)
+proxy, QGroundControl, LAS / CityJSON, OSM and plan-directory readers, see
+``fuzz_cases.IN_PROCESS_FAMILIES``)
 call the same CLI app in this process, one after another, with the same argv and working
 folder: the same checks apply to its exit status, to what it printed (Python's sys.stdout and
 sys.stderr, C code's file descriptors 1 and 2, and the log records a process would have
@@ -190,10 +191,9 @@ def _assert_clean(base_state_before, base, failures, xpassed):
     assert not xpassed, f"{len(xpassed)} xfail case(s) pass now: drop their marks"
 
 
-# About 1 min on two cores at load ~3 (135 processes of ~0.5-1.5 s CPU each; 71 input-reader
-# cases in this process in 0.4 s, 44 s as processes); a loaded machine needs more than the
-# suite's 600 s default. The long tail: 143 s (166 processes; 330 input-reader cases here in
-# 2-3 s, 144 s as processes), same load.
+# About 1 min on two cores at load ~3 (105 processes of ~0.5-4 s CPU each; 101 input-reader
+# cases in this process in 1.6 s); a loaded machine needs more than the suite's 600 s default.
+# The long tail: 62 s (109 processes; 387 input-reader cases here in 5 s), same load.
 @pytest.mark.timeout(1800)
 def test_fuzz_fast(fuzz):
     base, cases = fuzz
