@@ -34,7 +34,9 @@ class Case:
 
     ``expect``: substrings the error line must contain (case-insensitive), e.g. the file name,
     the key and the offending value. ``watch``: folder that must be unchanged afterwards.
-    ``xfail``: reason, where the fix belongs to code being rewritten elsewhere."""
+    ``xfail``: reason, where the fix belongs to code being rewritten elsewhere.
+    ``in_process``: run by calling the CLI app in the test process (tests/test_fuzz.py) rather
+    than as a `gcs` process; set for input-reader cases (see ``IN_PROCESS_FAMILIES``)."""
     family: str
     name: str
     argv: tuple[str, ...]
@@ -43,6 +45,7 @@ class Case:
     slow: bool = False
     xfail: str | None = None
     timeout_s: float = 60.0
+    in_process: bool = False
 
     @property
     def id(self) -> str:
@@ -144,6 +147,37 @@ def build_base(root: Path) -> Base:
 
 # ----------------------------------------------------------------------------- helpers
 
+# Families whose cases stop in an input reader before any work: the mission loader
+# (planning.config.load_mission, called by `gcs plan` before anything heavy is imported), the
+# proxy PLY reader (`gcs plan`, `gcs osm-overlay`), the QGroundControl .plan reader (`gcs
+# import-plan`), the LAS / CityJSON / XYZ readers (`gcs import-proxy`) and the OSM readers (`gcs
+# osm-overlay`). As processes they cost 0.5-1.5 s CPU each, nearly all of it Python start-up and
+# imports, for a check that takes milliseconds. They run in the test process through the same
+# CLI app (same argv, exit code, one line, unchanged folder; tests/test_fuzz.py); the cases in
+# ``KEEP_AS_PROCESS`` stay real `gcs` processes, so each reader's errors are still seen end to
+# end (console script, stderr, exit status), and so do xfail cases (a reader that accepts the
+# breakage goes on working, and only a process can be stopped at its timeout).
+#
+# Broken plan directories too, for the commands that only read and write files (the plan
+# reader, planning.plan_file.read_plan): the link and simulator commands stay processes.
+# family: the commands run in process (None: all).
+IN_PROCESS_FAMILIES = {"mission-value": None, "mission-file": None, "proxy-ply": None,
+                       "qgc-plan": None, "import-proxy": None, "osm": None,
+                       "plan-dir": ("export", "report", "preview", "evaluate")}
+KEEP_AS_PROCESS = {
+    "mission-value": {"scene.origin_lat_deg=wrong-type", "scene.origin_lon_deg=nan",
+                      "scene.origin_alt_m=huge", "scene.origin_lat_deg=inf"},
+    "mission-file": {"empty", "binary", "truncated-50", "unknown-section", "missing-scene.proxy",
+                     "proxy-missing", "extends-loop", "mission-is-folder", "mission-missing"},
+    "proxy-ply": {"empty[plan]", "truncated[plan]", "nan-x[plan]", "no-label[osm-overlay]"},
+    "qgc-plan": {"empty", "truncated", "home-nan", "missing"},
+    "import-proxy": {"las-empty", "laz-real-truncated", "wrong-crs-4326", "cityjson-truncated",
+                     "xyz-text-column", "missing-file"},
+    "osm": {"empty", "truncated-xml", "pbf-real-truncated", "map-unknown-label"},
+    "plan-dir": {"no-plan-json[export]", "truncated-plan-json[report]",
+                 "waypoint-enu-nan[preview]", "no-plan-json[evaluate]", "dir-missing[report]"},
+}
+
 
 class _Builder:
     """Collects cases; ``folder()`` gives each case its own directory."""
@@ -158,6 +192,9 @@ class _Builder:
         return d
 
     def add(self, family: str, name: str, argv, expect, watch: Path, **kw) -> None:
+        commands = IN_PROCESS_FAMILIES.get(family, ())
+        kw.setdefault("in_process", (commands is None or str(argv[0]) in commands)
+                      and not kw.get("xfail") and name not in KEEP_AS_PROCESS.get(family, ()))
         self.cases.append(Case(family, name, tuple(str(a) for a in argv),
                                tuple(str(e) for e in expect), watch, **kw))
 
