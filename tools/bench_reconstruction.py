@@ -115,6 +115,19 @@ def circle_plan(mission, scene: SyntheticScene, altitude_m: float, radius_m: flo
 _MADE: set[str] = set()     # plans made by this run (the equal count needs Global (NS)'s first)
 
 
+def _saved_cloud(plan_dir: Path, gt_cache: dict):
+    """A saved evaluation's input, its scored cloud (n, 3) ENU and the scene's visible target
+    surface (cached per scene): what re-scoring an older record needs."""
+    import open3d as o3d
+
+    inp = E.load_plan_input(plan_dir)
+    if inp.scene_source not in gt_cache:
+        gt_cache[inp.scene_source] = E.visible_target_surface(inp.scene)
+    pts = np.asarray(o3d.io.read_point_cloud(
+        str(plan_dir / "evaluation" / "points_enu.ply")).points)
+    return inp, pts, gt_cache[inp.scene_source]
+
+
 def make_plan(method: str, out: Path, reuse: bool) -> Path:
     _, mission_file, how = METHODS[method]
     plan_dir = out / method
@@ -300,29 +313,14 @@ def main(argv=None) -> int:
             continue
         if rec.get("points_kind") == "dense" and "completeness_by_surface_10cm" not in rec:
             # Records written before this column existed: computed from the scored cloud.
-            import open3d as o3d
-
-            inp = E.load_plan_input(plan_dir)
-            key = inp.scene_source
-            if key not in gt_cache:
-                gt_cache[key] = E.visible_target_surface(inp.scene)
-            pts = np.asarray(o3d.io.read_point_cloud(
-                str(plan_dir / "evaluation" / "points_enu.ply")).points)
-            rec["completeness_by_surface_10cm"] = E.completeness_by_surface(pts, inp.scene,
-                                                                            gt_cache[key])
+            inp, pts, gt = _saved_cloud(plan_dir, gt_cache)
+            rec["completeness_by_surface_10cm"] = E.completeness_by_surface(pts, inp.scene, gt)
             write_json(ev_path, rec)
         if "completeness_normal" not in rec["scores"]:
             # Records written before the normal-aware completeness: computed from the cloud.
-            import open3d as o3d
-
-            inp = E.load_plan_input(plan_dir)
-            key = inp.scene_source
-            if key not in gt_cache:
-                gt_cache[key] = E.visible_target_surface(inp.scene)
-            pts = np.asarray(o3d.io.read_point_cloud(
-                str(plan_dir / "evaluation" / "points_enu.ply")).points)
+            inp, pts, gt = _saved_cloud(plan_dir, gt_cache)
             rec["scores"]["completeness_normal"] = E.score_points(
-                pts, inp.scene, gt_cache[key], rec["scores"]["gsd_m"],
+                pts, inp.scene, gt, rec["scores"]["gsd_m"],
                 points_kind=rec["points_kind"]).completeness_normal
             write_json(ev_path, rec)
         if rec.get("points_kind") == "dense" and "coverage_ceiling" not in rec:
