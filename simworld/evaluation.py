@@ -221,8 +221,10 @@ def normal_aware_completeness(points_enu: np.ndarray, normals: np.ndarray,
         keys, group = np.unique(np.round(g, _NORMAL_GROUP_DECIMALS), axis=0, return_inverse=True)
         group = group.reshape(-1)
         cos_min = np.cos(np.radians(max_angle_deg))
-        for j in range(len(keys)):
-            members = np.flatnonzero(group == j)
+        # Each group's sample indices, ascending (one stable sort, not a scan per group).
+        by_group = np.split(np.argsort(group, kind="stable"),
+                            np.cumsum(np.bincount(group, minlength=len(keys)))[:-1])
+        for members in by_group:
             direction = g[members].mean(axis=0)
             direction /= np.linalg.norm(direction)
             agree = np.abs(n @ direction) >= cos_min

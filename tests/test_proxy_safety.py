@@ -445,27 +445,36 @@ def test_a_proxy_from_one_flight_line_is_refused_with_the_reason(photo_proxies, 
     assert e.value.key == "scene.proxy"
 
 
+def _lshape():
+    """The L-shape mission and its own (ray-cast) proxy."""
+    from conftest import ROOT
+    m = load_mission(ROOT / "missions" / "lshape.toml")
+    return m, ProxyModel.from_ply(m.scene.proxy)
+
+
+def _airspace(m, proxy: ProxyModel):
+    """The mission's airspace over ``proxy``, its target extracted there (what prepare does)."""
+    from planning.scene.airspace import build_airspace
+    from planning.semantics.target import extract_target
+    return build_airspace(m, proxy, extract_target(proxy, m.target.seed_enu_m))
+
+
 def test_a_suggested_home_over_a_restricted_street_says_what_it_costs():
     """`suggest_home` takes a restricted street spot only when no other open ground is left
     (the L-shape's photo proxy: the lawn lay within 10 m of unknown gaps, the street spot's
     climb and descent took 14.6 of the street's 15 m and the plan had 2 photos); the refusal
     then says so. On the L-shape's own proxy the suggestion is lawn and says nothing more."""
-    from conftest import ROOT
     from planning.pipeline import _restricted_home_note, suggest_home
-    from planning.scene.airspace import build_airspace
-    from planning.semantics.target import extract_target
 
-    m = load_mission(ROOT / "missions" / "lshape.toml")
-    proxy = ProxyModel.from_ply(m.scene.proxy)
-    target = extract_target(proxy, m.target.seed_enu_m)
-    air = build_airspace(m, proxy, target)
+    m, proxy = _lshape()
+    air = _airspace(m, proxy)
     spot = suggest_home(air, m.vehicle.home_enu_m[:2])
     assert spot is not None and _restricted_home_note(air, spot) == ""
 
     lab = proxy.labels.copy()
     lab[lab == L.LOW_VEGETATION] = L.STREET          # no unrestricted open ground is left
     paved = ProxyModel(proxy.points_enu, lab)
-    air = build_airspace(m, paved, extract_target(paved, m.target.seed_enu_m))
+    air = _airspace(m, paved)
     spot = suggest_home(air, m.vehicle.home_enu_m[:2])
     assert spot is not None
     assert "over street, restricted to 15 m: the climb and the descent there count against" \
@@ -479,19 +488,14 @@ def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
     all its lawn and street relabelled `other` accepts the lawn home (-16, 2) and suggests
     paved ground beside it. A 1 m crate labelled `other` there, or paved points whose runner-up
     (a third of the votes) is tree, still keep the take-off column away."""
-    from conftest import ROOT
     from planning.pipeline import _check_home, suggest_home
-    from planning.scene.airspace import build_airspace
-    from planning.semantics.target import extract_target
 
-    m = load_mission(ROOT / "missions" / "lshape.toml")
-    proxy = ProxyModel.from_ply(m.scene.proxy)
+    m, proxy = _lshape()
     pts, lab = proxy.points_enu.copy(), proxy.labels.copy()
     lab[np.isin(lab, [L.LOW_VEGETATION, L.STREET])] = L.OTHER
 
     def airspace(p, labels, **kw):
-        paved = ProxyModel(p, labels, **kw)
-        return build_airspace(m, paved, extract_target(paved, m.target.seed_enu_m))
+        return _airspace(m, ProxyModel(p, labels, **kw))
 
     home = np.asarray(m.vehicle.home_enu_m, float)
     air = airspace(pts, lab)
@@ -524,17 +528,12 @@ def test_a_home_near_a_gap_is_refused_naming_the_gap_and_the_remedy():
     (ground the 12 photos of a survey clipped to its 40 m world saw from too few positions).
     The refusal says where the nearest gap lies, how far, and what removes it: photos from more
     positions over the box + largest buffer, which this survey falls short of."""
-    from conftest import ROOT
     from planning.pipeline import _check_home
-    from planning.scene.airspace import build_airspace
-    from planning.semantics.target import extract_target
 
-    m = load_mission(ROOT / "missions" / "lshape.toml")
-    proxy = ProxyModel.from_ply(m.scene.proxy)
+    m, proxy = _lshape()
     p = proxy.points_enu
     keep = ~((np.abs(p[:, 0] + 13.5) < 1.5) & (np.abs(p[:, 1] + 1.0) < 1.5))
-    holed = ProxyModel(p[keep], proxy.labels[keep])
-    air = build_airspace(m, holed, extract_target(holed, m.target.seed_enu_m))
+    air = _airspace(m, ProxyModel(p[keep], proxy.labels[keep]))
     with pytest.raises(InputError) as e:
         _check_home(m, air)
     msg = str(e.value)
