@@ -220,3 +220,13 @@ def test_case_count_and_families(fuzz):
     commands = {c.argv[0] for c in cases}
     assert commands >= {"plan", "proxy", "import-proxy", "osm-overlay", "import-plan", "export",
                         "preview", "report", "evaluate", "upload", "fly", "explore", "sim"}
+    # Every case named to stay a real process exists (a misspelt name would run in process
+    # and leave its reader without an end-to-end case), and each in-process family keeps some.
+    from fuzz_cases import IN_PROCESS_FAMILIES, KEEP_AS_PROCESS
+    names = {(c.family, c.name) for c in cases}
+    for family, keep in KEEP_AS_PROCESS.items():
+        assert {(family, n) for n in keep} <= names, (family, keep - {n for f, n in names
+                                                                      if f == family})
+    for family in IN_PROCESS_FAMILIES:
+        fam = [c for c in cases if c.family == family]
+        assert any(c.in_process for c in fam) and any(not c.in_process for c in fam), family
