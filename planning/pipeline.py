@@ -26,7 +26,7 @@ from shapely.geometry import MultiPoint
 
 from . import labels as L
 from . import plan_file
-from .baselines import nbv_walk, orbit_poses, random_walk
+from .baselines import nbv_walk, orbit_poses, random_walk, way_home_m
 from .config import Mission
 from .connectivity import connect_trajectory
 from .errors import InfeasiblePlan, InputError
@@ -384,6 +384,17 @@ def site_nbv_walk(site: Site) -> list[int]:
 
 def plan_nbv(site: Site) -> Trajectory:
     return _walk_to_trajectory(site, site_nbv_walk(site))
+
+
+def nbv_prefixes(site: Site) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Next-best-view's curve, one entry per capture: (path length as flown m, that length plus
+    NBV's own way home m, certainty). The second is the length of the plan NBV would fly if
+    stopped after that capture (:func:`planning.baselines.way_home_m`: the route its walk
+    closes with and budgets by), what a global plan of the same length is compared with."""
+    traj = plan_nbv(site)
+    _, _, curve = evaluate(site, traj)
+    back = way_home_m(site.graph)[traj.viewpoint[np.flatnonzero(traj.capture)]]
+    return curve[:, 0], curve[:, 0] + back, curve[:, 1]
 
 
 def plan_random(site: Site, seed: int | None = None) -> Trajectory:

@@ -76,10 +76,9 @@ def test_cli_frontier_writes_the_plans_side_by_side(house, tmp_path):
 def _nbv_closed(site):
     """NBV's curve (length, certainty per capture) and each prefix's length with NBV's own
     way home (a plan NBV could fly if stopped there)."""
-    from planning.baselines import way_home_m
-    nbv = plan_nbv(site)
-    _, _, curve = evaluate(site, nbv)
-    return curve, curve[:, 0] + way_home_m(site.graph)[nbv.viewpoint[np.flatnonzero(nbv.capture)]]
+    from planning.pipeline import nbv_prefixes
+    flown, closed, cert = nbv_prefixes(site)
+    return np.column_stack([flown, cert]), closed
 
 
 def test_nbv_walk_once_per_site_and_inputs(house):

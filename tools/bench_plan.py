@@ -48,8 +48,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planning.config import load_mission  # noqa: E402
-from planning.pipeline import (evaluate, make_plan, plan_circle, plan_frontier,  # noqa: E402
-                               plan_global, plan_nbv, plan_random, prepare)
+from planning.pipeline import (evaluate, make_plan, nbv_prefixes, plan_circle,  # noqa: E402
+                               plan_frontier, plan_global, plan_nbv, plan_random, prepare)
 from planning.trajectory import check_safety  # noqa: E402
 
 
@@ -110,21 +110,6 @@ def load_site(spec: str, time_limit_s: float | None = None):
     return site, time.perf_counter() - t0
 
 
-def nbv_curves(site):
-    """NBV's certainty after each capture: (lengths as flown, lengths + way home, certainty).
-
-    The way home is NBV's own (:func:`planning.baselines.way_home_m`, the route its walk
-    closes with and budgets by), so a closed prefix is the plan NBV would fly if stopped
-    there. (Before 2026-12-22 the shortest Euclidean way home was used, which may cross
-    restricted airspace NBV's own return avoids, and so made NBV's prefixes a few metres
-    shorter than it could fly.)"""
-    from planning.baselines import way_home_m
-    traj = plan_nbv(site)
-    _, _, curve = evaluate(site, traj)
-    back = way_home_m(site.graph)[traj.viewpoint[np.flatnonzero(traj.capture)]]
-    return curve[:, 0], curve[:, 0] + back, curve[:, 1]
-
-
 def at_length(lengths, certs, ell):
     """The best certainty among points no longer than ``ell`` (0 if none)."""
     ok = np.asarray(lengths) <= ell + 1e-6
@@ -156,7 +141,7 @@ def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
     print(f"\n## {spec}: {len(site.viewpoints.positions_enu)} viewpoints, {n_rw} with reward "
           f"(cap {MAX_REWARD_NODES}), {site.views.n_points} surface points, "
           f"L_eucl {site.mission.optimization.max_length_m:.0f} m; prepare {t_prep:.0f} s")
-    flown, closed, nbv_c = nbv_curves(site)
+    flown, closed, nbv_c = nbv_prefixes(site)
     t0 = time.perf_counter()
     L = site.mission.optimization.max_length_m
     budgets = tuple(np.arange(step_m, L + 1e-6, step_m))
