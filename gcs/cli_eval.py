@@ -18,6 +18,8 @@ from rich.table import Table
 
 def score_table(record: dict, title: str) -> Table:
     """Rich table of one evaluation record (the row of Table 3 plus the SfM figures)."""
+    from simworld.evaluation import NORMAL_MAX_ANGLE_DEG
+
     s = record["scores"]
     t = Table(title=title, show_header=True)
     t.add_column("quantity")
@@ -41,7 +43,7 @@ def score_table(record: dict, title: str) -> Table:
             rows.append((f"{name.replace('_', '-')} @ {k}", pct(v)))
         if name == "completeness":
             for k, v in s.get("completeness_normal", {}).items():
-                rows.append((f"completeness @ {k}, normals within 45°", pct(v)))
+                rows.append((f"completeness @ {k}, normals within {NORMAL_MAX_ANGLE_DEG:g}°", pct(v)))
     g = 100 * s["gsd_m"]
     rows.append((f"density NN < GSD ({g:.1f} cm)", pct(s["density"]["gsd"])))
     rows.append((f"density NN < 1.5 GSD ({1.5 * g:.1f} cm)", pct(s["density"]["1.5gsd"])))

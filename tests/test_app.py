@@ -132,7 +132,7 @@ def _count(img: np.ndarray, rgb, tol: int = 30) -> int:
     return int((np.abs(img - np.array(rgb)).max(axis=2) <= tol).sum())
 
 
-def _click_world(page, x: float, y: float, **kw) -> None:
+def _click_world(page, x: float, y: float, **kw) -> tuple[float, float]:
     """Click the map at ENU (x, y) using the page's own transform."""
     # Clicks are in viewport pixels: the whole map in view, not just a part of it.
     page.evaluate("document.getElementById('map').scrollIntoView({block: 'center'})")
@@ -141,7 +141,61 @@ def _click_world(page, x: float, y: float, **kw) -> None:
         const r = window.gcsMap.raster, s = window.gcsMap.scale;
         return [b.left + (x - r.x0) * s * b.width / c.width,
                 b.top + (c.height - (y - r.y0) * s) * b.height / c.height]; }""", [x, y])
+    # Chromium routes input by the compositor's hit-test data, which can lag the page: after a
+    # full-page screenshot a click on the map went to the 3D view's (cross-site) iframe, seen
+    # by listeners in both frames. So the pointer goes there first, and the click follows once
+    # the map itself has seen it, as an operator clicks once the hover line answers.
+    page.evaluate("""window.gcsMapSaw = null; document.getElementById('map').addEventListener(
+        'mousemove', (e) => { window.gcsMapSaw = [e.clientX, e.clientY]; }, {once: true})""")
+    for k in range(20):
+        page.mouse.move(cx + k % 2, cy)             # a real move each time
+        try:
+            page.wait_for_function("window.gcsMapSaw", polling=50, timeout=500)
+            break
+        except playwright_sync.TimeoutError:
+            continue
+    else:
+        raise AssertionError(f"the map never saw the pointer at ({cx:.0f}, {cy:.0f}) px")
+    cx += k % 2
     page.mouse.click(cx, cy, **kw)
+    return cx, cy
+
+
+def _pick_target(page, x: float, y: float, shots: Path, timeout_ms: int = 120_000) -> None:
+    """Click the map at ENU (x, y) and wait for the app's answer (target or error). A failure
+    says which step stalled: the click never reached the page's handler, or the app did not
+    answer; with what the page showed (its target line, its log) and a screenshot."""
+    info = "document.getElementById('target-info')"
+    page.evaluate(f"delete {info}.dataset.ok; document.getElementById('target-error')?.remove()")
+    cx, cy = _click_world(page, x, y)
+
+    def fail(what: str):
+        page.screenshot(path=str(shots / "target_stalled.png"), full_page=True)
+        log = page.evaluate("[...document.querySelectorAll('#log li')].slice(0, 8)"
+                            ".map((li) => li.textContent)")
+        # The app's own record of late event-loop wake-ups (a loop that does not answer in
+        # 5 s says so too).
+        stalls = page.evaluate("""() => Promise.race([
+            fetch('/api/state').then((r) => r.json()).then((s) => s.loop_stalls.slice(-5)),
+            new Promise((ok) => setTimeout(() => ok('no answer in 5 s'), 5000))])""")
+        where = page.evaluate("""([x, y]) => { const e = document.elementFromPoint(x, y);
+            const b = document.getElementById('map').getBoundingClientRect();
+            return {hit: e && (e.id || e.tagName), map: [b.left, b.top, b.width, b.height],
+                    view: [innerWidth, innerHeight, scrollX, scrollY]}; }""", [cx, cy])
+        raise AssertionError(f"target at ({x}, {y}) clicked at ({cx:.0f}, {cy:.0f}) px, {where}: "
+                             f"{what}; target line "
+                             f"{page.text_content('#target-info')!r}; page log {log}; "
+                             f"loop stalls {stalls}")
+    done = f"{info}.dataset.ok || document.getElementById('target-error')"
+    try:
+        page.wait_for_function(f"{info}.dataset.pending || {done}", polling=100, timeout=10_000)
+    except playwright_sync.TimeoutError:
+        fail("the click did not reach the map's handler")
+    try:
+        page.wait_for_function(f"!{info}.dataset.pending && ({done})", polling=250,
+                               timeout=timeout_ms)
+    except playwright_sync.TimeoutError:
+        fail(f"no answer from the app in {timeout_ms / 1000:.0f} s")
 
 
 @pytest.fixture(scope="module")
@@ -150,8 +204,8 @@ def planned(page, app, shots):
     url, site = app
     page.wait_for_timeout(2500)                     # the 3D view draws the site
     before = _iframe_rgb(page, shots / "3d_site.png")
-    _click_world(page, 1.0, 1.0)
-    page.wait_for_selector("#target-info[data-ok='1']", timeout=60_000)
+    _pick_target(page, 1.0, 1.0, shots)
+    assert page.get_attribute("#target-info", "data-ok") == "1", page.text_content("#target-info")
     page.screenshot(path=str(shots / "target.png"))
     t0 = time.time()
     page.click("#plan-btn")
@@ -427,9 +481,7 @@ def test_exploration_from_nothing_but_a_mission_and_a_vehicle(browser, tmp_path,
         gt = SyntheticScene.from_ply(site / "scenes" / "house_gt.ply")
         dist, _ = renderer_for(gt).closest(proxy.points_enu)
         assert np.median(dist) < 0.3, np.median(dist)
-        _click_world(page, 1.0, 1.0)                # the house, on the new proxy
-        page.wait_for_function("document.getElementById('target-info').dataset.ok || "
-                               "document.getElementById('target-error')", timeout=60_000)
+        _pick_target(page, 1.0, 1.0, shots)         # the house, on the new proxy
         assert page.get_attribute("#target-info", "data-ok") == "1", \
             page.text_content("#target-info")
 

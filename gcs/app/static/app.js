@@ -115,9 +115,14 @@ $("map").addEventListener("click", async (e) => {
 });
 
 async function pickTarget(where) {
-  $("target-info").textContent = "extracting the target…";
-  delete $("target-info").dataset.ok;
-  const t = await api("/api/target", where);
+  const el = $("target-info");
+  el.textContent = "extracting the target…";
+  delete el.dataset.ok;
+  el.dataset.pending = "1";           // until the answer: the click reached the app
+  let t;
+  try { t = await api("/api/target", where); }
+  catch (err) { t = { error: `target request failed: ${err}` }; }   // the app is unreachable
+  finally { delete el.dataset.pending; }
   showTarget(t);
   logLine(t.error ? `target: ${t.error}` : `target at [${t.seed.join(", ")}]`, t.error ? "bad" : "");
 }
