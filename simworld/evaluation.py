@@ -362,14 +362,17 @@ def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_d
     """Render every capture to ``image_dir/<name>`` (PNG, lossless): the only images SfM sees."""
     from PIL import Image
 
-    from .render import render
+    from .render import render_poses
 
     image_dir = Path(image_dir)
     image_dir.mkdir(parents=True, exist_ok=True)
-    for name, p, yaw, pitch in zip(captures.names, captures.positions_enu, captures.yaw_deg,
-                                   captures.pitch_deg):
-        Image.fromarray(render(scene, camera, p, float(yaw), float(pitch)).rgb).save(
-            image_dir / name)
+    names = list(captures.names)
+
+    def save(i, res):
+        Image.fromarray(res.rgb).save(image_dir / names[i])
+    for _ in render_poses(scene, camera, zip(captures.positions_enu, captures.yaw_deg,
+                                             captures.pitch_deg), then=save):
+        pass
 
 
 def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_dir: Path,

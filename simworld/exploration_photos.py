@@ -60,11 +60,10 @@ def render_exploration(mission: Mission, plan, out: str | Path, scene_name: str 
     (JPEG + sidecar + labels/)."""
     from planning.plan_file import as_plan
     from planning.scene.images import write_image
-    from .render import renderer_for
+    from .render import render_poses
     from planning.semantics.voting import NO_LABEL
 
     scene = scene_for(mission, scene_name)
-    r = renderer_for(scene)
     frame = mission.frame
     pos, yaw, pitch = as_plan(plan).captures()
     if len(pos) == 0:
@@ -73,8 +72,10 @@ def render_exploration(mission: Mission, plan, out: str | Path, scene_name: str 
         raise InputError(f"{gps_noise_m} out of range; allowed 0 .. 100 m", key="--gps-noise")
     rng = np.random.default_rng(seed)
     with folder_swap(Path(out)) as tmp:
-        for i, (c, y, p) in enumerate(zip(pos, yaw, pitch)):
-            res = r.render(mission.camera, c, y, p)
+        # Frames render on threads, in order; the files are written here (pyproj's transformer
+        # in write_image is not thread-safe), and the GNSS noise is drawn in photo order.
+        frames = render_poses(scene, mission.camera, zip(pos, yaw, pitch))
+        for i, (res, c, y, p) in enumerate(zip(frames, pos, yaw, pitch)):
             # Pixels that hit nothing carry no label (not "other"): they cast no vote.
             labels = np.where(np.isfinite(res.depth), res.labels, NO_LABEL).astype(np.uint8)
             # Consumer GNSS error on the recorded position (the photo is taken at the truth).

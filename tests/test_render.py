@@ -7,7 +7,7 @@ import pytest
 
 from planning import labels as L
 from planning.camera import CameraIntrinsics, project
-from simworld.render import SKY_RGB, Renderer, render, renderer_for
+from simworld.render import SKY_RGB, Renderer, render, render_poses, renderer_for
 from simworld.synthetic import build_scene
 
 CAM = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)
@@ -131,3 +131,23 @@ def test_renderer_cache_keeps_only_recent_scenes():
     assert len(R._RENDERERS) <= 4
     assert R.renderer_for(scenes[-1]) is first[-1]           # recent: cached
     assert R.renderer_for(scenes[0]) is not first[0]         # evicted: rebuilt
+
+
+def test_render_poses_on_threads_gives_each_pose_its_own_frame_in_order(house):
+    """Threaded rendering (render_poses) is the one-by-one render, pose for pose, in pose order;
+    ``then`` runs per frame with its index; fewer poses than threads and none at all work."""
+    poses = [((18.0 * np.cos(a), 18.0 * np.sin(a), 9.0), float(np.degrees(a)) + 180.0, -25.0)
+             for a in np.linspace(0.0, 2 * np.pi, 7, endpoint=False)]
+    one_by_one = [render(house, SMALL, *p) for p in poses]
+    threaded = list(render_poses(house, SMALL, iter(poses), threads=3))
+    assert len(threaded) == len(poses)
+    for a, b in zip(one_by_one, threaded):
+        for field in ("rgb", "labels", "depth", "face"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    # The frames differ (the order is checked, not seven copies of one frame).
+    assert not np.array_equal(one_by_one[0].face, one_by_one[3].face)
+    seen = list(render_poses(house, SMALL, poses, then=lambda i, r: (i, int(r.face.max())),
+                             threads=2))
+    assert seen == [(i, int(r.face.max())) for i, r in enumerate(one_by_one)]
+    assert len(list(render_poses(house, SMALL, poses[:1], threads=4))) == 1
+    assert list(render_poses(house, SMALL, [])) == []
