@@ -115,17 +115,34 @@ def circle_plan(mission, scene: SyntheticScene, altitude_m: float, radius_m: flo
 _MADE: set[str] = set()     # plans made by this run (the equal count needs Global (NS)'s first)
 
 
-def _saved_cloud(plan_dir: Path, gt_cache: dict):
-    """A saved evaluation's input, its scored cloud (n, 3) ENU and the scene's visible target
-    surface (cached per scene): what re-scoring an older record needs."""
-    import open3d as o3d
+class _Saved:
+    """A saved evaluation, for completing an older record: its plan input, the scene's visible
+    target surface (cached per scene in ``gt_cache``) and its scored cloud (n, 3) ENU, each
+    read once however many columns the record lacks."""
 
-    inp = E.load_plan_input(plan_dir)
-    if inp.scene_source not in gt_cache:
-        gt_cache[inp.scene_source] = E.visible_target_surface(inp.scene)
-    pts = np.asarray(o3d.io.read_point_cloud(
-        str(plan_dir / "evaluation" / "points_enu.ply")).points)
-    return inp, pts, gt_cache[inp.scene_source]
+    def __init__(self, plan_dir: Path, gt_cache: dict):
+        self.plan_dir, self._gt_cache, self._inp, self._pts = plan_dir, gt_cache, None, None
+
+    @property
+    def inp(self):
+        if self._inp is None:
+            self._inp = E.load_plan_input(self.plan_dir)
+        return self._inp
+
+    @property
+    def gt(self):
+        key = self.inp.scene_source
+        if key not in self._gt_cache:
+            self._gt_cache[key] = E.visible_target_surface(self.inp.scene)
+        return self._gt_cache[key]
+
+    @property
+    def points(self) -> np.ndarray:
+        if self._pts is None:
+            import open3d as o3d
+            self._pts = np.asarray(o3d.io.read_point_cloud(
+                str(self.plan_dir / "evaluation" / "points_enu.ply")).points)
+        return self._pts
 
 
 def make_plan(method: str, out: Path, reuse: bool) -> Path:
@@ -311,27 +328,23 @@ def main(argv=None) -> int:
             console.print(f"[red]{method}: {e}[/]")
             failed.append(method)
             continue
+        saved = _Saved(plan_dir, gt_cache)
         if rec.get("points_kind") == "dense" and "completeness_by_surface_10cm" not in rec:
             # Records written before this column existed: computed from the scored cloud.
-            inp, pts, gt = _saved_cloud(plan_dir, gt_cache)
-            rec["completeness_by_surface_10cm"] = E.completeness_by_surface(pts, inp.scene, gt)
+            rec["completeness_by_surface_10cm"] = E.completeness_by_surface(
+                saved.points, saved.inp.scene, saved.gt)
             write_json(ev_path, rec)
         if "completeness_normal" not in rec["scores"]:
             # Records written before the normal-aware completeness: computed from the cloud.
-            inp, pts, gt = _saved_cloud(plan_dir, gt_cache)
             rec["scores"]["completeness_normal"] = E.score_points(
-                pts, inp.scene, gt, rec["scores"]["gsd_m"],
+                saved.points, saved.inp.scene, saved.gt, rec["scores"]["gsd_m"],
                 points_kind=rec["points_kind"]).completeness_normal
             write_json(ev_path, rec)
         if rec.get("points_kind") == "dense" and "coverage_ceiling" not in rec:
             # Records written before the ceiling existed: computed from the plan's captures.
-            inp = E.load_plan_input(plan_dir)
-            key = inp.scene_source
-            if key not in gt_cache:
-                gt_cache[key] = E.visible_target_surface(inp.scene)
+            inp = saved.inp
             rec["coverage_ceiling"] = E.coverage_ceiling(
-                E.photos_seeing(gt_cache[key], inp.scene, inp.camera, inp.captures),
-                gt_cache[key])
+                E.photos_seeing(saved.gt, inp.scene, inp.camera, inp.captures), saved.gt)
             write_json(ev_path, rec)
         rows.append(row(method, rec))
         sub_rows.extend(subset_rows(method, rec))

@@ -452,9 +452,10 @@ def local_ground_z(points_enu: np.ndarray, cell_m: float = RASTER_CELL_M,
                    median_m: float = 0.0) -> np.ndarray:
     """(n,) the local ground under each point: the lowest point within
     :data:`GROUND_WINDOW_M` (a square window on a ``cell_m`` raster of the points' lowest z).
-    ``median_m`` > 0: the lowest of the medians of that raster over squares of that side
-    (a cell without points counts as high, so a median of mostly empty cells is none), so isolated low outliers do not set the
-    ground (the take-off test, :data:`TAKEOFF_GROUND_MEDIAN_M`).
+    ``median_m`` > 0: the lowest of the medians of that raster over squares of that side (a
+    cell without points counts as high, so a median of mostly empty cells is none), so
+    isolated low outliers do not set the ground (the take-off test,
+    :data:`TAKEOFF_GROUND_MEDIAN_M`).
 
     Wider than a tree crown or a house, so the ground around them is in the window. Limit: the
     middle of a roof wider than 2 · GROUND_WINDOW_M is its own ground."""
