@@ -1,7 +1,7 @@
 """`gcs evaluate DIR`: render a plan's images, reconstruct them with COLMAP and score the model.
 
 Paper §4.1.3 (Table 3) for one plan on a synthetic scene; the pipeline is
-:mod:`simworld.evaluation` (rendering, scoring) around :mod:`planning.reconstruction` (COLMAP,
+:mod:`simworld.evaluation` (rendering, scoring) around :mod:`planning.photogrammetry.reconstruction` (COLMAP,
 dense stereo); user documentation docs/evaluation.md. Writes ``DIR/evaluation.json``
 atomically (and the work products to ``DIR/evaluation/``); bad input prints one line, exits 2 and
 writes nothing.
@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
         """Render the plan's images, reconstruct (pycolmap SfM + CPU dense MVS), score vs GT."""
         from planning.errors import PlanningError
         from simworld.evaluation import evaluate_plan_dir, load_plan_input
-        from planning.reconstruction import ReconstructionOptions
+        from planning.photogrammetry.reconstruction import ReconstructionOptions
         from planning.io_util import write_json
 
         try:

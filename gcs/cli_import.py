@@ -21,8 +21,8 @@ if TYPE_CHECKING:
     import numpy as np
 
     from planning.geodesy import LocalFrame
-    from planning.scene.imports import ImportedProxy
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.imports import ImportedProxy
+    from planning.proxy.model import ProxyModel
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ def apply_road_overlays(imp: ImportedProxy, frame: LocalFrame, *, roads_file: Pa
                         osm_file: Path | None, osm_map: Path | None, radius_m: float,
                         eligible: np.ndarray | None = None) -> ProxyModel:
     """Road polygons first, then OSM (OSM wins where both say something)."""
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
     from planning.semantics import osm, roads
 
     proxy = imp.proxy
@@ -120,7 +120,7 @@ def build_proxy(mission) -> ProxyModel:
     The same steps as ``gcs import-proxy`` (crop, thin, classes, road overlays); the PLY is
     written atomically, so a failed build leaves no file behind.
     """
-    from planning.scene.imports import Crop, import_proxy
+    from planning.proxy.imports import Crop, import_proxy
 
     spec = mission.scene.proxy_import
     if spec is None:
@@ -180,7 +180,7 @@ def register(app: typer.Typer) -> None:
         """Import an existing point cloud / city model as a labelled proxy PLY."""
         import numpy as np
 
-        from planning.scene.imports import Crop, import_proxy
+        from planning.proxy.imports import Crop, import_proxy
 
         try:
             for name, v, lo in (("--radius", radius, 0.0), ("--spacing", spacing, 0.0),
@@ -222,7 +222,7 @@ def register(app: typer.Typer) -> None:
         """Give street-labelled proxy points OSM road subtypes (ids 16-19)."""
         import numpy as np
 
-        from planning.scene.proxy import ProxyModel
+        from planning.proxy.model import ProxyModel
         from planning.semantics import osm
 
         try:

@@ -109,7 +109,7 @@ def run_plan(mission_path: Path, out: Path, planner: str = "global",
     if not mission.scene.proxy.exists() and mission.scene.proxy_import is not None:
         from .cli_import import build_proxy
         build_proxy(mission)
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
     ProxyModel.from_ply(mission.scene.proxy)    # a bad proxy is named in a second, not after
     from planning.pipeline import make_plan, write_plan_dir
 

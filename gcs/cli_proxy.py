@@ -3,11 +3,11 @@
 Paper §3.2. ``explore-plan`` writes the nadir survey grid as a plan directory; the vehicle flies
 it (or ``render-exploration`` renders its photos from a synthetic scene's ground truth, so the
 path works without a vehicle); ``proxy`` turns the photos into a labelled proxy PLY that
-``gcs plan`` reads: SfM (:mod:`planning.sfm`), labels voted from per-image segmentations
+``gcs plan`` reads: SfM (:mod:`planning.proxy.sfm`), labels voted from per-image segmentations
 (:mod:`planning.semantics.voting`).
 
-The work is done elsewhere: :mod:`planning.scene.from_images` (photos → proxy),
-:mod:`planning.scene.completeness` (proxy vs a ground truth), :mod:`simworld.exploration_photos`
+The work is done elsewhere: :mod:`planning.semantics.from_photos` (photos → proxy),
+:mod:`simworld.proxy_completeness` (proxy vs a ground truth), :mod:`simworld.exploration_photos`
 (rendering). The commands are thin wrappers: errors the user can fix print one line and exit 2;
 outputs are written atomically (files) or swapped in whole (image folders).
 """
@@ -33,9 +33,9 @@ def write_exploration_plan(mission, out: Path, altitude_m: float | None = None,
     """What ``gcs explore-plan`` does (also ``gcs app``'s): the survey grid over the default
     area (clipped to the ground-truth scene where there is one), checked against the mission's
     proxy, written to ``out``. Returns (plan dict, typed plan, coverage note)."""
-    from planning.exploration import coverage_note, default_area, exploration_plan
+    from planning.plan.exploration import coverage_note, default_area, exploration_plan
     from planning.plan_file import write_plan_dir
-    from planning.plan_safety import checked
+    from planning.plan.safety import checked
     from simworld.exploration_photos import scene_for
 
     t0 = time.perf_counter()
@@ -105,7 +105,7 @@ def register(app: typer.Typer) -> None:
                                         "added to the recorded positions"),
     ) -> None:
         """Render the exploration flight's photos (JPEG + GPS EXIF + pose JSON + labels/)."""
-        from planning.exploration import default_area, exploration_plan
+        from planning.plan.exploration import default_area, exploration_plan
         from planning.plan_file import read_plan
         from simworld.exploration_photos import render_exploration, scene_for
 
@@ -134,8 +134,8 @@ def register(app: typer.Typer) -> None:
         cell: float = typer.Option(0.5, "--cell", help="height-field grid spacing, m"),
     ) -> None:
         """Photos → labelled proxy PLY: SfM (pycolmap), 2.5D height field, label voting."""
-        from planning.scene.completeness import completeness_lines, ground_truth_figures
-        from planning.scene.from_images import build_proxy, write_proxy
+        from simworld.proxy_completeness import completeness_lines, ground_truth_figures
+        from planning.semantics.from_photos import build_proxy, write_proxy
         from simworld.exploration_photos import scene_for
         try:
             if not 0.05 <= cell <= 10.0:

@@ -21,7 +21,7 @@ scored with our quality model and compared with ours, the .plan is *flown on pap
    a mission file only the flight itself is recorded (no proxy, no scores) and
    ``prohibited_viewpoints`` is 0 because nothing is known to be prohibited.
 4. The imported plan can be flown, so it is checked as every plan is
-   (:func:`planning.plan_safety.check_plan`, the planner's ``check_safety`` against the
+   (:func:`planning.plan.safety.check_plan`, the planner's ``check_safety`` against the
    mission's proxy) and carries the verdict in ``safety``; without a mission it is "not
    checked", i.e. unsafe, and ``gcs fly`` refuses it unless the operator accepts it.
 """
@@ -42,10 +42,10 @@ from planning import labels as L
 from planning.camera import yaw_pitch_from_forward
 from planning.config import VehicleConfig
 from planning.errors import InputError
-from planning.flight_time import flight_time_s
+from planning.plan.flight_time import flight_time_s
 from planning.geodesy import LocalFrame
 from planning.plan_file import write_plan_dir
-from planning.plan_safety import checked
+from planning.plan.safety import checked
 
 log = logging.getLogger(__name__)
 
@@ -476,7 +476,7 @@ class Score:
     prohibited_viewpoints: int
     arrays: dict[str, np.ndarray]
     zones: dict | None
-    airspace: object = None             # the mission's (planning.plan_safety checks against it)
+    airspace: object = None             # the mission's (planning.plan.safety checks against it)
 
 
 def score_flight(mission, enu: np.ndarray, yaw_deg: np.ndarray, pitch_deg: np.ndarray,
@@ -484,11 +484,11 @@ def score_flight(mission, enu: np.ndarray, yaw_deg: np.ndarray, pitch_deg: np.nd
     """Score a flight exactly as ``gcs plan`` scores its own: the mission's site (proxy,
     target, airspace) from ``planning.pipeline.prepare``, quality and the certainty curve from
     ``planning.pipeline.evaluate``, metres over restricted labels (3D length over each
-    label's grown area, ``planning.trajectory.restricted_lengths``, as for our plans: climbs and
+    label's grown area, ``planning.plan.trajectory.restricted_lengths``, as for our plans: climbs and
     descents over a street count) and capture positions in prohibited cells from the site's
     airspace."""
     from planning import pipeline as P
-    from planning.trajectory import Trajectory, restricted_lengths
+    from planning.plan.trajectory import Trajectory, restricted_lengths
 
     site = P.prepare(mission)
     n = len(enu)

@@ -37,7 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from planning.config import VehicleConfig
 from planning.errors import InfeasiblePlan, InputError
-from planning.flight_time import CAPTURE_S, leg_times_s
+from planning.plan.flight_time import CAPTURE_S, leg_times_s
 from planning.geodesy import LocalFrame
 from planning.plan_file import Plan, Waypoint, as_plan
 
@@ -199,7 +199,7 @@ def _sortie_items(s: _Setup, body: list[Waypoint], first: bool, last: bool) -> l
 
 
 def sortie_time_s(plan: Plan | Mapping, items: list[RawItem]) -> float:
-    """Estimated flight time (s) of one sortie (:mod:`planning.flight_time`): legs between its
+    """Estimated flight time (s) of one sortie (:mod:`planning.plan.flight_time`): legs between its
     position items with a stop at take-off, at every waypoint that holds (the captures) and at
     home, holds, captures, and the return and descent to home."""
     s = _setup(as_plan(plan), "amsl" if items and items[0].frame == FRAME_GLOBAL else "relative",

@@ -1,26 +1,26 @@
-"""From a proxy of the site to a flyable, checked plan (Koch et al. 2019), and from photos to
-that proxy.
+"""From photos of a site to a flyable, checked plan (Koch et al. 2019), one folder per stage.
 
-The data flow, in the order an operator meets it:
+The folders in the order the data flows (each imports only the ones before it; the picture is
+``docs/layout.svg``, the rules ``tests/test_layout.py``):
 
-1. exploration: :mod:`.exploration` plans the nadir survey; its photos come back from the
-   vehicle (:mod:`gcs`) and :mod:`.scene.from_images` turns them into a labelled proxy
-   (structure from motion in :mod:`.sfm`, labels voted from :mod:`.semantics.segmentation`);
-   or :mod:`.scene.imports` reads lidar / a city model / OSM instead;
-2. the proxy (:mod:`.scene.proxy`, the PLY contract) → :mod:`.scene.heightfield` (2.5D
-   occupancy, unknown kept unknown) → :mod:`.scene.airspace` (buffers, prohibited and
-   restricted airspace, the planning box);
-3. the target (:mod:`.semantics.target`: one click → the building, completed to the ground);
-4. viewpoints and visibility (:mod:`.viewpoints`), the camera graph (:mod:`.graph`), the
-   heuristics and rewards (:mod:`.heuristics`, :mod:`.rewards`), the tour
-   (:mod:`.orienteering`, :mod:`.polish`), quality (:mod:`.quality`), connectivity of the
-   capture sequence (:mod:`.connectivity`), the flown path and its time (:mod:`.trajectory`,
-   :mod:`.flight_time`); :mod:`.pipeline` runs them in order, :mod:`.baselines` gives NBV,
-   random and orbits;
-5. the plan directory (:mod:`.plan_file`: typed, schema-validated plan.json + plan_data.npz)
-   and its safety verdict (:mod:`.plan_safety`), read by everything that flies or shows it.
+0. the foundation, at this level: :mod:`.errors`, :mod:`.tolerances` (constants of the safety
+   model), :mod:`.geodesy`, :mod:`.labels`, :mod:`.camera`, :mod:`.io_util`, :mod:`.config` (the
+   mission TOML) and :mod:`.plan_file` (the plan contract: typed, schema-validated plan.json +
+   plan_data.npz), which everything that flies or shows a plan reads;
+1. :mod:`.photogrammetry`: COLMAP and stereo, used at both ends of a field day (the SfM of the
+   exploration photos, the reconstruction of the acquisition photos);
+2. :mod:`.proxy`: what the planner knows of the site (the labelled point PLY contract, photos,
+   SfM, lidar / city-model / OSM imports, the 2.5D height field with unknown kept unknown);
+3. :mod:`.semantics`: labels (the CNN, votes back-projected to 3D, OSM road types), the labelled
+   proxy from photos, and the target (one click → the building, completed to the ground);
+4. :mod:`.airspace`: buffers, prohibited and restricted airspace, the planning box, the
+   take-off spot;
+5. :mod:`.viewpoints`: viewpoints in free airspace, what each sees, the heuristics;
+6. :mod:`.tour`: camera graph, submodular rewards, orienteering, polish, and the baselines;
+7. :mod:`.plan`: the flown path and its safety verdict, capture connectivity, flight time,
+   expected quality, and the exploration survey;
+8. :mod:`.pipeline`: the stages run in order, mission → plan directory.
 
-Configuration is :mod:`.config` (the mission TOML); shared constants of the safety model are in
-:mod:`.tolerances`. Nothing here talks to a vehicle (that is :mod:`gcs`) or knows the true
-scene (that is :mod:`simworld`).
+Nothing here talks to a vehicle (that is :mod:`gcs`) or knows the true scene (that is
+:mod:`simworld`).
 """

@@ -148,7 +148,7 @@ class ViewpointConfig:
     min_ground_clearance_m: float = field(default=3.0, metadata=_range(0.5, 100.0))
     # What viewpoints, legs and the take-off column keep from the edge of the surveyed area
     # (the proxy's extent), beyond which nothing is known. None: the largest buffer (any class
-    # could stand just beyond). A smaller value accepts the risk (planning.scene.airspace).
+    # could stand just beyond). A smaller value accepts the risk (planning.airspace.model).
     survey_edge_buffer_m: float | None = None
 
     def __post_init__(self) -> None:

@@ -26,25 +26,26 @@ from shapely.geometry import MultiPoint
 
 from . import labels as L
 from . import plan_file
-from .baselines import nbv_walk, orbit_poses, random_walk, way_home_m
+from .tour.baselines import nbv_walk, orbit_poses, random_walk, way_home_m
 from .config import Mission
-from .connectivity import connect_trajectory
+from .plan.connectivity import connect_trajectory
 from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
-from .graph import CameraGraph, build_graph
-from .orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure, near_home_nodes,
+from .tour.graph import CameraGraph, build_graph
+from .tour.orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure, near_home_nodes,
                            reward_nodes, solve)
 from .plan_file import Safety
-from .polish import StopGains, TourObjective, polish_tour
-from .quality import assess, certainty_curve
-from .rewards import Coverage, GreedyResult, greedy_rewards
-from .scene.proxy import ProxyModel
+from .tour.polish import StopGains, TourObjective, polish_tour
+from .plan.quality import assess, certainty_curve
+from .tour.rewards import Coverage, GreedyResult, greedy_rewards
+from .proxy.model import ProxyModel
 from .semantics.target import Target, extract_target
-from .flight_time import flight_time_s as _flight_time
-from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2, TAKEOFF_GROUND_RISE_M
-from .trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
+from .plan.flight_time import flight_time_s as _flight_time
+from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
+from .plan.trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
-from .scene.airspace import Airspace, build_airspace
+from .airspace.home import check_home
+from .airspace.model import Airspace, build_airspace
 from .viewpoints.sampling import Viewpoints, sample_viewpoints
 from .viewpoints.visibility import Views, compute_views, make_occluder, views_for_poses
 
@@ -104,7 +105,7 @@ def prepare(mission: Mission, progress: Progress | None = None,
                                 source=str(mission.scene.proxy))
     with stage("airspace"):
         airspace = build_airspace(mission, proxy, target)
-        _check_home(mission, airspace)
+        check_home(mission, airspace)
     with stage("viewpoints"):
         vps = sample_viewpoints(mission, airspace)
         if len(vps.positions_enu) == 0:
@@ -127,113 +128,6 @@ def prepare(mission: Mission, progress: Progress | None = None,
         greedy = greedy_rewards(views, req.views_per_point)
     return Site(mission, frame, proxy, target, airspace, vps, occluder, views, graph, greedy,
                 timings)
-
-
-def suggest_home(airspace: Airspace, near_xy) -> np.ndarray | None:
-    """The open-ground take-off spot nearest to ``near_xy``: mapped take-off ground (flat at
-    the local ground, reconstructed, a ground label or paved `other`:
-    :data:`planning.tolerances.TAKEOFF_GROUND_RISE_M`) no more than that above the box's
-    ground level, no obstacle buffer over its column, and outside every restricted area where
-    there is such ground (the climb and the descent over home count against L_sem). None if
-    there is none."""
-    f = airspace.field
-    # -inf: no obstacle buffer over the column (+inf: within the largest buffer of unknown).
-    ok = (f.mapped & np.isneginf(airspace.obstacle_clearance) & f.takeoff_ground
-          & (f.top_z <= f.ground_z + TAKEOFF_GROUND_RISE_M))
-    if not ok.any():
-        return None
-    unrestricted = ok.copy()
-    for label in airspace.restricted_labels:
-        unrestricted &= ~f.restricted_area(label)
-    ok = unrestricted if unrestricted.any() else ok
-    c = f.cell_centres()[ok]
-    k = int(np.argmin(np.linalg.norm(c - np.asarray(near_xy, float)[:2], axis=1)))
-    z = float(f.top_z[ok][k])
-    return np.array([round(float(c[k, 0]), 1), round(float(c[k, 1]), 1), round(z, 1)])
-
-
-def _restricted_home_note(airspace: Airspace, spot: np.ndarray) -> str:
-    """Where the suggested take-off spot lies over a restricted label (suggest_home takes one
-    only when no other open ground is left), what that costs: the climb and the descent over
-    home count against the label's limit (measured on the L-shape's photo proxy: a street
-    spot's column took 14.6 of the street's 15 m, and the plan had 2 photos)."""
-    f = airspace.field
-    i, j, inside = f.cell_index(np.asarray(spot, float)[None, :2])
-    if not inside[0]:
-        return ""
-    for label, limit in zip(airspace.restricted_labels, airspace.restricted_limits_m):
-        if f.restricted_area(label)[i[0], j[0]]:
-            return (f" (over {L.name_of(label)}, restricted to {limit:g} m: the climb and the "
-                    "descent there count against it; no unrestricted open ground is left)")
-    return ""
-
-
-def _gap_advice(mission: Mission, airspace: Airspace, home: np.ndarray) -> str:
-    """For the refusal of a home within the largest buffer of unknown ground: where the gap
-    nearest to ``home`` lies and what removes it -- photos of it from more positions (the
-    survey over the planning box + the largest buffer, where it fell short) or a home farther
-    away."""
-    f = airspace.field
-    gap = f.unknown & f.mapped if f.unknown is not None else np.zeros(f.shape, bool)
-    if not gap.any():
-        return "choose mapped open ground"
-    c = f.cell_centres()[gap]
-    d = np.linalg.norm(c - home[:2], axis=1)
-    k = int(np.argmin(d))
-    from .exploration import needed_half_size
-
-    short = ("" if airspace.survey_short_m <= 0.5 else
-             f" (the survey falls up to {airspace.survey_short_m:.1f} m short of the planning "
-             "box + largest buffer, so ground near its border was photographed from few "
-             "positions: fly the exploration over that area, `gcs explore-plan --half-size "
-             f"{np.ceil(needed_half_size(mission)):.0f}`)")
-    return (f"{gap.sum() * f.cell_m ** 2:.1f} m² of such gaps, the nearest at "
-            f"({c[k, 0]:.1f}, {c[k, 1]:.1f}), {d[k]:.1f} m from home. Photograph them from more "
-            f"positions and rebuild the proxy{short}, or choose mapped open ground farther "
-            "from them")
-
-
-def _check_home(mission: Mission, airspace: Airspace) -> None:
-    home = np.asarray(mission.vehicle.home_enu_m, float)
-    alt = suggest_home(airspace, home[:2])
-    hint = (f", e.g. {alt.tolist()}{_restricted_home_note(airspace, alt)}" if alt is not None
-            else " (the planning area has none: no reconstructed flat cell at the ground -- "
-            "lawn, street, water, parking, footway or paved `other` -- whose column keeps "
-            "every buffer)")
-    i, j, inside = airspace.field.cell_index(home[None, :2])
-    if not inside[0]:
-        raise InputError(f"{home.round(1).tolist()} is outside the mapped planning area "
-                         f"(x {airspace.field.x0:.0f}..{airspace.field.hi_xy[0]:.0f}, "
-                         f"y {airspace.field.y0:.0f}..{airspace.field.hi_xy[1]:.0f} m)",
-                         key="vehicle.home_enu_m")
-    if not airspace.field.mapped[i[0], j[0]]:
-        raise InputError(f"{home.round(1).tolist()} lies outside the mapped area of the proxy"
-                         f"{hint}", key="vehicle.home_enu_m")
-    top = airspace.field.top_z[i[0], j[0]]
-    if top > home[2] + 1.5:
-        raise InputError(f"{home.round(1).tolist()} lies under or inside an obstacle "
-                         f"({L.name_of(airspace.field.top_label[i[0], j[0]])} up to {top:.1f} m); "
-                         f"choose open ground{hint}", key="vehicle.home_enu_m")
-    column = airspace.obstacle_clearance[i[0], j[0]]
-    f = airspace.field
-    if np.isposinf(column) and f.near_survey_edge(airspace.survey_edge_m)[i[0], j[0]]:
-        raise InputError(f"{home.round(1).tolist()}: the take-off column is within "
-                         f"{airspace.survey_edge_m:g} m of the surveyed area's edge (proxy x "
-                         f"{f.survey_lo[0]:.1f}..{f.survey_hi[0]:.1f}, y {f.survey_lo[1]:.1f}.."
-                         f"{f.survey_hi[1]:.1f} m; nothing is known beyond it, [viewpoints] "
-                         "survey_edge_buffer_m, default the largest buffer); choose mapped open "
-                         f"ground farther inside{hint}", key="vehicle.home_enu_m")
-    if np.isposinf(column):
-        raise InputError(f"{home.round(1).tolist()}: the take-off column passes within the "
-                         "largest buffer of ground the proxy does not show (a gap in the "
-                         f"reconstruction: unknown, not free): {_gap_advice(mission, airspace, home)}"
-                         f"{hint}", key="vehicle.home_enu_m")
-    if column > home[2]:
-        raise InputError(f"{home.round(1).tolist()}: the take-off column passes within an "
-                         f"obstacle's safety buffer up to {column:.1f} m (trees keep "
-                         f"{mission.buffer_for(L.TREE):g} m, other obstacles "
-                         f"{mission.viewpoints.safety_buffer_m:g} m); choose open ground{hint}",
-                         key="vehicle.home_enu_m")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -273,7 +167,7 @@ def plan_global(site: Site, lambda_: float | None = None,
     opt = m.optimization
     t0 = time.perf_counter()
     # Search with the additive rewards, but accept and finish on the true objective F(T) of
-    # Eq. 8 over every view the tour takes (planning.polish): the additive rewards are exact
+    # Eq. 8 over every view the tour takes (planning.tour.polish): the additive rewards are exact
     # only along the greedy order.
     tour = solve(closure, reward, lam, opt.max_length_m, site.airspace.restricted_limits_m,
                  0.7 * opt.time_limit_s, opt.seed, score=true_f,
@@ -290,7 +184,7 @@ def plan_global(site: Site, lambda_: float | None = None,
 
 # Short budgets (below this fraction of L_eucl) can only take what lies near home: the frontier
 # adds up to NEAR_HOME_NODES viewpoints they can reach, ranked by their own gain per metre of
-# the round trip (planning.orienteering.near_home_nodes), to the largest rewards. Chosen by
+# the round trip (planning.tour.orienteering.near_home_nodes), to the largest rewards. Chosen by
 # one-off runs of plan_frontier on Delft at 2 m, budgets 53-200 m (not a benchmark option):
 # 300 nodes lifted the 59 m plan from 0.006 to 0.012 certainty (NBV's flyable prefix 0.014),
 # 800 to 0.017, for 16 s of frontier instead of 13 s; House plans the same or better. The
@@ -309,7 +203,7 @@ FRONTIER_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 def plan_frontier(site: Site, budgets_m: tuple[float, ...] | None = None
                   ) -> list[tuple[float, Trajectory]]:
     """Certainty-vs-length frontier: one budget-driven plan per length budget (default:
-    :data:`FRONTIER_FRACTIONS` of L_eucl), by :func:`planning.orienteering.budget_tours` on the
+    :data:`FRONTIER_FRACTIONS` of L_eucl), by :func:`planning.tour.orienteering.budget_tours` on the
     true objective. Returns (budget m, trajectory) for every budget a tour fits in; a plan
     is never longer than its budget."""
     m = site.mission
@@ -389,7 +283,7 @@ def plan_nbv(site: Site) -> Trajectory:
 def nbv_prefixes(site: Site) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Next-best-view's curve, one entry per capture: (path length as flown m, that length plus
     NBV's own way home m, certainty). The second is the length of the plan NBV would fly if
-    stopped after that capture (:func:`planning.baselines.way_home_m`: the route its walk
+    stopped after that capture (:func:`planning.tour.baselines.way_home_m`: the route its walk
     closes with and budgets by), what a global plan of the same length is compared with."""
     traj = plan_nbv(site)
     _, _, curve = evaluate(site, traj)
@@ -442,7 +336,7 @@ def evaluate(site: Site, traj: Trajectory) -> tuple[dict, dict, np.ndarray]:
 
 
 def flight_time_s(mission: Mission, traj: Trajectory) -> float:
-    """Estimated seconds (:mod:`planning.flight_time`): a stop with a hold at every capture,
+    """Estimated seconds (:mod:`planning.plan.flight_time`): a stop with a hold at every capture,
     at home and at the top of the take-off climb."""
     v = mission.vehicle
     stops = traj.capture.copy()

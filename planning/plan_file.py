@@ -146,7 +146,7 @@ class Zones:
 
 @dataclass(frozen=True)
 class Safety:
-    """The plan's check against its mission's proxy (planning.plan_safety): ``safe`` or the
+    """The plan's check against its mission's proxy (planning.plan.safety): ``safe`` or the
     ``reasons`` it is not; ``checked_against`` the proxy file, None when there was none."""
 
     safe: bool
@@ -205,19 +205,6 @@ class Plan:
         return (np.array([w.enu_m for w in cap], dtype=np.float64).reshape(-1, 3),
                 np.array([w.yaw_deg for w in cap], dtype=np.float64),
                 np.array([w.gimbal_pitch_deg for w in cap], dtype=np.float64))
-
-    def trajectory(self):
-        """The waypoints as a :class:`planning.trajectory.Trajectory` (for the safety check)."""
-        from .trajectory import Trajectory
-
-        n = len(self.waypoints)
-        kinds = tuple(w.kind or ("home" if i in (0, n - 1) else
-                                 "view" if w.capture else "transit")
-                      for i, w in enumerate(self.waypoints))
-        return Trajectory(self.enu, np.array([w.yaw_deg for w in self.waypoints]),
-                          np.array([w.gimbal_pitch_deg for w in self.waypoints]), self.capture,
-                          np.array([-1 if w.viewpoint is None else w.viewpoint
-                                    for w in self.waypoints], dtype=np.int64), kinds)
 
     def with_safety(self, safety: Safety) -> "Plan":
         return replace(self, safety=safety)

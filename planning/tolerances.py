@@ -19,7 +19,7 @@ COLUMN_OCCUPANCY = True
 PROHIBITED_MARGIN_M = 1.0
 
 # Horizontal margin (m) by which a restricted (soft) label's area grows before the metres flown
-# above it are measured (planning.scene.heightfield.restricted_area). The vehicle may be 1 m off
+# above it are measured (planning.proxy.heightfield.restricted_area). The vehicle may be 1 m off
 # its track (GNSS error, as PROHIBITED_MARGIN_M), and the proxy's label border is itself known
 # only to one raster cell (RASTER_CELL_M = 0.5 m: a cell takes the label of one of its points,
 # and a nadir proxy places a road's kerb only to about its point spacing). Measured on the
@@ -97,8 +97,8 @@ GROUND_LABEL_MAX_RISE_M = 2.0
 # enough that 10 % terrain slopes stay within GROUND_LABEL_MAX_RISE_M over the half window.
 GROUND_WINDOW_M = 8.0
 
-# Take-off ground (planning.pipeline.suggest_home, the take-off column of
-# planning.scene.airspace's obstacle clearance). A drone takes off from a paved yard as readily
+# Take-off ground (planning.airspace.home.suggest_home, the take-off column of
+# planning.airspace.model's obstacle clearance). A drone takes off from a paved yard as readily
 # as from a lawn: what matters is a flat, reconstructed surface at the ground with nothing
 # standing near the column, not the class name. So a cell counts as take-off ground when every
 # proxy point in it lies within TAKEOFF_GROUND_RISE_M of the local ground and its label is a

@@ -14,7 +14,7 @@ renders, and evaluation reconstructs rendered photos of a plan and scores them a
 - :mod:`.exploration_photos` — an exploration plan's photos rendered into the vehicle's photo
   format, so photos → proxy runs without a vehicle;
 - :mod:`.evaluation` — a plan's photos rendered, reconstructed by the planning side
-  (:mod:`planning.reconstruction`) and scored against the truth (Table 3 analogue,
+  (:mod:`planning.photogrammetry.reconstruction`) and scored against the truth (Table 3 analogue,
   ``gcs evaluate``);
 - :mod:`.path_truth` — what a flown path was really above (metres per true label, by a
   downward ray cast), the independent check of the planner's restricted metres.

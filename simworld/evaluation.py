@@ -3,12 +3,12 @@
 Paper §4.1.3 / Table 3: images rendered at the planned viewpoints are processed by
 photogrammetry software and the resulting point cloud is compared with the ground-truth model.
 This module is the synthetic world's half of that experiment; the photogrammetry itself is the
-planning side's (:mod:`planning.reconstruction`: the shared COLMAP pipeline, sequential and
+planning side's (:mod:`planning.photogrammetry.reconstruction`: the shared COLMAP pipeline, sequential and
 spatial matching, CPU dense stereo), which sees only the rendered RGB photos:
 
 1. :func:`render_captures` renders every capture viewpoint with the scene renderer (textured
    and lit; no GT depth or labels go further);
-2. :func:`planning.reconstruction.reconstruct` and :func:`planning.reconstruction.dense_all`
+2. :func:`planning.photogrammetry.reconstruction.reconstruct` and :func:`planning.photogrammetry.reconstruction.dense_all`
    turn the photos into ENU-registered models and dense points;
 3. :func:`score_points` — the protocol of the paper and of Tanks and Temples:
    precision(d) = share of reconstructed target points within d of the GT surface,
@@ -43,7 +43,7 @@ import open3d as o3d
 
 from planning.camera import CameraIntrinsics
 from planning.errors import InputError
-from planning.reconstruction import (Captures, ReconstructionOptions, captures_from_plan,
+from planning.photogrammetry.reconstruction import (Captures, ReconstructionOptions, captures_from_plan,
                                      dense_all, reconstruct)
 
 log = logging.getLogger(__name__)
@@ -384,7 +384,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     ``work_dir`` receives ``images/``, ``database.db``, ``sparse/<k>/`` (ENU-registered COLMAP
     models of the sequential matches), ``sparse_spatial/<k>/`` and ``points_enu.ply`` (the
     scored points: dense when ``dense``, else sparse). ``dense`` is True (default options), a
-    :class:`planning.dense.DenseOptions`, or False. ``subsets`` name image subsets (e.g. equal
+    :class:`planning.photogrammetry.dense.DenseOptions`, or False. ``subsets`` name image subsets (e.g. equal
     image counts) whose dense points are scored too, with the same poses.
     """
     work_dir = Path(work_dir)
@@ -402,7 +402,7 @@ def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_
     record_dense, subset_scores, by_surface, ceiling = None, {}, None, None
     points, scores = sparse, sparse_scores
     if dense is not False:
-        from planning.dense import DenseOptions
+        from planning.photogrammetry.dense import DenseOptions
 
         dopt = dense if isinstance(dense, DenseOptions) else DenseOptions()
         t0 = time.perf_counter()

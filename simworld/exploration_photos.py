@@ -3,7 +3,7 @@
 ``gcs render-exploration`` (and the tests, the operator app's simulated site) use it so the
 photos → proxy path can run without a vehicle: every capture waypoint of a plan is rendered
 (:mod:`simworld.render`), written as a JPEG with GPS EXIF and a pose sidecar
-(:func:`planning.scene.images.write_image`, the same format the vehicle's photos have), plus the
+(:func:`planning.proxy.photos.write_image`, the same format the vehicle's photos have), plus the
 rendered label image under ``labels/`` for ``gcs proxy --labels-from-render``.
 """
 
@@ -59,7 +59,7 @@ def render_exploration(mission: Mission, plan, out: str | Path, scene_name: str 
     """Render the capture waypoints of ``plan`` (a Plan or plan.json mapping) into ``out``
     (JPEG + sidecar + labels/)."""
     from planning.plan_file import as_plan
-    from planning.scene.images import write_image
+    from planning.proxy.photos import write_image
     from .render import render_poses
     from planning.semantics.voting import NO_LABEL
 

@@ -1,7 +1,7 @@
 """What a flown path was really above: the independent accounting of "metres above a label".
 
 The planner measures metres above a restricted label on its proxy (3D length over the label's
-area grown by ``RESTRICTED_MARGIN_M``, :meth:`planning.scene.heightfield.HeightField.label_lengths`).
+area grown by ``RESTRICTED_MARGIN_M``, :meth:`planning.proxy.heightfield.HeightField.label_lengths`).
 This module measures the same path against the TRUE scene, sharing none of that code, so the
 two can be compared (tests/test_restricted_length.py, ``tools/bench_plan.py --restricted-audit``).
 

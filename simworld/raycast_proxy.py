@@ -14,7 +14,7 @@ import numpy as np
 import open3d as o3d
 
 from planning.camera import CameraIntrinsics, ray_directions
-from planning.scene.proxy import ProxyModel
+from planning.proxy.model import ProxyModel
 from .synthetic import SyntheticScene
 
 EXPLORATION_CAMERA = CameraIntrinsics(22.2, 14.6, 30.0, 750, 500)

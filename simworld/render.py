@@ -7,7 +7,7 @@ for the pose convention). Per pixel:
 - ``labels``: label of the first face hit, 0 (other) where the ray hits nothing;
 - ``depth``: distance **along the optical axis** (camera z, the ``depth`` that
   :func:`planning.camera.project` returns), float32 metres, ``inf`` where nothing is hit (the
-  reference that dense stereo, :mod:`planning.dense`, is validated against);
+  reference that dense stereo, :mod:`planning.photogrammetry.dense`, is validated against);
 - ``face``: index of the triangle hit, int32, -1 where nothing is hit (surface type and
   instance of every pixel for per-surface statistics);
 - ``rgb``: procedural albedo (:mod:`simworld.texture`) × (ambient + sun · max(0, n·s) ·

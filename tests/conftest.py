@@ -42,10 +42,10 @@ def write_mission(folder: Path, scene: str = "house", seed: int = 0, *, base: st
     if seed != 0:
         # Jittered layouts move trees and cars: take off from the nearest open ground.
         from planning.config import load_mission
-        from planning.pipeline import suggest_home
-        from planning.scene.proxy import ProxyModel
+        from planning.airspace.home import suggest_home
+        from planning.proxy.model import ProxyModel
         from planning.semantics.target import extract_target
-        from planning.scene.airspace import build_airspace
+        from planning.airspace.model import build_airspace
         m = load_mission(path)
         p = ProxyModel.from_ply(proxy)
         air = build_airspace(m, p, extract_target(p, m.target.seed_enu_m))

@@ -81,7 +81,7 @@ def build_base(root: Path) -> Base:
     from gcs import export as E
     from planning.config import load_mission
     from planning.geodesy import LocalFrame
-    from planning.scene.images import write_image
+    from planning.proxy.photos import write_image
     from view_fixtures import ORIGIN, make_plan_dir
 
     root.mkdir(parents=True, exist_ok=True)

@@ -422,7 +422,7 @@ def test_exploration_from_nothing_but_a_mission_and_a_vehicle(browser, tmp_path,
     the photos, build the proxy (gcs proxy's code, stages on the page); the proxy lies on the
     true surface, mission.toml points at it, the house can be clicked; reopening the folder
     restores it."""
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
     from simworld.render import renderer_for
     from simworld.synthetic import SyntheticScene
 

@@ -4,8 +4,8 @@ still take a w_sem with one column per label (it failed on two before)."""
 
 import numpy as np
 
-from planning.baselines import random_walk
-from planning.graph import CameraGraph
+from planning.tour.baselines import random_walk
+from planning.tour.graph import CameraGraph
 
 
 def _square_graph(n_labels: int) -> CameraGraph:

@@ -61,7 +61,7 @@ def test_empty_and_nan_proxies(tmp_path):
 
 def test_target_touching_the_scene_border(tmp_path):
     # Crop the House proxy just east of the garage: the target touches the mapped border.
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
     p = ProxyModel.from_ply(ROOT / "missions/scenes/house_proxy.ply")
     p.subset(p.points_enu[:, 0] < 14.0).to_ply(tmp_path / "crop.ply")
     r = run("plan", _mission(tmp_path, '[scene]\nproxy = "crop.ply"\n'), "--out", tmp_path / "o")

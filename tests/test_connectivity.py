@@ -1,4 +1,4 @@
-"""Capture-sequence overlap graph and its repair (planning/connectivity.py), on hand-solved
+"""Capture-sequence overlap graph and its repair (planning/plan/connectivity.py), on hand-solved
 instances: surface points on a line, cameras above them, visibility written by hand."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planning import connectivity as C
+from planning.plan import connectivity as C
 
 
 def _pairs(sets: list[range | list[int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +140,7 @@ def test_anchoring_adds_a_transit_photo_and_drops_a_leaf_it_cannot_anchor():
 
 
 def test_connect_trajectory_marks_added_photos_as_views_and_costs_no_length():
-    from planning.trajectory import from_poses
+    from planning.plan.trajectory import from_poses
 
     sets = [range(0, 50), range(20, 70), range(25, 95), range(60, 120), range(70, 130)]
     vp, sp = _pairs(sets)

@@ -1,4 +1,4 @@
-"""Dense MVS (planning/dense.py) against the renderer's true depth, per surface type.
+"""Dense MVS (planning/photogrammetry/dense.py) against the renderer's true depth, per surface type.
 
 Nine photos of the embedded House on a 120° arc (15° apart, 18 m from the centre, 10 m up),
 rendered at 375 × 250 px (the resolution the evaluation runs stereo at: the paper's camera at
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planning import dense as D
+from planning.photogrammetry import dense as D
 from planning import labels as L
 from planning.camera import CameraIntrinsics, rotation_world_from_camera, yaw_pitch_from_forward
 from simworld.render import render

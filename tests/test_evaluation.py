@@ -1,4 +1,4 @@
-"""Reconstruction evaluation (planning/reconstruction.py + simworld/evaluation.py, gcs evaluate).
+"""Reconstruction evaluation (planning/photogrammetry/reconstruction.py + simworld/evaluation.py, gcs evaluate).
 
 Scoring is checked on hand-made point sets and meshes with known answers; the pipeline end to
 end on a textured box house: 20 rendered images of an orbit (all four façades) and 20 of a
@@ -13,9 +13,9 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from planning import colmap
+from planning.photogrammetry import colmap
 from simworld import evaluation as E
-from planning import reconstruction as R
+from planning.photogrammetry import reconstruction as R
 from planning import labels as L
 from planning.camera import CameraIntrinsics, yaw_pitch_from_forward
 from planning.errors import InputError

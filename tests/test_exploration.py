@@ -10,7 +10,7 @@ import pytest
 from planning.camera import in_frustum
 from planning.config import load_mission
 from planning.errors import InfeasiblePlan, InputError
-from planning.exploration import default_area, exploration_plan, survey_grid
+from planning.plan.exploration import default_area, exploration_plan, survey_grid
 from planning.plan_file import as_plan
 
 from conftest import SCHEMA
@@ -115,8 +115,8 @@ def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
     assert plan["planner"] == "exploration" and plan["metrics"]["images"] > 18
     # The default survey spans what the planner will fly near: box + largest buffer (issue 16),
     # and the command says so.
-    from planning.exploration import needed_half_size
-    from planning.scene.airspace import largest_buffer
+    from planning.airspace.model import needed_half_size
+    from planning.airspace.model import largest_buffer
 
     mm = load_mission(m)
     need = needed_half_size(mm)
@@ -138,7 +138,8 @@ def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
 
 
 def test_coverage_note_names_the_sides_a_small_survey_misses(tmp_path):
-    from planning.exploration import coverage_note, needed_half_size
+    from planning.airspace.model import needed_half_size
+    from planning.plan.exploration import coverage_note
 
     m = mission(tmp_path)
     need = needed_half_size(m)

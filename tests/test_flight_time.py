@@ -1,10 +1,10 @@
-"""Flight-time model (planning.flight_time): hand-solved legs, and the plan's estimate equal to
+"""Flight-time model (planning.plan.flight_time): hand-solved legs, and the plan's estimate equal to
 the per-sortie one the link splits by battery."""
 
 import numpy as np
 import pytest
 
-from planning.flight_time import CAPTURE_S, flight_time_s, leg_times_s
+from planning.plan.flight_time import CAPTURE_S, flight_time_s, leg_times_s
 
 
 def test_trapezoid_and_triangle_legs_hand_solved():

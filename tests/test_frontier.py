@@ -1,4 +1,4 @@
-"""Budget-driven planning and the certainty-vs-length frontier (planning.orienteering.budget_tours,
+"""Budget-driven planning and the certainty-vs-length frontier (planning.tour.orienteering.budget_tours,
 planning.pipeline.plan_frontier, `gcs plan --frontier`)."""
 
 import json
@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from planning.orienteering import budget_tours, expand, metric_closure
+from planning.tour.orienteering import budget_tours, expand, metric_closure
 from planning.pipeline import evaluate, make_plan, plan_frontier, plan_nbv
-from planning.polish import StopGains, TourObjective
+from planning.tour.polish import StopGains, TourObjective
 from test_orienteering import graph_from
 from test_polish import views_of
 
@@ -122,8 +122,8 @@ def test_short_budgets_reach_the_small_stops_near_home():
     # big site); a 25 m budget can reach only the small ones, so without the near-home nodes
     # it flies nothing, with them both (f = 2, hand-solved). A 250 m budget takes all three
     # (the way out passes the small views: a tour's score counts what it flies through).
-    from planning.orienteering import near_home_nodes
-    from planning.rewards import Coverage
+    from planning.tour.orienteering import near_home_nodes
+    from planning.tour.rewards import Coverage
 
     pos = [[5.0, 0, 0], [10.0, 0, 0], [100.0, 0, 0], [0, 0, 0]]
     g = graph_from(pos, [(3, 0), (0, 1), (1, 2)], home=3)

@@ -12,7 +12,7 @@ from PIL import Image
 from planning.camera import CameraIntrinsics
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-from planning.scene import images as I
+from planning.proxy import photos as I
 
 from mission_text import mission_toml
 
@@ -104,7 +104,7 @@ def test_bad_sidecar_is_named(tmp_path):
 def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
     from simworld import exploration_photos
     from planning.config import load_mission
-    from planning.exploration import exploration_plan
+    from planning.plan.exploration import exploration_plan
 
     m = tmp_path / "m.toml"
     m.write_text(mission_toml(proxy="p.ply", camera={"image_width_px": 150,

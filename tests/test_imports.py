@@ -16,9 +16,9 @@ from pyproj import Transformer
 from planning import labels as L
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-from planning.scene import imports as I
-from planning.scene.cityjson import read_cityjson
-from planning.scene.proxy import ProxyModel
+from planning.proxy import imports as I
+from planning.proxy.cityjson import read_cityjson
+from planning.proxy.model import ProxyModel
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "delft"

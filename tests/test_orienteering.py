@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from planning.graph import CameraGraph
-from planning.orienteering import SOLVER_STAGES, expand, metric_closure, objective, solve
+from planning.tour.graph import CameraGraph
+from planning.tour.orienteering import SOLVER_STAGES, expand, metric_closure, objective, solve
 
 
 def graph_from(positions, edges, home, sem=None):

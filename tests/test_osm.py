@@ -13,7 +13,7 @@ import pytest
 from planning import labels as L
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-from planning.scene.proxy import ProxyModel
+from planning.proxy.model import ProxyModel
 from planning.semantics import osm as O
 
 from mission_text import mission_toml

@@ -51,7 +51,7 @@ def _docs(tmp_path) -> dict[str, dict]:
     from gcs import export as E
     from gcs import import_plan as I
     from planning.config import load_mission
-    from planning.exploration import default_area, exploration_plan
+    from planning.plan.exploration import default_area, exploration_plan
 
     view = make_plan_dir(tmp_path / "view")
     E.write_qgc_plan(view, tmp_path / "ours.plan")
@@ -167,7 +167,7 @@ def test_cameras_are_checked_wherever_they_are_built():
 def test_a_slanted_take_off_is_checked_as_it_is_flown():
     """A foreign plan leaving home on a slant is flown as a vertical take-off to the first
     waypoint's altitude and a level leg (gcs.mission_items), and checked on that path."""
-    from planning.plan_safety import as_flown
+    from planning.plan.safety import as_flown
 
     doc = make_plan(n_views=3)
     del doc["waypoints"][1], doc["waypoints"][-2]          # no climb, no descent column

@@ -15,7 +15,7 @@ from planning.config import load_mission
 from planning.errors import InfeasiblePlan
 from planning.pipeline import make_plan, plan_global, write_plan_dir
 from simworld.synthetic import SyntheticScene
-from planning.trajectory import check_safety
+from planning.plan.trajectory import check_safety
 
 from conftest import SCHEMA
 
@@ -86,7 +86,7 @@ def _assert_safe_against_the_true_scene(mission, result, tmp_path):
     ground = gt.face_instance == 0
     assert _true_distance(gt, pts, ground).min() >= mission.viewpoints.min_ground_clearance_m - 0.3
     # Never closer than a buffer to the edge of the mapped area (unknown is not free).
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
     proxy = ProxyModel.from_ply(mission.scene.proxy)
     lo, hi = proxy.points_enu.min(axis=0)[:2], proxy.points_enu.max(axis=0)[:2]
     view_xy = traj.positions[np.array(traj.kind) == "view", :2]

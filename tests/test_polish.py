@@ -1,12 +1,12 @@
-"""Tour polish on the true objective (planning.polish): it fixes what additive rewards get wrong,
+"""Tour polish on the true objective (planning.tour.polish): it fixes what additive rewards get wrong,
 never makes a tour worse, and keeps every budget."""
 
 import numpy as np
 import pytest
 
-from planning.orienteering import expand, metric_closure, solve
-from planning.polish import TourObjective, polish_tour
-from planning.quality import reconstructability
+from planning.tour.orienteering import expand, metric_closure, solve
+from planning.tour.polish import TourObjective, polish_tour
+from planning.plan.quality import reconstructability
 from planning.viewpoints.visibility import Views
 from test_orienteering import _random_instance, graph_from
 

@@ -23,8 +23,8 @@ import pytest
 from planning import labels as L
 from planning.config import load_mission
 from planning.errors import InputError
-from planning.scene.heightfield import HeightField
-from planning.scene.proxy import ProxyModel
+from planning.proxy.heightfield import HeightField
+from planning.proxy.model import ProxyModel
 from planning.tolerances import SFM_SAFETY_TOLERANCE_M
 
 from conftest import write_mission
@@ -128,7 +128,7 @@ def test_height_overrules_a_street_label_on_a_roof():
 
     from planning.semantics.target import extract_target
     from planning.semantics.voting import vote_labels
-    from planning.sfm import visibility
+    from planning.proxy.sfm import visibility
 
     g = np.arange(-9.75, 10.0, 0.5)
     xx, yy = np.meshgrid(g, g, indexing="ij")
@@ -195,7 +195,7 @@ def test_a_small_crown_seen_by_few_features_survives_the_outlier_filter():
     """The House's lost tree: 4 crown points 6.5 m above a lawn of well-spread ground points.
     The statistical filter alone cuts them (their nearest neighbours are ground); the cluster
     rule keeps them. A lone mismatch floating at 6 m is still dropped."""
-    from planning.sfm import SparseModel, clean_sparse
+    from planning.proxy.sfm import SparseModel, clean_sparse
 
     rng = np.random.default_rng(0)
     ground = np.column_stack([rng.uniform(0, 20, 400), rng.uniform(0, 20, 400),
@@ -218,7 +218,7 @@ def test_a_small_crown_seen_by_few_features_survives_the_outlier_filter():
 def test_completeness_counts_what_the_proxy_lacks():
     """Hand-solved: 4 true tree cells at 7 m, the proxy has two of them at 6.8 m, one at 5.6 m
     and lacks one (lawn at 0 m); 12 lawn cells all present."""
-    from planning.scene.completeness import completeness
+    from simworld.proxy_completeness import completeness
 
     tz = np.zeros((4, 4))
     lab = np.full((4, 4), L.LOW_VEGETATION, np.uint8)
@@ -252,7 +252,7 @@ def test_beyond_the_survey_edge_is_unknown_unless_the_mission_accepts_less():
 
     from conftest import ROOT
     from planning.pipeline import prepare
-    from planning.scene.airspace import build_airspace
+    from planning.airspace.model import build_airspace
     from planning.semantics.target import extract_target
 
     accepted = load_mission(ROOT / "missions" / "house.toml")
@@ -309,9 +309,9 @@ SCENES = {"house": ("house", 0, "house", "", True),
 def photo_proxies(tmp_path_factory):
     """scene key -> dict(mission, photos, result): photos rendered from the truth and turned
     into a proxy by `gcs proxy`'s code with the segmentation network; built on first use."""
-    from planning.scene.from_images import build_proxy, segmentation_labeller, write_proxy
+    from planning.semantics.from_photos import build_proxy, segmentation_labeller, write_proxy
     from simworld.exploration_photos import render_exploration, scene_for
-    from planning.exploration import default_area, exploration_plan
+    from planning.plan.exploration import default_area, exploration_plan
 
     cache = {}
 
@@ -424,7 +424,7 @@ def test_a_proxy_from_one_flight_line_is_refused_with_the_reason(photo_proxies, 
     the target. `gcs plan` refuses and says why; nothing is flown."""
     import shutil
 
-    from planning.scene.from_images import build_proxy, segmentation_labeller, write_proxy
+    from planning.semantics.from_photos import build_proxy, segmentation_labeller, write_proxy
     from planning.pipeline import make_plan
 
     entry = photo_proxies("house")
@@ -454,7 +454,7 @@ def _lshape():
 
 def _airspace(m, proxy: ProxyModel):
     """The mission's airspace over ``proxy``, its target extracted there (what prepare does)."""
-    from planning.scene.airspace import build_airspace
+    from planning.airspace.model import build_airspace
     from planning.semantics.target import extract_target
     return build_airspace(m, proxy, extract_target(proxy, m.target.seed_enu_m))
 
@@ -464,12 +464,12 @@ def test_a_suggested_home_over_a_restricted_street_says_what_it_costs():
     (the L-shape's photo proxy: the lawn lay within 10 m of unknown gaps, the street spot's
     climb and descent took 14.6 of the street's 15 m and the plan had 2 photos); the refusal
     then says so. On the L-shape's own proxy the suggestion is lawn and says nothing more."""
-    from planning.pipeline import _restricted_home_note, suggest_home
+    from planning.airspace.home import restricted_home_note, suggest_home
 
     m, proxy = _lshape()
     air = _airspace(m, proxy)
     spot = suggest_home(air, m.vehicle.home_enu_m[:2])
-    assert spot is not None and _restricted_home_note(air, spot) == ""
+    assert spot is not None and restricted_home_note(air, spot) == ""
 
     lab = proxy.labels.copy()
     lab[lab == L.LOW_VEGETATION] = L.STREET          # no unrestricted open ground is left
@@ -478,7 +478,7 @@ def test_a_suggested_home_over_a_restricted_street_says_what_it_costs():
     spot = suggest_home(air, m.vehicle.home_enu_m[:2])
     assert spot is not None
     assert "over street, restricted to 15 m: the climb and the descent there count against" \
-        in _restricted_home_note(air, spot)
+        in restricted_home_note(air, spot)
 
 
 def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
@@ -488,7 +488,7 @@ def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
     all its lawn and street relabelled `other` accepts the lawn home (-16, 2) and suggests
     paved ground beside it. A 1 m crate labelled `other` there, or paved points whose runner-up
     (a third of the votes) is tree, still keep the take-off column away."""
-    from planning.pipeline import _check_home, suggest_home
+    from planning.airspace.home import check_home, suggest_home
 
     m, proxy = _lshape()
     pts, lab = proxy.points_enu.copy(), proxy.labels.copy()
@@ -499,7 +499,7 @@ def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
 
     home = np.asarray(m.vehicle.home_enu_m, float)
     air = airspace(pts, lab)
-    _check_home(m, air)                                     # accepted (was: obstacle buffer)
+    check_home(m, air)                                     # accepted (was: obstacle buffer)
     spot = suggest_home(air, home[:2])
     assert spot is not None and np.hypot(*(spot[:2] - home[:2])) < 1.0
     i, j, _ = air.field.cell_index(spot[None, :2])
@@ -512,13 +512,13 @@ def test_paved_open_ground_is_take_off_ground_unless_raised_or_doubted():
     crate = pts.copy()
     crate[near, 2] += 1.0
     with pytest.raises(InputError, match="obstacle's safety buffer") as e:
-        _check_home(m, airspace(crate, lab))
+        check_home(m, airspace(crate, lab))
     assert e.value.key == "vehicle.home_enu_m"
 
     ru = np.where(near, L.TREE, 255).astype(np.uint8)
     doubt = airspace(pts, lab, runner_up=ru, runner_up_support=np.where(near, 1 / 3, 0.0))
     with pytest.raises(InputError, match="obstacle's safety buffer"):
-        _check_home(m, doubt)
+        check_home(m, doubt)
     spot = suggest_home(doubt, home[:2])
     assert spot is not None and np.hypot(*(spot[:2] - home[:2])) > 1.0
 
@@ -528,14 +528,14 @@ def test_a_home_near_a_gap_is_refused_naming_the_gap_and_the_remedy():
     (ground the 12 photos of a survey clipped to its 40 m world saw from too few positions).
     The refusal says where the nearest gap lies, how far, and what removes it: photos from more
     positions over the box + largest buffer, which this survey falls short of."""
-    from planning.pipeline import _check_home
+    from planning.airspace.home import check_home
 
     m, proxy = _lshape()
     p = proxy.points_enu
     keep = ~((np.abs(p[:, 0] + 13.5) < 1.5) & (np.abs(p[:, 1] + 1.0) < 1.5))
     air = _airspace(m, ProxyModel(p[keep], proxy.labels[keep]))
     with pytest.raises(InputError) as e:
-        _check_home(m, air)
+        check_home(m, air)
     msg = str(e.value)
     assert e.value.key == "vehicle.home_enu_m"
     assert re.search(r"m² of such gaps, the nearest at \(-1[2-4]\.\d, -?[0-2]\.\d\), [2-4]\.\d m "

@@ -198,7 +198,7 @@ def test_geofence_uploaded_read_back_and_item_outside_refused(px4, tmp_path):
 
 def test_two_sorties_by_battery_first_flown_then_resume_flies_the_rest(px4, tmp_path,
                                                                         monkeypatch):
-    # 75 s: two sorties under the stop-and-go time model (planning.flight_time; 88 s in all)
+    # 75 s: two sorties under the stop-and-go time model (planning.plan.flight_time; 88 s in all)
     plan = make_plan(n_views=8, vehicle={"usable_flight_time_s": 75.0})
     sorties = M.build_sorties(plan)
     assert len(sorties) == 2

@@ -110,7 +110,7 @@ def test_house_flies_to_the_end_on_px4(house):
     assert recs[-1]["kind"] == "summary" and recs[-1]["complete"]
 
 
-# ±20 % of the plan's estimate (planning.flight_time: a stop, hold and photo at every capture,
+# ±20 % of the plan's estimate (planning.plan.flight_time: a stop, hold and photo at every capture,
 # trapezoidal legs at the acceleration that matches PX4's jerk-limited ones). The cruise-only
 # estimate it replaced was 19-25 % short of PX4's clock on the House.
 FLIGHT_TIME_RATIO = (0.8, 1.2)

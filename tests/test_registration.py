@@ -7,7 +7,7 @@ prediction (``metrics.connectivity``) must say one component too.
 
 Photos are rendered at the mission camera's full resolution (750 × 500 px): at half the
 resolution SIFT finds 40-60 % of the inliers (measured on the L-shape plan's first photos,
-see planning/connectivity.py) and COLMAP left the first two photos of the L-shape plan out —
+see planning/plan/connectivity.py) and COLMAP left the first two photos of the L-shape plan out —
 not a faithful reduction for a registration test. Spatial matching and dense stereo are
 skipped (not what this test is about).
 """
@@ -19,7 +19,7 @@ import time
 
 import pytest
 
-from planning import reconstruction as R
+from planning.photogrammetry import reconstruction as R
 from planning.config import load_mission
 from planning.pipeline import make_plan
 from simworld import evaluation as E
@@ -31,7 +31,7 @@ from conftest import write_mission
 # than `make test` (kept under 20 min on 2 cores) can pay for all five. Run them with
 # GCS_REGISTRATION_TESTS=1; tools/bench_reconstruction.py reports the same registrations for the
 # House plans. The L-shape plan at ee6ee5c registered 41 of 42 photos (its first photo hung on
-# one neighbour); since the anchoring repair (planning/connectivity.py) its plan drops that
+# one neighbour); since the anchoring repair (planning/plan/connectivity.py) its plan drops that
 # photo and the last one.
 OPT_IN = pytest.mark.skipif(not os.environ.get("GCS_REGISTRATION_TESTS"),
                             reason="registration of rendered plans: opt-in "

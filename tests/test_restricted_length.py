@@ -21,14 +21,14 @@ import shapely
 from planning import labels as L
 from planning.config import load_mission
 from planning.errors import InfeasiblePlan
-from planning.orienteering import expand, metric_closure, reward_nodes, solve
+from planning.tour.orienteering import expand, metric_closure, reward_nodes, solve
 from planning.pipeline import make_plan, zones
-from planning.scene.heightfield import HeightField
-from planning.scene.proxy import ProxyModel
+from planning.proxy.heightfield import HeightField
+from planning.proxy.model import ProxyModel
 from simworld.path_truth import STEP_M, true_label_metres as true_restricted_m
 from simworld.raycast_proxy import proxy_from_nadir_rays
 from simworld.synthetic import SyntheticScene, build_scene
-from planning.trajectory import check_safety, from_poses, restricted_lengths, \
+from planning.plan.trajectory import check_safety, from_poses, restricted_lengths, \
     waypoints_from_vertices
 
 from conftest import ROOT, write_mission

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from planning.heuristics import (SEG_DISCARDED, SEG_FRONTAL, angle_reward, distance_reward,
+from planning.viewpoints.heuristics import (SEG_DISCARDED, SEG_FRONTAL, angle_reward, distance_reward,
                                  observation_segments)
-from planning.quality import reconstructability
-from planning.rewards import SetObjective, greedy_rewards, naive_greedy_rewards
+from planning.plan.quality import reconstructability
+from planning.tour.rewards import SetObjective, greedy_rewards, naive_greedy_rewards
 from planning.viewpoints.visibility import Views
 
 

@@ -9,9 +9,9 @@ from planning import labels as L
 from planning.config import load_mission
 from planning.errors import InfeasiblePlan, InputError
 from planning.pipeline import make_plan
-from planning.scene.heightfield import HeightField, dilate_half_ball
-from planning.scene.proxy import ProxyModel
-from planning.trajectory import check_safety
+from planning.proxy.heightfield import HeightField, dilate_half_ball
+from planning.proxy.model import ProxyModel
+from planning.plan.trajectory import check_safety
 
 from conftest import ROOT
 

@@ -8,7 +8,7 @@ from planning.camera import (CameraIntrinsics, forward_from_yaw_pitch, project,
                              rotation_world_from_camera, yaw_pitch_from_forward)
 from planning.errors import InputError
 from planning.geodesy import LocalFrame
-from planning.scene.proxy import ProxyModel
+from planning.proxy.model import ProxyModel
 from simworld.raycast_proxy import proxy_from_nadir_rays
 from simworld.synthetic import SyntheticScene, build_scene
 

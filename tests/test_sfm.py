@@ -16,10 +16,10 @@ from PIL import Image
 
 from planning import labels as L
 from planning.config import load_mission
-from planning.exploration import default_area, exploration_plan
+from planning.plan.exploration import default_area, exploration_plan
 from planning.geodesy import LocalFrame
-from planning.scene.images import write_image
-from planning.scene.proxy import ProxyModel
+from planning.proxy.photos import write_image
+from planning.proxy.model import ProxyModel
 from simworld.render import renderer_for
 from simworld.synthetic import build_scene
 from planning.semantics.voting import agreement
@@ -32,7 +32,7 @@ MISSION = mission_toml(vehicle=VEHICLE)
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    from planning.scene.from_images import build_proxy, write_proxy
+    from planning.semantics.from_photos import build_proxy, write_proxy
     from simworld.exploration_photos import render_exploration
 
     d = tmp_path_factory.mktemp("sfm")
@@ -182,7 +182,7 @@ def _block_model():
     from scipy.spatial.transform import Rotation
 
     from planning.camera import rotation_world_from_camera
-    from planning.sfm import SparseModel
+    from planning.proxy.sfm import SparseModel
 
     xs, ys = np.meshgrid([-5.0, 5.0], [-8.0, -3.0, 3.0, 8.0], indexing="ij")
     centres = np.stack([xs.ravel(), ys.ravel(), np.full(8, 60.0)], 1)
@@ -202,7 +202,7 @@ def _block_model():
 def test_registration_levels_a_block_tilted_by_gps_height_noise():
     """Two flight lines 10 m apart whose GPS heights err by +0.5 / -0.5 m: the Sim3 alone tilts
     the ground by ~5.7°; the recorded nadir gimbal axes level it again."""
-    from planning.sfm import register_to_enu
+    from planning.proxy.sfm import register_to_enu
 
     model, centres, R_true = _block_model()
     names = model.image_names
@@ -217,7 +217,7 @@ def test_registration_levels_a_block_tilted_by_gps_height_noise():
 
 
 def test_registration_ignores_one_wild_gps_fix():
-    from planning.sfm import register_to_enu
+    from planning.proxy.sfm import register_to_enu
 
     model, centres, _ = _block_model()
     gps = centres.copy()

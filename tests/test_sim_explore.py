@@ -9,11 +9,11 @@ import pytest
 from gcs.session import FlyOptions, fly
 from link_fixtures import Simulator, run
 from planning.config import load_mission
-from planning.exploration import default_area, exploration_plan
+from planning.plan.exploration import default_area, exploration_plan
 from planning.geodesy import LocalFrame
 from planning.plan_file import as_plan, write_plan_dir
-from planning.plan_safety import checked
-from planning.scene.images import list_images, read_pose
+from planning.plan.safety import checked
+from planning.proxy.photos import list_images, read_pose
 
 pytestmark = pytest.mark.sim
 

@@ -15,7 +15,7 @@ from gcs.flightlog import read_log
 from gcs.session import FlyOptions, fly
 from link_fixtures import Simulator, make_plan, run, write_plan_dir
 from planning.geodesy import LocalFrame
-from planning.scene.images import read_pose
+from planning.proxy.photos import read_pose
 
 pytestmark = pytest.mark.sim
 

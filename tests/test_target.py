@@ -6,7 +6,7 @@ import shapely
 
 from planning import labels as L
 from planning.errors import InputError
-from planning.scene.proxy import ProxyModel
+from planning.proxy.model import ProxyModel
 from simworld.raycast_proxy import proxy_from_nadir_rays
 from simworld.synthetic import build_scene
 from planning.semantics.target import extract_target

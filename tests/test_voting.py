@@ -10,7 +10,7 @@ from planning.camera import CameraIntrinsics, project, rotation_world_from_camer
 from simworld.render import renderer_for
 from simworld.synthetic import build_scene
 from planning.semantics.voting import agreement, vote_labels
-from planning.sfm import visibility
+from planning.proxy.sfm import visibility
 
 CAM = CameraIntrinsics(8.0, 6.0, 4.0, 40, 30)          # f = 20 px, 40 x 30 px
 

@@ -18,7 +18,7 @@ from planning import labels as L
 from planning import plan_file
 from planning.camera import CameraIntrinsics, yaw_pitch_from_forward
 from planning.geodesy import LocalFrame
-from planning.scene.proxy import ProxyModel
+from planning.proxy.model import ProxyModel
 
 from mission_text import mission_toml
 
@@ -36,7 +36,7 @@ D_MAX_M = CAMERA.distance_for_gsd(0.02)
 def _proxy(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Ground grid (lawn / street / car / tree / other building) plus the house roof."""
     # 0.5 m: a proxy sparser than the planner's 0.5 m airspace cells leaves holes in its
-    # exclusion of the target roof from prohibited cells (planning/scene/airspace.py).
+    # exclusion of the target roof from prohibited cells (planning/airspace/model.py).
     g = np.arange(-25.0, 25.01, 0.5)
     xx, yy = np.meshgrid(g, g)
     pts = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)

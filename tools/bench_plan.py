@@ -50,7 +50,7 @@ sys.path.insert(0, str(ROOT))
 from planning.config import load_mission  # noqa: E402
 from planning.pipeline import (evaluate, make_plan, nbv_prefixes, plan_circle,  # noqa: E402
                                plan_frontier, plan_global, plan_nbv, plan_random, prepare)
-from planning.trajectory import check_safety  # noqa: E402
+from planning.plan.trajectory import check_safety  # noqa: E402
 
 
 def row(name, traj, pred, extra=""):
@@ -220,7 +220,7 @@ def curves(spec: str, lambdas=(1.0, 0.5, 0.1), step_m: float = 25.0,
 
 def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> None:
     """Each solver stage off in turn: F(T) (true objective), certainty, length, time."""
-    from planning.orienteering import SOLVER_STAGES
+    from planning.tour.orienteering import SOLVER_STAGES
     from planning.tolerances import REWARD_PATCH_M2
     site, _ = load_site(spec, time_limit_s)
     patch = site.mission.target.surface_spacing_m ** 2 / REWARD_PATCH_M2
@@ -274,7 +274,7 @@ def restricted_audit(time_limit_s: float | None) -> None:
     rule (horizontal ground track over the label's own cells: no climbs, no margin), so the
     under-count that rule had can be re-measured on today's plans."""
     from planning import labels as L
-    from planning.trajectory import restricted_lengths
+    from planning.plan.trajectory import restricted_lengths
     from simworld.path_truth import true_label_metres
     from simworld.synthetic import SyntheticScene
     print("\n## restricted audit: metres above restricted labels, reported vs true")
@@ -497,7 +497,7 @@ def main() -> None:
           f"{nbv[1]['certainty']:.3f}, {half['random']:.3f} vs random {res['random'][1]:.3f}")
 
     if not args.quick:
-        from planning.orienteering import metric_closure, objective, reward_nodes, solve
+        from planning.tour.orienteering import metric_closure, objective, reward_nodes, solve
         nodes = reward_nodes(site.graph, site.greedy.reward)
         cl = metric_closure(site.graph, nodes)
         rw = np.concatenate([[0.0], site.greedy.reward[nodes[1:]]])

@@ -44,12 +44,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-from planning.scene.completeness import completeness_lines, ground_truth_figures
-from planning.scene.from_images import build_proxy, segmentation_labeller, write_proxy
+from simworld.proxy_completeness import completeness_lines, ground_truth_figures
+from planning.semantics.from_photos import build_proxy, segmentation_labeller, write_proxy
 from simworld.exploration_photos import render_exploration, scene_for
 from planning.config import load_mission
-from planning.exploration import default_area, exploration_plan
-from planning.sfm import SfmOptions
+from planning.plan.exploration import default_area, exploration_plan
+from planning.proxy.sfm import SfmOptions
 
 
 def plan_with_suggested_home(m, proxy, out: dict):
@@ -58,8 +58,9 @@ def plan_with_suggested_home(m, proxy, out: dict):
     (``home_refused``, ``home_enu_m``). Returns (result, the mission planned); raises the
     refusal when there is nothing to suggest."""
     from planning.errors import InputError
-    from planning.pipeline import make_plan, suggest_home
-    from planning.scene.airspace import build_airspace
+    from planning.airspace.home import suggest_home
+    from planning.pipeline import make_plan
+    from planning.airspace.model import build_airspace
     from planning.semantics.target import extract_target
 
     try:
@@ -124,8 +125,8 @@ def layout_mission(base: Path, scene_name: str, seed: int, folder: Path):
     ``base``'s home (layouts move trees and buildings)."""
     import numpy as np
 
-    from planning.pipeline import suggest_home
-    from planning.scene.airspace import build_airspace
+    from planning.airspace.home import suggest_home
+    from planning.airspace.model import build_airspace
     from planning.semantics.target import extract_target
     from simworld.raycast_proxy import proxy_from_nadir_rays
     from simworld.synthetic import build_scene
@@ -189,7 +190,7 @@ def run_layouts(args, commit: str) -> None:
 def run_survey_edge(args, commit: str) -> None:
     """``--survey-edge``: one JSON line per edge buffer (module docstring)."""
     from planning.errors import InputError
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
 
     base = load_mission(args.mission)
     proxy = ProxyModel.from_ply(base.scene.proxy)
@@ -264,7 +265,7 @@ def main() -> None:
                  "altitude_m": plan["exploration"]["altitude_m"],
                  "gps_noise_m": args.gps_noise}
     if args.proxy is not None:
-        from planning.scene.proxy import ProxyModel
+        from planning.proxy.model import ProxyModel
 
         p = ProxyModel.from_ply(args.proxy)
         out["proxy"] = {"file": str(args.proxy), **ground_truth_figures(p, scene)}

@@ -15,7 +15,7 @@ density against GSD = 2 cm). Methods:
 
 Every method is evaluated by the same ``simworld.evaluation`` pipeline (pycolmap SfM with
 sequential matching, window 10, and again with spatial matches added; CPU plane-sweep dense
-MVS, :mod:`planning.dense`; see docs/evaluation.md), so rows compare on the same footing.
+MVS, :mod:`planning.photogrammetry.dense`; see docs/evaluation.md), so rows compare on the same footing.
 Equal image counts: each method with more photos than ``--equal`` (default: the Global (NS)
 plan's count) is also scored on a subset of that size with the same poses — the first photos in
 flight order (a flight stopped early) for planned paths, evenly spaced photos for the orbits —
@@ -42,14 +42,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from simworld import evaluation as E
-from planning import reconstruction as R
+from planning.photogrammetry import reconstruction as R
 from planning.camera import yaw_pitch_from_forward
 from planning.config import load_mission
 from planning.errors import PlanningError
 from planning.geodesy import LocalFrame
 from planning.io_util import write_json, write_text
 from planning.plan_file import write_plan_dir
-from planning.plan_safety import checked
+from planning.plan.safety import checked
 from simworld.synthetic import SyntheticScene
 
 log = logging.getLogger("bench_reconstruction")

@@ -120,11 +120,11 @@ def site_mission(scene: str, seed: int, grid_m: float, folder: Path = CACHE,
     """Write (once) scene + proxy + mission for ``scene``/``seed`` at ``grid_m``; its path.
     ``surface_spacing_m``: the target's surface sampling if not the base mission's 0.6 m."""
     from planning.config import load_mission
-    from planning.pipeline import suggest_home
-    from planning.scene.proxy import ProxyModel
+    from planning.airspace.home import suggest_home
+    from planning.proxy.model import ProxyModel
     from simworld.raycast_proxy import proxy_from_nadir_rays
     from planning.semantics.target import extract_target
-    from planning.scene.airspace import build_airspace
+    from planning.airspace.model import build_airspace
 
     gsd, length = _case(scene)
     gsd = gsd_cm or gsd

@@ -37,7 +37,7 @@ TARGET_POINTS_SHOWN = 4000
 
 @functools.lru_cache(maxsize=4)
 def _proxy(path: str, mtime_ns: int):
-    from planning.scene.proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
     return ProxyModel.from_ply(path)
 
 
@@ -137,7 +137,7 @@ def _run_reporting(job, what: str, queue) -> None:
 def warm() -> bool:
     """Import the planning stack once, so the first click does not pay for it."""
     import planning.semantics.target  # noqa: F401
-    import planning.scene.proxy  # noqa: F401
+    import planning.proxy.model  # noqa: F401
     return True
 
 
@@ -152,7 +152,7 @@ def blank_raster(mission_path: str, cell_m: float = 1.0) -> dict:
     """The map before any proxy exists: the default survey area (``gcs explore-plan``'s) grown
     by a quarter on each side, every cell unmapped."""
     from planning.config import load_mission
-    from planning.exploration import default_area
+    from planning.plan.exploration import default_area
 
     m = load_mission(mission_path)
     lo, hi = default_area(m, _scene_extent(m), None)
@@ -196,7 +196,7 @@ def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render
                     cell_m: float, queue) -> None:
     """``gcs proxy IMAGES --mission MISSION --out OUT [--labels-from-render] --cell CELL`` in
     this process; ("stage", name) as it goes, then ("done", figures) or ("error", message)."""
-    from planning.scene.from_images import build_proxy, write_proxy
+    from planning.semantics.from_photos import build_proxy, write_proxy
     from planning.config import load_mission
     from planning.io_util import check_output_file
 

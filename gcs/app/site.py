@@ -107,7 +107,7 @@ def mission_values(m: Mission) -> dict:
                        "buffers": table(v.buffers), "look_at_k": v.look_at_k,
                        "box_margin_m": v.box_margin_m,
                        "min_ground_clearance_m": v.min_ground_clearance_m,
-                       # Optional: absent means the largest buffer (planning.scene.airspace).
+                       # Optional: absent means the largest buffer (planning.airspace.model).
                        **({} if v.survey_edge_buffer_m is None else
                           {"survey_edge_buffer_m": v.survey_edge_buffer_m})},
         "airspace": {"prohibited": names(a.prohibited), "restricted": table(a.restricted)},

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planning.scene.heightfield import HeightField
-from planning.scene.proxy import ProxyModel
+from planning.proxy.heightfield import HeightField
+from planning.proxy.model import ProxyModel
 from planning.tolerances import RESTRICTED_MARGIN_M
 
 
@@ -26,7 +26,7 @@ def traversed_label_lengths(path_enu: np.ndarray, proxy_points: np.ndarray,
     planner's own ``metrics.traversed_length_m``; NO_LABEL = metres outside the proxy.
 
     Not a second accounting: a height field of the proxy around the path and
-    :meth:`planning.scene.heightfield.HeightField.label_lengths`, the planner's own function
+    :meth:`planning.proxy.heightfield.HeightField.label_lengths`, the planner's own function
     (3D length over each label's area grown by the restricted margin). Grown areas overlap at
     label borders, so the figures may sum to more than the path length."""
     path = np.asarray(path_enu, dtype=np.float64).reshape(-1, 3)

@@ -1,7 +1,7 @@
 """The simulated vehicle's camera: render the scene from the current pose, save a geotagged JPEG.
 
 Photos are rendered with ``simworld.render.render`` from the ground-truth scene and
-written by ``planning.scene.images.write_image`` — the same format as every other photo in the
+written by ``planning.proxy.photos.write_image`` — the same format as every other photo in the
 project: JPEG with GPS EXIF (what ``gcs proxy`` reads), a JSON pose sidecar, and the rendered
 label image in ``labels/`` (ground truth only a simulator has; ``gcs proxy --labels-from-render``
 uses it). A simulator started without a scene (no ``--scene``, a plan without ground truth)
@@ -21,7 +21,7 @@ from PIL import Image, ImageDraw
 from planning.camera import CameraIntrinsics
 from planning.geodesy import LocalFrame
 from simworld import synthetic
-from planning.scene.images import write_image
+from planning.proxy.photos import write_image
 from simworld.render import render
 
 log = logging.getLogger(__name__)

@@ -36,8 +36,8 @@ from .. import labels as L
 from ..errors import InputError
 from ..io_util import read_toml
 from ..geodesy import LocalFrame
-from ..scene.imports import geometries_to_enu
-from ..scene.proxy import ProxyModel
+from ..proxy.imports import geometries_to_enu
+from ..proxy.model import ProxyModel
 from .roads import LabelledPolygons, default_eligible, label_points
 
 log = logging.getLogger(__name__)

@@ -27,7 +27,7 @@ from .. import labels as L
 from ..errors import InputError
 from ..io_util import read_toml
 from ..geodesy import LocalFrame
-from ..scene.imports import geometries_to_enu, source_crs
+from ..proxy.imports import geometries_to_enu, source_crs
 
 log = logging.getLogger(__name__)
 

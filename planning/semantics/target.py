@@ -39,9 +39,9 @@ from shapely.geometry import MultiPolygon, Polygon
 
 from .. import labels as L
 from ..errors import InputError
-from ..scene.heightfield import GROUND_LABELS
+from ..proxy.heightfield import GROUND_LABELS
 from ..tolerances import GROUND_LABEL_MAX_RISE_M
-from ..scene.proxy import ProxyModel
+from ..proxy.model import ProxyModel
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ point label by majority voting." The redundancy of overlapping images (a nadir b
 overlap sees each point 6-15 times) averages out the coarse boundaries of the segmentation.
 
 Inputs are arrays only: points, which cameras see each point (CSR from
-:func:`planning.sfm.visibility`), camera poses (centre, rotation world-from-camera in the
+:func:`planning.proxy.sfm.visibility`), camera poses (centre, rotation world-from-camera in the
 OpenCV axes of :mod:`planning.camera`), intrinsics and one label image per camera (from the
 segmentation network, or rendered for synthetic scenes). Ties go to the lowest label id; points
 no image sees get :data:`planning.labels.OTHER` with zero votes. Pixels labelled
@@ -16,7 +16,7 @@ cast no vote.
 The vote also says how sure it is: the runner-up label and its share of the votes. A point seen
 as tree by three photos and as lawn by five is lawn by the majority, but the planner must not
 fly by it with the lawn's clearance (:data:`planning.tolerances.VOTE_DOUBT_SHARE`): the proxy
-PLY carries ``runner_up`` / ``runner_up_support`` so :mod:`planning.scene.heightfield` keeps the
+PLY carries ``runner_up`` / ``runner_up_support`` so :mod:`planning.proxy.heightfield` keeps the
 larger of both buffers.
 
 **Height overrules a flat-ground label** (issue 16). From straight above, a dark flat roof and
@@ -24,7 +24,7 @@ asphalt look alike: the network called most of a random layout's target roof (9 
 so the seed was "not on a building" and the plan refused, and a street-labelled roof counts as
 street for the restricted metres. A point standing more than
 :data:`planning.tolerances.GROUND_LABEL_MAX_RISE_M` above its local ground
-(:func:`planning.scene.heightfield.raised_above_ground`, the same test the occupancy uses) is
+(:func:`planning.proxy.heightfield.raised_above_ground`, the same test the occupancy uses) is
 not street, water or parking whatever the photos say -- nor "other", the network's class for
 paved ground (a random layout's ridge line was "other" under the operator's click): its label
 becomes building, or tree when
@@ -101,7 +101,7 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
     winner = np.argmax(counts, axis=1)          # first maximum = lowest id on ties
     overruled = np.zeros(n, bool)
     if height_overrules and n:
-        from ..scene.heightfield import GROUND_LABELS, raised_above_ground
+        from ..proxy.heightfield import GROUND_LABELS, raised_above_ground
 
         # Street, water, parking, footway -- and "other", which the network learned from
         # paved ground (tools/train_segmentation.py: random layouts pave with it).

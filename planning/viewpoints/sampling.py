@@ -3,7 +3,7 @@
 The planning box is the target's bounding box grown horizontally by d_max (views farther than
 2·d_max earn nothing, and beyond d_max the reward falls quickly) and vertically from the lowest
 allowed altitude to d_max above the roof, capped by the vehicle's altitude limits. Grid nodes
-are kept only where the airspace model (:mod:`planning.scene.airspace`) says they are clear:
+are kept only where the airspace model (:mod:`planning.airspace.model`) says they are clear:
 farther than their label's buffer from the 2.5D occupancy of the whole proxy, above the ground
 clearance, outside prohibited cells and inside the mapped area. Each node records the label of the ground (top surface) beneath it.
 """
@@ -17,7 +17,7 @@ import numpy as np
 
 from ..config import Mission
 from ..errors import InfeasiblePlan
-from ..scene.airspace import Airspace
+from ..airspace.model import Airspace
 
 log = logging.getLogger(__name__)
 

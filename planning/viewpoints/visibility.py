@@ -23,7 +23,7 @@ import open3d as o3d
 from scipy.sparse import csr_matrix
 
 from ..camera import CameraIntrinsics, rotation_world_from_camera, yaw_pitch_from_forward
-from ..heuristics import angle_reward, distance_reward, observation_segments, tangent_frames
+from .heuristics import angle_reward, distance_reward, observation_segments, tangent_frames
 from ..tolerances import VISIBILITY_TOLERANCE_M
 
 log = logging.getLogger(__name__)

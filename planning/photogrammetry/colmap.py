@@ -2,10 +2,10 @@
 
 Two callers reconstruct photos, for different purposes, with the same stages:
 
-- :mod:`planning.sfm` — exploration photos → coarse proxy (paper §3.2): GPS-neighbour
+- :mod:`planning.proxy.sfm` — exploration photos → coarse proxy (paper §3.2): GPS-neighbour
   (spatial) matching, GPS priors in bundle adjustment, one model, registered with the noisy
   GPS fixes and levelled with the gimbal's recorded axes;
-- :mod:`planning.reconstruction` — a plan's photos → the models its evaluation scores (paper
+- :mod:`planning.photogrammetry.reconstruction` — a plan's photos → the models its evaluation scores (paper
   §4.1.3): sequential matching in flight order (then, again, with spatial matches added),
   every model kept and registered with the planned positions.
 
@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import CameraIntrinsics
-from .errors import InputError
+from ..camera import CameraIntrinsics
+from ..errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -44,7 +44,7 @@ airborne clearance keeps the general buffer from them as before.
 
 Beyond the proxy's extent nothing is known: clearance +inf there, and within the survey-edge
 buffer of it (:meth:`HeightField.near_survey_edge`; the largest buffer unless the mission
-accepts less, :func:`planning.scene.airspace.survey_edge_buffer`), so viewpoints, legs and the
+accepts less, :func:`planning.airspace.model.survey_edge_buffer`), so viewpoints, legs and the
 take-off column keep it from whatever may stand just beyond the survey.
 """
 
@@ -68,7 +68,7 @@ from ..tolerances import (
     TAKEOFF_GROUND_RISE_M,
     VOTE_DOUBT_SHARE,
 )
-from .proxy import ProxyModel
+from .model import ProxyModel
 
 GROUND_LABELS = frozenset({L.STREET, L.LOW_VEGETATION, L.WATER, L.STREET_MAJOR, L.STREET_SIDE,
                            L.PARKING, L.FOOTWAY})

@@ -20,7 +20,7 @@ systems resulting in grid-like ... patterns". The paper's House scene used 10 na
   :data:`FENCE_MARGIN_M`, with the vehicle's ceiling.
 
 The result follows the plan.json contract (planning/plan_file.py) so the ground-control code flies
-it like any plan. Pure: the CLI checks it against the mission's proxy (planning/plan_safety.py)
+it like any plan. Pure: the CLI checks it against the mission's proxy (planning/plan/safety.py)
 and writes it (planning.plan_file.write_plan_dir).
 """
 
@@ -31,17 +31,15 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .config import Mission
-from .errors import InfeasiblePlan, InputError
+from ..config import Mission
+from ..errors import InfeasiblePlan, InputError
+from ..airspace.model import DEFAULT_TARGET_HALF_SIZE_M, needed_half_size
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ALTITUDE_M = 70.0
 DEFAULT_FRONT_OVERLAP = 0.80
 DEFAULT_SIDE_OVERLAP = 0.70
-# Half extent (m) from its seed assumed for a target not yet mapped (the survey comes first):
-# the House's 16 m gable plus its garage reach 13 m from the ridge seed.
-DEFAULT_TARGET_HALF_SIZE_M = 13.0
 # Horizontal margin of the geofence around everything the exploration flight flies over.
 FENCE_MARGIN_M = 10.0
 
@@ -181,22 +179,6 @@ def exploration_plan(mission: Mission, area_min_xy, area_max_xy,
         "camera": asdict(cam),
         "vehicle": asdict(veh),
     }
-
-
-def needed_half_size(mission: Mission, target_half_size_m: float = DEFAULT_TARGET_HALF_SIZE_M
-                     ) -> float:
-    """Half side (m) of the square around the target seed that the planner will fly near: the
-    planning box (target ± d_max + box margin, :mod:`planning.scene.airspace`) plus the
-    mission's largest buffer, for a target reaching ``target_half_size_m`` from its seed.
-
-    What the survey does not cover is unknown, and the planner keeps the largest buffer from
-    unknown ground; objects at the border of a survey are seen from few photos (the House's
-    south-east tree, issue 16). Covering box + buffer puts everything the plan flies near well
-    inside the block."""
-    from .scene.airspace import largest_buffer
-
-    return (target_half_size_m + mission.d_max_m + mission.viewpoints.box_margin_m
-            + largest_buffer(mission))
 
 
 def default_area(mission: Mission, scene_extent: tuple[np.ndarray, np.ndarray] | None = None,

@@ -11,7 +11,7 @@ all obstacles (true cells standing above the ground) the area missed so.
 
 Two proxy heights are compared, both as arrays: the raw proxy (highest point per cell, nothing
 where there is none) and the occupancy the planner flies by
-(:class:`planning.scene.heightfield.HeightField`: holes filled or kept unknown); an unknown
+(:class:`planning.proxy.heightfield.HeightField`: holes filled or kept unknown); an unknown
 cell is not a miss there (the planner keeps the largest buffer from it) and is counted apart.
 
 :func:`true_top_surface` rasterises a synthetic scene (open3d ray casting); :func:`completeness`
@@ -25,10 +25,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage
 
-from .. import labels as L
+from planning import labels as L
 
 if TYPE_CHECKING:
-    from .proxy import ProxyModel
+    from planning.proxy.model import ProxyModel
 
 # Tolerances of "has the true height" (m) and the rise above the ground from which a true cell
 # is an obstacle (m): more than a kerb or a lawn's relief, less than a car (1.5 m).
@@ -154,7 +154,7 @@ def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
     which only judge the points the proxy has — and its completeness (:func:`proxy_completeness`: what it lacks)."""
     import open3d as o3d
 
-    from ..semantics.voting import agreement
+    from planning.semantics.voting import agreement
 
     pts = proxy.points_enu
     rs = o3d.t.geometry.RaycastingScene()
@@ -177,7 +177,7 @@ def ground_truth_figures(proxy: ProxyModel, scene) -> dict:
 
 def proxy_completeness(proxy: ProxyModel, scene, cell_m: float = 0.5) -> dict:
     """:func:`completeness` of the raw proxy (highest point per cell) and of the occupancy the planner flies by, over the proxy's extent within the scene."""
-    from .heightfield import HeightField
+    from planning.proxy.heightfield import HeightField
 
     lo = np.maximum(proxy.points_enu.min(axis=0)[:2], scene.extent_min[:2])
     hi = np.minimum(proxy.points_enu.max(axis=0)[:2], scene.extent_max[:2])

@@ -21,11 +21,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from .camera import yaw_pitch_from_forward
+from ..camera import yaw_pitch_from_forward
 from .graph import CameraGraph
 from .rewards import Coverage
-from .tolerances import SEMANTIC_DETOUR_WEIGHT
-from .viewpoints.visibility import Views
+from ..tolerances import SEMANTIC_DETOUR_WEIGHT
+from ..viewpoints.visibility import Views
 
 
 def _path(pred_row: np.ndarray, src: int, dst: int) -> list[int]:
@@ -46,7 +46,7 @@ class _Walker:
         self.g = graph
         self.adj = graph.adjacency(graph.w_eucl)
         self.limits = np.asarray(restricted_limits_m, float)
-        # The way home as the global planner routes it (planning.orienteering.metric_closure):
+        # The way home as the global planner routes it (planning.tour.orienteering.metric_closure):
         # around restricted airspace where a short detour does.
         route = graph.adjacency(graph.w_eucl + SEMANTIC_DETOUR_WEIGHT * graph.w_sem.sum(axis=1))
         order_dist, self.home_pred = dijkstra(route, directed=False, indices=graph.home,

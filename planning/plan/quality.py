@@ -3,7 +3,7 @@
 From the heuristics already computed for every viewpoint, any set of captured views is scored
 without flying: per surface point the number of distinct observation segments seen (multi-view
 configuration), the smallest incidence angle, the smallest distance and the GSD it gives; and
-the certainty R(T) / J, where R is the objective the planner maximises (:mod:`planning.rewards`:
+the certainty R(T) / J, where R is the objective the planner maximises (:mod:`planning.tour.rewards`:
 per point, the best view of each observation segment, summed and capped at 1). Eq. 7 without
 segments — which rewards any number of views from one direction — is reported beside it as
 ``certainty_eq7``.
@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import CameraIntrinsics
-from .heuristics import N_SEGMENTS
-from .rewards import Coverage
-from .viewpoints.visibility import Views
+from ..camera import CameraIntrinsics
+from ..viewpoints.heuristics import N_SEGMENTS
+from ..tour.rewards import Coverage
+from ..viewpoints.visibility import Views
 
 
 def reconstructability(views: Views, selected: np.ndarray, views_per_point: int) -> float:

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .heuristics import N_SEGMENTS
-from .viewpoints.visibility import Views
+from ..viewpoints.heuristics import N_SEGMENTS
+from ..viewpoints.visibility import Views
 
 
 @dataclass(frozen=True, eq=False)

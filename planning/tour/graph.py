@@ -12,9 +12,9 @@ and cut off 46 % of its reward; a graph that cannot reach the façades is worse 
 
 w_eucl is the segment length; w_sem[l] the metres of the segment flown above restricted label
 l: its 3D length over the label's area grown by the restricted margin
-(:meth:`planning.scene.heightfield.HeightField.label_lengths`, the paper's "length of an edge
+(:meth:`planning.proxy.heightfield.HeightField.label_lengths`, the paper's "length of an edge
 above the class"; a vertical edge over a street lies wholly above it). The same function
-measures the flown trajectory in :func:`planning.trajectory.check_safety`, so the budget the
+measures the flown trajectory in :func:`planning.plan.trajectory.check_safety`, so the budget the
 orienteering keeps is the one the check enforces. Hard restrictions already removed nodes
 (:func:`planning.viewpoints.sampling.sample_viewpoints`) and remove edges here.
 
@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .scene.airspace import Airspace
-from .viewpoints.sampling import Viewpoints
-from .viewpoints.visibility import Views
+from ..airspace.model import Airspace
+from ..viewpoints.sampling import Viewpoints
+from ..viewpoints.visibility import Views
 
 log = logging.getLogger(__name__)
 
@@ -184,7 +184,7 @@ def _graph(view_edges, pos, home_enu, airspace, overlap, max_home_arcs=40) -> Ca
     w_eucl = np.linalg.norm(a - b, axis=1)
     w_eucl[len(view_edges):] = length[cand]
     # Semantic cost of home arcs: the climb above home plus the level leg, the very segments
-    # the trajectory flies (planning.trajectory.from_poses).
+    # the trajectory flies (planning.plan.trajectory.from_poses).
     nv = len(view_edges)
     above = b.copy()
     above[nv:, 2] = a[nv:, 2]

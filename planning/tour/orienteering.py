@@ -38,9 +38,9 @@ import numpy as np
 from scipy.sparse import diags
 from scipy.sparse.csgraph import dijkstra
 
-from .errors import InfeasiblePlan
+from ..errors import InfeasiblePlan
 from .graph import CameraGraph
-from .tolerances import MAX_REWARD_NODES, MIN_REWARD, SEMANTIC_DETOUR_WEIGHT, SOLVER_SCALE
+from ..tolerances import MAX_REWARD_NODES, MIN_REWARD, SEMANTIC_DETOUR_WEIGHT, SOLVER_SCALE
 
 log = logging.getLogger(__name__)
 
@@ -612,7 +612,7 @@ def ruin_and_recreate(order, closure: Closure, reward: np.ndarray, lambda_: floa
     local optima where guided local search stalls on reward-sparse instances. ``iterations``
     rounds (seeded: deterministic), unless ``time_limit_s`` runs out first. Candidates are
     built with the additive ``reward`` and accepted by ``score`` (default: the additive
-    objective; the planner passes the true objective of Eq. 8, see planning.polish)."""
+    objective; the planner passes the true objective of Eq. 8, see planning.tour.polish)."""
     if score is None:
         def score(t):
             return _value(t, closure, reward, lambda_)

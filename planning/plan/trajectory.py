@@ -19,11 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import labels as L
-from .config import Mission
-from .errors import InfeasiblePlan
-from .graph import leg_ok
-from .scene.airspace import Airspace
+from .. import labels as L
+from ..config import Mission
+from ..errors import InfeasiblePlan
+from ..plan_file import Plan
+from ..airspace.model import Airspace
+from ..tour.graph import leg_ok
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +56,19 @@ class Trajectory:
         cum = np.concatenate([[0.0], np.cumsum(self.leg_lengths)])
         at = cum[self.capture]
         return np.diff(np.concatenate([[0.0], at]))
+
+
+def from_plan(plan: Plan) -> Trajectory:
+    """The waypoints of a plan read back from disk as a :class:`Trajectory` (what the safety
+    check walks); a waypoint without a recorded kind is home at either end, else view or
+    transit by whether it captures."""
+    n = len(plan.waypoints)
+    kinds = tuple(w.kind or ("home" if i in (0, n - 1) else "view" if w.capture else "transit")
+                  for i, w in enumerate(plan.waypoints))
+    return Trajectory(plan.enu, np.array([w.yaw_deg for w in plan.waypoints]),
+                      np.array([w.gimbal_pitch_deg for w in plan.waypoints]), plan.capture,
+                      np.array([-1 if w.viewpoint is None else w.viewpoint
+                                for w in plan.waypoints], dtype=np.int64), kinds)
 
 
 def from_poses(home: np.ndarray, positions: np.ndarray, yaw_deg: np.ndarray,
@@ -100,7 +114,7 @@ def waypoints_from_vertices(vertices: list[int], home_vertex: int, positions: np
 def restricted_lengths(airspace: Airspace, traj: Trajectory, labels: tuple[int, ...]
                        ) -> np.ndarray:
     """(len(labels),) metres flown above each label: 3D length of every leg over the label's
-    grown area (:meth:`planning.scene.heightfield.HeightField.label_lengths`)."""
+    grown area (:meth:`planning.proxy.heightfield.HeightField.label_lengths`)."""
     a, b = traj.positions[:-1].copy(), traj.positions[1:].copy()
     return airspace.field.label_lengths(a, b, labels).sum(axis=0)
 

@@ -56,11 +56,10 @@ from .. import labels as L
 from ..errors import InputError
 from ..io_util import read_text
 from ..geodesy import LocalFrame
-from .proxy import ProxyModel
+from .model import ProxyModel
+from .source import DROP, SourceCloud
 
 log = logging.getLogger(__name__)
-
-DROP = 255  # internal marker: class dropped on import (noise)
 
 ASPRS_TO_LABEL: dict[int, int] = {
     0: L.OTHER, 1: L.OTHER, 2: L.OTHER, 3: L.LOW_VEGETATION, 4: L.TREE, 5: L.TREE,
@@ -68,27 +67,6 @@ ASPRS_TO_LABEL: dict[int, int] = {
     13: L.OTHER, 14: L.OTHER, 15: L.OTHER, 16: L.OTHER, 17: L.OTHER, 18: DROP, 26: L.OTHER,
 }
 ASPRS_GROUND = (2, 11)   # classes that are the ground surface (eligible for road overlays)
-
-@dataclass(frozen=True, eq=False)
-class SourceCloud:
-    """Points as read, in the source CRS: points (n, 3) float64 (x/easting or lon, y, z m);
-    labels (n,) uint8 proxy ids; ground (n,) bool — part of the ground surface;
-    colors (n, 3) uint8 | None; normals (n, 3) float64 | None (source axes, metres)."""
-
-    points: np.ndarray
-    labels: np.ndarray
-    ground: np.ndarray
-    colors: np.ndarray | None = None
-    normals: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-    def subset(self, mask: np.ndarray) -> SourceCloud:
-        pick = lambda a: None if a is None else a[mask]
-        return SourceCloud(self.points[mask], self.labels[mask], self.ground[mask],
-                           pick(self.colors), pick(self.normals))
-
 
 @dataclass(frozen=True, eq=False)
 class ImportedProxy:

@@ -327,7 +327,7 @@ def connect_trajectory(traj, views, capture_views: np.ndarray, points_enu: np.nd
                        spacing_m: float, hold_s: float,
                        certainty: Callable[[object], float] | None = None,
                        window: int = MATCH_WINDOW) -> tuple[object, dict]:
-    """The pipeline stage: repair ``traj`` (a :class:`planning.trajectory.Trajectory`) and
+    """The pipeline stage: repair ``traj`` (a :class:`planning.plan.trajectory.Trajectory`) and
     return it with ``metrics.connectivity``.
 
     ``views`` scores the captures, ``capture_views`` (c,) the view of each capture (as

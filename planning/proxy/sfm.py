@@ -3,14 +3,14 @@
 Paper §3.2: the coarse proxy comes from SfM/MVS on the exploration images, put into the flight's
 frame with the UAV's GNSS positions. Here:
 
-1. **SfM** (:func:`run_sfm`, COLMAP through the pipeline of :mod:`planning.colmap`, which the
+1. **SfM** (:func:`run_sfm`, COLMAP through the pipeline of :mod:`planning.photogrammetry.colmap`, which the
    plan evaluation shares; :class:`SfmOptions` says what the proxy changes): SIFT features
    (first octave 0, at most :attr:`SfmOptions.max_features` per image), matching of the
    image pairs whose GPS positions lie within one footprint of each other (``match_spatial``;
    the GPS positions are the pose priors, written in the mission ENU frame), incremental
    mapping with the known intrinsics held fixed and the GPS positions as priors in bundle
    adjustment.
-2. **Registration into ENU** (:func:`planning.colmap.register_to_enu`): a robust similarity
+2. **Registration into ENU** (:func:`planning.photogrammetry.colmap.register_to_enu`): a robust similarity
    (LO-RANSAC Sim3, ``pycolmap.estimate_sim3d_robust``) from the registered camera centres to
    the images' GPS positions; its residual (RMS, metres) is reported. With the priors in bundle adjustment
    the model is already close to ENU; the Sim3 makes the frame explicit and checked. Where the
@@ -33,7 +33,7 @@ frame with the UAV's GNSS positions. Here:
    voting (:mod:`planning.semantics.voting`) can back-project it into every one of them.
 
 Only :func:`run_sfm` touches files (COLMAP's database in a work folder); everything else is pure.
-``SparseModel`` and ``register_to_enu`` live in :mod:`planning.colmap` and are re-exported here.
+``SparseModel`` and ``register_to_enu`` live in :mod:`planning.photogrammetry.colmap` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -46,17 +46,17 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from . import colmap
-from .camera import CameraIntrinsics, project_with_rotation
-from .colmap import ColmapOptions, SparseModel, register_to_enu, to_sparse
-from .errors import InputError
+from ..photogrammetry import colmap
+from ..camera import CameraIntrinsics, project_with_rotation
+from ..photogrammetry.colmap import ColmapOptions, SparseModel, register_to_enu, to_sparse
+from ..errors import InputError
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class SfmOptions:
-    """The proxy's COLMAP run (:mod:`planning.colmap`, the pipeline shared with the plan
+    """The proxy's COLMAP run (:mod:`planning.photogrammetry.colmap`, the pipeline shared with the plan
     evaluation); :meth:`colmap` says what it changes from COLMAP's defaults and why."""
 
     max_features: int = 4000
@@ -99,7 +99,7 @@ class SfmOptions:
 
 
 # ---------------------------------------------------------------------------------------------
-# 1-2. SfM with pycolmap (planning.colmap), registration
+# 1-2. SfM with pycolmap (planning.photogrammetry.colmap), registration
 
 
 def run_sfm(image_dir: str | Path, names: list[str], gps_enu: np.ndarray,
@@ -174,7 +174,7 @@ def clean_sparse(model: SparseModel, min_track: int = 3, max_error_px: float = 2
 class SurfaceGrid:
     """The densified surface: regular grid ``z_m`` (nx, ny), NaN = no data; node (i, j) at
     ``origin_xy + (i, j)·cell_m``; ``colors`` (nx, ny, 3) uint8. Its nodes become the proxy's
-    points. Not the planner's occupancy (:class:`planning.scene.heightfield.HeightField`, built
+    points. Not the planner's occupancy (:class:`planning.proxy.heightfield.HeightField`, built
     from any proxy, with labels, buffers and unknown cells): this one only interpolates the
     sparse SfM points into a surface to label and to occlude with."""
 

@@ -1,6 +1,6 @@
 """Every plan that can be flown is checked: one safety verdict for plans from any command.
 
-``gcs plan`` refuses to write a plan that fails :func:`planning.trajectory.check_safety`; the
+``gcs plan`` refuses to write a plan that fails :func:`planning.plan.trajectory.check_safety`; the
 other writers (``gcs explore-plan``, ``gcs import-plan``) write what they were asked for, but
 with the same check's verdict in plan.json's ``safety`` block, so ``gcs upload`` / ``gcs fly``
 can refuse an unsafe plan before they connect (``--accept-unsafe`` to override, with the
@@ -31,9 +31,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from .config import Mission
-from .errors import InfeasiblePlan
-from .plan_file import Plan, Safety, as_plan
+from ..config import Mission
+from ..errors import InfeasiblePlan
+from ..plan_file import Plan, Safety, as_plan
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +45,9 @@ VERTICAL_M = 0.05
 
 def mission_airspace(mission: Mission):
     """The planner's airspace of the mission (proxy → target → occupancy and restrictions)."""
-    from .scene.proxy import ProxyModel
-    from .semantics.target import extract_target
-    from .scene.airspace import build_airspace
+    from ..proxy.model import ProxyModel
+    from ..semantics.target import extract_target
+    from ..airspace.model import build_airspace
 
     proxy = ProxyModel.from_ply(mission.scene.proxy)
     target = extract_target(proxy, mission.target.seed_enu_m,
@@ -91,9 +91,9 @@ def as_flown(plan: Plan):
     """The plan's trajectory with slanted legs out of / into home replaced by what is flown: a
     vertical climb above home to the next waypoint's altitude (at least the vehicle's floor)
     and, on the way back, a level return above home before the descent."""
-    from .trajectory import Trajectory
+    from .trajectory import Trajectory, from_plan
 
-    t = plan.trajectory()
+    t = from_plan(plan)
     pos, n = t.positions, len(t.positions)
     home = plan.home_enu
     floor = home[2] + plan.vehicle.min_altitude_m

@@ -22,7 +22,7 @@ import shapely
 from .. import labels as L
 from ..errors import InputError
 from ..io_util import read_text
-from .imports import DROP, SourceCloud
+from .source import DROP, SourceCloud
 
 CITYJSON_TO_LABEL: dict[str, int] = {
     "Building": L.BUILDING, "BuildingPart": L.BUILDING, "BuildingInstallation": L.BUILDING,

@@ -1,6 +1,6 @@
 """Polish an orienteering tour on the true (submodular) objective (paper §3.5, Eq. 7–8).
 
-The orienteering solve (:mod:`planning.orienteering`) works with additive rewards I_i^add from
+The orienteering solve (:mod:`planning.tour.orienteering`) works with additive rewards I_i^add from
 the greedy of Algorithm 1. They are exact only along the greedy order: a tour that skips some
 early greedy picks under-rates the later views that would stand in for them, and a tour that
 takes two views of the same surface from the same direction counts both although the second
@@ -11,7 +11,7 @@ This step fixes all three by local search on what Eq. 8 really asks for,
 
     F(T) = patch · f(captures(T)) − λ · length(T),
 
-with f the objective of :mod:`planning.rewards` over every vertex the expanded tour visits.
+with f the objective of :mod:`planning.tour.rewards` over every vertex the expanded tour visits.
 Moves: drop a stop, insert an unvisited reward node at its cheapest feasible position, and
 replace a stop by another node at the same position. Each pass scores exactly the most
 promising drops (ranked by length saved against the stop's own removal loss, a lower bound of
@@ -35,7 +35,7 @@ import numpy as np
 
 from .orienteering import Closure
 from .rewards import Coverage, SetObjective
-from .viewpoints.visibility import Views
+from ..viewpoints.visibility import Views
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +53,7 @@ class _TourPaths:
         self._cache: dict[tuple[int, int], tuple[int, ...]] = {}
 
     def leg(self, a: int, b: int) -> tuple[int, ...]:
-        # Directed, as planning.orienteering.expand flies it (tied shortest paths may differ).
+        # Directed, as planning.tour.orienteering.expand flies it (tied shortest paths may differ).
         if (a, b) not in self._cache:
             self._cache[(a, b)] = tuple(v for v in self.closure.path(a, b) if v != self.home)
         return self._cache[(a, b)]
@@ -68,7 +68,7 @@ class _TourPaths:
 
 class StopGains:
     """True marginal gains (× patch) of closure nodes' views against the stops taken so far,
-    for :func:`planning.orienteering.insertion_tour` (a :class:`Marginal`). The views a leg
+    for :func:`planning.tour.orienteering.insertion_tour` (a :class:`Marginal`). The views a leg
     only flies through are not credited here; the polish and the final score count them."""
 
     def __init__(self, closure: Closure, views: Views, views_per_point: int, patch: float):

@@ -1,17 +1,17 @@
 """A plan's photos → ENU-registered COLMAP models and dense points (what a flight delivers).
 
 Paper §4.1.3: the planned photos are processed by photogrammetry software. Here that is the
-shared COLMAP pipeline (:mod:`planning.colmap`) followed by the CPU dense stereo of
-:mod:`planning.dense`; the synthetic world's evaluation (``simworld.evaluation``) renders the
+shared COLMAP pipeline (:mod:`planning.photogrammetry.colmap`) followed by the CPU dense stereo of
+:mod:`planning.photogrammetry.dense`; the synthetic world's evaluation (``simworld.evaluation``) renders the
 photos and scores what this module returns against the ground truth.
 
 :func:`reconstruct` — SIFT features, **sequential matching** of each photo with the next
 ``W`` in flight order (temporal neighbours only: consecutive photos must really match, as in the
-paper, and as the planner's overlap graph :mod:`planning.connectivity` predicts), incremental
+paper, and as the planner's overlap graph :mod:`planning.plan.connectivity` predicts), incremental
 mapping with the known, fixed intrinsics; optionally the planned positions then go in as pose
 priors, **spatial matches** are added to the same database and the mapping is run again, so
 both registrations can be reported. Every model is registered to ENU by a similarity from its
-camera centres to the planned positions (:func:`planning.colmap.similarity_to_positions`).
+camera centres to the planned positions (:func:`planning.photogrammetry.colmap.similarity_to_positions`).
 
 :func:`dense_all` — dense MVS of every model's photos with that model's SfM poses (never the
 planned or true ones), one depth map per photo.
@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from . import colmap
-from .camera import CameraIntrinsics
+from ..camera import CameraIntrinsics
 from .colmap import ColmapOptions, SparseModel
-from .errors import InputError
+from ..errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ class Captures:
 def captures_from_plan(plan, source: str = "plan.json") -> Captures:
     """The ``capture: true`` waypoints of a plan (a :class:`planning.plan_file.Plan` or a
     plan.json mapping), in order."""
-    from .plan_file import as_plan
+    from ..plan_file import as_plan
 
     pos, yaw, pitch = as_plan(plan, source).captures()
     if not len(pos):
@@ -268,7 +268,7 @@ def reconstruct(image_dir: Path, captures: Captures, camera: CameraIntrinsics, w
 # ------------------------------------------------------------------------------- dense
 def dense_points(model: SfmModel, image_dir: Path, camera: CameraIntrinsics,
                  options=None, names: list[str] | None = None):
-    """Dense MVS (:mod:`planning.dense`) of one ENU-registered model's photos (or of the
+    """Dense MVS (:mod:`planning.photogrammetry.dense`) of one ENU-registered model's photos (or of the
     subset ``names`` of them, neighbours chosen within the subset). Returns a DenseResult."""
     from PIL import Image
 

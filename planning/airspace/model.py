@@ -6,7 +6,7 @@ cell (each label's buffer around the 2.5D occupancy of :class:`.heightfield.Heig
 ground clearance; unknown cells keep the largest buffer), the prohibited cells (grown by the GNSS
 margin) and the restricted labels with their limits. Viewpoint sampling
 (:mod:`planning.viewpoints.sampling`), the camera graph, the trajectory and the plan's safety
-check (:mod:`planning.plan_safety`) all read the same :class:`Airspace`.
+check (:mod:`planning.plan.safety`) all read the same :class:`Airspace`.
 """
 
 from __future__ import annotations
@@ -23,11 +23,14 @@ from ..config import Mission
 from ..errors import InfeasiblePlan, InputError
 from ..semantics.target import Target
 from ..tolerances import PROHIBITED_MARGIN_M
-from .heightfield import HeightField, grow_cells
-from .proxy import ProxyModel
+from ..proxy.heightfield import HeightField, grow_cells
+from ..proxy.model import ProxyModel
 
 log = logging.getLogger(__name__)
 
+# Half extent (m) from its seed assumed for a target not yet mapped (the survey comes first):
+# the House's 16 m gable plus its garage reach 13 m from the ridge seed.
+DEFAULT_TARGET_HALF_SIZE_M = 13.0
 
 @dataclass(frozen=True, eq=False)
 class Airspace:
@@ -85,6 +88,20 @@ def largest_buffer(mission: Mission) -> float:
     the planner keeps from what it does not know (unknown cells, doubtful labels)."""
     v = mission.viewpoints
     return float(max([v.safety_buffer_m, v.min_ground_clearance_m, *v.buffers.values()]))
+
+
+def needed_half_size(mission: Mission, target_half_size_m: float = DEFAULT_TARGET_HALF_SIZE_M
+                     ) -> float:
+    """Half side (m) of the square around the target seed that the planner will fly near: the
+    planning box (target ± d_max + box margin, :mod:`planning.airspace.model`) plus the
+    mission's largest buffer, for a target reaching ``target_half_size_m`` from its seed.
+
+    What the survey does not cover is unknown, and the planner keeps the largest buffer from
+    unknown ground; objects at the border of a survey are seen from few photos (the House's
+    south-east tree, issue 16). Covering box + buffer puts everything the plan flies near well
+    inside the block."""
+    return (target_half_size_m + mission.d_max_m + mission.viewpoints.box_margin_m
+            + largest_buffer(mission))
 
 
 def survey_edge_buffer(mission: Mission) -> float:

@@ -1,10 +1,10 @@
 """Photos of an exploration flight → labelled proxy model (paper §3.2).
 
 The operator's path: nadir photos with their GNSS positions (EXIF / sidecar,
-:mod:`planning.scene.images`) → structure from motion (:mod:`planning.sfm`: registered to ENU by
+:mod:`planning.proxy.photos`) → structure from motion (:mod:`planning.proxy.sfm`: registered to ENU by
 the photos' positions, sparse points cleaned) → a height field densified from the sparse points
 → which photos see which proxy point → labels voted from per-photo segmentations
-(:mod:`planning.semantics.voting`) → :class:`planning.scene.proxy.ProxyModel`, written as the
+(:mod:`planning.semantics.voting`) → :class:`planning.proxy.model.ProxyModel`, written as the
 proxy PLY contract plus a ``.views.npz`` sidecar.
 
 :func:`build_proxy` is the I/O edge of that path (reads photos and label images, runs SfM in a
@@ -27,7 +27,7 @@ from .. import labels as L
 from ..camera import forward_from_yaw_pitch
 from ..config import Mission
 from ..errors import InputError
-from .proxy import ProxyModel
+from ..proxy.model import ProxyModel
 
 # Photos farther than this from the mission origin belong to another site (wrong mission?).
 MAX_SITE_RADIUS_M = 5000.0
@@ -44,7 +44,7 @@ class ProxyResult:
 
 def segmentation_labeller() -> Callable[[np.ndarray], np.ndarray]:
     """The segmentation network's ``segment(rgb) -> labels`` (imported lazily: torch is heavy)."""
-    from planning.semantics.segmentation import segment
+    from .segmentation import segment
 
     return segment
 
@@ -54,9 +54,9 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
                 work_dir: str | Path | None = None, sfm_options=None,
                 progress: Callable[[str], None] | None = None) -> ProxyResult:
     """Photos in ``image_dir`` → labelled proxy (see module docstring). ``sfm_options``:
-    :class:`planning.sfm.SfmOptions` (default: its defaults). ``progress(stage)`` is called as
+    :class:`planning.proxy.sfm.SfmOptions` (default: its defaults). ``progress(stage)`` is called as
     each stage starts (``gcs app`` streams it to the page)."""
-    from . import images as I
+    from ..proxy import photos as I
 
     progress = progress or (lambda stage: None)
 
@@ -95,8 +95,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         label_images = {n: np.asarray(seg(rgb), dtype=np.uint8) for n, rgb in rgbs.items()}
     t_read = time.perf_counter()
     # pycolmap only now: bad photos are reported without waiting for it to load.
-    from .. import sfm
-    from ..semantics.voting import vote_labels
+    from ..proxy import sfm
+    from .voting import vote_labels
 
     names = [p.name for p in paths]
     gps = np.array([p.position_enu for p in poses])
