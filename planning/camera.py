@@ -62,10 +62,12 @@ class CameraIntrinsics:
 
     @property
     def pixel_size_mm(self) -> float:
+        """Side of one pixel on the sensor (mm); pixels are square."""
         return self.sensor_width_mm / self.image_width_px
 
     @property
     def focal_px(self) -> float:
+        """Focal length in pixels."""
         return self.focal_length_mm / self.pixel_size_mm
 
     @property

@@ -94,6 +94,10 @@ def _check_fields(obj: Any, section: str) -> None:
 
 @dataclass(frozen=True)
 class SceneConfig:
+    """``[scene]``: the proxy PLY (ENU metres about the origin) and the WGS84 origin of the local
+    frame (deg, deg, m); ``ground_truth`` the mesh of a synthetic scene (renderer, simulator,
+    evaluation); ``proxy_import`` how to build the proxy when its file is missing."""
+
     proxy: Path
     origin_lat_deg: float = field(metadata=_range(-90, 90))
     origin_lon_deg: float = field(metadata=_range(-180, 180))
@@ -108,6 +112,9 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class TargetConfig:
+    """``[target]``: the operator's click on the building (``seed_enu_m``, ENU m) and the
+    spacing of its surface points (m)."""
+
     seed_enu_m: tuple[float, float, float]
     # Spacing of the target's surface points S (m): resolution of the quality model.
     surface_spacing_m: float = field(default=0.6, metadata=_range(0.1, 10.0))
@@ -121,6 +128,10 @@ class TargetConfig:
 
 @dataclass(frozen=True)
 class Requirements:
+    """``[requirements]``: what the photos must give (paper §3.4): ``gsd_cm`` at d_max,
+    ``views_per_point`` (v of Eq. 7), the incidence window ``alpha_min_deg`` ..
+    ``alpha_max_deg`` (Eq. 6), and ``min_overlap`` of the images along a camera-graph edge."""
+
     gsd_cm: float = field(default=2.0, metadata=_range(0.0, 100.0, lo_open=True))
     views_per_point: int = field(default=3, metadata=_range(1, 50, integer=True))
     alpha_min_deg: float = field(default=15.0, metadata=_range(0.0, 89.0))
@@ -136,6 +147,10 @@ class Requirements:
 
 @dataclass(frozen=True)
 class ViewpointConfig:
+    """``[viewpoints]``: the viewpoint grid (``grid_spacing_m``) and what viewpoints and legs
+    keep from obstacles (buffers per label, ground clearance, the survey's edge), in metres;
+    ``look_at_k`` the exponent of Eq. 2."""
+
     grid_spacing_m: float = field(default=3.0, metadata=_range(0.5, 50.0))
     safety_buffer_m: float = field(default=3.0, metadata=_range(0.5, 100.0))
     # label id -> buffer (m); labels not listed use safety_buffer_m.
@@ -162,6 +177,9 @@ class ViewpointConfig:
 
 @dataclass(frozen=True)
 class AirspaceConfig:
+    """``[airspace]``: ``prohibited`` labels (never flown over) and ``restricted`` label ->
+    L_sem, the metres a plan may fly above it."""
+
     prohibited: tuple[int, ...] = ()
     # label id -> maximum metres flown above it (L_sem).
     restricted: dict[int, float] = field(default_factory=dict)
@@ -181,6 +199,9 @@ class AirspaceConfig:
 
 @dataclass(frozen=True)
 class OptimizationConfig:
+    """``[optimization]``: λ of Eq. 8 (reward against metres), L_eucl (``max_length_m``), the
+    search's time cap (s) and seed."""
+
     lambda_: float = field(default=1.0, metadata={**_range(0.0, 1000.0), "key": "lambda"})
     max_length_m: float = field(default=1000.0, metadata=_range(0.0, 100_000.0, lo_open=True))
     time_limit_s: float = field(default=10.0, metadata=_range(0.1, 3600.0))
@@ -192,6 +213,10 @@ class OptimizationConfig:
 
 @dataclass(frozen=True)
 class VehicleConfig:
+    """``[vehicle]``, also plan.json's ``vehicle`` block: home (ENU m), cruise speed (m/s),
+    altitude limits (ENU z, m), usable battery time (s), waypoint acceptance radius (m), hold
+    at each photo (s), and the most mission items the autopilot takes."""
+
     home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     speed_m_s: float = field(default=3.0, metadata=_range(0.1, 30.0))
     min_altitude_m: float = field(default=2.0, metadata=_range(0.0, 500.0))
@@ -226,6 +251,9 @@ def _check_vec3(v: Any, key: str) -> None:
 
 @dataclass(frozen=True)
 class Mission:
+    """A mission file as read by :func:`load_mission`: one frozen section per TOML table,
+    each checked; ``path`` the file."""
+
     path: Path
     scene: SceneConfig
     target: TargetConfig
@@ -246,6 +274,7 @@ class Mission:
 
     @property
     def d_max_m(self) -> float:
+        """d_max (m): the distance at which the camera gives ``requirements.gsd_cm`` (§3.4.1)."""
         return self.camera.distance_for_gsd(self.requirements.gsd_cm / 100.0)
 
     def buffer_for(self, label: int) -> float:
@@ -257,6 +286,8 @@ class Mission:
         return b.get(base, self.viewpoints.safety_buffer_m)
 
     def with_overrides(self, **optimization) -> "Mission":
+        """The mission with ``[optimization]`` fields replaced (``lambda_=``, ``max_length_m=``,
+        ...), checked like the file's."""
         return replace(self, optimization=replace(self.optimization, **optimization))
 
 

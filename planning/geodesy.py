@@ -17,12 +17,17 @@ from pyproj import Transformer
 
 @dataclass(frozen=True)
 class LocalFrame:
+    """Topocentric ENU frame (metres) about a WGS84 origin (deg, deg, m); build it with
+    :meth:`from_origin`."""
+
     origin_lat_deg: float
     origin_lon_deg: float
     origin_alt_m: float
 
     @classmethod
     def from_origin(cls, lat_deg: float, lon_deg: float, alt_m: float) -> "LocalFrame":
+        """The frame about (``lat_deg``, ``lon_deg``, ``alt_m``); ValueError for a latitude or
+        longitude outside its range or not finite."""
         for name, v, lo, hi in (("lat_deg", lat_deg, -90, 90), ("lon_deg", lon_deg, -180, 180)):
             if not (np.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"{name} {v} outside [{lo}, {hi}]")

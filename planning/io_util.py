@@ -64,16 +64,19 @@ def read_text(path: str | Path, what: str = "file") -> str:
 
 
 def write_json(path: str | Path, obj) -> None:
+    """Write ``obj`` as indented JSON (NaN refused) to ``path``, atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=1, allow_nan=False) + "\n")
 
 
 def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path``, atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
 
 
 def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path``, atomically."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
 

@@ -82,6 +82,7 @@ def parse(name: str) -> int:
 
 
 def name_of(label: int) -> str:
+    """The name of a label id (``label_<id>`` for an id without one)."""
     return NAMES.get(int(label), f"label_{int(label)}")
 
 

@@ -26,26 +26,26 @@ from shapely.geometry import MultiPoint
 
 from . import labels as L
 from . import plan_file
-from .tour.baselines import nbv_walk, orbit_poses, random_walk, way_home_m
-from .config import Mission
-from .plan.connectivity import connect_trajectory
-from .errors import InfeasiblePlan, InputError
-from .geodesy import LocalFrame
-from .tour.graph import CameraGraph, build_graph
-from .tour.orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure, near_home_nodes,
-                           reward_nodes, solve)
-from .plan_file import Safety
-from .tour.polish import StopGains, TourObjective, polish_tour
-from .plan.quality import assess, certainty_curve
-from .tour.rewards import Coverage, GreedyResult, greedy_rewards
-from .proxy.model import ProxyModel
-from .semantics.target import Target, extract_target
-from .plan.flight_time import flight_time_s as _flight_time
-from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
-from .plan.trajectory import Trajectory, check_safety, from_poses, restricted_lengths, \
-    waypoints_from_vertices
 from .airspace.home import check_home
 from .airspace.model import Airspace, build_airspace
+from .config import Mission
+from .errors import InfeasiblePlan, InputError
+from .geodesy import LocalFrame
+from .plan.connectivity import connect_trajectory
+from .plan.flight_time import flight_time_s as _flight_time
+from .plan.quality import assess, certainty_curve
+from .plan.trajectory import (Trajectory, check_safety, from_poses, restricted_lengths,
+                              waypoints_from_vertices)
+from .plan_file import GraphMetrics, PlanMetrics, Safety
+from .proxy.model import ProxyModel
+from .semantics.target import Target, extract_target
+from .tolerances import RESTRICTED_MARGIN_M, REWARD_PATCH_M2
+from .tour.baselines import nbv_walk, orbit_poses, random_walk, way_home_m
+from .tour.graph import CameraGraph, build_graph
+from .tour.orienteering import (SOLVER_STAGES, budget_tours, expand, metric_closure,
+                                near_home_nodes, reward_nodes, solve)
+from .tour.polish import StopGains, TourObjective, polish_tour
+from .tour.rewards import Coverage, GreedyResult, greedy_rewards
 from .viewpoints.sampling import Viewpoints, sample_viewpoints
 from .viewpoints.visibility import Views, compute_views, make_occluder, views_for_poses
 
@@ -57,6 +57,11 @@ Progress = Callable[[str], None]
 
 @dataclass
 class Site:
+    """One site prepared for planning (:func:`prepare`): the mission, its frame and proxy, the
+    target, the airspace, the viewpoints, the occluder, the views, the camera graph and the
+    greedy rewards; ``timings`` stage -> s. The planners, the baselines and the frontier of
+    one site share it."""
+
     mission: Mission
     frame: LocalFrame
     proxy: ProxyModel
@@ -93,6 +98,10 @@ class _Timer:
 
 def prepare(mission: Mission, progress: Progress | None = None,
             proxy: ProxyModel | None = None) -> Site:
+    """The stages before the tour (load → rewards), each timed into ``Site.timings`` and
+    announced to ``progress``; ``proxy`` is used instead of reading ``scene.proxy``.
+    InfeasiblePlan when no viewpoint is left in free airspace or no two neighbours overlap
+    enough; InputError from the target or the airspace."""
     timings: dict = {}
     stage = _Timer(timings, progress)
     with stage("load"):
@@ -277,6 +286,7 @@ def site_nbv_walk(site: Site) -> list[int]:
 
 
 def plan_nbv(site: Site) -> Trajectory:
+    """The next-best-view baseline's trajectory (:func:`site_nbv_walk`)."""
     return _walk_to_trajectory(site, site_nbv_walk(site))
 
 
@@ -292,6 +302,7 @@ def nbv_prefixes(site: Site) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def plan_random(site: Site, seed: int | None = None) -> Trajectory:
+    """The random baseline's trajectory, with ``seed`` (default ``optimization.seed``)."""
     walk = random_walk(site.graph, site.mission.optimization.max_length_m,
                        site.mission.optimization.seed if seed is None else seed)
     return _walk_to_trajectory(site, walk)
@@ -299,6 +310,9 @@ def plan_random(site: Site, seed: int | None = None) -> Trajectory:
 
 def plan_circle(site: Site, radius_m: float = 30.0, altitude_m: float = 30.0,
                 n_images: int = 100) -> Trajectory:
+    """The orbit baseline: ``n_images`` photos on a circle of ``radius_m`` at ``altitude_m``
+    (ENU z, m) around the centre of the target's box, looking at it, closed over the first
+    photo; from home and back."""
     lo, hi = site.target.bbox
     centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2])
     pos, yaw, pitch = orbit_poses(centre, radius_m, altitude_m, n_images)
@@ -326,6 +340,9 @@ def trajectory_views(site: Site, traj: Trajectory) -> tuple[Views, np.ndarray]:
 
 
 def evaluate(site: Site, traj: Trajectory) -> tuple[dict, dict, np.ndarray]:
+    """The predicted quality of ``traj``'s captures: the summary figures and the per-point
+    arrays (:func:`planning.plan.quality.assess`), and the certainty curve ((k, 2): metres
+    flown, certainty after each capture)."""
     m = site.mission
     views, sel = trajectory_views(site, traj)
     predicted, per_point = assess(views, sel, m.requirements.views_per_point, m.d_max_m,
@@ -350,6 +367,9 @@ def flight_time_s(mission: Mission, traj: Trajectory) -> float:
 
 @dataclass
 class PlanResult:
+    """A plan as :func:`make_plan` made it: ``plan`` the plan.json mapping, ``arrays`` those of
+    plan_data.npz, the flown ``trajectory`` and the ``site`` it was planned on."""
+
     plan: dict
     arrays: dict
     trajectory: Trajectory
@@ -359,6 +379,12 @@ class PlanResult:
 def make_plan(mission: Mission, planner: str = "global", lambda_: float | None = None,
               baselines: bool = True, random_seeds: int = 5, progress: Progress | None = None,
               site: Site | None = None) -> PlanResult:
+    """Plan ``mission`` with ``planner`` (one of :data:`PLANNERS`; ``lambda_``, for the global
+    one, overrides ``optimization.lambda``), then connect its captures (transit photos where
+    they would not match), check its safety, predict its quality and, with ``baselines``,
+    score the baselines (``random_seeds`` random walks averaged). ``site`` reuses a
+    preparation (:func:`prepare`). InputError for an unknown planner; InfeasiblePlan, with
+    the reason, when no safe plan is found."""
     if planner not in PLANNERS:
         raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
                          key="--planner")
@@ -384,12 +410,11 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
         with stage("baselines"):
             baseline_metrics, more = run_baselines(site, exclude=planner, random_seeds=random_seeds)
             curves.update(more)
-    timings = dict(site.timings)
-    plan = _plan_json(site, traj, planner, lambda_, restricted, predicted, baseline_metrics,
-                      timings)
-    plan["metrics"]["connectivity"] = connectivity
+    metrics = _plan_metrics(site, traj, restricted, predicted, baseline_metrics,
+                            dict(site.timings), connectivity)
     # check_safety above passed (it raises otherwise): the verdict every plan file carries.
-    plan["safety"] = Safety(True, (), str(mission.scene.proxy)).to_json()
+    plan = _plan_json(site, traj, planner, lambda_, metrics,
+                      Safety(True, (), str(mission.scene.proxy)))
     arrays = _plan_arrays(site, traj, per_point, curves)
     return PlanResult(plan, arrays, traj, site)
 
@@ -402,9 +427,9 @@ def frontier_results(site: Site, budgets_m: tuple[float, ...] | None = None
     for b, traj in plan_frontier(site, budgets_m):
         restricted = check_safety(site.mission, site.airspace, traj)
         predicted, per_point, curve = evaluate(site, traj)
-        plan = _plan_json(site, traj, "global", None, restricted, predicted, {}, {})
-        plan["frontier_budget_m"] = round(float(b), 1)
-        plan["safety"] = Safety(True, (), str(site.mission.scene.proxy)).to_json()
+        metrics = _plan_metrics(site, traj, restricted, predicted, {}, {})
+        plan = _plan_json(site, traj, "global", None, metrics,
+                          Safety(True, (), str(site.mission.scene.proxy)), frontier_budget_m=b)
         out.append((b, PlanResult(plan, _plan_arrays(site, traj, per_point,
                                                      {"curve_global": curve}), traj, site)))
     return out
@@ -508,8 +533,37 @@ def _geofence(site: Site, traj: Trajectory, zone_polys: dict) -> dict:
             "max_altitude_m": site.mission.scene.origin_alt_m + site.mission.vehicle.max_altitude_m}
 
 
-def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: dict,
-               predicted: dict, baselines: dict, timings: dict) -> dict:
+def _plan_metrics(site: Site, traj: Trajectory, restricted: dict, predicted: dict,
+                  baselines: dict, timings: dict, connectivity: dict | None = None
+                  ) -> PlanMetrics:
+    """The plan's metrics: ``restricted`` (check_safety's metres per restricted label),
+    ``predicted`` (evaluate), ``baselines`` (run_baselines), ``timings`` (stage -> s) and
+    ``connectivity`` (connect_trajectory) as given; the rest measured here on ``traj``."""
+    g, a = site.graph, site.airspace
+    all_labels = tuple(sorted(int(x) for x in np.unique(a.field.top_label)))
+    traversed = restricted_lengths(a, traj, all_labels)
+    vlab = site.viewpoints.ground_label
+    restricted_nodes = int((np.isin(vlab, a.restricted_labels)
+                            | np.isin(L.base_label(vlab), a.restricted_labels)).sum())
+    view_sem = g.w_sem[:g.n_view_edges]
+    graph = GraphMetrics(
+        nodes=int(len(site.viewpoints.positions_enu)), edges=int(g.n_view_edges),
+        restricted_nodes=restricted_nodes,
+        restricted_edges=int((view_sem.sum(axis=1) > 0).sum()) if view_sem.size else 0,
+        rewarding_nodes=int((site.greedy.reward > 0).sum()))
+    return PlanMetrics(
+        path_length_m=traj.length_m, images=traj.n_images, restricted_length_m=restricted,
+        traversed_length_m={L.name_of(l): float(t) for l, t in zip(all_labels, traversed)
+                            if t > 0},
+        prohibited_viewpoints=int(a.is_prohibited(traj.positions[traj.capture, :2]).sum()),
+        predicted=predicted, flight_time_s=flight_time_s(site.mission, traj), graph=graph,
+        baselines=baselines, timings_s=timings, connectivity=connectivity)
+
+
+def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, metrics: PlanMetrics,
+               safety: Safety, frontier_budget_m: float | None = None) -> dict:
+    """plan.json of ``traj`` as a mapping (plan_file.write_plan_dir validates and writes it);
+    ``metrics`` and ``safety`` are written as given, ``frontier_budget_m`` when given."""
     m, frame = site.mission, site.frame
     lat, lon, _ = frame.to_geodetic(traj.positions)
     wps = []
@@ -522,35 +576,12 @@ def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: 
                     "capture": bool(traj.capture[k]),
                     "viewpoint": int(traj.viewpoint[k]) if traj.viewpoint[k] >= 0 else None,
                     "kind": traj.kind[k]})
-    all_labels = tuple(sorted(int(x) for x in np.unique(site.airspace.field.top_label)))
-    traversed = restricted_lengths(site.airspace, traj, all_labels)
     zone_polys = zones(site)
-    g, a = site.graph, site.airspace
-    vlab = site.viewpoints.ground_label
-    restricted_nodes = int((np.isin(vlab, a.restricted_labels)
-                            | np.isin(L.base_label(vlab), a.restricted_labels)).sum())
-    view_sem = g.w_sem[:g.n_view_edges]
-    return {
+    plan = {
         "frame": {"origin_lat_deg": frame.origin_lat_deg, "origin_lon_deg": frame.origin_lon_deg,
                   "origin_alt_m": frame.origin_alt_m},
         "waypoints": wps,
-        "metrics": {
-            "path_length_m": round(traj.length_m, 2),
-            "images": traj.n_images,
-            "restricted_length_m": {k: round(val, 2) for k, val in restricted.items()},
-            "traversed_length_m": {L.name_of(l): round(float(t), 2)
-                                   for l, t in zip(all_labels, traversed) if t > 0},
-            "prohibited_viewpoints": int(a.is_prohibited(traj.positions[traj.capture, :2]).sum()),
-            "predicted": predicted,
-            "flight_time_s": round(flight_time_s(m, traj), 1),
-            "graph": {"nodes": int(len(site.viewpoints.positions_enu)),
-                      "edges": int(g.n_view_edges),
-                      "restricted_nodes": restricted_nodes,
-                      "restricted_edges": int((view_sem.sum(axis=1) > 0).sum()) if view_sem.size else 0,
-                      "rewarding_nodes": int((site.greedy.reward > 0).sum())},
-            "baselines": baselines,
-            "timings_s": {k: round(t, 3) for k, t in timings.items()},
-        },
+        "metrics": metrics.to_json(),
         "mission_file": str(m.path),
         "planner": planner,
         "lambda": m.optimization.lambda_ if lambda_ is None else lambda_,
@@ -559,6 +590,10 @@ def _plan_json(site: Site, traj: Trajectory, planner: str, lambda_, restricted: 
         "geofence": _geofence(site, traj, zone_polys),
         "zones": zone_polys,
     }
+    if frontier_budget_m is not None:
+        plan["frontier_budget_m"] = round(float(frontier_budget_m), 1)
+    plan["safety"] = safety.to_json()
+    return plan
 
 
 def _plan_arrays(site: Site, traj: Trajectory, per_point: dict, curves: dict) -> dict:

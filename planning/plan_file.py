@@ -9,8 +9,10 @@ meaning:
   :class:`~planning.geodesy.LocalFrame`, built once), the waypoints, the vehicle
   (:class:`~planning.config.VehicleConfig`, defaults filled in and home resolved), the camera
   (:class:`~planning.camera.CameraIntrinsics`), geofence, zones and safety record. The metrics
-  are open-ended (each planner reports its own) and stay a mapping; top-level keys this module
-  does not know are kept as they are (``extra``), since the contract allows extra keys anywhere.
+  are open-ended (each planner reports its own) and stay a mapping; the acquisition planner's
+  are built once as a :class:`PlanMetrics` and written by its ``to_json``. Top-level keys this
+  module does not know are kept as they are (``extra``), since the contract allows extra keys
+  anywhere.
 - **Validated on every read and every write** against ``plan.schema.json`` beside this module:
   the package's copy of ``../shared/contracts/plan.schema.json``, extended additively only (the
   ``safety`` block; tests/test_plan_file.py holds the two together). jsonschema is a hard
@@ -82,6 +84,7 @@ class Waypoint:
     kind: str | None = None
 
     def to_json(self) -> dict:
+        """The waypoint's plan.json object (``kind`` only when known)."""
         d = {"enu_m": list(self.enu_m), "lat_deg": self.lat_deg, "lon_deg": self.lon_deg,
              "alt_m": self.alt_m, "yaw_deg": self.yaw_deg,
              "gimbal_pitch_deg": self.gimbal_pitch_deg, "capture": self.capture,
@@ -106,6 +109,7 @@ class Geofence:
     max_altitude_m: float | None = None
 
     def to_json(self) -> dict:
+        """The ``geofence`` object; the inclusion rings and the ceiling only when given."""
         d: dict[str, Any] = {}
         if self.inclusion:
             d["inclusion"] = _lists(self.inclusion)
@@ -120,11 +124,14 @@ class Geofence:
 
 @dataclass(frozen=True)
 class Zone:
+    """One prohibited or restricted zone: the label's name and its ENU polygon (m)."""
+
     label: str
     polygon_enu: Ring
     limit_m: float | None = None        # restricted zones: metres allowed above the label
 
     def to_json(self) -> dict:
+        """The zone's plan.json object (``limit_m`` for restricted zones only)."""
         d: dict[str, Any] = {"label": self.label}
         if self.limit_m is not None:
             d["limit_m"] = self.limit_m
@@ -140,6 +147,7 @@ class Zones:
     restricted: tuple[Zone, ...] = ()
 
     def to_json(self) -> dict:
+        """The ``zones`` object."""
         return {"prohibited": [z.to_json() for z in self.prohibited],
                 "restricted": [z.to_json() for z in self.restricted]}
 
@@ -154,8 +162,73 @@ class Safety:
     checked_against: str | None = None
 
     def to_json(self) -> dict:
+        """The ``safety`` object."""
         return {"safe": self.safe, "reasons": list(self.reasons),
                 "checked_against": self.checked_against}
+
+
+@dataclass(frozen=True)
+class GraphMetrics:
+    """The camera graph a plan was searched on (:mod:`planning.tour.graph`), in counts."""
+
+    nodes: int                 # viewpoints
+    edges: int                 # view edges (overlap at least requirements.min_overlap)
+    restricted_nodes: int      # viewpoints over a restricted label (or a subtype of one)
+    restricted_edges: int      # view edges with metres above a restricted label
+    rewarding_nodes: int       # viewpoints with a positive greedy reward
+
+    def to_json(self) -> dict:
+        """The ``metrics.graph`` object: the fields by name, in this order."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class PlanMetrics:
+    """``metrics`` of a plan from the acquisition planner (:func:`planning.pipeline.make_plan`
+    and the frontier's plans), built once and written by :meth:`to_json`.
+
+    Lengths in metres, times in seconds, labels by name (:func:`planning.labels.name_of`).
+    ``restricted_length_m``: metres above each restricted label (its limit held);
+    ``traversed_length_m``: metres above every label the path passes over (none at 0);
+    ``prohibited_viewpoints``: captures above a prohibited label; ``predicted``: the quality
+    model's figures (:func:`planning.plan.quality.assess`); ``baselines``: name -> the
+    baseline's figures (:func:`planning.pipeline.run_baselines`, empty when not run);
+    ``connectivity``: the capture overlap graph's (:func:`planning.plan.connectivity.
+    connect_trajectory`), None where it was not computed (the frontier's plans).
+
+    Other writers of plan.json (exploration, import) report their own metrics as mappings;
+    :attr:`Plan.metrics` stays open-ended for them."""
+
+    path_length_m: float
+    images: int
+    restricted_length_m: Mapping[str, float]
+    traversed_length_m: Mapping[str, float]
+    prohibited_viewpoints: int
+    predicted: Mapping[str, Any]
+    flight_time_s: float
+    graph: GraphMetrics
+    baselines: Mapping[str, Mapping[str, Any]]
+    timings_s: Mapping[str, float]
+    connectivity: Mapping[str, Any] | None = None
+
+    def to_json(self) -> dict:
+        """The ``metrics`` object of plan.json, in its key order, at the file's precision:
+        lengths to the centimetre, the flight time to 0.1 s, timings to the millisecond."""
+        d: dict[str, Any] = {
+            "path_length_m": round(float(self.path_length_m), 2),
+            "images": self.images,
+            "restricted_length_m": _rounded(self.restricted_length_m, 2),
+            "traversed_length_m": _rounded(self.traversed_length_m, 2),
+            "prohibited_viewpoints": self.prohibited_viewpoints,
+            "predicted": self.predicted,
+            "flight_time_s": round(float(self.flight_time_s), 1),
+            "graph": self.graph.to_json(),
+            "baselines": self.baselines,
+            "timings_s": _rounded(self.timings_s, 3),
+        }
+        if self.connectivity is not None:
+            d["connectivity"] = self.connectivity
+        return d
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,10 +260,12 @@ class Plan:
 
     @property
     def images(self) -> int:
+        """Number of photos (capture waypoints)."""
         return int(self.capture.sum())
 
     @property
     def home_enu(self) -> np.ndarray:
+        """(3,) home, ENU metres (``vehicle.home_enu_m``)."""
         return np.asarray(self.vehicle.home_enu_m, dtype=np.float64)
 
     @cached_property
@@ -207,6 +282,7 @@ class Plan:
                 np.array([w.gimbal_pitch_deg for w in cap], dtype=np.float64))
 
     def with_safety(self, safety: Safety) -> "Plan":
+        """The same plan with the safety record ``safety``."""
         return replace(self, safety=safety)
 
     # -- JSON
@@ -307,6 +383,11 @@ def _ring(v, key: str) -> Ring:
     except (TypeError, IndexError, KeyError):
         raise InputError(f"{v!r} is not a list of [a, b] vertices", key=key) from None
     return ring
+
+
+def _rounded(values: Mapping[str, float], digits: int) -> dict:
+    """``values`` as a dict of Python floats rounded to ``digits`` decimals."""
+    return {k: round(float(v), digits) for k, v in values.items()}
 
 
 def _plain(obj):

@@ -13,6 +13,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import jsonschema
@@ -180,3 +181,32 @@ def test_a_slanted_take_off_is_checked_as_it_is_flown():
     assert t.kind[1] == t.kind[-2] == "transit" and not t.capture[[1, -2]].any()
     np.testing.assert_allclose(t.positions[2:-2], plan.enu[1:-1])
     assert len(as_flown(PF.as_plan(make_plan(n_views=3))).positions) == len(doc["waypoints"]) + 2
+
+
+def test_plan_metrics_are_written_once_in_the_contract_order_and_precision():
+    """PlanMetrics.to_json: the keys in plan.json's order, lengths to the cm, the flight time
+    to 0.1 s, timings to the ms, connectivity only when computed; the schema accepts it."""
+    g = PF.GraphMetrics(nodes=10, edges=20, restricted_nodes=1, restricted_edges=2,
+                        rewarding_nodes=7)
+    m = PF.PlanMetrics(path_length_m=np.float64(123.4567), images=12,
+                       restricted_length_m={"street": 4.005001},
+                       traversed_length_m={"lawn": 8.123, "street": 4.005001},
+                       prohibited_viewpoints=0, predicted={"certainty": 0.5},
+                       flight_time_s=301.26, graph=g, baselines={},
+                       timings_s={"load": 0.00049, "graph": 1.23456})
+    d = m.to_json()
+    assert list(d) == ["path_length_m", "images", "restricted_length_m", "traversed_length_m",
+                       "prohibited_viewpoints", "predicted", "flight_time_s", "graph",
+                       "baselines", "timings_s"]
+    assert d["path_length_m"] == 123.46 and type(d["path_length_m"]) is float
+    assert d["restricted_length_m"] == {"street": 4.01}
+    assert d["traversed_length_m"] == {"lawn": 8.12, "street": 4.01}
+    assert d["flight_time_s"] == 301.3 and d["timings_s"] == {"load": 0.0, "graph": 1.235}
+    assert d["graph"] == {"nodes": 10, "edges": 20, "restricted_nodes": 1,
+                          "restricted_edges": 2, "rewarding_nodes": 7}
+    con = {"components": 1}
+    assert list(replace(m, connectivity=con).to_json())[-1] == "connectivity"
+    assert replace(m, connectivity=con).to_json()["connectivity"] == con
+    doc = make_plan(n_views=3)
+    doc["metrics"] = json.loads(json.dumps(d))
+    PF.validate(doc, "metrics")

@@ -21,10 +21,10 @@ from scipy import ndimage
 from .. import labels as L
 from ..config import Mission
 from ..errors import InfeasiblePlan, InputError
-from ..semantics.target import Target
-from ..tolerances import PROHIBITED_MARGIN_M
 from ..proxy.heightfield import HeightField, grow_cells
 from ..proxy.model import ProxyModel
+from ..semantics.target import Target
+from ..tolerances import PROHIBITED_MARGIN_M
 
 log = logging.getLogger(__name__)
 
@@ -60,10 +60,14 @@ class Airspace:
     survey_short_m: float = 0.0
 
     def is_prohibited(self, xy: np.ndarray) -> np.ndarray:
+        """(n,) bool: the xy points ((n, 2) ENU m) lie over a prohibited cell; False outside the
+        raster."""
         i, j, inside = self.field.cell_index(xy)
         return self.prohibited_cells[i, j] & inside
 
     def is_clear(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: the points ((n, 3) ENU m) lie above the clearance surface, so keep every
+        buffer; False outside the raster (unknown airspace is not free)."""
         points = np.atleast_2d(points)
         return points[:, 2] > self.field.clearance_at(self.clearance, points[:, :2])
 
@@ -112,6 +116,12 @@ def survey_edge_buffer(mission: Mission) -> float:
 
 
 def build_airspace(mission: Mission, proxy: ProxyModel, target: Target) -> Airspace:
+    """The mission's :class:`Airspace` around ``target``: the planning box (the target's box
+    grown by d_max + ``viewpoints.box_margin_m``, within the altitude limits, kept inside the
+    survey by the larger of the survey-edge and general buffers), the clearance surfaces of
+    ``proxy``'s height field, the prohibited cells and the restricted labels with their
+    limits. InputError when the target touches the proxy's border, InfeasiblePlan when the
+    altitude limits leave no airspace."""
     d_max = mission.d_max_m
     t_lo, t_hi = target.bbox
     margin_xy = d_max + mission.viewpoints.box_margin_m

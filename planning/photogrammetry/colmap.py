@@ -251,6 +251,7 @@ class SparseModel:
     registration_rms_m: float
 
     def track_lengths(self) -> np.ndarray:
+        """(n,) number of images observing each point."""
         return np.diff(self.track_indptr)
 
 

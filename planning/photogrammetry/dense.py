@@ -50,6 +50,9 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DenseOptions:
+    """Settings of the dense stereo (module docstring, steps 1-5); the defaults are the
+    benchmark's."""
+
     scale: float = 0.5                 # photo scale for stereo (0.5 = half width and height)
     neighbours: int = 3                # source photos per reference
     best_of: int = 2                   # neighbours averaged per plane (the best ones)
@@ -83,6 +86,7 @@ class PosedImage:
 
     @property
     def centre(self) -> np.ndarray:
+        """(3,) camera centre in the world frame, -Rᵀ t."""
         return -self.R.T @ self.t
 
 
@@ -332,6 +336,8 @@ class DenseResult:
 
 
 def fuse(points: list[np.ndarray], voxel_m: float | None) -> np.ndarray:
+    """(m, 3) the photos' points concatenated and merged on a ``voxel_m`` grid (step 5); as
+    they are when ``voxel_m`` is None."""
     P = np.concatenate(points) if points else np.zeros((0, 3))
     if voxel_m is None or len(P) == 0:
         return P

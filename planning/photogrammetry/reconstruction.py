@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import colmap
 from ..camera import CameraIntrinsics
-from .colmap import ColmapOptions, SparseModel
 from ..errors import InputError
+from . import colmap
+from .colmap import ColmapOptions, SparseModel
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,9 @@ class Captures:
 
     @classmethod
     def from_arrays(cls, positions_enu, yaw_deg, pitch_deg) -> Captures:
+        """Captures of poses in flight order ((n, 3) ENU m, (n,) yaw and pitch deg), named
+        ``img_0000.png``, ``img_0001.png``, ... (sorted = flight order); ValueError when the
+        lengths differ."""
         p = np.asarray(positions_enu, dtype=np.float64).reshape(-1, 3)
         yaw = np.asarray(yaw_deg, dtype=np.float64).reshape(-1)
         pitch = np.asarray(pitch_deg, dtype=np.float64).reshape(-1)
@@ -136,6 +139,11 @@ class SfmModel:
 
 @dataclass(frozen=True, eq=False)
 class SfmResult:
+    """COLMAP SfM of one set of captures (:func:`reconstruct`): the ENU-registered ``models``,
+    largest first; ``num_images`` given; ``unaligned_models`` models that could not be
+    registered to the planned positions (left out); ``timings_s`` per step;
+    ``spatial`` the same with spatial matches added, when asked for."""
+
     models: tuple[SfmModel, ...]
     num_images: int
     unaligned_models: int
@@ -144,10 +152,12 @@ class SfmResult:
 
     @property
     def registered_names(self) -> set[str]:
+        """Names of the images registered in any model."""
         return {n for m in self.models for n in m.image_names}
 
     @property
     def points_enu(self) -> np.ndarray:
+        """(p, 3) sparse points of all models, ENU metres."""
         if not self.models:
             return np.zeros((0, 3))
         return np.concatenate([m.points_enu for m in self.models])
@@ -161,6 +171,9 @@ class SfmResult:
         return float(np.average(e, weights=w)) if w.sum() > 0 else None
 
     def summary(self) -> dict:
+        """The SfM figures of an evaluation: images, registered (count and fractions, all and
+        largest model), models, unaligned models, mean reprojection error (px), worst alignment
+        RMSE (m), points."""
         largest = max((len(m.image_names) for m in self.models), default=0)
         rmse = [m.alignment_rmse_m for m in self.models]
         return {"images": self.num_images, "registered": len(self.registered_names),

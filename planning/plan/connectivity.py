@@ -112,6 +112,7 @@ class OverlapGraph:
     min_shared: int
 
     def largest_fraction(self) -> float:
+        """Share of the captures in the largest component (0 without captures)."""
         if self.n == 0:
             return 0.0
         return float(np.bincount(self.labels).max() / self.n)

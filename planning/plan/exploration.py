@@ -31,9 +31,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..airspace.model import DEFAULT_TARGET_HALF_SIZE_M, needed_half_size
 from ..config import Mission
 from ..errors import InfeasiblePlan, InputError
-from ..airspace.model import DEFAULT_TARGET_HALF_SIZE_M, needed_half_size
 
 log = logging.getLogger(__name__)
 

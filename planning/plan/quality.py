@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import CameraIntrinsics
-from ..viewpoints.heuristics import N_SEGMENTS
 from ..tour.rewards import Coverage
+from ..viewpoints.heuristics import N_SEGMENTS
 from ..viewpoints.visibility import Views
 
 

@@ -45,9 +45,9 @@ VERTICAL_M = 0.05
 
 def mission_airspace(mission: Mission):
     """The planner's airspace of the mission (proxy → target → occupancy and restrictions)."""
+    from ..airspace.model import build_airspace
     from ..proxy.model import ProxyModel
     from ..semantics.target import extract_target
-    from ..airspace.model import build_airspace
 
     proxy = ProxyModel.from_ply(mission.scene.proxy)
     target = extract_target(proxy, mission.target.seed_enu_m,
@@ -58,6 +58,8 @@ def mission_airspace(mission: Mission):
 
 
 def not_checked(why: str) -> Safety:
+    """The verdict of a plan that could not be checked (``why``): unsafe, checked against
+    nothing."""
     return Safety(False, (f"not checked: {why}",), None)
 
 

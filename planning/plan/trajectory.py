@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import labels as L
+from ..airspace.model import Airspace
 from ..config import Mission
 from ..errors import InfeasiblePlan
 from ..plan_file import Plan
-from ..airspace.model import Airspace
 from ..tour.graph import leg_ok
 
 
@@ -41,14 +41,17 @@ class Trajectory:
 
     @property
     def leg_lengths(self) -> np.ndarray:
+        """(n - 1,) metres of each leg."""
         return np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
 
     @property
     def length_m(self) -> float:
+        """Path length, metres."""
         return float(self.leg_lengths.sum())
 
     @property
     def n_images(self) -> int:
+        """Number of photos (capture waypoints)."""
         return int(self.capture.sum())
 
     def capture_leg_lengths(self) -> np.ndarray:

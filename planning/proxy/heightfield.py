@@ -108,129 +108,41 @@ class HeightField:
     @classmethod
     def from_proxy(cls, proxy: ProxyModel, lo_xy, hi_xy, cell_m: float = RASTER_CELL_M,
                    ) -> "HeightField":
+        """The height field of ``proxy`` over the box ``lo_xy`` .. ``hi_xy`` ((2,) ENU metres,
+        rounded up to whole cells of ``cell_m`` m). One function per phase:
+
+        1. :func:`_box_points`: the proxy points in the box, their cell, and what is judged of
+           each against all the proxy's points (raised above the local ground, level with it,
+           a runner-up label with a doubt share);
+        2. :func:`_rasterise`: per cell the highest z, that point's label, observed or not;
+        3. :func:`_class_layers` and :func:`_takeoff_points`: the (cell, z, class) layers
+           (every point under its label, the doubtful ones again under what they may be; see
+           the module docstring) and which points are paved take-off ground;
+        4. :func:`_label_rasters`, :func:`_ground_beneath`, :func:`_ground_level`: per class
+           the highest z, the ground label beneath each cell, the box's ground level;
+        5. :func:`_fill_holes`: cells near support take each class's highest support around
+           them, farther ones stay unknown.
+
+        The proxy's extent (``mapped``, ``survey_lo`` / ``survey_hi``) and the take-off ground
+        cells follow from these."""
         lo_xy, hi_xy = np.asarray(lo_xy, float), np.asarray(hi_xy, float)
         nx = max(1, int(np.ceil((hi_xy[0] - lo_xy[0]) / cell_m)))
         ny = max(1, int(np.ceil((hi_xy[1] - lo_xy[1]) / cell_m)))
-        p, lab = proxy.points_enu, proxy.labels
-        ij = np.floor((p[:, :2] - lo_xy) / cell_m).astype(np.int64)
-        inside = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
-        p, lab, ij = p[inside], lab[inside], ij[inside]
-        flat = ij[:, 0] * ny + ij[:, 1]
-        top = np.full(nx * ny, -np.inf)
-        np.maximum.at(top, flat, p[:, 2])
-        # Label of the highest point per cell: sort by z, last write wins.
-        order = np.argsort(p[:, 2], kind="stable")
-        top_lab = np.zeros(nx * ny, np.uint8)
-        top_lab[flat[order]] = lab[order]
-        observed = np.isfinite(top)
-        # Layers (cell, z, class): every point under its label, plus the doubtful ones again
-        # under the class they might be (module docstring).
-        layer_flat, layer_z, layer_lab = [flat], [p[:, 2]], [lab.astype(np.int64)]
-        # Over ALL proxy points (not only the box's): the same height above the ground as the
-        # label vote used (planning.semantics.voting), one function.
-        up = raised_above_ground(proxy.points_enu)[inside]
-        ru_all = proxy.runner_up[inside] if proxy.runner_up is not None else None
-        ru_doubt = (np.zeros(len(p), bool) if ru_all is None else
-                    (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru_all != 255))
-        # Ground doubt: a raised point the photos called ground -- by its label, or by a
-        # runner-up ground label with a doubt share (the vote overruled by height keeps the
-        # ground label the photos gave as runner-up). It counts as what it may be.
-        ground_label = np.where(np.isin(lab, list(GROUND_LABELS)), lab, 255).astype(np.int64)
-        if ru_all is not None:
-            from_ru = (ground_label == 255) & ru_doubt & np.isin(ru_all, list(GROUND_LABELS))
-            ground_label[from_ru] = ru_all[from_ru]
-        raised = (ground_label != 255) & up
-        # Take-off ground per point (tolerances.TAKEOFF_GROUND_RISE_M): level with the local
-        # ground, a ground label or `other` (paved) unless a runner-up obstacle class doubts it.
-        level = p[:, 2] <= (local_ground_z(proxy.points_enu, cell_m, TAKEOFF_GROUND_MEDIAN_M)
-                            [inside] + TAKEOFF_GROUND_RISE_M)
-        obstacle_doubt = (ru_doubt & ~np.isin(ru_all, [*GROUND_LABELS, L.OTHER])
-                          if ru_all is not None else np.zeros(len(p), bool))
-        paved = (lab == L.OTHER) & level & ~obstacle_doubt
-        not_takeoff = np.zeros(nx * ny, bool)
-        np.logical_or.at(not_takeoff, flat, ~(level & (np.isin(lab, list(GROUND_LABELS))
-                                                       | paved)))
-        # ... unless it is the fringe of a roof: a height-field node just beyond a wall takes
-        # the roof's height and the lawn's label (the photo shows the lawn there). Within
-        # HOLE_FILL_RADIUS_M of building points at least as high (less 0.5 m) it is building.
-        bld = np.full(nx * ny, -np.inf)
-        b = lab == L.BUILDING
-        np.maximum.at(bld, flat[b], p[b, 2])
-        bld = _grey_max(bld.reshape(nx, ny), _disc(HOLE_FILL_RADIUS_M, cell_m)).ravel()
-        fringe = raised & (bld[flat] >= p[:, 2] - 0.5)
-        layer_flat.append(flat[fringe])
-        layer_z.append(p[fringe, 2])
-        layer_lab.append(np.full(int(fringe.sum()), L.BUILDING, np.int64))
-        raised &= ~fringe
-        for was, may_be in RAISED_GROUND_MAY_BE.items():
-            m = raised & ((ground_label == was) if was is not None else
-                          ~np.isin(ground_label, [k for k in RAISED_GROUND_MAY_BE
-                                                  if k is not None]))
-            for l in may_be:
-                layer_flat.append(flat[m])
-                layer_z.append(p[m, 2])
-                layer_lab.append(np.full(int(m.sum()), l, np.int64))
-        if ru_all is not None:
-            # Only where the surface stands up: a point on the ground is ground whatever the
-            # photos called it (lawn with a crown's shadow), so its class does not move it.
-            # A ground runner-up was handled above (ground doubt).
-            split = ru_doubt & up & ~np.isin(ru_all, list(GROUND_LABELS))
-            layer_flat.append(flat[split])
-            layer_z.append(p[split, 2])
-            layer_lab.append(ru_all[split].astype(np.int64))
-        lf, lz, ll = (np.concatenate(a) for a in (layer_flat, layer_z, layer_lab))
-        label_z = {}
-        for l in np.unique(ll):
-            m = ll == l
-            z = np.full(nx * ny, -np.inf)
-            np.maximum.at(z, lf[m], lz[m])
-            label_z[int(l)] = z.reshape(nx, ny)
-        # `other` as an obstacle of the take-off column: all but the paved points (the first
-        # layer is every point under its own label; the doubt layers stand above the ground).
-        standing = ll == L.OTHER
-        standing[:len(p)] &= ~paved
-        other_standing = np.full(nx * ny, -np.inf)
-        np.maximum.at(other_standing, lf[standing], lz[standing])
-        other_standing = other_standing.reshape(nx, ny)
-        top, top_lab, observed = top.reshape(nx, ny), top_lab.reshape(nx, ny), observed.reshape(nx, ny)
-        under = _ground_beneath(p, lab, flat, top_lab, nx, ny, cell_m)
-        if not observed.any():
-            ground = 0.0
-        else:
-            gmask = np.isin(top_lab, list(GROUND_LABELS)) & observed
-            ground = float(np.median(top[gmask])) if gmask.any() else float(np.min(top[observed]))
-        unknown = ~observed
-        if (~observed).any() and observed.any():
-            # Holes: within HOLE_FILL_RADIUS_M of support, each class's highest support there
-            # (unknown is not free); farther, unknown. The nearest column's height and label
-            # are kept only for the occluder mesh and the label rasters.
-            dist, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
-            fill = (~observed) & (dist * cell_m <= HOLE_FILL_RADIUS_M + 1e-9)
-            unknown = (~observed) & ~fill
-            # The fill grows inward from the hole's own border, one ring of cells at a time
-            # (3 x 3 maximum over the cells known so far): a hole takes what surrounds IT,
-            # not an object 1 m away behind observed ground (LiDAR's random one-cell gaps).
-            nearest_top = top[ii, jj]
-            top_lab = top_lab[ii, jj]
-            layers = [*label_z.values(), other_standing, top]
-            known = observed.copy()
-            ring = np.ones((3, 3), bool)
-            while (fill & ~known).any():
-                grow = fill & ~known & ndimage.binary_dilation(known, structure=ring)
-                if not grow.any():
-                    break
-                for z in layers:
-                    z[grow] = _grey_max(np.where(known, z, -np.inf), ring)[grow]
-                known |= grow
-            top = np.where(fill, top, nearest_top)
-        elif not observed.any():
-            top = np.full((nx, ny), ground)
+        pts = _box_points(proxy, lo_xy, nx, ny, cell_m)
+        top, top_lab, observed = _rasterise(pts, nx, ny)
+        paved, not_takeoff = _takeoff_points(pts, nx, ny)
+        label_z, other_standing = _label_rasters(_class_layers(pts, nx, ny, cell_m), paved,
+                                                 nx, ny)
+        under = _ground_beneath(pts.p, pts.lab, pts.flat, top_lab, nx, ny, cell_m)
+        ground = _ground_level(top, top_lab, observed)
+        top, top_lab, unknown = _fill_holes(top, top_lab, observed,
+                                            [*label_z.values(), other_standing], ground, cell_m)
         xs = lo_xy[0] + (np.arange(nx) + 0.5) * cell_m
         ys = lo_xy[1] + (np.arange(ny) + 0.5) * cell_m
         p_lo, p_hi = proxy.points_enu.min(axis=0), proxy.points_enu.max(axis=0)
         mapped = (((xs >= p_lo[0]) & (xs <= p_hi[0]))[:, None]
                   & ((ys >= p_lo[1]) & (ys <= p_hi[1]))[None, :])
-        takeoff = observed & ~not_takeoff.reshape(nx, ny)
+        takeoff = observed & ~not_takeoff
         return cls(float(lo_xy[0]), float(lo_xy[1]), cell_m, top, top_lab, observed, label_z,
                    ground, mapped, under, unknown, p_lo[:2].copy(), p_hi[:2].copy(), takeoff,
                    other_standing)
@@ -238,10 +150,12 @@ class HeightField:
     # ------------------------------------------------------------------ geometry
     @property
     def shape(self) -> tuple[int, int]:
+        """(nx, ny) cells."""
         return self.top_z.shape
 
     @property
     def hi_xy(self) -> np.ndarray:
+        """(2,) upper xy corner of the raster, ENU metres."""
         return np.array([self.x0 + self.shape[0] * self.cell_m, self.y0 + self.shape[1] * self.cell_m])
 
     def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -543,6 +457,175 @@ def _grey_max(z: np.ndarray, footprint: np.ndarray) -> np.ndarray:
     zz = np.where(np.isfinite(z), z, -1e9)
     out = ndimage.maximum_filter(zz, footprint=footprint, mode="constant", cval=-1e9)
     return np.where(out < -1e8, -np.inf, out)
+
+
+# ---------------------------------------------------------------------- HeightField.from_proxy
+@dataclass(frozen=True, eq=False)
+class _BoxPoints:
+    """The proxy points inside a height field's box (k of them), each with its cell and what
+    :meth:`HeightField.from_proxy` judges of it against all the proxy's points."""
+
+    p: np.ndarray                    # (k, 3) ENU metres
+    lab: np.ndarray                  # (k,) uint8 label
+    flat: np.ndarray                 # (k,) int64 cell, i * ny + j
+    runner_up: np.ndarray | None     # (k,) uint8 runner-up label (255: none); None: no votes
+    doubt: np.ndarray                # (k,) bool, a runner-up with VOTE_DOUBT_SHARE or more
+    up: np.ndarray                   # (k,) bool, raised_above_ground
+    level: np.ndarray                # (k,) bool, within TAKEOFF_GROUND_RISE_M of the ground
+
+
+def _box_points(proxy: ProxyModel, lo_xy: np.ndarray, nx: int, ny: int, cell_m: float
+                ) -> _BoxPoints:
+    """Phase 1 of :meth:`HeightField.from_proxy`: the points in the (nx, ny) box at ``lo_xy``.
+
+    Height above the ground is judged over ALL proxy points (not only the box's): the same
+    height as the label vote used (planning.semantics.voting), one function."""
+    p, lab = proxy.points_enu, proxy.labels
+    ij = np.floor((p[:, :2] - lo_xy) / cell_m).astype(np.int64)
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+    p, lab, ij = p[inside], lab[inside], ij[inside]
+    up = raised_above_ground(proxy.points_enu)[inside]
+    ru = proxy.runner_up[inside] if proxy.runner_up is not None else None
+    doubt = (np.zeros(len(p), bool) if ru is None else
+             (proxy.runner_up_support[inside] >= VOTE_DOUBT_SHARE) & (ru != 255))
+    level = p[:, 2] <= (local_ground_z(proxy.points_enu, cell_m, TAKEOFF_GROUND_MEDIAN_M)
+                        [inside] + TAKEOFF_GROUND_RISE_M)
+    return _BoxPoints(p, lab, ij[:, 0] * ny + ij[:, 1], ru, doubt, up, level)
+
+
+def _rasterise(pts: _BoxPoints, nx: int, ny: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phase 2: (nx, ny) highest z per cell (-inf where none), the label of that highest
+    point (0 where none), and observed (bool)."""
+    top = np.full(nx * ny, -np.inf)
+    np.maximum.at(top, pts.flat, pts.p[:, 2])
+    # Label of the highest point per cell: sort by z, last write wins.
+    order = np.argsort(pts.p[:, 2], kind="stable")
+    top_lab = np.zeros(nx * ny, np.uint8)
+    top_lab[pts.flat[order]] = pts.lab[order]
+    return top.reshape(nx, ny), top_lab.reshape(nx, ny), np.isfinite(top).reshape(nx, ny)
+
+
+def _takeoff_points(pts: _BoxPoints, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """Phase 3 (take-off, tolerances.TAKEOFF_GROUND_RISE_M): (k,) bool paved points — `other`
+    level with the local ground, no runner-up obstacle class doubting it — and (nx, ny) bool
+    cells holding a point that is not take-off ground (neither a level ground label nor
+    paved)."""
+    obstacle_doubt = (pts.doubt & ~np.isin(pts.runner_up, [*GROUND_LABELS, L.OTHER])
+                      if pts.runner_up is not None else np.zeros(len(pts.p), bool))
+    paved = (pts.lab == L.OTHER) & pts.level & ~obstacle_doubt
+    not_takeoff = np.zeros(nx * ny, bool)
+    np.logical_or.at(not_takeoff, pts.flat,
+                     ~(pts.level & (np.isin(pts.lab, list(GROUND_LABELS)) | paved)))
+    return paved, not_takeoff.reshape(nx, ny)
+
+
+def _class_layers(pts: _BoxPoints, nx: int, ny: int, cell_m: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phase 3: the (cell, z, class) layers as three (m,) arrays — every point under its
+    label (the first k rows, in the points' order), then the doubtful ones again under the
+    class they might be (module docstring: ground labels out of place, split votes)."""
+    p, lab, flat, ru = pts.p, pts.lab, pts.flat, pts.runner_up
+    layer_flat, layer_z, layer_lab = [flat], [p[:, 2]], [lab.astype(np.int64)]
+    # Ground doubt: a raised point the photos called ground -- by its label, or by a
+    # runner-up ground label with a doubt share (the vote overruled by height keeps the
+    # ground label the photos gave as runner-up). It counts as what it may be.
+    ground_label = np.where(np.isin(lab, list(GROUND_LABELS)), lab, 255).astype(np.int64)
+    if ru is not None:
+        from_ru = (ground_label == 255) & pts.doubt & np.isin(ru, list(GROUND_LABELS))
+        ground_label[from_ru] = ru[from_ru]
+    raised = (ground_label != 255) & pts.up
+    # ... unless it is the fringe of a roof: a height-field node just beyond a wall takes
+    # the roof's height and the lawn's label (the photo shows the lawn there). Within
+    # HOLE_FILL_RADIUS_M of building points at least as high (less 0.5 m) it is building.
+    bld = np.full(nx * ny, -np.inf)
+    b = lab == L.BUILDING
+    np.maximum.at(bld, flat[b], p[b, 2])
+    bld = _grey_max(bld.reshape(nx, ny), _disc(HOLE_FILL_RADIUS_M, cell_m)).ravel()
+    fringe = raised & (bld[flat] >= p[:, 2] - 0.5)
+    layer_flat.append(flat[fringe])
+    layer_z.append(p[fringe, 2])
+    layer_lab.append(np.full(int(fringe.sum()), L.BUILDING, np.int64))
+    raised &= ~fringe
+    for was, may_be in RAISED_GROUND_MAY_BE.items():
+        m = raised & ((ground_label == was) if was is not None else
+                      ~np.isin(ground_label, [k for k in RAISED_GROUND_MAY_BE
+                                              if k is not None]))
+        for l in may_be:
+            layer_flat.append(flat[m])
+            layer_z.append(p[m, 2])
+            layer_lab.append(np.full(int(m.sum()), l, np.int64))
+    if ru is not None:
+        # Only where the surface stands up: a point on the ground is ground whatever the
+        # photos called it (lawn with a crown's shadow), so its class does not move it.
+        # A ground runner-up was handled above (ground doubt).
+        split = pts.doubt & pts.up & ~np.isin(ru, list(GROUND_LABELS))
+        layer_flat.append(flat[split])
+        layer_z.append(p[split, 2])
+        layer_lab.append(ru[split].astype(np.int64))
+    return tuple(np.concatenate(a) for a in (layer_flat, layer_z, layer_lab))
+
+
+def _label_rasters(layers: tuple[np.ndarray, np.ndarray, np.ndarray], paved: np.ndarray,
+                   nx: int, ny: int) -> tuple[dict, np.ndarray]:
+    """Phase 4: label -> (nx, ny) highest z of its layers (-inf where none), keys ascending;
+    and the (nx, ny) highest `other` that is not ``paved`` (the take-off column's obstacle)."""
+    lf, lz, ll = layers
+    label_z = {}
+    for l in np.unique(ll):
+        m = ll == l
+        z = np.full(nx * ny, -np.inf)
+        np.maximum.at(z, lf[m], lz[m])
+        label_z[int(l)] = z.reshape(nx, ny)
+    # `other` as an obstacle of the take-off column: all but the paved points (the first
+    # layer is every point under its own label; the doubt layers stand above the ground).
+    standing = ll == L.OTHER
+    standing[:len(paved)] &= ~paved
+    other_standing = np.full(nx * ny, -np.inf)
+    np.maximum.at(other_standing, lf[standing], lz[standing])
+    return label_z, other_standing.reshape(nx, ny)
+
+
+def _ground_level(top: np.ndarray, top_lab: np.ndarray, observed: np.ndarray) -> float:
+    """Phase 4: the box's ground level (m): the median top of the observed ground-labelled
+    cells, else the lowest observed top, 0 when nothing is observed."""
+    if not observed.any():
+        return 0.0
+    gmask = np.isin(top_lab, list(GROUND_LABELS)) & observed
+    return float(np.median(top[gmask])) if gmask.any() else float(np.min(top[observed]))
+
+
+def _fill_holes(top: np.ndarray, top_lab: np.ndarray, observed: np.ndarray, layers: list,
+                ground: float, cell_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phase 5: (top_z, top_label, unknown), each (nx, ny), with the holes (cells without a
+    point) settled; ``layers`` (the (nx, ny) label rasters) and ``top`` are grown in place.
+
+    Within HOLE_FILL_RADIUS_M of support, each class's highest support there (unknown is not
+    free); farther, unknown. The nearest column's height and label are kept only for the
+    occluder mesh and the label rasters. Nothing observed: all unknown, at ``ground``."""
+    unknown = ~observed
+    if not observed.any():
+        return np.full(top.shape, ground), top_lab, unknown
+    if observed.all():
+        return top, top_lab, unknown
+    dist, (ii, jj) = ndimage.distance_transform_edt(~observed, return_indices=True)
+    fill = (~observed) & (dist * cell_m <= HOLE_FILL_RADIUS_M + 1e-9)
+    unknown = (~observed) & ~fill
+    # The fill grows inward from the hole's own border, one ring of cells at a time
+    # (3 x 3 maximum over the cells known so far): a hole takes what surrounds IT,
+    # not an object 1 m away behind observed ground (LiDAR's random one-cell gaps).
+    nearest_top = top[ii, jj]
+    top_lab = top_lab[ii, jj]
+    known = observed.copy()
+    ring = np.ones((3, 3), bool)
+    while (fill & ~known).any():
+        grow = fill & ~known & ndimage.binary_dilation(known, structure=ring)
+        if not grow.any():
+            break
+        for z in (*layers, top):
+            z[grow] = _grey_max(np.where(known, z, -np.inf), ring)[grow]
+        known |= grow
+    return np.where(fill, top, nearest_top), top_lab, unknown
 
 
 def _ground_beneath(p: np.ndarray, lab: np.ndarray, flat: np.ndarray, top_lab: np.ndarray,

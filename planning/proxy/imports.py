@@ -54,8 +54,8 @@ from pyproj.exceptions import CRSError
 
 from .. import labels as L
 from ..errors import InputError
-from ..io_util import read_text
 from ..geodesy import LocalFrame
+from ..io_util import read_text
 from .model import ProxyModel
 from .source import DROP, SourceCloud
 
@@ -85,6 +85,8 @@ class Crop:
     box_enu_m: tuple[float, float, float, float] | None = None
 
     def mask(self, points_enu: np.ndarray) -> np.ndarray:
+        """(n,) bool: the points ((n, 3) ENU m) inside the box, or within ``radius_m`` of the
+        origin."""
         if self.box_enu_m is not None:
             x0, y0, x1, y1 = self.box_enu_m
             return ((points_enu[:, 0] >= x0) & (points_enu[:, 0] <= x1)
@@ -92,6 +94,7 @@ class Crop:
         return np.hypot(points_enu[:, 0], points_enu[:, 1]) <= self.radius_m
 
     def describe(self) -> str:
+        """The kept area in words, for messages."""
         if self.box_enu_m is not None:
             return "the box x {:g}..{:g}, y {:g}..{:g} m (ENU)".format(*self.box_enu_m)
         return f"{self.radius_m:g} m of the mission origin"

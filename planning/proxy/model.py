@@ -95,6 +95,8 @@ class ProxyModel:
         return len(self.points_enu)
 
     def subset(self, mask: np.ndarray) -> "ProxyModel":
+        """The proxy's points where ``mask`` ((n,) bool or indices), every per-point array with
+        them."""
         pick = lambda v: None if v is None else v[mask]
         return ProxyModel(self.points_enu[mask], self.labels[mask], pick(self.colors),
                           pick(self.normals), pick(self.runner_up),

@@ -46,10 +46,10 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from ..photogrammetry import colmap
 from ..camera import CameraIntrinsics, project_with_rotation
-from ..photogrammetry.colmap import ColmapOptions, SparseModel, register_to_enu, to_sparse
 from ..errors import InputError
+from ..photogrammetry import colmap
+from ..photogrammetry.colmap import ColmapOptions, SparseModel, register_to_enu, to_sparse
 
 log = logging.getLogger(__name__)
 

@@ -29,6 +29,7 @@ class SourceCloud:
         return len(self.points)
 
     def subset(self, mask: np.ndarray) -> SourceCloud:
+        """The points where ``mask`` ((n,) bool or indices), every per-point array with them."""
         pick = lambda a: None if a is None else a[mask]
         return SourceCloud(self.points[mask], self.labels[mask], self.ground[mask],
                            pick(self.colors), pick(self.normals))

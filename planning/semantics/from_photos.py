@@ -35,6 +35,10 @@ MAX_SITE_RADIUS_M = 5000.0
 
 @dataclass(frozen=True, eq=False)
 class ProxyResult:
+    """What :func:`build_proxy` made: the labelled ``proxy``; per point the images that see it
+    (``views``) and the winning label's share of the votes (``support``); ``arrays`` for the
+    ``.views.npz`` sidecar; ``figures`` (counts, RMS, timings) for the report."""
+
     proxy: ProxyModel
     views: np.ndarray                # (n,) images seeing each point
     support: np.ndarray              # (n,) share of the winning label's votes

@@ -34,8 +34,8 @@ import shapely
 
 from .. import labels as L
 from ..errors import InputError
-from ..io_util import read_toml
 from ..geodesy import LocalFrame
+from ..io_util import read_toml
 from ..proxy.imports import geometries_to_enu
 from ..proxy.model import ProxyModel
 from .roads import LabelledPolygons, default_eligible, label_points
@@ -74,6 +74,8 @@ class OsmMapping:
     parking_label: int = L.PARKING
 
     def width_of(self, highway: str, width_tag: str | None, lanes_tag: str | None) -> float:
+        """Carriageway width (m) of a way: its ``width`` tag (0.5-100 m), else its ``lanes`` tag
+        (1-12) × ``lane_width_m``, else the typical width of its ``highway`` class."""
         w = _metres(width_tag)
         if w is not None and 0.5 <= w <= 100:
             return w

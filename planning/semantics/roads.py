@@ -25,8 +25,8 @@ from shapely import wkb
 
 from .. import labels as L
 from ..errors import InputError
-from ..io_util import read_toml
 from ..geodesy import LocalFrame
+from ..io_util import read_toml
 from ..proxy.imports import geometries_to_enu, source_crs
 
 log = logging.getLogger(__name__)

@@ -73,9 +73,11 @@ class UNet(nn.Module):
 
     @property
     def stride(self) -> int:
+        """The encoder's downsampling factor: input sides must be multiples of it."""
         return 2 ** (len(self.channels) - 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(b, 3, h, w) normalised images (:func:`to_tensor`) -> (b, n_classes, h, w) logits."""
         skips = []
         for i, blk in enumerate(self.enc):
             if i:

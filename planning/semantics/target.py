@@ -40,8 +40,8 @@ from shapely.geometry import MultiPolygon, Polygon
 from .. import labels as L
 from ..errors import InputError
 from ..proxy.heightfield import GROUND_LABELS
-from ..tolerances import GROUND_LABEL_MAX_RISE_M
 from ..proxy.model import ProxyModel
+from ..tolerances import GROUND_LABEL_MAX_RISE_M
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,7 @@ class Target:
 
     @property
     def bbox(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), each (3,) ENU m: the footprint's xy bounds, from ``ground_z`` to ``top_z``."""
         lo = np.array([*self.footprint.bounds[:2], self.ground_z])
         hi = np.array([*self.footprint.bounds[2:], self.top_z])
         return lo, hi
@@ -102,6 +103,11 @@ def grow_region(points: np.ndarray, seed_index: int, radius_m: float) -> np.ndar
 
 def extract_target(proxy: ProxyModel, seed_enu, *, surface_spacing_m: float = 0.6,
                    seed_radius_m: float = 2.0, source: str = "proxy") -> Target:
+    """The building under the operator's click ``seed_enu`` ((3,) ENU m) and its surface S,
+    completed and thinned to ``surface_spacing_m`` (module docstring). InputError
+    (``target.seed_enu_m``) when the seed lies more than ``seed_radius_m`` from the proxy or
+    not on a building, or the building has too few points; ``source`` names the proxy in
+    the messages."""
     seed = np.asarray(seed_enu, float)
     base = L.base_label(proxy.labels)
     tree = cKDTree(proxy.points_enu)

@@ -22,10 +22,10 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..camera import yaw_pitch_from_forward
-from .graph import CameraGraph
-from .rewards import Coverage
 from ..tolerances import SEMANTIC_DETOUR_WEIGHT
 from ..viewpoints.visibility import Views
+from .graph import CameraGraph
+from .rewards import Coverage
 
 
 def _path(pred_row: np.ndarray, src: int, dst: int) -> list[int]:
@@ -108,6 +108,9 @@ def way_home_m(graph: CameraGraph) -> np.ndarray:
 
 
 def random_walk(graph: CameraGraph, max_length_m: float, seed: int) -> list[int]:
+    """The random baseline's walk (module docstring) with ``seed``: graph vertices, home first
+    and last, within ``max_length_m`` (m) with the way home. It ends after 20 picks in a row
+    that fail (the current vertex, unreachable, or over the budget)."""
     rng = np.random.default_rng(seed)
     w = _Walker(graph, max_length_m)
     reachable = np.flatnonzero(np.isfinite(w.home_dist[:graph.home]))
@@ -130,6 +133,11 @@ def random_walk(graph: CameraGraph, max_length_m: float, seed: int) -> list[int]
 
 def nbv_walk(graph: CameraGraph, views: Views, views_per_point: int, max_length_m: float,
              restricted_limits_m: tuple[float, ...] = ()) -> list[int]:
+    """Next-best-view's walk (module docstring): graph vertices, home first and last. From the
+    best view whose round trip fits, it steps to the neighbour of largest marginal gain
+    (``views_per_point``: v of Eq. 7; unvisited, then nearer, first on ties) while the step
+    and the way home keep ``max_length_m`` and ``restricted_limits_m`` (m per restricted
+    label); [home, home] when no view can be reached."""
     cov = Coverage(views, views_per_point)
     w = _Walker(graph, max_length_m, restricted_limits_m)
     n = graph.home

@@ -60,9 +60,12 @@ class CameraGraph:
 
     @property
     def n_vertices(self) -> int:
+        """V: the viewpoints and home."""
         return len(self.positions)
 
     def adjacency(self, weight: np.ndarray) -> csr_matrix:
+        """(V, V) symmetric sparse matrix of the edges weighted by ``weight`` (E,); a zero weight
+        is kept as 1e-9, since csgraph drops explicit zeros."""
         e = self.edges
         w = np.asarray(weight, float)
         # csgraph treats explicit zeros as missing edges; keep a tiny positive weight.
@@ -132,6 +135,10 @@ def home_legs(airspace: Airspace, home: np.ndarray, targets: np.ndarray
 
 def build_graph(viewpoints: Viewpoints, views: Views, airspace: Airspace, min_overlap: float,
                 home_enu: np.ndarray, max_home_arcs: int = 40) -> CameraGraph:
+    """The camera graph (module docstring): view edges between grid neighbours whose images
+    overlap by ``min_overlap`` and whose leg keeps the buffers and the prohibited airspace,
+    and home (``home_enu`` (3,) ENU m) joined to its ``max_home_arcs`` nearest viewpoints
+    with a safe climb-and-fly leg."""
     pos = viewpoints.positions_enu
     gi = viewpoints.grid_index
     n = len(pos)

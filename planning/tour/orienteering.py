@@ -39,8 +39,8 @@ from scipy.sparse import diags
 from scipy.sparse.csgraph import dijkstra
 
 from ..errors import InfeasiblePlan
-from .graph import CameraGraph
 from ..tolerances import MAX_REWARD_NODES, MIN_REWARD, SEMANTIC_DETOUR_WEIGHT, SOLVER_SCALE
+from .graph import CameraGraph
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +73,9 @@ class Closure:
 
 
 def metric_closure(graph: CameraGraph, nodes: np.ndarray) -> Closure:
+    """Shortest paths between ``nodes`` (graph vertices, home first) as a :class:`Closure`,
+    routed by metres + SEMANTIC_DETOUR_WEIGHT × metres above restricted labels; between
+    viewpoints never through home. ValueError when ``nodes[0]`` is not home."""
     nodes = np.asarray(nodes, np.int64)
     if nodes[0] != graph.home:
         raise ValueError("nodes[0] must be the home vertex")
@@ -302,9 +305,14 @@ class Marginal(Protocol):
     a gain never rises as stops are added, so the last gain seen is an upper bound:
     ``upper_bounds`` returns those, starting from each view's gain on its own)."""
 
-    def upper_bounds(self, nodes: np.ndarray) -> np.ndarray: ...
-    def gain(self, node: int) -> float: ...
-    def add(self, node: int) -> None: ...
+    def upper_bounds(self, nodes: np.ndarray) -> np.ndarray:
+        """(len(nodes),) the last gain seen of each node."""
+
+    def gain(self, node: int) -> float:
+        """The node's gain against the stops taken; it becomes the node's upper bound."""
+
+    def add(self, node: int) -> None:
+        """Take the node as a stop."""
 
 
 def insertion_tour(closure: Closure, reward: np.ndarray, lambda_: float, max_length_m: float,
@@ -643,6 +651,7 @@ def ruin_and_recreate(order, closure: Closure, reward: np.ndarray, lambda_: floa
 
 
 def objective(tour: Tour, lambda_: float) -> float:
+    """The additive objective of ``tour``: its reward − ``lambda_`` · its length (m)."""
     return tour.reward - lambda_ * tour.length_m
 
 

@@ -33,9 +33,9 @@ from collections import Counter
 
 import numpy as np
 
+from ..viewpoints.visibility import Views
 from .orienteering import Closure
 from .rewards import Coverage, SetObjective
-from ..viewpoints.visibility import Views
 
 log = logging.getLogger(__name__)
 
@@ -92,11 +92,14 @@ class StopGains:
         return self.patch * self._ub[self.vertex[nodes]]
 
     def gain(self, node: int) -> float:
+        """The true gain (× patch) of closure node ``node``'s view against the stops taken; it
+        becomes the node's upper bound."""
         v = int(self.vertex[node])
         self._ub[v] = self.cov.gain(v)
         return self.patch * self._ub[v]
 
     def add(self, node: int) -> None:
+        """Take closure node ``node``'s view as a stop."""
         self.cov.add(int(self.vertex[node]))
 
 
@@ -112,10 +115,13 @@ class TourObjective:
         self.d = np.where(np.isfinite(closure.eucl), closure.eucl, 1e12)
 
     def length(self, order) -> float:
+        """Metres of the closure tour ``order`` (node indices); an unreachable leg counts 1e12."""
         a, b = np.asarray(order[:-1]), np.asarray(order[1:])
         return float(self.d[a, b].sum())
 
     def of_visits(self, visit: Counter, length: float) -> float:
+        """F of a tour that takes the views in ``visit`` (its keys: a view taken twice counts
+        once) and flies ``length`` m."""
         return (self.patch * self.f.value(np.fromiter(visit.keys(), np.int64))
                 - self.lambda_ * length)
 

@@ -68,12 +68,14 @@ class Coverage:
         return np.bincount(self.vp, weights=np.minimum(self.a, 1.0), minlength=self.n_views)
 
     def gain(self, i: int) -> float:
+        """View ``i``'s marginal reward against the current state (never negative)."""
         s = slice(self.ptr[i], self.ptr[i + 1])
         imp = np.maximum(self.a[s] - self.best[self.key[s]], 0.0)
         r = self.R[self.sp[s]]
         return float(np.sum(np.minimum(1.0, r + imp) - np.minimum(1.0, r)))
 
     def add(self, i: int) -> None:
+        """Take view ``i``: R and the best value per (point, segment) updated."""
         s = slice(self.ptr[i], self.ptr[i + 1])
         k = self.key[s]
         imp = np.maximum(self.a[s] - self.best[k], 0.0)
@@ -158,6 +160,7 @@ class SetObjective:
         return self._ranges(lo, self.ptr[sel + 1] - lo)
 
     def value(self, selected) -> float:
+        """f(S) of the view indices ``selected``."""
         return self.state(selected).value
 
     def removal_losses(self, selected) -> dict[int, float]:

@@ -23,6 +23,8 @@ N_SEGMENTS = 5  # segments that earn reward: 0..4
 
 
 def distance_reward(d_m: np.ndarray, d_max_m: float) -> np.ndarray:
+    """Eq. 5: I_d of each distance ``d_m`` (m): 1 below ``d_max_m``, the cosine fall-off to 0
+    at 2 · d_max, 0 beyond."""
     d = np.asarray(d_m, dtype=np.float64)
     mid = 0.5 * (1.0 - np.cos(d * np.pi / d_max_m))
     return np.where(d < d_max_m, 1.0, np.where(d > 2.0 * d_max_m, 0.0, mid))
@@ -30,6 +32,8 @@ def distance_reward(d_m: np.ndarray, d_max_m: float) -> np.ndarray:
 
 def angle_reward(alpha_deg: np.ndarray, alpha_min_deg: float, alpha_max_deg: float
                  ) -> np.ndarray:
+    """Eq. 6: I_a of each incidence angle ``alpha_deg``: 1 below ``alpha_min_deg``, the cosine
+    fall-off to 0 at ``alpha_max_deg``, 0 beyond."""
     a = np.asarray(alpha_deg, dtype=np.float64)
     mid = 0.5 * (1.0 + np.cos(np.pi * (a - alpha_min_deg) / (alpha_max_deg - alpha_min_deg)))
     return np.where(a < alpha_min_deg, 1.0, np.where(a > alpha_max_deg, 0.0, mid))

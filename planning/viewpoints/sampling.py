@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..airspace.model import Airspace
 from ..config import Mission
 from ..errors import InfeasiblePlan
-from ..airspace.model import Airspace
 
 log = logging.getLogger(__name__)
 

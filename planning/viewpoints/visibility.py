@@ -23,8 +23,8 @@ import open3d as o3d
 from scipy.sparse import csr_matrix
 
 from ..camera import CameraIntrinsics, rotation_world_from_camera, yaw_pitch_from_forward
-from .heuristics import angle_reward, distance_reward, observation_segments, tangent_frames
 from ..tolerances import VISIBILITY_TOLERANCE_M
+from .heuristics import angle_reward, distance_reward, observation_segments, tangent_frames
 
 log = logging.getLogger(__name__)
 
@@ -56,12 +56,15 @@ class Views:
         return csr_matrix((v, (self.vp, self.sp)), shape=(self.n_views, self.n_points))
 
     def subset(self, keep: np.ndarray) -> "Views":
+        """The pairs where ``keep`` ((P,) bool or indices); orientations and sizes as they are."""
         return Views(self.vp[keep], self.sp[keep], self.dist_m[keep], self.alpha_deg[keep],
                      self.seg[keep], self.reward[keep], self.yaw_deg, self.pitch_deg,
                      self.n_views, self.n_points)
 
 
 def make_occluder(vertices: np.ndarray, triangles: np.ndarray):
+    """The occluder of the visibility test: an open3d RaycastingScene of the mesh
+    (``vertices`` (n, 3) ENU m, ``triangles`` (m, 3) indices)."""
     rs = o3d.t.geometry.RaycastingScene()
     rs.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
                      o3d.core.Tensor(np.asarray(triangles, np.uint32)))
