@@ -1,7 +1,8 @@
 """The ground-control side: everything that talks to the operator or to a vehicle.
 
-:mod:`.cli` and ``cli_*`` (the ``gcs`` commands; one error boundary), :mod:`.app` (the operator
-app: one local window), :mod:`.link` (MAVSDK connection and readiness), :mod:`.mission_items`
+:mod:`.cli` (the ``gcs`` commands, one module per group; one error boundary), :mod:`.app` (the
+operator app: one local window), :mod:`.workflow` (the steps both of them run: explore, proxy,
+plan, upload, fly), :mod:`.link` (MAVSDK connection and readiness), :mod:`.mission_items`
 (plan → MAVLink mission items and sorties), :mod:`.geofence`, :mod:`.upload` (upload with
 read-back comparison), :mod:`.session` and :mod:`.monitor` (flying and watching a plan),
 :mod:`.photos` (download over MAVLink FTP), :mod:`.flightlog`, :mod:`.sitl` (PX4 SITL),

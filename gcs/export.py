@@ -26,18 +26,18 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from planning.errors import InputError, PlanningError
 from planning.io_util import write_json, write_text
 from planning.plan_file import Plan, PlanDir, Zones, as_plan, read_plan, read_plan_dir
+
+from .mavlink_ids import FRAME_MISSION
 
 log = logging.getLogger(__name__)
 
 QGC_FIRMWARE_PX4 = 12
 QGC_VEHICLE_MULTIROTOR = 2
 QGC_ALTITUDE_MODE = {"relative": 1, "amsl": 2}     # QGC's AltitudeMode: Relative, AbsoluteMSL
-MAV_FRAME_MISSION = mavlink.MAV_FRAME_MISSION
 KML_NS = "http://www.opengis.net/kml/2.2"
 
 
@@ -48,7 +48,7 @@ def _param(v: float) -> float | None:
 
 def _simple_item(it, altitude_frame: str) -> dict:
     """One MAVLink item (gcs.mission_items.RawItem) as a QGC SimpleItem."""
-    if it.frame == MAV_FRAME_MISSION:
+    if it.frame == FRAME_MISSION:
         x, y = it.x, it.y
     else:
         x, y = it.x / 1e7, it.y / 1e7
@@ -56,7 +56,7 @@ def _simple_item(it, altitude_frame: str) -> dict:
          "doJumpId": int(it.seq) + 1, "frame": int(it.frame),
          "params": [_param(it.param1), _param(it.param2), _param(it.param3), _param(it.param4),
                     x, y, _param(it.z)]}
-    if it.frame != MAV_FRAME_MISSION and (it.x or it.y):
+    if it.frame != FRAME_MISSION and (it.x or it.y):
         d.update({"Altitude": float(it.z), "AltitudeMode": QGC_ALTITUDE_MODE[altitude_frame],
                   "AMSLAltAboveTerrain": None})
     return d

@@ -36,7 +36,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from planning import labels as L
 from planning.camera import yaw_pitch_from_forward
@@ -47,42 +46,19 @@ from planning.geodesy import LocalFrame
 from planning.plan_file import write_plan_dir
 from planning.plan.safety import checked
 
+from . import mavlink_ids as mav
+
 log = logging.getLogger(__name__)
 
-# MAVLink ids the importer understands, from pymavlink's common.xml dialect (the constants
-# mavutil.mavlink re-exports; common is taken directly so no MAVLINK_DIALECT setting changes
-# them).
-NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
-NAV_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
-NAV_LOITER_TURNS = mavlink.MAV_CMD_NAV_LOITER_TURNS
-NAV_LOITER_TIME = mavlink.MAV_CMD_NAV_LOITER_TIME
-NAV_RETURN_TO_LAUNCH = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-NAV_LAND = mavlink.MAV_CMD_NAV_LAND
-NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
-DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
-DO_SET_ROI_LOCATION = mavlink.MAV_CMD_DO_SET_ROI_LOCATION
-DO_SET_ROI_WPNEXT_OFFSET = mavlink.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET
-DO_SET_ROI_NONE = mavlink.MAV_CMD_DO_SET_ROI_NONE
-DO_SET_ROI = mavlink.MAV_CMD_DO_SET_ROI
-DO_DIGICAM_CONTROL = mavlink.MAV_CMD_DO_DIGICAM_CONTROL
-DO_MOUNT_CONTROL = mavlink.MAV_CMD_DO_MOUNT_CONTROL
-DO_SET_CAM_TRIGG_DIST = mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST
-DO_SET_CAM_TRIGG_INTERVAL = mavlink.MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL
-DO_GIMBAL_MANAGER_PITCHYAW = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
-IMAGE_START_CAPTURE = mavlink.MAV_CMD_IMAGE_START_CAPTURE
-IMAGE_STOP_CAPTURE = mavlink.MAV_CMD_IMAGE_STOP_CAPTURE
-NAV_POSITION = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME,
-                NAV_TAKEOFF, NAV_LAND}
-FRAMES_AMSL = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
-FRAMES_RELATIVE = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+# The MAVLink ids the importer understands (gcs.mavlink_ids names them).
+NAV_POSITION = {mav.NAV_WAYPOINT, mav.NAV_LOITER_UNLIM, mav.NAV_LOITER_TURNS, mav.NAV_LOITER_TIME,
+                mav.NAV_TAKEOFF, mav.NAV_LAND}
 # Terrain-relative altitudes are read as relative to home.
-FRAMES_TERRAIN = {mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
-FRAME_MISSION = mavlink.MAV_FRAME_MISSION
-KNOWN_FRAMES = FRAMES_AMSL | FRAMES_RELATIVE | FRAMES_TERRAIN | {FRAME_MISSION}
+KNOWN_FRAMES = mav.FRAMES_AMSL | mav.FRAMES_RELATIVE | mav.FRAMES_TERRAIN | {mav.FRAME_MISSION}
 # Understood, and without effect on where the vehicle flies or where photos are taken: gimbal
 # manager configure, camera mode / zoom / focus.
-NO_EFFECT = frozenset({mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_SET_CAMERA_MODE,
-                       mavlink.MAV_CMD_SET_CAMERA_ZOOM, mavlink.MAV_CMD_SET_CAMERA_FOCUS})
+NO_EFFECT = frozenset({mav.DO_GIMBAL_MANAGER_CONFIGURE, mav.SET_CAMERA_MODE, mav.SET_CAMERA_ZOOM,
+                       mav.SET_CAMERA_FOCUS})
 
 DEFAULT_PITCH_DEG = -90.0
 DEFAULT_SPEED_M_S = 5.0
@@ -224,8 +200,8 @@ def structure_scan_items(d: dict, home: tuple[float, float, float], src: str, ke
     lat, lon, _ = lf.to_geodetic(np.c_[loop, np.zeros(len(loop))])
 
     def wp(i: int, rel_alt: float) -> Item:
-        return Item(NAV_WAYPOINT, 3, (0.0, 0.0, 0.0, math.nan, float(lat[i]), float(lon[i]),
-                                      float(rel_alt)))
+        return Item(mav.NAV_WAYPOINT, mav.FRAME_GLOBAL_RELATIVE_ALT,
+                    (0.0, 0.0, 0.0, math.nan, float(lat[i]), float(lon[i]), float(rel_alt)))
 
     entrance = float(d["EntranceAltitude"])
     from_top = bool(d["StartFromTop"])
@@ -233,17 +209,17 @@ def structure_scan_items(d: dict, home: tuple[float, float, float], src: str, ke
     alt = float(d["StructureHeight"]) if from_top else float(d["ScanBottomAlt"])
     alt += -frontal / 2 if from_top else frontal / 2
     out = [wp(0, entrance),
-           Item(DO_SET_ROI_WPNEXT_OFFSET, FRAME_MISSION,
+           Item(mav.DO_SET_ROI_WPNEXT_OFFSET, mav.FRAME_MISSION,
                 (0.0, 0.0, 0.0, 0.0, float(d["GimbalPitch"]), 0.0, 90.0))]
     for _ in range(layers):
         for k in range(len(loop) + 1):
             out.append(wp(k % len(loop), alt))
             if k == 0:
-                out.append(Item(DO_SET_CAM_TRIGG_DIST, FRAME_MISSION,
+                out.append(Item(mav.DO_SET_CAM_TRIGG_DIST, mav.FRAME_MISSION,
                                 (side, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)))
-        out.append(Item(DO_SET_CAM_TRIGG_DIST, FRAME_MISSION, (0.0,) * 7))
+        out.append(Item(mav.DO_SET_CAM_TRIGG_DIST, mav.FRAME_MISSION, (0.0,) * 7))
         alt += -frontal if from_top else frontal
-    out += [Item(DO_SET_ROI_NONE, FRAME_MISSION, (0.0,) * 7), wp(0, entrance)]
+    out += [Item(mav.DO_SET_ROI_NONE, mav.FRAME_MISSION, (0.0,) * 7), wp(0, entrance)]
     return out
 
 
@@ -327,142 +303,190 @@ def parse_qgc_plan(text: str, src: str = "plan") -> QgcPlan:
 
 
 # ------------------------------------------------------------------------------ flying
-def fly_items(qp: QgcPlan, frame: LocalFrame) -> Flight:
-    """Walk the items from home and record each waypoint and photo (poses in ENU)."""
-    home = frame.to_enu(qp.home_lat_deg, qp.home_lon_deg, qp.home_alt_m)[0]
-    f = Flight()
-    pos = home.copy()
-    speed = qp.cruise_speed_m_s
-    pitch, gimbal_yaw = DEFAULT_PITCH_DEG, 0.0
-    heading = 0.0
-    roi: np.ndarray | None = None
-    roi_offset: tuple[float, float] | None = None        # (pitch, yaw offset) of WPNEXT_OFFSET
-    trigger_m = 0.0
-    since_m = 0.0
-    pending_next: list[int] = []        # photos at a waypoint under ROI_WPNEXT_OFFSET
-    f.enu.append(home.copy())
-    f.capture.append(False)
-    f.yaw_deg.append(0.0)
-    f.pitch_deg.append(0.0)
+class _ItemWalker:
+    """A multicopter flying a QGC mission item by item, as PX4 does, recording every waypoint
+    and photo pose (ENU) into :attr:`flight`.
 
-    def pose(at: np.ndarray) -> tuple[float, float]:
-        if roi is not None and np.linalg.norm(roi - at) > 1e-6:
-            y, p = yaw_pitch_from_forward(roi - at)
+    What carries from one item to the next is explicit here: the position and heading, the
+    cruise speed, the gimbal's pitch / yaw, the region of interest (a location, or
+    ROI_WPNEXT_OFFSET's pitch and yaw offset) and the distance camera trigger. :meth:`item`
+    applies one item; :meth:`move` flies a leg and fires the distance trigger along it.
+    """
+
+    def __init__(self, qp: QgcPlan, frame: LocalFrame):
+        self.qp, self.frame = qp, frame
+        self.home = frame.to_enu(qp.home_lat_deg, qp.home_lon_deg, qp.home_alt_m)[0]
+        self.flight = Flight()
+        self.pos = self.home.copy()
+        self.heading = 0.0
+        self.speed = qp.cruise_speed_m_s
+        self.pitch, self.gimbal_yaw = DEFAULT_PITCH_DEG, 0.0
+        self.roi: np.ndarray | None = None
+        self.roi_offset: tuple[float, float] | None = None   # (pitch, yaw offset), WPNEXT_OFFSET
+        self.trigger_m = 0.0                # distance trigger spacing (0: off)
+        self.since_m = 0.0                  # metres flown since its last photo
+        self.pending_next: list[int] = []   # photos at a waypoint under ROI_WPNEXT_OFFSET
+        self._record(self.home, False, 0.0, 0.0)
+
+    # --- the record -----------------------------------------------------------------------
+    def _record(self, at: np.ndarray, capture: bool, yaw: float, pitch: float) -> None:
+        f = self.flight
+        f.enu.append(at.copy())
+        f.capture.append(capture)
+        f.yaw_deg.append(yaw)
+        f.pitch_deg.append(pitch)
+
+    def pose(self, at: np.ndarray) -> tuple[float, float]:
+        """(yaw, pitch) of the camera at ``at``: towards the ROI location, else the heading
+        plus ROI_WPNEXT_OFFSET's yaw offset, else the heading plus the gimbal's yaw."""
+        if self.roi is not None and np.linalg.norm(self.roi - at) > 1e-6:
+            y, p = yaw_pitch_from_forward(self.roi - at)
             return float(y), float(p)
-        if roi_offset is not None:
-            return (heading + roi_offset[1]) % 360.0, roi_offset[0]
-        return (heading + gimbal_yaw) % 360.0, pitch
+        if self.roi_offset is not None:
+            return (self.heading + self.roi_offset[1]) % 360.0, self.roi_offset[0]
+        return (self.heading + self.gimbal_yaw) % 360.0, self.pitch
 
-    def photo(at: np.ndarray) -> None:
-        y, p = pose(at)
+    def photo(self, at: np.ndarray) -> None:
+        """A photo at ``at``; one at the waypoint just reached makes it the viewpoint."""
+        f = self.flight
+        y, p = self.pose(at)
         p = float(np.clip(p, -90.0, 30.0))
-        at_wp = np.linalg.norm(pos - at) < 1e-6
+        at_wp = np.linalg.norm(self.pos - at) < 1e-6
         if len(f.enu) > 1 and not f.capture[-1] and np.linalg.norm(f.enu[-1] - at) < 1e-6:
-            # A photo at the waypoint just reached: that waypoint is the viewpoint.
             f.capture[-1], f.yaw_deg[-1], f.pitch_deg[-1] = True, y, p
         else:
-            f.enu.append(at.copy())
-            f.capture.append(True)
-            f.yaw_deg.append(y)
-            f.pitch_deg.append(p)
-        if at_wp and roi_offset is not None:
-            pending_next.append(len(f.enu) - 1)     # yaw relative to the leg still to come
+            self._record(at, True, y, p)
+        if at_wp and self.roi_offset is not None:
+            self.pending_next.append(len(f.enu) - 1)     # yaw relative to the leg to come
 
-    def move(to: np.ndarray, yaw_deg: float) -> None:
-        nonlocal pos, heading, since_m
-        d = to - pos
-        horiz = float(np.hypot(d[0], d[1]))
-        if horiz > 1e-6:
-            heading = math.degrees(math.atan2(d[0], d[1])) % 360.0
-            if roi_offset is not None:
-                for k in pending_next:
-                    f.yaw_deg[k] = (heading + roi_offset[1]) % 360.0
-            pending_next.clear()
+    # --- flying ---------------------------------------------------------------------------
+    def move(self, to: np.ndarray, yaw_deg: float) -> None:
+        """Fly to ``to`` (then face ``yaw_deg`` where finite), with the distance trigger's
+        photos along the leg; a waypoint is recorded unless the vehicle is already there."""
+        d = to - self.pos
+        if float(np.hypot(d[0], d[1])) > 1e-6:
+            self.heading = math.degrees(math.atan2(d[0], d[1])) % 360.0
+            if self.roi_offset is not None:
+                for k in self.pending_next:
+                    self.flight.yaw_deg[k] = (self.heading + self.roi_offset[1]) % 360.0
+            self.pending_next.clear()
         length = float(np.linalg.norm(d))
-        if trigger_m > 0 and length > 0:
-            s = trigger_m - since_m
+        if self.trigger_m > 0 and length > 0:
+            s = self.trigger_m - self.since_m
             while s <= length + 1e-9:
-                photo(pos + d * (s / length))
-                s += trigger_m
-            since_m = length - (s - trigger_m)
-        pos = to.copy()
+                self.photo(self.pos + d * (s / length))
+                s += self.trigger_m
+            self.since_m = length - (s - self.trigger_m)
+        self.pos = to.copy()
         if math.isfinite(yaw_deg):
-            heading = yaw_deg % 360.0
-        if length < SAME_POINT_M and len(f.enu) > 1:
+            self.heading = yaw_deg % 360.0
+        if length < SAME_POINT_M and len(self.flight.enu) > 1:
             return                                  # already there: no new waypoint
-        f.enu.append(pos.copy())
-        f.capture.append(False)
-        y, p = pose(pos)
-        f.yaw_deg.append(y)
-        f.pitch_deg.append(float(np.clip(p, -90.0, 30.0)))
+        y, p = self.pose(self.pos)
+        self._record(self.pos, False, y, float(np.clip(p, -90.0, 30.0)))
 
-    def target(it: Item) -> np.ndarray:
+    def go_home(self) -> None:
+        """Return to launch: back over home at the current altitude, then down."""
+        self.move(np.array([self.home[0], self.home[1], self.pos[2]]), math.nan)
+        self.move(self.home.copy(), math.nan)
+
+    def target(self, it: Item) -> np.ndarray:
+        """The item's position in ENU; a missing latitude / longitude / altitude keeps the
+        current one, relative and terrain altitudes are above home."""
         lat, lon, z = it.params[4], it.params[5], it.params[6]
-        cur_lat, cur_lon, cur_alt = (float(v[0]) for v in frame.to_geodetic(pos))
-        if it.frame == FRAME_MISSION or not (math.isfinite(lat) and math.isfinite(lon)) \
+        cur_lat, cur_lon, cur_alt = (float(v[0]) for v in self.frame.to_geodetic(self.pos))
+        if it.frame == mav.FRAME_MISSION or not (math.isfinite(lat) and math.isfinite(lon)) \
                 or (lat == 0 and lon == 0):
             lat, lon = cur_lat, cur_lon
         if not math.isfinite(z):
             alt = cur_alt
-        elif it.frame in FRAMES_AMSL:
+        elif it.frame in mav.FRAMES_AMSL:
             alt = z
         else:
-            if it.frame in FRAMES_TERRAIN:
+            if it.frame in mav.FRAMES_TERRAIN:
                 log.warning("terrain-relative altitude read as relative to home")
-            alt = qp.home_alt_m + z
-        return frame.to_enu(lat, lon, alt)[0]
+            alt = self.qp.home_alt_m + z
+        return self.frame.to_enu(lat, lon, alt)[0]
 
-    for it in qp.items:
+    # --- the items ------------------------------------------------------------------------
+    def item(self, it: Item) -> None:
+        """Apply one mission item; a command without effect on path or photos is counted."""
+        if not (self._navigate(it) or self._aim(it) or self._trigger(it)) \
+                and it.command not in NO_EFFECT:
+            self.flight.ignored[it.command] = self.flight.ignored.get(it.command, 0) + 1
+
+    def _navigate(self, it: Item) -> bool:
         c, p = it.command, it.params
         if c in NAV_POSITION:
-            to = target(it)
-            if c == NAV_TAKEOFF:
-                to[:2] = pos[:2]
-            if c == NAV_LAND:
-                to[2] = home[2]
-            move(to, p[3] if c == NAV_WAYPOINT else math.nan)
-        elif c == NAV_RETURN_TO_LAUNCH:
-            move(np.array([home[0], home[1], pos[2]]), math.nan)
-            move(home.copy(), math.nan)
-        elif c == DO_CHANGE_SPEED:
-            speed = p[1] if p[1] > 0 else speed
-        elif c == DO_MOUNT_CONTROL:
-            pitch = p[0] if math.isfinite(p[0]) else pitch
-        elif c == DO_GIMBAL_MANAGER_PITCHYAW:
-            pitch = p[0] if math.isfinite(p[0]) else pitch
-            gimbal_yaw = p[1] if math.isfinite(p[1]) else gimbal_yaw
-        elif c == DO_SET_ROI_LOCATION or (c == DO_SET_ROI and p[0] == 3):
-            roi = target(it)
-            roi_offset = None
-        elif c == DO_SET_ROI_WPNEXT_OFFSET:
-            roi, roi_offset = None, (p[4] if math.isfinite(p[4]) else pitch,
-                                     p[6] if math.isfinite(p[6]) else 0.0)
-        elif c == DO_SET_ROI_NONE or (c == DO_SET_ROI and p[0] == 0):
-            roi = roi_offset = None
-        elif c == DO_SET_CAM_TRIGG_DIST:
-            trigger_m, since_m = (p[0], 0.0) if p[0] > 0 else (0.0, 0.0)
+            to = self.target(it)
+            if c == mav.NAV_TAKEOFF:
+                to[:2] = self.pos[:2]
+            if c == mav.NAV_LAND:
+                to[2] = self.home[2]
+            self.move(to, p[3] if c == mav.NAV_WAYPOINT else math.nan)
+        elif c == mav.NAV_RETURN_TO_LAUNCH:
+            self.go_home()
+        elif c == mav.DO_CHANGE_SPEED:
+            self.speed = p[1] if p[1] > 0 else self.speed
+        else:
+            return False
+        return True
+
+    def _aim(self, it: Item) -> bool:
+        """Gimbal and region-of-interest commands."""
+        c, p = it.command, it.params
+        if c == mav.DO_MOUNT_CONTROL:
+            self.pitch = p[0] if math.isfinite(p[0]) else self.pitch
+        elif c == mav.DO_GIMBAL_MANAGER_PITCHYAW:
+            self.pitch = p[0] if math.isfinite(p[0]) else self.pitch
+            self.gimbal_yaw = p[1] if math.isfinite(p[1]) else self.gimbal_yaw
+        elif c == mav.DO_SET_ROI_LOCATION or (c == mav.DO_SET_ROI and p[0] == 3):
+            self.roi, self.roi_offset = self.target(it), None
+        elif c == mav.DO_SET_ROI_WPNEXT_OFFSET:
+            self.roi, self.roi_offset = None, (p[4] if math.isfinite(p[4]) else self.pitch,
+                                               p[6] if math.isfinite(p[6]) else 0.0)
+        elif c == mav.DO_SET_ROI_NONE or (c == mav.DO_SET_ROI and p[0] == 0):
+            self.roi = self.roi_offset = None
+        else:
+            return False
+        return True
+
+    def _trigger(self, it: Item) -> bool:
+        """Camera commands: single photos, distance and time triggers."""
+        c, p = it.command, it.params
+        if c == mav.DO_SET_CAM_TRIGG_DIST:
+            self.trigger_m, self.since_m = (p[0], 0.0) if p[0] > 0 else (0.0, 0.0)
             if p[0] > 0 and p[2] == 1:
-                photo(pos)
-        elif c == DO_SET_CAM_TRIGG_INTERVAL:
-            trigger_m, since_m = ((p[0] / 1000.0 * speed, 0.0) if p[0] > 0 else (0.0, 0.0))
-        elif c == IMAGE_START_CAPTURE:
+                self.photo(self.pos)
+        elif c == mav.DO_SET_CAM_TRIGG_INTERVAL:
+            self.trigger_m, self.since_m = ((p[0] / 1000.0 * self.speed, 0.0) if p[0] > 0
+                                            else (0.0, 0.0))
+        elif c == mav.IMAGE_START_CAPTURE:
             if p[2] == 1 or (p[2] > 1 and not p[1] > 0):
-                photo(pos)
+                self.photo(self.pos)
             elif p[1] > 0:
-                trigger_m, since_m = p[1] * speed, 0.0
-        elif c == IMAGE_STOP_CAPTURE:
-            trigger_m = 0.0
-        elif c == DO_DIGICAM_CONTROL:
+                self.trigger_m, self.since_m = p[1] * self.speed, 0.0
+        elif c == mav.IMAGE_STOP_CAPTURE:
+            self.trigger_m = 0.0
+        elif c == mav.DO_DIGICAM_CONTROL:
             if p[4] == 1:
-                photo(pos)
-        elif c not in NO_EFFECT:
-            f.ignored[c] = f.ignored.get(c, 0) + 1
-    if np.linalg.norm(pos - home) > HOME_CLOSE_M:
-        move(np.array([home[0], home[1], pos[2]]), math.nan)
-        move(home.copy(), math.nan)
-    if f.ignored:
-        log.info("commands without effect on the path or photos: %s", f.ignored)
-    return f
+                self.photo(self.pos)
+        else:
+            return False
+        return True
+
+
+def fly_items(qp: QgcPlan, frame: LocalFrame) -> Flight:
+    """Walk the items from home and record each waypoint and photo (poses in ENU); a mission
+    that does not end at home is flown back there (PX4 would hold; the operator lands it)."""
+    walker = _ItemWalker(qp, frame)
+    for it in qp.items:
+        walker.item(it)
+    if np.linalg.norm(walker.pos - walker.home) > HOME_CLOSE_M:
+        walker.go_home()
+    if walker.flight.ignored:
+        log.info("commands without effect on the path or photos: %s", walker.flight.ignored)
+    return walker.flight
 
 
 # ------------------------------------------------------------------------------ scoring

@@ -33,7 +33,6 @@ from dataclasses import dataclass, replace
 from typing import Mapping
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from planning.config import VehicleConfig
 from planning.errors import InfeasiblePlan, InputError
@@ -41,27 +40,18 @@ from planning.plan.flight_time import CAPTURE_S, leg_times_s
 from planning.geodesy import LocalFrame
 from planning.plan_file import Plan, Waypoint, as_plan
 
+# MAVLink ids are named once, in gcs.mavlink_ids; these are the mission items' vocabulary
+# (re-exported: M.NAV_WAYPOINT).
+from .mavlink_ids import (DO_CHANGE_SPEED, DO_GIMBAL_MANAGER_CONFIGURE,
+                          DO_GIMBAL_MANAGER_PITCHYAW, DO_MOUNT_CONTROL, FRAME_GLOBAL,
+                          FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, IMAGE_START_CAPTURE,
+                          INT_FRAME_TWINS, MISSION_TYPE_FENCE, MISSION_TYPE_MISSION,
+                          MOUNT_MODE_MAVLINK_TARGETING, NAV_LAND, NAV_RETURN_TO_LAUNCH,
+                          NAV_TAKEOFF, NAV_WAYPOINT)
+
 log = logging.getLogger(__name__)
 
-# MAVLink ids: pymavlink's common.xml dialect (what mavutil.mavlink re-exports; common is taken
-# directly so that no MAVLINK_DIALECT setting changes them).
-FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL                          # AMSL
-FRAME_MISSION = mavlink.MAV_FRAME_MISSION                        # items without a position
-FRAME_GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT  # altitude relative to home
-MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
-MISSION_TYPE_FENCE = mavlink.MAV_MISSION_TYPE_FENCE
-
-NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
-NAV_RETURN_TO_LAUNCH = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-NAV_LAND = mavlink.MAV_CMD_NAV_LAND
-NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
-DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
-DO_MOUNT_CONTROL = mavlink.MAV_CMD_DO_MOUNT_CONTROL
-DO_GIMBAL_MANAGER_PITCHYAW = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
-DO_GIMBAL_MANAGER_CONFIGURE = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
-IMAGE_START_CAPTURE = mavlink.MAV_CMD_IMAGE_START_CAPTURE
 NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF})
-MOUNT_MODE_MAVLINK_TARGETING = mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING
 
 ALTITUDE_FRAMES = {"relative": FRAME_GLOBAL_RELATIVE_ALT, "amsl": FRAME_GLOBAL}
 GIMBAL_MODES = ("manager", "mount")
@@ -301,7 +291,6 @@ def capture_seqs(items: list[RawItem]) -> list[int]:
 #   fence vertices ``autocontinue`` means nothing (PX4 answers 0, with current 1 on vertex 0).
 # Everything else (seq, command, mission type, autocontinue of mission items, every param)
 # must come back as sent.
-INT_FRAME_TWINS = {0: 5, 3: 6, 10: 11}
 _SAME_FRAME = {**{k: k for k in range(64)}, **{v: k for k, v in INT_FRAME_TWINS.items()}}
 
 

@@ -15,7 +15,7 @@ meaning:
   anywhere.
 - **Validated on every read and every write** against ``plan.schema.json`` beside this module:
   the package's copy of ``../shared/contracts/plan.schema.json``, extended additively only (the
-  ``safety`` block; tests/test_plan_file.py holds the two together). jsonschema is a hard
+  ``safety`` block; tests/planning/test_plan_file.py holds the two together). jsonschema is a hard
   dependency: a reader that skips validation when a library is missing checks nothing. The
   schema checks the structure; the values it leaves open (camera ranges) are checked by the
   dataclasses themselves, one source of messages. Every error is one line naming the file and

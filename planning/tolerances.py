@@ -24,7 +24,7 @@ PROHIBITED_MARGIN_M = 1.0
 # only to one raster cell (RASTER_CELL_M = 0.5 m: a cell takes the label of one of its points,
 # and a nadir proxy places a road's kerb only to about its point spacing). Measured on the
 # embedded House and L-shape and 12 random layouts, true street (not under a building) lies at
-# most 0.87 m outside the proxy's street area (tests/test_restricted_length.py pins that the
+# most 0.87 m outside the proxy's street area (tests/planning/plan/test_restricted_length.py pins that the
 # grown area covers it). A proxy whose labels come from a coarser segmentation needs a larger
 # value (not a mission key yet).
 RESTRICTED_MARGIN_M = PROHIBITED_MARGIN_M + RASTER_CELL_M
@@ -127,7 +127,7 @@ TAKEOFF_GROUND_MEDIAN_M = 2.5
 # saw a tree where the majority saw lawn are evidence, not noise of one bad segmentation.
 VOTE_DOUBT_SHARE = 0.25
 
-# Safety invariants of plans made on a proxy from PHOTOS (tests/test_proxy_safety.py): every
+# Safety invariants of plans made on a proxy from PHOTOS (tests/planning/proxy/test_proxy_safety.py): every
 # airborne sample keeps its buffer from the TRUE surfaces less this (m). The SfM height field
 # resolves edges to about the sparse point spacing (0.5-1 m at 60-70 m altitude), so a crown
 # or roof edge may lie up to ~1 m outside the proxy's; on ray-cast proxies the tolerance is 0.5.

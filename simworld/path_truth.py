@@ -3,7 +3,7 @@
 The planner measures metres above a restricted label on its proxy (3D length over the label's
 area grown by ``RESTRICTED_MARGIN_M``, :meth:`planning.proxy.heightfield.HeightField.label_lengths`).
 This module measures the same path against the TRUE scene, sharing none of that code, so the
-two can be compared (tests/test_restricted_length.py, ``tools/bench_plan.py --restricted-audit``).
+two can be compared (tests/planning/plan/test_restricted_length.py, ``tools/bench_plan.py --restricted-audit``).
 
 The path is sampled every ``step_m`` (0.1 m); from each sample a ray goes straight down onto
 the ground-truth mesh and takes the true label below: the first surface hit and, where that is

@@ -52,7 +52,7 @@ _SHADOW_BIAS_M = 0.02
 # Frames rendered at once by render_poses: open3d's ray casts and numpy's array work release the
 # GIL, so threads share one cached Renderer (its ray-casting scene is read-only once built).
 # On 2 cores the House plan's 78 photos (750 x 500 px, PNG) render in 26 s instead of 35 s one
-# by one (`pytest -s tests/test_registration.py -k house-0` prints the render stage).
+# by one (`pytest -s tests/planning/photogrammetry/test_registration.py -k house-0` prints the render stage).
 RENDER_THREADS = max(1, min(4, os.cpu_count() or 1))
 
 

@@ -1,4 +1,4 @@
-"""Broken inputs for every `gcs` command, derived from valid ones (tests/test_fuzz.py runs them).
+"""Broken inputs for every `gcs` command, derived from valid ones (tests/e2e/fuzz/test_fuzz.py runs them).
 
 :func:`build_base` writes one valid input of each kind (mission, proxy PLY, plan directory,
 QGroundControl .plan, KML, OSM XML, LAS, CityJSON, exploration photos); :func:`build_cases`
@@ -35,7 +35,7 @@ class Case:
     ``expect``: substrings the error line must contain (case-insensitive), e.g. the file name,
     the key and the offending value. ``watch``: folder that must be unchanged afterwards.
     ``xfail``: reason, where the fix belongs to code being rewritten elsewhere.
-    ``in_process``: run by calling the CLI app in the test process (tests/test_fuzz.py) rather
+    ``in_process``: run by calling the CLI app in the test process (tests/e2e/fuzz/test_fuzz.py) rather
     than as a `gcs` process; set for input-reader cases (see ``IN_PROCESS_FAMILIES``)."""
     family: str
     name: str
@@ -153,7 +153,7 @@ def build_base(root: Path) -> Base:
 # import-plan`), the LAS / CityJSON / XYZ readers (`gcs import-proxy`) and the OSM readers (`gcs
 # osm-overlay`). As processes they cost 0.5-1.5 s CPU each, nearly all of it Python start-up and
 # imports, for a check that takes milliseconds. They run in the test process through the same
-# CLI app (same argv, exit code, one line, unchanged folder; tests/test_fuzz.py); the cases in
+# CLI app (same argv, exit code, one line, unchanged folder; tests/e2e/fuzz/test_fuzz.py); the cases in
 # ``KEEP_AS_PROCESS`` stay real `gcs` processes, so each reader's errors are still seen end to
 # end (console script, stderr, exit status), and so do xfail cases (a reader that accepts the
 # breakage goes on working, and only a process can be stopped at its timeout).

@@ -21,7 +21,7 @@ surface points, visibility pairs, wall time per stage, CPU time (all threads) an
 and the growth of time and memory against candidates × surface points between consecutive
 sites.
 ``--restricted-audit``: metres above restricted labels on the cases of
-tests/test_restricted_length.py, as the planner reports them, as a downward ray cast on the TRUE
+tests/planning/plan/test_restricted_length.py, as the planner reports them, as a downward ray cast on the TRUE
 scene counts them (simworld/path_truth.py) and by the old rule (2D track over the raw label).
 ``--summary MISSION ...``: ``gcs plan``'s figures per mission (plan, baselines, stage timings,
 peak memory; a missing proxy is built from ``[scene.import]`` first, as ``gcs plan`` does).
@@ -239,7 +239,7 @@ def ablation(spec: str, lam: float = 1.0, time_limit_s: float | None = None) -> 
               f"{tr.length_m:.0f} | {dt:.1f} | {cap_note()}")
 
 
-# --restricted-audit: the cases of tests/test_restricted_length.py. On the random layouts the
+# --restricted-audit: the cases of tests/planning/plan/test_restricted_length.py. On the random layouts the
 # street is wider or lies between home and target: 25 m let the plans cross it (as in the test).
 AUDIT_CASES = (("house", 0, "missions/house_bs.toml", None),
                ("lshape", 0, "missions/lshape.toml", None),
@@ -247,7 +247,7 @@ AUDIT_CASES = (("house", 0, "missions/house_bs.toml", None),
 
 
 def audit_mission(scene: str, seed: int, base: str, street_m: float | None) -> Path:
-    """The mission of one audit case, as tests/test_restricted_length.py builds it: ``base``
+    """The mission of one audit case, as tests/planning/plan/test_restricted_length.py builds it: ``base``
     itself for the embedded scenes; for a random layout its scene files and a mission extending
     ``base`` (tests/conftest.write_mission, which also picks the take-off spot) with the street
     limit ``street_m`` and the target seed on the roof below the layout's seed."""
@@ -310,9 +310,9 @@ def plan_summary(path: str, time_limit_s: float | None) -> None:
     this process's peak memory. Run it alone in its process for a site's memory figure."""
     m = mission_for_bench(path, time_limit_s)
     if not m.scene.proxy.exists() and m.scene.proxy_import is not None:
-        from gcs.cli_import import build_proxy        # what `gcs plan` does on a first run
+        from gcs.workflow import proxy_from_import    # what `gcs plan` does on a first run
         t0 = time.perf_counter()
-        build_proxy(m)
+        proxy_from_import(m)
         print(f"\n{path}: proxy built from [scene.import] in {time.perf_counter() - t0:.0f} s")
     t0 = time.perf_counter()
     r = make_plan(m, baselines=True)

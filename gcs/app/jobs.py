@@ -8,13 +8,18 @@ call of a site loads the PLY, later clicks reuse it.
   proxy point (what a nadir photo shows), for the page's canvas.
 * :func:`target_at` — a click on the map → ``target.seed_enu_m`` → the extracted, completed
   target (planning.semantics.target.extract_target, the CLI's own code and messages).
-* :func:`plan_in_worker` — ``gcs plan``'s own :func:`gcs.cli_plan.run_plan` with its stage
+* :func:`plan_in_worker` — ``gcs plan``'s own :func:`gcs.workflow.plan_mission` with its stage
   progress sent to a queue; the app starts it in its own process so that Cancel can stop it.
-* :func:`explore_plan` — ``gcs explore-plan``: the nadir survey grid as a plan directory.
-* :func:`proxy_in_worker` — ``gcs proxy``: the exploration photos → the labelled proxy PLY and
-  its ``.views.npz``, stages on a queue, in its own process (SfM takes a minute; Cancel stops it).
+* :func:`explore_plan` — ``gcs explore-plan``'s :func:`gcs.workflow.plan_exploration`: the nadir
+  survey grid as a plan directory.
+* :func:`proxy_in_worker` — ``gcs proxy``'s :func:`gcs.workflow.proxy_from_photos`: the
+  exploration photos → the labelled proxy PLY and its ``.views.npz``, stages on a queue, in its
+  own process (SfM takes a minute; Cancel stops it).
 * :func:`blank_raster` — the map of a site with no proxy yet: the survey area, all unmapped, so
   the operator sees the exploration plan and the vehicle before anything is mapped.
+
+A simulated site's world ends at its ground truth's extent: the survey area is clipped to it
+by the CLI's own function (:func:`gcs.sim.world.scene_extent`).
 """
 
 from __future__ import annotations
@@ -108,11 +113,12 @@ def plan_in_worker(mission_path: str, out_dir: str, planner: str, lambda_: float
                    baselines: bool, queue) -> None:
     """``gcs plan MISSION --out DIR`` in this process; ("stage", name) per pipeline stage, then
     ("done", None) or ("error", message) on ``queue``."""
-    from gcs.cli_plan import run_plan
+    from gcs.workflow import plan_mission
 
     def job():
-        run_plan(Path(mission_path), Path(out_dir), planner, lambda_, baselines, True,
-                 progress=lambda stage: queue.put(("stage", stage)))
+        plan_mission(Path(mission_path), Path(out_dir), planner=planner, lambda_=lambda_,
+                     baselines=baselines, report=True,
+                     progress=lambda stage: queue.put(("stage", stage)))
 
     _run_reporting(job, "planning", queue)
 
@@ -150,12 +156,14 @@ def proxy_arrays(proxy_path: str, max_points: int = 400_000):
 
 def blank_raster(mission_path: str, cell_m: float = 1.0) -> dict:
     """The map before any proxy exists: the default survey area (``gcs explore-plan``'s) grown
-    by a quarter on each side, every cell unmapped."""
+    by a quarter on each side, every cell unmapped (a ground truth the mission names but that
+    is not there yet clips nothing: the map shows before the site is complete)."""
+    from gcs.sim.world import scene_extent
     from planning.config import load_mission
     from planning.plan.exploration import default_area
 
     m = load_mission(mission_path)
-    lo, hi = default_area(m, _scene_extent(m), None)
+    lo, hi = default_area(m, scene_extent(m, missing_ok=True), None)
     pad = 0.25 * float(np.max(hi - lo))
     lo = np.floor((lo - pad) / cell_m) * cell_m
     nx, ny = (np.ceil((hi + pad - lo) / cell_m).astype(int)).tolist()
@@ -164,51 +172,28 @@ def blank_raster(mission_path: str, cell_m: float = 1.0) -> dict:
             "colors": {}, "points": 0, "blank": True}
 
 
-def _scene_extent(mission):
-    """The ground-truth scene's extent where the mission has one (a synthetic world ends there:
-    the CLI clips the default survey to it), else None."""
-    if mission.scene.ground_truth is None or not mission.scene.ground_truth.exists():
-        return None
-    from simworld.exploration_photos import scene_for
-    s = scene_for(mission, None)
-    return s.extent_min, s.extent_max
-
-
 def explore_plan(mission_path: str, out_dir: str, altitude_m: float | None,
                  front_overlap: float, side_overlap: float, half_size_m: float | None) -> dict:
     """``gcs explore-plan MISSION --out DIR`` (same options); returns the summary the page
     shows: photos, altitude, GSD, overlaps, length, time, safety and the coverage note."""
-    from gcs.cli_proxy import write_exploration_plan
+    from gcs.sim.world import scene_extent
+    from gcs.workflow import plan_exploration
     from planning.config import load_mission
 
-    plan, typed, note = write_exploration_plan(load_mission(mission_path), Path(out_dir),
-                                               altitude_m, front_overlap, side_overlap,
-                                               half_size_m)
-    m, ex = plan["metrics"], plan["exploration"]
-    pr = m["predicted"]
-    return {"images": m["images"], "altitude_m": ex["altitude_m"], "gsd_cm": pr["gsd_cm"],
-            "front_overlap": pr["front_overlap"], "side_overlap": pr["side_overlap"],
-            "path_length_m": m["path_length_m"], "flight_time_s": m["flight_time_s"],
-            "safe": typed.safety.safe, "safety": list(typed.safety.reasons), "coverage": note}
+    return plan_exploration(load_mission(mission_path), Path(out_dir), altitude_m=altitude_m,
+                            front_overlap=front_overlap, side_overlap=side_overlap,
+                            half_size_m=half_size_m, scene_extent=scene_extent).summary()
 
 
 def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render: bool,
                     cell_m: float, queue) -> None:
     """``gcs proxy IMAGES --mission MISSION --out OUT [--labels-from-render] --cell CELL`` in
     this process; ("stage", name) as it goes, then ("done", figures) or ("error", message)."""
-    from planning.semantics.from_photos import build_proxy, write_proxy
-    from planning.config import load_mission
-    from planning.io_util import check_output_file
+    from gcs.workflow import proxy_from_photos
 
     def job():
-        mission = load_mission(mission_path)
-        check_output_file(out, inputs=(mission_path,))
-        check_output_file(Path(out).with_suffix(".views.npz"))
-        queue.put(("stage", "photos, structure from motion, height field, label voting"))
-        result = build_proxy(images, mission, labels_from_render, cell_m,
-                             progress=lambda stage: queue.put(("stage", stage)))
-        queue.put(("stage", "writing the proxy"))
-        write_proxy(result, out)
-        return result.figures
+        return proxy_from_photos(images, mission_path, out,
+                                 labels_from_render=labels_from_render, cell_m=cell_m,
+                                 progress=lambda stage: queue.put(("stage", stage))).figures
 
     _run_reporting(job, "building the proxy", queue)

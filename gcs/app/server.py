@@ -445,9 +445,10 @@ def _json_error(exc: Exception, status: int = 400) -> web.Response:
     return _json(body, status=status)
 
 
-def make_app(core: App) -> web.Application:
-    routes = web.RouteTableDef()
-
+def _security(core: App):
+    """The middleware around every route: the token (when the app binds beyond localhost: 403
+    without it, a cookie once it came in the query), and PlanningError / LinkError as a JSON
+    error (409 when a job is running, else 400)."""
     @web.middleware
     async def security(request: web.Request, handler):
         if core.token is not None:
@@ -462,7 +463,11 @@ def make_app(core: App) -> web.Application:
         if core.token is not None and request.query.get("token"):
             resp.set_cookie("gcs_token", core.token, httponly=True, samesite="Strict")
         return resp
+    return security
 
+
+def _page_routes(core: App, routes: web.RouteTableDef) -> None:
+    """The page, the app's state, the map raster."""
     @routes.get("/")
     async def index(request):
         return web.FileResponse(STATIC / "index.html")
@@ -477,6 +482,9 @@ def make_app(core: App) -> web.Application:
             return _json({"error": "the site is still loading"}, status=503)
         return _json(core.raster)
 
+
+def _site_routes(core: App, routes: web.RouteTableDef) -> None:
+    """The target (a click on the map or a pick in 3D) and the mission form."""
     @routes.post("/api/target")
     async def target(request):
         body = await request.json()
@@ -497,6 +505,10 @@ def make_app(core: App) -> web.Application:
         return _json({"ok": True, "path": str(core.site.mission_path),
                                   "form": form_text(core.site.values)})
 
+
+def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
+    """Planning and its Cancel, the exploration survey and the proxy build, the plans kept and
+    the one selected for flight."""
     @routes.post("/api/plan")
     async def plan(request):
         body = await request.json()
@@ -538,6 +550,10 @@ def make_app(core: App) -> web.Application:
         await core._select(name)
         return _json({"ok": True, "selected": name})
 
+
+def _vehicle_routes(core: App, routes: web.RouteTableDef) -> None:
+    """Connect, disconnect, and the operations on the vehicle (upload, fly, download, the four
+    actions); ``{op}`` comes after connect and disconnect, which it would match too."""
     @routes.post("/api/vehicle/connect")
     async def connect(request):
         core.vehicle.connect((await request.json()).get("url") or core.vehicle_url)
@@ -566,6 +582,9 @@ def make_app(core: App) -> web.Application:
             raise web.HTTPNotFound()
         return _json({"ok": True})
 
+
+def _file_routes(core: App, routes: web.RouteTableDef) -> None:
+    """Files from inside the site folder only (:meth:`.site.Site.file` refuses the rest)."""
     @routes.get("/site/{path:.*}")
     async def site_file(request):
         p = core.site.file(request.match_info["path"])
@@ -573,54 +592,79 @@ def make_app(core: App) -> web.Application:
             raise web.HTTPNotFound()
         return web.FileResponse(p)
 
+
+def _socket_routes(core: App, routes: web.RouteTableDef) -> None:
+    """The two websockets: the 3D view's (to meshcat) and the page's (the app's messages)."""
     @routes.get("/view3d/ws")
     async def view_ws(request):
-        """The 3D view's websocket, bridged to the meshcat server (which refuses pages of
-        another origin): meshcat's binary scene commands down, its replies up."""
-        import aiohttp
-        sock = web.WebSocketResponse(max_msg_size=0)
-        await sock.prepare(request)
-        async with aiohttp.ClientSession() as http, http.ws_connect(
-                core.view.ws_url, max_msg_size=0) as up:
-            async def down():
-                async for m in up:
-                    if m.type == WSMsgType.BINARY:
-                        await sock.send_bytes(m.data)
-                    elif m.type == WSMsgType.TEXT:
-                        await sock.send_str(m.data)
-                await sock.close()
-            task = asyncio.create_task(down())
-            try:
-                async for m in sock:
-                    if m.type == WSMsgType.TEXT:
-                        await up.send_str(m.data)
-            finally:
-                task.cancel()
-                await asyncio.gather(task, return_exceptions=True)
-        return sock
+        return await _view_socket(core, request)
 
     @routes.get("/ws")
     async def ws(request):
-        sock = web.WebSocketResponse(heartbeat=20)
-        await sock.prepare(request)
-        q: asyncio.Queue = asyncio.Queue(CLIENT_QUEUE)
-        core.clients.add(q)
+        return await _page_socket(core, request)
 
-        async def sender():
-            while True:
-                await sock.send_str(dumps(await q.get()))
-        task = asyncio.create_task(sender())
+
+async def _view_socket(core: App, request: web.Request) -> web.WebSocketResponse:
+    """The 3D view's websocket, bridged to the meshcat server (which refuses pages of another
+    origin): meshcat's binary scene commands down, its replies up."""
+    import aiohttp
+    sock = web.WebSocketResponse(max_msg_size=0)
+    await sock.prepare(request)
+    async with aiohttp.ClientSession() as http, http.ws_connect(
+            core.view.ws_url, max_msg_size=0) as up:
+        async def down():
+            async for m in up:
+                if m.type == WSMsgType.BINARY:
+                    await sock.send_bytes(m.data)
+                elif m.type == WSMsgType.TEXT:
+                    await sock.send_str(m.data)
+            await sock.close()
+        task = asyncio.create_task(down())
         try:
-            async for msg in sock:
-                if msg.type == WSMsgType.ERROR:
-                    break
+            async for m in sock:
+                if m.type == WSMsgType.TEXT:
+                    await up.send_str(m.data)
         finally:
-            core.clients.discard(q)
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)
-        return sock
+    return sock
 
-    app = web.Application(middlewares=[security], client_max_size=1 << 20)
+
+async def _page_socket(core: App, request: web.Request) -> web.WebSocketResponse:
+    """The page's websocket: every message :meth:`App.publish` sends, through a bounded queue
+    per page (a stalled page loses old messages, never stalls the loop)."""
+    sock = web.WebSocketResponse(heartbeat=20)
+    await sock.prepare(request)
+    q: asyncio.Queue = asyncio.Queue(CLIENT_QUEUE)
+    core.clients.add(q)
+
+    async def sender():
+        while True:
+            await sock.send_str(dumps(await q.get()))
+    task = asyncio.create_task(sender())
+    try:
+        async for msg in sock:
+            if msg.type == WSMsgType.ERROR:
+                break
+    finally:
+        core.clients.discard(q)
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+    return sock
+
+
+# The routes in the order they are matched (aiohttp tries them in registration order).
+ROUTE_GROUPS = (_page_routes, _site_routes, _plan_routes, _vehicle_routes, _file_routes,
+                _socket_routes)
+
+
+def make_app(core: App) -> web.Application:
+    """The aiohttp application of ``core``: the security middleware, the routes
+    (:data:`ROUTE_GROUPS`), the static folder and meshcat's viewer, startup and cleanup."""
+    routes = web.RouteTableDef()
+    for group in ROUTE_GROUPS:
+        group(core, routes)
+    app = web.Application(middlewares=[_security(core)], client_max_size=1 << 20)
     app.add_routes(routes)
     app.router.add_static("/static", STATIC, follow_symlinks=False)
     app.router.add_static("/meshcat", MESHCAT_VIEWER, follow_symlinks=False)

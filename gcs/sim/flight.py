@@ -1,9 +1,9 @@
-"""The simulated vehicle's flight: its mutable state and what it does each physics step in each
-flight mode (take-off, hold, mission, RTL, land), with PX4's battery failsafe.
+"""The simulated vehicle's flight: what it does each physics step in each flight mode (take-off,
+hold, mission, RTL, land), with PX4's battery failsafe, over its :class:`.state.VehicleState`.
 
 :meth:`Flight.run` steps it in simulated time (``speed_factor`` × wall time) over the kinematics
 of :mod:`.vehicle`; the mission items are flown by :mod:`.mission`. What the flight has to tell
-the GCS (status text, mode changes, mission progress) goes through an :class:`Autopilot`, which
+the GCS (status text, mode changes, mission progress) goes through an :class:`.state.Autopilot`, which
 the MAVSDK side (:mod:`.server`) implements.
 """
 
@@ -14,76 +14,17 @@ import logging
 import math
 import time
 from dataclasses import replace
-from pathlib import Path
-from typing import Protocol
-
-from planning.geodesy import LocalFrame
 
 from .. import mission_items as M
-from ..geofence import Fence
 from . import vehicle as V
-from .config import TAKEOFF_DEFAULT_M, SimConfig
 from .mission import MissionRunner
+from .state import Autopilot, VehicleState
 
 log = logging.getLogger(__name__)
 
 BATTERY_LOW = 0.20
 BATTERY_CRITICAL = 0.05
 TICK_S = 0.05                 # wall seconds between physics ticks
-
-
-class Autopilot(Protocol):
-    """What the flight tells the GCS; the MAVSDK server components say it."""
-
-    async def status(self, text: str, severity: str = "INFO") -> None: ...
-
-    async def announce_mode(self, name: str) -> None: ...
-
-    async def announce_disarmed(self) -> None: ...
-
-    async def report(self, current: int, reached: int | None) -> None:
-        """Mission progress: the current item, and the one just reached (None: none)."""
-
-
-class VehicleState:
-    """Mutable flight state owned by the simulator's event loop (one task writes it).
-
-    ``cfg`` is the configuration with PX4's parameters as the GCS last set them.
-    """
-
-    def __init__(self, cfg: SimConfig):
-        self.cfg = cfg
-        self.home = LocalFrame.from_origin(*cfg.home)
-        self.scene_frame = LocalFrame.from_origin(*(cfg.scene_origin or cfg.home))
-        self.s = V.State()
-        self.lim = cfg.limits
-        self.armed = False
-        self.mode = "READY"               # READY HOLD MISSION RTL LAND TAKEOFF
-        self.mission: list[M.RawItem] = []
-        self.fence = Fence((), ())
-        self.fence_problems: list[str] = []
-        self.index = 0
-        self.item_started = False
-        self.hold_until: float | None = None
-        self.hold_pos = (0.0, 0.0, 0.0)
-        self.gimbal_pitch_deg = 0.0
-        self.gimbal_yaw_rel_deg = 0.0
-        # Continue numbering after photos already on the "SD card" (an earlier sortie/run).
-        self.photo_index = 1 + max((int(p.stem[4:]) for p in Path(cfg.photo_dir).glob(
-            "IMG_*.jpg") if p.stem[4:].isdigit()), default=-1)
-        self.sim_time_s = 0.0
-        self.rtl_phase = ""               # "" (not started) climb return land
-        self.rtl_alt = 0.0                # the RTL altitude, fixed when an RTL starts
-        self.takeoff_alt_m = TAKEOFF_DEFAULT_M
-
-    def enu_of(self, it: M.RawItem) -> tuple[float, float, float]:
-        alt = it.z + self.cfg.home[2] if it.frame in (3, 6, 10) else it.z
-        e = self.home.to_enu(it.x / 1e7, it.y / 1e7, alt)[0]
-        return float(e[0]), float(e[1]), float(e[2])
-
-    def geodetic(self) -> tuple[float, float, float]:
-        lat, lon, alt = self.home.to_geodetic((self.s.x_m, self.s.y_m, self.s.z_m))
-        return float(lat[0]), float(lon[0]), float(alt[0])
 
 
 class Flight:

@@ -14,29 +14,39 @@ import logging
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
-from pymavlink.dialects.v20 import common as mavlink
-
+from .. import mavlink_ids as mav
 from .. import mission_items as M
 from . import camera as cam
 from . import vehicle as V
-
-if TYPE_CHECKING:
-    from .flight import Flight
+from .state import Autopilot, VehicleState
 
 log = logging.getLogger(__name__)
 
-GIMBAL_MANAGER_FLAGS_YAW_LOCK = mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK
 YAW_ACCEPT_DEG = 12.0         # PX4 MIS_YAW_ERR
 ALT_ACCEPT_M = 0.8            # PX4 NAV_MC_ALT_RAD
 SETTLED_M_S = 0.3             # at rest, for waypoints with a hold
 
 
+class FlightModes(Protocol):
+    """What the mission runner needs of the flight (:class:`.flight.Flight`): the vehicle, the
+    voice to the GCS, and the RTL and land modes that an RTL or land item hands over to."""
+
+    v: VehicleState
+    ap: Autopilot
+
+    def rtl_step(self, dt: float) -> bool: ...
+
+    def land_step(self, dt: float, xy) -> bool: ...
+
+    async def disarm(self) -> None: ...
+
+
 class MissionRunner:
     """Steps the current mission item of ``flight``'s vehicle and takes its photos."""
 
-    def __init__(self, flight: Flight, scene, camera):
+    def __init__(self, flight: FlightModes, scene, camera):
         self.flight = flight
         self.v = flight.v
         self.scene = scene
@@ -114,7 +124,7 @@ class MissionRunner:
             elif c == M.DO_GIMBAL_MANAGER_PITCHYAW:
                 v.gimbal_pitch_deg = max(-90.0, min(30.0, it.param1))
                 yaw = it.param2 if math.isfinite(it.param2) else 0.0
-                if int(it.x) & GIMBAL_MANAGER_FLAGS_YAW_LOCK:
+                if int(it.x) & mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK:
                     yaw = V.wrap_deg(yaw - v.s.yaw_deg)
                 v.gimbal_yaw_rel_deg = yaw
             elif c == M.DO_MOUNT_CONTROL:

@@ -9,7 +9,7 @@ machine. This module speaks the protocol instead (https://mavlink.io/en/services
   re-requested when an item does not come within :data:`RETRY_S` → MISSION_ACK ACCEPTED;
 - download: MISSION_REQUEST_LIST → MISSION_COUNT; MISSION_REQUEST_INT / MISSION_REQUEST →
   MISSION_ITEM_INT;
-- MISSION_CLEAR_ALL, MISSION_SET_CURRENT and MAV_CMD_DO_SET_MISSION_CURRENT;
+- MISSION_CLEAR_ALL, MISSION_SET_CURRENT and mav.DO_SET_MISSION_CURRENT;
 - progress: :meth:`MissionProtocol.report` sends MISSION_CURRENT and MISSION_ITEM_REACHED.
 
 What is read back is what PX4 stores, not what was sent: global frames come back as their
@@ -31,19 +31,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Awaitable, Callable
 
-from pymavlink.dialects.v20 import common as mavlink
-
+from .. import mavlink_ids as mav
 from .. import mission_items as M
 
 log = logging.getLogger(__name__)
 
 RETRY_S = 0.3
 GIVE_UP_S = 5.0
-MAV_MISSION_ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
-MAV_MISSION_ERROR = mavlink.MAV_MISSION_ERROR
-MAV_MISSION_UNSUPPORTED = mavlink.MAV_MISSION_UNSUPPORTED
-MAV_MISSION_INVALID_SEQUENCE = mavlink.MAV_MISSION_INVALID_SEQUENCE
-MAV_CMD_DO_SET_MISSION_CURRENT = mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
 _FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3",
            "param4", "x", "y", "z", "mission_type")
 
@@ -68,7 +62,7 @@ def _item(f: dict) -> M.RawItem:
                      int(f.get("mission_type", 0)))
 
 
-# Commands the simulated vehicle executes or stores (anything else: MAV_MISSION_UNSUPPORTED).
+# Commands the simulated vehicle executes or stores (anything else: mav.MISSION_UNSUPPORTED).
 KNOWN_COMMANDS = frozenset({
     M.NAV_WAYPOINT, M.NAV_RETURN_TO_LAUNCH, M.NAV_LAND, M.NAV_TAKEOFF, M.DO_CHANGE_SPEED,
     M.DO_MOUNT_CONTROL, M.DO_GIMBAL_MANAGER_PITCHYAW, M.DO_GIMBAL_MANAGER_CONFIGURE,
@@ -180,7 +174,7 @@ class MissionProtocol:
             log.warning("upload refused: item %d has command %d, not supported", seq,
                         it.command)
             del self.incoming[mtype]
-            await self._send("MISSION_ACK", sender, {"type": MAV_MISSION_UNSUPPORTED,
+            await self._send("MISSION_ACK", sender, {"type": mav.MISSION_UNSUPPORTED,
                                                      "mission_type": mtype, "opaque_id": 0})
             return
         t.items.append(it)
@@ -192,7 +186,7 @@ class MissionProtocol:
 
     async def _finish(self, t: _Transfer, sender) -> None:
         self.stored[t.mission_type] = t.items
-        await self._send("MISSION_ACK", sender, {"type": MAV_MISSION_ACCEPTED,
+        await self._send("MISSION_ACK", sender, {"type": mav.MISSION_ACCEPTED,
                                                  "mission_type": t.mission_type,
                                                  "opaque_id": 0})
         await self.on_upload(t.items, t.mission_type)
@@ -207,7 +201,7 @@ class MissionProtocol:
                                 len(t.items))
                     del self.incoming[mtype]
                     await self._send("MISSION_ACK", t.sender, {
-                        "type": MAV_MISSION_ERROR, "mission_type": mtype, "opaque_id": 0})
+                        "type": mav.MISSION_ERROR, "mission_type": mtype, "opaque_id": 0})
                 elif now - t.last > RETRY_S:
                     await self._ask(t)
 
@@ -221,7 +215,7 @@ class MissionProtocol:
         mtype, seq = int(f.get("mission_type", 0)), int(f["seq"])
         items = self.stored[mtype]
         if not 0 <= seq < len(items):
-            await self._send("MISSION_ACK", sender, {"type": MAV_MISSION_INVALID_SEQUENCE,
+            await self._send("MISSION_ACK", sender, {"type": mav.MISSION_INVALID_SEQUENCE,
                                                      "mission_type": mtype, "opaque_id": 0})
             return
         await self._send("MISSION_ITEM_INT", sender, _fields(as_stored(items[seq])))
@@ -229,7 +223,7 @@ class MissionProtocol:
     async def _clear(self, sender, f) -> None:
         mtype = int(f.get("mission_type", 0))
         self.stored[mtype] = []
-        await self._send("MISSION_ACK", sender, {"type": MAV_MISSION_ACCEPTED,
+        await self._send("MISSION_ACK", sender, {"type": mav.MISSION_ACCEPTED,
                                                  "mission_type": mtype, "opaque_id": 0})
         await self.on_upload([], mtype)
 
@@ -238,14 +232,14 @@ class MissionProtocol:
         await self.on_set_current(int(f["seq"]))
 
     async def _set_current_cmd(self) -> None:
-        async for msg in self.direct.subscribe_command(MAV_CMD_DO_SET_MISSION_CURRENT):
+        async for msg in self.direct.subscribe_command(mav.DO_SET_MISSION_CURRENT):
             f = json.loads(msg.fields_json)
             seq = int(f.get("param1", 0))
             ok = 0 <= seq < len(self.stored[0])
             if ok:
                 await self.on_set_current(seq)
             await self._send("COMMAND_ACK", (msg.system_id, msg.component_id), {
-                "command": MAV_CMD_DO_SET_MISSION_CURRENT, "result": 0 if ok else 2,
+                "command": mav.DO_SET_MISSION_CURRENT, "result": 0 if ok else 2,
                 "progress": 0, "result_param2": 0})
 
     async def report(self, current: int, reached: int | None, active: bool) -> None:

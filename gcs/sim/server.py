@@ -41,27 +41,20 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from pymavlink.dialects.v20 import common as mavlink
-
+from .. import mavlink_ids as mav
 from .. import mission_items as M
 from ..geofence import Fence
 from . import camera as cam
 from .config import SimConfig
-from .flight import Flight, VehicleState
+from .flight import Flight
 from .mission_protocol import MissionProtocol
+from .state import VehicleState
 from .telemetry import Telemetry
 
 __all__ = ["SimConfig", "Simulator", "run_simulator"]
 
 log = logging.getLogger(__name__)
 
-# MAVLink enums: pymavlink's common.xml.
-MAV_MISSION_NO_SPACE = mavlink.MAV_MISSION_NO_SPACE
-MAV_MISSION_DENIED = mavlink.MAV_MISSION_DENIED
-MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
-MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
-MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
 # PX4 custom (main, sub) modes as MAVSDK sends them in DO_SET_MODE param2/param3.
 PX4_MODES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND"}
 
@@ -137,8 +130,8 @@ class Simulator:
                     tg.create_task(self._mission_current())
                     tg.create_task(self.proto.run())
                     tg.create_task(self._arm())
-                    tg.create_task(self._commands(MAV_CMD_DO_SET_MODE))
-                    tg.create_task(self._commands(MAV_CMD_NAV_LAND))
+                    tg.create_task(self._commands(mav.DO_SET_MODE))
+                    tg.create_task(self._commands(mav.NAV_LAND))
                     tg.create_task(self._takeoff())
                     tg.create_task(self._param_changes())
                     tg.create_task(self._param_changes_int())
@@ -223,9 +216,9 @@ class Simulator:
     async def _accept(self, count: int, mission_type: int) -> int | None:
         """None accepts an upload; a MAV_MISSION_RESULT refuses it (in reply to the count)."""
         if self.cfg.reject_uploads:
-            reason = MAV_MISSION_DENIED
+            reason = mav.MISSION_DENIED
         elif mission_type == M.MISSION_TYPE_MISSION and count > self.cfg.max_mission_items:
-            reason = MAV_MISSION_NO_SPACE
+            reason = mav.MISSION_NO_SPACE
         else:
             return None
         await self.status(f"Upload of {count} items refused (max {self.cfg.max_mission_items})",
@@ -259,7 +252,7 @@ class Simulator:
         only accepts mission, manual, stabilized and offboard modes and never acks NAV_LAND."""
         async for msg in self.direct.subscribe_command(command):
             f = json.loads(msg.fields_json)
-            if command == MAV_CMD_DO_SET_MODE:
+            if command == mav.DO_SET_MODE:
                 name = PX4_MODES.get((int(f.get("param2", 0)), int(f.get("param3", 0))))
                 ok, why = await self._request_mode(name)
             else:
@@ -267,7 +260,7 @@ class Simulator:
             if not ok:
                 await self.status(why, "CRITICAL")
             await self._send("COMMAND_ACK", msg, {
-                "command": command, "result": MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED,
+                "command": command, "result": mav.RESULT_ACCEPTED if ok else mav.RESULT_DENIED,
                 "progress": 0, "result_param2": 0, "target_system": msg.system_id,
                 "target_component": msg.component_id})
 

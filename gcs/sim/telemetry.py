@@ -2,7 +2,7 @@
 
 At ``telemetry_hz`` (wall clock): position, velocity, heading and SYSTEM_TIME (the simulated
 clock). Twice a second: home, GPS, battery, SYS_STATUS (pre-arm check healthy) and the landed
-state. Read from the :class:`~.flight.VehicleState` the flight writes.
+state. Read from the :class:`~.state.VehicleState` the flight writes.
 """
 
 from __future__ import annotations
@@ -12,11 +12,13 @@ import contextlib
 import json
 import time
 
-from pymavlink.dialects.v20 import common as mavlink
+from .. import mavlink_ids as mav
+from .state import VehicleState
 
-from .flight import VehicleState
-
-SYS_STATUS_PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+# The sensors a multicopter reports in SYS_STATUS, all present, enabled and healthy, with the
+# pre-arm check passed.
+SENSORS = (mav.SENSOR_3D_GYRO | mav.SENSOR_3D_ACCEL | mav.SENSOR_3D_MAG
+           | mav.SENSOR_ABSOLUTE_PRESSURE | mav.SENSOR_GPS | mav.SYS_STATUS_PREARM_CHECK)
 
 
 class Telemetry:
@@ -84,7 +86,7 @@ class Telemetry:
         reads the MAV_SYS_STATUS_PREARM_CHECK bit; TelemetryServer.publish_sys_status leaves it
         out)."""
         from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
-        sensors = 1 | 2 | 4 | 8 | 32 | SYS_STATUS_PREARM_CHECK
+        sensors = SENSORS
         fields = {"onboard_control_sensors_present": sensors,
                   "onboard_control_sensors_enabled": sensors,
                   "onboard_control_sensors_health": sensors, "load": 200,

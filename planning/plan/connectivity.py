@@ -63,7 +63,7 @@ stop, have no transit beside them — a leaf's photo is dropped: it would not re
 leaf's removal cannot split the rest. The dropped photos' views are lost to the predicted
 certainty, which ``repair_certainty_change`` reports (L-shape: 2 of 42 photos dropped, certainty
 0.2939 → 0.2905, -0.0034; the House, the jittered House (BCS) and the random layout of
-tests/test_registration.py needed no repair).
+tests/planning/photogrammetry/test_registration.py needed no repair).
 """
 
 from __future__ import annotations

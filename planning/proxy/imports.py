@@ -366,7 +366,7 @@ def read_xyz(path: str | Path) -> SourceCloud:
 def _labelled_cloud(pts, lab, colors, normals, src) -> SourceCloud:
     if not np.isfinite(pts).all():
         raise InputError("a coordinate is not finite (NaN/inf)", source=src)
-    from .proxy import check_labels
+    from .model import check_labels
 
     lab = check_labels(np.asarray(lab, dtype=np.float64), src)
     ground = np.isin(L.base_label(lab), (L.OTHER, L.STREET))

@@ -182,7 +182,7 @@ def _tour_stats(order, reward, closure: Closure) -> Tour:
 GLS_SOLUTIONS = 25           # OR-Tools guided local search from our insertion tour
 RUIN_ITERATIONS = 80         # ruin-and-recreate rounds after it
 # Stages after the insertion, each kept because some instance needs it to reach the optimum
-# (tests/test_orienteering.py::test_each_solver_stage_is_needed): OR-Tools guided local search
+# (tests/planning/tour/test_orienteering.py::test_each_solver_stage_is_needed): OR-Tools guided local search
 # and ruin-and-recreate (which polishes each candidate with improve_tour).
 SOLVER_STAGES = frozenset({"gls", "ruin"})
 
