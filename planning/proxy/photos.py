@@ -10,8 +10,13 @@ frame ("we incorporate GNSS coordinates of the UAV ... to the bundle adjustment"
   ``yaw_deg``, ``pitch_deg`` and ``camera`` (intrinsics, the mission's ``[camera]`` keys).
 
 Reading takes the position from EXIF GPS when present (what a real drone gives), else from the
-sidecar's lat/lon/alt; yaw, pitch and intrinsics only come from the sidecar (None without one).
-An image with neither is an :class:`InputError`. Rendered label images (for
+sidecar's lat/lon/alt. The camera's attitude comes from the sidecar, else from the gimbal
+angles the drone wrote into the photo's XMP (:func:`read_drone_xmp`: DJI's ``drone-dji`` and
+Parrot's ``drone-parrot`` namespaces, which share one convention: pitch -90 is nadir, yaw in
+degrees clockwise from true north), else is unknown (None). The lens and frame the photo
+was taken with (:func:`read_exif_camera`: EXIF FocalLength, PixelX/YDimension, Make, Model) are
+held against the mission's ``[camera]`` by :func:`check_camera`. An image with no position is
+an :class:`InputError`. Rendered label images (for
 ``gcs proxy --labels-from-render``) live in ``IMAGES_DIR/labels/NAME.png``.
 """
 
@@ -20,9 +25,12 @@ from __future__ import annotations
 import io
 import json
 import logging
+import math
+import re
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import piexif
@@ -52,6 +60,7 @@ class ImagePose:
     yaw_deg: float | None = None
     pitch_deg: float | None = None
     camera: CameraIntrinsics | None = None
+    attitude_from: str | None = None   # "sidecar", "xmp" (the drone's gimbal angles) or None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -125,6 +134,158 @@ def read_gps_exif(path: str | Path) -> tuple[float, float, float] | None:
     if not (np.isfinite([lat, lon, alt]).all() and -90 <= lat <= 90 and -180 <= lon <= 180):
         return None
     return lat, lon, alt
+
+
+@dataclass(frozen=True)
+class DroneXmp:
+    """The attitude and altitudes a drone writes into a photo's XMP (degrees, metres; None
+    where the photo does not say). ``gimbal_*``: the camera's attitude in the world (DJI and
+    Parrot write the gimbal's absolute angles: pitch -90 looks straight down, yaw clockwise
+    from true north); ``flight_yaw_deg``: the airframe's heading; ``relative_alt_m``: above
+    the take-off point; ``absolute_alt_m``: the drone's own altitude reference."""
+
+    vendor: str
+    gimbal_pitch_deg: float | None = None
+    gimbal_yaw_deg: float | None = None
+    gimbal_roll_deg: float | None = None
+    flight_yaw_deg: float | None = None
+    relative_alt_m: float | None = None
+    absolute_alt_m: float | None = None
+
+
+# XMP namespaces of the makers whose photos we read, and their property names (the same
+# convention for both; see DroneXmp). Other makers' photos give position from EXIF and no
+# attitude: structure from motion then finds the orientation without the gimbal's prior.
+_XMP_VENDORS = {
+    "http://www.dji.com/drone-dji/1.0/": ("DJI", {
+        "gimbal_pitch_deg": "GimbalPitchDegree", "gimbal_yaw_deg": "GimbalYawDegree",
+        "gimbal_roll_deg": "GimbalRollDegree", "flight_yaw_deg": "FlightYawDegree",
+        "relative_alt_m": "RelativeAltitude", "absolute_alt_m": "AbsoluteAltitude"}),
+    "http://www.parrot.com/drone-parrot/1.0/": ("Parrot", {
+        "gimbal_pitch_deg": "CameraPitchDegree", "gimbal_yaw_deg": "CameraYawDegree",
+        "gimbal_roll_deg": "CameraRollDegree", "flight_yaw_deg": "FlightYawDegree",
+        "relative_alt_m": "RelativeAltitude", "absolute_alt_m": "AbsoluteAltitude"}),
+}
+_XMP_PACKET = re.compile(rb"<x:xmpmeta[^>]*>.*?</x:xmpmeta>", re.S)
+# An XMP packet sits in the first APP1 segments, well inside the first megabyte of a JPEG.
+_XMP_SCAN_BYTES = 1 << 20
+
+
+def read_drone_xmp(path: str | Path) -> DroneXmp | None:
+    """The gimbal attitude and altitudes in a photo's XMP packet (:class:`DroneXmp`), None
+    when the photo has no packet of a maker we read. The packet is XML (RDF): each value may
+    be an attribute of an ``rdf:Description`` or a child element; both are read. A value
+    that is not a finite number is left out (None), as is a packet that is not well-formed."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(_XMP_SCAN_BYTES)
+    except OSError:
+        return None
+    m = _XMP_PACKET.search(head)
+    if m is None:
+        return None
+    try:
+        root = ElementTree.fromstring(m.group(0))
+    except ElementTree.ParseError:     # (expat >= 2.4 refuses entity-expansion bombs too)
+        log.warning("%s: XMP packet is not well-formed XML; its gimbal angles are ignored", path)
+        return None
+    values: dict[str, str] = {}            # "{namespace}Name" -> text, attributes and elements
+    for el in root.iter():
+        values.update(el.attrib)
+        if el.text and el.text.strip() and not len(el):
+            values[el.tag] = el.text.strip()
+    for ns, (vendor, names) in _XMP_VENDORS.items():
+        if not any(k.startswith("{" + ns + "}") for k in values):
+            continue
+        got = {}
+        for field_name, prop in names.items():
+            raw = values.get("{" + ns + "}" + prop)
+            try:
+                v = float(raw) if raw is not None else None
+            except ValueError:
+                v = None
+            got[field_name] = v if v is not None and math.isfinite(v) else None
+        return DroneXmp(vendor, **got)
+    return None
+
+
+@dataclass(frozen=True)
+class ExifCamera:
+    """What a photo's EXIF says about the camera that took it (None where it is silent)."""
+
+    make: str | None
+    model: str | None
+    focal_length_mm: float | None
+    width_px: int | None
+    height_px: int | None
+
+    def describe(self, size: bool = True) -> str:
+        """"DJI FC300S, 3.61 mm, 4000 x 2250 px" (what is known; the EXIF frame size only
+        with ``size``)."""
+        parts = [" ".join(p for p in (self.make, self.model) if p) or "camera"]
+        if self.focal_length_mm is not None:
+            parts.append(f"{self.focal_length_mm:g} mm")
+        if size and self.width_px and self.height_px:
+            parts.append(f"{self.width_px} x {self.height_px} px")
+        return ", ".join(parts)
+
+
+def _exif_text(v) -> str | None:
+    if isinstance(v, bytes):
+        v = v.split(b"\x00")[0].decode("ascii", errors="replace")
+    if not isinstance(v, str):
+        return None
+    return v.strip() or None
+
+
+def read_exif_camera(path: str | Path) -> ExifCamera | None:
+    """Make, model, focal length (mm) and frame size (px) from a photo's EXIF; None when the
+    photo carries no EXIF that piexif can read."""
+    try:
+        exif = piexif.load(str(path))
+    except Exception:   # piexif raises ValueError / struct.error / InvalidImageDataError
+        return None
+    zeroth, ex = exif.get("0th") or {}, exif.get("Exif") or {}
+    focal = None
+    if piexif.ExifIFD.FocalLength in ex:
+        try:
+            num, den = ex[piexif.ExifIFD.FocalLength]
+            focal = num / den if den and num > 0 else None
+        except (TypeError, ValueError):
+            focal = None
+    w, h = ex.get(piexif.ExifIFD.PixelXDimension), ex.get(piexif.ExifIFD.PixelYDimension)
+    return ExifCamera(_exif_text(zeroth.get(piexif.ImageIFD.Make)),
+                      _exif_text(zeroth.get(piexif.ImageIFD.Model)), focal,
+                      int(w) if isinstance(w, int) and w > 0 else None,
+                      int(h) if isinstance(h, int) and h > 0 else None)
+
+
+# The mission's lens and the photo's may differ by EXIF's rounding (DJI writes 3.61 for a
+# 3.61 mm lens; others round to 0.1 mm) and no more: a different lens or zoom step is a
+# different camera, whose photos the mission's intrinsics would project wrongly.
+FOCAL_TOLERANCE = 0.03
+
+
+def check_camera(path: str | Path, rgb_shape: tuple[int, ...], camera: CameraIntrinsics,
+                 mission_source: str) -> None:
+    """InputError naming both when the photo was not taken with the mission's camera: its
+    pixels are another size (a 4:3 photo for a 16:9 mission camera, or the other way round),
+    or its EXIF focal length differs by more than :data:`FOCAL_TOLERANCE`."""
+    h, w = rgb_shape[:2]
+    exif = read_exif_camera(path)
+    seen = exif.describe(size=False) if exif is not None else "no EXIF"
+    mission = (f"the mission camera is {camera.focal_length_mm:g} mm, "
+               f"{camera.image_width_px} x {camera.image_height_px} px ([camera] in "
+               f"{mission_source})")
+    if (h, w) != (camera.image_height_px, camera.image_width_px):
+        raise InputError(f"photo is {w} x {h} px ({seen}); {mission}; set [camera] "
+                         "image_width_px / image_height_px to the photos' frame",
+                         source=str(path))
+    f = exif.focal_length_mm if exif is not None else None
+    if f is not None and abs(f - camera.focal_length_mm) > FOCAL_TOLERANCE * camera.focal_length_mm:
+        raise InputError(f"photo was taken at focal length {f:g} mm ({seen}); {mission}; "
+                         "set [camera] focal_length_mm (and the sensor size) to the drone's "
+                         "camera", source=str(path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,8 +409,14 @@ def read_pose(path: str | Path, frame: LocalFrame) -> ImagePose:
             raise InputError(f"bad pose field ({e!r}); allowed: numbers yaw_deg, pitch_deg and "
                              "a camera table with the mission's [camera] keys",
                              source=str(path.with_suffix(".json"))) from None
+    attitude_from = "sidecar" if yaw is not None and pitch is not None else None
+    if attitude_from is None:
+        xmp = read_drone_xmp(path)
+        if xmp is not None and xmp.gimbal_yaw_deg is not None \
+                and xmp.gimbal_pitch_deg is not None:
+            yaw, pitch, attitude_from = xmp.gimbal_yaw_deg % 360.0, xmp.gimbal_pitch_deg, "xmp"
     return ImagePose(name=path.name, position_enu=enu, lat_deg=lat, lon_deg=lon, alt_m=alt,
-                     yaw_deg=yaw, pitch_deg=pitch, camera=cam)
+                     yaw_deg=yaw, pitch_deg=pitch, camera=cam, attitude_from=attitude_from)
 
 
 def read_label_image(folder: str | Path, name: str, shape: tuple[int, int]) -> np.ndarray:

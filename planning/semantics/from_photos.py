@@ -77,10 +77,7 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
     poses, rgbs = [], {}
     for p in paths:
         rgb = I.load_rgb(p)
-        if rgb.shape[:2] != (cam.image_height_px, cam.image_width_px):
-            raise InputError(f"photo is {rgb.shape[1]} x {rgb.shape[0]} px, the mission camera "
-                             f"is {cam.image_width_px} x {cam.image_height_px} px ([camera] in "
-                             f"{mission.path})", source=str(p))
+        I.check_camera(p, rgb.shape, cam, str(mission.path))
         pose = I.read_pose(p, frame)
         dist = float(np.linalg.norm(pose.position_enu[:2]))
         if dist > MAX_SITE_RADIUS_M:

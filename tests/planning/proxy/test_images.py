@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import piexif
@@ -131,3 +132,95 @@ def test_render_exploration_swaps_the_folder_whole(tmp_path, monkeypatch):
         exploration_photos.render_exploration(mission, plan, out, "house")
     assert sorted(p.name for p in out.rglob("*")) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "photos"]
+
+
+# --- what real drones write --------------------------------------------------------------------
+REAL = Path(__file__).resolve().parents[4] / "shared" / "data" / "real-drone" / "brighton_beach"
+
+DJI_ATTRIBUTES = b"""<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF
+ xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#"><rdf:Description rdf:about=""
+ xmlns:drone-dji="http://www.dji.com/drone-dji/1.0/" drone-dji:GimbalPitchDegree="-62.30"
+ drone-dji:GimbalYawDegree="-131.40" drone-dji:GimbalRollDegree="+0.00"
+ drone-dji:FlightYawDegree="-130.10" drone-dji:RelativeAltitude="+39.80"
+ drone-dji:AbsoluteAltitude="+198.31"/></rdf:RDF></x:xmpmeta>"""
+PARROT_ELEMENTS = b"""<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF
+ xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#"><rdf:Description rdf:about=""
+ xmlns:drone-parrot="http://www.parrot.com/drone-parrot/1.0/">
+ <drone-parrot:CameraPitchDegree>-90.0</drone-parrot:CameraPitchDegree>
+ <drone-parrot:CameraYawDegree>12.5</drone-parrot:CameraYawDegree>
+ <drone-parrot:CameraRollDegree>nan</drone-parrot:CameraRollDegree>
+ </rdf:Description></rdf:RDF></x:xmpmeta>"""
+
+
+def _photo_with_xmp(tmp_path, name, xmp: bytes, *, sidecar=False):
+    p = I.write_image(tmp_path, name, _rgb(), (5.0, 6.0, 40.0), 90.0, -45.0, CAM, FRAME)
+    if not sidecar:
+        p.with_suffix(".json").unlink()
+    exif = piexif.load(str(p))
+    Image.open(p).save(p, format="JPEG", exif=piexif.dump(exif), xmp=xmp)
+    return p
+
+
+def test_gimbal_attitude_from_dji_and_parrot_xmp(tmp_path):
+    dji = I.read_drone_xmp(_photo_with_xmp(tmp_path, "dji.jpg", DJI_ATTRIBUTES))
+    assert (dji.vendor, dji.gimbal_pitch_deg, dji.gimbal_yaw_deg, dji.flight_yaw_deg,
+            dji.relative_alt_m, dji.absolute_alt_m) == ("DJI", -62.3, -131.4, -130.1, 39.8,
+                                                          198.31)
+    p = _photo_with_xmp(tmp_path, "parrot.jpg", PARROT_ELEMENTS)
+    parrot = I.read_drone_xmp(p)
+    assert (parrot.vendor, parrot.gimbal_pitch_deg, parrot.gimbal_yaw_deg) == ("Parrot", -90.0,
+                                                                                12.5)
+    assert parrot.gimbal_roll_deg is None and parrot.relative_alt_m is None   # nan, absent
+    pose = I.read_pose(tmp_path / "dji.jpg", FRAME)
+    assert (pose.yaw_deg, pose.pitch_deg, pose.attitude_from) == (pytest.approx(228.6), -62.3,
+                                                                  "xmp")
+    # Our own sidecar (the exact pose the simulator flew) wins over the gimbal's XMP.
+    p = _photo_with_xmp(tmp_path, "both.jpg", DJI_ATTRIBUTES, sidecar=True)
+    pose = I.read_pose(p, FRAME)
+    assert (pose.yaw_deg, pose.pitch_deg, pose.attitude_from) == (90.0, -45.0, "sidecar")
+
+
+def test_photos_without_a_readable_drone_xmp_have_no_attitude(tmp_path):
+    broken = DJI_ATTRIBUTES.replace(b"/></rdf:RDF>", b"></rdf:RDF>")          # not well-formed
+    other = DJI_ATTRIBUTES.replace(b"www.dji.com/drone-dji", b"example.com/other")
+    for name, xmp in (("broken.jpg", broken), ("other.jpg", other)):
+        p = _photo_with_xmp(tmp_path, name, xmp)
+        assert I.read_drone_xmp(p) is None
+        assert I.read_pose(p, FRAME).attitude_from is None
+    p = I.write_image(tmp_path, "plain.jpg", _rgb(), (5.0, 6.0, 40.0), 90.0, -45.0, CAM, FRAME)
+    assert I.read_drone_xmp(p) is None
+
+
+def test_a_photo_from_another_camera_is_named_beside_the_mission_camera(tmp_path):
+    p = I.write_image(tmp_path, "a.jpg", _rgb(), (5.0, 6.0, 40.0), 0.0, -90.0, CAM, FRAME)
+    I.check_camera(p, (80, 120, 3), CAM, "m.toml")                       # the same camera
+    wide = CameraIntrinsics(22.2, 14.6, 24.0, 120, 80)
+    with pytest.raises(InputError, match=r"a\.jpg: photo was taken at focal length 30 mm .*"
+                                         r"the mission camera is 24 mm, 120 x 80 px "
+                                         r"\(\[camera\] in m\.toml\)"):
+        I.check_camera(p, (80, 120, 3), wide, "m.toml")
+    wider_frame = CameraIntrinsics(22.2, 12.5, 30.0, 120, 68)             # 16:9 against 3:2
+    with pytest.raises(InputError, match=r"photo is 120 x 80 px .*mission camera is 30 mm, "
+                                         r"120 x 68 px"):
+        I.check_camera(p, (80, 120, 3), wider_frame, "m.toml")
+
+
+@pytest.mark.data
+def test_real_dji_photos_give_camera_attitude_and_altitudes():
+    images = REAL / "images"
+    if not images.is_dir():
+        pytest.skip(f"real drone photos not present ({images})")
+    paths = I.list_images(images)
+    cams = {I.read_exif_camera(p) for p in paths}
+    assert cams == {I.ExifCamera("DJI", "FC300S", 3.61, 4000, 2250)}
+    xmps = [I.read_drone_xmp(p) for p in paths]
+    assert all(x.vendor == "DJI" for x in xmps)
+    # Nadir photos 40 m above take-off, on lines flown both ways (gimbal yaw ~45 and ~-132).
+    assert all(-90.0 <= x.gimbal_pitch_deg <= -89.8 for x in xmps)
+    assert all(abs(x.relative_alt_m - 40.0) < 0.5 for x in xmps)
+    yaws = np.array([x.gimbal_yaw_deg % 360 for x in xmps])
+    assert ((np.abs(yaws - 45) < 10) | (np.abs(yaws - 225) < 10)).all()
+    assert (np.abs(yaws - 45) < 10).sum() >= 6 and (np.abs(yaws - 225) < 10).sum() >= 4
+    frame = LocalFrame.from_origin(46.8423, -91.9945, 158.5)
+    pose = I.read_pose(paths[0], frame)
+    assert pose.attitude_from == "xmp" and pose.pitch_deg == pytest.approx(-89.9)
