@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 import shapely
@@ -33,6 +33,7 @@ from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
 from .plan.connectivity import connect_trajectory
 from .plan.flight_time import flight_time_s as _flight_time
+from .plan.holes import find_holes
 from .plan.quality import assess, certainty_curve
 from .plan.trajectory import (Trajectory, check_safety, from_poses, restricted_lengths,
                               waypoints_from_vertices)
@@ -97,11 +98,14 @@ class _Timer:
 
 
 def prepare(mission: Mission, progress: Progress | None = None,
-            proxy: ProxyModel | None = None) -> Site:
+            proxy: ProxyModel | None = None, surface_mask: np.ndarray | None = None) -> Site:
     """The stages before the tour (load → rewards), each timed into ``Site.timings`` and
     announced to ``progress``; ``proxy`` is used instead of reading ``scene.proxy``.
-    InfeasiblePlan when no viewpoint is left in free airspace or no two neighbours overlap
-    enough; InputError from the target or the airspace."""
+    ``surface_mask`` ((J,) bool over the extracted target's surface points) keeps only those
+    points to be seen: a follow-up flight's holes (:func:`plan_followup`); the airspace is the
+    whole target's all the same. InfeasiblePlan when no viewpoint is left in free airspace or
+    no two neighbours overlap enough; InputError from the target, the airspace or a mask
+    of another target."""
     timings: dict = {}
     stage = _Timer(timings, progress)
     with stage("load"):
@@ -115,6 +119,8 @@ def prepare(mission: Mission, progress: Progress | None = None,
     with stage("airspace"):
         airspace = build_airspace(mission, proxy, target)
         check_home(mission, airspace)
+    if surface_mask is not None:
+        target = _surface_subset(target, surface_mask)
     with stage("viewpoints"):
         vps = sample_viewpoints(mission, airspace)
         if len(vps.positions_enu) == 0:
@@ -137,6 +143,20 @@ def prepare(mission: Mission, progress: Progress | None = None,
         greedy = greedy_rewards(views, req.views_per_point)
     return Site(mission, frame, proxy, target, airspace, vps, occluder, views, graph, greedy,
                 timings)
+
+
+def _surface_subset(target: Target, mask: np.ndarray) -> Target:
+    """``target`` with only the surface points where ``mask``; InputError naming both sizes
+    when the mask was made on another target, or when it keeps nothing."""
+    mask = np.asarray(mask, bool).reshape(-1)
+    if len(mask) != len(target.points):
+        raise InputError(f"the holes were measured on a target of {len(mask)} surface points; "
+                         f"this mission's target has {len(target.points)} (another mission, "
+                         "proxy or target seed than the flight's)", key="holes")
+    if not mask.any():
+        raise InputError("no surface point left to plan for (no holes)", key="holes")
+    return replace(target, points=target.points[mask], normals=target.normals[mask],
+                   completed=target.completed[mask])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -389,10 +409,20 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
         raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
                          key="--planner")
     site = site or prepare(mission, progress)
-    stage = _Timer(site.timings, progress)
-    with stage("optimization"):
+    with _Timer(site.timings, progress)("optimization"):
         traj = {"global": lambda: plan_global(site, lambda_), "nbv": lambda: plan_nbv(site),
                 "random": lambda: plan_random(site), "circle": lambda: plan_circle(site)}[planner]()
+    return _finish_plan(site, traj, planner, lambda_, baselines, random_seeds, progress)
+
+
+def _finish_plan(site: Site, traj: Trajectory, planner: str, lambda_: float | None,
+                 baselines: bool, random_seeds: int, progress: Progress | None,
+                 **plan_keys) -> PlanResult:
+    """A planned trajectory made a plan: its captures connected (transit photos where they
+    would not match), its safety checked (InfeasiblePlan otherwise), its quality predicted,
+    with ``baselines`` the baselines scored; ``plan_keys`` go into plan.json as they are."""
+    mission = site.mission
+    stage = _Timer(site.timings, progress)
     with stage("connectivity"):
         traj, connectivity = connect_trajectory(
             traj, *trajectory_views(site, traj), site.target.points,
@@ -415,6 +445,7 @@ def make_plan(mission: Mission, planner: str = "global", lambda_: float | None =
     # check_safety above passed (it raises otherwise): the verdict every plan file carries.
     plan = _plan_json(site, traj, planner, lambda_, metrics,
                       Safety(True, (), str(mission.scene.proxy)))
+    plan.update(plan_keys)
     arrays = _plan_arrays(site, traj, per_point, curves)
     return PlanResult(plan, arrays, traj, site)
 
@@ -433,6 +464,71 @@ def frontier_results(site: Site, budgets_m: tuple[float, ...] | None = None
         out.append((b, PlanResult(plan, _plan_arrays(site, traj, per_point,
                                                      {"curve_global": curve}), traj, site)))
     return out
+
+
+def followup_mission(mission: Mission, used_restricted_m: Mapping[int, float]) -> Mission:
+    """The mission of a follow-up sortie: each restricted label's limit (L_sem) less the
+    metres the flights before it already flew over that label (at least 0: a limit used up
+    is a label the follow-up may not cross at all). The limit is the site's, not the
+    sortie's: an operator who agreed to 15 m over the street has 15 m for the whole job."""
+    a = mission.airspace
+    left = {lab: max(0.0, lim - float(used_restricted_m.get(lab, 0.0)))
+            for lab, lim in a.restricted.items()}
+    return replace(mission, airspace=replace(a, restricted=left))
+
+
+@dataclass
+class FollowupResult:
+    """A follow-up plan (:func:`plan_followup`): ``result`` the plan over the holes (None
+    when no safe viewpoint can close any of them), and the holes no set of candidate
+    viewpoints in free, allowed airspace closes (``unreachable`` (J,) bool over the mission's
+    target points)."""
+
+    result: PlanResult | None
+    unreachable: np.ndarray
+
+
+def plan_followup(mission: Mission, holes: np.ndarray, used_restricted_m: Mapping[int, float],
+                  budget_m: float | None = None, progress: Progress | None = None
+                  ) -> FollowupResult:
+    """Plan a follow-up sortie over the holes of a flight (``holes`` (J,) bool over the
+    mission's target points, :func:`planning.plan.holes.find_holes`): the same viewpoints,
+    buffers and airspace as any plan, rewards only on the holes, the restricted metres the
+    flight used (``used_restricted_m`` label id -> m) counted against the limits
+    (:func:`followup_mission`).
+
+    The tour is budget-driven (the frontier's planner, :func:`plan_frontier`, at one budget:
+    ``budget_m``, default L_eucl): as much of the holes' reconstructability as fits, and
+    between equal coverage the shorter tour. λ is not used: it prices a metre against a
+    surface point of the whole building, and the holes are the points the operator came back
+    for. The plan scores only the holes (its certainty is the share of the holes it covers);
+    no photo of the earlier flight counts towards them (a hole seen from one direction gets
+    the views of a fresh point: a margin, not a gap). Holes that all candidate viewpoints in
+    free, allowed airspace together would leave open (:func:`find_holes` over every one of
+    them) are returned as ``unreachable``, not planned for; when that is every hole there is
+    no plan."""
+    holes = np.asarray(holes, bool)
+    m = followup_mission(mission, used_restricted_m)
+    site = prepare(m, progress, surface_mask=holes)
+    # A hole that every candidate viewpoint together would leave open cannot be closed.
+    closable = ~find_holes(site.views, np.arange(site.views.n_views),
+                           m.requirements.views_per_point, site.target.normals).mask
+    unreachable = np.zeros(len(holes), bool)
+    unreachable[np.flatnonzero(holes)[~closable]] = True
+    if not closable.any():
+        return FollowupResult(None, unreachable)
+    budget = float(budget_m if budget_m is not None else m.optimization.max_length_m)
+    with _Timer(site.timings, progress)("optimization"):
+        tours = plan_frontier(site, (budget,))
+    if not tours:
+        raise InfeasiblePlan(f"no tour of at most {budget:.0f} m reaches the holes from home: "
+                             "raise optimization.max_length_m or move the home closer")
+    info = {"holes": int(holes.sum()), "unreachable": int(unreachable.sum()),
+            "budget_m": round(budget, 1),
+            "restricted_left_m": {L.name_of(k): round(v, 1)
+                                  for k, v in m.airspace.restricted.items()}}
+    return FollowupResult(_finish_plan(site, tours[0][1], "global", None, False, 0, progress,
+                                       followup=info), unreachable)
 
 
 def run_baselines(site: Site, exclude: str = "", random_seeds: int = 5

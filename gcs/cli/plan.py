@@ -1,5 +1,7 @@
-"""Commands `gcs plan`, `gcs scene` and `gcs demo`: :func:`gcs.workflow.plan_mission` and its
-summary table; a synthetic scene's files; the House plan flown on the simulated vehicle."""
+"""Commands `gcs plan`, `gcs followup`, `gcs scene` and `gcs demo`: :func:`gcs.workflow.plan_mission`
+and its summary table; the holes after a flight and their follow-up plan
+(:mod:`gcs.workflow.followup`); a synthetic scene's files; the House plan flown on the simulated
+vehicle."""
 
 from __future__ import annotations
 
@@ -161,8 +163,49 @@ def demo(out: Path = typer.Option(Path("out/demo"), "--out"),
     console.print(t)
 
 
+def followup(plan_dir: Path = typer.Argument(..., help="the flown plan's directory (plan.json)"),
+             out: Path = typer.Option(..., "--out", help="folder for the follow-up plan and "
+                                      "holes.json"),
+             photos: Optional[Path] = typer.Option(None, help="the flight's photos (default "
+                                                   "DIR/photos, where `gcs fly --download` "
+                                                   "puts them)"),
+             min_directions: Optional[int] = typer.Option(
+                 None, help="directions that cover a point (default 2: a stereo pair)"),
+             budget: Optional[float] = typer.Option(
+                 None, "--budget", help="the follow-up's length budget, m (default L_eucl)")
+             ) -> None:
+    """After the flight: the target surface its photos leave as holes, and a follow-up plan
+    that flies them (OUT/plan.json, OUT/holes.json)."""
+    from ..workflow.followup import plan_followup
+
+    if budget is not None and not budget > 0:
+        raise fail(f"--budget: {budget} out of range; allowed > 0 m")
+    try:
+        with console.status("follow-up: reading the flight") as status:
+            f = plan_followup(plan_dir, out, photo_dir=photos, min_directions=min_directions,
+                              budget_m=budget, progress=lambda s: status.update(f"follow-up: {s}"))
+    except PlanningError as e:
+        raise fail(e)
+    h = f.holes
+    console.print(f"holes: {h['holes']} of {h['surface_points']} surface points "
+                  f"({h['hole_share']:.1%}) from {h['photos_scored']} photos"
+                  + "".join(f"; {k} {v}" for k, v in h["by_reason"].items()))
+    if h["by_part"]:
+        console.print("  by part: " + ", ".join(f"{k} {v}" for k, v in h["by_part"].items()))
+    if h.get("unreachable"):
+        console.print(f"  no safe viewpoint closes {h['unreachable']} of them: "
+                      + ", ".join(f"{k} {v}" for k, v in h["unreachable_by_part"].items()))
+    if f.plan is None:
+        console.print("nothing to fly" + (": no holes" if not h["holes"] else
+                                          ": no safe viewpoint closes any hole")
+                      + f" ({out / 'holes.json'})")
+        return
+    _print_summary(console, f.plan, out)
+
+
 def register(app: typer.Typer) -> None:
-    """Add `gcs plan`, `gcs scene` and `gcs demo` to ``app``."""
+    """Add `gcs plan`, `gcs followup`, `gcs scene` and `gcs demo` to ``app``."""
     app.command()(plan)
+    app.command()(followup)
     app.command()(scene)
     app.command()(demo)
