@@ -128,7 +128,7 @@ def build_base(root: Path) -> Base:
     las.classification = rng.choice([2, 6], 400).astype(np.uint8)
     b.las = root / "site.las"
     las.write(str(b.las))
-    from test_imports import cube_cityjson       # the import tests' valid CityJSON building
+    from scene_fixtures import cube_cityjson     # the import tests' valid CityJSON building
     b.cityjson = root / "cube.city.json"
     b.cityjson.write_text(json.dumps(cube_cityjson(x0, y0)))
 

@@ -22,6 +22,19 @@ mission extending ``--mission`` with the layout's ground truth, its target (the 
 layout's target seed) and a home on open ground, then render -> ``gcs proxy`` -> ``gcs plan`` ->
 the plan's smallest true distance per class against its buffer, or the refusal with its reason.
 
+``--real PHOTOS --reference CLOUD.laz`` runs the operator's path on REAL photos (e.g.
+../shared/data/real-drone/brighton_beach with ``--mission missions/brighton.toml``): ``gcs
+proxy``'s pipeline with the network's labels (or ``--proxy`` to evaluate a proxy built before),
+then against the independent reconstruction of the same photos: the constant height offset
+between the two references (median over the proxy's points, removed), the median distance, the
+share of the reference's canopy (> 4 m above its local ground) the proxy has within 1 m, the gap
+area (0.5 m reference cells with no proxy point), the label shares, and ``gcs plan``'s answer on
+it (a plan, or the refusal with its reason).
+
+    .venv/bin/python tools/bench_proxy.py --mission missions/brighton.toml \
+        --real ../shared/data/real-drone/brighton_beach/images \
+        --reference ../shared/data/real-drone/brighton_beach/odm_model.laz
+
 ``--survey-edge`` plans on ``--mission``'s own proxy with each ``[viewpoints]
 survey_edge_buffer_m`` (``default``: the largest buffer) and prints certainty, images and
 length, or the refusal; a refused home is replaced by the suggested one when there is one.
@@ -244,7 +257,16 @@ def main() -> None:
     ap.add_argument("--survey-edge", default=None,
                     help="comma-separated [viewpoints] survey_edge_buffer_m values (or "
                          "'default'): plan on the mission's proxy with each")
+    ap.add_argument("--real", type=Path, default=None,
+                    help="a folder of real photos: proxy from them, held against --reference")
+    ap.add_argument("--reference", type=Path, default=None,
+                    help="with --real: an independent point cloud of the same photos (LAS/LAZ)")
     args = ap.parse_args()
+    if args.real:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                                capture_output=True, text=True).stdout.strip()
+        run_real(args, commit)
+        return
     if args.seeds or args.survey_edge:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                                 capture_output=True, text=True).stdout.strip()
@@ -304,6 +326,85 @@ def main() -> None:
             except Exception as e:   # report, do not hide: the render figures still stand
                 out["labels_from_segmentation"] = {"error": str(e)}
     _report(out, args, commit, ("labels_from_render", "labels_from_segmentation"))
+
+
+def _reference_enu(path: Path, mission):
+    """(n, 3) ENU points of a LAS/LAZ cloud in the mission frame (its CRS from the header)."""
+    import laspy
+    import numpy as np
+    from pyproj import Transformer
+
+    las = laspy.read(path)
+    crs = las.header.parse_crs()
+    if crs is None:
+        sys.exit(f"error: {path}: no CRS in the LAS header; the reference needs one")
+    lon, lat = Transformer.from_crs(crs, 4326, always_xy=True).transform(
+        np.asarray(las.x), np.asarray(las.y))
+    return mission.frame.to_enu(lat, lon, np.asarray(las.z))
+
+
+def real_figures(proxy, reference) -> dict:
+    """The proxy against an independent reconstruction of the same photos (module docstring)."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from planning import labels as L
+    from planning.proxy.heightfield import local_ground_z
+
+    ref = np.asarray(reference, float)
+    p = proxy.points_enu
+    # The constant offset between the height references: median over the proxy's points of
+    # the height difference to the reference's nearest point in plan view.
+    _, i = cKDTree(ref[:, :2]).query(p[:, :2])
+    offset = float(np.median(ref[i, 2] - p[:, 2]))
+    ref = ref - [0.0, 0.0, offset]
+    d, _ = cKDTree(ref).query(p)
+    canopy = ref[ref[:, 2] - local_ground_z(ref) > 4.0]
+    dc, _ = cKDTree(p).query(canopy) if len(canopy) else (np.zeros(0), None)
+    cell = 0.5
+    cells = lambda q: set(map(tuple, np.floor(q[:, :2] / cell).astype(np.int64)))  # noqa: E731
+    ref_cells = cells(ref)
+    labels, counts = np.unique(proxy.labels, return_counts=True)
+    return {"height_offset_m": round(offset, 2), "median_distance_m": round(float(np.median(d)), 3),
+            "reference_canopy_points": int(len(canopy)),
+            "canopy_within_1m": round(float((dc < 1.0).mean()), 3) if len(canopy) else None,
+            "gap_m2": round(len(ref_cells - cells(p)) * cell * cell, 1),
+            "label_share": {L.name_of(k): round(int(c) / len(p), 3)
+                            for k, c in zip(labels, counts)}}
+
+
+def run_real(args, commit: str) -> None:
+    """--real: photos -> proxy -> figures against --reference -> gcs plan's answer."""
+    from planning import pipeline as P
+    from planning.errors import PlanningError
+    from planning.proxy.model import ProxyModel
+
+    if args.reference is None:
+        sys.exit("error: --real needs --reference (an independent cloud of the same photos)")
+    mission = load_mission(args.mission)
+    out: dict = {"commit": commit, "machine": f"{platform.machine()} {os.cpu_count()} cores",
+                 "photos": str(args.real)}
+    with tempfile.TemporaryDirectory(prefix="bench-real-") as tmp:
+        if args.proxy is not None:
+            proxy_path = args.proxy
+        else:
+            res = build_proxy(args.real, mission, labeller=segmentation_labeller())
+            out["proxy"] = {k: v for k, v in res.figures.items() if k != "labels"}
+            proxy_path = Path(tmp) / "proxy.ply"
+            write_proxy(res, proxy_path)
+        proxy = ProxyModel.from_ply(proxy_path)
+        out["against_reference"] = real_figures(proxy, _reference_enu(args.reference, mission))
+        try:
+            r = P.make_plan(replace(mission, scene=replace(mission.scene, proxy=proxy_path)),
+                            baselines=False)
+            m = r.plan["metrics"]
+            out["plan"] = {"images": m["images"], "path_length_m": m["path_length_m"],
+                           "certainty": m["predicted"]["certainty"]}
+        except PlanningError as e:
+            out["plan"] = {"refused": str(e)}
+    print(json.dumps(out, indent=1, default=float))
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1, default=float) + "\n")
 
 
 def _report(out: dict, args, commit: str, keys) -> None:

@@ -137,6 +137,8 @@ def build_proxy(image_dir: str | Path, mission: Mission, labels_from_render: boo
         "labels_from": "render" if labels_from_render else "segmentation",
         # Raised points the photos called street / water / parking / other, relabelled.
         "overruled_by_height": int(votes.overruled.sum()),
+        # Points at the local ground the photos called building, relabelled ground.
+        "lowered_to_ground": int(votes.lowered.sum()),
         "timings_s": {"read_and_label": t_read - t0, "sfm": t_sfm - t_read,
                       "densify": t_dense - t_sfm, "labels": t_vote - t_dense,
                       "total": t_vote - t0},

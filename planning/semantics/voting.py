@@ -33,6 +33,19 @@ gave stays the runner-up with its share, so the occupancy still knows the photos
 (heightfield's ground-doubt rule keeps what it may be). Raised *lawn* is not overruled: green and
 standing up may be a crown, a hedge, a green roof or a roof's fringe node, which the occupancy
 resolves (tree buffer unless beside a roof); geometry alone cannot tell them apart.
+
+**The ground overrules "building"** (issue 23). On real photos the network called asphalt
+building: a third of a park's points, where the only structure was a 4 m gazebo, and every home
+then failed the building buffer. A building stands up: a point labelled building that is *not*
+raised above its local ground (the same test) becomes the ground class most of its photos saw
+(street, lawn, parking, ..., or "other", paved ground, when they saw none), and "building" is
+not kept as its runner-up. This is safe where the proxy's nodes are observed surface
+(:func:`planning.proxy.sfm.densify_height_field` makes nodes only within 1 m of an SfM point,
+never across a gap): the ground seen there cannot lie under a roof, which hides it from every
+photo, and what stands lower than :data:`planning.tolerances.GROUND_LABEL_MAX_RISE_M` keeps the
+ground clearance above its own height. Trees are not lowered: SfM sees the ground through gaps
+in a crown it fails to reconstruct (leaves move, repeat), so a tree vote at ground height may
+lie under a real crown, whose buffer must stay.
 """
 
 from __future__ import annotations
@@ -54,7 +67,8 @@ class Votes:
     the winner among the votes (nan where no votes); runner_up (n,) uint8 the label with the
     second most votes (:data:`NO_LABEL` where only one label was seen); runner_up_support (n,)
     float its share (0 where none); overruled (n,) bool the photos' majority label was a flat-ground
-    class the point stands too high for (module docstring)."""
+    class the point stands too high for; lowered (n,) bool it was building at the local ground
+    (module docstring)."""
 
     labels: np.ndarray
     votes: np.ndarray
@@ -62,15 +76,16 @@ class Votes:
     runner_up: np.ndarray
     runner_up_support: np.ndarray
     overruled: np.ndarray | None = None   # (n,) bool: ground label overruled by height
+    lowered: np.ndarray | None = None     # (n,) bool: building label overruled by the ground
 
 
 def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.ndarray,
                 centres_enu: np.ndarray, R_world_from_camera: np.ndarray,
                 camera: CameraIntrinsics, label_images: Sequence[np.ndarray],
-                height_overrules: bool = True) -> Votes:
+                height_overrules: bool = True, ground_overrules: bool = True) -> Votes:
     """Majority label per point over the cameras that see it (see module docstring);
-    ``height_overrules``: raised points are not street / water / parking / other (module
-    docstring)."""
+    ``height_overrules``: raised points are not street / water / parking / other;
+    ``ground_overrules``: points at the local ground are not building (module docstring)."""
     pts = np.asarray(points_enu, dtype=np.float64).reshape(-1, 3)
     indptr = np.asarray(vis_indptr, dtype=np.int64)
     cams = np.asarray(vis_cams, dtype=np.int64)
@@ -113,12 +128,30 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
                 n_labels = L.TREE + 1
             may_be = np.where(counts[:, L.TREE] > counts[:, L.BUILDING], L.TREE, L.BUILDING)
             winner = np.where(overruled, may_be, winner)
+    lowered = np.zeros(n, bool)
+    if ground_overrules and n:
+        from ..proxy.heightfield import GROUND_LABELS, raised_above_ground
+
+        building = np.flatnonzero(L.base_label(np.arange(n_labels)) == L.BUILDING)
+        lowered = (votes > 0) & np.isin(winner, building) & ~raised_above_ground(pts)
+        if lowered.any():
+            ground = np.array(sorted(GROUND_LABELS | {L.OTHER}))
+            if n_labels <= ground.max():
+                counts = np.pad(counts, ((0, 0), (0, int(ground.max()) + 1 - n_labels)))
+                n_labels = int(ground.max()) + 1
+            best = ground[np.argmax(counts[:, ground], axis=1)]
+            none = counts[:, ground].max(axis=1) == 0
+            winner = np.where(lowered, np.where(none, L.OTHER, best), winner)
     labels = np.where(votes > 0, winner, L.OTHER).astype(np.uint8)
     with np.errstate(invalid="ignore", divide="ignore"):
         support = np.where(votes > 0, counts[np.arange(n), winner] / votes, np.nan)
     # Runner-up: the best label once the winner is taken out (ties again to the lower id).
     rest = counts.copy()
     rest[np.arange(n), winner] = -1
+    if lowered.any():
+        # Not "building" under the ground label: no structure stands there to keep a
+        # building's distance from (module docstring).
+        rest[np.ix_(lowered, building)] = -1
     second = np.argmax(rest, axis=1) if n_labels > 1 else np.zeros(n, np.int64)
     second_n = rest[np.arange(n), second] if n_labels > 1 else np.zeros(n, np.int64)
     has2 = second_n > 0
@@ -126,7 +159,7 @@ def vote_labels(points_enu: np.ndarray, vis_indptr: np.ndarray, vis_cams: np.nda
     with np.errstate(invalid="ignore", divide="ignore"):
         runner_share = np.where(has2, second_n / np.maximum(votes, 1), 0.0)
     return Votes(labels=labels, votes=votes, support=support, runner_up=runner_up,
-                 runner_up_support=runner_share, overruled=overruled)
+                 runner_up_support=runner_share, overruled=overruled, lowered=lowered)
 
 
 def agreement(labels: np.ndarray, truth: np.ndarray) -> float:

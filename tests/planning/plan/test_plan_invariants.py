@@ -18,26 +18,10 @@ from simworld.synthetic import SyntheticScene
 from planning.plan.trajectory import check_safety
 
 from conftest import SCHEMA
+from scene_fixtures import path_samples, true_distance
 
 CASES = [("house", 0, "house"), ("house", 3, "house_bcs"), ("lshape", 0, "lshape"),
          ("lshape", 5, "lshape")]
-
-
-def _samples(traj, step=0.25):
-    pts = []
-    for a, b, ka, kb in zip(traj.positions[:-1], traj.positions[1:], traj.kind[:-1], traj.kind[1:]):
-        if "home" in (ka, kb):
-            continue          # vertical take-off / landing over home
-        n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
-        pts.append(a + (b - a) * np.linspace(0, 1, n)[:, None])
-    return np.concatenate(pts)
-
-
-def _true_distance(scene: SyntheticScene, pts, faces):
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)),
-                     o3d.core.Tensor(scene.triangles[faces].astype(np.uint32)))
-    return rs.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
 
 
 @pytest.mark.parametrize("scene_name, seed, base", CASES)
@@ -74,17 +58,17 @@ def test_unseen_settings_and_layouts_stay_safe(tmp_path, scene_name, seed, base,
 def _assert_safe_against_the_true_scene(mission, result, tmp_path):
     traj = result.trajectory
     gt = SyntheticScene.from_ply(mission.scene.ground_truth)
-    pts = _samples(traj)
+    pts = path_samples(traj)
     # Trees: their buffer (10 m) from the true crowns and trunks, less the proxy's coarseness.
     tree = gt.face_labels == L.TREE
     if tree.any():
-        assert _true_distance(gt, pts, tree).min() >= mission.buffer_for(L.TREE) - 0.5
+        assert true_distance(gt, pts, tree).min() >= mission.buffer_for(L.TREE) - 0.5
     # Everything else above ground: the general buffer, same tolerance.
     solid = np.isin(gt.face_labels, [L.BUILDING, L.CAR, L.OTHER]) & (gt.face_instance > 0)
-    assert _true_distance(gt, pts, solid).min() >= mission.viewpoints.safety_buffer_m - 0.5
+    assert true_distance(gt, pts, solid).min() >= mission.viewpoints.safety_buffer_m - 0.5
     # Ground clearance over terrain.
     ground = gt.face_instance == 0
-    assert _true_distance(gt, pts, ground).min() >= mission.viewpoints.min_ground_clearance_m - 0.3
+    assert true_distance(gt, pts, ground).min() >= mission.viewpoints.min_ground_clearance_m - 0.3
     # Never closer than a buffer to the edge of the mapped area (unknown is not free).
     from planning.proxy.model import ProxyModel
     proxy = ProxyModel.from_ply(mission.scene.proxy)

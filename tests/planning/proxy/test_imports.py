@@ -19,6 +19,7 @@ from planning.geodesy import LocalFrame
 from planning.proxy import imports as I
 from planning.proxy.cityjson import read_cityjson
 from planning.proxy.model import ProxyModel
+from scene_fixtures import cube_cityjson
 
 ROOT = Path(__file__).resolve().parents[3]
 DATA = ROOT.parent / "shared" / "data" / "delft"
@@ -151,19 +152,6 @@ def test_xyz_and_ply_with_labels_roundtrip(tmp_path):
 
 
 # --------------------------------------------------------------------------- CityJSON
-
-
-def cube_cityjson(x0: float, y0: float, size: float = 4.0) -> dict:
-    """A CityJSON 2.0 building: one closed cube (outward CCW rings), integer vertices."""
-    s = int(size * 1000)
-    v = [[0, 0, 0], [s, 0, 0], [s, s, 0], [0, s, 0], [0, 0, s], [s, 0, s], [s, s, s], [0, s, s]]
-    shell = [[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]],
-             [[3, 0, 4, 7]]]
-    return {"type": "CityJSON", "version": "2.0",
-            "transform": {"scale": [0.001, 0.001, 0.001], "translate": [x0, y0, 0.33]},
-            "CityObjects": {"b1": {"type": "Building", "geometry": [
-                {"type": "Solid", "lod": "1", "boundaries": [shell]}]}},
-            "vertices": v}
 
 
 def test_cityjson_cube_sampled_on_visible_faces_with_outward_normals(tmp_path):

@@ -118,13 +118,56 @@ def test_split_votes_keep_the_larger_buffer_through_the_proxy_file(tmp_path):
     assert _at(sure, sure.clearance(_buffers(), 3.0), (20.0 + 2.0 + 8.0, 20.0)) < 4.0
 
 
+def test_the_ground_overrules_a_building_label_on_asphalt():
+    """The real park's failure, by hand (issue 23): the network calls the asphalt around a 6 m
+    roof "building". At the local ground it is not: the vote makes it the ground class its
+    photos saw (street where one of three did, else "other", paved ground), without building
+    as the runner-up; the roof stays building; the target is the roof alone; and the ground
+    keeps the ground clearance where it had a building's buffer on top (no home found)."""
+    from scene_fixtures import CAM, cams
+
+    from planning.semantics.target import extract_target
+    from planning.semantics.voting import vote_labels
+    from planning.proxy.sfm import visibility
+
+    g = np.arange(-9.75, 10.0, 0.5)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    pts = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
+    roof = (np.abs(pts[:, 0]) < 2) & (np.abs(pts[:, 1]) < 2)
+    pts[roof, 2] = 6.0
+    c, R = cams([-1.0, 0.0, 1.0], z=14.0)
+    ip, cm = visibility(pts, c, R, CAM)
+    full = lambda v: np.full((30, 40), v, np.uint8)      # noqa: E731
+    v = vote_labels(pts, ip, cm, c, R, CAM, [full(L.BUILDING)] * 3)
+    assert (v.labels[roof] == L.BUILDING).all() and (v.labels[~roof] == L.OTHER).all()
+    assert v.lowered[~roof].all() and not v.lowered[roof].any()
+    assert (v.runner_up[~roof] == 255).all()             # no building kept underneath
+    s = vote_labels(pts, ip, cm, c, R, CAM, [full(L.BUILDING), full(L.STREET),
+                                             full(L.BUILDING)])
+    assert (s.labels[~roof] == L.STREET).all() and (s.runner_up[~roof] == 255).all()
+    old = vote_labels(pts, ip, cm, c, R, CAM, [full(L.BUILDING)] * 3, ground_overrules=False)
+    assert (old.labels == L.BUILDING).all()
+    # The seed on the roof gets the roof, not the whole asphalt around it.
+    proxy = ProxyModel(pts, v.labels)
+    assert len(extract_target(proxy, (0.0, 0.0, 6.0)).point_index) == roof.sum()
+    # 7 m from the roof (beyond its 6 m building buffer), the ground's column: the ground
+    # clearance now, a building's buffer on the asphalt before.
+    shift = pts + [20.0, 20.0, 0.0]
+    now = HeightField.from_proxy(ProxyModel(shift, v.labels), (0, 0), (40, 40))
+    was = HeightField.from_proxy(ProxyModel(shift, old.labels), (0, 0), (40, 40))
+    b = lambda label: 6.0 if label == L.BUILDING else 3.0      # noqa: E731
+    b.explicit, b.largest = {L.BUILDING}, 6.0
+    assert _at(now, now.clearance(b, 3.0), (29.0, 20.0)) == pytest.approx(3.0, abs=0.1)
+    assert _at(was, was.clearance(b, 3.0), (29.0, 20.0)) >= 6.0 - 0.1
+
+
 def test_height_overrules_a_street_label_on_a_roof():
     """Random layout seed 3's failure, by hand: every photo calls a flat roof 6 m up "street"
     (from above, dark roofs and asphalt look alike). The vote makes it building -- tree where
     more photos saw tree -- and keeps street as the runner-up with its share; the ground stays
     street; raised lawn is left to the occupancy. The seed on that roof is then accepted and
     the roof keeps a building's buffer."""
-    from test_voting import CAM, cams
+    from scene_fixtures import CAM, cams
 
     from planning.semantics.target import extract_target
     from planning.semantics.voting import vote_labels
@@ -356,7 +399,7 @@ def _on_photo_proxy(entry):
 
 
 def _true_clearances(mission, traj, scene):
-    from test_plan_invariants import _samples, _true_distance
+    from scene_fixtures import path_samples as _samples, true_distance as _true_distance
 
     pts = _samples(traj)
     tree = scene.face_labels == L.TREE
@@ -390,7 +433,7 @@ def test_plans_on_proxies_from_photos_are_safe_against_the_true_scene(photo_prox
                              traj.positions[-1] + (traj.positions[-2] - traj.positions[-1])
                              * np.linspace(0, 1, 200)[:, None]])
     assert traj.kind[0] == traj.kind[-1] == "home"
-    from test_plan_invariants import _true_distance
+    from scene_fixtures import true_distance as _true_distance
 
     scene = entry["scene"]
     solid = np.isin(scene.face_labels, [L.BUILDING, L.CAR, L.OTHER]) & (scene.face_instance > 0)
@@ -412,7 +455,7 @@ def test_house_tree_south_east_of_the_garage_is_kept_at_its_buffer(photo_proxies
     mission, result, _ = entry["plan"]
     tree9 = (scene.face_labels == L.TREE) & (
         np.hypot(*(scene.vertices[scene.triangles[:, 0], :2] - [21.0, -23.0]).T) < 3.0)
-    from test_plan_invariants import _samples, _true_distance
+    from scene_fixtures import path_samples as _samples, true_distance as _true_distance
 
     d = _true_distance(scene, _samples(result.trajectory), tree9)
     assert d.min() >= mission.buffer_for(L.TREE) - SFM_SAFETY_TOLERANCE_M

@@ -11,15 +11,7 @@ from simworld.render import renderer_for
 from simworld.synthetic import build_scene
 from planning.semantics.voting import agreement, vote_labels
 from planning.proxy.sfm import visibility
-
-CAM = CameraIntrinsics(8.0, 6.0, 4.0, 40, 30)          # f = 20 px, 40 x 30 px
-
-
-def cams(xs, z=10.0):
-    c = np.array([[x, 0.0, z] for x in xs])
-    R = np.repeat(rotation_world_from_camera(0.0, -90.0)[None], len(xs), axis=0)
-    return c, R
-
+from scene_fixtures import CAM, cams
 
 def test_majority_ties_and_unseen_points():
     c, R = cams([0.0, 1.0, 2.0])
@@ -54,7 +46,7 @@ def test_pixel_lookup_matches_camera_projection():
     uv, _ = project(pts, c[0], 0.0, -90.0, CAM)
     assert uv[0, 0] < 20 < uv[1, 0]
     ip, cm = visibility(pts, c, R, CAM)
-    v = vote_labels(pts, ip, cm, c, R, CAM, [lab])
+    v = vote_labels(pts, ip, cm, c, R, CAM, [lab], ground_overrules=False)   # projection only
     assert v.labels.tolist() == [L.BUILDING, L.CAR]
 
 
