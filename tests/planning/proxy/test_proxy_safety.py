@@ -118,16 +118,11 @@ def test_split_votes_keep_the_larger_buffer_through_the_proxy_file(tmp_path):
     assert _at(sure, sure.clearance(_buffers(), 3.0), (20.0 + 2.0 + 8.0, 20.0)) < 4.0
 
 
-def test_the_ground_overrules_a_building_label_on_asphalt():
-    """The real park's failure, by hand (issue 23): the network calls the asphalt around a 6 m
-    roof "building". At the local ground it is not: the vote makes it the ground class its
-    photos saw (street where one of three did, else "other", paved ground), without building
-    as the runner-up; the roof stays building; the target is the roof alone; and the ground
-    keeps the ground clearance where it had a building's buffer on top (no home found)."""
+def _roof_among_ground():
+    """A 4 x 4 m roof 6 m up amid 20 x 20 m of ground, under three nadir photos 14 m up: the
+    points, the roof mask, the cameras and which see which (every point seen 3 times)."""
     from scene_fixtures import CAM, cams
 
-    from planning.semantics.target import extract_target
-    from planning.semantics.voting import vote_labels
     from planning.proxy.sfm import visibility
 
     g = np.arange(-9.75, 10.0, 0.5)
@@ -136,16 +131,34 @@ def test_the_ground_overrules_a_building_label_on_asphalt():
     roof = (np.abs(pts[:, 0]) < 2) & (np.abs(pts[:, 1]) < 2)
     pts[roof, 2] = 6.0
     c, R = cams([-1.0, 0.0, 1.0], z=14.0)
-    ip, cm = visibility(pts, c, R, CAM)
-    full = lambda v: np.full((30, 40), v, np.uint8)      # noqa: E731
-    v = vote_labels(pts, ip, cm, c, R, CAM, [full(L.BUILDING)] * 3)
+    return (pts, roof, c, R, *visibility(pts, c, R, CAM))
+
+
+def _full(label):
+    """A label image of the tiny camera, one label everywhere."""
+    return np.full((30, 40), label, np.uint8)
+
+
+def test_the_ground_overrules_a_building_label_on_asphalt():
+    """The real park's failure, by hand (issue 23): the network calls the asphalt around a 6 m
+    roof "building". At the local ground it is not: the vote makes it the ground class its
+    photos saw (street where one of three did, else "other", paved ground), without building
+    as the runner-up; the roof stays building; the target is the roof alone; and the ground
+    keeps the ground clearance where it had a building's buffer on top (no home found)."""
+    from scene_fixtures import CAM
+
+    from planning.semantics.target import extract_target
+    from planning.semantics.voting import vote_labels
+
+    pts, roof, c, R, ip, cm = _roof_among_ground()
+    v = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.BUILDING)] * 3)
     assert (v.labels[roof] == L.BUILDING).all() and (v.labels[~roof] == L.OTHER).all()
     assert v.lowered[~roof].all() and not v.lowered[roof].any()
     assert (v.runner_up[~roof] == 255).all()             # no building kept underneath
-    s = vote_labels(pts, ip, cm, c, R, CAM, [full(L.BUILDING), full(L.STREET),
-                                             full(L.BUILDING)])
+    s = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.BUILDING), _full(L.STREET),
+                                             _full(L.BUILDING)])
     assert (s.labels[~roof] == L.STREET).all() and (s.runner_up[~roof] == 255).all()
-    old = vote_labels(pts, ip, cm, c, R, CAM, [full(L.BUILDING)] * 3, ground_overrules=False)
+    old = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.BUILDING)] * 3, ground_overrules=False)
     assert (old.labels == L.BUILDING).all()
     # The seed on the roof gets the roof, not the whole asphalt around it.
     proxy = ProxyModel(pts, v.labels)
@@ -167,35 +180,27 @@ def test_height_overrules_a_street_label_on_a_roof():
     more photos saw tree -- and keeps street as the runner-up with its share; the ground stays
     street; raised lawn is left to the occupancy. The seed on that roof is then accepted and
     the roof keeps a building's buffer."""
-    from scene_fixtures import CAM, cams
+    from scene_fixtures import CAM
 
     from planning.semantics.target import extract_target
     from planning.semantics.voting import vote_labels
-    from planning.proxy.sfm import visibility
 
-    g = np.arange(-9.75, 10.0, 0.5)
-    xx, yy = np.meshgrid(g, g, indexing="ij")
-    pts = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
-    roof = (np.abs(pts[:, 0]) < 2) & (np.abs(pts[:, 1]) < 2)
-    pts[roof, 2] = 6.0
-    c, R = cams([-1.0, 0.0, 1.0], z=14.0)
-    ip, cm = visibility(pts, c, R, CAM)
+    pts, roof, c, R, ip, cm = _roof_among_ground()
     assert (np.diff(ip) == 3).all()
-    full = lambda v: np.full((30, 40), v, np.uint8)      # noqa: E731
-    v = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET)] * 3)
+    v = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.STREET)] * 3)
     assert (v.labels[roof] == L.BUILDING).all() and (v.labels[~roof] == L.STREET).all()
     assert v.overruled[roof].all() and not v.overruled[~roof].any()
     assert (v.runner_up[roof] == L.STREET).all() and np.allclose(v.runner_up_support[roof], 1)
     assert (v.support[roof] == 0).all()
-    old = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET)] * 3, height_overrules=False)
+    old = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.STREET)] * 3, height_overrules=False)
     assert (old.labels == L.STREET).all()
     # One photo of three saw tree: tree (its larger buffer), street runner-up.
-    t = vote_labels(pts, ip, cm, c, R, CAM, [full(L.STREET), full(L.TREE), full(L.STREET)])
+    t = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.STREET), _full(L.TREE), _full(L.STREET)])
     assert (t.labels[roof] == L.TREE).all() and (t.runner_up[roof] == L.STREET).all()
     # "other", the network's paved ground, likewise (random layout seed 1's ridge line).
-    assert (vote_labels(pts, ip, cm, c, R, CAM, [full(L.OTHER)] * 3).labels[roof]
+    assert (vote_labels(pts, ip, cm, c, R, CAM, [_full(L.OTHER)] * 3).labels[roof]
             == L.BUILDING).all()
-    lawn = vote_labels(pts, ip, cm, c, R, CAM, [full(L.LOW_VEGETATION)] * 3)
+    lawn = vote_labels(pts, ip, cm, c, R, CAM, [_full(L.LOW_VEGETATION)] * 3)
     assert (lawn.labels == L.LOW_VEGETATION).all()
     # The operator's seed on that roof is on a building now (it was "not on a building").
     proxy = ProxyModel(pts, v.labels, runner_up=v.runner_up,
