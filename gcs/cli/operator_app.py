@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import signal
+import threading
 from pathlib import Path
 
 import typer
@@ -24,6 +26,7 @@ def app_(site: Path = typer.Argument(Path("."), help="MISSION.toml or a site fol
 
     def announce(line: str) -> None:
         console.print(line, highlight=False, soft_wrap=True)
+    _stop_on_termination()
     try:
         asyncio.run(serve(site, port, host, open_, vehicle, announce))
     except PlanningError as e:
@@ -32,6 +35,20 @@ def app_(site: Path = typer.Argument(Path("."), help="MISSION.toml or a site fol
         raise fail(f"cannot serve on {host}:{port}: {e.strerror or e}")
     except KeyboardInterrupt:
         pass
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def _stop_on_termination() -> None:
+    """SIGTERM (a service manager, `kill`) and SIGHUP (the terminal closed) stop the app as
+    Ctrl-C does: the server's cleanup kills its worker pool, stops a plan or proxy job and the
+    3D viewer, and lands nothing half-written. Their default action ends the process at once
+    and left the spawned workers behind, orphaned (issue 27)."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _interrupt)
 
 
 def register(app: typer.Typer) -> None:
