@@ -33,7 +33,7 @@ from .errors import InfeasiblePlan, InputError
 from .geodesy import LocalFrame
 from .plan.connectivity import connect_trajectory
 from .plan.flight_time import flight_time_s as _flight_time
-from .plan.holes import find_holes
+from .plan.holes import find_holes, taken_coverage
 from .plan.quality import assess, certainty_curve
 from .plan.trajectory import (Trajectory, check_safety, from_poses, restricted_lengths,
                               waypoints_from_vertices)
@@ -489,7 +489,8 @@ class FollowupResult:
 
 
 def plan_followup(mission: Mission, holes: np.ndarray, used_restricted_m: Mapping[int, float],
-                  budget_m: float | None = None, progress: Progress | None = None
+                  budget_m: float | None = None, progress: Progress | None = None,
+                  taken: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                   ) -> FollowupResult:
     """Plan a follow-up sortie over the holes of a flight (``holes`` (J,) bool over the
     mission's target points, :func:`planning.plan.holes.find_holes`): the same viewpoints,
@@ -501,15 +502,22 @@ def plan_followup(mission: Mission, holes: np.ndarray, used_restricted_m: Mappin
     ``budget_m``, default L_eucl): as much of the holes' reconstructability as fits, and
     between equal coverage the shorter tour. λ is not used: it prices a metre against a
     surface point of the whole building, and the holes are the points the operator came back
-    for. The plan scores only the holes (its certainty is the share of the holes it covers);
-    no photo of the earlier flight counts towards them (a hole seen from one direction gets
-    the views of a fresh point: a margin, not a gap). Holes that all candidate viewpoints in
+    for. ``taken`` (positions (k, 3), yaw (k,), pitch (k,)): the photos already taken, which
+    count towards the holes (``Views.prior``): a hole seen from one direction needs one more,
+    not a fresh point's views; the plan's certainty is then the holes' after both flights
+    (without ``taken``, the follow-up's alone). Holes that all candidate viewpoints in
     free, allowed airspace together would leave open (:func:`find_holes` over every one of
     them) are returned as ``unreachable``, not planned for; when that is every hole there is
     no plan."""
     holes = np.asarray(holes, bool)
     m = followup_mission(mission, used_restricted_m)
     site = prepare(m, progress, surface_mask=holes)
+    if taken is not None:
+        req = m.requirements
+        flown = views_for_poses(*taken, site.target.points, site.target.normals, site.occluder,
+                                m.camera, m.d_max_m, req.alpha_min_deg, req.alpha_max_deg)
+        site.views = replace(site.views, prior=taken_coverage(flown, req.views_per_point))
+        site.greedy = greedy_rewards(site.views, req.views_per_point)
     # A hole that every candidate viewpoint together would leave open cannot be closed.
     closable = ~find_holes(site.views, np.arange(site.views.n_views),
                            m.requirements.views_per_point, site.target.normals).mask

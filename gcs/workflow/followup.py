@@ -5,7 +5,8 @@
 it used) and the photos downloaded after it (DIR/photos/ by default: position from EXIF GPS,
 attitude from the sidecar or the drone's XMP gimbal angles), scores every target surface point
 from the photos *as taken* (:mod:`planning.plan.holes`), and plans a follow-up sortie over the
-holes (:func:`planning.pipeline.plan_followup`): OUT/plan.json like any plan (checked; upload
+holes (:func:`planning.pipeline.plan_followup`, the photos already taken counting towards them):
+OUT/plan.json like any plan (checked; upload
 and fly it as usual), OUT/holes.json (the counts by reason and part), OUT/holes.npz (per
 point). What no safe viewpoint can close is reported, never planned for.
 
@@ -114,7 +115,8 @@ def plan_followup(plan_dir: Path, out: Path, *, photo_dir: Path | None = None,
     unreachable = np.zeros(len(holes.mask), bool)
     if holes.mask.any():
         say("planning the follow-up")
-        fu = P.plan_followup(mission, holes.mask, used, budget_m=budget_m, progress=say)
+        fu = P.plan_followup(mission, holes.mask, used, budget_m=budget_m, progress=say,
+                             taken=(pos, yaw, pitch))
         result, unreachable = fu.result, fu.unreachable
         summary["unreachable"] = int(unreachable.sum())
         summary["unreachable_by_part"] = {

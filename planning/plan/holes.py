@@ -99,10 +99,21 @@ class Holes:
         }
 
 
+def taken_coverage(views: Views, views_per_point: int) -> np.ndarray:
+    """(J, segments) the best ``reward / views_per_point`` that all of ``views`` (photos already
+    taken) give per point and observation segment: the ``prior`` a follow-up's objective starts
+    from (:class:`planning.viewpoints.visibility.Views`)."""
+    cov = Coverage(views, views_per_point)
+    for i in range(views.n_views):
+        cov.add(i)
+    return cov.best.reshape(views.n_points, N_SEGMENTS)
+
+
 def find_holes(views: Views, selected: np.ndarray, views_per_point: int,
                normals: np.ndarray, min_directions: int = MIN_DIRECTIONS) -> Holes:
     """The holes of the views ``selected`` (indices into ``views``: the photos as taken) over
-    the target points whose outward ``normals`` are given (module docstring)."""
+    the target points whose outward ``normals`` are given (module docstring); directions that
+    earlier photos already give (``views.prior``) count with them."""
     if not 1 <= min_directions <= N_SEGMENTS:
         raise ValueError(f"min_directions {min_directions} outside 1..{N_SEGMENTS}")
     J = views.n_points
@@ -117,6 +128,9 @@ def find_holes(views: Views, selected: np.ndarray, views_per_point: int,
     usable = m & (views.reward > 0) & (views.seg < N_SEGMENTS)
     direction = np.zeros((J, N_SEGMENTS), bool)
     direction[views.sp[usable], views.seg[usable]] = True
+    if views.prior is not None:
+        direction |= np.asarray(views.prior)[:, :N_SEGMENTS] > 0
+        in_frame |= direction.any(axis=1)
     segments = direction.sum(axis=1)
     reason = np.full(J, COVERED, np.uint8)
     reason[segments < min_directions] = FEW_DIRECTIONS

@@ -44,7 +44,8 @@ class GreedyResult:
 
 
 class Coverage:
-    """Incremental state of the objective: R_j and the seen (point, segment) set H.
+    """Incremental state of the objective: R_j and the seen (point, segment) set H, empty or
+    from the photos already taken (``views.prior``).
 
     ``gain(i)`` is view i's marginal reward against the current state, ``add(i)`` takes it.
     Shared by the greedy (Algorithm 1) and the NBV baseline."""
@@ -61,6 +62,9 @@ class Coverage:
         self.ptr = np.searchsorted(self.vp, np.arange(n + 1))
         self.R = np.zeros(views.n_points)
         self.best = np.zeros(views.n_points * N_SEGMENTS)
+        if views.prior is not None:        # photos already taken (Views.prior)
+            self.best = np.asarray(views.prior, float)[:, :N_SEGMENTS].reshape(-1).copy()
+            self.R = self.best.reshape(views.n_points, N_SEGMENTS).sum(axis=1)
         self.n_views = n
 
     def upper_bounds(self) -> np.ndarray:
@@ -104,6 +108,10 @@ class SetObjective:
         self.ptr, self.key, self.a, self.vp = c.ptr, c.key, c.a, c.vp
         self.n_points = views.n_points
         self.n_views = views.n_views
+        # What the photos already taken give per (point, segment) key (Views.prior): every
+        # set's value starts from it.
+        self.prior = (c.best.copy() if views.prior is not None
+                      else np.zeros(self.n_points * N_SEGMENTS))
         # The same pairs sorted by (point, segment) key, for deltas over the touched keys.
         o = np.argsort(self.key, kind="stable")
         self._kv, self._ka = self.vp[o], self.a[o]
@@ -116,7 +124,7 @@ class SetObjective:
     def state(self, selected) -> "SetState":
         """The set's membership, best value per (point, segment) and R per point."""
         idx = self._pairs(selected)
-        best = np.zeros(self.n_points * N_SEGMENTS)
+        best = self.prior.copy()
         np.maximum.at(best, self.key[idx], self.a[idx])
         inside = np.zeros(self.n_views, bool)
         inside[np.asarray(selected, np.int64)] = True
@@ -148,7 +156,8 @@ class SetObjective:
         vals = np.where(st.inside[self._kv[g]], self._ka[g], 0.0)
         st.inside[add] = was
         st.inside[rem] = True
-        new_best = np.maximum.reduceat(vals, np.concatenate([[0], np.cumsum(n)[:-1]]))
+        new_best = np.maximum(np.maximum.reduceat(vals, np.concatenate([[0], np.cumsum(n)[:-1]])),
+                              self.prior[K])
         pts, inv = np.unique(K // N_SEGMENTS, return_inverse=True)
         dR = np.bincount(inv, weights=new_best - st.best[K], minlength=len(pts))
         R0 = st.R[pts]
@@ -181,8 +190,10 @@ class SetObjective:
         second[np.flatnonzero(has2)] = a[np.flatnonzero(has2) + 1]
         top = np.flatnonzero(first)
         pts = k[top] // N_SEGMENTS
-        R = np.bincount(pts, weights=a[top], minlength=self.n_points)
-        red = a[top] - second[top]
+        prior = self.prior[k[top]]
+        R = (self.prior.reshape(self.n_points, N_SEGMENTS).sum(axis=1)
+             + np.bincount(pts, weights=np.maximum(a[top] - prior, 0.0), minlength=self.n_points))
+        red = np.maximum(a[top] - np.maximum(second[top], prior), 0.0)
         loss = np.minimum(R[pts], 1.0) - np.minimum(R[pts] - red, 1.0)
         per_view = np.bincount(vp[top], weights=loss, minlength=len(self.ptr) - 1)
         return {int(i): float(per_view[i]) for i in np.unique(vp)}

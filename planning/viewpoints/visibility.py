@@ -37,7 +37,10 @@ class Views:
 
     vp, sp: (P,) int32 indices; dist_m, alpha_deg: (P,) float32; seg: (P,) int8 (0–5);
     reward: (P,) float64 = I_d · I_a (Eq. 4 summand); yaw_deg, pitch_deg: (I,) orientation;
-    n_views, n_points: I and J."""
+    n_views, n_points: I and J; ``prior`` (J, segments) or None: the best ``reward /
+    views_per_point`` per (point, observation segment) that photos already taken give (a
+    follow-up flight's earlier photos): every objective over these views starts from it
+    (:class:`planning.tour.rewards.Coverage`)."""
 
     vp: np.ndarray
     sp: np.ndarray
@@ -49,6 +52,7 @@ class Views:
     pitch_deg: np.ndarray
     n_views: int
     n_points: int
+    prior: np.ndarray | None = None
 
     def matrix(self, values: np.ndarray | None = None) -> csr_matrix:
         """(I, J) sparse matrix of ``values`` (default 1 = visibility U)."""
@@ -59,7 +63,7 @@ class Views:
         """The pairs where ``keep`` ((P,) bool or indices); orientations and sizes as they are."""
         return Views(self.vp[keep], self.sp[keep], self.dist_m[keep], self.alpha_deg[keep],
                      self.seg[keep], self.reward[keep], self.yaw_deg, self.pitch_deg,
-                     self.n_views, self.n_points)
+                     self.n_views, self.n_points, self.prior)
 
 
 def make_occluder(vertices: np.ndarray, triangles: np.ndarray):

@@ -87,15 +87,24 @@ def test_a_followup_flies_back_to_the_facade_whose_photos_are_missing(west_gap):
     west_part = x < x.min() + 0.5 * (x.max() - x.min())
     assert lost.sum() > 100 and (holes.part[lost] == H.WEST).mean() > 0.5
     assert west_part[lost].mean() > 0.85
-    out = plan_followup(mission, lost, {})
+    kept = np.flatnonzero(site.viewpoints.positions_enu[:, 0] >= x.min())   # the flight's
+    taken = (site.viewpoints.positions_enu[kept], site.views.yaw_deg[kept],
+             site.views.pitch_deg[kept])
+    out = plan_followup(mission, lost, {}, taken=taken)
     assert out.result.plan["followup"]["holes"] == int(lost.sum())
+    assert out.result.site.views.prior is not None          # the flight's photos count
     assert not (out.unreachable & ~lost).any()                  # only holes are reported
     traj = out.result.trajectory
     caps = traj.positions[traj.capture]
-    # It goes back to the west and nowhere else: no photo east of the building's west 60 %.
-    assert (caps[:, 0] < x.min() + 0.6 * (x.max() - x.min())).all(), caps[:, 0] - x.min()
-    # Scored on the holes it was planned for (its site's target is the holes), it closes
-    # nearly all it can, and none of those it reported as unreachable.
+    # It goes back to the west and not round to the east, where nothing was lost: most
+    # photos west of the building's middle, none east of its east wall (oblique views of the
+    # roof's west slope and of the north and south façades' west ends come from above and
+    # beside the building).
+    assert (caps[:, 0] < x.min() + 0.5 * (x.max() - x.min())).mean() > 0.8
+    assert (caps[:, 0] < x.max()).all(), np.sort(caps[:, 0] - x.max())[-3:]
+    # Scored on the holes it was planned for (its site's target is the holes, its views start
+    # from the flight's photos), it closes nearly all it can, and none of those it reported
+    # as unreachable.
     fsite, sub = out.result.site, np.flatnonzero(lost)
     assert np.array_equal(fsite.target.points, site.target.points[sub])
     fu = H.find_holes(*trajectory_views(fsite, traj), mission.requirements.views_per_point,

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from planning.viewpoints.heuristics import (SEG_DISCARDED, SEG_FRONTAL, angle_reward, distance_reward,
+from planning.viewpoints.heuristics import (N_SEGMENTS, SEG_DISCARDED, SEG_FRONTAL, angle_reward,
+                                            distance_reward,
                                  observation_segments)
 from planning.plan.quality import reconstructability
 from planning.tour.rewards import SetObjective, greedy_rewards, naive_greedy_rewards
@@ -114,3 +115,51 @@ def test_set_objective_deltas_and_removal_losses_match_the_definition(seed):
             assert f.gain(st, int(i)) == pytest.approx(
                 reconstructability(v, np.append(s, i), 3) - full, abs=1e-9)
     assert f.value([]) == 0.0
+
+
+def _f_with_prior(v: Views, prior: np.ndarray, s, vpp: int) -> float:
+    """The definition, by brute force: per point, the best of the photos already taken
+    (``prior``) and of the views in S per observation segment, summed and capped at 1."""
+    best = prior.copy()
+    for k in np.flatnonzero(np.isin(v.vp, np.asarray(s, np.int64))):
+        if v.seg[k] < N_SEGMENTS and v.reward[k] > 0:
+            j, g = v.sp[k], v.seg[k]
+            best[j, g] = max(best[j, g], v.reward[k] / vpp)
+    return float(np.minimum(best.sum(axis=1), 1.0).sum())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_photos_already_taken_count_in_every_objective(seed):
+    """A follow-up flight's earlier photos (Views.prior): Coverage (greedy, quality) and
+    SetObjective (the tour's true objective: value, gain, delta, removal losses) all start
+    from them, exactly as the definition says."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(300 + seed)
+    v = random_views(rng)
+    prior = np.where(rng.random((v.n_points, N_SEGMENTS)) < 0.3,
+                     rng.random((v.n_points, N_SEGMENTS)) / 3, 0.0)
+    vp = replace(v, prior=prior)
+    f = SetObjective(vp, 3)
+    assert _f_with_prior(v, prior, [], 3) > 0
+    assert f.value([]) == pytest.approx(_f_with_prior(v, prior, [], 3))
+    for _ in range(4):
+        s = rng.choice(v.n_views, size=int(rng.integers(2, v.n_views)), replace=False)
+        full = _f_with_prior(v, prior, s, 3)
+        assert f.value(s) == pytest.approx(full)
+        assert reconstructability(vp, s, 3) == pytest.approx(full)
+        loss = f.removal_losses(s)
+        for i in s:
+            assert loss.get(int(i), 0.0) == pytest.approx(
+                full - _f_with_prior(v, prior, s[s != i], 3), abs=1e-9)
+        st = f.state(s)
+        gone, new = s[:2], np.setdiff1d(np.arange(v.n_views), s)[:2]
+        assert st.value + f.delta(st, gone, new) == pytest.approx(
+            _f_with_prior(v, prior, np.concatenate([s[2:], new]), 3), abs=1e-9)
+        for i in new:
+            assert f.gain(st, int(i)) == pytest.approx(
+                _f_with_prior(v, prior, np.append(s, i), 3) - full, abs=1e-9)
+    # The greedy's rewards are gains over the prior: they add up to f(all) − f(prior).
+    g = greedy_rewards(vp, 3)
+    assert g.reward.sum() == pytest.approx(_f_with_prior(v, prior, np.arange(v.n_views), 3)
+                                           - _f_with_prior(v, prior, [], 3))
