@@ -46,8 +46,15 @@ def test_terminating_the_app_leaves_no_process_behind(tmp_path, sig):
     proc = _start(tmp_path)
     children = []
     try:
-        children = psutil.Process(proc.pid).children(recursive=True)
-        assert children, "the app runs its CPU work in worker processes"
+        # The worker pool and the 3D view's meshcat server (started as the site loads).
+        t0 = time.time()
+        while time.time() - t0 < 60:
+            children = psutil.Process(proc.pid).children(recursive=True)
+            if any("meshcat" in " ".join(c.cmdline()) for c in children):
+                break
+            time.sleep(0.5)
+        names = [" ".join(c.cmdline()) for c in children]
+        assert any("meshcat" in n for n in names) and any("multiprocessing" in n for n in names)
         proc.send_signal(sig)
         assert proc.wait(60) == 0
         gone, alive = psutil.wait_procs(children, timeout=15)
