@@ -20,6 +20,13 @@ printed at start (``?token=`` once, which sets a cookie, or the ``X-GCS-Token`` 
 are served only from the app's static folder and from inside the site folder
 (:meth:`.site.Site.file`); requests never reach a shell; the vehicle is commanded only through
 the routes below (connect, upload, fly, the four actions, download).
+
+Bad input (:mod:`.api`): every POST body is validated by its endpoint's model before anything
+runs, and one middleware (:func:`_boundary`) turns what a request can get wrong into one JSON
+error body — 400 for the body or a value the mission loader or the link refuses, 404 for a plan
+or file name not in the site folder, 409 while a job runs — and anything else into a 500 that
+is logged with its traceback (a bug of ours). A refused request leaves the site folder as it
+was.
 """
 
 from __future__ import annotations
@@ -40,12 +47,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from aiohttp import WSMsgType, web
+from pydantic import ValidationError
 
 from planning.errors import InputError, PlanningError
+from planning.io_util import read_text, write_bytes
 
 from ..errors import LinkError
-from . import jobs
-from .site import FIELDS, Site, field_of, form_text
+from . import api, jobs
+from .site import FIELDS, PLANS, Site, field_of, form_text
 from .vehicle import ACTIONS, DEFAULT_URL, VehicleSession
 from .view3d import View3D
 
@@ -236,14 +245,25 @@ class App:
         if self.job is not None or self._launching:
             what = (f"{self.job.kind} {self.job.name!r} is running ({self.job.stage})"
                     if self.job else "a job is starting")
-            raise LinkError(f"{what}; wait for it or cancel it")
+            raise api.Busy(f"{what}; wait for it or cancel it")
+
+    def known_plan(self, name: str) -> Path:
+        """SITE/plans/NAME of a plan that exists; :class:`.api.UnknownName` (404) otherwise,
+        also for a name that would leave the site folder."""
+        try:
+            d = self.site.plan_dir(name)
+        except InputError:
+            d = None
+        if d is None or not (d / "plan.json").is_file():
+            plans = sorted(p.parent.name for p in (self.site.root / PLANS).glob("*/plan.json"))
+            raise api.UnknownName(f"no plan {name!r} in {self.site.root / PLANS}; plans: "
+                                  + (", ".join(plans) or "none yet"), key="name")
+        return d
 
     async def start_plan(self, form: dict, planner: str) -> str:
+        """Save ``form``, then plan it with ``planner`` (:data:`.api.PLANNERS`) in a process of
+        its own; returns the plan's name."""
         self._refuse_if_busy()
-        from planning.pipeline import PLANNERS
-        if planner not in PLANNERS:
-            raise InputError(f"unknown planner {planner!r}; allowed: {', '.join(PLANNERS)}",
-                             key="planner")
         # Writing the mission files and spawning the planner take a while on a busy machine
         # (0.8 s seen at the page): off the loop, so telemetry keeps flowing.
         self._launching = True
@@ -274,23 +294,27 @@ class App:
         return name, out, p, q
 
     # -- exploration ---------------------------------------------------------------------------
-    async def explore_plan(self, form: dict, options: dict) -> dict:
-        """``gcs explore-plan`` over the form's mission into plans/explore[-N]/, selected."""
+    async def explore_plan(self, form: dict, options: api.ExploreOptions) -> dict:
+        """``gcs explore-plan`` over the form's mission into plans/explore[-N]/, selected.
+        Refused by the planner (an altitude above the vehicle's ceiling, ...), it leaves
+        SITE/mission.toml as it was."""
         self._refuse_if_busy()
         if self.vehicle.op is not None and not self.vehicle.op.done():
-            raise LinkError(f"{self.vehicle.op_name} in progress; plan the exploration after it")
-        opts = _explore_options(options)
+            raise api.Busy(f"{self.vehicle.op_name} in progress; plan the exploration after it")
+        o = options
         self._launching = True
         try:
-            await asyncio.to_thread(self.site.save, form)
-            name = self.site.new_plan_name("explore", 0.0)
-            out = self.site.plan_dir(name)
-            try:
-                summary = await self.run_cpu(jobs.explore_plan, str(self.site.mission_path),
-                                             str(out), *opts)
-            except BaseException:
-                shutil.rmtree(out, ignore_errors=True)
-                raise
+            with self._mission_restored_on_error():
+                await asyncio.to_thread(self.site.save, form)
+                name = self.site.new_plan_name("explore", 0.0)
+                out = self.site.plan_dir(name)
+                try:
+                    summary = await self.run_cpu(
+                        jobs.explore_plan, str(self.site.mission_path), str(out), o.altitude_m,
+                        o.front_overlap, o.side_overlap, o.half_size_m)
+                except BaseException:
+                    shutil.rmtree(out, ignore_errors=True)
+                    raise
         finally:
             self._launching = False
         self.site.select(name)
@@ -299,16 +323,33 @@ class App:
         self.publish(msg)
         return msg
 
+    @contextlib.contextmanager
+    def _mission_restored_on_error(self):
+        """SITE/mission.toml (bytes and mode) and the form's values as they were, when the
+        block raises: a refused request changes nothing in the site folder."""
+        path, site = self.site.mission_path, self.site
+        st = path.stat() if path.exists() else None
+        before = path.read_bytes() if st else None
+        kept = site.mission, site.values
+        try:
+            yield
+        except BaseException:
+            site.mission, site.values = kept
+            if before is None:
+                path.unlink(missing_ok=True)
+            elif not path.exists() or path.read_bytes() != before:
+                write_bytes(path, before)
+                path.chmod(st.st_mode & 0o7777)
+            raise
+
     def start_proxy(self, name: str, labels_from_render: bool, cell_m: float) -> str:
         """``gcs proxy plans/NAME/photos --out plans/NAME/proxy.ply`` in its own process."""
         self._refuse_if_busy()
-        d = self.site.plan_dir(name)
+        d = self.known_plan(name)
         photos = d / "photos"
         if not photos.is_dir():
             raise InputError("no photos downloaded for this plan yet; fly it, then Download",
                              source=str(photos))
-        if not 0.05 <= cell_m <= 10.0:
-            raise InputError(f"{cell_m} out of range; allowed 0.05 .. 10 m", key="cell")
         ctx = mp.get_context("spawn")
         q = ctx.Queue()
         out = d / "proxy.ply"
@@ -387,32 +428,24 @@ class App:
         await self.vehicle.check_home_distance()
 
     def plan_geometry(self, name: str) -> dict:
-        import json
-        plan = json.loads((self.site.plan_dir(name) / "plan.json").read_text())
-        return {"name": name, "waypoints": [
-            {"enu_m": w["enu_m"], "capture": w["capture"], "yaw_deg": w["yaw_deg"],
-             "kind": w["kind"]} for w in plan["waypoints"]],
-            "zones": plan.get("zones", {}), "home": plan.get("vehicle", {}).get("home_enu_m"),
-            "metrics": plan["metrics"], "planner": plan.get("planner"),
-            "lambda": plan.get("lambda"), "safety": plan.get("safety"),
-            "exploration": plan.get("exploration"),
-            "photos": (self.site.plan_dir(name) / "photos").is_dir(),
-            "proxy": (self.site.plan_dir(name) / "proxy.ply").exists()}
-
-
-def _explore_options(o: dict) -> tuple:
-    """(altitude_m, front_overlap, side_overlap, half_size_m) from the page's text; blank is
-    the CLI's default. Ranges are the planner's own (exploration_plan raises naming them)."""
-    def num(key, default):
-        text = str(o.get(key, "") or "").strip()
-        if not text:
-            return default
+        """What the map draws of plan ``name``: waypoints, zones, home, metrics."""
+        d = self.known_plan(name)
+        path = d / "plan.json"
         try:
-            return float(text)
-        except ValueError:
-            raise InputError(f"{text!r} is not a number", key=key) from None
-    return (num("altitude_m", None), num("front_overlap", 0.8), num("side_overlap", 0.7),
-            num("half_size_m", None))
+            plan = json.loads(read_text(path, "plan.json"))
+            return {"name": name, "waypoints": [
+                {"enu_m": w["enu_m"], "capture": w["capture"], "yaw_deg": w["yaw_deg"],
+                 "kind": w["kind"]} for w in plan["waypoints"]],
+                "zones": plan.get("zones", {}),
+                "home": plan.get("vehicle", {}).get("home_enu_m"),
+                "metrics": plan["metrics"], "planner": plan.get("planner"),
+                "lambda": plan.get("lambda"), "safety": plan.get("safety"),
+                "exploration": plan.get("exploration"),
+                "photos": (d / "photos").is_dir(), "proxy": (d / "proxy.ply").exists()}
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
+            # A plan.json edited or cut short by hand: the site folder's input, not our bug.
+            raise InputError(f"not a plan.json as gcs plan writes it ({type(exc).__name__}: "
+                             f"{exc}); plan it again", source=str(path)) from None
 
 
 # ------------------------------------------------------------------------------------ routes
@@ -438,6 +471,8 @@ def _json(body, status: int = 200) -> web.Response:
 
 
 def _json_error(exc: Exception, status: int = 400) -> web.Response:
+    """PlanningError / LinkError as the error body: its message, and the field its key names
+    (the form's key for the mission loader's errors, so the page shows it under that field)."""
     body = {"error": str(exc)}
     key = getattr(exc, "key", None)
     if key:
@@ -445,29 +480,58 @@ def _json_error(exc: Exception, status: int = 400) -> web.Response:
     return _json(body, status=status)
 
 
-def _security(core: App):
-    """The middleware around every route: the token (when the app binds beyond localhost: 403
-    without it, a cookie once it came in the query), and PlanningError / LinkError as a JSON
-    error (409 when a job is running, else 400)."""
+def _boundary(core: App):
+    """The middleware around every route, the API's one error boundary (as ``gcs.cli``'s is
+    the command line's): the token first (when the app binds beyond localhost: 403 without it,
+    a cookie once it came in the query), then what the handler raised —
+
+    - a body its model refuses (:func:`.api.validation_error`): 400 naming the field and what
+      is allowed;
+    - :class:`.api.UnknownName`: 404; :class:`.api.Busy` (a job or a vehicle operation runs):
+      409; any other PlanningError / LinkError: 400; each with its message and the field of
+      its key;
+    - an HTTP error of aiohttp's (no such route 404, wrong method 405, body too large 413)
+      under ``/api/``: the same status with a JSON error body;
+    - anything else is a bug of ours: 500, logged with its traceback.
+    """
     @web.middleware
-    async def security(request: web.Request, handler):
+    async def boundary(request: web.Request, handler):
         if core.token is not None:
             given = (request.query.get("token") or request.headers.get("X-GCS-Token")
                      or request.cookies.get("gcs_token") or "")
-            if not hmac.compare_digest(given, core.token):
+            if not hmac.compare_digest(given.encode(errors="replace"), core.token.encode()):
                 return web.Response(status=403, text="token required (printed by gcs app)")
         try:
             resp = await handler(request)
+        except ValidationError as exc:
+            resp = _json(api.validation_error(exc), status=400)
+        except api.UnknownName as exc:
+            resp = _json_error(exc, 404)
+        except api.Busy as exc:
+            resp = _json_error(exc, 409)
         except (PlanningError, LinkError) as exc:
-            return _json_error(exc, 409 if "running" in str(exc) else 400)
+            resp = _json_error(exc, 400)
+        except web.HTTPException as exc:
+            if not request.path.startswith("/api/") or exc.status < 400:
+                raise
+            resp = _json({"error": exc.text or exc.reason}, status=exc.status)
+            if "Allow" in exc.headers:
+                resp.headers["Allow"] = exc.headers["Allow"]
+        except Exception as exc:
+            if request.writer is not None and request.writer.output_size > 0:
+                raise                   # a websocket's answer is under way: aiohttp logs it
+            log.exception("internal error on %s %s", request.method, request.path)
+            resp = _json({"error": f"internal error ({type(exc).__name__}: {exc}); this is a "
+                                   "bug of the app, the app's log has its traceback"},
+                         status=500)
         if core.token is not None and request.query.get("token"):
             resp.set_cookie("gcs_token", core.token, httponly=True, samesite="Strict")
         return resp
-    return security
+    return boundary
 
 
 def _page_routes(core: App, routes: web.RouteTableDef) -> None:
-    """The page, the app's state, the map raster."""
+    """The page, the app's state, the map raster, the API's description."""
     @routes.get("/")
     async def index(request):
         return web.FileResponse(STATIC / "index.html")
@@ -482,28 +546,28 @@ def _page_routes(core: App, routes: web.RouteTableDef) -> None:
             return _json({"error": "the site is still loading"}, status=503)
         return _json(core.raster)
 
+    @routes.get("/api/schema")
+    async def schema(request):
+        return _json(api.schema())
+
 
 def _site_routes(core: App, routes: web.RouteTableDef) -> None:
     """The target (a click on the map or a pick in 3D) and the mission form."""
     @routes.post("/api/target")
     async def target(request):
-        body = await request.json()
-        x, y = float(body["x"]), float(body["y"])
-        if body.get("z") is not None:               # a pick in 3D: the point itself
-            z = float(body["z"])
-            if not all(map(math.isfinite, (x, y, z))):
-                raise InputError(f"[{x}, {y}, {z}] is not a point", key="target.seed_enu_m")
-            seed = [round(x, 2), round(y, 2), round(z, 2)]
+        b = await api.read(request)
+        if b.z is not None:                         # a pick in 3D: the point itself
+            seed = [round(b.x, 2), round(b.y, 2), round(b.z, 2)]
         else:                                       # a click on the map: the top there
-            seed = await core.run_cpu(jobs.seed_at, str(core.site.proxy_path), x, y)
+            seed = await core.run_cpu(jobs.seed_at, str(core.site.proxy_path), b.x, b.y)
         return _json(await core._target(seed))
 
     @routes.post("/api/mission")
     async def mission(request):
-        body = await request.json()
-        core.site.save(body["form"])
+        b = await api.read(request)
+        core.site.save(b.form)
         return _json({"ok": True, "path": str(core.site.mission_path),
-                                  "form": form_text(core.site.values)})
+                      "form": form_text(core.site.values)})
 
 
 def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
@@ -511,12 +575,13 @@ def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
     the one selected for flight."""
     @routes.post("/api/plan")
     async def plan(request):
-        body = await request.json()
-        name = await core.start_plan(body["form"], body.get("planner", "global"))
+        b = await api.read(request)
+        name = await core.start_plan(b.form, b.planner)
         return _json({"ok": True, "name": name})
 
     @routes.post("/api/plan/cancel")
     async def cancel(request):
+        await api.read(request)
         if core.job is None:
             raise LinkError("no plan is running")
         core._kill_job()
@@ -524,17 +589,13 @@ def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
 
     @routes.post("/api/explore/plan")
     async def explore_plan(request):
-        body = await request.json()
-        return _json(await core.explore_plan(body["form"], body.get("options", {})))
+        b = await api.read(request)
+        return _json(await core.explore_plan(b.form, b.options))
 
     @routes.post("/api/explore/proxy")
     async def explore_proxy(request):
-        body = await request.json()
-        try:
-            cell = float(body.get("cell_m", 0.5))
-        except (TypeError, ValueError):
-            raise InputError(f"{body.get('cell_m')!r} is not a number", key="cell") from None
-        name = core.start_proxy(str(body["name"]), bool(body.get("labels_from_render")), cell)
+        b = await api.read(request)
+        name = core.start_proxy(b.name, b.labels_from_render, b.cell_m)
         return _json({"ok": True, "name": name})
 
     @routes.get("/api/plans/{name}")
@@ -543,9 +604,10 @@ def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
 
     @routes.post("/api/select")
     async def select(request):
-        name = (await request.json())["name"]
+        name = (await api.read(request)).name
+        core.known_plan(name)
         if core.vehicle.op is not None and not core.vehicle.op.done():
-            raise LinkError(f"{core.vehicle.op_name} in progress; select after it")
+            raise api.Busy(f"{core.vehicle.op_name} in progress; select after it")
         core.site.select(name)
         await core._select(name)
         return _json({"ok": True, "selected": name})
@@ -556,40 +618,44 @@ def _vehicle_routes(core: App, routes: web.RouteTableDef) -> None:
     actions); ``{op}`` comes after connect and disconnect, which it would match too."""
     @routes.post("/api/vehicle/connect")
     async def connect(request):
-        core.vehicle.connect((await request.json()).get("url") or core.vehicle_url)
+        core.vehicle.connect((await api.read(request)).url or core.vehicle_url)
         return _json({"ok": True})
 
     @routes.post("/api/vehicle/disconnect")
     async def disconnect(request):
+        await api.read(request)
         await core.vehicle.disconnect()
         return _json({"ok": True})
 
     @routes.post("/api/vehicle/{op}")
     async def vehicle_op(request):
         op = request.match_info["op"]
+        b = await api.read(request)                 # an op without a model: 404
         v = core.vehicle
-        body = await request.json() if request.can_read_body else {}
-        unchecked = bool(body.get("accept_unchecked"))
         if op == "upload":
-            v.start_upload(unchecked)
+            v.start_upload(b.accept_unchecked)
         elif op == "fly":
-            v.start_fly(unchecked)
+            v.start_fly(b.accept_unchecked)
         elif op == "download":
             v.start_download()
-        elif op in ACTIONS:
+        else:                                       # one of ACTIONS (api.ENDPOINTS has no other)
             return _json({"ok": await v.action(op)})
-        else:
-            raise web.HTTPNotFound()
         return _json({"ok": True})
 
 
 def _file_routes(core: App, routes: web.RouteTableDef) -> None:
-    """Files from inside the site folder only (:meth:`.site.Site.file` refuses the rest)."""
+    """Files from inside the site folder only (:meth:`.site.Site.file` refuses the rest): a
+    path that is not a file there, or leaves the site folder, is 404."""
     @routes.get("/site/{path:.*}")
     async def site_file(request):
-        p = core.site.file(request.match_info["path"])
-        if not p.is_file():
-            raise web.HTTPNotFound()
+        rel = request.match_info["path"]
+        try:
+            p = core.site.file(rel)
+        except (InputError, ValueError):            # ValueError: a NUL in the path
+            p = None
+        if p is None or not p.is_file():
+            raise api.UnknownName(f"no file {rel!r} in the site folder {core.site.root}",
+                                  key="path")
         return web.FileResponse(p)
 
 
@@ -664,7 +730,7 @@ def make_app(core: App) -> web.Application:
     routes = web.RouteTableDef()
     for group in ROUTE_GROUPS:
         group(core, routes)
-    app = web.Application(middlewares=[_security(core)], client_max_size=1 << 20)
+    app = web.Application(middlewares=[_boundary(core)], client_max_size=1 << 20)
     app.add_routes(routes)
     app.router.add_static("/static", STATIC, follow_symlinks=False)
     app.router.add_static("/meshcat", MESHCAT_VIEWER, follow_symlinks=False)

@@ -65,6 +65,7 @@ function readHome() {
 
 function clearErrors() {
   for (const e of document.querySelectorAll(".err")) e.textContent = "";
+  for (const e of document.querySelectorAll(".invalid")) e.classList.remove("invalid");
   $("form-msg").textContent = "";
 }
 
@@ -73,6 +74,27 @@ function showFormError(res) {
   if (el) el.textContent = res.error;
   $("form-msg").textContent = res.error;
   $("form-msg").className = "bad";
+}
+
+// An error answer ({error, field}) beside the control that sent the request: under the form
+// field it names (the mission loader's key) or else in `msgId` beside the button; the input it
+// names (a form field, or one marked data-field="options.altitude_m" etc.) outlined; the log.
+function showError(res, msgId) {
+  if (res.field && $(`err-${res.field}`)) showFormError(res);
+  else if (msgId) { $(msgId).className = "bad"; $(msgId).textContent = res.error; }
+  const input = res.field && ($(`f-${res.field}`) || document.querySelector(`[data-field="${CSS.escape(res.field)}"]`));
+  if (input) input.classList.add("invalid");
+  logLine(res.error, "bad");
+}
+
+function unmark(...ids) { for (const id of ids) $(id).classList.remove("invalid"); }
+
+// A number field's text as the API takes it: blank is left out (the default), a number is sent
+// as one, anything else as typed (the app answers with what is allowed).
+function numberOrText(text) {
+  const t = text.trim();
+  if (t === "") return undefined;
+  return Number.isFinite(Number(t)) ? Number(t) : t;
 }
 
 // ------------------------------------------------------------------ target
@@ -151,8 +173,9 @@ function renderPlans() {
     const b = document.createElement("button");
     b.textContent = "select"; b.type = "button"; b.className = "select-btn";
     b.onclick = async () => {
+      $("plan-msg").textContent = "";
       const r = await api("/api/select", { name: p.name });
-      if (r.error) logLine(r.error, "bad"); else { state.selected = p.name; await showPlan(p.name); renderPlans(); }
+      if (r.error) showError(r, "plan-msg"); else { state.selected = p.name; await showPlan(p.name); renderPlans(); }
     };
     td.append(b);
     if (p.report) { const a = document.createElement("a"); a.href = `/site/plans/${p.name}/report.html`; a.target = "_blank"; a.textContent = " report"; td.append(a); }
@@ -190,35 +213,37 @@ $("plan-btn").onclick = async () => {
   clearErrors();
   const r = await api("/api/plan", { form: formValues(), planner: $("planner").value });
   $("plan-msg").textContent = "";
-  if (r.error) { if (r.field) showFormError(r); else $("plan-msg").textContent = r.error; logLine(r.error, "bad"); return; }
+  if (r.error) { showError(r, "plan-msg"); return; }
   $("plan-progress").className = ""; $("plan-progress").textContent = `planning ${r.name}…`;
 };
-$("cancel-btn").onclick = async () => { const r = await api("/api/plan/cancel", {}); if (r.error) logLine(r.error, "bad"); };
+const cancelJob = (msgId) => async () => { const r = await api("/api/plan/cancel", {}); if (r.error) showError(r, msgId); };
+$("cancel-btn").onclick = cancelJob("plan-msg");
 
 // ------------------------------------------------------------------ exploration
 $("explore-btn").onclick = async () => {
   clearErrors();
   const options = {};
-  for (const k of ["altitude_m", "half_size_m", "front_overlap", "side_overlap"]) options[k] = $(`x-${k}`).value;
+  for (const k of ["altitude_m", "half_size_m", "front_overlap", "side_overlap"]) options[k] = numberOrText($(`x-${k}`).value);
   $("explore-msg").className = ""; $("explore-msg").textContent = "planning the survey…";
   delete $("explore-msg").dataset.name;
   const r = await api("/api/explore/plan", { form: formValues(), options });
   if (r.error) {
-    if (r.field && $(`err-${r.field}`)) showFormError(r);
-    $("explore-msg").className = "bad"; $("explore-msg").textContent = r.error; logLine(r.error, "bad");
+    showError(r, "explore-msg");
+    $("explore-msg").className = "bad"; $("explore-msg").textContent = r.error;
   }
 };
 $("proxy-btn").onclick = async () => {
+  unmark("proxy-cell", "proxy-labels");
   $("proxy-progress").className = "";
   for (const k of ["done", "stage", "cancelled", "error"]) delete $("proxy-progress").dataset[k];
-  const r = await api("/api/explore/proxy", { name: state.selected, labels_from_render: $("proxy-labels").value === "render", cell_m: $("proxy-cell").value });
-  if (r.error) { $("proxy-progress").className = "bad"; $("proxy-progress").textContent = r.error; $("proxy-progress").dataset.error = "1"; logLine(r.error, "bad"); }
+  const r = await api("/api/explore/proxy", { name: state.selected, labels_from_render: $("proxy-labels").value === "render", cell_m: numberOrText($("proxy-cell").value) });
+  if (r.error) { showError(r, "proxy-progress"); $("proxy-progress").dataset.error = "1"; }
 };
-$("proxy-cancel-btn").onclick = $("cancel-btn").onclick;
+$("proxy-cancel-btn").onclick = cancelJob("proxy-progress");
 $("save-btn").onclick = async () => {
   clearErrors();
   const r = await api("/api/mission", { form: formValues() });
-  if (r.error) { showFormError(r); logLine(r.error, "bad"); return; }
+  if (r.error) { showError(r, "form-msg"); return; }
   $("form-msg").className = "good"; $("form-msg").textContent = `saved ${r.path}`;
 };
 
@@ -237,10 +262,15 @@ function renderGates(gates) {
 function confirmed(what) { return window.confirm(what); }
 
 $("connect-btn").onclick = async () => {
+  unmark("url"); $("vehicle-msg").textContent = "";
   const r = await api("/api/vehicle/connect", { url: $("url").value });
-  if (r.error) logLine(r.error, "bad"); else logLine(`connecting to ${$("url").value}`);
+  if (r.error) showError(r, "vehicle-msg"); else logLine(`connecting to ${$("url").value}`);
 };
-$("disconnect-btn").onclick = async () => { const r = await api("/api/vehicle/disconnect", {}); if (r.error) logLine(r.error, "bad"); };
+$("disconnect-btn").onclick = async () => {
+  $("vehicle-msg").textContent = "";
+  const r = await api("/api/vehicle/disconnect", {});
+  if (r.error) showError(r, "vehicle-msg");
+};
 // An exploration survey planned before the site has a proxy is "not checked": the app flies it
 // only when the operator confirms that the airspace over the survey is clear at its altitude.
 function uncheckedExploration() {
@@ -249,11 +279,14 @@ function uncheckedExploration() {
   const r = g.safety.reasons || [];
   return r.length && r.every((x) => x.startsWith("not checked")) ? r.join("; ") : null;
 }
-const ops = { "upload-btn": ["upload", null], "fly-btn": ["fly", "Arm and fly the selected plan?"],
-  "hold-btn": ["hold", "Pause (hold position)?"], "resume-btn": ["resume", "Resume the mission?"],
-  "rtl-btn": ["rtl", "Return to launch?"], "land-btn": ["land", "Land here, now?"],
-  "download-btn": ["download", null] };
-for (const [id, [op, ask]] of Object.entries(ops)) {
+// Button: [operation, confirmation asked first, where its refusal is shown].
+const ops = { "upload-btn": ["upload", null, "upload-msg"],
+  "fly-btn": ["fly", "Arm and fly the selected plan?", "flight-msg"],
+  "hold-btn": ["hold", "Pause (hold position)?", "flight-msg"],
+  "resume-btn": ["resume", "Resume the mission?", "flight-msg"],
+  "rtl-btn": ["rtl", "Return to launch?", "flight-msg"], "land-btn": ["land", "Land here, now?", "flight-msg"],
+  "download-btn": ["download", null, "download-msg"] };
+for (const [id, [op, ask, msgId]] of Object.entries(ops)) {
   $(id).onclick = async () => {
     if (ask && !confirmed(ask)) return;
     const body = {};
@@ -266,8 +299,10 @@ for (const [id, [op, ask]] of Object.entries(ops)) {
     // A new upload or flight: nothing on the page may still show the last one's end.
     if (op === "upload") { delete $("upload-msg").dataset.verified; $("upload-msg").textContent = ""; $("upload-progress").value = 0; }
     if (op === "fly") { for (const k of ["complete", "current", "total"]) delete $("tel-item").dataset[k]; }
+    $(msgId).className = "";
+    if (msgId === "flight-msg") $("flight-msg").textContent = "";
     const r = await api(`/api/vehicle/${op}`, body);
-    if (r.error) logLine(`${op}: ${r.error}`, "bad"); else logLine(`${op} sent${r.ok === false ? " (refused)" : ""}`);
+    if (r.error) showError({ ...r, error: `${op}: ${r.error}` }, msgId); else logLine(`${op} sent${r.ok === false ? " (refused)" : ""}`);
   };
 }
 
