@@ -68,6 +68,12 @@ def _axis(lo: float, hi: float, footprint: float, spacing: float) -> np.ndarray:
     return np.linspace(a, b, n)
 
 
+# More photos than this is not an exploration (hours of flight, a proxy no laptop builds in
+# the field): a typo in the altitude or the area. Refused before the grid is built (2 m over a
+# 2 km square would be 7.6e8 positions).
+MAX_SURVEY_PHOTOS = 5000
+
+
 def survey_grid(area_min_xy, area_max_xy, camera, altitude_m: float,
                 front_overlap: float = DEFAULT_FRONT_OVERLAP,
                 side_overlap: float = DEFAULT_SIDE_OVERLAP) -> SurveyGrid:
@@ -84,6 +90,12 @@ def survey_grid(area_min_xy, area_max_xy, camera, altitude_m: float,
     h = w * camera.image_height_px / camera.image_width_px   # square pixels (camera.py)
     xs = _axis(lo[0], hi[0], w, w * (1 - side_overlap))
     ys = _axis(lo[1], hi[1], h, h * (1 - front_overlap))
+    if len(xs) * len(ys) > MAX_SURVEY_PHOTOS:
+        raise InputError(f"the survey would take {len(xs) * len(ys):,} photos (footprint "
+                         f"{w:.1f} x {h:.1f} m at {altitude_m:g} m over "
+                         f"{hi[0] - lo[0]:.0f} x {hi[1] - lo[1]:.0f} m); allowed at most "
+                         f"{MAX_SURVEY_PHOTOS:,}: fly higher or survey a smaller area",
+                         key="altitude_m")
     sx = float(xs[1] - xs[0]) if len(xs) > 1 else w
     sy = float(ys[1] - ys[0]) if len(ys) > 1 else h
     pos = []

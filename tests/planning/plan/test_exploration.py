@@ -100,6 +100,13 @@ def test_altitude_against_vehicle_limits(tmp_path):
         exploration_plan(low, *default_area(low), altitude_m=1.0)
     with pytest.raises(InputError, match="overlap"):
         exploration_plan(low, *default_area(low), front_overlap=0.99)
+    # A typo's survey (2 m over a 2 km square, 94 % overlaps: 7.6e8 photos) is refused before
+    # the grid is built (building it would take the CPU for minutes), naming the count and the
+    # remedy.
+    with pytest.raises(InputError, match=r"altitude_m: the survey would take 760,151,439 photos"
+                                         r".*allowed at most 5,000: fly higher"):
+        exploration_plan(low, (-1000.0, -1000.0), (1000.0, 1000.0), altitude_m=2.0,
+                         front_overlap=0.94, side_overlap=0.94)
 
 
 def test_cli_writes_plan_and_rejects_bad_mission(tmp_path):
