@@ -17,10 +17,18 @@ item               sortie, seq, command (a mission item reached/completed); infe
                    it was completed while the link was down
 capture            sortie, seq, n (captures so far in this sortie)
 status_text        severity, text (from the vehicle)
+event              level, name, text: a PX4 event of level warning or worse (PX4 says some
+                   things only as events)
+failsafe           sortie, cause (gps_lost, battery_low / _critical / _emergency,
+                   datalink_lost, geofence, mode_taken), what, said (PX4's words), mode (its
+                   reaction), reaction, heard_t (when PX4's report arrived), said_after_s,
+                   current, seq, captures: PX4's failsafe as the GCS named it
 link_lost          last_heard_t
 link_restored      gap_s
 action             name (hold, resume, rtl, land, …), reason
-sortie_end         sortie, reached, captures, flight_s (wall), vehicle_flight_s (vehicle clock)
+sortie_end         sortie, reached, captures, flight_s (wall), vehicle_flight_s (vehicle clock),
+                   interrupted; when interrupted also cause, failsafe (the record above),
+                   resume_item [sortie, seq], captures_confirmed, captures_planned
 download           file, bytes, status (new | resumed | refetched | skipped)
 summary            the dict `gcs fly` returns
 warning            message (a pre-flight concern that does not stop the flight)

@@ -33,6 +33,16 @@ GATE_TIMEOUT_S = 30.0
 
 _routed = False
 
+# What to do when a readiness gate does not pass (PX4 refuses to arm for the same reasons).
+_GATE_REMEDY = {
+    "gps": ("no GPS 3D fix, so PX4 will neither arm nor fly a mission (\"Preflight: GPS fix "
+            "too low\"): restore the GPS (receiver, antenna, open sky; PX4 SITL: param "
+            "SIM_GPS_USED 10), wait for a 3D fix, then run the command again"),
+    "home": ("no global position or home yet: wait for the position estimate (GPS fix, "
+             "EKF), then run the command again"),
+    "armable": "check the vehicle's pre-arm status (its status texts say what fails)",
+}
+
 
 def route_mavsdk_logs() -> None:
     """Send MAVSDK's C++ log lines to the ``mavsdk`` Python logger (not stdout)."""
@@ -89,6 +99,9 @@ class Link:
     direct: object
     # PX4 says why it will not fly a mission (feasibility check) in events, not status text
     events: object = None
+    # (flight mode, UNIX s) the GCS last asked for (gcs.session.vehicle_action): the monitor
+    # tells its own mode changes from someone else's (RC, another GCS) by it
+    commanded_mode: tuple[str, float] | None = None
 
     async def wait_ready(self, *, timeout_s: float = GATE_TIMEOUT_S,
                          gates: tuple[str, ...] = ("gps", "home", "armable")) -> dict:
@@ -113,8 +126,8 @@ class Link:
                                 break
             except TimeoutError:
                 raise LinkError(f"vehicle on {self.url} not ready after {timeout_s:.0f} s: "
-                                f"gate {gate!r} never passed (last seen {seen}); check GPS, "
-                                "home position and pre-arm status on the vehicle") from None
+                                f"gate {gate!r} never passed (last seen {seen}); "
+                                f"{_GATE_REMEDY.get(gate, _GATE_REMEDY['armable'])}") from None
             log.info("gate %s passed", gate)
         return seen
 

@@ -6,6 +6,10 @@ returns when the sortie is over (every item done and the vehicle disarmed on the
 raises ``TimeoutError``. Each stream's async generator is closed in ``finally``; cancellation is
 re-raised.
 
+PX4's failsafes: the vehicle's status texts, events and flight modes are fed to a
+:class:`gcs.failsafe.Diagnoser`, which names the cause in one line (``failsafe`` record, the
+logger, the console); a mode change nobody explains is someone else's (``mode_taken``).
+
 Link loss: when no position arrives for :data:`LINK_LOST_S`, a ``link_lost`` record is written
 and the view says so; the vehicle flies on under its own failsafe. MAVSDK keeps listening on
 the connection and rediscovers the vehicle when it is heard again; the first position after
@@ -31,6 +35,7 @@ from rich.table import Table
 from rich.text import Text
 
 from . import mission_items as M
+from .failsafe import DESCENDING_MODES, LINK_BACK_WINDOW_S, Diagnoser, Failsafe, commanded
 from .flightlog import FlightLog
 
 log = logging.getLogger(__name__)
@@ -38,8 +43,6 @@ log = logging.getLogger(__name__)
 LINK_LOST_S = 2.0
 TELEMETRY_LOG_HZ = 10.0
 LANDED_CONFIRM_S = 1.0
-
-
 @dataclass
 class FlightState:
     """What the operator sees; written only by the monitor's tasks."""
@@ -75,6 +78,10 @@ class FlightState:
     # our simulator, so a flight's length can be judged apart from how fast the machine ran.
     clock_first_s: float = math.nan
     clock_s: float = math.nan
+    # PX4's failsafe that ended (or warned in) this sortie, as announced (Diagnoser); None: none
+    failsafe: Failsafe | None = None
+    # when the vehicle left MISSION for a mode in which it does not come down by itself
+    off_mission_since: float | None = None
 
     @property
     def vehicle_flight_s(self) -> float:
@@ -113,6 +120,8 @@ def render_view(s: FlightState) -> Group:
             ("mode", f"{s.mode}{'  armed' if s.armed else ''}{'  in air' if s.in_air else ''}"),
             ("link", link), ("vehicle says", s.last_status or "-"),
             ("keys", "p pause (hold)  r resume  h RTL  l land")]
+    if s.failsafe is not None:
+        rows.insert(-1, ("failsafe", Text(s.failsafe.line(), style="bold red")))
     for k, v in rows:
         t.add_row(k, v)
     bars = Table.grid(padding=(0, 2))
@@ -185,17 +194,67 @@ def progress_handler(state: FlightState, flog: FlightLog):
     return on_progress
 
 
+_EVENT_LEVELS = {"EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING"}
+
+
 async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: float,
-                       on_tick=None) -> FlightState:
-    """Monitor until the sortie is over; ``on_tick(state)`` runs ~10×/s (live view)."""
+                       on_tick=None, say=None, stop_wait_s: float = 30.0) -> FlightState:
+    """Monitor until the sortie is over; ``on_tick(state)`` runs ~10×/s (live view).
+
+    Over: landed and disarmed, or (after a failsafe or someone else's mode change) ``stop_wait_s``
+    in a mode in which the vehicle does not come down by itself (HOLD, position control):
+    the GCS stops following it, it does not fight whoever flies it. ``say(line)``: where
+    the failsafe announcements go besides the log (the console)."""
     t = link.telemetry
 
     def set_(name, fn=lambda v: v):
         return lambda v: setattr(state, name, fn(v))
 
+    def announce(f: Failsafe) -> None:
+        state.failsafe = f
+        now = time.time()
+        seq = state.origin[state.current] if state.current < len(state.origin) else None
+        flog.write("failsafe", sortie=state.sortie, current=state.current, seq=seq,
+                   captures=state.captures, said_after_s=round(now - f.heard_t, 3),
+                   **f.record())
+        log.warning("%s", f.line())
+        if say is not None:
+            say(f.line())
+
+    diag = Diagnoser(announce)
+    if state.mode != "?":
+        # MAVSDK reports a flight mode when the next HEARTBEAT comes (1 Hz), not when subscribed:
+        # the mode the session saw before the watch began (MISSION, from the mission start)
+        diag.on_mode(state.mode, time.time())
+
     def on_status(st) -> None:
         state.last_status = st.text
         flog.write("status_text", severity=st.type.name, text=st.text, sortie=state.sortie)
+        diag.on_text(st.text, time.time())
+
+    def on_event(e) -> None:
+        level = getattr(e.log_level, "name", "")
+        if level not in _EVENT_LEVELS:
+            return
+        flog.write("event", level=level, name=e.event_name, text=e.message, sortie=state.sortie)
+        diag.on_text(e.message, time.time())
+
+    def on_mode(m) -> None:
+        now = time.time()
+        state.mode = m.name
+        # the mission's own RTL item, a mode the GCS asked for, the vehicle on the ground
+        expected = (commanded(link, m.name, now) or not state.armed
+                    or (m.name == "RETURN_TO_LAUNCH" and state.total > 0
+                        and state.current >= state.total - 1))
+        link_back = not state.link_up or (state.gaps > 0
+                                          and now - state.restored_at < LINK_BACK_WINDOW_S)
+        diag.on_mode(m.name, now, expected=expected, link_back=link_back,
+                     flying=state.armed and state.in_air)
+
+    def on_gps(g) -> None:
+        if g.fix_type.value < 3 and state.armed and state.in_air:     # no 3D fix, flying
+            diag.on_fact("gps_lost", f"GPS: {g.fix_type.name}, {g.num_satellites} satellites",
+                         time.time())
 
     def on_in_air(v: bool) -> None:
         state.in_air = v
@@ -223,6 +282,11 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
                            sortie=state.sortie, current=state.current)
                 log.warning("link lost (nothing heard for %.1f s); the vehicle flies on",
                             LINK_LOST_S)
+            now = time.time()
+            diag.tick(now, flying=state.armed and state.in_air)
+            away = (state.failsafe is not None and state.in_air
+                    and state.mode not in ("MISSION", *DESCENDING_MODES))
+            state.off_mission_since = (state.off_mission_since or now) if away else None
             if on_tick is not None:
                 on_tick(state)
 
@@ -237,6 +301,11 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
             since = (since or now) if ok else None
             if since is not None and now - since >= LANDED_CONFIRM_S:
                 return
+            if state.off_mission_since is not None and \
+                    now - state.off_mission_since >= stop_wait_s:
+                log.warning("the vehicle is in %s after %s: the GCS stops following it",
+                            state.mode, state.failsafe.cause.what)
+                return
 
     async with asyncio.timeout(timeout_s):
         async with asyncio.TaskGroup() as tg:
@@ -245,11 +314,13 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
                 tg.create_task(_stream(t.subscribe_velocity_ned(), on_velocity)),
                 tg.create_task(_stream(t.subscribe_battery(),
                                        set_("battery_pct", lambda b: b.remaining_percent))),
-                tg.create_task(_stream(t.subscribe_flight_mode(),
-                                       set_("mode", lambda m: m.name))),
+                tg.create_task(_stream(t.subscribe_flight_mode(), on_mode)),
                 tg.create_task(_stream(t.subscribe_armed(), set_("armed"))),
                 tg.create_task(_stream(t.subscribe_in_air(), on_in_air)),
                 tg.create_task(_stream(t.subscribe_status_text(), on_status)),
+                tg.create_task(_stream(t.subscribe_gps_info(), on_gps)),
+                *([tg.create_task(_stream(link.events.subscribe_events(), on_event))]
+                  if getattr(link, "events", None) is not None else []),
                 tg.create_task(_stream(link.mission_raw.subscribe_mission_progress(),
                                        progress_handler(state, flog))),
                 tg.create_task(_stream(link.direct.subscribe_message("SYSTEM_TIME"), on_clock)),

@@ -7,9 +7,15 @@ opened; the acceptance is logged), re-check it (items inside the geofence, captu
 every sortie within the item limit and the battery), connect
 and pass the readiness gates, then per sortie: upload + verify, battery check, arm, start,
 watch (:mod:`gcs.monitor`) until the vehicle has landed and disarmed. A failure while the
-vehicle flies ends in RTL, logged (``action``), and the error is raised. ``resume=True`` reads
-the flight log and continues the interrupted sortie at its first item not reached (after a
-battery swap), entering it from the transit altitude.
+vehicle flies ends in RTL, logged (``action``), and the error is raised — unless PX4's own
+failsafe has taken over (the monitor named it): then PX4 decides (an RTL without GPS, or a climb
+on an empty battery, would be worse than its blind land or return). A sortie that ends before
+its last item (a failsafe, someone else's mode change) raises :class:`SortieInterrupted`: one
+line with the cause in PX4's words, the photos confirmed, the remedy and the item to resume
+from, also in the flight log (``sortie_end``) and the summary. ``resume=True`` reads the flight
+log and continues the interrupted sortie at its first item not reached (after a battery swap),
+entering it from the transit altitude; it first checks the vehicle is ready again (GPS fix) and
+stands on the take-off spot (:func:`check_position`), or says why not.
 
 After landing the photos are fetched over MAVLink FTP (:func:`gcs.photos.download_photos`).
 :func:`gcs.simulator.demo_flight` flies a plan this way on our simulator (``gcs demo``).
@@ -51,6 +57,17 @@ RTL_TIMEOUT_S = 5.0
 HOME_TOLERANCE_M = 15.0
 
 
+class SortieInterrupted(LinkError):
+    """A sortie ended before its last item: the vehicle landed early (PX4's failsafe, someone
+    else's mode change) or is in someone else's hands. ``record`` holds what the flight log's
+    ``sortie_end`` and the summary say: the cause, the item to resume from, the photos
+    confirmed."""
+
+    def __init__(self, message: str, record: dict):
+        super().__init__(message)
+        self.record = record
+
+
 @dataclass(frozen=True)
 class FlyOptions:
     altitude_frame: str = "relative"
@@ -66,6 +83,9 @@ class FlyOptions:
     discover_timeout_s: float = 20.0
     observer: object = None         # callable(FlightState) per monitor tick, e.g. LivePreview.follow
     accept_unsafe: bool = False     # fly a plan whose safety check failed (the CLI confirms it)
+    # after a failsafe or someone else's mode change, how long (wall s) the GCS follows a
+    # vehicle that hovers off the mission before it stops watching (it never fights the pilot)
+    stop_wait_s: float = 30.0
 
 
 def load_plan(plan_dir: Path) -> Plan:
@@ -129,6 +149,32 @@ async def check_home(link, plan: Plan | Mapping) -> float:
                         f"{dist:.0f} m from the plan's home ({lat:.6f}, {lon:.6f}); put the "
                         "vehicle on the take-off spot (PX4 SITL: PX4_HOME_LAT/LON/ALT, see "
                         "docs/link.md)")
+    return dist
+
+
+async def check_position(link, plan: Plan | Mapping, *, rehomes: bool = True,
+                         flog: FlightLog | None = None) -> float:
+    """The vehicle must stand on the plan's take-off spot: PX4 resets its home where it arms,
+    and a vehicle that its failsafe landed elsewhere (blind land) would take the mission, its
+    fence and its RTL from there. Returns the horizontal distance (m); LinkError beyond
+    HOME_TOLERANCE_M. ``rehomes`` False (a vehicle that keeps its home when armed elsewhere:
+    our simulator, which reports a GENERIC autopilot): a ``warning`` instead."""
+    plan = as_plan(plan)
+    p = await link.telemetry.position()
+    e = plan.frame.to_enu(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)[0]
+    dist = float(((e[0] - plan.home_enu[0]) ** 2 + (e[1] - plan.home_enu[1]) ** 2) ** 0.5)
+    if dist > HOME_TOLERANCE_M:
+        lat, lon, _ = plan.home_geodetic
+        where = (f"the vehicle stands {dist:.0f} m from the plan's take-off spot "
+                 f"({p.latitude_deg:.6f}, {p.longitude_deg:.6f} against {lat:.6f}, {lon:.6f}; "
+                 f"more than {HOME_TOLERANCE_M:.0f} m)")
+        if rehomes:
+            raise LinkError(f"{where}: carry it back to the take-off spot (PX4 sets its home "
+                            "where it arms), then run the command again")
+        msg = f"{where}; it keeps its home where it is armed, so it flies on from there"
+        log.warning(msg)
+        if flog is not None:
+            flog.write("warning", message=msg)
     return dist
 
 
@@ -231,6 +277,9 @@ async def vehicle_action(link, flog: FlightLog, name: str, reason: str) -> bool:
     anyway within 1.5 s counts as done (MAVSDK's ActionServer, which our simulator is built on,
     refuses HOLD in its own ack while the vehicle switches)."""
     call, mode = _ACTIONS[name]
+    # The monitor tells this mode change from someone else's (RC, another GCS) by it.
+    with contextlib.suppress(AttributeError):
+        link.commanded_mode = (mode, time.time())
     try:
         await call(link)
         flog.write("action", name=name, reason=reason)
@@ -325,6 +374,7 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
         await command(link, link.mission_raw.start_mission, "start_mission",
                       expect_mode="MISSION")
         flog.write("action", name="start", reason="sortie", sortie=k)
+        state.mode = "MISSION"          # command() saw it
         timeout = opts.sortie_timeout_s or 3.0 * est / max(opts.speed_factor, 1e-3) + 120.0
         on_tick = None
         if opts.live and console is not None:
@@ -342,30 +392,29 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
                     opts.observer(s)
                 except Exception:                                   # a viewer never stops a flight
                     log.exception("flight observer failed")
+        say = None
+        if console is not None:       # PX4's words verbatim, not read as rich markup
+            def say(line: str) -> None:
+                console.print(line, style="bold red", markup=False, highlight=False)
         with keys if opts.live else contextlib.nullcontext():
             try:
-                await watch_sortie(link, state, flog, timeout_s=timeout, on_tick=on_tick)
+                await watch_sortie(link, state, flog, timeout_s=timeout, on_tick=on_tick,
+                                   say=say, stop_wait_s=opts.stop_wait_s)
             except TimeoutError:
                 raise LinkError(f"sortie {k + 1} not finished after {timeout:.0f} s (link "
                                 f"{'up' if state.link_up else 'lost'}, item {state.current}/"
                                 f"{state.total}); the vehicle's failsafe is in charge") from None
     except BaseException as exc:
-        if state.in_air or state.armed:
+        # After PX4's own failsafe an RTL from the GCS would overrule it (a return without
+        # GPS, a climb on an empty battery): PX4 decides.
+        if (state.in_air or state.armed) and state.failsafe is None:
             await _safe_action(link, flog, f"{type(exc).__name__}: {exc}")
         raise
     finally:
         if live is not None:
             live.stop()
     if not state.complete:
-        flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
-                   flight_s=round(time.time() - t0, 2),
-                   vehicle_flight_s=round(state.vehicle_flight_s, 2), gaps=state.gaps,
-                   interrupted=True)
-        nxt = state.origin[state.reached] if state.reached < len(state.origin) else None
-        raise LinkError(f"sortie {k + 1} ended early: the vehicle landed at item "
-                        f"{state.current}/{state.total} (last status: "
-                        f"{state.last_status or '-'}); swap the battery and run "
-                        f"`gcs fly DIR URL --resume` to continue at item {nxt}")
+        raise _interrupted(flog, state, k, time.time() - t0)
     # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
     progress_handler(state, flog)(SimpleNamespace(current=len(items), total=len(items)))
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
@@ -373,6 +422,35 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
                vehicle_flight_s=round(state.vehicle_flight_s, 2), gaps=state.gaps,
                interrupted=False)
     return state
+
+
+def _interrupted(flog: FlightLog, state: FlightState, k: int, flight_s: float
+                 ) -> SortieInterrupted:
+    """The sortie ended before its last item: ``sortie_end`` (interrupted, with the cause, the
+    item to resume from and the photos confirmed) written, and the error that says it."""
+    # the first planned item not reached (a resumed sortie's own take-off and entry have none)
+    nxt = next((o for o in state.origin[state.reached:] if o is not None), None)
+    f = state.failsafe
+    where = "landed" if state.landed else f"is in {state.mode} (the GCS stopped following it)"
+    if f is not None:
+        why = f"{f.cause.what} (PX4: \"{f.said}\", then {f.mode})"
+        remedy = f.cause.remedy
+    else:
+        why = ("no failsafe the GCS recognised (the vehicle's last status text: "
+               f"\"{state.last_status or '-'}\")")
+        remedy = "find out why from the flight log's status_text records"
+    rec = {"cause": f.cause.name if f is not None else "unknown",
+           "failsafe": f.record() if f is not None else None,
+           "resume_item": [k, nxt], "captures_confirmed": state.captures,
+           "captures_planned": state.captures_total}
+    flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
+               flight_s=round(flight_s, 2), vehicle_flight_s=round(state.vehicle_flight_s, 2),
+               gaps=state.gaps, interrupted=True, **rec)
+    return SortieInterrupted(
+        f"sortie {k + 1} ended early, the vehicle {where} at item {state.current}/"
+        f"{state.total}: {why}; {state.captures} of {state.captures_total} photos of the sortie "
+        f"confirmed; {remedy}, then run `gcs fly DIR URL --resume` to continue at item {nxt}",
+        {**rec, "reached": state.reached})
 
 
 async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None, *,
@@ -413,9 +491,18 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
         try:
             async with (contextlib.nullcontext(link) if link is not None else
                         open_link(url, discover_timeout_s=opts.discover_timeout_s)) as link:
-                ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
-                flog.write("vehicle", **(await link.vehicle_info()), ready=ready)
-                await check_home(link, plan)
+                try:
+                    ready = await link.wait_ready(timeout_s=opts.ready_timeout_s)
+                    info = await link.vehicle_info()
+                    flog.write("vehicle", **info, ready=ready)
+                    await check_home(link, plan)
+                    await check_position(link, plan, flog=flog,
+                                         rehomes=info.get("autopilot") != "GENERIC")
+                except LinkError as exc:
+                    if not opts.resume:
+                        raise
+                    raise LinkError(f"cannot resume at sortie {start[0] + 1}, item {start[1]}: "
+                                    f"{exc}") from None
                 summary["params"] = await check_params(link, plan, flog, console)
                 for k in range(start[0], len(sorties)):
                     items, origin = sorties[k], list(range(len(sorties[k])))
@@ -442,6 +529,12 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
             summary["flight_time_s"] = round(summary["flight_time_s"], 2)
             summary["vehicle_flight_time_s"] = round(summary["vehicle_flight_time_s"], 2)
         except BaseException as exc:
+            if isinstance(exc, SortieInterrupted):
+                r = exc.record
+                summary["items_reached"] += r["reached"]
+                summary["captures_taken"] += r["captures_confirmed"]
+                summary.update(cause=r["cause"], failsafe=r["failsafe"],
+                               resume_item=r["resume_item"])
             flog.write("error", message=f"{type(exc).__name__}: {exc}")
             raise
         finally:

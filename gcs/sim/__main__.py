@@ -61,6 +61,13 @@ def _check_args(a) -> None:
                             ("--battery-endurance", a.battery_endurance, 0.0, 1e6)):
         if not (math.isfinite(v) and lo < v <= hi):
             raise InputError(f"{v} out of range; allowed > {lo:g} and <= {hi:g}", source=name)
+    for name, v in (("--gps-lost-after", a.gps_lost_after), ("--gps-lost-for", a.gps_lost_for),
+                    ("--mode-change-after", a.mode_change_after)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise InputError(f"{v} out of range; allowed >= 0 s", source=name)
+    if not (math.isfinite(a.battery_min_pct) and 0 <= a.battery_min_pct < 100):
+        raise InputError(f"{a.battery_min_pct} out of range; allowed 0 <= % < 100",
+                         source="--battery-min-pct")
     if a.max_items < 1:
         raise InputError(f"{a.max_items} out of range; allowed >= 1", source="--max-items")
     if a.scene is not None and a.scene not in ("house", "lshape", "random"):
@@ -90,6 +97,14 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     p.add_argument("--silent-after", type=float, help="fault: drop the link N s after start")
     p.add_argument("--silent-for", type=float, default=10.0)
     p.add_argument("--reject-uploads", action="store_true", help="fault: deny every upload")
+    p.add_argument("--gps-lost-after", type=float,
+                   help="fault: the GPS loses every satellite N s after the mission start")
+    p.add_argument("--gps-lost-for", type=float, help="... for N s (default: for good)")
+    p.add_argument("--mode-change-after", type=float,
+                   help="fault: someone else switches the flight mode N s after the start")
+    p.add_argument("--mode-change-to", default="HOLD", choices=("HOLD", "LAND", "RTL"))
+    p.add_argument("--battery-min-pct", type=float, default=0.0,
+                   help="the battery drains no lower (PX4 SITL's SIM_BAT_MIN_PCT)")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args(argv)
     _check_args(a)
@@ -97,7 +112,9 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
                     max_mission_items=a.max_items, photo_dir=a.photos, scene=a.scene,
                     photo_scale=a.photo_scale, telemetry_hz=a.telemetry_hz,
                     silent_after_s=a.silent_after, silent_for_s=a.silent_for,
-                    reject_uploads=a.reject_uploads,
+                    reject_uploads=a.reject_uploads, gps_lost_after_s=a.gps_lost_after,
+                    gps_lost_for_s=a.gps_lost_for, mode_change_after_s=a.mode_change_after,
+                    mode_change_to=a.mode_change_to, battery_min=a.battery_min_pct / 100.0,
                     limits=V.Limits(battery_endurance_s=a.battery_endurance))
     if a.plan:
         cfg = config_from_plan(a.plan, cfg)

@@ -35,4 +35,13 @@ class SimConfig:
     gf_action: int = 2                    # GF_ACTION (served; breaches are refused pre-flight)
     silent_after_s: float | None = None   # wall s after mission start
     silent_for_s: float = 10.0
+    # GPS fault: the receiver loses every satellite this many wall s after the mission start
+    # (PX4 SITL: param SIM_GPS_USED 0), for gps_lost_for_s (None: until the simulator stops)
+    gps_lost_after_s: float | None = None
+    gps_lost_for_s: float | None = None
+    # someone else (RC, another GCS) switches the flight mode this many wall s after the start
+    mode_change_after_s: float | None = None
+    mode_change_to: str = "HOLD"
+    # the battery drains no lower than this fraction (PX4 SITL's SIM_BAT_MIN_PCT / 100; 0: empty)
+    battery_min: float = 0.0
     reject_uploads: bool = False

@@ -1,5 +1,12 @@
 """The simulated vehicle's flight: what it does each physics step in each flight mode (take-off,
-hold, mission, RTL, land), with PX4's battery failsafe, over its :class:`.state.VehicleState`.
+hold, mission, RTL, land), with PX4's failsafes, over its :class:`.state.VehicleState`.
+
+Failsafes as PX4 1.16 has them by default, in the words it sends over MAVLink (PX4 SITL,
+observed): GPS lost in the air → "Failsafe activated: Autopilot disengaged, switching to
+Descend" with its reasons ("Navigation error: No valid global position estimate") and LAND
+where it is (it has no position to return with; its console says "Failsafe: blind land");
+battery (COM_LOW_BAT_ACT 3) → a warning at the low level, at the critical level HOLD for
+COM_FAIL_ACT_T (5 s) then RTL, LAND at the emergency level.
 
 :meth:`Flight.run` steps it in simulated time (``speed_factor`` × wall time) over the kinematics
 of :mod:`.vehicle`; the mission items are flown by :mod:`.mission`. What the flight has to tell
@@ -22,8 +29,21 @@ from .state import Autopilot, VehicleState
 
 log = logging.getLogger(__name__)
 
-BATTERY_LOW = 0.20
-BATTERY_CRITICAL = 0.05
+# The levels of PX4's BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR (0.15, 0.07, 0.05 by
+# default), but the return at 20 %: PX4 also returns when its remaining flight time is just
+# enough to get home (COM_FLTT_LOW_ACT, "Remaining flight time low"), which this linear
+# battery has no estimate of.
+BATTERY_LOW = 0.25
+BATTERY_CRITICAL = 0.20
+BATTERY_EMERGENCY = 0.05
+TEXT_GPS_LOST = ("Failsafe activated: Autopilot disengaged, switching to Descend\n"
+                 "- Navigation error: No valid position estimate\n"
+                 "- Navigation error: No valid global position estimate\n")
+TEXT_BATTERY = {"low": "Low battery level, return advised",
+                "critical": "Critical battery level: switching to RTL in 5 seconds",
+                "emergency": "Emergency battery level: switching to Land"}
+TEXT_BATTERY_RTL = "Critical battery level: switching to RTL"
+FAIL_ACT_T_S = 5.0            # PX4 COM_FAIL_ACT_T: HOLD this long before the failsafe's action
 TICK_S = 0.05                 # wall seconds between physics ticks
 
 
@@ -67,15 +87,37 @@ class Flight:
         elif mode == "LAND":
             if self.land_step(dt, (v.s.x_m, v.s.y_m)):
                 await self.disarm()
-        # Battery failsafe as PX4's COM_LOW_BAT_ACT "return at low, land at critical".
-        if v.s.in_air and v.s.battery <= BATTERY_CRITICAL and mode != "LAND":
-            await self.ap.status("Battery critical: landing", "CRITICAL")
+        if not v.s.in_air:
+            return
+        if v.s.battery < v.cfg.battery_min:
+            v.s = replace(v.s, battery=v.cfg.battery_min)
+        if not v.gps_ok:
+            if mode != "LAND":
+                await self.ap.status(TEXT_GPS_LOST, "CRITICAL")
+                await self.set_mode("LAND")
+            return
+        # Battery failsafe as PX4's COM_LOW_BAT_ACT 3: warn at low, return at critical, land at
+        # emergency; each level said once per flight.
+        level = ("emergency" if v.s.battery <= BATTERY_EMERGENCY else "critical"
+                 if v.s.battery <= BATTERY_CRITICAL else "low"
+                 if v.s.battery <= BATTERY_LOW else "")
+        if level and level not in v.battery_said:
+            v.battery_said.add(level)
+            await self.ap.status(TEXT_BATTERY[level], "WARNING" if level == "low" else
+                                 "CRITICAL")
+        finishing = (mode == "MISSION" and v.index < len(v.mission)
+                     and v.mission[v.index].command == M.NAV_RETURN_TO_LAUNCH)
+        if level == "emergency" and mode != "LAND":
+            v.failsafe_action_at = None
             await self.set_mode("LAND")
-        elif v.s.in_air and v.s.battery <= BATTERY_LOW and mode not in ("RTL", "LAND") and not (
-                mode == "MISSION" and v.index < len(v.mission)
-                and v.mission[v.index].command == M.NAV_RETURN_TO_LAUNCH):
-            await self.ap.status(f"Battery low ({v.s.battery:.0%}): returning", "WARNING")
-            await self.set_mode("RTL")
+        elif level == "critical" and mode not in ("RTL", "LAND") and not finishing:
+            if v.failsafe_action_at is None:
+                v.failsafe_action_at = v.sim_time_s + FAIL_ACT_T_S
+                await self.set_mode("HOLD")
+            elif v.sim_time_s >= v.failsafe_action_at:
+                v.failsafe_action_at = None
+                await self.ap.status(TEXT_BATTERY_RTL, "CRITICAL")
+                await self.set_mode("RTL")
 
     async def set_mode(self, name: str) -> None:
         v = self.v
@@ -98,6 +140,8 @@ class Flight:
         v.armed = False
         v.mode = "READY"
         v.s = replace(V.landed(v.s), battery=1.0)      # battery swap on the ground
+        v.battery_said = set()
+        v.failsafe_action_at = None
         await self.ap.announce_disarmed()
 
     def land_step(self, dt: float, xy) -> bool:

@@ -18,7 +18,12 @@ What it does, in simulated time (``speed_factor`` × wall time):
   text naming the item, mission mode denied), and a mission longer than ``max_mission_items``
   (MISSION_ACK NO_SPACE, as a flight controller with no room does);
 - faults for tests: ``silent_after_s``/``silent_for_s`` drop the link for a while mid-mission
-  (the vehicle flies on); ``reject_uploads`` answers every upload with MISSION_ACK DENIED.
+  (the vehicle flies on); ``reject_uploads`` answers every upload with MISSION_ACK DENIED;
+  ``gps_lost_after_s``/``gps_lost_for_s`` take every satellite away (no 3D fix, not armable;
+  in the air PX4's blind land, :mod:`.flight`); ``mode_change_after_s``/``mode_change_to``
+  switch the flight mode as a pilot's RC switch or another GCS would (no status text); PX4
+  SITL's own fault parameters are served and obeyed too (``SIM_GPS_USED`` satellites,
+  ``SIM_BAT_DRAIN`` s, ``SIM_BAT_MIN_PCT``), so a test injects a fault the same way on both.
 
 Telemetry is published at ``telemetry_hz`` (wall clock): position, velocity, heading, home,
 GPS, battery, landed state (:mod:`.telemetry`).
@@ -118,6 +123,11 @@ class Simulator:
             await self.par.provide_param_float("MIS_TAKEOFF_ALT", self.cfg.takeoff_min_m)
             await self.par.provide_param_int("GF_ACTION", self.cfg.gf_action)
             await self.par.provide_param_int("SIM_MAX_ITEMS", self.cfg.max_mission_items)
+            # PX4 SITL's fault parameters (SIH), obeyed as PX4 does: a test injects a fault the
+            # same way on both vehicles
+            await self.par.provide_param_int("SIM_GPS_USED", 10)
+            await self.par.provide_param_float("SIM_BAT_DRAIN", self.cfg.limits.battery_endurance_s)
+            await self.par.provide_param_float("SIM_BAT_MIN_PCT", 100.0 * self.cfg.battery_min)
             if self.cam is not None:
                 await self._camera_info()
             log.info("simulator on %s, home %s, speed ×%g", self.cfg.connect_url,
@@ -139,6 +149,10 @@ class Simulator:
                         tg.create_task(self._take_photo_requests())
                     if self.cfg.silent_after_s is not None:
                         tg.create_task(self._silence())
+                    if self.cfg.gps_lost_after_s is not None:
+                        tg.create_task(self._gps_fault())
+                    if self.cfg.mode_change_after_s is not None:
+                        tg.create_task(self._mode_fault())
             finally:
                 log.info("simulator stopped")
 
@@ -163,7 +177,21 @@ class Simulator:
         from mavsdk.asyncio.plugins.telemetry_server import StatusText, StatusTextType
         log.info("status: %s", text)
         with contextlib.suppress(Exception):
-            await self.tel.publish_status_text(StatusText(StatusTextType[severity], text))
+            if len(text) < STATUSTEXT_LEN:
+                await self.tel.publish_status_text(StatusText(StatusTextType[severity], text))
+            else:
+                await self._status_chunks(text, severity)
+
+    async def _status_chunks(self, text: str, severity: str) -> None:
+        """A text longer than one STATUSTEXT in chunks (MAVLink 2: one ``id``, ``chunk_seq``
+        0, 1, …; the last shorter than 50 characters), as PX4 sends its long messages;
+        MAVSDK puts them together again."""
+        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        for k in range(len(text) // STATUSTEXT_LEN + 1):
+            await self.direct.send_message(_mavlink(
+                "STATUSTEXT", {"severity": MAV_SEVERITY[severity], "id": self._text_id,
+                               "chunk_seq": k,
+                               "text": text[k * STATUSTEXT_LEN:(k + 1) * STATUSTEXT_LEN]}))
 
     async def announce_mode(self, name: str) -> None:
         from mavsdk.asyncio.plugins.action_server import FlightMode
@@ -278,6 +306,8 @@ class Simulator:
             self.mission_started_wall = self.mission_started_wall or time.monotonic()
         elif name == "TAKEOFF" and not self.v.armed:
             return False, "Takeoff refused: not armed"
+        if not self.v.gps_ok and name in ("MISSION", "RTL", "TAKEOFF"):
+            return False, "Preflight Fail: GPS fix too low"
         await self.flight.set_mode(name)
         return True, ""
 
@@ -296,11 +326,17 @@ class Simulator:
                 log.info("param %s = %s", p.name, p.value)
                 if p.name == "GF_MAX_VER_DIST":
                     await self._check_fence()
+            elif p.name == "SIM_BAT_DRAIN" and p.value > 0:
+                self.v.lim = replace(self.v.lim, battery_endurance_s=float(p.value))
+            elif p.name == "SIM_BAT_MIN_PCT":
+                self.v.cfg = replace(self.v.cfg, battery_min=max(0.0, min(1.0, p.value / 100)))
 
     async def _param_changes_int(self) -> None:
         async for p in self.par.subscribe_changed_param_int():
             if p.name == "GF_ACTION":
                 self.v.cfg = replace(self.v.cfg, gf_action=int(p.value))
+            elif p.name == "SIM_GPS_USED":      # satellites; PX4's EKF2_REQ_NSATS is 6
+                await self._set_gps(p.value >= 6)
 
     async def _take_photo_requests(self) -> None:
         from mavsdk.asyncio.plugins.camera_server import CameraFeedback
@@ -316,10 +352,33 @@ class Simulator:
                            time_utc_us=int(time.time() * 1e6), is_success=True,
                            index=self.v.photo_index - 1, file_url=path.name)
 
-    async def _silence(self) -> None:
+    async def _after_start(self, after_s: float) -> None:
+        """Return ``after_s`` wall seconds after the first mission start."""
         while self.mission_started_wall is None or \
-                time.monotonic() - self.mission_started_wall < self.cfg.silent_after_s:
-            await asyncio.sleep(0.1)
+                time.monotonic() - self.mission_started_wall < after_s:
+            await asyncio.sleep(0.05)
+
+    async def _gps_fault(self) -> None:
+        await self._after_start(self.cfg.gps_lost_after_s)
+        await self._set_gps(False)
+        if self.cfg.gps_lost_for_s is None:
+            return
+        await asyncio.sleep(self.cfg.gps_lost_for_s)
+        await self._set_gps(True)
+
+    async def _set_gps(self, ok: bool) -> None:
+        """The GPS receiver with (ok) or without satellites; without, not armable."""
+        log.warning("fault over: GPS fix back" if ok else "fault: GPS lost")
+        self.v.gps_ok = ok
+        await self.act.set_armable(ok, True)
+
+    async def _mode_fault(self) -> None:
+        await self._after_start(self.cfg.mode_change_after_s)
+        log.warning("fault: flight mode switched to %s by someone else", self.cfg.mode_change_to)
+        await self.flight.set_mode(self.cfg.mode_change_to)
+
+    async def _silence(self) -> None:
+        await self._after_start(self.cfg.silent_after_s)
         log.warning("fault: link silent for %.0f s", self.cfg.silent_for_s)
         await self.mavsdk.remove_connection(self.conn)
         await asyncio.sleep(self.cfg.silent_for_s)
@@ -333,6 +392,18 @@ class Simulator:
         while True:
             await asyncio.sleep(1.0)
             await self.report(self.v.index, None)
+
+
+STATUSTEXT_LEN = 50
+MAV_SEVERITY = {"EMERGENCY": 0, "ALERT": 1, "CRITICAL": 2, "ERROR": 3, "WARNING": 4,
+                "NOTICE": 5, "INFO": 6, "DEBUG": 7}
+
+
+def _mavlink(name: str, fields: dict):
+    """A broadcast MAVLink message from the autopilot (MavlinkDirectServer)."""
+    from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
+    return MavlinkMessage(message_name=name, system_id=1, component_id=1, target_system_id=0,
+                          target_component_id=0, fields_json=json.dumps(fields))
 
 
 def _short_problem(problem: str) -> str:

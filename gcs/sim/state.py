@@ -63,6 +63,9 @@ class VehicleState:
         self.rtl_phase = ""               # "" (not started) climb return land
         self.rtl_alt = 0.0                # the RTL altitude, fixed when an RTL starts
         self.takeoff_alt_m = TAKEOFF_DEFAULT_M
+        self.gps_ok = True                # False: the GPS receiver has no satellites (fault)
+        self.battery_said: set[str] = set()   # battery failsafe levels announced this flight
+        self.failsafe_action_at: float | None = None   # sim s: the failsafe's HOLD ends, RTL
 
     def enu_of(self, it: M.RawItem) -> tuple[float, float, float]:
         """ENU metres of a positional item: relative (and terrain, read as relative as PX4

@@ -1,8 +1,8 @@
 """The simulated vehicle's telemetry, published on the MAVSDK TelemetryServer and as raw MAVLink.
 
 At ``telemetry_hz`` (wall clock): position, velocity, heading and SYSTEM_TIME (the simulated
-clock). Twice a second: home, GPS, battery, SYS_STATUS (pre-arm check healthy) and the landed
-state. Read from the :class:`~.state.VehicleState` the flight writes.
+clock). Twice a second: home, GPS (no fix while the GPS fault is on), battery, SYS_STATUS
+(pre-arm check healthy, or GPS and pre-arm failed without a fix) and the landed state. Read from the :class:`~.state.VehicleState` the flight writes.
 """
 
 from __future__ import annotations
@@ -65,9 +65,10 @@ class Telemetry:
                            altitude_ellipsoid_m=alt, horizontal_uncertainty_m=0.5,
                            vertical_uncertainty_m=0.8, velocity_uncertainty_m_s=0.2,
                            heading_uncertainty_deg=1.0, yaw_deg=s.yaw_deg),
-                    GpsInfo(num_satellites=14, fix_type=FixType.FIX_3D))
+                    GpsInfo(num_satellites=14, fix_type=FixType.FIX_3D) if self.v.gps_ok
+                    else GpsInfo(num_satellites=0, fix_type=FixType.NO_FIX))
                 await self.tel.publish_battery(battery)
-                await self._sys_status(s.battery)
+                await self._sys_status(s.battery, self.v.gps_ok)
                 await self.tel.publish_extended_sys_state(VtolState.UNDEFINED, landed)
             await asyncio.sleep(0.5)
 
@@ -81,15 +82,16 @@ class Telemetry:
                 "time_unix_usec": int(time.time() * 1e6),
                 "time_boot_ms": int(self.v.sim_time_s * 1000)})))
 
-    async def _sys_status(self, battery: float) -> None:
+    async def _sys_status(self, battery: float, gps_ok: bool = True) -> None:
         """SYS_STATUS with every sensor and the pre-arm check healthy (MAVSDK's ``is_armable``
         reads the MAV_SYS_STATUS_PREARM_CHECK bit; TelemetryServer.publish_sys_status leaves it
-        out)."""
+        out); without GPS, the GPS unhealthy and the pre-arm check failed, as PX4 reports it."""
         from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
         sensors = SENSORS
+        health = sensors if gps_ok else sensors & ~(mav.SENSOR_GPS | mav.SYS_STATUS_PREARM_CHECK)
         fields = {"onboard_control_sensors_present": sensors,
                   "onboard_control_sensors_enabled": sensors,
-                  "onboard_control_sensors_health": sensors, "load": 200,
+                  "onboard_control_sensors_health": health, "load": 200,
                   "voltage_battery": int((13.0 + 3.8 * battery) * 1000), "current_battery": -1,
                   "battery_remaining": int(round(battery * 100)), "drop_rate_comm": 0,
                   "errors_comm": 0, "errors_count1": 0, "errors_count2": 0, "errors_count3": 0,
