@@ -206,6 +206,9 @@ def test_fuzz_fast(fuzz):
 
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
+@pytest.mark.skipif(not os.environ.get("GCS_FUZZ_LONG_TAIL"),
+                    reason="the fuzz's long tail (496 cases, 60-100 s): opt-in with "
+                           "GCS_FUZZ_LONG_TAIL=1; every family runs in test_fuzz_fast")
 def test_fuzz_long_tail(fuzz):
     base, cases = fuzz
     before = tree_state(base.root)
