@@ -106,6 +106,7 @@ class VehicleSession:
                         in_air=False)
         self.last_heard = 0.0
         self.flight = None                  # gcs.monitor.FlightState while flying
+        self._failsafe_shown = None         # the gcs.failsafe.Failsafe last sent to the page
         self.last_status = ""
         self.plan_dir: Path | None = None   # the plan selected for flight
         self._view_busy = False
@@ -330,14 +331,23 @@ class VehicleSession:
     async def _fly(self, plan_dir: Path, accept_unchecked: bool = False) -> None:
         from ..session import FlyOptions, fly, load_plan
 
-        def on_tick(state) -> None:
-            self.flight = state
         plan = load_plan(plan_dir)
         accepted = accepted_reasons(plan, accept_unchecked)
-        opts = FlyOptions(observer=on_tick, accept_unsafe=bool(accepted))
+        opts = FlyOptions(observer=self._on_tick, accept_unsafe=bool(accepted))
         self.flight = None
+        self._failsafe_shown = None
         summary = await fly(plan_dir, self.url, opts, plan=plan, link=self.link)
         self.publish({"type": "flown", "summary": summary})
+
+    def _on_tick(self, state) -> None:
+        """The monitor's tick while flying: the flight state for the page, and PX4's failsafe,
+        once named (gcs.failsafe), sent to the page the moment it is (the line the terminal
+        prints: cause, PX4's words, its reaction)."""
+        self.flight = state
+        f = getattr(state, "failsafe", None)
+        if f is not None and f is not self._failsafe_shown:
+            self._failsafe_shown = f
+            self.publish({"type": "failsafe", "line": f.line(), **f.record()})
 
     async def action(self, name: str) -> bool:
         from ..session import vehicle_action

@@ -343,6 +343,9 @@ const handlers = {
   vehicle: (m) => { state.gates = m.gates; renderGates(m.gates); $("busy").textContent = m.op ? `vehicle: ${m.op}` : ""; },
   error: (m) => logLine(`${m.where}: ${m.message}`, "bad"),
   status_text: (m) => logLine(`vehicle: ${m.text}`),
+  // PX4's failsafe, named by the GCS (cause, PX4's words, its reaction): beside the flight
+  // buttons and in the log.
+  failsafe: (m) => { $("flight-msg").className = "bad"; $("flight-msg").textContent = m.line; $("flight-msg").dataset.failsafe = m.cause; logLine(m.line, "bad"); },
   upload: (m) => {
     $("upload-progress").value = m.progress;
     if (m.verified) { $("upload-msg").textContent = `uploaded and verified: ${m.mission_items} items + ${m.fence_items} fence`; $("upload-msg").dataset.verified = "1"; logLine($("upload-msg").textContent); }
