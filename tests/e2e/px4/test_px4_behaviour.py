@@ -115,7 +115,10 @@ def test_pause_resume_then_rtl_mid_mission(px4, tmp_path):
                 return drift, c0, c1, resumed, top, end, last
 
     drift, c0, c1, resumed, top, end, last = run(go())
-    assert drift < 1.0 and c1 == c0                 # held in place, the mission paused
+    # Held in place, the mission paused. Two single position fixes ~15 s of PX4's time apart
+    # differ by PX4's hold wander plus their own noise: 1.03 m once on an idle VM (the bound
+    # was 1.0 m); a mission going on at cruise would have moved ~40 m, so 2 m still tells.
+    assert drift < 2.0 and c1 == c0
     assert resumed >= c0 + 2
     assert last < len(items) - 1                    # RTL cut the mission short ...
     assert _dist_m(end.latitude_deg, end.longitude_deg, home[0], home[1]) < 2.0  # ... at home
