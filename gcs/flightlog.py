@@ -5,7 +5,8 @@ Every record has ``t`` (UNIX time, s) and ``kind``; the rest depends on the kind
 =================  ==========================================================================
 kind               fields
 =================  ==========================================================================
-session            plan, url, sorties, images, resume (start of one `gcs fly` run)
+session            plan, url, sorties, images, resume (start of one `gcs fly` run), refly (the
+                   plan capture numbers a `--refly-missed` run takes again, else null)
 vehicle            what the vehicle reports (autopilot, components, …) and the ready gates
 sortie_start       sortie, items, captures, estimated_s, start_seq
 upload             sortie, mission_items, fence_items, upload_s, verify_s
@@ -15,7 +16,14 @@ telemetry          lat_deg, lon_deg, alt_m (AMSL), rel_alt_m, ground_speed_m_s, 
                    SYSTEM_TIME: simulated time on PX4 SITL and our simulator)
 item               sortie, seq, command (a mission item reached/completed); inferred=true when
                    it was completed while the link was down
-capture            sortie, seq, n (captures so far in this sortie)
+capture            sortie, seq, n (capture items passed so far in this sortie), capture (the
+                   plan's capture number): the mission passed a capture item — not a photo
+photo              a camera's CAMERA_IMAGE_CAPTURED: sortie, image_index, file, component,
+                   lat_deg, lon_deg, alt_m, ok, matched; when matched also seq, capture,
+                   waypoint, distance_m (to the planned station), after_s (after the item was
+                   passed), late (after it had been called missed)
+capture_missed     sortie, seq, capture, waypoint, why: no photo confirmed for that capture
+                   (in flight provisionally: a late confirmation takes it back)
 status_text        severity, text (from the vehicle)
 event              level, name, text: a PX4 event of level warning or worse (PX4 says some
                    things only as events)
@@ -26,7 +34,8 @@ failsafe           sortie, cause (gps_lost, battery_low / _critical / _emergency
 link_lost          last_heard_t
 link_restored      gap_s
 action             name (hold, resume, rtl, land, …), reason
-sortie_end         sortie, reached, captures, flight_s (wall), vehicle_flight_s (vehicle clock),
+sortie_end         sortie, reached, captures (photos confirmed), captures_reached, missed
+                   (capture numbers), flight_s (wall), vehicle_flight_s (vehicle clock),
                    interrupted; when interrupted also cause, failsafe (the record above),
                    resume_item [sortie, seq], captures_confirmed, captures_planned
 download           file, bytes, status (new | resumed | refetched | skipped)
@@ -107,6 +116,18 @@ def read_log(path: str | Path) -> list[dict]:
     return out
 
 
+def without_reflights(records: list[dict]) -> list[dict]:
+    """The records of the plan's own runs: those of ``--refly-missed`` runs (their own sorties,
+    their own numbering) left out."""
+    out, keep = [], True
+    for r in records:
+        if r["kind"] == "session":
+            keep = not r.get("refly")
+        if keep:
+            out.append(r)
+    return out
+
+
 def resume_point(records: list[dict]) -> tuple[int, int] | None:
     """(sortie, next item seq) to continue a plan's flight from its log, or None when the last
     run finished every sortie (or nothing was logged).
@@ -115,6 +136,7 @@ def resume_point(records: list[dict]) -> tuple[int, int] | None:
     start; interrupted or never ended (GCS stopped) → that sortie, one past its last reached item
     (seqs of the planned sortie, also across earlier resumes).
     """
+    records = without_reflights(records)
     if any(r["kind"] == "summary" and r.get("complete") for r in records[-1:]):
         return None
     # Only the runs since the plan was last flown from the start.

@@ -276,6 +276,97 @@ def build_items(plan: Plan | Mapping, *, altitude_frame: str = "relative",
                          last=True)
 
 
+def capture_waypoints(plan: Plan | Mapping) -> list[int]:
+    """The plan waypoint index of each capture, in flight order (capture number → waypoint)."""
+    return [i for i, w in enumerate(as_plan(plan).waypoints) if w.capture]
+
+
+def _along_m(plan: Plan, a: int, b: int) -> float:
+    e = np.asarray([w.enu_m for w in plan.waypoints[a:b + 1]], float)
+    return float(np.linalg.norm(np.diff(e, axis=0), axis=1).sum())
+
+
+def _hop_m(s: _Setup, wa: Waypoint, wb: Waypoint) -> float:
+    top = s.home_alt_m + s.transit_rel_m
+    return (top - wa.alt_m) + (top - wb.alt_m) + float(np.hypot(
+        wb.enu_m[0] - wa.enu_m[0], wb.enu_m[1] - wa.enu_m[1]))
+
+
+def refly_sorties(plan: Plan | Mapping, captures: list[int], *,
+                  altitude_frame: str = "relative", gimbal: str = "manager"
+                  ) -> list[tuple[list[RawItem], list[int]]]:
+    """Sorties that take only the plan captures ``captures`` (capture numbers, e.g. the photos a
+    camera never confirmed) again, each from its own station with its planned yaw, gimbal pitch
+    and hold. Returns per sortie its items and the capture numbers of its capture items, in order.
+
+    Route, in the plan's flight order: two consecutive captures are joined along the plan's own
+    path (its waypoints between them flown without a hold or a photo) where that is shorter
+    than a hop through the transit altitude; otherwise the vehicle climbs out vertically,
+    crosses at the transit altitude and descends vertically onto the next station — the legs
+    by which every later sortie enters and leaves the plan and RTL returns. No leg is one the
+    plan's own flight does not already have or that a sortie split would not fly. Sorties are
+    cut, as :func:`build_sorties` does, at the item limit and the usable flight time.
+    """
+    plan = as_plan(plan)
+    s = _setup(plan, altitude_frame, gimbal)
+    cap_wp = capture_waypoints(plan)
+    bad = [c for c in captures if not 0 <= c < len(cap_wp)]
+    if bad:
+        raise InputError(f"capture {bad[0]} is not in the plan (0..{len(cap_wp) - 1})",
+                         key="captures")
+    order = sorted(set(int(c) for c in captures))
+    if not order:
+        raise InputError("no capture to fly again", key="captures")
+    runs: list[list[int]] = [[order[0]]]
+    for a, b in zip(order, order[1:]):
+        wa, wb = cap_wp[a], cap_wp[b]
+        if _along_m(plan, wa, wb) <= _hop_m(s, plan.waypoints[wa], plan.waypoints[wb]):
+            runs[-1].append(b)
+        else:
+            runs.append([b])
+
+    def run_items(run: list[int]) -> list[RawItem]:
+        first, last = cap_wp[run[0]], cap_wp[run[-1]]
+        wanted = {cap_wp[c] for c in run}
+        items = [_above(s, plan.waypoints[first])]
+        for i in range(first, last + 1):
+            w = plan.waypoints[i]
+            if i in wanted:
+                items += _waypoint_items(s, w)
+            else:       # on the plan's path between two stations: no hold, no photo
+                items.append(_nav(s, w.lat_deg, w.lon_deg, w.alt_m, 0.0, math.nan))
+        return items + [_above(s, plan.waypoints[last])]
+
+    def sortie(group: list[list[int]]) -> list[RawItem]:
+        items = _header(s, s.transit_rel_m)
+        for run in group:
+            items += run_items(run)
+        items.append(_cmd(NAV_RETURN_TO_LAUNCH))
+        return [replace(it, seq=i, current=int(i == 0)) for i, it in enumerate(items)]
+
+    max_items = int(s.vehicle.max_mission_items)
+    budget_s = float(s.vehicle.usable_flight_time_s)
+
+    def fits(group: list[list[int]]) -> bool:
+        items = sortie(group)
+        return len(items) <= max_items and _time_of(s, items) <= budget_s
+
+    # a run too long for one battery is flown capture by capture
+    pieces = [p for run in runs for p in ([run] if fits([run]) else [[c] for c in run])]
+    groups: list[list[list[int]]] = [[]]
+    for piece in pieces:
+        if not fits([piece]):
+            raise InfeasiblePlan(f"capture {piece[0]} (waypoint {cap_wp[piece[0]]}) cannot be "
+                                 "reached and returned from within one sortie")
+        if groups[-1] and not fits(groups[-1] + [piece]):
+            groups.append([])
+        groups[-1].append(piece)
+    out = [(sortie(g), [c for run in g for c in run]) for g in groups]
+    log.info("re-flight of %d capture(s): %d sortie(s) of %s items", len(order), len(out),
+             [len(o[0]) for o in out])
+    return out
+
+
 def capture_seqs(items: list[RawItem]) -> list[int]:
     """Sequence numbers of the capture items of one sortie."""
     return [it.seq for it in items if it.command == IMAGE_START_CAPTURE]

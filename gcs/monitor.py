@@ -10,6 +10,12 @@ PX4's failsafes: the vehicle's status texts, events and flight modes are fed to 
 :class:`gcs.failsafe.Diagnoser`, which names the cause in one line (``failsafe`` record, the
 logger, the console); a mode change nobody explains is someone else's (``mode_taken``).
 
+Photos: a capture counts when the camera confirms it (CAMERA_IMAGE_CAPTURED from a camera
+component, heard by :func:`listen_photos` from before the arming, matched to its capture item
+by :class:`gcs.captures.CaptureLedger`; lost ones asked for again, :func:`request_photos`), not
+when the mission passes the item; ``captures`` is the confirmed count, ``captures_reached`` the items
+passed, ``missed`` the plan capture numbers whose photo did not come.
+
 Link loss: when no position arrives for :data:`LINK_LOST_S`, a ``link_lost`` record is written
 and the view says so; the vehicle flies on under its own failsafe. MAVSDK keeps listening on
 the connection and rediscovers the vehicle when it is heard again; the first position after
@@ -34,7 +40,9 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from . import mavlink_ids as mav
 from . import mission_items as M
+from .captures import CaptureLedger
 from .failsafe import DESCENDING_MODES, LINK_BACK_WINDOW_S, Diagnoser, Failsafe, commanded
 from .flightlog import FlightLog
 
@@ -43,6 +51,8 @@ log = logging.getLogger(__name__)
 LINK_LOST_S = 2.0
 TELEMETRY_LOG_HZ = 10.0
 LANDED_CONFIRM_S = 1.0
+REREQUEST_S = 2.0           # how often lost photo confirmations are asked for again
+RECOVER_S = 4.0             # after landing, how long the GCS asks for the ones still missing
 @dataclass
 class FlightState:
     """What the operator sees; written only by the monitor's tasks."""
@@ -63,8 +73,12 @@ class FlightState:
     current: int = 0
     total: int = 0
     reached: int = 0
-    captures: int = 0
+    captures: int = 0                   # photos confirmed by the camera
     captures_total: int = 0
+    captures_reached: int = 0           # capture items the mission passed
+    missed: list = field(default_factory=list)       # plan capture numbers without a photo
+    # the capture items and their confirmations; None: nothing is confirmed (no camera watched)
+    ledger: CaptureLedger | None = None
     link_up: bool = True
     last_heard: float = field(default_factory=time.time)
     gaps: int = 0
@@ -82,6 +96,18 @@ class FlightState:
     failsafe: Failsafe | None = None
     # when the vehicle left MISSION for a mode in which it does not come down by itself
     off_mission_since: float | None = None
+
+    def count_photos(self) -> None:
+        """``captures`` and ``missed`` from the ledger."""
+        if self.ledger is not None:
+            self.captures = self.ledger.confirmed
+            self.missed = [c.capture for c in self.ledger.missed]
+
+    def close_captures(self) -> None:
+        """The sortie is over: every reached capture not confirmed is missed for good."""
+        if self.ledger is not None:
+            self.ledger.close()
+            self.count_photos()
 
     @property
     def vehicle_flight_s(self) -> float:
@@ -130,8 +156,9 @@ def render_view(s: FlightState) -> Group:
     bars.add_column()
     bars.add_row("items", ProgressBar(total=max(1, s.total), completed=s.reached),
                  f"{s.reached}/{s.total}")
-    bars.add_row("images", ProgressBar(total=max(1, s.captures_total), completed=s.captures),
-                 f"{s.captures}/{s.captures_total}")
+    bars.add_row("photos", ProgressBar(total=max(1, s.captures_total), completed=s.captures),
+                 Text(f"{s.captures}/{s.captures_total} confirmed")
+                 + (Text(f"  {len(s.missed)} missed", style="bold red") if s.missed else ""))
     return Group(bars, t)
 
 
@@ -187,11 +214,77 @@ def progress_handler(state: FlightState, flog: FlightLog):
                 rec["inferred"] = True
             flog.write("item", **rec)
             if it.command == M.IMAGE_START_CAPTURE:
-                state.captures += 1
-                flog.write("capture", sortie=state.sortie, seq=orig, n=state.captures)
+                state.captures_reached += 1
+                c = state.ledger.reached(seq) if state.ledger is not None else None
+                flog.write("capture", sortie=state.sortie, seq=orig, n=state.captures_reached,
+                           capture=None if c is None else c.capture)
         state.reached = max(state.reached, min(new, len(state.items)))
         state.current = new
     return on_progress
+
+
+async def listen_photos(link, state: FlightState) -> None:
+    """Feed every CAMERA_IMAGE_CAPTURED (and the camera's CAMERA_CAPTURE_STATUS) to the
+    state's ledger until cancelled. Started before the vehicle is armed (a first photo can come
+    before the watch of the sortie begins)."""
+    def on_photo(msg) -> None:
+        if state.ledger is not None:
+            state.ledger.on_message(msg, state.current)
+            state.count_photos()
+
+    def on_status(msg) -> None:
+        if state.ledger is not None:
+            with contextlib.suppress(ValueError, KeyError, TypeError):
+                state.ledger.image_count = int(json.loads(msg.fields_json)["image_count"])
+    async with asyncio.TaskGroup() as tg:
+        tg.create_task(_stream(link.direct.subscribe_message("CAMERA_IMAGE_CAPTURED"), on_photo))
+        tg.create_task(_stream(link.direct.subscribe_message("CAMERA_CAPTURE_STATUS"),
+                               on_status))
+
+
+async def _request_message(link, camera: int | None, message_id: int, index: int = 0) -> None:
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
+    comp = camera if camera is not None else mav.COMP_ID_CAMERA
+    sysid = 1
+    with contextlib.suppress(Exception):
+        sysid = await link.system.get_system_id()
+    fields = {"target_system": sysid, "target_component": comp,
+              "command": mav.REQUEST_MESSAGE, "confirmation": 0, "param1": float(message_id),
+              "param2": float(index), "param3": 0.0, "param4": 0.0, "param5": 0.0,
+              "param6": 0.0, "param7": 0.0}
+    with contextlib.suppress(Exception):
+        await link.direct.send_message(MavlinkMessage(
+            message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=sysid,
+            target_component_id=comp, fields_json=json.dumps(fields)))
+
+
+async def request_photos(link, state: FlightState, *, ended: bool = False) -> list[int]:
+    """Ask the camera again for the confirmations of overdue captures (MAV_CMD_REQUEST_MESSAGE:
+    CAMERA_IMAGE_CAPTURED by image index, the camera protocol's way to recover lost ones;
+    first its CAMERA_CAPTURE_STATUS when no index was heard). Answers arrive on
+    :func:`listen_photos`'s streams. Returns the indices asked for."""
+    lg = state.ledger
+    if lg is None or not lg.unconfirmed(ended=ended):
+        return []
+    await _request_message(link, lg.camera, mav.MSG_ID_CAMERA_CAPTURE_STATUS)
+    wanted = lg.wanted_indices(ended=ended)
+    for i in wanted:
+        await _request_message(link, lg.camera, mav.MSG_ID_CAMERA_IMAGE_CAPTURED, i)
+    if wanted:
+        log.info("asked the camera again for photo(s) %s", wanted)
+    return wanted
+
+
+async def recover_photos(link, state: FlightState, timeout_s: float = RECOVER_S) -> None:
+    """The sortie is over: ask for the confirmations still missing until they come or
+    ``timeout_s`` passes (a link gap may have swallowed them while the camera worked)."""
+    if state.ledger is None or not state.ledger.unconfirmed(ended=True):
+        return
+    end = time.time() + timeout_s
+    while time.time() < end and state.ledger.unconfirmed(ended=True):
+        await request_photos(link, state, ended=True)
+        await asyncio.sleep(REREQUEST_S / 2)
+    state.count_photos()
 
 
 _EVENT_LEVELS = {"EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING"}
@@ -272,6 +365,9 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
     def on_velocity(v) -> None:
         state.ground_speed_m_s = math.hypot(v.north_m_s, v.east_m_s)
 
+
+    asked = [0.0]
+
     async def watchdog() -> None:
         while True:                     # cancelled with the streams once the sortie is over
             await asyncio.sleep(0.1)
@@ -284,6 +380,12 @@ async def watch_sortie(link, state: FlightState, flog: FlightLog, *, timeout_s: 
                             LINK_LOST_S)
             now = time.time()
             diag.tick(now, flying=state.armed and state.in_air)
+            if state.ledger is not None and state.ledger.tick(now):
+                state.count_photos()
+            if state.ledger is not None and state.link_up and now - asked[0] >= REREQUEST_S \
+                    and state.ledger.unconfirmed():
+                asked[0] = now
+                await request_photos(link, state)
             away = (state.failsafe is not None and state.in_air
                     and state.mode not in ("MISSION", *DESCENDING_MODES))
             state.off_mission_since = (state.off_mission_since or now) if away else None

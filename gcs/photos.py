@@ -2,7 +2,12 @@
 
 Files already here with the vehicle's CRC are skipped, a file whose CRC differs (corrupt, torn)
 is fetched again, and each download lands in ``.partial/`` first and is renamed only once its
-CRC matches, so an interrupted download resumes with the files still missing. Pose sidecars
+CRC matches, so an interrupted download resumes with the files still missing.
+
+Where the photos are: on a MAVLink camera they are the camera's (component 100, its own FTP
+server, reached through the autopilot's routing or on the camera's own link); our simulated
+vehicle serves them from the autopilot component. :func:`download_photos` asks the camera that
+confirmed the photos first (``component``) and falls back to the autopilot. Pose sidecars
 (``.json``) come with their photos; the simulator's rendered label images (``labels/``) too.
 """
 
@@ -25,14 +30,15 @@ PHOTO_SUFFIXES = (".jpg", ".jpeg", ".json")     # photos and their pose sidecars
 LABEL_DIR = "labels"                            # simulator only: rendered label images
 
 
-async def _listing(link, remote_dir: str) -> tuple[list[tuple[str, int]], list[str]]:
+async def _listing(link, remote_dir: str, attempts: int = 5
+                   ) -> tuple[list[tuple[str, int]], list[str]]:
     from mavsdk.asyncio.plugins.ftp import FilesystemEntry, FtpError
-    for attempt in range(5):    # right after discovery the vehicle's FTP may not answer yet
+    for attempt in range(attempts):  # right after discovery the vehicle's FTP may not answer yet
         try:
             listing = await link.ftp.list_directory(remote_dir)
             break
         except FtpError as exc:
-            if attempt == 4:
+            if attempt == attempts - 1:
                 raise LinkError(f"cannot list {remote_dir} on the vehicle over MAVLink FTP "
                                 f"({exc.result.name}); does it serve its photos over FTP?"
                                 ) from None
@@ -73,13 +79,28 @@ async def _fetch(link, remote: str, local: Path, size: int) -> str | None:
 
 
 async def download_photos(link, dest: Path, flog: FlightLog | None = None,
-                          remote_dir: str = "/", labels: bool = True) -> dict:
+                          remote_dir: str = "/", labels: bool = True,
+                          component: int | None = None) -> dict:
     """Fetch the vehicle's photos (+ sidecars, + ``labels/`` where the simulator has them) over
-    MAVLink FTP into ``dest``. Returns counts: listed, new, refetched, skipped, present (JPEGs
-    now in ``dest``)."""
+    MAVLink FTP into ``dest``. ``component``: the camera that took them, asked first (the
+    autopilot if it serves no FTP). Returns counts: listed, new, refetched, skipped, present
+    (JPEGs now in ``dest``), and ``component`` (whose storage they came from)."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    files, dirs = await _listing(link, remote_dir)
+    source = None
+    if component is not None:
+        await link.ftp.set_target_compid(component)
+        try:
+            files, dirs = await _listing(link, remote_dir, attempts=2)
+            source = component
+        except LinkError:
+            log.info("the camera (component %d) serves no FTP; the autopilot's storage then",
+                     component)
+    if source is None:
+        if component is not None:
+            await link.ftp.set_target_compid(1)
+        files, dirs = await _listing(link, remote_dir)
+        source = 1 if component is not None else None
     jobs = [(remote_dir.rstrip("/") + "/" + n, dest / n, sz) for n, sz in sorted(files)
             if n.lower().endswith(PHOTO_SUFFIXES)]
     if labels and LABEL_DIR in dirs:
@@ -88,7 +109,7 @@ async def download_photos(link, dest: Path, flog: FlightLog | None = None,
         jobs += [(f"{remote_dir.rstrip('/')}/{LABEL_DIR}/{n}", dest / LABEL_DIR / n, sz)
                  for n, sz in sorted(lfiles) if n.endswith(".png")]
     counts = {"listed": sum(n.lower().endswith((".jpg", ".jpeg")) for n, _ in files),
-              "new": 0, "skipped": 0, "refetched": 0, "present": 0}
+              "new": 0, "skipped": 0, "refetched": 0, "present": 0, "component": source}
     for remote, local, size in jobs:
         status = await _fetch(link, remote, local, size)
         is_photo = local.suffix.lower() in (".jpg", ".jpeg")

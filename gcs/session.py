@@ -17,6 +17,11 @@ log and continues the interrupted sortie at its first item not reached (after a 
 entering it from the transit altitude; it first checks the vehicle is ready again (GPS fix) and
 stands on the take-off spot (:func:`check_position`), or says why not.
 
+Photos count when the camera confirms them (:mod:`gcs.captures`): a sortie's captures without
+a confirmation are ``captures_missed`` (with their items) in the summary and the log, and the
+flight is not ``complete``; ``refly_missed=True`` (``gcs fly --refly-missed``) flies only those
+again (:func:`gcs.mission_items.refly_sorties`).
+
 After landing the photos are fetched over MAVLink FTP (:func:`gcs.photos.download_photos`).
 :func:`gcs.simulator.demo_flight` flies a plan this way on our simulator (``gcs demo``).
 """
@@ -39,11 +44,13 @@ from planning.errors import InfeasiblePlan, InputError
 from planning.plan_file import Plan, as_plan, read_plan
 
 from . import mission_items as M
+from .captures import Capture, CaptureLedger, listed_captures, missed_captures, sortie_captures
 from .errors import LinkError, UploadRejected
 from .flightlog import LOG_NAME, FlightLog, read_log, resume_point
 from .geofence import Fence, fence_items
 from .link import open_link
-from .monitor import FlightState, progress_handler, render_view, watch_sortie
+from .monitor import (FlightState, listen_photos, progress_handler, recover_photos,
+                      render_view, watch_sortie)
 from .photos import PHOTO_DIR, download_photos
 from .upload import StatusTexts, plan_params, push_params, upload
 
@@ -73,6 +80,7 @@ class FlyOptions:
     altitude_frame: str = "relative"
     gimbal: str = "manager"
     resume: bool = False
+    refly_missed: bool = False      # fly only the captures the camera did not confirm (log)
     download: bool = False
     download_labels: bool = True    # the simulator's rendered label images, where it has them
     live: bool = False              # rich live view + keys (a terminal)
@@ -112,8 +120,10 @@ def require_safe(plan: Plan, accept_unsafe: bool = False) -> list[str]:
     return reasons
 
 
-def check_plan(plan: Plan, sorties: list[list[M.RawItem]], fence: list[M.RawItem]) -> None:
-    """Re-check the invariants that make a plan safe to fly (raise InfeasiblePlan)."""
+def check_plan(plan: Plan, sorties: list[list[M.RawItem]], fence: list[M.RawItem], *,
+               captures: int | None = None) -> None:
+    """Re-check the invariants that make a plan safe to fly (raise InfeasiblePlan).
+    ``captures``: how many capture items the sorties must hold (default: the plan's images)."""
     f = Fence.from_items(fence)
     lat, lon, _ = plan.home_geodetic
     if not f.allows(lat, lon):
@@ -130,7 +140,7 @@ def check_plan(plan: Plan, sorties: list[list[M.RawItem]], fence: list[M.RawItem
         if t > float(v.usable_flight_time_s):
             raise InfeasiblePlan(f"sortie {k + 1} needs ~{t:.0f} s, more than the usable "
                                  f"flight time {v.usable_flight_time_s:.0f} s")
-    planned = plan.images
+    planned = plan.images if captures is None else captures
     flown = sum(len(M.capture_seqs(s)) for s in sorties)
     if planned != flown:
         raise InfeasiblePlan(f"{planned} captures planned but {flown} in the mission items")
@@ -194,14 +204,65 @@ async def check_params(link, plan: Plan | Mapping, flog: FlightLog, console=None
     rtl = got.get("RTL_RETURN_ALT")
     top = max(w.alt_m for w in plan.waypoints) - plan.home_geodetic[2]
     if rtl is not None and rtl < top:
-        msg = (f"RTL_RETURN_ALT {rtl:.0f} m is below the plan's highest waypoint ({top:.0f} m "
-               "above home): raise it on the vehicle before relying on RTL")
-        log.warning(msg)
-        flog.write("warning", message=msg)
+        # PX4's RTL (its failsafes' and the mission's last item) would fly home through the
+        # building's height: a mission PX4 would end dangerously is not started
+        msg = (f"RTL_RETURN_ALT {rtl:.1f} m is below the plan's highest waypoint ({top:.1f} m "
+               f"above home; the transit altitude is {M.transit_altitude_m(plan):.1f} m): an "
+               "RTL from beside the building would fly home through it; set RTL_RETURN_ALT on "
+               "the vehicle to at least the transit altitude, then run the command again")
+        flog.write("error", message=msg)
+        raise LinkError(msg)
     if console is not None:
         console.print("vehicle parameters (read back): " + ", ".join(
             f"{k}={'missing' if v is None else v}" for k, v in got.items()))
     return got
+
+
+# PX4's battery failsafe (COM_LOW_BAT_ACT): 0 warns only, 1 returns, 2 lands, 3 returns at the
+# critical level and lands at the emergency one; it always lands at the emergency level.
+FAILSAFE_BATTERY_PARAMS = ("BAT_CRIT_THR", "BAT_EMERGEN_THR", "COM_LOW_BAT_ACT")
+
+
+async def battery_floor_pct(link) -> tuple[float, str]:
+    """The battery level (%) at which the vehicle ends a mission by itself, and why: PX4's
+    critical level (BAT_CRIT_THR) when COM_LOW_BAT_ACT returns or lands there, else its
+    emergency level (BAT_EMERGEN_THR, it lands); (0, why) for a vehicle with neither.
+
+    The plan's ``usable_flight_time_s`` is the time a full battery flies down to that level
+    (the reserve below it is the autopilot's), so a sortie needing ``f`` of it starts only with
+    ``floor + (100 - floor) · f · BATTERY_MARGIN`` %."""
+    from .upload import _param_call
+    vals = {}
+    for name in FAILSAFE_BATTERY_PARAMS:
+        get = link.param.get_param_int if name.startswith("COM") else link.param.get_param_float
+        try:
+            vals[name] = await _param_call(lambda g=get, n=name: g(n), name, "get_param")
+        except (LinkError, UploadRejected):
+            vals[name] = None
+    act, crit, emerg = vals["COM_LOW_BAT_ACT"], vals["BAT_CRIT_THR"], vals["BAT_EMERGEN_THR"]
+    if crit is not None and act in (1, 2, 3):
+        return 100.0 * float(crit), f"BAT_CRIT_THR {crit:.2f} with COM_LOW_BAT_ACT {act}"
+    if emerg is not None:
+        return 100.0 * float(emerg), f"BAT_EMERGEN_THR {emerg:.2f}"
+    return 0.0, "no battery failsafe parameters on the vehicle"
+
+
+async def capture_feedback_wired(link) -> bool:
+    """PX4's CAM_CAP_FBACK is 1: a camera on a trigger pin has its hot-shoe wired back, so the
+    autopilot's CAMERA_IMAGE_CAPTURED is the camera's own feedback (:mod:`gcs.captures`)."""
+    from .upload import _param_call
+    try:
+        v = await _param_call(lambda: link.param.get_param_int("CAM_CAP_FBACK"),
+                              "CAM_CAP_FBACK", "get_param")
+    except (LinkError, UploadRejected):
+        return False
+    return v == 1
+
+
+def battery_needed_pct(floor_pct: float, estimated_s: float, usable_s: float) -> float:
+    """Battery (%) a sortie of ``estimated_s`` needs at its start: the vehicle's own floor
+    (:func:`battery_floor_pct`) plus its share of the usable time, with BATTERY_MARGIN."""
+    return min(100.0, floor_pct + (100.0 - floor_pct) * estimated_s / usable_s * BATTERY_MARGIN)
 
 
 async def _battery_swap_prompt(done: int) -> None:
@@ -344,30 +405,37 @@ async def command(link, fn, call: str, *, expect_mode: str | None = None) -> Non
 
 
 async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOptions,
-                      console=None) -> FlightState:
+                      console=None, captures: list[Capture] | None = None,
+                      autopilot_feedback: bool = False) -> FlightState:
     fence = fence_items(plan)
     rep = await upload(link, items, fence)
     flog.write("upload", sortie=k, mission_items=rep.mission_items, fence_items=rep.fence_items,
                upload_s=round(rep.upload_s, 3), verify_s=round(rep.verify_s, 3))
     est = M.sortie_time_s(plan, items)
     usable = float(plan.vehicle.usable_flight_time_s)
-    needed = min(100.0, 100.0 * est / usable * BATTERY_MARGIN)
+    floor, why = await battery_floor_pct(link)
+    needed = battery_needed_pct(floor, est, usable)
     try:
         pct = await _wait_battery(link, needed, 5.0 if not opts.prompt_between else 60.0)
     except TimeoutError:
         b = await link.telemetry.battery()
         raise LinkError(f"battery at {b.remaining_percent:.0f} %, sortie {k + 1} needs about "
-                        f"{needed:.0f} %: swap the battery, then `gcs fly DIR URL --resume`"
-                        ) from None
+                        f"{needed:.0f} % (~{est:.0f} s of the usable {usable:.0f} s, above "
+                        f"the {floor:.0f} % at which the vehicle ends the mission itself: "
+                        f"{why}): swap the battery, then `gcs fly DIR URL --resume`") from None
     flog.write("sortie_start", sortie=k, items=len(items),
                captures=len(M.capture_seqs(items)), estimated_s=round(est, 1),
+               battery_needed_pct=round(needed, 1), battery_floor_pct=round(floor, 1),
                start_seq=origin[0] if origin and origin[0] is not None else 0,
                battery_pct=round(pct, 1))
     state = FlightState(sortie=k, sorties=n_sorties, items=items, origin=origin,
-                        total=len(items), captures_total=len(M.capture_seqs(items)))
+                        total=len(items), captures_total=len(M.capture_seqs(items)),
+                        ledger=CaptureLedger(captures or [], flog, k,
+                                             autopilot_feedback=autopilot_feedback))
     t0 = time.time()
     keys = _Keys(link, flog)
     live = None
+    photos = asyncio.ensure_future(listen_photos(link, state))
     try:
         await command(link, link.action.arm, "arm")
         state.armed = True
@@ -400,6 +468,7 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
             try:
                 await watch_sortie(link, state, flog, timeout_s=timeout, on_tick=on_tick,
                                    say=say, stop_wait_s=opts.stop_wait_s)
+                await recover_photos(link, state)
             except TimeoutError:
                 raise LinkError(f"sortie {k + 1} not finished after {timeout:.0f} s (link "
                                 f"{'up' if state.link_up else 'lost'}, item {state.current}/"
@@ -411,17 +480,30 @@ async def _fly_sortie(link, plan, flog, k, n_sorties, items, origin, opts: FlyOp
             await _safe_action(link, flog, f"{type(exc).__name__}: {exc}")
         raise
     finally:
+        photos.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await photos
         if live is not None:
             live.stop()
     if not state.complete:
+        state.close_captures()
         raise _interrupted(flog, state, k, time.time() - t0)
     # Landed and disarmed: whatever the vehicle did not report is done too (PX4 stays on RTL).
     progress_handler(state, flog)(SimpleNamespace(current=len(items), total=len(items)))
+    state.close_captures()
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
+               captures_reached=state.captures_reached, missed=state.missed,
                flight_s=round(time.time() - t0, 2),
                vehicle_flight_s=round(state.vehicle_flight_s, 2), gaps=state.gaps,
                interrupted=False)
     return state
+
+
+def _missed_records(state: FlightState) -> list[dict]:
+    """The sortie's missed captures as the summary lists them."""
+    if state.ledger is None:
+        return []
+    return [{"sortie": state.sortie, **c.record(), "why": c.missed} for c in state.ledger.missed]
 
 
 def _interrupted(flog: FlightLog, state: FlightState, k: int, flight_s: float
@@ -442,15 +524,33 @@ def _interrupted(flog: FlightLog, state: FlightState, k: int, flight_s: float
     rec = {"cause": f.cause.name if f is not None else "unknown",
            "failsafe": f.record() if f is not None else None,
            "resume_item": [k, nxt], "captures_confirmed": state.captures,
-           "captures_planned": state.captures_total}
+           "captures_planned": state.captures_total,
+           "captures_missed": _missed_records(state),
+           "captures_reached": state.captures_reached}
     flog.write("sortie_end", sortie=k, reached=state.reached, captures=state.captures,
-               flight_s=round(flight_s, 2), vehicle_flight_s=round(state.vehicle_flight_s, 2),
+               missed=state.missed, flight_s=round(flight_s, 2), vehicle_flight_s=round(state.vehicle_flight_s, 2),
                gaps=state.gaps, interrupted=True, **rec)
     return SortieInterrupted(
         f"sortie {k + 1} ended early, the vehicle {where} at item {state.current}/"
         f"{state.total}: {why}; {state.captures} of {state.captures_total} photos of the sortie "
         f"confirmed; {remedy}, then run `gcs fly DIR URL --resume` to continue at item {nxt}",
         {**rec, "reached": state.reached})
+
+
+def _count_captures(summary: dict, reached: int, confirmed: int, missed: list[dict]) -> None:
+    summary["captures_reached"] += reached
+    summary["captures_confirmed"] += confirmed
+    summary["captures_taken"] = summary["captures_confirmed"]
+    summary["captures_missed"] += missed
+
+
+def _missed_remedy(summary: dict) -> str:
+    """One line for a flight that came back without some of its photos."""
+    m = summary["captures_missed"]
+    which = ", ".join(str(r["capture"]) for r in m[:12]) + (" …" if len(m) > 12 else "")
+    return (f"{len(m)} of {summary['captures_planned']} photos were not confirmed by the camera "
+            f"(captures {which}; why: {m[0]['why']}): check the camera, then run "
+            "`gcs fly DIR URL --refly-missed` to take only those again")
 
 
 async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console=None, *,
@@ -466,7 +566,22 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
     check_plan(plan, sorties, fence_items(plan))
     log_path = plan_dir / LOG_NAME
     start = (0, 0)
-    if opts.resume:
+    refly: list[tuple[list[M.RawItem], list[int]]] | None = None
+    if opts.refly_missed:
+        if opts.resume:
+            raise InputError("--resume and --refly-missed cannot be combined: resume the "
+                             "interrupted flight first, then fly the missed photos",
+                             key="refly_missed")
+        todo = missed_captures(read_log(log_path))
+        if not todo:
+            raise InputError("nothing to fly again: every capture the flight log shows "
+                             "reached was confirmed by the camera (or none was logged)",
+                             source=str(log_path))
+        refly = M.refly_sorties(plan, todo, altitude_frame=opts.altitude_frame,
+                                gimbal=opts.gimbal)
+        sorties = [r[0] for r in refly]
+        check_plan(plan, sorties, fence_items(plan), captures=len(todo))
+    elif opts.resume:
         rp = resume_point(read_log(log_path))
         if rp is None:
             raise InputError("nothing to resume: the last flight of this plan finished (or "
@@ -475,9 +590,11 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
         if start[0] >= len(sorties):
             raise InputError("nothing to resume: every sortie was flown", source=str(log_path))
     n_images = sum(len(M.capture_seqs(s)) for s in sorties)
+    # captures_taken: the confirmed photos under the name older summaries used
     summary = {"plan_dir": str(plan_dir), "url": url, "sorties": len(sorties),
                "items_total": sum(len(s) for s in sorties), "items_reached": 0,
-               "captures_planned": n_images, "captures_taken": 0, "photos_downloaded": 0,
+               "captures_planned": n_images, "captures_reached": 0, "captures_confirmed": 0,
+               "captures_missed": [], "captures_taken": 0, "photos_downloaded": 0,
                "flight_time_s": 0.0, "vehicle_flight_time_s": 0.0, "link_gaps": 0,
                "log": str(log_path), "complete": False,
                "estimated_flight_time_s": round(sum(M.sortie_time_s(plan, s) for s in sorties),
@@ -485,6 +602,7 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
     with FlightLog(log_path) as flog:
         flog.write("session", plan=str(plan_dir / "plan.json"), url=url, sorties=len(sorties),
                    images=n_images, resume=list(start) if opts.resume else None,
+                   refly=[c for r in refly for c in r[1]] if refly is not None else None,
                    altitude_frame=opts.altitude_frame, gimbal=opts.gimbal)
         if accepted:
             flog.write("unsafe_accepted", reasons=accepted)
@@ -504,35 +622,46 @@ async def fly(plan_dir: Path, url: str, opts: FlyOptions = FlyOptions(), console
                     raise LinkError(f"cannot resume at sortie {start[0] + 1}, item {start[1]}: "
                                     f"{exc}") from None
                 summary["params"] = await check_params(link, plan, flog, console)
+                camera = [None]         # the component that confirmed photos (downloads)
+                hotshoe = await capture_feedback_wired(link)
                 for k in range(start[0], len(sorties)):
                     items, origin = sorties[k], list(range(len(sorties[k])))
                     if opts.resume and k == start[0] and start[1] > 0:
                         items, origin = M.resume_items(plan, sorties[k], start[1],
                                                        altitude_frame=opts.altitude_frame,
                                                        gimbal=opts.gimbal)
+                    caps = (listed_captures(plan, items, refly[k][1]) if refly is not None
+                            else sortie_captures(plan, sorties, k, items, origin))
                     if k > start[0] and opts.prompt_between:
                         await _battery_swap_prompt(k)
                     st = await _fly_sortie(link, plan, flog, k, len(sorties), items, origin,
-                                           opts, console)
+                                           opts, console, caps, hotshoe)
+                    camera[0] = st.ledger.camera if st.ledger.camera is not None else camera[0]
                     summary["items_reached"] += st.reached
-                    summary["captures_taken"] += st.captures
+                    _count_captures(summary, st.captures_reached, st.captures,
+                                    _missed_records(st))
                     summary["flight_time_s"] += time.time() - st.started
                     if math.isfinite(st.vehicle_flight_s):     # vehicles without SYSTEM_TIME
                         summary["vehicle_flight_time_s"] += st.vehicle_flight_s
                     summary["link_gaps"] += st.gaps
                 if opts.download:
                     got = await download_photos(link, plan_dir / PHOTO_DIR, flog,
-                                                labels=opts.download_labels)
+                                                labels=opts.download_labels,
+                                                component=camera[0])
                     summary["photos_downloaded"] = got["present"]
                     summary["download"] = got
-            summary["complete"] = True
+            # every sortie flown to its end, and every photo confirmed by the camera
+            summary["complete"] = not summary["captures_missed"]
+            if summary["captures_missed"]:
+                summary["remedy"] = _missed_remedy(summary)
             summary["flight_time_s"] = round(summary["flight_time_s"], 2)
             summary["vehicle_flight_time_s"] = round(summary["vehicle_flight_time_s"], 2)
         except BaseException as exc:
             if isinstance(exc, SortieInterrupted):
                 r = exc.record
                 summary["items_reached"] += r["reached"]
-                summary["captures_taken"] += r["captures_confirmed"]
+                _count_captures(summary, r.get("captures_reached", 0), r["captures_confirmed"],
+                                r.get("captures_missed", []))
                 summary.update(cause=r["cause"], failsafe=r["failsafe"],
                                resume_item=r["resume_item"])
             flog.write("error", message=f"{type(exc).__name__}: {exc}")

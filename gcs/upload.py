@@ -16,8 +16,11 @@ so the user sees PX4's reason before anything arms.
 
 Parameters (:func:`plan_params`, :func:`push_params`): the altitude ceiling has no fence item in
 MAVLink, and PX4's RTL climbs to ``RTL_RETURN_ALT`` before it returns; both, the lowest take-off
-altitude and the fence action are set through MAVSDK's param plugin and read back. Our simulated
-vehicle serves the same parameters (ParamServer) and obeys them, so the same code runs on both.
+altitude, the fence action, the gimbal manager's modes and the camera trigger are set through
+MAVSDK's param plugin and read back. Our simulated vehicle serves the same parameters
+(ParamServer) and obeys them, so the same code runs on both. A parameter PX4 reads only at boot
+(``MNT_MODE_*``, ``TRIG_MODE``) that had another value is set but reported as not in force
+(None) until the vehicle reboots.
 """
 
 from __future__ import annotations
@@ -205,12 +208,15 @@ async def upload(link, mission: list[RawItem], fence: list[RawItem] | None = Non
 # ------------------------------------------------------------------------- parameters
 @dataclass(frozen=True)
 class Param:
-    """One vehicle parameter the plan needs: name, value, MAVLink type, why."""
+    """One vehicle parameter the plan needs: name, value, MAVLink type, why; ``boot``: the
+    autopilot reads it only when it boots, so a value set now is not in force before a
+    reboot."""
 
     name: str
     value: float
     kind: str           # "float" | "int"
     why: str
+    boot: bool = False
 
 
 # PX4 GF_ACTION: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land. A photo mission
@@ -218,6 +224,24 @@ class Param:
 # RTL altitude, which clears the building) rather than hover at the fence edge.
 GF_ACTION_RETURN = 3
 PARAM_TOL = 1e-3
+
+# What a photo mission needs of PX4 for its gimbal and a MAVLink camera (docs/payload.md).
+# The gimbal manager, for the mission's DO_GIMBAL_MANAGER_PITCHYAW items (MNT_MODE_IN 4: MAVLink
+# gimbal protocol v2 in; MNT_MODE_OUT 2: gimbal protocol v2 out to a gimbal device): PX4's
+# start-up script starts the gimbal module only when MNT_MODE_IN is set at boot, and the module
+# builds its input and output from both when it starts. The camera: PX4's navigator sends each
+# single-shot capture item to the MAVLink camera (component 100) as DO_DIGICAM_CONTROL by
+# itself; camera_trigger (started at boot when TRIG_MODE > 0, for cameras on a trigger pin)
+# sends its own triggers on top (on PX4 SITL: three shots per capture item) and its
+# camera_feedback announces photos from the autopilot that no camera took.
+PAYLOAD_PARAMS = (
+    Param("MNT_MODE_IN", 4, "int", "gimbal manager input: MAVLink gimbal protocol v2 (the "
+          "mission's gimbal items); PX4 reads it at boot only: reboot after setting", True),
+    Param("MNT_MODE_OUT", 2, "int", "gimbal manager output: MAVLink gimbal protocol v2 to the "
+          "gimbal device; PX4 reads it at boot only: reboot after setting", True),
+    Param("TRIG_MODE", 0, "int", "camera_trigger off: the mission's captures go to the MAVLink "
+          "camera once each; PX4 reads it at boot only: reboot after setting", True),
+)
 
 
 def plan_params(plan) -> list[Param]:
@@ -230,7 +254,10 @@ def plan_params(plan) -> list[Param]:
       an RTL from beside the building climbs clear of it before it returns;
     - ``MIS_TAKEOFF_ALT``: PX4's lowest take-off altitude; the plan's ``min_altitude_m``, so the
       take-off item's own altitude is what the vehicle flies;
-    - ``GF_ACTION``: return when the fence is breached.
+    - ``GF_ACTION``: return when the fence is breached;
+    - ``MNT_MODE_IN``, ``MNT_MODE_OUT``, ``TRIG_MODE``: PX4's gimbal manager between the
+      mission's gimbal items and the gimbal, one shot per capture item for the MAVLink camera
+      (:data:`PAYLOAD_PARAMS`; read at boot only).
     """
     from planning.plan_file import as_plan
     plan = as_plan(plan)
@@ -247,7 +274,8 @@ def plan_params(plan) -> list[Param]:
                   "RTL climbs to the transit altitude before returning"),
             Param("MIS_TAKEOFF_ALT", float(v.min_altitude_m), "float",
                   "lowest take-off altitude (the take-off item's own altitude is flown)"),
-            Param("GF_ACTION", GF_ACTION_RETURN, "int", "fence breach: return to launch")]
+            Param("GF_ACTION", GF_ACTION_RETURN, "int", "fence breach: return to launch"),
+            *PAYLOAD_PARAMS]
 
 
 async def _param_call(fn, name: str, call: str, attempts: int = 4):
@@ -273,7 +301,8 @@ async def _param_call(fn, name: str, call: str, attempts: int = 4):
 
 async def push_params(link, params: list[Param]) -> dict[str, float | None]:
     """Set each parameter and read it back; returns name → value read back (None: the vehicle
-    has no such parameter, logged as a warning). A read-back that differs raises
+    has no such parameter, or a boot parameter had another value, so the one set now is not in
+    force before a reboot; each logged as a warning). A read-back that differs raises
     VerifyMismatch."""
     out: dict[str, float | None] = {}
     for p in params:
@@ -298,6 +327,11 @@ async def push_params(link, params: list[Param]) -> dict[str, float | None]:
         if got is None or abs(float(got) - value) > PARAM_TOL * max(1.0, abs(value)):
             raise VerifyMismatch(f"parameter {p.name}: set {value}, the vehicle reads back "
                                  f"{got}; set it on the vehicle and try again")
+        if p.boot and abs(float(before) - value) > PARAM_TOL * max(1.0, abs(value)):
+            log.warning("param %s set to %s (was %s), not in force before the vehicle reboots: "
+                        "%s", p.name, got, before, p.why)
+            out[p.name] = None
+            continue
         log.info("param %s = %s (was %s): %s", p.name, got, before, p.why)
         out[p.name] = float(got) if p.kind == "float" else int(got)
     return out

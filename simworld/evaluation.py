@@ -375,22 +375,54 @@ def render_captures(scene, camera: CameraIntrinsics, captures: Captures, image_d
         pass
 
 
+def captures_from_photos(photo_dir: str | Path, frame) -> tuple[Captures, CameraIntrinsics | None]:
+    """The photos a flight produced (``*.jpg`` with their pose as flown: EXIF GPS and the
+    sidecar's or the drone's XMP attitude), in file order (the camera numbers its photos in
+    flight order), and the camera their sidecars name (None: none named). InputError naming
+    the folder or the photo when there are none or one has no attitude."""
+    from planning.proxy.photos import read_pose
+
+    files = sorted(p for p in Path(photo_dir).glob("*") if p.suffix.lower() in (".jpg", ".jpeg"))
+    if not files:
+        raise InputError("no photos (*.jpg) to evaluate", source=str(photo_dir))
+    poses = [read_pose(p, frame) for p in files]
+    bad = next((p for p in poses if p.yaw_deg is None or p.pitch_deg is None), None)
+    if bad is not None:
+        raise InputError("no camera attitude (yaw/pitch in a sidecar or the drone's XMP): the "
+                         "evaluation needs where each photo looked", source=str(photo_dir / bad.name))
+    cams = {p.camera for p in poses if p.camera is not None}
+    if len(cams) > 1:
+        raise InputError(f"photos from {len(cams)} different cameras; allowed: one",
+                         source=str(photo_dir))
+    return (Captures(tuple(p.name for p in poses), np.array([p.position_enu for p in poses]),
+                     np.array([p.yaw_deg for p in poses]), np.array([p.pitch_deg for p in poses])),
+            next(iter(cams), None))
+
+
 def evaluate_captures(scene, camera: CameraIntrinsics, captures: Captures, work_dir: Path,
                       gsd_m: float, options: ReconstructionOptions = ReconstructionOptions(),
                       gt: GroundTruthSurface | None = None, dense=True,
-                      subsets: dict[str, list[str]] | None = None) -> dict:
+                      subsets: dict[str, list[str]] | None = None,
+                      photo_dir: Path | None = None) -> dict:
     """Render → reconstruct → (dense) → score one set of captures. Returns the record.
 
     ``work_dir`` receives ``images/``, ``database.db``, ``sparse/<k>/`` (ENU-registered COLMAP
     models of the sequential matches), ``sparse_spatial/<k>/`` and ``points_enu.ply`` (the
     scored points: dense when ``dense``, else sparse). ``dense`` is True (default options), a
     :class:`planning.photogrammetry.dense.DenseOptions`, or False. ``subsets`` name image subsets (e.g. equal
-    image counts) whose dense points are scored too, with the same poses.
+    image counts) whose dense points are scored too, with the same poses. ``photo_dir``: the
+    photos are these files (``captures.names`` in it: a flight's photos, e.g. PX4's with the
+    payload), not rendered at the captures' poses.
     """
     work_dir = Path(work_dir)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     t0 = time.perf_counter()
-    render_captures(scene, camera, captures, work_dir / "images")
+    if photo_dir is None:
+        render_captures(scene, camera, captures, work_dir / "images")
+    else:
+        (work_dir / "images").mkdir(parents=True, exist_ok=True)
+        for name in captures.names:
+            shutil.copyfile(Path(photo_dir) / name, work_dir / "images" / name)
     t_render = time.perf_counter() - t0
     sfm = reconstruct(work_dir / "images", captures, camera, work_dir, options)
     t0 = time.perf_counter()
@@ -459,13 +491,18 @@ class PlanInput:
     scene: object            # SyntheticScene
     gsd_m: float
     scene_source: str
+    photo_dir: Path | None = None    # the flight's photos (their own poses), not rendered ones
 
 
 def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_seed: int = 0,
-                    gsd_cm: float | None = None) -> PlanInput:
+                    gsd_cm: float | None = None, photo_dir: str | Path | None = None) -> PlanInput:
     """Read ``plan_dir/plan.json`` and find camera, GSD and ground-truth scene.
 
-    Camera: the plan's ``camera`` block, else the mission's. GSD: ``gsd_cm``, else the
+    ``photo_dir``: evaluate the photos a flight produced there (poses as flown, from their
+    EXIF and sidecars; :func:`captures_from_photos`) instead of rendering the plan's poses.
+
+    Camera: the plan's ``camera`` block, else the mission's (a photo folder's own camera, from
+    its sidecars, wins). GSD: ``gsd_cm``, else the
     mission's ``requirements.gsd_cm``, else 2 cm (the paper's). Ground truth: the embedded
     scene ``scene_name`` when given, else the mission's ``[scene] ground_truth`` PLY. Raises
     :class:`InputError` (one line, naming the file) when any of it is missing.
@@ -503,7 +540,12 @@ def load_plan_input(plan_dir: str | Path, scene_name: str | None = None, scene_s
                          "the mission file", source=str(plan_path), key="scene")
     if int(scene.target_instance) < 0:
         raise InputError("ground-truth mesh names no target_instance", source=source)
-    return PlanInput(plan_dir, captures, camera, scene, float(gsd_cm) / 100.0, source)
+    if photo_dir is not None:
+        photo_dir = Path(photo_dir)
+        captures, own = captures_from_photos(photo_dir, plan.frame)
+        camera = own or camera
+    return PlanInput(plan_dir, captures, camera, scene, float(gsd_cm) / 100.0, source,
+                     photo_dir)
 
 
 def evaluate_plan_dir(inp: PlanInput, options: ReconstructionOptions = ReconstructionOptions(),
@@ -520,7 +562,9 @@ def evaluate_plan_dir(inp: PlanInput, options: ReconstructionOptions = Reconstru
     tmp = Path(tempfile.mkdtemp(prefix=".evaluation.", dir=inp.plan_dir))
     try:
         record = evaluate_captures(inp.scene, inp.camera, inp.captures, tmp, inp.gsd_m,
-                                   options, gt, dense, subsets)
+                                   options, gt, dense, subsets, inp.photo_dir)
+        if inp.photo_dir is not None:
+            record["photos"] = {"dir": str(inp.photo_dir), "images": len(inp.captures)}
         old = None
         if final.exists():
             old = final.with_name(tmp.name + ".old")

@@ -143,13 +143,29 @@ def skip_without_px4():
                                                   "$GCS_PX4_SITL): the px4 tests need one")
 
 
-def start_px4(plan: dict, workdir: Path, speed: float = 10.0):
+def start_px4(plan: dict, workdir: Path, speed: float = 10.0, payload=False):
     """PX4 SITL at the plan's home on a free instance, its console in workdir/px4.log; the
-    caller stops it (``with start_px4(...) as px4:`` or ``px4.stop()`` in a finally)."""
+    caller stops it (``with start_px4(...) as px4:`` or ``px4.stop()`` in a finally).
+
+    ``payload=True``: PX4 with its gimbal manager, and the simulated camera and gimbal beside it
+    (photos of the plan's camera into workdir/payload_photos, in the plan's frame; ``px4.payload``
+    has the folder, the shots so far and the camera's own FTP link); a
+    :class:`gcs.sitl.PayloadOptions` instead of True sets them (``px4.start_payload(opts)``
+    changes them later); stopped in ``px4.stop()``."""
     from gcs.sitl import Sitl
     from planning.plan_file import as_plan
+    if payload is True:
+        payload = payload_options(plan, workdir)
     return Sitl.start(as_plan(plan).home_geodetic, speed=speed,
-                      log_path=Path(workdir) / "px4.log")
+                      log_path=Path(workdir) / "px4.log", payload=payload or None)
+
+
+def payload_options(plan: dict, workdir: Path, name: str = "payload_photos", **kw):
+    """PayloadOptions for the plan: its camera and frame (a plan directory in workdir), photos
+    into workdir/``name``; ``kw`` as PayloadOptions takes them (scene, drop_every, ...)."""
+    from gcs.sitl import PayloadOptions
+    plan_dir = write_plan_dir(Path(workdir) / f"{name}_plan", plan)
+    return PayloadOptions(Path(workdir) / name, plan_dir=plan_dir, **kw)
 
 
 def relay_main(listen_port: int, gcs_port: int) -> None:

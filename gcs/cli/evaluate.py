@@ -81,17 +81,22 @@ def evaluate(
     dense: bool = typer.Option(True, "--dense/--sparse",
                                help="score dense MVS points (CPU plane sweep) or the "
                                     "sparse SfM points"),
+    photos: Optional[Path] = typer.Option(
+        None, "--photos", help="evaluate the photos a flight produced (e.g. DIR/photos after "
+                               "`gcs fly --download`), with their poses as flown, instead of "
+                               "rendering the planned poses"),
     gsd_cm: Optional[float] = typer.Option(None, "--gsd-cm",
                                            help="density reference (default: mission's)"),
 ) -> None:
-    """Render the plan's images, reconstruct (pycolmap SfM + CPU dense MVS), score vs GT."""
+    """Render the plan's images (or take a flight's, --photos), reconstruct (pycolmap SfM +
+    CPU dense MVS), score vs GT."""
     from planning.errors import PlanningError
     from simworld.evaluation import evaluate_plan_dir, load_plan_input
     from planning.photogrammetry.reconstruction import ReconstructionOptions
     from planning.io_util import write_json
 
     try:
-        inp = load_plan_input(plan_dir, scene, seed, gsd_cm)
+        inp = load_plan_input(plan_dir, scene, seed, gsd_cm, photos)
         with console.status(f"evaluating {len(inp.captures)} images ..."):
             record = evaluate_plan_dir(
                 inp, ReconstructionOptions(spatial=spatial, sequential_overlap=overlap),

@@ -140,7 +140,7 @@ def upload(plan_dir: Path = typer.Argument(..., help="plan directory (plan.json)
 
 
 def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=False,
-         accept_unsafe=False, yes=False, sitl=False, speed=10.0, px4=None):
+         accept_unsafe=False, yes=False, sitl=False, speed=10.0, px4=None, refly=False):
     """What `gcs fly` and `gcs explore` share: confirm, check the URL, start PX4 SITL and the
     3D view where asked, fly (:func:`gcs.workflow.fly`), stop them, print the summary."""
     from ..link import check_url
@@ -154,15 +154,18 @@ def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=F
         except LinkError as e:
             raise fail(e) from None
     px4_proc = None
-    if sitl:
-        px4_proc, url = _start_sitl(plan_dir, None, speed, px4, None)
+    if sitl:            # the dry run has a camera and a gimbal: photos are confirmed
+        from ..sitl import PayloadOptions
+        px4_proc, url = _start_sitl(plan_dir, None, speed, px4, None, PayloadOptions(
+            Path(plan_dir) / "sitl_camera", plan_dir=Path(plan_dir)))
     viewer = None
     if preview:
         from ..preview import LivePreview
         viewer = LivePreview(plan_dir)
         console.print(f"3D view: {viewer.url}")
     # No terminal, nobody to press Enter: sorties then follow each other (battery checked).
-    opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, download=download,
+    opts = FlyOptions(altitude_frame=frame, gimbal=gimbal, resume=resume, refly_missed=refly,
+                      download=download,
                       live=live and console.is_terminal,
                       prompt_between=prompt and sys.stdin.isatty(),
                       observer=viewer.follow if viewer is not None else None,
@@ -176,6 +179,9 @@ def _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview=F
             px4_proc.stop()
             console.print("PX4 SITL stopped")
     console.print(_table(flown.figures()))
+    if not flown.summary["complete"]:       # flown to the end, but photos are missing
+        console.print(flown.summary["remedy"], style="bold red", markup=False, highlight=False)
+        raise typer.Exit(2)
     return flown
 
 
@@ -185,6 +191,9 @@ def fly(plan_dir: Path = typer.Argument(..., help="plan directory (plan.json)"),
         gimbal: str = typer.Option("manager", help=GIMBAL_HELP),
         resume: bool = typer.Option(False, help="continue the interrupted sortie "
                                     "(flight log) after a battery swap"),
+        refly_missed: bool = typer.Option(False, "--refly-missed", help="fly only the "
+                                          "captures whose photo the camera never confirmed "
+                                          "(flight log)"),
         download: bool = typer.Option(False, help="download the photos afterwards"),
         live: bool = typer.Option(True, help="live view and keys p/r/h/l"),
         prompt: bool = typer.Option(True, help="ask for a battery swap between sorties"),
@@ -200,7 +209,7 @@ def fly(plan_dir: Path = typer.Argument(..., help="plan directory (plan.json)"),
                                            "../shared/px4-sitl/run)")):
     """Fly every sortie of a plan: upload+verify, checks, arm, start, monitor, log."""
     _fly(plan_dir, url, frame, gimbal, resume, download, live, prompt, preview,
-         accept_unsafe, yes, sitl, speed, px4)
+         accept_unsafe, yes, sitl, speed, px4, refly_missed)
 
 
 def explore(plan_dir: Path = typer.Argument(..., help="exploration plan directory"),
@@ -218,8 +227,9 @@ def explore(plan_dir: Path = typer.Argument(..., help="exploration plan director
                   f"{flown.summary['photos_downloaded']} (`gcs proxy {flown.photos_dir} ...`)")
 
 
-def _start_sitl(plan_dir, home, speed, px4, instance):
-    """Start PX4 SITL at the plan's home (or ``home``); print where to connect."""
+def _start_sitl(plan_dir, home, speed, px4, instance, payload=None):
+    """Start PX4 SITL at the plan's home (or ``home``); print where to connect. ``payload``
+    (:class:`gcs.sitl.PayloadOptions`): with the simulated camera and gimbal beside it."""
     from planning.errors import InputError
 
     from ..sitl import Sitl, parse_home, plan_home
@@ -231,13 +241,19 @@ def _start_sitl(plan_dir, home, speed, px4, instance):
         if where is None:
             raise InputError("PX4 SITL needs a home: --plan DIR (its first waypoint) or "
                              "--home LAT,LON,ALT_AMSL", key="home")
-        proc = Sitl.start(where, speed=speed, kit=px4, instance=instance)
+        proc = Sitl.start(where, speed=speed, kit=px4, instance=instance, payload=payload)
     except (PlanningError, LinkError) as exc:
         raise fail(exc) from None
     lat, lon, alt = where
     console.print(f"PX4 SITL instance {proc.instance} (×{speed:g}) ready at home "
                   f"{lat:.7f}, {lon:.7f}, {alt:.1f} m AMSL; connect with [bold]{proc.url}"
                   "[/]")
+    if proc.payload is not None:
+        p = proc.payload
+        console.print(f"camera (component 100) and gimbal (154) of system {proc.instance + 1} "
+                      f"beside it; photos in {p.photo_dir}, downloads over the camera's own "
+                      f"link [bold]{p.ftp_url}[/] or through PX4 (FTP to component 100); "
+                      f"payload log {p.log_path}")
     return proc, proc.url
 
 
@@ -249,20 +265,46 @@ def sitl(plan: Optional[Path] = typer.Option(None, help="plan directory: home = 
          px4: Optional[Path] = typer.Option(None, help="the kit's `run` script (default "
                                             "$GCS_PX4_SITL, then ../shared/px4-sitl/run)"),
          instance: Optional[int] = typer.Option(None, help="PX4 instance (ports +I); "
-                                                "default the first free one")):
+                                                "default the first free one"),
+         payload: bool = typer.Option(False, "--payload", help="with the simulated camera "
+                                      "and gimbal on PX4's payload links (the gimbal manager "
+                                      "on); camera and scene from --plan"),
+         photos: Path = typer.Option(Path("sitl_photos"), help="with --payload: the camera's "
+                                     "photo folder"),
+         photo_scale: float = typer.Option(1.0, help="with --payload: render photos at this "
+                                           "size factor"),
+         drop_every: int = typer.Option(0, help="with --payload, a fault: the camera loses "
+                                        "every N-th shot silently (0: none)")):
     """Start PX4 SITL (the real autopilot, SIH quad) at the plan's home until Ctrl-C."""
+    import math
     import signal
+    import time
+
+    from ..sitl import PayloadOptions
+    if payload and not (math.isfinite(photo_scale) and 0 < photo_scale <= 8):
+        raise fail(f"--photo-scale: {photo_scale} out of range; allowed > 0 and <= 8")
+    if payload and drop_every < 0:
+        raise fail(f"--drop-every: {drop_every} out of range; allowed >= 0 (0: no fault)")
 
     def _stop(*_):
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, _stop)        # a SIGTERM stops PX4 too, as Ctrl-C does
-    proc, url = _start_sitl(plan, home, speed, px4, instance)
+    opts = PayloadOptions(photos, plan_dir=plan, photo_scale=photo_scale,
+                          drop_every=drop_every) if payload else None
+    proc, url = _start_sitl(plan, home, speed, px4, instance, payload=opts)
     fly_dir = plan if plan is not None else "DIR"
     console.print(f"fly it: [bold]gcs fly {fly_dir} {url}[/]; Ctrl-C stops PX4 "
                   f"(console: {proc.log_path})")
     try:
-        code = proc.proc.wait()
-        console.print(f"PX4 SITL exited ({code}): {proc.console_tail(4)}")
+        # until Ctrl-C, or until PX4 or the payload beside it ends by itself
+        while proc.proc.poll() is None and (proc.payload is None or
+                                            proc.payload.proc.poll() is None):
+            time.sleep(0.5)
+        if proc.proc.poll() is not None:
+            console.print(f"PX4 SITL exited ({proc.proc.returncode}): {proc.console_tail(4)}")
+        else:
+            console.print(f"the payload exited ({proc.payload.proc.returncode}); see "
+                          f"{proc.payload.log_path}")
         raise typer.Exit(2)
     except KeyboardInterrupt:
         pass
@@ -280,8 +322,14 @@ def sim(plan: Optional[Path] = typer.Option(None, help="plan directory: home, sc
         home: Optional[str] = typer.Option(None, help="lat,lon,alt_amsl"),
         photos: Path = typer.Option(Path("sim_photos"), help="the vehicle's photo storage"),
         photo_scale: float = typer.Option(1.0, help="render photos at this size factor"),
-        max_items: int = typer.Option(500, help="mission item limit of the vehicle")):
+        max_items: int = typer.Option(500, help="mission item limit of the vehicle"),
+        payload_for: Optional[int] = typer.Option(None, help="instead of a vehicle: the "
+                                                  "simulated camera and gimbal for the PX4 "
+                                                  "SITL instance running as INSTANCE (started "
+                                                  "with MNT_MODE_IN=4, MNT_MODE_OUT=2)")):
     """Run the simulated vehicle (MAVSDK server components) until Ctrl-C."""
+    if payload_for is not None:
+        _sim_payload(payload_for, plan, scene, photos, photo_scale)
     from ..sim.__main__ import main as sim_main, parse_args as sim_args
     argv = ["--connect", connect, "--speed-factor", str(speed_factor), "--photos",
             str(photos), "--photo-scale", str(photo_scale), "--max-items", str(max_items)]
@@ -295,6 +343,26 @@ def sim(plan: Optional[Path] = typer.Option(None, help="plan directory: home, sc
     console.print(f"simulated vehicle sending to {connect} (fly it with "
                   f"`gcs fly DIR {URL_DEFAULT}`); Ctrl-C stops it")
     raise typer.Exit(sim_main(argv))
+
+
+def _sim_payload(instance: int, plan, scene, photos, photo_scale) -> None:
+    """`gcs sim --payload-for I`: the payload (gcs.sim.payload) attached to a running PX4."""
+    from ..sim.payload import main as payload_main, parse_args as payload_args
+    from ..sitl import CAMERA_FTP_PORT
+    argv = ["--instance", str(instance), "--photos", str(photos), "--photo-scale",
+            str(photo_scale), "--ftp-port", str(CAMERA_FTP_PORT + instance)]
+    if plan is not None:
+        argv += ["--plan", str(plan)]
+    if scene is not None:
+        argv += ["--scene", scene]
+    try:
+        payload_args(argv)      # bad options: one line, before the banner and the start
+    except PlanningError as exc:
+        raise fail(exc) from None
+    console.print(f"camera and gimbal for PX4 SITL instance {instance} (photos in {photos}; "
+                  f"the camera's own link udpout://127.0.0.1:{CAMERA_FTP_PORT + instance}); "
+                  "Ctrl-C stops them")
+    raise typer.Exit(payload_main(argv))
 
 
 def register(app: typer.Typer) -> None:

@@ -68,6 +68,9 @@ def _check_args(a) -> None:
     if not (math.isfinite(a.battery_min_pct) and 0 <= a.battery_min_pct < 100):
         raise InputError(f"{a.battery_min_pct} out of range; allowed 0 <= % < 100",
                          source="--battery-min-pct")
+    if a.camera_drop_every < 0:
+        raise InputError(f"{a.camera_drop_every} out of range; allowed >= 0 (0: no fault)",
+                         source="--camera-drop-every")
     if a.max_items < 1:
         raise InputError(f"{a.max_items} out of range; allowed >= 1", source="--max-items")
     if a.scene is not None and a.scene not in ("house", "lshape", "random"):
@@ -105,6 +108,8 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     p.add_argument("--mode-change-to", default="HOLD", choices=("HOLD", "LAND", "RTL"))
     p.add_argument("--battery-min-pct", type=float, default=0.0,
                    help="the battery drains no lower (PX4 SITL's SIM_BAT_MIN_PCT)")
+    p.add_argument("--camera-drop-every", type=int, default=0,
+                   help="fault: the camera silently loses every N-th shot (0: none)")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args(argv)
     _check_args(a)
@@ -115,6 +120,7 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
                     reject_uploads=a.reject_uploads, gps_lost_after_s=a.gps_lost_after,
                     gps_lost_for_s=a.gps_lost_for, mode_change_after_s=a.mode_change_after,
                     mode_change_to=a.mode_change_to, battery_min=a.battery_min_pct / 100.0,
+                    camera_drop_every=a.camera_drop_every,
                     limits=V.Limits(battery_endurance_s=a.battery_endurance))
     if a.plan:
         cfg = config_from_plan(a.plan, cfg)
@@ -123,18 +129,23 @@ def parse_args(argv=None) -> tuple[SimConfig, int]:
     return cfg, (logging.DEBUG if a.verbose else logging.INFO)
 
 
-def main(argv=None) -> int:
-    cfg, level = parse_args(argv)
+def run_until_signal(run, cfg, level: int) -> int:
+    """``run(cfg)`` (a simulator's coroutine) with logging to stderr at ``level`` until
+    SIGINT or SIGTERM cancels it (``python -m gcs.sim``, ``python -m gcs.sim.payload``)."""
     logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("mavsdk").setLevel(logging.WARNING)
     loop = asyncio.new_event_loop()
-    task = loop.create_task(run_simulator(cfg))
+    task = loop.create_task(run(cfg))
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, task.cancel)
     with contextlib.suppress(asyncio.CancelledError):
         loop.run_until_complete(task)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_until_signal(run_simulator, *parse_args(argv))
 
 
 if __name__ == "__main__":

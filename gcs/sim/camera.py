@@ -12,6 +12,7 @@ written on them, so a flight still shows where each was taken.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -74,6 +75,58 @@ def no_scene_frame(camera: CameraIntrinsics, pose: PhotoPose) -> np.ndarray:
     for k, line in enumerate(lines):
         d.text((4, 4 + 12 * k), line, fill=(255, 255, 0))
     return np.asarray(img)
+
+
+def attitude_quaternion(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0
+                        ) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the camera's attitude in NED (MAVLink's CAMERA_IMAGE_CAPTURED ``q``):
+    yaw clockwise from north, then pitch (negative: down), then roll (Z-Y-X Tait-Bryan)."""
+    y, p, r = (math.radians(a) / 2 for a in (yaw_deg, pitch_deg, roll_deg))
+    cy, sy, cp, sp, cr, sr = (math.cos(y), math.sin(y), math.cos(p), math.sin(p), math.cos(r),
+                              math.sin(r))
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+async def announce_photo(cam_server, fields: dict) -> None:
+    """CAMERA_IMAGE_CAPTURED ``fields`` (MAVLink units) announced by MAVSDK's CameraServer, which
+    then also counts the photo in its CAMERA_CAPTURE_STATUS ``image_count`` (a GCS that heard no
+    confirmation asks for that count first)."""
+    from mavsdk.asyncio.plugins.camera_server import (CameraFeedback, CaptureInfo, Position,
+                                                      Quaternion)
+    await cam_server.respond_take_photo(CameraFeedback.OK, CaptureInfo(
+        position=Position(fields["lat"] / 1e7, fields["lon"] / 1e7, fields["alt"] / 1000.0,
+                          fields["relative_alt"] / 1000.0),
+        attitude_quaternion=Quaternion(*fields["q"]), time_utc_us=int(fields["time_utc"]),
+        is_success=bool(fields.get("capture_result", 1)), index=int(fields["image_index"]),
+        file_url=fields["file_url"]))
+
+
+async def serve_capture_requests(direct, captured: dict[int, dict], system_id: int,
+                                 component_id: int) -> None:
+    """Answer a GCS that lost a confirmation and asks for it again (MAV_CMD_REQUEST_MESSAGE,
+    CAMERA_IMAGE_CAPTURED, image index), as the MAVLink camera protocol allows, from
+    ``captured`` (image index → fields). MAVSDK's CameraServer acks such a request itself (it
+    knows no such message); this sends the message."""
+    import json
+
+    from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkMessage
+
+    from .. import mavlink_ids as mav
+    async for msg in direct.subscribe_command(mav.REQUEST_MESSAGE):
+        f = json.loads(msg.fields_json)
+        if int(f.get("param1", 0)) != mav.MSG_ID_CAMERA_IMAGE_CAPTURED:
+            continue
+        fields = captured.get(int(f.get("param2", -1)))
+        if fields is None:
+            continue
+        try:
+            await direct.send_message(MavlinkMessage(
+                message_name="CAMERA_IMAGE_CAPTURED", system_id=system_id,
+                component_id=component_id, target_system_id=0, target_component_id=0,
+                fields_json=json.dumps(fields)))
+        except Exception:                   # noqa: BLE001 - a lost answer is asked for again
+            log.warning("could not send CAMERA_IMAGE_CAPTURED %s again", f.get("param2"))
 
 
 def photo_name(index: int) -> str:

@@ -45,3 +45,9 @@ class SimConfig:
     # the battery drains no lower than this fraction (PX4 SITL's SIM_BAT_MIN_PCT / 100; 0: empty)
     battery_min: float = 0.0
     reject_uploads: bool = False
+    # PX4's BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR as this vehicle has them (fractions;
+    # the defaults are gcs.sim.flight's, see there why the critical one is not PX4's 0.07)
+    battery_levels: tuple[float, float, float] = (0.25, 0.20, 0.05)
+    # camera fault: every N-th shot is lost without a word (no photo, no CAMERA_IMAGE_CAPTURED);
+    # 0: none
+    camera_drop_every: int = 0

@@ -24,6 +24,7 @@ from dataclasses import replace
 
 from .. import mission_items as M
 from . import vehicle as V
+from .config import SimConfig
 from .mission import MissionRunner
 from .state import Autopilot, VehicleState
 
@@ -33,9 +34,7 @@ log = logging.getLogger(__name__)
 # default), but the return at 20 %: PX4 also returns when its remaining flight time is just
 # enough to get home (COM_FLTT_LOW_ACT, "Remaining flight time low"), which this linear
 # battery has no estimate of.
-BATTERY_LOW = 0.25
-BATTERY_CRITICAL = 0.20
-BATTERY_EMERGENCY = 0.05
+BATTERY_LOW, BATTERY_CRITICAL, BATTERY_EMERGENCY = SimConfig.battery_levels
 TEXT_GPS_LOST = ("Failsafe activated: Autopilot disengaged, switching to Descend\n"
                  "- Navigation error: No valid position estimate\n"
                  "- Navigation error: No valid global position estimate\n")
@@ -98,9 +97,9 @@ class Flight:
             return
         # Battery failsafe as PX4's COM_LOW_BAT_ACT 3: warn at low, return at critical, land at
         # emergency; each level said once per flight.
-        level = ("emergency" if v.s.battery <= BATTERY_EMERGENCY else "critical"
-                 if v.s.battery <= BATTERY_CRITICAL else "low"
-                 if v.s.battery <= BATTERY_LOW else "")
+        low, crit, emerg = v.cfg.battery_levels
+        level = ("emergency" if v.s.battery <= emerg else "critical"
+                 if v.s.battery <= crit else "low" if v.s.battery <= low else "")
         if level and level not in v.battery_said:
             v.battery_said.add(level)
             await self.ap.status(TEXT_BATTERY[level], "WARNING" if level == "low" else

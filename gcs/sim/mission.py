@@ -113,7 +113,7 @@ class MissionRunner:
         elif c == M.IMAGE_START_CAPTURE:
             v.s = V.step(v.s, v.s.pos, v.lim, dt)
             if first:
-                self._photo_task = asyncio.ensure_future(self.photo())
+                self._photo_task = asyncio.ensure_future(self.shot())
             elif self._photo_task is not None and self._photo_task.done():
                 self._photo_task.result()
                 self._photo_task = None
@@ -134,6 +134,23 @@ class MissionRunner:
                 await f.ap.status(f"item {it.seq}: command {c} skipped",
                                   "WARNING")
             await self.complete_item()
+
+    async def shot(self) -> Path | None:
+        """A capture item: the camera takes a photo and announces it (CAMERA_IMAGE_CAPTURED),
+        unless the camera fault drops this shot (``camera_drop_every``: nothing at all)."""
+        v = self.v
+        v.shots += 1
+        n = v.cfg.camera_drop_every
+        if n > 0 and v.shots % n == 0:
+            log.warning("fault: the camera drops shot %d", v.shots)
+            return None
+        index = v.photo_index
+        lat, lon, alt = v.geodetic()
+        path = await self.photo()
+        await self.flight.ap.photo_taken(path, index, (lat, lon, alt), v.s.z_m,
+                                         (v.s.yaw_deg + v.gimbal_yaw_rel_deg) % 360.0,
+                                         v.gimbal_pitch_deg)
+        return path
 
     async def photo(self) -> Path:
         """Take a photo at the current pose; the render runs in a worker thread."""

@@ -113,7 +113,14 @@ class Simulator:
                                          self._on_upload, self._on_set_current)
             cam_sc = await m.server_component_by_type(ComponentType.CAMERA)
             self.cam = CameraServerAsync(cam_sc) if cam_sc is not None else None
+            # the camera's own voice: CAMERA_IMAGE_CAPTURED for the mission's photos
+            self.cam_direct = MavlinkDirectServerAsync(cam_sc) if cam_sc is not None else None
+            self.captured: dict[int, dict] = {}     # image index → its CAMERA_IMAGE_CAPTURED
+            # the photos are the camera's too (a MAVLink camera serves its own storage)
+            self.cam_ftp = FtpServerAsync(cam_sc) if cam_sc is not None else None
             await self.ftp.set_root_dir(str(Path(self.cfg.photo_dir).resolve()))
+            if self.cam_ftp is not None:
+                await self.cam_ftp.set_root_dir(str(Path(self.cfg.photo_dir).resolve()))
             await self.act.set_allow_takeoff(True)
             await self.act.set_armable(True, True)
             await self.act.set_disarmable(True, True)
@@ -123,6 +130,15 @@ class Simulator:
             await self.par.provide_param_float("MIS_TAKEOFF_ALT", self.cfg.takeoff_min_m)
             await self.par.provide_param_int("GF_ACTION", self.cfg.gf_action)
             await self.par.provide_param_int("SIM_MAX_ITEMS", self.cfg.max_mission_items)
+            # PX4's payload set-up, as this vehicle has it: gimbal manager with gimbal protocol
+            # v2 in and out, no trigger-pin camera_trigger (its camera is a MAVLink camera)
+            await self.par.provide_param_int("MNT_MODE_IN", 4)
+            await self.par.provide_param_int("MNT_MODE_OUT", 2)
+            await self.par.provide_param_int("TRIG_MODE", 0)
+            # its battery failsafe, as PX4's parameters say it (gcs.session reads them)
+            for name, level in zip(BATTERY_PARAMS, self.cfg.battery_levels):
+                await self.par.provide_param_float(name, level)
+            await self.par.provide_param_int("COM_LOW_BAT_ACT", 3)
             # PX4 SITL's fault parameters (SIH), obeyed as PX4 does: a test injects a fault the
             # same way on both vehicles
             await self.par.provide_param_int("SIM_GPS_USED", 10)
@@ -147,6 +163,8 @@ class Simulator:
                     tg.create_task(self._param_changes_int())
                     if self.cam is not None:
                         tg.create_task(self._take_photo_requests())
+                        tg.create_task(cam.serve_capture_requests(
+                            self.cam_direct, self.captured, 1, mav.COMP_ID_CAMERA))
                     if self.cfg.silent_after_s is not None:
                         tg.create_task(self._silence())
                     if self.cfg.gps_lost_after_s is not None:
@@ -207,7 +225,22 @@ class Simulator:
     async def report(self, current: int, reached: int | None) -> None:
         await self.proto.report(current, reached, self.v.mode == "MISSION")
 
-    # ------------------------------------------------------------------ requests
+    async def photo_taken(self, path: Path, index: int, geodetic: tuple[float, float, float],
+                          rel_alt_m: float, yaw_deg: float, pitch_deg: float) -> None:
+        """CAMERA_IMAGE_CAPTURED from the camera component (a MAVLink camera confirms each
+        photo so; the GCS counts a photo only then), kept for re-requests."""
+        if self.cam is None:
+            return
+        lat, lon, alt = geodetic
+        fields = {"time_boot_ms": int(self.v.sim_time_s * 1000), "time_utc": int(time.time() * 1e6),
+                  "camera_id": 0, "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)),
+                  "alt": int(round(alt * 1000)), "relative_alt": int(round(rel_alt_m * 1000)),
+                  "q": list(cam.attitude_quaternion(yaw_deg, pitch_deg)), "image_index": index,
+                  "capture_result": 1, "file_url": path.name}
+        self.captured[index] = fields
+        with contextlib.suppress(Exception):
+            await cam.announce_photo(self.cam, fields)
+
     async def _on_upload(self, items: list[M.RawItem], mission_type: int) -> None:
         if mission_type == M.MISSION_TYPE_FENCE:
             self.v.fence = Fence.from_items(items)
@@ -328,6 +361,10 @@ class Simulator:
                     await self._check_fence()
             elif p.name == "SIM_BAT_DRAIN" and p.value > 0:
                 self.v.lim = replace(self.v.lim, battery_endurance_s=float(p.value))
+            elif p.name in BATTERY_PARAMS:
+                levels = list(self.v.cfg.battery_levels)
+                levels[BATTERY_PARAMS.index(p.name)] = float(p.value)
+                self.v.cfg = replace(self.v.cfg, battery_levels=tuple(levels))
             elif p.name == "SIM_BAT_MIN_PCT":
                 self.v.cfg = replace(self.v.cfg, battery_min=max(0.0, min(1.0, p.value / 100)))
 
@@ -395,6 +432,7 @@ class Simulator:
 
 
 STATUSTEXT_LEN = 50
+BATTERY_PARAMS = ("BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR")   # SimConfig.battery_levels
 MAV_SEVERITY = {"EMERGENCY": 0, "ALERT": 1, "CRITICAL": 2, "ERROR": 3, "WARNING": 4,
                 "NOTICE": 5, "INFO": 6, "DEBUG": 7}
 

@@ -32,6 +32,10 @@ class Autopilot(Protocol):
     async def report(self, current: int, reached: int | None) -> None:
         """Mission progress: the current item, and the one just reached (None: none)."""
 
+    async def photo_taken(self, path: Path, index: int, geodetic: tuple[float, float, float],
+                          rel_alt_m: float, yaw_deg: float, pitch_deg: float) -> None:
+        """The camera took photo ``index`` (file ``path``) there: CAMERA_IMAGE_CAPTURED."""
+
 
 class VehicleState:
     """Mutable flight state owned by the simulator's event loop (one task writes it).
@@ -59,6 +63,7 @@ class VehicleState:
         # Continue numbering after photos already on the "SD card" (an earlier sortie/run).
         self.photo_index = 1 + max((int(p.stem[4:]) for p in Path(cfg.photo_dir).glob(
             "IMG_*.jpg") if p.stem[4:].isdigit()), default=-1)
+        self.shots = 0                    # capture commands the camera got (taken or not)
         self.sim_time_s = 0.0
         self.rtl_phase = ""               # "" (not started) climb return land
         self.rtl_alt = 0.0                # the RTL altitude, fixed when an RTL starts

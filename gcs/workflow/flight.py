@@ -25,8 +25,8 @@ if TYPE_CHECKING:
 Progress = Callable[[str], None]
 
 # The figures of a flight the operator sees, in this order (session.fly's summary has more).
-FLIGHT_FIGURES = ("sorties", "items_reached", "items_total", "captures_taken", "captures_planned",
-                  "photos_downloaded", "flight_time_s", "vehicle_flight_time_s",
+FLIGHT_FIGURES = ("sorties", "items_reached", "items_total", "captures_confirmed",
+                  "captures_planned", "captures_missed", "photos_downloaded", "flight_time_s", "vehicle_flight_time_s",
                   "estimated_flight_time_s", "link_gaps", "log")
 
 
@@ -131,7 +131,8 @@ class FlightOutput:
 
     def figures(self) -> list[tuple[str, object]]:
         """The summary's figures the operator sees (:data:`FLIGHT_FIGURES`), in order."""
-        return [(k, self.summary[k]) for k in FLIGHT_FIGURES if k in self.summary]
+        return [(k, len(v) if isinstance(v := self.summary[k], list) else v)
+                for k in FLIGHT_FIGURES if k in self.summary]
 
     @property
     def photos_dir(self) -> Path:

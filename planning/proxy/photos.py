@@ -7,7 +7,9 @@ frame ("we incorporate GNSS coordinates of the UAV ... to the bundle adjustment"
 
 - ``NAME.jpg`` with EXIF GPS (WGS84, altitude above sea level) and FocalLength;
 - ``NAME.json`` (sidecar) with the full pose: ``enu_m``, ``lat_deg``, ``lon_deg``, ``alt_m``,
-  ``yaw_deg``, ``pitch_deg`` and ``camera`` (intrinsics, the mission's ``[camera]`` keys).
+  ``yaw_deg``, ``pitch_deg`` and ``camera`` (intrinsics, the mission's ``[camera]`` keys);
+- on request, the drone's XMP packet with the gimbal angles (:func:`drone_xmp_bytes`, DJI's
+  form; the simulated MAVLink camera on PX4 SITL, :mod:`gcs.sim.payload`, writes it).
 
 Reading takes the position from EXIF GPS when present (what a real drone gives), else from the
 sidecar's lat/lon/alt. The camera's attitude comes from the sidecar, else from the gimbal
@@ -209,6 +211,27 @@ def read_drone_xmp(path: str | Path) -> DroneXmp | None:
     return None
 
 
+_XMP_RDF = "http://www.w3.org/1999/02/22-rdf-syntax-ns#"
+
+
+def drone_xmp_bytes(xmp: DroneXmp) -> bytes:
+    """The XMP packet a drone of ``xmp.vendor`` ("DJI" or "Parrot") writes into its photos:
+    one ``rdf:Description`` whose attributes are the known values, signed with two decimals
+    as DJI writes them (``drone-dji:GimbalPitchDegree="-30.00"``); :func:`read_drone_xmp`
+    reads it back."""
+    found = [(ns, names) for ns, (vendor, names) in _XMP_VENDORS.items() if vendor == xmp.vendor]
+    if not found:
+        raise ValueError(f"XMP vendor {xmp.vendor!r}; allowed: "
+                         f"{', '.join(v for v, _ in _XMP_VENDORS.values())}")
+    ns, names = found[0]
+    prefix = ns.rstrip("/").rsplit("/", 2)[-2]             # "drone-dji", "drone-parrot"
+    attrs = "".join(f' {prefix}:{prop}="{getattr(xmp, name):+.2f}"'
+                    for name, prop in names.items() if getattr(xmp, name) is not None)
+    return (f'<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF xmlns:rdf="{_XMP_RDF}">'
+            f'<rdf:Description rdf:about="" xmlns:{prefix}="{ns}"{attrs}/>'
+            "</rdf:RDF></x:xmpmeta>").encode()
+
+
 @dataclass(frozen=True)
 class ExifCamera:
     """What a photo's EXIF says about the camera that took it (None where it is silent)."""
@@ -302,18 +325,21 @@ def _camera_dict(camera: CameraIntrinsics) -> dict:
 
 def write_image(folder: str | Path, name: str, rgb: np.ndarray, position_enu, yaw_deg: float,
                 pitch_deg: float, camera: CameraIntrinsics, frame: LocalFrame,
-                labels: np.ndarray | None = None) -> Path:
+                labels: np.ndarray | None = None, xmp: DroneXmp | None = None) -> Path:
     """Write ``folder/name`` (JPEG with GPS EXIF) and its sidecar JSON, each atomically.
 
-    ``labels`` (h, w) uint8, when given, goes to ``folder/labels/<stem>.png``.
+    ``labels`` (h, w) uint8, when given, goes to ``folder/labels/<stem>.png``; ``xmp``, when
+    given, goes into the JPEG as the drone's XMP packet (:func:`drone_xmp_bytes`).
     Returns the JPEG path.
     """
     folder = Path(folder)
     pos = np.asarray(position_enu, dtype=np.float64).reshape(3)
     lat, lon, alt = (float(a[0]) for a in frame.to_geodetic(pos[None, :]))
     buf = io.BytesIO()
+    extra = {"xmp": drone_xmp_bytes(xmp)} if xmp is not None else {}
     Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(
-        buf, format="JPEG", quality=_JPEG_QUALITY, exif=gps_exif_bytes(lat, lon, alt, camera))
+        buf, format="JPEG", quality=_JPEG_QUALITY, exif=gps_exif_bytes(lat, lon, alt, camera),
+        **extra)
     path = folder / name
     if labels is not None:
         lbuf = io.BytesIO()

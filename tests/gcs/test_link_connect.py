@@ -48,8 +48,9 @@ def test_vehicle_elsewhere_than_the_plan_home_is_refused(tmp_path):
 
 @pytest.mark.sim
 def test_plan_params_pushed_read_back_and_obeyed(tmp_path):
-    """Ceiling, RTL altitude, take-off altitude and fence action go to the vehicle (the same
-    PX4 names on our simulator), are read back and logged; the simulator then takes off to the
+    """Ceiling, RTL altitude, take-off altitude, fence action and the gimbal manager's and
+    camera trigger's boot parameters go to the vehicle (the same PX4 names on our simulator,
+    which has them from boot), are read back and logged; the simulator then takes off to the
     pushed MIS_TAKEOFF_ALT (6 m, not its 2.5 m default), as PX4's take-off mode does."""
     import asyncio
     from gcs.flightlog import FlightLog, read_log
@@ -73,7 +74,7 @@ def test_plan_params_pushed_read_back_and_obeyed(tmp_path):
         got, top = run(go())
     # 40 m + the 2 m of the view pattern + the 5 m transit margin
     assert got == {"GF_MAX_VER_DIST": 60.0, "RTL_RETURN_ALT": 47.0, "MIS_TAKEOFF_ALT": 6.0,
-                   "GF_ACTION": 3}
+                   "GF_ACTION": 3, "MNT_MODE_IN": 4, "MNT_MODE_OUT": 2, "TRIG_MODE": 0}
     assert 5.5 < top < 6.5
     recs = read_log(tmp_path / "log.jsonl")
     assert [r for r in recs if r["kind"] == "params"][0]["RTL_RETURN_ALT"] == 47.0

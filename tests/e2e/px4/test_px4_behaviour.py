@@ -37,7 +37,7 @@ LANDED_TIMEOUT_S = 120.0
 @pytest.fixture(scope="module")
 def px4(tmp_path_factory):
     work = tmp_path_factory.mktemp("px4")
-    sitl = start_px4(make_plan(), work, speed=SPEED)
+    sitl = start_px4(make_plan(), work, speed=SPEED, payload=True)
     try:
         yield sitl
     finally:

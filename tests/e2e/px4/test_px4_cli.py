@@ -23,7 +23,8 @@ runner = CliRunner()
 @skip_without_px4()
 def test_gcs_sitl_then_gcs_fly_flies_the_plan_and_ctrl_c_stops_px4(tmp_path):
     d = write_plan_dir(tmp_path / "plan", make_plan(n_views=4))
-    sitl = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", "--plan", str(d)],
+    sitl = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", "--plan", str(d),
+                             "--payload", "--photos", str(tmp_path / "camera")],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env={**os.environ, "COLUMNS": "200"})
     try:
@@ -39,6 +40,7 @@ def test_gcs_sitl_then_gcs_fly_flies_the_plan_and_ctrl_c_stops_px4(tmp_path):
         assert "vehicle parameters (read back): GF_MAX_VER_DIST=60.0" in \
             " ".join(r.output.split())
         assert re.search(r"items_reached +18\b", r.output)
+        assert re.search(r"captures_confirmed +4\b", r.output)     # the camera beside PX4
         sitl.send_signal(signal.SIGINT)
         out, _ = sitl.communicate(timeout=60)     # PX4 gets 15 s for SIGTERM, then SIGKILL
     finally:

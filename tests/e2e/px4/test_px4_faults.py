@@ -29,7 +29,7 @@ OPTS = FlyOptions(speed_factor=SPEED, discover_timeout_s=60, ready_timeout_s=60)
 
 @pytest.fixture
 def px4(tmp_path):
-    sitl = start_px4(make_plan(), tmp_path, speed=SPEED)
+    sitl = start_px4(make_plan(), tmp_path, speed=SPEED, payload=True)
     try:
         yield sitl
     finally:

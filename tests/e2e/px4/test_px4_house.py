@@ -1,14 +1,18 @@
 """The House plan (planning.pipeline, what `gcs plan missions/house.toml` writes) on the real
-autopilot: PX4 SITL at the plan's home, ×10, one PX4 for the module (stopped in a finally).
+autopilot: PX4 SITL at the plan's home, ×10, one PX4 for the module (stopped in a finally),
+with the simulated camera and gimbal on its payload links (gcs.sim.payload, photos at half the
+camera's size).
 
 Uploaded and downloaded back from PX4, item by item against the plan; then flown to the end:
-every capture reached, landed and disarmed, the flight log complete.
+every capture reached and confirmed by the camera, the photos downloaded from it, each taken
+where and as planned; landed and disarmed, the flight log complete.
 """
 
 import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gcs import mission_items as M
@@ -21,6 +25,7 @@ from link_fixtures import run, skip_without_px4, start_px4
 from planning.config import load_mission
 from planning.geodesy import LocalFrame
 from planning.plan_file import as_plan
+from planning.proxy.photos import read_pose
 
 pytestmark = [pytest.mark.px4, pytest.mark.slow, skip_without_px4()]
 
@@ -34,7 +39,9 @@ def house(tmp_path_factory):
     d = tmp_path_factory.mktemp("house")
     write_plan_dir(d, make_plan(load_mission(HOUSE), baselines=False))
     plan = json.loads((d / "plan.json").read_text())
-    px4 = start_px4(plan, d, speed=SPEED)
+    from gcs.sitl import PayloadOptions
+    px4 = start_px4(plan, d, speed=SPEED,
+                    payload=PayloadOptions(d / "camera", plan_dir=d, photo_scale=0.5))
     try:
         yield d, plan, px4
     finally:
@@ -88,7 +95,8 @@ def house_flight(house):
     the flight test and the flight-time check, whichever runs first)."""
     d, plan, px4 = house
     return run(fly(d, px4.url, FlyOptions(speed_factor=SPEED, discover_timeout_s=60,
-                                          ready_timeout_s=60)))
+                                          ready_timeout_s=60, download=True,
+                                          download_labels=False)))
 
 
 def test_house_flies_to_the_end_on_px4(house, house_flight):
@@ -97,7 +105,18 @@ def test_house_flies_to_the_end_on_px4(house, house_flight):
     summary = house_flight
     assert summary["complete"] and summary["link_gaps"] == 0
     assert summary["items_reached"] == summary["items_total"] == len(items)
-    assert summary["captures_taken"] == plan["metrics"]["images"]
+    n = plan["metrics"]["images"]
+    # every photo confirmed by the camera beside PX4 and downloaded from it
+    assert summary["captures_confirmed"] == summary["photos_downloaded"] == n
+    assert summary["captures_missed"] == [] and summary["download"]["component"] == 100
+    views = [w for w in plan["waypoints"] if w["capture"]]
+    frame = as_plan(plan).frame
+    photos = sorted((d / "photos").glob("*.jpg"))
+    assert len(photos) == n
+    for w, p in zip(views, photos):       # taken where and as planned: PX4's position, gimbal
+        pose = read_pose(p, frame)
+        assert np.linalg.norm(pose.position_enu - w["enu_m"]) < 3.0
+        assert pose.pitch_deg == pytest.approx(w["gimbal_pitch_deg"], abs=2.0)
     recs = read_log(d / "flight_log.jsonl")
     kinds = [r["kind"] for r in recs]
     for k in ("session", "vehicle", "params", "upload", "sortie_start", "sortie_end"):

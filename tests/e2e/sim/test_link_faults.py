@@ -27,6 +27,8 @@ def test_silent_vehicle_for_10_s_gap_is_logged_and_flight_completes(tmp_path):
         summary = run(fly(d, sim.url, FlyOptions(speed_factor=8)))
     assert summary["complete"] and summary["link_gaps"] == 1
     assert summary["items_reached"] == summary["items_total"]
+    # the camera's confirmations sent into the gap were asked for again and came
+    assert summary["captures_confirmed"] == 8 and summary["captures_missed"] == []
     recs = read_log(d / "flight_log.jsonl")
     lost = [r for r in recs if r["kind"] == "link_lost"]
     back = [r for r in recs if r["kind"] == "link_restored"]

@@ -35,7 +35,19 @@ def test_fly_every_item_every_capture_downloaded_log_complete(tmp_path):
     assert kinds[0] == "session" and kinds[-1] == "summary" and recs[-1]["complete"]
     assert [r["seq"] for r in recs if r["kind"] == "item"] == list(range(len(items)))
     assert [r["seq"] for r in recs if r["kind"] == "capture"] == M.capture_seqs(items)
+    # every photo confirmed by the camera (CAMERA_IMAGE_CAPTURED), matched to its own capture
+    photos_said = [r for r in recs if r["kind"] == "photo"]
+    assert [r["capture"] for r in photos_said] == list(range(8))
+    assert all(r["matched"] and r["component"] == 100 and r["distance_m"] < 1.5
+               for r in photos_said)
+    assert summary["captures_confirmed"] == 8 and summary["captures_missed"] == []
+    assert summary["download"]["component"] == 100       # from the camera's own storage
+    assert "capture_missed" not in kinds
     assert kinds.count("telemetry") > 20 and "link_lost" not in kinds
+    # the battery gate read the vehicle's own failsafe level (BAT_CRIT_THR, COM_LOW_BAT_ACT 3)
+    start = next(r for r in recs if r["kind"] == "sortie_start")
+    assert start["battery_floor_pct"] == pytest.approx(20.0)
+    assert start["battery_needed_pct"] > 20.0
 
     # each photo was taken at its viewpoint (acceptance radius), looking the planned way
     frame = LocalFrame.from_origin(*[plan["frame"][k] for k in
@@ -51,6 +63,12 @@ def test_fly_every_item_every_capture_downloaded_log_complete(tmp_path):
         assert pose.pitch_deg == pytest.approx(w["gimbal_pitch_deg"])
         assert Image.open(p).size == (plan["camera"]["image_width_px"],
                                       plan["camera"]["image_height_px"])
+    # what `gcs evaluate --photos` reconstructs: these photos with their poses as flown
+    from simworld.evaluation import captures_from_photos
+    caps, cam = captures_from_photos(d / "photos", frame)
+    assert caps.names == tuple(p.name for p in photos) and cam is not None
+    assert np.abs(caps.positions_enu - [w["enu_m"] for w in views]).max() < 1.5
+    assert caps.pitch_deg == pytest.approx([w["gimbal_pitch_deg"] for w in views])
     # rendered, not placeholders: the orbit looks at the house, so the building label shows
     labels = [np.asarray(Image.open(d / "photos" / "labels" / (p.stem + ".png")))
               for p in photos]
@@ -67,6 +85,7 @@ def test_fly_every_item_every_capture_downloaded_log_complete(tmp_path):
             async with open_link(sim.url) as link:
                 return await download_photos(link, d / "photos")
         counts = run(again())
-    assert counts == {"listed": 8, "new": 0, "skipped": 7, "refetched": 1, "present": 8}
+    assert counts == {"listed": 8, "new": 0, "skipped": 7, "refetched": 1, "present": 8,
+                      "component": None}
     assert json.loads(bad.with_suffix(".json").read_text())["image"] == bad.name
     Image.open(bad).load()

@@ -40,14 +40,15 @@ OPT_IN = pytest.mark.skipif(not os.environ.get("GCS_REGISTRATION_TESTS"),
 # (scene, seed, base mission, extra TOML): both embedded scenes, a jittered House, and two
 # randomised layouts the planner's missions never use (seed 3's target as in
 # test_plan_invariants; seed 8's seed point on its target's roof). The House (~80 photos) and
-# random layout 8 (~31 photos, the cheapest case) run by default; the other three are opt-in.
+# random layout 8 (~31 photos, the cheapest case) runs by default; the other four are opt-in
+# (the House's 87 s went to the PX4 flight with a camera, which the suite now pays for).
 # What each catches (checked once at 4aee3c7 by breaking the feature, then restored): the L-shape
 # with the anchoring repair off (connectivity.repair_captures(anchor=False)) predicts 2
 # unanchored captures and COLMAP registers 41 of 42; the House with its photos in a shuffled
 # order registers all 78 in one model, but 4.1 m off the planned positions (the RMSE assertion);
 # random layout 8 shuffled still registers all 31 within 0.5 m (a window of 10 spans a third of
 # its photos), so it checks that a random layout's plan registers, not the flight order.
-CASES = [pytest.param("house", 0, "house", "", id="house-0"),
+CASES = [pytest.param("house", 0, "house", "", id="house-0", marks=OPT_IN),
          pytest.param("lshape", 0, "lshape", "", id="lshape-0", marks=OPT_IN),
          pytest.param("house", 3, "house_bcs", "", id="house-3-bcs", marks=OPT_IN),
          pytest.param("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n",

@@ -191,6 +191,26 @@ def test_photos_without_a_readable_drone_xmp_have_no_attitude(tmp_path):
     assert I.read_drone_xmp(p) is None
 
 
+def test_written_drone_xmp_reads_back_and_gives_the_attitude_without_a_sidecar(tmp_path):
+    """write_image(xmp=...) puts DJI's packet into the JPEG (the simulated camera on PX4 SITL
+    writes it); our reader takes it back, and without the sidecar the pose comes from it."""
+    xmp = I.DroneXmp("DJI", gimbal_pitch_deg=-30.0, gimbal_yaw_deg=-170.5, gimbal_roll_deg=0.0,
+                     flight_yaw_deg=-170.5, relative_alt_m=8.07, absolute_alt_m=496.15)
+    p = I.write_image(tmp_path, "x.jpg", _rgb(), (5.0, 6.0, 40.0), 189.5, -30.0, CAM, FRAME,
+                      xmp=xmp)
+    assert I.read_drone_xmp(p) == xmp
+    assert b'drone-dji:GimbalPitchDegree="-30.00"' in p.read_bytes()
+    p.with_suffix(".json").unlink()
+    pose = I.read_pose(p, FRAME)
+    assert (pose.yaw_deg, pose.pitch_deg, pose.attitude_from) == (189.5, -30.0, "xmp")
+    parrot = I.DroneXmp("Parrot", gimbal_pitch_deg=-90.0, gimbal_yaw_deg=12.5)
+    q = I.write_image(tmp_path, "y.jpg", _rgb(), (5.0, 6.0, 40.0), 12.5, -90.0, CAM, FRAME,
+                      xmp=parrot)
+    assert I.read_drone_xmp(q) == parrot
+    with pytest.raises(ValueError, match="allowed: DJI, Parrot"):
+        I.drone_xmp_bytes(I.DroneXmp("Skydio"))
+
+
 def test_a_photo_from_another_camera_is_named_beside_the_mission_camera(tmp_path):
     p = I.write_image(tmp_path, "a.jpg", _rgb(), (5.0, 6.0, 40.0), 0.0, -90.0, CAM, FRAME)
     I.check_camera(p, (80, 120, 3), CAM, "m.toml")                       # the same camera
