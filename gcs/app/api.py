@@ -7,7 +7,8 @@ route's model in one step; ``GET /api/schema`` publishes the models as JSON Sche
 (:func:`schema`), so a script or a tablet can drive the app from the same description.
 
 Bad input ends in one JSON error body, as the command line ends in one line (``gcs.cli.output``):
-``{"error": one line naming the field and what is allowed, "field": ..., "allowed": ...}``,
+``{"error": one line naming the field and what is allowed, "message": the same in plain words
+for the operator (the field named second), "field": ..., "allowed": ...}``,
 status 400 (404 for a plan or file name that does not exist or leaves the site folder).
 :func:`validation_error` writes it for a model's refusal: the field's own schema says what is
 allowed, so the message and the check cannot disagree. The mission form's texts are checked by
@@ -29,7 +30,7 @@ from planning.errors import InputError
 
 from ..errors import LinkError
 from ..link import check_url
-from .site import FIELD_KEYS, NAME_RE
+from .site import FIELD_KEYS, FIELDS, NAME_RE, range_words
 
 # The planners ``gcs plan --planner`` knows (planning.pipeline.PLANNERS, which plan_mission
 # checks again). Not imported: planning.pipeline pulls in open3d and plotly (~900 modules, ~1 s),
@@ -155,6 +156,9 @@ class Fly(Body):
         False, description="fly an exploration survey the app could not check against a "
                            "proxy (there is none yet): the operator confirmed the airspace "
                            "over it is clear")
+    refly_missed: StrictBool = Field(
+        False, description="fly only the captures whose photo the camera never confirmed "
+                           "(the plan's flight log; `gcs fly --refly-missed`)")
 
 
 # Every POST route and its body: read() validates with these, /api/schema publishes them.
@@ -195,6 +199,9 @@ def schema() -> dict:
                       for route, model in ENDPOINTS.items()},
         "errors": {
             "body": {"error": "one line: the field and what is allowed",
+                     "message": "the same for the operator: plain words, the field named "
+                                "second in brackets (GSD must be a number above 0 and at "
+                                "most 100, e.g. 2.0 (requirements.gsd_cm))",
                      "field": "the body key (options.altitude_m), or the form key the mission "
                               "loader names (requirements.gsd_cm); absent when the whole body "
                               "is wrong", "allowed": "what the field takes (model errors)"},
@@ -219,11 +226,13 @@ def validation_error(exc: ValidationError) -> dict:
     kind, value = err["type"], err.get("input")
     model = _model_schema(exc.title)
     if kind == "json_invalid":
-        return {"error": f"the body is not JSON ({err['ctx']['error']}); send a JSON object "
-                         "(GET /api/schema)"}
+        line = (f"the body is not JSON ({err['ctx']['error']}); send a JSON object "
+                "(GET /api/schema)")
+        return {"error": line, "message": line}
     if not loc:
         keys = ", ".join(model.get("properties", {})) or "none"
-        return {"error": f"the body must be a JSON object, not {_shown(value)}; keys: {keys}",
+        line = f"the body must be a JSON object, not {_shown(value)}; keys: {keys}"
+        return {"error": line, "message": line,
                 "allowed": f"an object with keys {keys}" if keys != "none" else "{}"}
     if loc[-1] == "[key]":                          # a dict's key (the form's)
         loc = loc[:-1]
@@ -250,17 +259,81 @@ def validation_error(exc: ValidationError) -> dict:
         what = f"{_shown(value)}: {err['msg']}"
     if kind == "value_error":                       # the checker's own message says it all
         allowed = None
-    return _body(loc, what, allowed)
+    field = loc[1] if loc[0] == "form" and len(loc) > 1 else ".".join(loc)
+    label, words = label_of(field), _schema_range(here)
+    plain = None
+    if kind in ("finite_number", "greater_than", "greater_than_equal", "less_than",
+                "less_than_equal") and words:
+        plain = f"{label} must be a number {words}, not {_shown(value)}"
+    elif kind.endswith("_type"):
+        plain = f"{label} must be {_a(here)}" + (f" {words}" if words else "")
+    elif kind == "literal_error":
+        plain = f"{label} must be one of " + ", ".join(str(v) for v in here.get("enum", []))
+    elif kind == "missing":
+        plain = f"{label} is missing"
+    elif kind == "value_error":
+        plain = f"{label}: {what}"
+    return _body(loc, what, allowed, plain)
 
 
-def _body(loc: list[str], what: str, allowed: str | None) -> dict:
+def _body(loc: list[str], what: str, allowed: str | None, plain: str | None = None) -> dict:
     # A form text is named by its mission key, as the mission loader names it (the page shows
     # both beside that field); anything else by its path in the body.
     field = loc[1] if loc[0] == "form" and len(loc) > 1 else ".".join(loc)
     line = f"{field}: {what}" + (f"; allowed: {allowed}" if allowed else "")
-    out = {"error": line, "field": field}
+    out = {"error": line, "field": field,
+           "message": f"{plain or (label_of(field) + ': ' + what)} ({field})"}
     if allowed:
         out["allowed"] = allowed
+    return out
+
+
+# What the operator calls the body's fields (the page's own words for its controls).
+LABELS = {"options.altitude_m": "survey altitude", "options.half_size_m": "survey half size",
+          "options.front_overlap": "front overlap", "options.side_overlap": "side overlap",
+          "cell_m": "proxy cell", "url": "vehicle URL", "name": "plan", "planner": "planner",
+          "labels_from_render": "labels", "x": "east", "y": "north", "z": "up"}
+
+
+def label_of(field: str) -> str:
+    for f in FIELDS:
+        if f.key == field:
+            return f.label.split(" (")[0]
+    return LABELS.get(field, field)
+
+
+def _schema_range(s: dict) -> str:
+    """A schema fragment's bounds in words: "from 0 to below 0.95", "above 0 and at most
+    1000" (the branch of ``X | None`` that has them)."""
+    for b in s.get("anyOf", [s]):
+        lo = b.get("minimum", b.get("exclusiveMinimum"))
+        hi = b.get("maximum", b.get("exclusiveMaximum"))
+        if lo is not None or hi is not None:
+            words = range_words(lo, hi, "exclusiveMinimum" in b, "exclusiveMaximum" in b)
+            if lo is not None and hi is not None and "exclusiveMinimum" not in b \
+                    and "exclusiveMaximum" in b:
+                words = f"from {lo:g} to below {hi:g}"
+            return words
+    return ""
+
+
+def hints() -> dict[str, str]:
+    """field → its allowed range in words, for the page's controls that send body fields
+    (the exploration options, the proxy cell): from the models' own JSON Schema."""
+    out = {}
+    for route, model in ENDPOINTS.items():
+        sch = model.model_json_schema()
+        for name in sch.get("properties", {}):
+            here = _at(sch, [name])
+            if here.get("type") == "object" or "properties" in here:
+                for sub in here.get("properties", {}):
+                    words = _schema_range(_at(sch, [name, sub]))
+                    if words:
+                        out[f"{name}.{sub}"] = words
+            else:
+                words = _schema_range(here)
+                if words and name not in ("x", "y", "z"):
+                    out[name] = words
     return out
 
 

@@ -20,10 +20,18 @@ call of a site loads the PLY, later clicks reuse it.
 
 A simulated site's world ends at its ground truth's extent: the survey area is clipped to it
 by the CLI's own function (:func:`gcs.sim.world.scene_extent`).
+
+The planner's warnings (``log.warning`` in planning/ and gcs/: a buffer reduced at the survey
+edge, a tour search cut at its time cap, an exploration altitude lowered to the ceiling, ...)
+are what ``gcs plan`` prints in the terminal; here :func:`captured_warnings` collects them in
+the worker, sends each to the page as it comes (("warning", text) on the job's queue) and
+writes them beside the plan (``SITE/plans/NAME/warnings.json``, :data:`WARNINGS_NAME`), so the
+page shows them with the plan, also after a restart.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import os
@@ -38,6 +46,40 @@ MAP_CELL_M = 0.5
 # a click on a roof becomes a seed on the roof (the CLI's seed is a 3D point).
 CLICK_RADIUS_M = 0.75
 TARGET_POINTS_SHOWN = 4000
+WARNINGS_NAME = "warnings.json"
+# The loggers whose warnings are the planner's (and the CLI workflow's) findings.
+WARNING_LOGGERS = ("planning", "gcs")
+
+
+@contextlib.contextmanager
+def captured_warnings(queue=None):
+    """Collect the WARNING (and worse) records of :data:`WARNING_LOGGERS` while the block runs:
+    yields the list of their messages (each once), and puts ("warning", message) on ``queue``
+    as each comes."""
+    seen: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if not record.name.startswith(WARNING_LOGGERS):
+                return
+            text = record.getMessage()
+            if text not in seen:
+                seen.append(text)
+                if queue is not None:
+                    queue.put(("warning", text))
+
+    handler = Collect(logging.WARNING)
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        yield seen
+    finally:
+        root.removeHandler(handler)
+
+
+def write_warnings(out_dir: str | Path, warnings: list[str]) -> None:
+    from planning.io_util import write_json
+    write_json(Path(out_dir) / WARNINGS_NAME, {"warnings": list(warnings)})
 
 
 @functools.lru_cache(maxsize=4)
@@ -116,9 +158,12 @@ def plan_in_worker(mission_path: str, out_dir: str, planner: str, lambda_: float
     from gcs.workflow import plan_mission
 
     def job():
-        plan_mission(Path(mission_path), Path(out_dir), planner=planner, lambda_=lambda_,
-                     baselines=baselines, report=True,
-                     progress=lambda stage: queue.put(("stage", stage)))
+        with captured_warnings(queue) as warnings:
+            plan_mission(Path(mission_path), Path(out_dir), planner=planner, lambda_=lambda_,
+                         baselines=baselines, report=True,
+                         progress=lambda stage: queue.put(("stage", stage)))
+        write_warnings(out_dir, warnings)
+        return {"warnings": warnings}
 
     _run_reporting(job, "planning", queue)
 
@@ -180,9 +225,13 @@ def explore_plan(mission_path: str, out_dir: str, altitude_m: float | None,
     from gcs.workflow import plan_exploration
     from planning.config import load_mission
 
-    return plan_exploration(load_mission(mission_path), Path(out_dir), altitude_m=altitude_m,
-                            front_overlap=front_overlap, side_overlap=side_overlap,
-                            half_size_m=half_size_m, scene_extent=scene_extent).summary()
+    with captured_warnings() as warnings:
+        summary = plan_exploration(load_mission(mission_path), Path(out_dir),
+                                   altitude_m=altitude_m, front_overlap=front_overlap,
+                                   side_overlap=side_overlap, half_size_m=half_size_m,
+                                   scene_extent=scene_extent).summary()
+    write_warnings(out_dir, warnings)
+    return {**summary, "warnings": warnings}
 
 
 def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render: bool,
@@ -192,8 +241,9 @@ def proxy_in_worker(mission_path: str, images: str, out: str, labels_from_render
     from gcs.workflow import proxy_from_photos
 
     def job():
-        return proxy_from_photos(images, mission_path, out,
-                                 labels_from_render=labels_from_render, cell_m=cell_m,
-                                 progress=lambda stage: queue.put(("stage", stage))).figures
+        with captured_warnings(queue):
+            return proxy_from_photos(images, mission_path, out,
+                                     labels_from_render=labels_from_render, cell_m=cell_m,
+                                     progress=lambda stage: queue.put(("stage", stage))).figures
 
     _run_reporting(job, "building the proxy", queue)

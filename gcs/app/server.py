@@ -50,11 +50,11 @@ from aiohttp import WSMsgType, web
 from pydantic import ValidationError
 
 from planning.errors import InputError, PlanningError
-from planning.io_util import read_text, write_bytes
+from planning.io_util import write_bytes
 
 from ..errors import LinkError
-from . import api, jobs
-from .site import FIELDS, PLANS, Site, field_of, form_text
+from . import api, jobs, plan_info, verdict
+from .site import FIELD_KEYS, FIELDS, PLANS, Site, field_of, form_text, plain_message
 from .vehicle import ACTIONS, DEFAULT_URL, VehicleSession
 from .view3d import View3D
 
@@ -95,6 +95,9 @@ class App:
         self.vehicle = VehicleSession(self.publish, self.frame, self.view)
         self._frame = None
         self.stalls: list[dict] = []     # the loop watch's records, newest last
+        # plan name -> (plan_info.summary_key, plan_info.plan_summary): the verdicts, read once
+        self._summaries: dict[str, tuple] = {}
+        self._background: set[asyncio.Task] = set()
 
     # -- plumbing ------------------------------------------------------------------------------
     def frame(self):
@@ -215,10 +218,45 @@ class App:
                 with contextlib.suppress(Exception):
                     proc.kill()
 
+    # -- plans in the operator's terms ----------------------------------------------------------
+    def _summarize(self, name: str) -> dict | None:
+        """plan_info.plan_summary of plan ``name``, recomputed only when its files changed."""
+        d = self.site.root / PLANS / name
+        key = plan_info.summary_key(d)
+        got = self._summaries.get(name)
+        if got is None or got[0] != key:
+            try:
+                got = (key, plan_info.plan_summary(d))
+            except PlanningError as exc:
+                got = (key, {"title": name, "verdict": None, "warnings": [], "error": str(exc)})
+            self._summaries[name] = got
+        return got[1]
+
+    async def refresh_plans(self) -> None:
+        """Every plan's summary up to date (off the loop: it reads their folders)."""
+        names = [p["name"] for p in await asyncio.to_thread(self.site.plans)]
+        await asyncio.to_thread(lambda: [self._summarize(n) for n in names])
+
+    def plans(self) -> list[dict]:
+        """The site's plans (:meth:`.site.Site.plans`) with what the list shows of each:
+        ``title``, the verdict's ``level`` and ``headline``, the number of ``warnings``."""
+        out = []
+        for p in self.site.plans():
+            got = self._summaries.get(p["name"])
+            if got is not None:
+                s = got[1]
+                v = s.get("verdict") or {}
+                p.update(title=s.get("title"), level=v.get("level"),
+                         headline=v.get("headline"), warnings=len(s.get("warnings") or []),
+                         numbers=v.get("numbers"))
+            out.append(p)
+        return out
+
     def state(self) -> dict:
         return {"site": str(self.site.root), "mission": str(self.site.mission_path),
                 "fields": [f.__dict__ for f in FIELDS], "form": form_text(self.site.values),
-                "plans": self.site.plans(), "selected": self.site.selected,
+                "hints": api.hints(),
+                "plans": self.plans(), "selected": self.site.selected,
                 "job": None if self.job is None else {"name": self.job.name,
                                                       "kind": self.job.kind,
                                                       "stage": self.job.stage},
@@ -319,7 +357,8 @@ class App:
             self._launching = False
         self.site.select(name)
         await self._select(name)
-        msg = {"type": "explore_planned", "name": name, **summary, "plans": self.site.plans()}
+        await self.refresh_plans()
+        msg = {"type": "explore_planned", "name": name, **summary, "plans": self.plans()}
         self.publish(msg)
         return msg
 
@@ -391,6 +430,9 @@ class App:
                 job.stage = value
                 self.publish({"type": job.kind + "_stage", "name": job.name, "stage": value,
                               "elapsed_s": round(time.time() - job.started, 1)})
+            elif kind == "warning":             # the planner's log.warning, as it comes
+                self.publish({"type": job.kind + "_warning", "name": job.name,
+                              "message": value})
             else:
                 result = (kind, value)
         await loop.run_in_executor(None, job.process.join, 10)
@@ -410,10 +452,16 @@ class App:
             await self._proxy_done(job, out, value, wall)
             return
         log.info("plan %s done in %.1f s", job.name, wall)
-        self.site.select(job.name)
-        await self._select(job.name)
+        # A plan that ends while the vehicle flies (or uploads, downloads) is not selected:
+        # the operation goes on with the plan it started with; the operator selects it after.
+        v = self.vehicle
+        if v.op is None or v.op.done():
+            self.site.select(job.name)
+            await self._select(job.name)
+        await self.refresh_plans()
         self.publish({"type": "plan_done", "name": job.name, "wall_s": wall,
-                      "plans": self.site.plans()})
+                      "selected": self.site.selected,
+                      "warnings": (value or {}).get("warnings", []), "plans": self.plans()})
 
     def _kill_job(self) -> None:
         job = self.job
@@ -421,31 +469,38 @@ class App:
         if job.process.is_alive():
             job.process.terminate()
 
-    async def _select(self, name: str) -> None:
+    async def _select(self, name: str, wait_3d: bool = True) -> None:
+        """Plan ``name`` for flight: the vehicle's, the 3D view's. ``wait_3d`` False: the 3D
+        view draws it meanwhile (meshcat's one thread draws in order, so the last selection
+        is what it shows): an operator's Select answers at once, not after the drawing."""
         d = self.site.plan_dir(name)
-        self.vehicle.plan_dir = d
-        await self.view.show_plan(d)
+        await self.vehicle.set_plan(d)
+        if wait_3d:
+            await self.view.show_plan(d)
+        else:
+            task = asyncio.create_task(self.view.show_plan(d))
+            self._background.add(task)              # a task nobody holds may be collected
+            task.add_done_callback(self._background.discard)
+            task.add_done_callback(_log_failure("drawing the plan in 3D"))
         await self.vehicle.check_home_distance()
 
-    def plan_geometry(self, name: str) -> dict:
-        """What the map draws of plan ``name``: waypoints, zones, home, metrics."""
+    async def plan_geometry(self, name: str) -> dict:
+        """What the page shows of plan ``name``: what the map draws (waypoints, zones, home,
+        metrics), the plan in the operator's terms (title, verdict, warnings, baselines by
+        name, sorties, the form it was planned with) and what it flew (photos, track)."""
         d = self.known_plan(name)
-        path = d / "plan.json"
-        try:
-            plan = json.loads(read_text(path, "plan.json"))
-            return {"name": name, "waypoints": [
-                {"enu_m": w["enu_m"], "capture": w["capture"], "yaw_deg": w["yaw_deg"],
-                 "kind": w["kind"]} for w in plan["waypoints"]],
-                "zones": plan.get("zones", {}),
-                "home": plan.get("vehicle", {}).get("home_enu_m"),
-                "metrics": plan["metrics"], "planner": plan.get("planner"),
-                "lambda": plan.get("lambda"), "safety": plan.get("safety"),
-                "exploration": plan.get("exploration"),
-                "photos": (d / "photos").is_dir(), "proxy": (d / "proxy.ply").exists()}
-        except (ValueError, KeyError, TypeError, AttributeError) as exc:
-            # A plan.json edited or cut short by hand: the site folder's input, not our bug.
-            raise InputError(f"not a plan.json as gcs plan writes it ({type(exc).__name__}: "
-                             f"{exc}); plan it again", source=str(path)) from None
+
+        def read():
+            return {**plan_info.plan_geometry(d, name), **self._summarize(name),
+                    **plan_info.plan_live(d)}
+        return await asyncio.to_thread(read)
+
+
+def _log_failure(what: str):
+    def done(task: asyncio.Task) -> None:
+        if not task.cancelled() and task.exception() is not None:
+            log.warning("%s failed: %s", what, task.exception())
+    return done
 
 
 # ------------------------------------------------------------------------------------ routes
@@ -477,6 +532,13 @@ def _json_error(exc: Exception, status: int = 400) -> web.Response:
     key = getattr(exc, "key", None)
     if key:
         body["field"] = field_of(key)
+    # For the operator: plain words, the key second; without the file (the page knows it).
+    detail = getattr(exc, "detail", None)
+    if key and detail:
+        body["message"] = (plain_message(key, detail) if field_of(key) in FIELD_KEYS else
+                           f"{api.label_of(key)}: {detail} ({key})")
+    else:
+        body["message"] = str(exc)
     return _json(body, status=status)
 
 
@@ -514,16 +576,17 @@ def _boundary(core: App):
         except web.HTTPException as exc:
             if not request.path.startswith("/api/") or exc.status < 400:
                 raise
-            resp = _json({"error": exc.text or exc.reason}, status=exc.status)
+            line = exc.text or exc.reason
+            resp = _json({"error": line, "message": line}, status=exc.status)
             if "Allow" in exc.headers:
                 resp.headers["Allow"] = exc.headers["Allow"]
         except Exception as exc:
             if request.writer is not None and request.writer.output_size > 0:
                 raise                   # a websocket's answer is under way: aiohttp logs it
             log.exception("internal error on %s %s", request.method, request.path)
-            resp = _json({"error": f"internal error ({type(exc).__name__}: {exc}); this is a "
-                                   "bug of the app, the app's log has its traceback"},
-                         status=500)
+            line = (f"internal error ({type(exc).__name__}: {exc}); this is a bug of the app, "
+                    "the app's log has its traceback")
+            resp = _json({"error": line, "message": line}, status=500)
         if core.token is not None and request.query.get("token"):
             resp.set_cookie("gcs_token", core.token, httponly=True, samesite="Strict")
         return resp
@@ -538,6 +601,7 @@ def _page_routes(core: App, routes: web.RouteTableDef) -> None:
 
     @routes.get("/api/state")
     async def state(request):
+        await core.refresh_plans()
         return _json(core.state())
 
     @routes.get("/api/map")
@@ -598,9 +662,21 @@ def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
         name = core.start_proxy(b.name, b.labels_from_render, b.cell_m)
         return _json({"ok": True, "name": name})
 
+    @routes.get("/api/compare")
+    async def compare(request):
+        """What changed from plan ``a`` to plan ``b`` (both in SITE/plans)."""
+        names = [request.query.get(k, "") for k in ("a", "b")]
+        for n in names:
+            core.known_plan(n)
+        sa, sb = await asyncio.to_thread(lambda: [core._summarize(n) for n in names])
+        if not (sa.get("verdict") and sb.get("verdict")):
+            raise InputError("no figures to compare in one of the plans", key="name")
+        return _json({"a": names[0], "b": names[1], **verdict.compare(
+            sa["verdict"]["numbers"], sb["verdict"]["numbers"], sa["title"], sb["title"])})
+
     @routes.get("/api/plans/{name}")
     async def plan_geometry(request):
-        return _json(core.plan_geometry(request.match_info["name"]))
+        return _json(await core.plan_geometry(request.match_info["name"]))
 
     @routes.post("/api/select")
     async def select(request):
@@ -609,7 +685,7 @@ def _plan_routes(core: App, routes: web.RouteTableDef) -> None:
         if core.vehicle.op is not None and not core.vehicle.op.done():
             raise api.Busy(f"{core.vehicle.op_name} in progress; select after it")
         core.site.select(name)
-        await core._select(name)
+        await core._select(name, wait_3d=False)
         return _json({"ok": True, "selected": name})
 
 
@@ -635,7 +711,7 @@ def _vehicle_routes(core: App, routes: web.RouteTableDef) -> None:
         if op == "upload":
             v.start_upload(b.accept_unchecked)
         elif op == "fly":
-            v.start_fly(b.accept_unchecked)
+            v.start_fly(b.accept_unchecked, b.refly_missed)
         elif op == "download":
             v.start_download()
         else:                                       # one of ACTIONS (api.ENDPOINTS has no other)

@@ -14,6 +14,13 @@ field it names. One source of messages, nothing half-written.
 Request paths and plan names are confined to the site folder (:meth:`Site.file`,
 :func:`check_name`): a path that resolves outside it, a symlink out, or a name with anything
 but letters, digits, ``-``, ``_``, ``.`` is refused.
+
+For the operator: every field carries a hint with the loader's own range (read from the
+mission dataclasses' field metadata, so the hint and the check cannot disagree); a decimal
+comma is read as a decimal point where a number is typed (``2,5``; in an x, y, z field
+``16,5, -10, 0``); :func:`plain_message` turns the loader's refusal into plain words that name
+the key second ("GSD must be a number above 0 and at most 100, e.g. 2.0
+(requirements.gsd_cm)").
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from planning import config as C
 from planning import labels as L
 from planning.config import Mission, load_mission
 from planning.errors import InputError
@@ -49,13 +57,14 @@ class Field:
     label: str
     kind: str = "number"
     unit: str = ""
+    hint: str = ""          # what the loader allows, in words (filled from its ranges)
 
 
-FIELDS = (
+_FIELDS = (
     Field("target.seed_enu_m", "target seed (click the map)", "vec3", "m"),
     Field("requirements.gsd_cm", "GSD", unit="cm"),
     Field("requirements.views_per_point", "views per point"),
-    Field("requirements.min_overlap", "min. overlap", unit="0..1"),
+    Field("requirements.min_overlap", "min. overlap"),
     Field("requirements.alpha_min_deg", "α min", unit="°"),
     Field("requirements.alpha_max_deg", "α max", unit="°"),
     Field("viewpoints.grid_spacing_m", "grid spacing", unit="m"),
@@ -74,7 +83,56 @@ FIELDS = (
     Field("vehicle.usable_flight_time_s", "usable flight time", unit="s"),
     Field("vehicle.max_mission_items", "max. mission items"),
 )
+# The dataclass of each form section: its fields' metadata hold the loader's ranges.
+_SECTION_CLASS = {"target": C.TargetConfig, "requirements": C.Requirements,
+                  "viewpoints": C.ViewpointConfig, "optimization": C.OptimizationConfig,
+                  "vehicle": C.VehicleConfig}
+
+
+def _range_of(key: str) -> tuple | None:
+    """(lo, hi, lo_open, integer) the mission loader allows for ``key``, or None."""
+    sec, name = key.split(".", 1)
+    cls = _SECTION_CLASS.get(sec)
+    if cls is None:
+        return None
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("key", f.name) == name and "range" in f.metadata:
+            return f.metadata["range"]
+    return None
+
+
+def range_words(lo: float | None, hi: float | None, lo_open: bool = False,
+                hi_open: bool = False) -> str:
+    """A range in words: "from 0 to 0.99", "above 0 and at most 100", "at least 0.5"."""
+    if lo is not None and hi is not None and not lo_open and not hi_open:
+        return f"from {lo:g} to {hi:g}"
+    parts = []
+    if lo is not None:
+        parts.append(f"{'above' if lo_open else 'at least'} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'below' if hi_open else 'at most'} {hi:g}")
+    return " and ".join(parts)
+
+
+def _hint(f: Field) -> str:
+    if f.kind == "vec3":
+        return "x, y, z in metres (east, north, up)"
+    if f.kind == "labels":
+        return "label names, comma separated: " + ", ".join(
+            n for k, n in sorted(L.NAMES.items()) if k != L.BUILDING)
+    if f.kind == "table":
+        lo = C.BUFFER_RANGE[0] if f.key == "viewpoints.buffers" else C.RESTRICTED_RANGE[0]
+        return f"label = metres, comma separated; each at least {lo:g} m"
+    r = _range_of(f.key)
+    if r is None:
+        return ""
+    lo, hi, lo_open, integer = r
+    return ("a whole number " if integer else "") + range_words(lo, hi, lo_open)
+
+
+FIELDS = tuple(dataclasses.replace(f, hint=_hint(f)) for f in _FIELDS)
 FIELD_KEYS = tuple(f.key for f in FIELDS)
+_LABEL = {f.key: f.label.split(" (")[0] for f in FIELDS}
 
 
 def mission_values(m: Mission) -> dict:
@@ -142,9 +200,25 @@ def _num_text(x) -> str:
     return str(x)
 
 
+_DECIMAL_COMMA = re.compile(r"^([+-]?)(\d+),(\d+)$")
+
+
+def _decimal_comma(s: str) -> str:
+    """"2,5" → "2.5"; "1,000" is left as typed (a thousands separator or a decimal comma:
+    the loader refuses it and the operator retypes it)."""
+    m = _DECIMAL_COMMA.match(s)
+    if not m:
+        return s
+    sign, whole, frac = m.groups()
+    if len(frac) == 3 and whole.lstrip("0"):
+        return s
+    return f"{sign}{whole}.{frac}"
+
+
 def _scalar(text: str):
-    """The page's text → int, float or (left as) the string, for the loader to judge."""
-    s = str(text).strip()
+    """The page's text → int, float or (left as) the string, for the loader to judge; a
+    decimal comma ("2,5") is a decimal point."""
+    s = _decimal_comma(str(text).strip())
     for cast in (int, float):
         with contextlib.suppress(ValueError):
             return cast(s)
@@ -161,18 +235,69 @@ def parse_form(values: dict, form: dict[str, str]) -> dict:
         text = str(form[f.key])
         parts = [p.strip() for p in text.split(",") if p.strip()]
         if f.kind == "vec3":
-            v = [_scalar(p) for p in parts]
+            v = [_scalar(p) for p in _vec3_parts(text, parts)]
         elif f.kind == "labels":
             v = parts
         elif f.kind == "table":
             v = {}
+            name = None
             for p in parts:
+                if "=" not in p and name is not None and p.isdigit():
+                    v[name] = _scalar(f"{v[name]},{p}")     # "tree = 10,5": a decimal comma
+                    continue
                 name, _, metres = p.partition("=")
-                v[name.strip()] = _scalar(metres) if metres.strip() else ""
+                name = name.strip()
+                v[name] = _scalar(metres) if metres.strip() else ""
         else:
             v = _scalar(text)
         out[sec][key] = v
     return out
+
+
+def _vec3_parts(text: str, parts: list[str]) -> list[str]:
+    """The three components of an "x, y, z" text: split at the commas, or, where that does
+    not give three, at ", " / ";" so that decimal commas ("16,5, -10, 0") stay inside."""
+    if len(parts) == 3:
+        return parts
+    for sep in (";", ", "):
+        alt = [p.strip() for p in text.split(sep) if p.strip()]
+        if len(alt) == 3:
+            return alt
+    return parts
+
+
+def plain_message(key: str | None, detail: str) -> str:
+    """The mission loader's refusal of ``key`` in plain words, the key named second:
+    "GSD must be a number above 0 and at most 100, e.g. 2.0 (requirements.gsd_cm)"."""
+    if not key:
+        return detail
+    base = field_of(key)
+    label = _LABEL.get(base, key)
+    if base != key and key.startswith(base + "."):          # viewpoints.buffers.tree
+        label += f" ({key[len(base) + 1:]})"
+    r = _range_of(key) if key in FIELD_KEYS else None
+    words = range_words(*r[:3]) if r else ""
+    example = ""
+    if r is not None:
+        default = next(f.default for f in dataclasses.fields(_SECTION_CLASS[key.split(".")[0]])
+                       if f.metadata.get("key", f.name) == key.split(".", 1)[1])
+        example = f", e.g. {_num_text(default)}"
+    m = re.match(r"^(.*?) (is not a number|is not an integer|is not finite|out of range)"
+                 r"(?:; allowed (?:whole numbers )?(.*))?$", detail)
+    if m:
+        value, what, allowed = m.groups()
+        rng = words or (allowed or "").replace(">=", "at least").replace("<=", "at most")\
+            .replace(">", "above").replace("<", "below")
+        kind = "a whole number" if "integer" in what or (r and r[3]) else "a number"
+        if what == "out of range":
+            text = f"{label} must be {rng}, not {value.strip(chr(39))}"
+        else:
+            text = f"{label} must be {kind} {rng}{example}".rstrip()
+    elif detail.startswith("missing"):
+        text = f"{label} is missing"
+    else:
+        text = f"{label}: {detail}"
+    return f"{text} ({key})"
 
 
 def _toml_value(v) -> str:
@@ -229,7 +354,7 @@ def write_mission(values: dict, dest: Path) -> Mission:
         except InputError as exc:
             msg = str(exc).replace(str(Path(tmp).resolve()), str(dest)).replace(tmp, str(dest))
             err = InputError("x", key=exc.key)
-            err.args = (msg,)
+            err.args, err.detail = (msg,), exc.detail
             raise err from None
         os.replace(tmp, dest)
     finally:

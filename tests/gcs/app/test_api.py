@@ -362,11 +362,17 @@ def _problems(req: Req, status: int, ctype: str, text: str, schemas: dict) -> li
     line = body.get("error")
     if not isinstance(line, str) or not line.strip() or "\n" in line:
         return out + [f"no one-line error: {text[:200]}"]
+    # The operator's line (issue 27): plain words, the key named second, in brackets.
+    message = body.get("message")
+    if not isinstance(message, str) or not message.strip() or "\n" in message:
+        out.append(f"no one-line message: {text[:200]}")
     if req.field is not None:
         if body.get("field") != req.field:
             out.append(f"field {body.get('field')!r}, not {req.field!r}")
         if req.field not in line:
             out.append(f"the line does not name {req.field!r}")
+        if isinstance(message, str) and f"({req.field}" not in message:
+            out.append(f"the message does not name {req.field!r} second: {message!r}")
     missing = [e for e in req.expect if e.lower() not in line.lower()]
     if missing:
         out.append(f"the line does not say {missing}")
@@ -470,6 +476,15 @@ def test_valid_requests_are_answered_as_before(served, site):
     assert status == 200 and r["selected"] == PLAN
     status, g = served.request("GET", f"/api/plans/{PLAN}")
     assert status == 200 and g["name"] == PLAN and g["photos"] and len(g["waypoints"]) == 10
+    # ... and in the operator's terms (issue 27): the verdict, the photos, the form it was
+    # planned with, two plans compared.
+    assert g["title"] and g["verdict"]["level"] in ("good", "warn", "bad")
+    assert g["photo_files"] == ["IMG_0001.jpg"] and g["track_enu"] == []
+    status, c = served.request("GET", f"/api/compare?a={PLAN}&b=explore")
+    assert status == 200 and c["text"].startswith(f"{g['title']} → exploration survey at 60 m")
+    assert served.request("GET", "/api/compare?a=orbit&b=nothing")[0] == 404
+    listed = {p["name"]: p for p in served.request("GET", "/api/state")[1]["plans"]}
+    assert listed[PLAN]["level"] == g["verdict"]["level"] and listed["explore"]["title"]
     assert served.call(served.send("GET", f"/site/plans/{PLAN}/photos/IMG_0001.jpg"))[0] == 200
     # Not connected: the vehicle's own refusals, as before (400, the link's message).
     status, r = served.request("POST", "/api/vehicle/upload", {})
@@ -497,8 +512,9 @@ def test_with_a_token_every_route_refuses_a_request_without_it(served, site):
     form = form_text(served.core.site.values)
     posts = [(r.split(" ", 1)[1], json.dumps(b).encode()) for r, b in valid_bodies(form).items()]
     gets = [(p, None) for p in ("/", "/api/state", "/api/map", "/api/schema",
-                                f"/api/plans/{PLAN}", "/site/house.toml", "/static/app.js",
-                                "/meshcat/index.html", "/api/nothing")]
+                                f"/api/plans/{PLAN}", f"/api/compare?a={PLAN}&b={PLAN}",
+                                "/site/house.toml", "/static/app.js", "/meshcat/index.html",
+                                "/api/nothing")]
     before = tree_state(site)
 
     async def refused(headers: dict) -> list[str]:
