@@ -788,9 +788,10 @@ def _disconnected_after(page):
 @skip_without_px4()
 def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     """The same flow against the real autopilot (PX4 SITL, SIH quad, ×10) at the plan's home:
-    gates, upload verified (PX4 reads the mission back), fly to the last item. Photos aside:
-    PX4 without a simulated camera passes over the capture items (../shared/px4-sitl). Its own
-    app process on a copy of the planned site (the module's app has flown the simulator)."""
+    gates, upload verified (PX4 reads the mission back), fly to the last item with every photo
+    confirmed by the simulated camera beside PX4 (gcs.sim.payload, photos at half size). Its
+    own app process on a copy of the planned site (the module's app has flown the simulator)."""
+    from gcs.sitl import PayloadOptions
     name, planned_dir, _, _ = planned
     site = tmp_path / "missions"
     shutil.copytree(planned_dir.parent.parent, site, ignore=shutil.ignore_patterns(
@@ -801,7 +802,9 @@ def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     plan_dir = site / "plans" / name
     plan = json.loads((plan_dir / "plan.json").read_text())
     with (app_process(site) as url, browser_page(browser, url) as page,
-          start_px4(plan, tmp_path, speed=10.0) as px4, _disconnected_after(page)):
+          start_px4(plan, tmp_path, speed=10.0, payload=PayloadOptions(
+              tmp_path / "camera", plan_dir=plan_dir, photo_scale=0.5)) as px4,
+          _disconnected_after(page)):
         total = _connect_upload_fly_to_the_end(page, px4.url, shots, "flying_px4",
                                                gates_s=120, upload_s=300, start_s=120,
                                                flight_s=500)
