@@ -284,6 +284,8 @@ async def recover_photos(link, state: FlightState, timeout_s: float = RECOVER_S)
     while time.time() < end and state.ledger.unconfirmed(ended=True):
         await request_photos(link, state, ended=True)
         await asyncio.sleep(REREQUEST_S / 2)
+        if state.ledger.nothing_to_recover():
+            break               # the camera's count says every photo it took was heard
     state.count_photos()
 
 

@@ -11,6 +11,7 @@ import asyncio
 import builtins
 import dataclasses
 import math
+import os
 
 import pytest
 
@@ -199,6 +200,9 @@ def test_geofence_uploaded_read_back_and_item_outside_refused(px4, tmp_path):
     assert not armed
 
 
+@pytest.mark.skipif(not os.environ.get("GCS_PX4_SORTIES"),
+                    reason="two sorties and a resume on PX4: opt-in (GCS_PX4_SORTIES=1), ~50 s; "
+                           "the resume on PX4 runs in test_px4_faults, sorties on the simulator")
 def test_two_sorties_by_battery_first_flown_then_resume_flies_the_rest(px4, tmp_path,
                                                                         monkeypatch):
     # 75 s: two sorties under the stop-and-go time model (planning.plan.flight_time; 88 s in all)

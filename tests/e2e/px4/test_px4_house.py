@@ -1,7 +1,7 @@
 """The House plan (planning.pipeline, what `gcs plan missions/house.toml` writes) on the real
 autopilot: PX4 SITL at the plan's home, ×10, one PX4 for the module (stopped in a finally),
-with the simulated camera and gimbal on its payload links (gcs.sim.payload, photos at half the
-camera's size).
+with the simulated camera and gimbal on its payload links (gcs.sim.payload, photos at a quarter
+of the camera's size: 78 of them come through PX4's FTP forwarding).
 
 Uploaded and downloaded back from PX4, item by item against the plan; then flown to the end:
 every capture reached and confirmed by the camera, the photos downloaded from it, each taken
@@ -41,7 +41,7 @@ def house(tmp_path_factory):
     plan = json.loads((d / "plan.json").read_text())
     from gcs.sitl import PayloadOptions
     px4 = start_px4(plan, d, speed=SPEED,
-                    payload=PayloadOptions(d / "camera", plan_dir=d, photo_scale=0.5))
+                    payload=PayloadOptions(d / "camera", plan_dir=d, photo_scale=0.25))
     try:
         yield d, plan, px4
     finally:

@@ -174,7 +174,7 @@ def test_photos_download_through_px4_and_over_the_cameras_own_link(px4, tmp_path
 
     for dest, counts in (("via_px4", run(through_px4())), ("own", run(own_link()))):
         assert files(tmp_path / dest) == want, dest          # photos, sidecars, labels
-        assert counts["new"] == counts["listed"] == 4
+        assert counts["new"] == counts["listed"] == len(CAPTURES)
 
 
 async def _first(link, name: str) -> dict:

@@ -1,5 +1,10 @@
 """The real House plan (planning.pipeline) flown end to end on the simulator at ×20: uploaded,
-verified, every item reached, every capture taken and downloaded, the log complete."""
+verified, every item reached, every capture taken and downloaded, the log complete.
+
+Opt-in (GCS_SIM_HOUSE=1, ~30 s): the suite's 20 minutes fly the House on PX4 SITL with the
+camera beside it instead (tests/e2e/px4/test_px4_house.py); `make demo` flies this one."""
+
+import os
 
 from pathlib import Path
 
@@ -10,7 +15,10 @@ from gcs.flightlog import read_log
 from gcs.simulator import demo_flight
 from planning.config import load_mission
 
-pytestmark = [pytest.mark.sim, pytest.mark.slow]
+pytestmark = [pytest.mark.sim, pytest.mark.slow,
+              pytest.mark.skipif(not os.environ.get("GCS_SIM_HOUSE"),
+                                 reason="the House on the simulator: opt-in (GCS_SIM_HOUSE=1), "
+                                        "~30 s; tests/e2e/px4/test_px4_house.py flies it on PX4")]
 
 HOUSE = Path(__file__).resolve().parents[3] / "missions" / "house.toml"
 

@@ -40,8 +40,9 @@ OPT_IN = pytest.mark.skipif(not os.environ.get("GCS_REGISTRATION_TESTS"),
 # (scene, seed, base mission, extra TOML): both embedded scenes, a jittered House, and two
 # randomised layouts the planner's missions never use (seed 3's target as in
 # test_plan_invariants; seed 8's seed point on its target's roof). The House (~80 photos) and
-# random layout 8 (~31 photos, the cheapest case) runs by default; the other four are opt-in
-# (the House's 87 s went to the PX4 flight with a camera, which the suite now pays for).
+# random layout 8 (~31 photos, the cheapest case) ran by default; all five are opt-in now (the
+# suite's 20 minutes went to the PX4 flights with a camera); the default suite keeps the
+# registration of rendered photos in tests/planning/photogrammetry/test_evaluation.py.
 # What each catches (checked once at 4aee3c7 by breaking the feature, then restored): the L-shape
 # with the anchoring repair off (connectivity.repair_captures(anchor=False)) predicts 2
 # unanchored captures and COLMAP registers 41 of 42; the House with its photos in a shuffled
@@ -54,7 +55,7 @@ CASES = [pytest.param("house", 0, "house", "", id="house-0", marks=OPT_IN),
          pytest.param("random", 3, "house", "[target]\nseed_enu_m = [3.80, 11.41, 8.84]\n",
                       id="random-3", marks=OPT_IN),
          pytest.param("random", 8, "house", "[target]\nseed_enu_m = [0.89, -14.06, 5.0]\n",
-                      id="random-8")]
+                      id="random-8", marks=OPT_IN)]
 
 
 @pytest.mark.slow

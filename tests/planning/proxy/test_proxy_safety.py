@@ -15,6 +15,7 @@ rules themselves are pinned by small hand-made proxies first.
 
 from __future__ import annotations
 
+import os
 import re
 
 import numpy as np
@@ -351,6 +352,8 @@ SCENES = {"house": ("house", 0, "house", "", True),
           "random_seed2": ("random", 2, "house", "[target]\nseed_enu_m = [5.09, 14.74, 8.67]\n",
                            True),
           "lshape": ("lshape", 0, "lshape", "", False)}
+# The suite (20 min on 2 cores) pays for the House, the L-shape and one random layout.
+OPT_IN_SCENES = ("random_seed2",)
 
 
 @pytest.fixture(scope="module")
@@ -416,7 +419,9 @@ def _true_clearances(mission, traj, scene):
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)    # render + segment + SfM + plan on first use: 10 min at a load of 19
-@pytest.mark.parametrize("key", list(SCENES))
+@pytest.mark.parametrize("key", [pytest.param(k, marks=pytest.mark.skipif(
+    k in OPT_IN_SCENES and not os.environ.get("GCS_PROXY_SAFETY_ALL"),
+    reason="a second random layout: opt-in (GCS_PROXY_SAFETY_ALL=1), ~25 s")) for k in SCENES])
 def test_plans_on_proxies_from_photos_are_safe_against_the_true_scene(photo_proxies, key):
     entry = photo_proxies(key)
     mission, result, _ = entry["plan"]
