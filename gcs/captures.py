@@ -232,14 +232,6 @@ class CaptureLedger:
         return sum(c.confirmed is None and c.reached_t is not None
                    and (ended or c.missed is not None) for c in self.captures)
 
-    def nothing_to_recover(self) -> bool:
-        """The camera's count (CAMERA_CAPTURE_STATUS ``image_count``) shows that every photo it
-        took since the first one heard was heard: the missing captures were never taken."""
-        if self.image_count is None or not self.indices:
-            return False
-        lo = min(self.indices)
-        return all(i in self.indices for i in range(lo, self.image_count))
-
     def wanted_indices(self, limit: int = 8, *, ended: bool = False) -> list[int]:
         """Image indices worth asking the camera for again while a capture is overdue: those
         missing between the indices heard and the next ones after the last (as many as

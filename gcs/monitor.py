@@ -277,15 +277,19 @@ async def request_photos(link, state: FlightState, *, ended: bool = False) -> li
 
 async def recover_photos(link, state: FlightState, timeout_s: float = RECOVER_S) -> None:
     """The sortie is over: ask for the confirmations still missing until they come or
-    ``timeout_s`` passes (a link gap may have swallowed them while the camera worked)."""
+    ``timeout_s`` passes without one (a link gap may have swallowed them while the camera
+    worked, or the camera is still writing its last photos)."""
     if state.ledger is None or not state.ledger.unconfirmed(ended=True):
         return
-    end = time.time() + timeout_s
-    while time.time() < end and state.ledger.unconfirmed(ended=True):
+    # a camera may still be writing the last shots (a queue behind a fast flight): the window
+    # starts again with every confirmation that comes
+    lg = state.ledger
+    heard, end = lg.confirmed, time.time() + timeout_s
+    while time.time() < end and lg.unconfirmed(ended=True):
         await request_photos(link, state, ended=True)
         await asyncio.sleep(REREQUEST_S / 2)
-        if state.ledger.nothing_to_recover():
-            break               # the camera's count says every photo it took was heard
+        if lg.confirmed > heard:
+            heard, end = lg.confirmed, time.time() + timeout_s
     state.count_photos()
 
 

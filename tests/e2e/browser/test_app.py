@@ -789,7 +789,7 @@ def _disconnected_after(page):
 def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     """The same flow against the real autopilot (PX4 SITL, SIH quad, ×10) at the plan's home:
     gates, upload verified (PX4 reads the mission back), fly to the last item with every photo
-    confirmed by the simulated camera beside PX4 (gcs.sim.payload, photos at half size). Its
+    confirmed by the simulated camera beside PX4 (gcs.sim.payload, photos at 1/4 size). Its
     own app process on a copy of the planned site (the module's app has flown the simulator)."""
     from gcs.sitl import PayloadOptions
     name, planned_dir, _, _ = planned
@@ -803,7 +803,7 @@ def test_click_plan_fly_on_px4_sitl(browser, planned, tmp_path, shots):
     plan = json.loads((plan_dir / "plan.json").read_text())
     with (app_process(site) as url, browser_page(browser, url) as page,
           start_px4(plan, tmp_path, speed=10.0, payload=PayloadOptions(
-              tmp_path / "camera", plan_dir=plan_dir, photo_scale=0.5)) as px4,
+              tmp_path / "camera", plan_dir=plan_dir, photo_scale=0.25)) as px4,
           _disconnected_after(page)):
         total = _connect_upload_fly_to_the_end(page, px4.url, shots, "flying_px4",
                                                gates_s=120, upload_s=300, start_s=120,
