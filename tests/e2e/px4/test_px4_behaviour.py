@@ -129,6 +129,9 @@ def test_pause_resume_then_rtl_mid_mission(px4, tmp_path):
     assert acts == ["hold", "resume", "rtl"]
 
 
+@pytest.mark.skipif(not os.environ.get("GCS_PX4_LINK"),
+                    reason="10 s of silence on PX4 through a relay: opt-in (GCS_PX4_LINK=1), "
+                           "~33 s; the simulator's twin runs (tests/e2e/sim/test_link_faults.py)")
 def test_link_silent_10_s_mid_flight(px4, tmp_path):
     """PX4 flies on (NAV_DLL_ACT 0), the log records the gap, the monitor recovers."""
     plan = make_plan(n_views=12)
