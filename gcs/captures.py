@@ -44,6 +44,10 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from planning.geodesy import LocalFrame
+
 from . import mavlink_ids as mav
 from . import mission_items as M
 
@@ -102,14 +106,6 @@ def listed_captures(plan, items: list[M.RawItem], captures: list[int]) -> list[C
         w = plan.waypoints[wps[c]]
         out.append(Capture(seq, seq, c, wps[c], (w.lat_deg, w.lon_deg, w.alt_m)))
     return out
-
-
-def _distance_m(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
-    """Metres between two (lat, lon, alt) a few tens of metres apart (local tangent plane)."""
-    lat0 = math.radians(0.5 * (a[0] + b[0]))
-    dn = math.radians(b[0] - a[0]) * 6371008.8
-    de = math.radians(b[1] - a[1]) * 6371008.8 * math.cos(lat0)
-    return math.sqrt(dn * dn + de * de + (b[2] - a[2]) ** 2)
 
 
 def is_camera(component_id: int) -> bool:
@@ -181,7 +177,10 @@ class CaptureLedger:
                  and (c.reached_t is not None or c.mission_seq <= current)]
         best, dist = None, math.nan
         if has_pos and open_:
-            d = [_distance_m((lat, lon, alt), c.station) for c in open_]
+            # metres in the photo's local tangent plane (planning.geodesy, pyproj)
+            enu = LocalFrame.from_origin(lat, lon, alt).to_enu(
+                *np.asarray([c.station for c in open_], float).T)
+            d = np.linalg.norm(np.atleast_2d(enu), axis=1).tolist()
             i = min(range(len(d)), key=d.__getitem__)
             if d[i] <= self.radius_m:
                 best, dist = open_[i], d[i]
